@@ -1,0 +1,102 @@
+//! Rotation uncertainty over an angle-axis cube (docs/method.md §5).
+//!
+//! For a cube with centre r̄ and half-side σ and any rotation R = exp([r]×) in it, the angle
+//! ∠(Rᵀp, R̄ᵀp) must be bounded for every camera-2 bearing p:
+//! - paper bound: ≤ d∠(R, R̄) ≤ |r − r̄| ≤ √3·σ (Lemma 3.2);
+//! - point-dependent bound: ∠ = 2·asin(|p × vec(q_R ⊗ q̄*)|); the quaternion map is expanded to first order
+//!   (vec(q_R ⊗ q̄*) = J_l(r̄)δ/2 + E, δ = r − r̄) with the rigorous remainder
+//!   |E| ≤ (|δ|²/8)·exp((|r̄| + |δ|)/2), and the first-order term is a convex function of δ, so its maximum
+//!   over the cube is at a vertex. The result is min(point bound, √3·σ).
+
+use crate::geometry::*;
+
+/// Per-cube precomputation for the point-dependent bound.
+#[derive(Clone, Copy, Debug)]
+pub struct CubeRotationBound {
+    pub sqrt3_sigma: f64,
+    /// J_l(r̄)·δ_k/2 for the four vertex directions δ_k = σ(±1, ±1, 1) (the other four are their negatives).
+    h: [V3; 4],
+    remainder: f64,
+    pub point_dependent: bool,
+}
+
+impl CubeRotationBound {
+    pub fn new(centre: V3, half_side: f64, point_dependent: bool) -> Self {
+        let s3 = 3f64.sqrt() * half_side;
+        let j = left_jacobian(centre);
+        let mut h = [[0.0; 3]; 4];
+        let dirs = [[1.0, 1.0, 1.0], [1.0, -1.0, 1.0], [-1.0, 1.0, 1.0], [-1.0, -1.0, 1.0]];
+        for k in 0..4 {
+            h[k] = scale(mat_vec(&j, scale(dirs[k], half_side)), 0.5);
+        }
+        let dmax = s3;
+        let remainder = dmax * dmax / 8.0 * ((norm(centre) + dmax) / 2.0).exp();
+        // Rounding allowance: the bound is used as an outer radius, so round it up generously.
+        CubeRotationBound { sqrt3_sigma: s3, h, remainder: remainder * (1.0 + 1e-12) + 1e-15, point_dependent }
+    }
+
+    /// Upper bound (radians) on ∠(Rᵀp, R̄ᵀp) over the cube, for a unit vector p.
+    #[inline(always)]
+    pub fn radius(&self, p: V3) -> f64 {
+        if !self.point_dependent {
+            return self.sqrt3_sigma;
+        }
+        let mut m2 = 0.0f64;
+        for k in 0..4 {
+            let c = cross(p, self.h[k]);
+            m2 = m2.max(dot(c, c));
+        }
+        let s = m2.sqrt() * (1.0 + 1e-12) + self.remainder;
+        if s >= 1.0 {
+            return self.sqrt3_sigma;
+        }
+        (2.0 * s.asin()).min(self.sqrt3_sigma)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Sampled rotations in the cube (vertices, edges and interior) never move p by more than the bound.
+    #[test]
+    fn point_bound_holds_on_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut gain = 0.0;
+        let mut count = 0.0;
+        for _ in 0..300 {
+            let c = [rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5)];
+            if norm(c) > 3.1 {
+                continue;
+            }
+            let sigma = 10f64.powf(rng.gen_range(-6.0..-0.5));
+            let b = CubeRotationBound::new(c, sigma, true);
+            let rc = rotation_from_rotvec(c);
+            for _ in 0..20 {
+                let p = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
+                let rad = b.radius(p);
+                gain += rad / b.sqrt3_sigma;
+                count += 1.0;
+                let ubar = mat_t_vec(&rc, p);
+                for k in 0..40 {
+                    let d: V3 = if k < 8 {
+                        [
+                            if k & 1 == 0 { sigma } else { -sigma },
+                            if k & 2 == 0 { sigma } else { -sigma },
+                            if k & 4 == 0 { sigma } else { -sigma },
+                        ]
+                    } else {
+                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
+                    };
+                    let r = rotation_from_rotvec(add(c, d));
+                    let u = mat_t_vec(&r, p);
+                    let ang = angle(u, ubar);
+                    assert!(ang <= rad * (1.0 + 1e-9) + 1e-15, "angle {} > bound {} (σ={})", ang, rad, sigma);
+                }
+            }
+        }
+        assert!(gain / count < 0.95, "point-dependent bound should be tighter on average: {}", gain / count);
+    }
+}

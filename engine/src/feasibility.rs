@@ -1,0 +1,270 @@
+//! The relaxed feasibility test of one rotation cube (or one fixed rotation) at one error level
+//! (docs/method.md §3–§4): "is there an epipole t such that every correspondence's relaxed hull contains t?"
+//! Infeasible ⇒ no rotation in the cube reaches the level. Feasible or undecided ⇒ the cube stays.
+
+use crate::bounds::CubeRotationBound;
+use crate::geometry::*;
+use crate::lens::{build_lens, Lens, LensResult};
+use crate::lp2d::{bounded_polygon, HalfPlane, Lp2, Step};
+
+/// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
+/// absorbs rounding in the cut normals and the LP (docs/method.md §6).
+#[inline(always)]
+pub fn inflate(eps: f64) -> f64 {
+    eps + 1e-12 + 1e-9 * eps
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cuts {
+    /// The paper's two bitangent planes per correspondence (the "lune"); the pivot keeps its tips so that
+    /// the LP is bounded.
+    Lune,
+    /// Bitangent planes plus the two cheirality tips (outer polyhedral approximation of the hull).
+    Hull,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct TestConfig {
+    pub cuts: Cuts,
+    /// Rounds of lazy exact cuts after the LP finds a point (0 = none).
+    pub lazy_rounds: u32,
+    /// Paper's Y_low/Y_high strip test as an early exit.
+    pub strip_test: bool,
+    /// Choose as pivot a well-separated correspondence among the first few in the order (else the first).
+    pub smart_pivot: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrunedBy {
+    Strip,
+    Lp,
+    Lazy,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub enum Outcome {
+    Pruned { by: PrunedBy, killer: u32 },
+    /// Feasible; `t` is the LP's epipole (unit); `verified` when t is inside every exact relaxed hull.
+    Feasible { t: V3, verified: bool },
+}
+
+/// Scratch memory reused across tests on one worker thread.
+pub struct Scratch {
+    pub lp: Lp2,
+    pub lenses: Vec<(u32, Lens)>,
+    pub one_d_solves: u64,
+}
+impl Scratch {
+    pub fn new() -> Self {
+        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0 }
+    }
+}
+
+/// Correspondences as unit bearings: v (camera 1) and vp (camera 2).
+pub struct Data {
+    pub v: Vec<V3>,
+    pub vp: Vec<V3>,
+}
+
+struct Frame {
+    n0: V3,
+    f1: V3,
+    f2: V3,
+}
+impl Frame {
+    #[inline(always)]
+    fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, ()> {
+        HalfPlane::new([dot(n, self.f1), dot(n, self.f2)], dot(n, self.n0), src)
+    }
+    #[inline(always)]
+    fn lift(&self, p: [f64; 2]) -> V3 {
+        normalize(axpy(p[1], self.f2, axpy(p[0], self.f1, self.n0)))
+    }
+}
+
+/// Test rotation R̄ (rows = R̄) at level `eps`, with per-point rotation radius from `bound` (None: exact
+/// rotation, radius 0). `order` lists correspondence indices in the order they are added.
+pub fn test(
+    data: &Data,
+    rbar: &M3,
+    bound: Option<&CubeRotationBound>,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    scratch: &mut Scratch,
+) -> Outcome {
+    let a = inflate(eps);
+    let sca = a.sin_cos();
+    scratch.lenses.clear();
+    let radius = |p: V3| -> f64 {
+        match bound {
+            Some(b) => b.radius(p),
+            None => 0.0,
+        }
+    };
+    let lens_of = |i: u32| -> LensResult {
+        let i = i as usize;
+        let u = mat_t_vec(rbar, data.vp[i]);
+        build_lens(data.v[i], scale(u, -1.0), a, a + radius(data.vp[i]), sca)
+    };
+
+    // 1. Pivot: the first correspondence in the order that constrains t (paper), or the best-separated of the
+    //    first few (largest sin γ gives the narrowest strip).
+    let mut pivot: Option<(usize, Lens)> = None;
+    let mut best_sin = -1.0;
+    let scan = if cfg.smart_pivot { 12 } else { 1 };
+    let mut seen = 0;
+    for (k, &i) in order.iter().enumerate() {
+        if let LensResult::Lens(l) = lens_of(i) {
+            let sg = l.gamma.sin();
+            if sg > best_sin {
+                best_sin = sg;
+                pivot = Some((k, l));
+            }
+            seen += 1;
+            if seen >= scan {
+                break;
+            }
+        }
+    }
+    let (pivot_pos, pl) = match pivot {
+        // Nothing constrains t at this level: every epipole works.
+        None => return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true },
+        Some(p) => p,
+    };
+    let pivot_idx = order[pivot_pos];
+    let n0 = pl.centre();
+    let f1 = pl.e3;
+    let f2 = cross(n0, f1);
+    let frame = Frame { n0, f1, f2 };
+    let mut pivot_hs = Vec::with_capacity(4);
+    for n in pl.cuts() {
+        match frame.half_plane(n, pivot_idx) {
+            Ok(Some(h)) => pivot_hs.push(h),
+            // The centre is inside the lens so no pivot cut can be constant; treat as undecided.
+            _ => return Outcome::Feasible { t: n0, verified: false },
+        }
+    }
+    let poly = match bounded_polygon(&pivot_hs) {
+        Some(p) => p,
+        None => return Outcome::Feasible { t: n0, verified: false },
+    };
+    let c = [0.0, 1.0];
+    let mut p0 = poly[0];
+    let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for q in &poly {
+        if c[0] * q[0] + c[1] * q[1] < c[0] * p0[0] + c[1] * p0[1] {
+            p0 = *q;
+        }
+        xlo = xlo.min(q[0]);
+        xhi = xhi.max(q[0]);
+    }
+    let lp = &mut scratch.lp;
+    lp.reset(p0, c);
+    for h in pivot_hs {
+        lp.cons.push(h);
+    }
+    if cfg.lazy_rounds > 0 {
+        scratch.lenses.push((pivot_idx, pl));
+    }
+    let (mut ylo, mut yhi) = (f64::NEG_INFINITY, f64::INFINITY);
+    let strip_margin = 1e-10;
+
+    // 2. The other correspondences, in order.
+    let mut add_cut = |lp: &mut Lp2, h: HalfPlane, ylo: &mut f64, yhi: &mut f64| -> Option<PrunedBy> {
+        if cfg.strip_test {
+            // Over the pivot's x-range the constraint bounds y from one side (a_y ≠ 0).
+            let (ax, ay, b) = (h.a[0], h.a[1], h.b);
+            if ay > 1e-9 {
+                let y = ((-b - ax * xlo) / ay).min((-b - ax * xhi) / ay);
+                if y > *ylo {
+                    *ylo = y;
+                }
+            } else if ay < -1e-9 {
+                let y = ((-b - ax * xlo) / ay).max((-b - ax * xhi) / ay);
+                if y < *yhi {
+                    *yhi = y;
+                }
+            }
+            if *ylo > *yhi + strip_margin * (1.0 + ylo.abs().max(yhi.abs())) {
+                return Some(PrunedBy::Strip);
+            }
+        }
+        match lp.add(h) {
+            Step::Ok => None,
+            Step::Infeasible(_) => Some(PrunedBy::Lp),
+        }
+    };
+    for (k, &i) in order.iter().enumerate() {
+        if k == pivot_pos {
+            continue;
+        }
+        let l = match lens_of(i) {
+            LensResult::Free => continue,
+            LensResult::Lens(l) => l,
+        };
+        let mut hs: [Option<V3>; 4] = [None; 4];
+        match cfg.cuts {
+            Cuts::Hull => {
+                let cs = l.cuts();
+                // Bitangent planes first: they are the tight ones.
+                hs = [Some(cs[2]), Some(cs[3]), Some(cs[0]), Some(cs[1])];
+            }
+            Cuts::Lune => {
+                if let Some([c1, c2]) = l.lune_cuts() {
+                    hs[0] = Some(c1);
+                    hs[1] = Some(c2);
+                }
+            }
+        }
+        for n in hs.iter().flatten() {
+            match frame.half_plane(*n, i) {
+                Err(()) => return Outcome::Pruned { by: PrunedBy::Lp, killer: i },
+                Ok(None) => {}
+                Ok(Some(h)) => {
+                    if let Some(by) = add_cut(lp, h, &mut ylo, &mut yhi) {
+                        scratch.one_d_solves += lp.one_d_solves;
+                        lp.one_d_solves = 0;
+                        return Outcome::Pruned { by, killer: i };
+                    }
+                }
+            }
+        }
+        if cfg.lazy_rounds > 0 {
+            scratch.lenses.push((i, l));
+        }
+    }
+
+    // 3. Lazy exact cuts: separate the LP point from any exact relaxed hull it is outside of.
+    let mut verified = false;
+    for _round in 0..cfg.lazy_rounds {
+        let mut t = frame.lift(lp.p);
+        let mut violated = false;
+        for (i, l) in scratch.lenses.iter() {
+            let (n, d) = l.nearest(scale(t, -1.0));
+            if d >= std::f64::consts::FRAC_PI_2 {
+                continue;
+            }
+            violated = true;
+            match frame.half_plane(n, *i) {
+                Err(()) => return Outcome::Pruned { by: PrunedBy::Lazy, killer: *i },
+                Ok(None) => {}
+                Ok(Some(h)) => {
+                    if let Step::Infeasible(_) = lp.add(h) {
+                        scratch.one_d_solves += lp.one_d_solves;
+                        lp.one_d_solves = 0;
+                        return Outcome::Pruned { by: PrunedBy::Lazy, killer: *i };
+                    }
+                    t = frame.lift(lp.p);
+                }
+            }
+        }
+        if !violated {
+            verified = true;
+            break;
+        }
+    }
+    scratch.one_d_solves += lp.one_d_solves;
+    lp.one_d_solves = 0;
+    Outcome::Feasible { t: frame.lift(lp.p), verified }
+}

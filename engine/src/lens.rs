@@ -1,0 +1,335 @@
+//! The per-correspondence constraint on the epipole t (docs/method.md, §2–§3).
+//!
+//! Level ε is reachable by a correspondence with camera-1 bearing v and rotated camera-2 bearing u = Rᵀv'
+//! iff t lies in the closed cone hull H of cap(v, a) and cap(w, b), w = −u (a = b = ε for a fixed rotation;
+//! b = ε + ρ for a rotation cube), or the caps around v and u overlap (a point at infinity). H is the dual of
+//! the *lens* L = {n : n·v ≥ sin a, n·w ≥ sin b} (unit normals n), so every n ∈ L gives a valid linear cut
+//! n·t ≥ 0, and t ∈ H ⟺ the spherical distance from −t to L is at least π/2.
+//! The two lens corners are the paper's bitangent planes; the two tips (the lens's ends on the great circle
+//! through v and w) are the cheirality cuts that remove the physically impossible parts of the paper's lune.
+
+use crate::geometry::*;
+use std::f64::consts::FRAC_PI_2;
+
+/// The lens of one correspondence at one level, in the frame e1 = v, e2 ⟂ v in the (v, w) plane, e3 = e1×e2.
+#[derive(Clone, Copy, Debug)]
+pub struct Lens {
+    pub v: V3,
+    pub w: V3,
+    pub e1: V3,
+    pub e2: V3,
+    pub e3: V3,
+    /// Dual cap radii: A = π/2 − a around v, B = π/2 − b around w.
+    pub big_a: f64,
+    pub big_b: f64,
+    pub sin_a: f64,
+    pub sin_b: f64,
+    pub gamma: f64,
+    /// Tip normals (ends of the lens on the e1–e2 great circle) and the angles φ of tips and centre.
+    pub tip_lo: V3,
+    pub tip_hi: V3,
+    pub phi_lo: f64,
+    pub phi_hi: f64,
+    /// The two boundary-circle intersections (bitangent planes), if the circles intersect.
+    pub corners: Option<[V3; 2]>,
+}
+
+/// Outcome of building the constraint of one correspondence.
+pub enum LensResult {
+    /// The correspondence constrains nothing at this level (caps overlap, or a cap radius ≥ 90°).
+    Free,
+    Lens(Lens),
+}
+
+#[inline]
+fn phi_dir(e1: V3, e2: V3, c: f64, s: f64) -> V3 {
+    [c * e1[0] + s * e2[0], c * e1[1] + s * e2[1], c * e1[2] + s * e2[2]]
+}
+
+/// Build the lens for caps cap(v, a), cap(w, b); v, w unit. `sin_cos_a` lets the caller hoist sin/cos of a
+/// common radius out of a loop.
+#[inline]
+pub fn build_lens(v: V3, w: V3, a: f64, b: f64, sin_cos_a: (f64, f64)) -> LensResult {
+    if a >= FRAC_PI_2 || b >= FRAC_PI_2 {
+        return LensResult::Free;
+    }
+    let vxw = cross(v, w);
+    let s_g = norm(vxw);
+    let c_g = dot(v, w);
+    let gamma = s_g.atan2(c_g);
+    // Lens non-empty ⟺ γ < π − a − b ⟺ the caps around v and u = −w do not overlap.
+    if gamma >= std::f64::consts::PI - a - b {
+        return LensResult::Free;
+    }
+    let e1 = v;
+    let (e2, e3) = if s_g > 1e-12 {
+        let e3 = scale(vxw, 1.0 / s_g);
+        (cross(e3, e1), e3)
+    } else {
+        let e2 = any_perpendicular(v);
+        (e2, cross(e1, e2))
+    };
+    let (sin_a, cos_a) = sin_cos_a;
+    let (sin_b, cos_b) = b.sin_cos();
+    let big_a = FRAC_PI_2 - a;
+    let big_b = FRAC_PI_2 - b;
+    // Tips: φ_hi = min(A, γ + B), φ_lo = max(−A, γ − B). n(A) = sin a·e1 + cos a·e2; n(γ±B) is w rotated by ±B
+    // in the plane: cos B·w ± sin B·w⊥ with w⊥ = −sin γ e1 + cos γ e2 (so no extra trigonometry).
+    let (cg, sg) = if s_g > 1e-12 { (c_g / (s_g * s_g + c_g * c_g).sqrt(), s_g / (s_g * s_g + c_g * c_g).sqrt()) } else { (1.0, 0.0) };
+    let wperp = phi_dir(e1, e2, -sg, cg);
+    let wdir = phi_dir(e1, e2, cg, sg);
+    let (phi_hi, tip_hi) = if big_a <= gamma + big_b {
+        (big_a, phi_dir(e1, e2, sin_a, cos_a))
+    } else {
+        (gamma + big_b, add(scale(wdir, sin_b), scale(wperp, cos_b)))
+    };
+    let (phi_lo, tip_lo) = if -big_a >= gamma - big_b {
+        (-big_a, phi_dir(e1, e2, sin_a, -cos_a))
+    } else {
+        (gamma - big_b, sub(scale(wdir, sin_b), scale(wperp, cos_b)))
+    };
+    // Corners: n = x e1 + y e2 ± z e3 with n·v = sin a, n·w = sin b.
+    let corners = if sg > 1e-9 {
+        let x = sin_a;
+        let y = (sin_b - sin_a * cg) / sg;
+        let z2 = 1.0 - x * x - y * y;
+        if z2 > 0.0 {
+            let z = z2.sqrt();
+            let base = phi_dir(e1, e2, x, y);
+            Some([axpy(z, e3, base), axpy(-z, e3, base)])
+        } else {
+            None
+        }
+    } else {
+        None
+    };
+    LensResult::Lens(Lens { v, w, e1, e2, e3, big_a, big_b, sin_a, sin_b, gamma, tip_lo, tip_hi, phi_lo, phi_hi, corners })
+}
+
+impl Lens {
+    /// The lens centre: midpoint of the tips on the e1–e2 great circle. It lies in the lens's relative interior,
+    /// so n0·t > 0 on the whole hull except t = 0 (docs/method.md §4: where to normalise the LP).
+    pub fn centre(&self) -> V3 {
+        let phi = 0.5 * (self.phi_lo + self.phi_hi);
+        let (s, c) = phi.sin_cos();
+        phi_dir(self.e1, self.e2, c, s)
+    }
+
+    /// The four outer cuts: the two tips and the two side normals (bitangent corners when the boundary
+    /// circles intersect, otherwise points on the inner dual cap's boundary, which is then the whole lens).
+    #[inline]
+    pub fn cuts(&self) -> [V3; 4] {
+        match self.corners {
+            Some([c1, c2]) => [self.tip_lo, self.tip_hi, c1, c2],
+            None => {
+                let phi = 0.5 * (self.phi_lo + self.phi_hi);
+                let d = 0.5 * (self.phi_hi - self.phi_lo);
+                let (s, c) = phi.sin_cos();
+                let centre = phi_dir(self.e1, self.e2, c, s);
+                let (sd, cd) = d.sin_cos();
+                [self.tip_lo, self.tip_hi, axpy(sd, self.e3, scale(centre, cd)), axpy(-sd, self.e3, scale(centre, cd))]
+            }
+        }
+    }
+
+    /// The paper's cuts only: the two bitangent planes (the "lune"), when they exist.
+    #[inline]
+    pub fn lune_cuts(&self) -> Option<[V3; 2]> {
+        self.corners
+    }
+
+    /// Nearest point of the lens to the unit vector q, and its spherical distance.
+    pub fn nearest(&self, q: V3) -> (V3, f64) {
+        let dv = angle(q, self.v);
+        let dw = angle(q, self.w);
+        if dv <= self.big_a && dw <= self.big_b {
+            return (q, 0.0);
+        }
+        // Projection onto cap(v, A): if it lies in cap(w, B) it is the nearest point of the lens.
+        if dv > self.big_a {
+            let p = project_to_cap(q, self.v, self.big_a);
+            if angle(p, self.w) <= self.big_b {
+                return (p, dv - self.big_a);
+            }
+        }
+        if dw > self.big_b {
+            let p = project_to_cap(q, self.w, self.big_b);
+            if angle(p, self.v) <= self.big_a {
+                return (p, dw - self.big_b);
+            }
+        }
+        match self.corners {
+            Some([c1, c2]) => {
+                let (d1, d2) = (angle(q, c1), angle(q, c2));
+                if d1 <= d2 { (c1, d1) } else { (c2, d2) }
+            }
+            // Not reachable for a non-empty lens: without corners one dual cap contains the other and one of
+            // the projections above lands in the lens. Return the centre with distance 0 (never prunes).
+            None => (self.centre(), 0.0),
+        }
+    }
+
+    /// Exact membership of t (any non-zero vector) in the hull: distance from −t to the lens ≥ π/2.
+    #[inline]
+    pub fn hull_contains(&self, t: V3) -> bool {
+        let q = scale(normalize(t), -1.0);
+        self.nearest(q).1 >= FRAC_PI_2
+    }
+}
+
+fn project_to_cap(q: V3, c: V3, r: f64) -> V3 {
+    let along = dot(q, c);
+    let perp = axpy(-along, c, q);
+    let pn = norm(perp);
+    let s = if pn > 1e-300 { scale(perp, 1.0 / pn) } else { any_perpendicular(c) };
+    let (sr, cr) = r.sin_cos();
+    axpy(sr, s, scale(c, cr))
+}
+
+/// Exact hull membership at level (a around v, b around w = −u) including the point-at-infinity case.
+pub fn reachable(v: V3, u: V3, t: V3, a: f64, b: f64) -> bool {
+    match build_lens(v, scale(u, -1.0), a, b, a.sin_cos()) {
+        LensResult::Free => true,
+        LensResult::Lens(l) => l.hull_contains(t),
+    }
+}
+
+/// Exact per-correspondence error e(R, t) = inf over X in front of both cameras (points at infinity allowed)
+/// of max(∠(v, X), ∠(u, X − t)), with u = Rᵀv' (radians). Bisection on the exact, monotone membership test;
+/// the bracket starts at [0, ∠(v,u)/2] because a point at infinity always achieves ∠(v,u)/2.
+pub fn exact_error(v: V3, u: V3, t: V3) -> f64 {
+    let mut hi = 0.5 * angle(v, u);
+    let mut lo = 0.0;
+    if reachable(v, u, t, 0.0, 0.0) {
+        return 0.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if reachable(v, u, t, mid, mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    hi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn rand_unit(rng: &mut ChaCha8Rng) -> V3 {
+        loop {
+            let p = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+            let n = norm(p);
+            if n > 0.1 && n < 1.0 {
+                return scale(p, 1.0 / n);
+            }
+        }
+    }
+    fn cap_sample(rng: &mut ChaCha8Rng, c: V3, r: f64) -> V3 {
+        // Uniform-ish sample in the spherical cap (rejection).
+        loop {
+            let p = rand_unit(rng);
+            if angle(p, c) <= r {
+                return p;
+            }
+        }
+    }
+
+    /// Every cut normal must be non-negative on every point of both caps' cone hull (dense sampling of the
+    /// caps, independent of the closed form).
+    #[test]
+    fn cuts_are_valid_on_dense_cap_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut tested = 0;
+        for _ in 0..400 {
+            let v = rand_unit(&mut rng);
+            let w = rand_unit(&mut rng);
+            let a = rng.gen_range(0.0..0.6f64).powi(2);
+            let b = rng.gen_range(0.0..0.8f64).powi(2);
+            if let LensResult::Lens(l) = build_lens(v, w, a, b, a.sin_cos()) {
+                tested += 1;
+                let cuts = l.cuts();
+                for _ in 0..300 {
+                    let pa = cap_sample(&mut rng, v, a.max(1e-9));
+                    let pb = cap_sample(&mut rng, w, b.max(1e-9));
+                    let lam: f64 = rng.gen_range(0.0..1.0);
+                    let t = add(scale(pa, lam), scale(pb, 1.0 - lam));
+                    for n in cuts {
+                        assert!(dot(n, t) >= -1e-12, "cut violated by a hull point");
+                        assert!((norm(n) - 1.0).abs() < 1e-12);
+                    }
+                }
+                // The cut normals lie in the lens (up to rounding).
+                for n in cuts {
+                    assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12);
+                }
+            }
+        }
+        assert!(tested > 100);
+    }
+
+    /// Exact membership agrees with a dense search over pairs (a, b) with t on the arc between them.
+    #[test]
+    fn hull_membership_matches_sampling() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut agree_in = 0;
+        for _ in 0..300 {
+            let v = rand_unit(&mut rng);
+            let w = rand_unit(&mut rng);
+            let e = rng.gen_range(0.02..0.3);
+            if let LensResult::Lens(l) = build_lens(v, w, e, e, e.sin_cos()) {
+                // Points built as convex combinations of cap points are inside.
+                for _ in 0..50 {
+                    let pa = cap_sample(&mut rng, v, e * 0.999);
+                    let pb = cap_sample(&mut rng, w, e * 0.999);
+                    let lam: f64 = rng.gen_range(0.01..0.99);
+                    let t = add(scale(pa, lam), scale(pb, 1.0 - lam));
+                    assert!(l.hull_contains(t));
+                    agree_in += 1;
+                }
+                // Random points that the test rejects must be separated by a lens normal (the nearest point).
+                for _ in 0..50 {
+                    let t = rand_unit(&mut rng);
+                    if !l.hull_contains(t) {
+                        let (n, _) = l.nearest(scale(t, -1.0));
+                        assert!(dot(n, t) < 0.0);
+                        assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12);
+                    }
+                }
+            }
+        }
+        assert!(agree_in > 1000);
+    }
+
+    /// Exact error vs brute force over 3D points X in front of both cameras.
+    #[test]
+    fn exact_error_vs_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..60 {
+            let v = rand_unit(&mut rng);
+            let u = rand_unit(&mut rng);
+            let t = rand_unit(&mut rng);
+            let e = exact_error(v, u, t);
+            // Brute force: X = λ a over a grid of directions a and depths λ, plus points at infinity.
+            let mut best = 0.5 * angle(v, u);
+            for _ in 0..20000 {
+                let a = cap_sample(&mut rng, v, (best + 1e-3).min(1.5));
+                let lam = 10f64.powf(rng.gen_range(-2.0..3.0));
+                let x = scale(a, lam);
+                let err = angle(v, x).max(angle(u, sub(x, t)));
+                if err < best {
+                    best = err;
+                }
+            }
+            assert!(e <= best + 1e-9, "exact {} above a sampled point's error {}", e, best);
+            assert!(best <= e + 0.02, "sampling far above exact: {} vs {}", best, e);
+        }
+    }
+}

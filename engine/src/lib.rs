@@ -1,0 +1,15 @@
+//! certinit engine: certified L∞ relative pose by branch-and-bound over rotations (Hartley & Kahl), with
+//! an exact 2-variable LP per cube. Python-free; the PyO3 binding lives in `python.rs` behind the
+//! `python` feature.
+
+pub mod bounds;
+pub mod feasibility;
+pub mod fixed;
+pub mod geometry;
+pub mod initial;
+pub mod lens;
+pub mod lp2d;
+pub mod search;
+
+#[cfg(feature = "python")]
+mod python;

@@ -1,0 +1,221 @@
+//! Exact 2-variable LP feasibility, incremental (Seidel's argument without the objective's uniqueness):
+//! the current point is feasible for every constraint added so far; when a new half-plane excludes it, the
+//! feasible set of the constraints so far (if non-empty) must touch the new boundary line, so a 1-D problem on
+//! that line decides. An empty 1-D interval therefore proves infeasibility of the whole problem.
+//!
+//! Constraints are half-planes a·p + b ≥ 0 with |a| = 1. Numerical safety: a 1-D interval is declared empty
+//! only when it is empty by more than `EMPTY_MARGIN` (relative); anything closer keeps the problem feasible
+//! (an undecided case never prunes).
+
+pub const EMPTY_MARGIN: f64 = 1e-11;
+
+#[derive(Clone, Copy, Debug)]
+pub struct HalfPlane {
+    pub a: [f64; 2],
+    pub b: f64,
+    /// Index of the correspondence that produced it (for statistics and constraint ordering).
+    pub src: u32,
+}
+
+impl HalfPlane {
+    /// From a·p + b ≥ 0 with a of any length; `None` when a ≈ 0 (then the constraint is b ≥ 0 everywhere).
+    #[inline]
+    pub fn new(a: [f64; 2], b: f64, src: u32) -> Result<Option<HalfPlane>, ()> {
+        let n = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        if n < 1e-13 {
+            // Constant constraint: clearly negative ⇒ infeasible, otherwise no constraint.
+            return if b < -1e-9 { Err(()) } else { Ok(None) };
+        }
+        Ok(Some(HalfPlane { a: [a[0] / n, a[1] / n], b: b / n, src }))
+    }
+    #[inline(always)]
+    pub fn eval(&self, p: [f64; 2]) -> f64 {
+        self.a[0] * p[0] + self.a[1] * p[1] + self.b
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    Ok,
+    /// Infeasible; carries the source of the constraint whose line had an empty interval.
+    Infeasible(u32),
+}
+
+/// Incremental LP state. The objective (minimise c·p) only steers which point is kept.
+pub struct Lp2 {
+    pub cons: Vec<HalfPlane>,
+    pub p: [f64; 2],
+    c: [f64; 2],
+    pub one_d_solves: u64,
+}
+
+impl Lp2 {
+    pub fn new() -> Self {
+        Lp2 { cons: Vec::with_capacity(64), p: [0.0, 0.0], c: [0.0, 1.0], one_d_solves: 0 }
+    }
+    pub fn reset(&mut self, p: [f64; 2], c: [f64; 2]) {
+        self.cons.clear();
+        self.p = p;
+        self.c = c;
+    }
+
+    /// Add a constraint; returns Infeasible when it proves the system empty.
+    #[inline]
+    pub fn add(&mut self, h: HalfPlane) -> Step {
+        let val = h.eval(self.p);
+        if val >= 0.0 {
+            self.cons.push(h);
+            return Step::Ok;
+        }
+        self.one_d_solves += 1;
+        // Line: p0 + s·d with p0 = −b·a, d = a⊥.
+        let p0 = [-h.b * h.a[0], -h.b * h.a[1]];
+        let d = [-h.a[1], h.a[0]];
+        let mut lo = f64::NEG_INFINITY;
+        let mut hi = f64::INFINITY;
+        let mut scale = 1.0f64;
+        for g in &self.cons {
+            let den = g.a[0] * d[0] + g.a[1] * d[1];
+            let num = g.eval(p0);
+            scale = scale.max(num.abs());
+            if den.abs() < 1e-14 {
+                // Parallel: either the whole line or none of it. Only a clear violation counts.
+                if num < -EMPTY_MARGIN * (1.0 + num.abs()) {
+                    return Step::Infeasible(h.src);
+                }
+                continue;
+            }
+            let s = -num / den;
+            if den > 0.0 {
+                if s > lo {
+                    lo = s;
+                }
+            } else if s < hi {
+                hi = s;
+            }
+        }
+        if lo > hi {
+            let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + scale);
+            if lo - hi > tol {
+                return Step::Infeasible(h.src);
+            }
+            // Undecided by rounding: keep a point on the line between the two ends.
+            let s = 0.5 * (lo + hi);
+            self.p = [p0[0] + s * d[0], p0[1] + s * d[1]];
+            self.cons.push(h);
+            return Step::Ok;
+        }
+        let cd = self.c[0] * d[0] + self.c[1] * d[1];
+        let s = if cd > 0.0 {
+            if lo.is_finite() { lo } else if hi.is_finite() { hi } else { 0.0 }
+        } else if cd < 0.0 {
+            if hi.is_finite() { hi } else if lo.is_finite() { lo } else { 0.0 }
+        } else if lo.is_finite() && hi.is_finite() {
+            0.5 * (lo + hi)
+        } else if lo.is_finite() {
+            lo
+        } else if hi.is_finite() {
+            hi
+        } else {
+            0.0
+        };
+        self.p = [p0[0] + s * d[0], p0[1] + s * d[1]];
+        self.cons.push(h);
+        Step::Ok
+    }
+}
+
+/// Vertices of the polygon {p : h_k(p) ≥ 0} for a few half-planes, if it is bounded and non-empty
+/// (Sutherland–Hodgman clipping of a huge box; a vertex on the box means "unbounded" and returns None).
+pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
+    const M: f64 = 1e12;
+    let mut poly: Vec<[f64; 2]> = vec![[-M, -M], [M, -M], [M, M], [-M, M]];
+    for h in hs {
+        let mut out = Vec::with_capacity(poly.len() + 1);
+        for i in 0..poly.len() {
+            let p = poly[i];
+            let q = poly[(i + 1) % poly.len()];
+            let (fp, fq) = (h.eval(p), h.eval(q));
+            if fp >= 0.0 {
+                out.push(p);
+            }
+            if (fp >= 0.0) != (fq >= 0.0) {
+                let t = fp / (fp - fq);
+                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+            }
+        }
+        poly = out;
+        if poly.is_empty() {
+            return None;
+        }
+    }
+    if poly.iter().any(|p| p[0].abs() >= 0.5 * M || p[1].abs() >= 0.5 * M) {
+        return None;
+    }
+    Some(poly)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Brute-force feasibility: a point feasible for all constraints exists iff some pairwise line
+    /// intersection (or the box corner) satisfies all constraints (bounded by a box).
+    fn brute(hs: &[HalfPlane]) -> bool {
+        let mut all = hs.to_vec();
+        for (a, b) in [([1.0, 0.0], 10.0), ([-1.0, 0.0], 10.0), ([0.0, 1.0], 10.0), ([0.0, -1.0], 10.0)] {
+            all.push(HalfPlane { a, b, src: 0 });
+        }
+        for i in 0..all.len() {
+            for j in i + 1..all.len() {
+                let (g, h) = (all[i], all[j]);
+                let det = g.a[0] * h.a[1] - g.a[1] * h.a[0];
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let x = (-g.b * h.a[1] + h.b * g.a[1]) / det;
+                let y = (-h.b * g.a[0] + g.b * h.a[0]) / det;
+                if all.iter().all(|k| k.eval([x, y]) >= -1e-9) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    #[test]
+    fn incremental_lp_matches_vertex_enumeration() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut n_inf = 0;
+        for _ in 0..3000 {
+            let m = rng.gen_range(1..12);
+            let mut hs = vec![];
+            for (a, b) in [([1.0, 0.0], 10.0), ([-1.0, 0.0], 10.0), ([0.0, 1.0], 10.0), ([0.0, -1.0], 10.0)] {
+                hs.push(HalfPlane { a, b, src: 99 });
+            }
+            for k in 0..m {
+                let th: f64 = rng.gen_range(0.0..6.283);
+                hs.push(HalfPlane { a: [th.cos(), th.sin()], b: rng.gen_range(-2.0..1.0), src: k });
+            }
+            let mut lp = Lp2::new();
+            lp.reset([-10.0, -10.0], [0.3, 1.0]);
+            let mut feas = true;
+            for h in &hs {
+                if let Step::Infeasible(_) = lp.add(*h) {
+                    feas = false;
+                    break;
+                }
+            }
+            let bf = brute(&hs[4..]);
+            assert_eq!(feas, bf);
+            if feas {
+                assert!(hs.iter().all(|h| h.eval(lp.p) >= -1e-9));
+            } else {
+                n_inf += 1;
+            }
+        }
+        assert!(n_inf > 200);
+    }
+}

@@ -1,0 +1,421 @@
+//! Branch-and-bound over angle-axis rotation cubes (docs/method.md §7).
+//!
+//! Cubes are processed in batches; within a batch every cube is tested in parallel at the same level and the
+//! upper bound only changes between batches, so the result does not depend on the number of threads.
+//! Order: breadth-first by depth ("phases"), switching to deepest-first while the number of live cubes is above
+//! `max_alive` (bounded memory for weakly constrained data).
+
+use crate::bounds::CubeRotationBound;
+use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::fixed::{exact_cost, exact_errors, fixed_rotation_optimum};
+use crate::geometry::*;
+use crate::initial::initial_estimate;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct SearchOptions {
+    /// Stop when UB − LB ≤ max(gap_abs, gap_rel·UB) (radians / fraction).
+    pub gap_rel: f64,
+    pub gap_abs: f64,
+    pub time_limit_s: f64,
+    /// Budget of cube tests in the search proper.
+    pub max_cubes: u64,
+    /// Above this many live cubes the search goes deepest-first.
+    pub max_alive: usize,
+    pub batch_size: usize,
+    /// Paper's algorithm: √3σ bound, first correspondence as pivot, natural order, lune cuts, no lazy cuts.
+    pub paper: bool,
+    /// Cubes with half-side below this are not split further (reported as unresolved).
+    pub min_half_side: f64,
+    /// Number of initial cubes per axis over [−π, π]³.
+    pub initial_divisions: usize,
+    /// Deterministic seed of the fixed random part of the constraint order.
+    pub seed: u64,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        SearchOptions {
+            gap_rel: 0.01,
+            gap_abs: 0.0,
+            time_limit_s: 60.0,
+            max_cubes: 2_000_000_000,
+            max_alive: 4_000_000,
+            batch_size: 16384,
+            paper: false,
+            min_half_side: 1e-11,
+            initial_divisions: 4,
+            seed: 0x5eed,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Every cube pruned: the gap tolerance is reached.
+    Optimal,
+    TimeLimit,
+    CubeLimit,
+    /// Some cube reached `min_half_side` without being pruned (numerically undecidable at that gap).
+    ResolutionLimit,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct PhaseStats {
+    pub depth: u32,
+    pub half_side: f64,
+    pub tested: u64,
+    pub pruned_strip: u64,
+    pub pruned_lp: u64,
+    pub pruned_lazy: u64,
+    pub survived: u64,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct SearchResult {
+    /// Camera-2 rotation R (v' ∝ R(X − t)) and unit centre t of the best pose found.
+    pub r: M3,
+    pub t: V3,
+    /// Exact L∞ cost of (r, t), radians.
+    pub upper: f64,
+    /// Certified: no pose has cost below this, radians.
+    pub lower: f64,
+    pub status: Status,
+    pub errors: Vec<f64>,
+    pub phases: Vec<PhaseStats>,
+    /// Live cubes at the end (centre, half-side) — the rotation region not yet excluded.
+    pub survivors: Vec<(V3, f64)>,
+    pub initial_upper: f64,
+    pub initial_seconds: f64,
+    pub search_seconds: f64,
+    pub cubes_tested: u64,
+    pub upper_improvements: u32,
+    pub one_d_solves: u64,
+    pub lower_from_bounding_pass: bool,
+}
+
+#[derive(Clone, Copy)]
+struct Cube {
+    c: V3,
+}
+
+fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
+    // Distance from the origin to the closest point of the cube.
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (c[k].abs() - half).max(0.0);
+        d2 += e * e;
+    }
+    d2 <= PI * PI
+}
+
+fn test_config(paper: bool) -> TestConfig {
+    if paper {
+        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false }
+    } else {
+        TestConfig { cuts: Cuts::Hull, lazy_rounds: 2, strip_test: true, smart_pivot: true }
+    }
+}
+
+/// Fixed pseudo-random permutation (splitmix64-driven Fisher–Yates), deterministic in `seed`.
+fn permutation(n: usize, seed: u64) -> Vec<u32> {
+    let mut p: Vec<u32> = (0..n as u32).collect();
+    let mut s = seed;
+    for i in (1..n).rev() {
+        s = s.wrapping_add(0x9E3779B97F4A7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        z ^= z >> 31;
+        let j = (z % (i as u64 + 1)) as usize;
+        p.swap(i, j);
+    }
+    p
+}
+
+/// Constraint order: the correspondences that pruned most cubes so far first, the rest in a fixed random order.
+struct Ordering {
+    base: Vec<u32>,
+    kills: Vec<u64>,
+    order: Vec<u32>,
+    hot: usize,
+}
+impl Ordering {
+    fn new(n: usize, seed: u64, paper: bool) -> Self {
+        let base = if paper { (0..n as u32).collect() } else { permutation(n, seed) };
+        Ordering { order: base.clone(), base, kills: vec![0; n], hot: if paper { 0 } else { 24 } }
+    }
+    fn update(&mut self, killers: &[u32]) {
+        if self.hot == 0 || killers.is_empty() {
+            return;
+        }
+        for k in self.kills.iter_mut() {
+            *k -= *k >> 2; // decay: recent batches matter most
+        }
+        for &k in killers {
+            self.kills[k as usize] += 4;
+        }
+        let mut top: Vec<u32> = (0..self.kills.len() as u32).filter(|&i| self.kills[i as usize] > 0).collect();
+        top.sort_by(|&a, &b| self.kills[b as usize].cmp(&self.kills[a as usize]).then(a.cmp(&b)));
+        top.truncate(self.hot);
+        let mut is_top = vec![false; self.kills.len()];
+        for &i in &top {
+            is_top[i as usize] = true;
+        }
+        self.order.clear();
+        self.order.extend_from_slice(&top);
+        self.order.extend(self.base.iter().copied().filter(|&i| !is_top[i as usize]));
+    }
+}
+
+/// Run the whole certification: initial estimate, branch-and-bound, final bounds.
+pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResult {
+    let start = Instant::now();
+    let n = data.v.len();
+    let mut ordering = Ordering::new(n, opts.seed, opts.paper);
+    let mut scratch = Scratch::new();
+    let st = initial_estimate(data, initial, &ordering.order, &mut scratch);
+    let initial_seconds = start.elapsed().as_secs_f64();
+    let (mut best_r, mut best_t, mut ub) = (st.r, st.t, st.cost);
+    let initial_upper = ub;
+    let cfg = test_config(opts.paper);
+
+    // Initial cubes.
+    let div = opts.initial_divisions.max(1);
+    let half0 = PI / div as f64;
+    let mut levels: Vec<Vec<Cube>> = vec![vec![]];
+    for i in 0..div {
+        for j in 0..div {
+            for k in 0..div {
+                let c = [
+                    -PI + (2 * i + 1) as f64 * half0,
+                    -PI + (2 * j + 1) as f64 * half0,
+                    -PI + (2 * k + 1) as f64 * half0,
+                ];
+                if cube_meets_pi_ball(c, half0) {
+                    levels[0].push(Cube { c });
+                }
+            }
+        }
+    }
+    let mut phases: Vec<PhaseStats> = vec![];
+    let mut unresolved: Vec<(V3, f64)> = vec![];
+    let mut cubes_tested: u64 = 0;
+    let mut eps_min_used = f64::INFINITY;
+    let mut status = Status::Optimal;
+    let mut upper_improvements = 0;
+    let mut one_d = 0u64;
+    let mut alive: usize = levels[0].len();
+
+    loop {
+        let deepest_first = alive > opts.max_alive;
+        let d = if deepest_first {
+            levels.iter().rposition(|l| !l.is_empty())
+        } else {
+            levels.iter().position(|l| !l.is_empty())
+        };
+        let d = match d {
+            Some(d) => d,
+            None => break,
+        };
+        if start.elapsed().as_secs_f64() > opts.time_limit_s {
+            status = Status::TimeLimit;
+            break;
+        }
+        if cubes_tested >= opts.max_cubes {
+            status = Status::CubeLimit;
+            break;
+        }
+        let half = half0 / (1u64 << d) as f64;
+        let take = levels[d].len().min(opts.batch_size);
+        let from = levels[d].len() - take;
+        let batch: Vec<Cube> = levels[d].split_off(from);
+        alive -= batch.len();
+        let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
+        eps_min_used = eps_min_used.min(eps);
+        let t0 = Instant::now();
+        let order = &ordering.order;
+        let results: Vec<(Outcome, u64)> = batch
+            .par_iter()
+            .with_min_len(32)
+            .map_init(Scratch::new, |s, cube| {
+                let rbar = rotation_from_rotvec(cube.c);
+                let bound = CubeRotationBound::new(cube.c, half, !opts.paper);
+                let o = test(data, &rbar, Some(&bound), eps, order, &cfg, s);
+                let od = s.one_d_solves;
+                s.one_d_solves = 0;
+                (o, od)
+            })
+            .collect();
+        cubes_tested += batch.len() as u64;
+        if phases.len() <= d {
+            for k in phases.len()..=d {
+                phases.push(PhaseStats { depth: k as u32, half_side: half0 / (1u64 << k) as f64, ..Default::default() });
+            }
+        }
+        let ph = &mut phases[d];
+        let mut killers = vec![];
+        let mut survivors: Vec<Cube> = vec![];
+        for (cube, (o, od)) in batch.iter().zip(results.iter()) {
+            one_d += od;
+            ph.tested += 1;
+            match o {
+                Outcome::Pruned { by, killer } => {
+                    killers.push(*killer);
+                    match by {
+                        PrunedBy::Strip => ph.pruned_strip += 1,
+                        PrunedBy::Lp => ph.pruned_lp += 1,
+                        PrunedBy::Lazy => ph.pruned_lazy += 1,
+                    }
+                }
+                Outcome::Feasible { .. } => {
+                    ph.survived += 1;
+                    survivors.push(*cube);
+                }
+            }
+        }
+        ph.seconds += t0.elapsed().as_secs_f64();
+        ordering.update(&killers);
+
+        // Upper bound from survivors' centres: a cheap fixed-rotation test at a level that would be a real
+        // improvement, then bisection for the few that pass.
+        if !survivors.is_empty() {
+            let target = ub - 0.25 * (ub - eps);
+            let stride = (survivors.len() / 2048).max(1);
+            let order = &ordering.order;
+            let wcfg = crate::fixed::WITNESS_CFG;
+            let cands: Vec<usize> = (0..survivors.len())
+                .step_by(stride)
+                .collect::<Vec<_>>()
+                .par_iter()
+                .map_init(Scratch::new, |s, &k| {
+                    let r = rotation_from_rotvec(survivors[k].c);
+                    match test(data, &r, None, target, order, &wcfg, s) {
+                        Outcome::Feasible { verified: true, .. } => Some(k),
+                        _ => None,
+                    }
+                })
+                .filter_map(|x| x)
+                .collect();
+            for &k in cands.iter().take(8) {
+                let r = rotation_from_rotvec(survivors[k].c);
+                if let Some(opt) = fixed_rotation_optimum(data, &r, Some(target), 1e-7, &ordering.order, &mut scratch) {
+                    let c = exact_cost(data, &r, opt.t);
+                    if c < ub {
+                        ub = c;
+                        best_r = r;
+                        best_t = opt.t;
+                        upper_improvements += 1;
+                    }
+                }
+            }
+        }
+
+        // Subdivide survivors.
+        let child_half = half / 2.0;
+        if child_half < opts.min_half_side {
+            for c in &survivors {
+                unresolved.push((c.c, half));
+            }
+            continue;
+        }
+        if levels.len() <= d + 1 {
+            levels.push(vec![]);
+        }
+        for cube in &survivors {
+            for k in 0..8 {
+                let c = [
+                    cube.c[0] + if k & 1 == 0 { -child_half } else { child_half },
+                    cube.c[1] + if k & 2 == 0 { -child_half } else { child_half },
+                    cube.c[2] + if k & 4 == 0 { -child_half } else { child_half },
+                ];
+                if cube_meets_pi_ball(c, child_half) {
+                    levels[d + 1].push(Cube { c });
+                    alive += 1;
+                }
+            }
+        }
+    }
+
+    // Survivors: live cubes (not yet tested at their level) and unresolved ones.
+    let mut survivors: Vec<(V3, f64)> = unresolved.clone();
+    for (d, l) in levels.iter().enumerate() {
+        let half = half0 / (1u64 << d) as f64;
+        survivors.extend(l.iter().map(|c| (c.c, half)));
+    }
+    if status == Status::Optimal && !unresolved.is_empty() {
+        status = Status::ResolutionLimit;
+    }
+    let eps_final = ub - opts.gap_abs.max(opts.gap_rel * ub);
+    if !eps_min_used.is_finite() {
+        eps_min_used = eps_final;
+    }
+    // Lower bound: every pruned cube was pruned at a level ≥ eps_min_used. Live cubes need their own bound.
+    let mut lower = eps_min_used.min(ub);
+    let mut lower_from_bounding_pass = false;
+    if !survivors.is_empty() {
+        lower = bounding_pass(data, &survivors, lower, opts, &cfg, &ordering.order, start);
+        lower_from_bounding_pass = true;
+    }
+    let errors = exact_errors(data, &best_r, best_t);
+    let upper = errors.iter().cloned().fold(0.0, f64::max);
+    SearchResult {
+        r: best_r,
+        t: normalize(best_t),
+        upper,
+        lower: lower.min(upper).max(0.0),
+        status,
+        errors,
+        phases,
+        survivors,
+        initial_upper,
+        initial_seconds,
+        search_seconds: start.elapsed().as_secs_f64() - initial_seconds,
+        cubes_tested,
+        upper_improvements,
+        one_d_solves: one_d,
+        lower_from_bounding_pass,
+    }
+}
+
+/// Largest level L ≤ `hi` at which every given cube is proven infeasible (bisection over L; each step tests all
+/// cubes in parallel and stops at the first feasible one). Time-boxed; returns the best proven level (≥ 0).
+fn bounding_pass(
+    data: &Data,
+    cubes: &[(V3, f64)],
+    hi: f64,
+    opts: &SearchOptions,
+    cfg: &TestConfig,
+    order: &[u32],
+    start: Instant,
+) -> f64 {
+    let budget = (0.1 * opts.time_limit_s).max(0.5);
+    let t0 = Instant::now();
+    let all_pruned = |level: f64| -> bool {
+        cubes.par_iter().with_min_len(16).map_init(Scratch::new, |s, (c, half)| {
+            let rbar = rotation_from_rotvec(*c);
+            let bound = CubeRotationBound::new(*c, *half, !opts.paper);
+            matches!(test(data, &rbar, Some(&bound), level, order, cfg, s), Outcome::Pruned { .. })
+        }).all(|p| p)
+    };
+    let _ = start;
+    let (mut lo, mut top) = (0.0, hi);
+    if all_pruned(top) {
+        return top;
+    }
+    for _ in 0..40 {
+        if t0.elapsed().as_secs_f64() > budget || top - lo <= 1e-3 * top {
+            break;
+        }
+        let mid = 0.5 * (lo + top);
+        if all_pruned(mid) {
+            lo = mid;
+        } else {
+            top = mid;
+        }
+    }
+    lo
+}
