@@ -171,7 +171,7 @@ pub fn test(
     let strip_margin = 1e-10;
 
     // 2. The other correspondences, in order.
-    let mut add_cut = |lp: &mut Lp2, h: HalfPlane, ylo: &mut f64, yhi: &mut f64| -> Option<PrunedBy> {
+    let add_cut = |lp: &mut Lp2, h: HalfPlane, ylo: &mut f64, yhi: &mut f64| -> Option<PrunedBy> {
         if cfg.strip_test {
             // Over the pivot's x-range the constraint bounds y from one side (a_y ≠ 0).
             let (ax, ay, b) = (h.a[0], h.a[1], h.b);

@@ -112,7 +112,7 @@ fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
     d2 <= PI * PI
 }
 
-fn test_config(paper: bool) -> TestConfig {
+pub fn test_config(paper: bool) -> TestConfig {
     if paper {
         TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false }
     } else {

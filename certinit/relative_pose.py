@@ -1,0 +1,236 @@
+"""Certified L∞ relative pose for one image pair (typed wrapper of the native engine).
+
+Frames follow pycolmap: ``cam2_from_cam1`` maps camera-1 coordinates to camera-2 coordinates,
+x2 = R x1 + t with |t| = 1. Angles are radians unless a name says ``_px`` (pixels).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from . import _core
+from .errors import InputError, TooFewCorrespondencesError
+
+logger = logging.getLogger("certinit")
+
+MIN_CORRESPONDENCES = 5
+#: Rays whose norm differs from 1 by more than this are "not unit".
+UNIT_NORM_TOLERANCE = 1e-6
+
+
+class CertificateStatus(enum.Enum):
+    """How the search ended."""
+
+    OPTIMAL = "optimal"
+    """Every rotation cube was pruned: UB − LB is within the gap tolerance."""
+    TIME_LIMIT = "time_limit"
+    """The time limit ended the search; the bounds are valid but the gap may exceed the tolerance."""
+    CUBE_LIMIT = "cube_limit"
+    """The cube budget ended the search; the bounds are valid, the gap may exceed the tolerance."""
+    RESOLUTION_LIMIT = "resolution_limit"
+    """Some cube reached the smallest size without being decided; the bounds are valid."""
+
+    @property
+    def gap_reached(self) -> bool:
+        return self is CertificateStatus.OPTIMAL
+
+
+@dataclass(frozen=True)
+class PhaseStats:
+    """Counts for one subdivision depth (a "phase" of the breadth-first search)."""
+
+    depth: int
+    half_side_rad: float
+    tested: int
+    pruned_strip: int
+    pruned_lp: int
+    pruned_lazy: int
+    survived: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class SearchStats:
+    cubes_tested: int
+    phases: list[PhaseStats]
+    initial_upper_bound_rad: float
+    initial_seconds: float
+    search_seconds: float
+    upper_bound_improvements: int
+    one_d_solves: int
+    lower_bound_from_bounding_pass: bool
+
+    @property
+    def pruned_by_strip_share(self) -> float:
+        """Share of all pruned cubes that the paper's early-exit strip test alone pruned."""
+        pruned = sum(p.pruned_strip + p.pruned_lp + p.pruned_lazy for p in self.phases)
+        return sum(p.pruned_strip for p in self.phases) / pruned if pruned else 0.0
+
+    @property
+    def remaining_volume(self) -> list[float]:
+        """Rotation volume (cubic radians, angle-axis) left alive after each phase."""
+        return [p.survived * (2.0 * p.half_side_rad) ** 3 for p in self.phases]
+
+
+@dataclass(frozen=True)
+class RelativePoseCertificate:
+    """Result of :func:`certify_relative_pose`.
+
+    ``upper_bound_rad`` is the exactly recomputed L∞ error of ``cam2_from_cam1`` (max of ``errors_rad``); no
+    relative pose has an L∞ error below ``lower_bound_rad``.
+    """
+
+    cam2_from_cam1: Any  # pycolmap.Rigid3d
+    rotation: np.ndarray
+    translation: np.ndarray
+    upper_bound_rad: float
+    lower_bound_rad: float
+    status: CertificateStatus
+    errors_rad: np.ndarray
+    stats: SearchStats
+    survivor_centres: np.ndarray
+    survivor_half_sides: np.ndarray
+    elapsed_s: float
+    num_correspondences: int
+    mode: str
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def gap_rad(self) -> float:
+        return self.upper_bound_rad - self.lower_bound_rad
+
+    @property
+    def relative_gap(self) -> float:
+        return self.gap_rad / self.upper_bound_rad if self.upper_bound_rad > 0 else 0.0
+
+    @staticmethod
+    def _px(angle_rad: float, focal_px: float) -> float:
+        return math.tan(angle_rad) * focal_px
+
+    def upper_bound_px(self, focal_px: float) -> float:
+        """Upper bound as a distance on an image plane of focal length ``focal_px`` (tan(angle)·f)."""
+        return self._px(self.upper_bound_rad, focal_px)
+
+    def lower_bound_px(self, focal_px: float) -> float:
+        return self._px(self.lower_bound_rad, focal_px)
+
+    def gap_px(self, focal_px: float) -> float:
+        return self.upper_bound_px(focal_px) - self.lower_bound_px(focal_px)
+
+
+def _check_rays(name: str, rays: Any, normalize: bool) -> np.ndarray:
+    arr = np.asarray(rays, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must have shape (N, 3), got {arr.shape}")
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        raise InputError(f"{name} has {int(bad.sum())} non-finite rows (first: row {int(np.argmax(bad))})")
+    norms = np.linalg.norm(arr, axis=1)
+    if (norms == 0).any():
+        raise InputError(f"{name} has a zero ray at row {int(np.argmax(norms == 0))}")
+    off = np.abs(norms - 1.0) > UNIT_NORM_TOLERANCE
+    if off.any():
+        if not normalize:
+            raise InputError(f"{name} row {int(np.argmax(off))} is not a unit vector (norm {norms[off][0]:.6g})")
+        logger.debug("%s: normalising %d non-unit rays", name, int(off.sum()))
+    return np.ascontiguousarray(arr / norms[:, None])
+
+
+def certify_relative_pose(
+    rays1: Any,
+    rays2: Any,
+    *,
+    gap_tol: float = 0.01,
+    gap_abs: float = 0.0,
+    time_limit_s: float = 60.0,
+    threads: Optional[int] = None,
+    initial_pose: Any = None,
+    mode: str = "default",
+    max_cubes: Optional[int] = None,
+    max_alive_cubes: int = 4_000_000,
+    normalize: bool = True,
+) -> RelativePoseCertificate:
+    """Globally optimal L∞ relative pose of two calibrated views, with a certified lower bound.
+
+    Args:
+        rays1: (N, 3) bearings in camera 1 (unit vectors; non-unit rows are normalised when ``normalize``).
+        rays2: (N, 3) bearings in camera 2, row i matching row i of ``rays1``.
+        gap_tol: stop when UB − LB ≤ max(gap_abs, gap_tol·UB) (relative, dimensionless).
+        gap_abs: absolute gap tolerance in radians.
+        time_limit_s: wall-clock limit of the search (seconds); on expiry the status says so and the bounds
+            are still valid.
+        threads: worker threads (None: all cores). Results do not depend on this number.
+        initial_pose: optional ``pycolmap.Rigid3d`` estimate of cam2_from_cam1 (e.g. RANSAC); only its rotation
+            is used, as a starting candidate.
+        mode: ``"default"`` (our bounds and ordering) or ``"paper"`` (Hartley & Kahl as published).
+        max_cubes: budget of cube tests (None: unlimited).
+        max_alive_cubes: above this many live cubes the search goes depth-first (bounds memory).
+        normalize: normalise non-unit rays (True) or reject them with :class:`InputError` (False).
+
+    Returns:
+        A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
+    """
+    import pycolmap
+
+    if mode not in ("default", "paper"):
+        raise InputError(f"mode must be 'default' or 'paper', got {mode!r}")
+    if not (gap_tol >= 0 and gap_abs >= 0 and (gap_tol > 0 or gap_abs > 0)):
+        raise InputError("gap_tol and gap_abs must be ≥ 0 and not both 0")
+    if not time_limit_s > 0:
+        raise InputError("time_limit_s must be positive")
+    if threads is not None and threads < 1:
+        raise InputError("threads must be ≥ 1 or None")
+    r1 = _check_rays("rays1", rays1, normalize)
+    r2 = _check_rays("rays2", rays2, normalize)
+    if r1.shape[0] != r2.shape[0]:
+        raise InputError(f"rays1 has {r1.shape[0]} rows but rays2 has {r2.shape[0]}")
+    if r1.shape[0] < MIN_CORRESPONDENCES:
+        raise TooFewCorrespondencesError(
+            f"{r1.shape[0]} correspondences given; the relative pose needs at least {MIN_CORRESPONDENCES}"
+        )
+    init = np.zeros((0, 3, 3))
+    if initial_pose is not None:
+        rot = np.asarray(initial_pose.rotation.matrix(), dtype=np.float64)
+        if rot.shape != (3, 3) or not np.isfinite(rot).all():
+            raise InputError("initial_pose has an invalid rotation")
+        init = rot[None]
+    t0 = time.perf_counter()
+    out = _core.certify(
+        r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
+        int(max_cubes if max_cubes is not None else 2**62), int(max_alive_cubes), mode == "paper", threads,
+    )
+    elapsed = time.perf_counter() - t0
+    rot = np.asarray(out["R"])
+    centre = np.asarray(out["c"])
+    translation = -rot @ centre
+    pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
+    phases = [PhaseStats(**p) for p in out["phases"]]
+    stats = SearchStats(
+        cubes_tested=int(out["cubes_tested"]), phases=phases,
+        initial_upper_bound_rad=float(out["initial_upper"]), initial_seconds=float(out["initial_seconds"]),
+        search_seconds=float(out["search_seconds"]), upper_bound_improvements=int(out["upper_improvements"]),
+        one_d_solves=int(out["one_d_solves"]), lower_bound_from_bounding_pass=bool(out["lower_from_bounding_pass"]),
+    )
+    surv = np.asarray(out["survivors"]).reshape(-1, 4)
+    cert = RelativePoseCertificate(
+        cam2_from_cam1=pose, rotation=rot, translation=translation,
+        upper_bound_rad=float(out["upper"]), lower_bound_rad=float(out["lower"]),
+        status=CertificateStatus(out["status"]), errors_rad=np.asarray(out["errors"]), stats=stats,
+        survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
+        num_correspondences=int(r1.shape[0]), mode=mode,
+        settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "mode": mode,
+                  "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes},
+    )
+    logger.debug(
+        "certified %d correspondences: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",
+        cert.num_correspondences, cert.upper_bound_rad, cert.lower_bound_rad, cert.status.value, elapsed,
+        stats.cubes_tested,
+    )
+    return cert

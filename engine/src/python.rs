@@ -1,0 +1,276 @@
+//! The only module that knows about Python: PyO3 + rust-numpy wrappers around the engine.
+//! The search runs with the GIL released (`py.detach`).
+
+use crate::bounds::CubeRotationBound;
+use crate::feasibility::{test, Data, Outcome, Scratch};
+use crate::fixed::{exact_errors, fixed_rotation_optimum};
+use crate::geometry::*;
+use crate::lens::{build_lens, LensResult};
+use crate::lp2d::{HalfPlane, Lp2, Step};
+use crate::search::{certify as run_certify, SearchOptions, Status};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
+    let v = a.as_array();
+    if v.ncols() != 3 {
+        return Err(PyValueError::new_err(format!("{what} must have shape (N, 3), got {:?}", v.shape())));
+    }
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+}
+fn vec3(a: &PyReadonlyArray1<f64>, what: &str) -> PyResult<V3> {
+    let v = a.as_array();
+    if v.len() != 3 {
+        return Err(PyValueError::new_err(format!("{what} must have shape (3,)")));
+    }
+    Ok([v[0], v[1], v[2]])
+}
+fn mat3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<M3> {
+    let v = a.as_array();
+    if v.shape() != [3, 3] {
+        return Err(PyValueError::new_err(format!("{what} must have shape (3, 3)")));
+    }
+    Ok([[v[[0, 0]], v[[0, 1]], v[[0, 2]]], [v[[1, 0]], v[[1, 1]], v[[1, 2]]], [v[[2, 0]], v[[2, 1]], v[[2, 2]]]])
+}
+fn data_of(r1: &PyReadonlyArray2<f64>, r2: &PyReadonlyArray2<f64>) -> PyResult<Data> {
+    let v = rows3(r1, "rays1")?;
+    let vp = rows3(r2, "rays2")?;
+    if v.len() != vp.len() {
+        return Err(PyValueError::new_err("rays1 and rays2 must have the same number of rows"));
+    }
+    Ok(Data { v: v.into_iter().map(normalize).collect(), vp: vp.into_iter().map(normalize).collect() })
+}
+fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> PyResult<T> {
+    match threads {
+        None => Ok(f()),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n.max(1))
+                .build()
+                .map_err(|e| PyValueError::new_err(format!("cannot start {n} threads: {e}")))?;
+            Ok(pool.install(f))
+        }
+    }
+}
+fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
+    PyArray2::from_vec2(py, &m.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).expect("3x3")
+}
+
+/// Certify the relative pose; returns a dict (see certinit/relative_pose.py for the typed wrapper).
+#[pyfunction]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed))]
+#[allow(clippy::too_many_arguments)]
+fn certify<'py>(
+    py: Python<'py>,
+    rays1: PyReadonlyArray2<f64>,
+    rays2: PyReadonlyArray2<f64>,
+    initial_rotations: PyReadonlyArray3<f64>,
+    gap_rel: f64,
+    gap_abs: f64,
+    time_limit_s: f64,
+    max_cubes: u64,
+    max_alive: usize,
+    paper: bool,
+    threads: Option<usize>,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let data = data_of(&rays1, &rays2)?;
+    let ir = initial_rotations.as_array();
+    if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
+        return Err(PyValueError::new_err("initial_rotations must have shape (K, 3, 3)"));
+    }
+    let init: Vec<M3> = (0..ir.shape()[0])
+        .map(|k| {
+            let mut m = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] = ir[[k, i, j]];
+                }
+            }
+            m
+        })
+        .collect();
+    let opts = SearchOptions { gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, seed, ..Default::default() };
+    let res = py.detach(|| with_threads(threads, || run_certify(&data, &init, &opts)))?;
+    let d = PyDict::new(py);
+    d.set_item("R", mat_to_py(py, &res.r))?;
+    d.set_item("c", PyArray1::from_vec(py, res.t.to_vec()))?;
+    d.set_item("upper", res.upper)?;
+    d.set_item("lower", res.lower)?;
+    d.set_item(
+        "status",
+        match res.status {
+            Status::Optimal => "optimal",
+            Status::TimeLimit => "time_limit",
+            Status::CubeLimit => "cube_limit",
+            Status::ResolutionLimit => "resolution_limit",
+        },
+    )?;
+    d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
+    let phases = pyo3::types::PyList::empty(py);
+    for p in &res.phases {
+        let pd = PyDict::new(py);
+        pd.set_item("depth", p.depth)?;
+        pd.set_item("half_side_rad", p.half_side)?;
+        pd.set_item("tested", p.tested)?;
+        pd.set_item("pruned_strip", p.pruned_strip)?;
+        pd.set_item("pruned_lp", p.pruned_lp)?;
+        pd.set_item("pruned_lazy", p.pruned_lazy)?;
+        pd.set_item("survived", p.survived)?;
+        pd.set_item("seconds", p.seconds)?;
+        phases.append(pd)?;
+    }
+    d.set_item("phases", phases)?;
+    let surv: Vec<Vec<f64>> = res.survivors.iter().map(|(c, h)| vec![c[0], c[1], c[2], *h]).collect();
+    let surv_arr = if surv.is_empty() { PyArray2::zeros(py, [0, 4], false) } else { PyArray2::from_vec2(py, &surv).expect("rows") };
+    d.set_item("survivors", surv_arr)?;
+    d.set_item("initial_upper", res.initial_upper)?;
+    d.set_item("initial_seconds", res.initial_seconds)?;
+    d.set_item("search_seconds", res.search_seconds)?;
+    d.set_item("cubes_tested", res.cubes_tested)?;
+    d.set_item("upper_improvements", res.upper_improvements)?;
+    d.set_item("one_d_solves", res.one_d_solves)?;
+    d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
+    Ok(d)
+}
+
+/// Exact per-correspondence errors (radians) of the pose with camera-2 rotation R and unit centre c.
+#[pyfunction]
+#[pyo3(name = "exact_errors")]
+fn py_exact_errors<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<f64>,
+    c: PyReadonlyArray1<f64>,
+    rays1: PyReadonlyArray2<f64>,
+    rays2: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let data = data_of(&rays1, &rays2)?;
+    let (r, c) = (mat3(&r, "R")?, vec3(&c, "c")?);
+    let e = py.detach(|| exact_errors(&data, &r, c));
+    Ok(PyArray1::from_vec(py, e))
+}
+
+/// Fixed-rotation optimum: (lo, hi, c, lo_certified).
+#[pyfunction]
+#[pyo3(name = "fixed_rotation_optimum", signature = (r, rays1, rays2, rel_tol=1e-9))]
+fn py_fixed<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<f64>,
+    rays1: PyReadonlyArray2<f64>,
+    rays2: PyReadonlyArray2<f64>,
+    rel_tol: f64,
+) -> PyResult<(f64, f64, Bound<'py, PyArray1<f64>>, bool)> {
+    let data = data_of(&rays1, &rays2)?;
+    let r = mat3(&r, "R")?;
+    let order: Vec<u32> = (0..data.v.len() as u32).collect();
+    let opt = py.detach(|| {
+        let mut s = Scratch::new();
+        fixed_rotation_optimum(&data, &r, None, rel_tol, &order, &mut s)
+    });
+    let opt = opt.ok_or_else(|| PyValueError::new_err("no optimum found (internal error)"))?;
+    Ok((opt.lo, opt.hi, PyArray1::from_vec(py, opt.t.to_vec()), opt.lo_certified))
+}
+
+/// Feasibility of {p : A p + b ≥ 0} within the box [−1e6, 1e6]²: (feasible, point).
+#[pyfunction]
+fn lp2_feasible<'py>(py: Python<'py>, a: PyReadonlyArray2<f64>, b: PyReadonlyArray1<f64>) -> PyResult<(bool, Bound<'py, PyArray1<f64>>)> {
+    let (a, b) = (a.as_array(), b.as_array());
+    if a.ncols() != 2 || a.nrows() != b.len() {
+        return Err(PyValueError::new_err("A must be (M, 2) and b (M,)"));
+    }
+    let mut lp = Lp2::new();
+    const M: f64 = 1e6;
+    lp.reset([-M, -M], [0.3, 1.0]);
+    for (aa, bb) in [([1.0, 0.0], M), ([-1.0, 0.0], M), ([0.0, 1.0], M), ([0.0, -1.0], M)] {
+        lp.cons.push(HalfPlane { a: aa, b: bb, src: u32::MAX });
+    }
+    let mut feasible = true;
+    for k in 0..a.nrows() {
+        match HalfPlane::new([a[[k, 0]], a[[k, 1]]], b[k], k as u32) {
+            Err(()) => {
+                feasible = false;
+                break;
+            }
+            Ok(None) => {}
+            Ok(Some(h)) => {
+                if let Step::Infeasible(_) = lp.add(h) {
+                    feasible = false;
+                    break;
+                }
+            }
+        }
+    }
+    Ok((feasible, PyArray1::from_vec(py, lp.p.to_vec())))
+}
+
+/// Outer cut normals of the cone hull of cap(v, a) ∪ cap(w, b); (0, 3) when there is no constraint.
+#[pyfunction]
+fn lens_cuts<'py>(py: Python<'py>, v: PyReadonlyArray1<f64>, w: PyReadonlyArray1<f64>, a: f64, b: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (v, w) = (normalize(vec3(&v, "v")?), normalize(vec3(&w, "w")?));
+    match build_lens(v, w, a, b, a.sin_cos()) {
+        LensResult::Free => Ok(PyArray2::zeros(py, [0, 3], false)),
+        LensResult::Lens(l) => Ok(PyArray2::from_vec2(py, &l.cuts().iter().map(|n| n.to_vec()).collect::<Vec<_>>()).expect("4x3")),
+    }
+}
+
+/// Exact membership of t in the cone hull of cap(v, a) ∪ cap(w, b) (True when there is no constraint).
+#[pyfunction]
+fn hull_contains(v: PyReadonlyArray1<f64>, w: PyReadonlyArray1<f64>, t: PyReadonlyArray1<f64>, a: f64, b: f64) -> PyResult<bool> {
+    let (v, w, t) = (normalize(vec3(&v, "v")?), normalize(vec3(&w, "w")?), vec3(&t, "t")?);
+    Ok(match build_lens(v, w, a, b, a.sin_cos()) {
+        LensResult::Free => true,
+        LensResult::Lens(l) => l.hull_contains(t),
+    })
+}
+
+/// Bound on ∠(Rᵀp, R̄ᵀp) over the cube (centre angle-axis, half-side), per point (radians).
+#[pyfunction]
+#[pyo3(signature = (centre, half_side, points, point_dependent=true))]
+fn rotation_radius<'py>(
+    py: Python<'py>,
+    centre: PyReadonlyArray1<f64>,
+    half_side: f64,
+    points: PyReadonlyArray2<f64>,
+    point_dependent: bool,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let c = vec3(&centre, "centre")?;
+    let b = CubeRotationBound::new(c, half_side, point_dependent);
+    let pts = rows3(&points, "points")?;
+    Ok(PyArray1::from_vec(py, pts.into_iter().map(|p| b.radius(normalize(p))).collect()))
+}
+
+/// The relaxed cube test; False = proven that no rotation in the cube reaches eps.
+#[pyfunction]
+#[pyo3(signature = (centre, half_side, eps, rays1, rays2, paper=false))]
+fn cube_feasible(
+    centre: PyReadonlyArray1<f64>,
+    half_side: f64,
+    eps: f64,
+    rays1: PyReadonlyArray2<f64>,
+    rays2: PyReadonlyArray2<f64>,
+    paper: bool,
+) -> PyResult<bool> {
+    let data = data_of(&rays1, &rays2)?;
+    let c = vec3(&centre, "centre")?;
+    let b = CubeRotationBound::new(c, half_side, !paper);
+    let cfg = crate::search::test_config(paper);
+    let order: Vec<u32> = (0..data.v.len() as u32).collect();
+    let mut s = Scratch::new();
+    Ok(!matches!(test(&data, &rotation_from_rotvec(c), Some(&b), eps, &order, &cfg, &mut s), Outcome::Pruned { .. }))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(py_exact_errors, m)?)?;
+    m.add_function(wrap_pyfunction!(py_fixed, m)?)?;
+    m.add_function(wrap_pyfunction!(lp2_feasible, m)?)?;
+    m.add_function(wrap_pyfunction!(lens_cuts, m)?)?;
+    m.add_function(wrap_pyfunction!(hull_contains, m)?)?;
+    m.add_function(wrap_pyfunction!(rotation_radius, m)?)?;
+    m.add_function(wrap_pyfunction!(cube_feasible, m)?)?;
+    m.add("__engine_version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
