@@ -1,0 +1,402 @@
+"""Writing certified two-view geometries and certificates into a COLMAP database.
+
+Design (see docs/database.md):
+
+* All writes use Python's ``sqlite3`` inside one real SQLite transaction per batch
+  (``BEGIN IMMEDIATE`` ... ``COMMIT``, ``ROLLBACK`` on any error), and only while
+  no ``pycolmap.Database`` is open on the file in this process (pycolmap bundles
+  its own SQLite; two copies in one process do not see each other's locks).
+  ``pycolmap.DatabaseTransaction`` is not used because it never rolls back.
+* Blobs are written in COLMAP's format: inlier matches ``uint32 (rows, 2)``,
+  E/F ``float64 3x3`` row-major, ``qvec`` ``float64[4]`` = (w, x, y, z) and ``tvec``
+  ``float64[3]`` of ``cam2_from_cam1`` in the stored pair order
+  ``image_id1 < image_id2``; H, camera1, camera2 NULL.
+* Before the first overwrite of a ``two_view_geometries`` row its raw column
+  values (every column, any type, byte for byte) are copied into
+  ``certinit_backup`` in the same transaction; :func:`restore` copies them back
+  and drops the certinit tables.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import logging
+import sqlite3
+import struct
+from dataclasses import dataclass
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
+
+logger = logging.getLogger("certinit")
+
+CERT_TABLE = "certinit_certificates"
+BACKUP_TABLE = "certinit_backup"
+
+TVG_COLUMNS = ("pair_id", "rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
+               "camera1", "camera2")
+
+#: (name, SQL type) of every column of the certificate table.
+CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
+    ("pair_id", "INTEGER PRIMARY KEY NOT NULL"),
+    ("image_id1", "INTEGER NOT NULL"),
+    ("image_id2", "INTEGER NOT NULL"),
+    ("image_name1", "TEXT"),
+    ("image_name2", "TEXT"),
+    ("camera_id1", "INTEGER"),
+    ("camera_id2", "INTEGER"),
+    ("status", "TEXT NOT NULL"),
+    ("reason", "TEXT"),
+    ("num_input", "INTEGER"),
+    ("num_used", "INTEGER"),
+    ("num_dropped", "INTEGER"),
+    ("dropped_json", "TEXT"),
+    ("upper_bound_rad", "REAL"),
+    ("lower_bound_rad", "REAL"),
+    ("gap_rad", "REAL"),
+    ("focal_px", "REAL"),
+    ("upper_bound_px", "REAL"),
+    ("lower_bound_px", "REAL"),
+    ("gap_px", "REAL"),
+    ("initial_upper_bound_rad", "REAL"),
+    ("qw", "REAL"), ("qx", "REAL"), ("qy", "REAL"), ("qz", "REAL"),
+    ("tx", "REAL"), ("ty", "REAL"), ("tz", "REAL"),
+    ("cubes", "INTEGER"),
+    ("seconds", "REAL"),
+    ("threads", "INTEGER"),
+    ("geometry_written", "INTEGER NOT NULL"),
+    ("previous_config", "INTEGER"),
+    ("previous_num_inliers", "INTEGER"),
+    ("input_sha1", "TEXT"),
+    ("geometry_sha1", "TEXT"),
+    ("settings", "TEXT NOT NULL"),
+    ("certinit_version", "TEXT"),
+    ("created_at", "TEXT"),
+)
+CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
+
+#: statuses with an engine result (a pose and bounds); a geometry is written for these.
+ENGINE_STATUSES = ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")
+
+#: TwoViewGeometryConfiguration.CALIBRATED
+CALIBRATED = 2
+
+#: camera models whose calibration matrix maps normalised image coordinates to
+#: pixels exactly (no distortion), so F = K2^-T E K1^-1 is meaningful.
+PINHOLE_MODELS = frozenset({"SIMPLE_PINHOLE", "PINHOLE"})
+#: perspective distortion models that are pinhole-like when every distortion
+#: coefficient is exactly zero (index of the first distortion parameter).
+ZERO_DISTORTION_MODELS = {"SIMPLE_RADIAL": 3, "RADIAL": 3, "OPENCV": 4, "FULL_OPENCV": 4}
+
+
+# --------------------------------------------------------------------------------------
+# encoding
+# --------------------------------------------------------------------------------------
+def is_pinhole_like(camera) -> bool:
+    name = camera.model_name
+    if name in PINHOLE_MODELS:
+        return True
+    k = ZERO_DISTORTION_MODELS.get(name)
+    return k is not None and bool(np.all(np.asarray(camera.params)[k:] == 0.0))
+
+
+def skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def essential_from_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """E = [t]x R (COLMAP's convention: x2^T E x1 = 0 for x2 = R x1 + t)."""
+    return skew(np.asarray(t, float)) @ np.asarray(R, float)
+
+
+def fundamental_from_essential(E: np.ndarray, camera1, camera2) -> Optional[np.ndarray]:
+    """F = K2^-T E K1^-1 when both cameras are pinhole-like, else None."""
+    if not (is_pinhole_like(camera1) and is_pinhole_like(camera2)):
+        return None
+    K1 = np.asarray(camera1.calibration_matrix(), float)
+    K2 = np.asarray(camera2.calibration_matrix(), float)
+    return np.linalg.inv(K2).T @ E @ np.linalg.inv(K1)
+
+
+def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if q[0] < 0 else q
+
+
+def _blob_f64(a: Optional[np.ndarray]) -> Optional[bytes]:
+    if a is None:
+        return None
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+@dataclass
+class GeometryRow:
+    """A two_view_geometries row in COLMAP's blob format (stored order)."""
+
+    rows: int
+    cols: int
+    data: bytes
+    config: int
+    F: Optional[bytes]
+    E: Optional[bytes]
+    H: Optional[bytes]
+    qvec: Optional[bytes]
+    tvec: Optional[bytes]
+    camera1: Optional[bytes] = None
+    camera2: Optional[bytes] = None
+
+    def values(self) -> Tuple[Any, ...]:
+        return (self.rows, self.cols, self.data, self.config, self.F, self.E, self.H, self.qvec,
+                self.tvec, self.camera1, self.camera2)
+
+
+def encode_geometry(matches: np.ndarray, R: np.ndarray, t: np.ndarray, camera1, camera2) -> GeometryRow:
+    """CALIBRATED geometry for pose ``x2 = R x1 + t`` (``|t| = 1``) and inlier matches."""
+    m = np.ascontiguousarray(np.asarray(matches).reshape(-1, 2), dtype="<u4")
+    E = essential_from_pose(R, t)
+    F = fundamental_from_essential(E, camera1, camera2)
+    return GeometryRow(rows=int(m.shape[0]), cols=2, data=m.tobytes(), config=CALIBRATED,
+                       F=_blob_f64(F), E=_blob_f64(E), H=None,
+                       qvec=_blob_f64(quat_wxyz_from_matrix(R)), tvec=_blob_f64(np.asarray(t, float)))
+
+
+def row_sha1(values: Sequence[Any]) -> str:
+    """Type-exact hash of a row's column values (NULL, int, float, text, blob differ)."""
+    h = hashlib.sha1()
+    for v in values:
+        if v is None:
+            h.update(b"N")
+        elif isinstance(v, bool) or isinstance(v, int):
+            h.update(b"I" + str(int(v)).encode() + b";")
+        elif isinstance(v, float):
+            h.update(b"R" + struct.pack("<d", v))
+        elif isinstance(v, str):
+            b = v.encode("utf-8")
+            h.update(b"T" + str(len(b)).encode() + b":" + b)
+        else:
+            b = bytes(v)
+            h.update(b"B" + str(len(b)).encode() + b":" + b)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------
+# connections
+# --------------------------------------------------------------------------------------
+def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sqlite3.Connection:
+    """A stdlib sqlite3 connection in autocommit mode (transactions are explicit).
+
+    Never call this while a ``pycolmap.Database`` is open on the same file."""
+    uri = "file:" + _uri_path(path) + ("?mode=ro" if readonly else "?mode=rw")
+    try:
+        con = sqlite3.connect(uri, uri=True, timeout=timeout_s, isolation_level=None)
+    except sqlite3.Error as e:
+        raise DatabaseError(f"{path}: cannot open database ({e})") from None
+    return con
+
+
+def _table_exists(con: sqlite3.Connection, name: str) -> bool:
+    return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name=?", (name,)).fetchone() is not None
+
+
+def _create_tables(con: sqlite3.Connection) -> None:
+    cols = ", ".join(f"{n} {t}" for n, t in CERT_COLUMNS)
+    con.execute(f"CREATE TABLE IF NOT EXISTS {CERT_TABLE} ({cols})")
+    # Backup columns are declared WITHOUT a type: SQLite then applies no type
+    # affinity and keeps every value (NULL/INTEGER/REAL/TEXT/BLOB) exactly as copied.
+    tvg_cols = [r[1] for r in con.execute("PRAGMA table_info(two_view_geometries)")]
+    data_cols = ", ".join(f'"{c}"' for c in tvg_cols if c != "pair_id")
+    con.execute(f"CREATE TABLE IF NOT EXISTS {BACKUP_TABLE} (pair_id INTEGER PRIMARY KEY NOT NULL, "
+                f"{data_cols}, certinit_row_sha1 TEXT, certinit_backed_up_at TEXT)")
+
+
+def _tvg_columns(con: sqlite3.Connection) -> List[str]:
+    return [r[1] for r in con.execute("PRAGMA table_info(two_view_geometries)")]
+
+
+# --------------------------------------------------------------------------------------
+# reading state
+# --------------------------------------------------------------------------------------
+def read_state(path: str) -> Tuple[Dict[int, Dict[str, Any]], Dict[int, str]]:
+    """(certificates by pair id, sha1 of every current two_view_geometries row)."""
+    con = connect(path, readonly=True)
+    try:
+        certs: Dict[int, Dict[str, Any]] = {}
+        if _table_exists(con, CERT_TABLE):
+            con.row_factory = sqlite3.Row
+            for r in con.execute(f"SELECT * FROM {CERT_TABLE}"):
+                certs[int(r["pair_id"])] = dict(r)
+            con.row_factory = None
+        cols = _tvg_columns(con)
+        qcols = ", ".join(f'"{c}"' for c in cols)
+        hashes = {int(r[0]): row_sha1(r[1:]) for r in
+                  con.execute(f"SELECT {qcols} FROM two_view_geometries")}
+    except sqlite3.OperationalError as e:
+        if _is_locked(e):
+            raise DatabaseLockedError(f"{path}: database is locked by another process") from None
+        raise DatabaseError(f"{path}: {e}") from None
+    finally:
+        con.close()
+    return certs, hashes
+
+
+def read_certificates(path: str) -> List[Dict[str, Any]]:
+    """All rows of ``certinit_certificates`` (empty list if the table does not exist)."""
+    check_database(path, for_writing=False)
+    return sorted(read_state(path)[0].values(), key=lambda r: r["pair_id"])
+
+
+# --------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------
+@dataclass
+class PairWrite:
+    """What to store for one pair: a certificate row, and optionally a geometry."""
+
+    cert: Dict[str, Any]  # keys: CERT_COLUMN_NAMES (missing ones -> NULL)
+    geometry: Optional[GeometryRow] = None
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.0) -> int:
+    """Write one batch in a single transaction; returns the number of geometries written.
+
+    All or nothing: any error rolls the whole batch back.  A database locked by
+    another process for longer than ``timeout_s`` raises :class:`DatabaseLockedError`.
+    """
+    if not writes:
+        return 0
+    con = connect(path, timeout_s=timeout_s)
+    n_geo = 0
+    try:
+        try:
+            con.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as e:
+            if _is_locked(e):
+                raise DatabaseLockedError(f"{path}: database is locked by another process") from None
+            raise DatabaseError(f"{path}: cannot start a write transaction ({e})") from None
+        try:
+            _create_tables(con)
+            tvg_cols = _tvg_columns(con)
+            data_cols = [c for c in tvg_cols if c != "pair_id"]
+            qdata = ", ".join(f'"{c}"' for c in data_cols)
+            now = _now()
+            for w in writes:
+                cert = dict(w.cert)
+                pid = int(cert["pair_id"])
+                cert.setdefault("created_at", now)
+                if w.geometry is not None:
+                    cur = con.execute(f'SELECT {qdata} FROM two_view_geometries WHERE pair_id=?',
+                                      (pid,)).fetchone()
+                    if cur is None:
+                        raise DatabaseError(f"pair {pid} vanished from two_view_geometries during the run")
+                    cur_sha = row_sha1(cur)
+                    prev = con.execute(f"SELECT geometry_sha1, geometry_written FROM {CERT_TABLE} "
+                                       "WHERE pair_id=?", (pid,)).fetchone()
+                    has_backup = con.execute(f"SELECT 1 FROM {BACKUP_TABLE} WHERE pair_id=?",
+                                             (pid,)).fetchone() is not None
+                    ours = prev is not None and prev[1] and prev[0] == cur_sha
+                    if not has_backup or not ours:
+                        # first overwrite, or someone (e.g. COLMAP) rewrote the row since: keep it
+                        con.execute(f"INSERT OR REPLACE INTO {BACKUP_TABLE} (pair_id, {qdata}, "
+                                    f"certinit_row_sha1, certinit_backed_up_at) VALUES "
+                                    f"(?, {', '.join('?' * len(data_cols))}, ?, ?)",
+                                    (pid, *cur, cur_sha, now))
+                    g = w.geometry
+                    new = dict(zip(("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
+                                    "camera1", "camera2"), g.values()))
+                    sets = [c for c in data_cols if c in new]
+                    cur_map = dict(zip(data_cols, cur))
+                    res = con.execute(
+                        f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in sets)} "
+                        "WHERE pair_id=?", (*[new[c] for c in sets], pid))
+                    if res.rowcount != 1:
+                        raise DatabaseError(f"pair {pid}: update of two_view_geometries failed")
+                    after = {**cur_map, **{c: new[c] for c in sets}}
+                    cert["geometry_sha1"] = row_sha1([after[c] for c in data_cols])
+                    cert["geometry_written"] = 1
+                    n_geo += 1
+                else:
+                    cert.setdefault("geometry_written", 0)
+                names = [c for c in CERT_COLUMN_NAMES if c in cert]
+                con.execute(f"INSERT OR REPLACE INTO {CERT_TABLE} ({', '.join(names)}) VALUES "
+                            f"({', '.join('?' * len(names))})", [cert[c] for c in names])
+            con.execute("COMMIT")
+        except BaseException:
+            try:
+                con.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass
+            raise
+    except sqlite3.OperationalError as e:
+        if _is_locked(e):
+            raise DatabaseLockedError(f"{path}: database is locked by another process") from None
+        raise DatabaseError(f"{path}: write failed ({e})") from None
+    finally:
+        con.close()
+    return n_geo
+
+
+def restore(path: str, *, timeout_s: float = 5.0) -> int:
+    """Put every backed-up two_view_geometries row back byte for byte and drop the
+    certinit tables, in one transaction.  Returns the number of rows restored."""
+    check_database(path, for_writing=True)
+    con = connect(path, timeout_s=timeout_s)
+    try:
+        try:
+            con.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as e:
+            if _is_locked(e):
+                raise DatabaseLockedError(f"{path}: database is locked by another process") from None
+            raise
+        try:
+            n = 0
+            if _table_exists(con, BACKUP_TABLE):
+                tvg_cols = _tvg_columns(con)
+                bk_cols = {r[1] for r in con.execute(f"PRAGMA table_info({BACKUP_TABLE})")}
+                data_cols = [c for c in tvg_cols if c != "pair_id"]
+                missing = [c for c in data_cols if c not in bk_cols]
+                if missing:
+                    raise DatabaseError(f"{path}: {BACKUP_TABLE} lacks column(s) {', '.join(missing)}; "
+                                        "two_view_geometries changed schema since the backup")
+                qdata = ", ".join(f'"{c}"' for c in data_cols)
+                rows = con.execute(f"SELECT pair_id, {qdata} FROM {BACKUP_TABLE}").fetchall()
+                for r in rows:
+                    pid, vals = r[0], r[1:]
+                    res = con.execute(
+                        f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in data_cols)} "
+                        "WHERE pair_id=?", (*vals, pid))
+                    if res.rowcount == 0:
+                        con.execute(f"INSERT INTO two_view_geometries (pair_id, {qdata}) VALUES "
+                                    f"(?, {', '.join('?' * len(data_cols))})", (pid, *vals))
+                    n += 1
+                con.execute(f"DROP TABLE {BACKUP_TABLE}")
+            if _table_exists(con, CERT_TABLE):
+                con.execute(f"DROP TABLE {CERT_TABLE}")
+            con.execute("COMMIT")
+        except BaseException:
+            try:
+                con.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass
+            raise
+    except sqlite3.OperationalError as e:
+        if _is_locked(e):
+            raise DatabaseLockedError(f"{path}: database is locked by another process") from None
+        raise DatabaseError(f"{path}: restore failed ({e})") from None
+    finally:
+        con.close()
+    return n
+
+
+def settings_json(settings: Dict[str, Any]) -> str:
+    return json.dumps(settings, sort_keys=True, separators=(",", ":"))

@@ -1,0 +1,405 @@
+"""Certifying every selected pair of a COLMAP project and writing the results back.
+
+:func:`certify_project` is the library entry point behind ``certinit certify``:
+
+1. pre-flight check of the file (one-line errors, nothing written);
+2. read cameras, images, keypoints and verified inlier matches through pycolmap
+   (the pycolmap database is closed again before anything else touches the file);
+3. select pairs (:mod:`certinit.pairs`), skip pairs already certified with the same
+   settings (resume) unless ``overwrite``;
+4. certify pairs in parallel on a thread pool (2 workers by default; the engine
+   releases the GIL).  Small pairs run the engine single-threaded, big pairs
+   (more than ``big_pair`` correspondences) with all cores.  Each pair starts from
+   ``pycolmap.estimate_relative_pose`` on the rays (angular RANSAC threshold)
+   refined by ``pycolmap.refine_relative_pose``;
+5. write results in batches, one SQLite transaction per batch
+   (:mod:`certinit.database_writer`), so an interrupted run leaves a consistent
+   database and the next run continues.
+
+Progress is reported through the ``certinit`` logger and an optional callback.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import database_writer as dbw
+from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, check_database,
+                        pair_correspondences, read_project)
+from .pairs import PairSelection, PairSpec, select_pairs
+
+logger = logging.getLogger("certinit")
+
+#: status groups used for counts and exit codes
+CERTIFIED = "certified"
+GAP_NOT_REACHED = "gap_not_reached"
+FAILED = "failed"
+SKIPPED = "skipped"
+
+
+def _version() -> str:
+    try:
+        import certinit
+        return str(getattr(certinit, "__version__", "unknown"))
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+@dataclass(frozen=True)
+class CertifySettings:
+    """Everything that changes a pair's result.  Two runs with equal settings give
+    the same certificate, so a pair certified with equal settings is not redone."""
+
+    gap_tol: float = 0.01
+    gap_abs: float = 0.0
+    time_limit_s: float = 60.0
+    mode: str = "default"
+    max_cubes: Optional[int] = None
+    min_inliers: int = 15
+    tol_px: float = 1e-2
+    source: str = "inliers"
+    ransac_max_error_px: float = 4.0
+
+    def as_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+    def key(self) -> str:
+        return dbw.settings_json(self.as_dict())
+
+
+@dataclass
+class PairResult:
+    pair_id: int
+    image_id1: int
+    image_id2: int
+    name1: str
+    name2: str
+    status: str  # OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
+    reason: Optional[str] = None
+    num_input: int = 0
+    num_used: int = 0
+    dropped: Dict[str, int] = field(default_factory=dict)
+    upper_bound_rad: Optional[float] = None
+    lower_bound_rad: Optional[float] = None
+    initial_upper_bound_rad: Optional[float] = None
+    focal_px: Optional[float] = None
+    rotation: Optional[np.ndarray] = None
+    translation: Optional[np.ndarray] = None
+    cubes: Optional[int] = None
+    seconds: float = 0.0
+    threads: Optional[int] = None
+    matches: Optional[np.ndarray] = None  # used matches (stored order)
+
+    @property
+    def group(self) -> str:
+        if self.status == "OPTIMAL":
+            return CERTIFIED
+        if self.status in dbw.ENGINE_STATUSES:
+            return GAP_NOT_REACHED
+        return SKIPPED if self.status == "SKIPPED" else FAILED
+
+    @property
+    def gap_rad(self) -> Optional[float]:
+        if self.upper_bound_rad is None or self.lower_bound_rad is None:
+            return None
+        return self.upper_bound_rad - self.lower_bound_rad
+
+    def px(self, a: Optional[float]) -> Optional[float]:
+        if a is None or self.focal_px is None:
+            return None
+        return math.tan(a) * self.focal_px
+
+
+@dataclass
+class Progress:
+    total: int
+    done: int = 0
+    counts: Dict[str, int] = field(default_factory=lambda: {CERTIFIED: 0, GAP_NOT_REACHED: 0, FAILED: 0,
+                                                            SKIPPED: 0})
+    started: float = field(default_factory=time.perf_counter)
+    last: Optional[PairResult] = None
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.started
+
+    @property
+    def eta_s(self) -> Optional[float]:
+        if self.done == 0:
+            return None
+        return self.elapsed / self.done * (self.total - self.done)
+
+    def line(self) -> str:
+        eta = self.eta_s
+        c = self.counts
+        return (f"pairs {self.done}/{self.total}: certified {c[CERTIFIED]}, gap not reached "
+                f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; "
+                f"elapsed {self.elapsed:.1f} s" + (f", ETA {eta:.1f} s" if eta is not None else ""))
+
+
+@dataclass
+class ProjectResult:
+    database: str
+    settings: CertifySettings
+    selection: PairSelection
+    results: List[PairResult]
+    already_done: List[int]  # pair ids skipped because certified with the same settings
+    geometries_written: int
+    elapsed_s: float
+    dry_run: bool
+    interrupted: bool = False
+
+    def counts(self) -> Dict[str, int]:
+        c = {CERTIFIED: 0, GAP_NOT_REACHED: 0, FAILED: 0, SKIPPED: 0}
+        for r in self.results:
+            c[r.group] += 1
+        return c
+
+    @property
+    def pairs_per_second(self) -> float:
+        return len(self.results) / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+
+# --------------------------------------------------------------------------------------
+# one pair
+# --------------------------------------------------------------------------------------
+def pair_focal_px(project: ColmapProject, image_id1: int, image_id2: int) -> float:
+    """Focal length used for pixel conversions: mean of both cameras' mean focal lengths."""
+    f1 = float(project.camera_of(image_id1).mean_focal_length())
+    f2 = float(project.camera_of(image_id2).mean_focal_length())
+    return 0.5 * (f1 + f2)
+
+
+def initial_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: float, *, seed: int = 0):
+    """RANSAC (angular threshold) + non-linear refinement on the rays, or None."""
+    import pycolmap
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = float(max_error_rad)
+    opts.random_seed = int(seed)
+    opts.min_num_trials = 100
+    try:
+        r = pycolmap.estimate_relative_pose(rays1, rays2, opts)
+    except Exception as e:  # pragma: no cover - defensive: a bad estimate only costs time
+        logger.debug("estimate_relative_pose failed: %s", e)
+        return None
+    if not r or r.get("cam2_from_cam1") is None:
+        return None
+    pose = r["cam2_from_cam1"]
+    refine = getattr(pycolmap, "refine_relative_pose", None)
+    if refine is not None:
+        try:
+            rr = refine(pose, rays1, rays2, np.asarray(r["inlier_mask"], bool))
+            if rr and rr.get("cam2_from_cam1") is not None:
+                pose = rr["cam2_from_cam1"]
+        except Exception as e:  # pragma: no cover
+            logger.debug("refine_relative_pose failed: %s", e)
+    return pose
+
+
+def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
+                 threads: Optional[int]) -> PairResult:
+    """Certify one pair's correspondences; never raises for per-pair problems."""
+    import certinit
+    from .errors import InputError, TooFewCorrespondencesError
+
+    res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
+                     name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
+                     dropped=dict(pc.dropped), focal_px=focal_px, threads=threads, matches=pc.matches)
+    t0 = time.perf_counter()
+    if pc.error is not None:
+        res.status, res.reason = "SKIPPED", pc.error
+        return res
+    need = max(5, int(settings.min_inliers))
+    if pc.num_used < need:
+        res.status = "SKIPPED"
+        res.reason = (f"too few valid correspondences ({pc.num_used} < {need}; "
+                      f"{pc.num_dropped} of {pc.num_input} dropped)")
+        return res
+    try:
+        init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
+        cert = certinit.certify_relative_pose(
+            pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
+            time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
+            max_cubes=settings.max_cubes)
+    except TooFewCorrespondencesError as e:
+        res.status, res.reason = "SKIPPED", str(e)
+        res.seconds = time.perf_counter() - t0
+        return res
+    except InputError as e:
+        res.status, res.reason = "FAILED", f"bad input: {e}"
+        res.seconds = time.perf_counter() - t0
+        return res
+    except Exception as e:  # engine failure: reported per pair, the run goes on
+        res.status, res.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
+        res.seconds = time.perf_counter() - t0
+        return res
+    res.status = cert.status.name
+    if cert.status.name != "OPTIMAL":
+        res.reason = f"gap not reached ({cert.status.value})"
+    res.upper_bound_rad = float(cert.upper_bound_rad)
+    res.lower_bound_rad = float(cert.lower_bound_rad)
+    res.initial_upper_bound_rad = float(cert.stats.initial_upper_bound_rad)
+    res.rotation = np.asarray(cert.rotation, float)
+    t = np.asarray(cert.translation, float)
+    n = np.linalg.norm(t)
+    res.translation = t / n if n > 1e-12 else np.zeros(3)
+    res.cubes = int(cert.stats.cubes_tested)
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def to_write(project: ColmapProject, r: PairResult, settings_key: str, input_sha1: Optional[str]) -> dbw.PairWrite:
+    """Certificate row (and geometry for engine results) for one pair result."""
+    rec = project.geometries.get(r.pair_id)
+    img1, img2 = project.images.get(r.image_id1), project.images.get(r.image_id2)
+    cert: Dict[str, Any] = dict(
+        pair_id=r.pair_id, image_id1=r.image_id1, image_id2=r.image_id2, image_name1=r.name1,
+        image_name2=r.name2, camera_id1=img1.camera_id if img1 else None,
+        camera_id2=img2.camera_id if img2 else None, status=r.status, reason=r.reason,
+        num_input=r.num_input, num_used=r.num_used, num_dropped=int(sum(r.dropped.values())),
+        dropped_json=json.dumps(r.dropped, sort_keys=True), upper_bound_rad=r.upper_bound_rad,
+        lower_bound_rad=r.lower_bound_rad, gap_rad=r.gap_rad, focal_px=r.focal_px,
+        upper_bound_px=r.px(r.upper_bound_rad), lower_bound_px=r.px(r.lower_bound_rad),
+        gap_px=(None if r.gap_rad is None else r.px(r.upper_bound_rad) - r.px(r.lower_bound_rad)),
+        initial_upper_bound_rad=r.initial_upper_bound_rad, cubes=r.cubes, seconds=r.seconds,
+        threads=r.threads, previous_config=rec.config if rec else None,
+        previous_num_inliers=rec.num_inliers if rec else None, input_sha1=input_sha1,
+        settings=settings_key, certinit_version=_version(), geometry_written=0)
+    geometry = None
+    if r.status in dbw.ENGINE_STATUSES and r.rotation is not None:
+        q = dbw.quat_wxyz_from_matrix(r.rotation)
+        cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=r.translation[0], ty=r.translation[1],
+                    tz=r.translation[2])
+        geometry = dbw.encode_geometry(r.matches, r.rotation, r.translation,
+                                       project.camera_of(r.image_id1), project.camera_of(r.image_id2))
+    return dbw.PairWrite(cert=cert, geometry=geometry)
+
+
+# --------------------------------------------------------------------------------------
+# many pairs
+# --------------------------------------------------------------------------------------
+def certify_project(database: str, *, settings: Optional[CertifySettings] = None,
+                    pairs: Optional[Sequence[PairSpec]] = None, pairs_file: Optional[str] = None,
+                    workers: int = 2, threads: Optional[int] = None, big_pair: int = 2000,
+                    dry_run: bool = False, overwrite: bool = False, batch_size: int = 32,
+                    batch_seconds: float = 2.0, lock_timeout_s: float = 5.0,
+                    progress: Optional[Callable[[Progress], None]] = None,
+                    log_every_s: float = 5.0) -> ProjectResult:
+    """Certify the selected pairs of a COLMAP database and (unless ``dry_run``) write
+    geometries and certificates back.  See the module docstring.
+
+    ``threads``: engine threads per pair. ``None`` (default) = 1 for pairs with at most
+    ``big_pair`` correspondences, all cores for bigger ones.  ``workers``: pairs in flight.
+    Raises :class:`~certinit.colmap_io.ProjectError` subclasses (one-line message) for bad
+    input; per-pair problems end up in the results (SKIPPED / FAILED).
+    """
+    settings = settings or CertifySettings()
+    t_start = time.perf_counter()
+    database = os.fspath(database)
+    check_database(database, for_writing=not dry_run)
+    project = read_project(database, check=False, raw_matches=(settings.source == "matches"))
+    selection = select_pairs(project, min_inliers=settings.min_inliers, pairs=pairs, pairs_file=pairs_file)
+    logger.info("%s: %d images, %d two-view geometries; %s", database, len(project.images),
+                len(project.geometries), selection.summary())
+    certs, hashes = dbw.read_state(database)
+    key = settings.key()
+    todo: List[int] = []
+    already: List[int] = []
+    for pid in selection.pair_ids:
+        c = certs.get(pid)
+        if c is not None and not overwrite and c.get("settings") == key:
+            expect = c.get("geometry_sha1") if c.get("geometry_written") else c.get("input_sha1")
+            if expect is not None and hashes.get(pid) == expect:
+                already.append(pid)
+                continue
+        todo.append(pid)
+    if already:
+        logger.info("%d pair(s) already certified with the same settings: not redone (use --overwrite)",
+                    len(already))
+    cache = BearingCache(project, tol_px=settings.tol_px)
+    prog = Progress(total=len(todo))
+    results: List[PairResult] = []
+    pending_writes: List[dbw.PairWrite] = []
+    written = 0
+    last_flush = time.perf_counter()
+    last_log = time.perf_counter()
+    interrupted = False
+
+    def flush() -> None:
+        nonlocal written, last_flush, pending_writes
+        if pending_writes and not dry_run:
+            written += dbw.write_batch(database, pending_writes, timeout_s=lock_timeout_s)
+            logger.debug("committed a batch of %d pair(s)", len(pending_writes))
+        pending_writes = []
+        last_flush = time.perf_counter()
+
+    def handle(r: PairResult) -> None:
+        nonlocal last_log
+        results.append(r)
+        pending_writes.append(to_write(project, r, key, hashes.get(r.pair_id)))
+        prog.done += 1
+        prog.counts[r.group] += 1
+        prog.last = r
+        if r.group in (FAILED, SKIPPED):
+            logger.warning("pair %s %s: %s: %s", r.name1, r.name2, r.status.lower(), r.reason)
+        else:
+            logger.debug("pair %s %s: %s UB %.3g LB %.3g rad (%d corr., %.2f s)", r.name1, r.name2, r.status,
+                         r.upper_bound_rad, r.lower_bound_rad, r.num_used, r.seconds)
+        if progress is not None:
+            progress(prog)
+        now = time.perf_counter()
+        if now - last_log >= log_every_s:
+            logger.info(prog.line())
+            last_log = now
+        if len(pending_writes) >= batch_size or now - last_flush >= batch_seconds:
+            flush()
+
+    workers = max(1, int(workers))
+    max_in_flight = 2 * workers
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="certinit")
+    in_flight: Dict[Future, int] = {}
+    try:
+        it = iter(todo)
+        exhausted = False
+        while True:
+            while not exhausted and len(in_flight) < max_in_flight:
+                pid = next(it, None)
+                if pid is None:
+                    exhausted = True
+                    break
+                pc = pair_correspondences(project, pid, cache, source=settings.source)
+                nthreads = threads if threads is not None else (1 if pc.num_used <= big_pair else None)
+                focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
+                in_flight[pool.submit(certify_pair, pc, settings, focal_px=focal, threads=nthreads)] = pid
+            if not in_flight:
+                break
+            done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=lambda f: in_flight[f]):
+                in_flight.pop(f)
+                handle(f.result())
+        flush()
+    except KeyboardInterrupt:
+        interrupted = True
+        logger.warning("interrupted: saving the %d finished pair(s) not yet written", len(pending_writes))
+        for f in in_flight:
+            f.cancel()
+        flush()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
+    elapsed = time.perf_counter() - t_start
+    if todo:
+        logger.info(prog.line())
+    return ProjectResult(database=database, settings=settings, selection=selection, results=results,
+                         already_done=already, geometries_written=written, elapsed_s=elapsed,
+                         dry_run=dry_run, interrupted=interrupted)
