@@ -60,7 +60,7 @@ class CertifySettings:
     the same certificate, so a pair certified with equal settings is not redone."""
 
     gap_tol: float = 0.01
-    gap_abs: float = 0.0
+    gap_abs: float = 1e-6  # rad; ~float32 keypoint precision, avoids chasing 1% of ~0
     time_limit_s: float = 60.0
     mode: str = "default"
     max_cubes: Optional[int] = None

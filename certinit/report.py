@@ -1,0 +1,103 @@
+"""Summaries of the ``certinit_certificates`` table (behind ``certinit report``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+
+from .database_writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
+
+PERCENTILES = (0, 50, 90, 99, 100)
+
+
+def _dist(values: List[float]) -> Optional[Dict[str, float]]:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], float)
+    if v.size == 0:
+        return None
+    out = {f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES}
+    out["mean"] = float(v.mean())
+    out["count"] = int(v.size)
+    return out
+
+
+def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
+    """Counts by status, distributions of bounds (rad and px), the worst pairs."""
+    by_status = {s: 0 for s in ALL_STATUSES}
+    for r in rows:
+        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    eng = [r for r in rows if r.get("upper_bound_rad") is not None]
+    rel_gap = [(r["gap_rad"] / r["upper_bound_rad"]) if r["upper_bound_rad"] else 0.0 for r in eng]
+    dist = {
+        "upper_bound_rad": _dist([r["upper_bound_rad"] for r in eng]),
+        "lower_bound_rad": _dist([r["lower_bound_rad"] for r in eng]),
+        "gap_rad": _dist([r["gap_rad"] for r in eng]),
+        "relative_gap": _dist(rel_gap),
+        "upper_bound_px": _dist([r["upper_bound_px"] for r in eng]),
+        "gap_px": _dist([r["gap_px"] for r in eng]),
+        "seconds": _dist([r["seconds"] for r in rows if r.get("seconds") is not None]),
+        "num_used": _dist([r["num_used"] for r in rows if r.get("num_used") is not None]),
+    }
+    keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
+            "upper_bound_rad", "lower_bound_rad", "num_used", "num_dropped", "seconds", "reason")
+    worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
+    not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
+    return {
+        "pairs": len(rows),
+        "by_status": by_status,
+        "geometries_written": sum(1 for r in rows if r.get("geometry_written")),
+        "correspondences_used": int(sum(r.get("num_used") or 0 for r in rows)),
+        "correspondences_dropped": int(sum(r.get("num_dropped") or 0 for r in rows)),
+        "distributions": dist,
+        "worst_upper_bound": [{k: r.get(k) for k in keys} for r in worst_ub],
+        "not_optimal": [{k: r.get(k) for k in keys} for r in not_ok[:max(worst, 0)]],
+        "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
+        "settings": sorted({r.get("settings") for r in rows}),
+    }
+
+
+def load_summary(database: str, *, worst: int = 10) -> Dict[str, Any]:
+    return summarize(read_certificates(database), worst=worst)
+
+
+def format_text(s: Dict[str, Any]) -> str:
+    lines = [f"{s['pairs']} certificate(s); {s['geometries_written']} geometries written; "
+             f"{s['correspondences_used']} correspondences used, {s['correspondences_dropped']} dropped"]
+    lines.append("by status: " + ", ".join(f"{k} {v}" for k, v in s["by_status"].items() if v or k == "OPTIMAL"))
+    d = s["distributions"]
+    hdr = "                 " + " ".join(f"{k:>11}" for k in ("min", "median", "p90", "p99", "max"))
+    lines.append(hdr)
+    for name, label, scale, fmt in (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
+                                    ("gap_px", "gap [px]", 1, "{:11.2e}"),
+                                    ("upper_bound_rad", "upper bnd [mrad]", 1e3, "{:11.4f}"),
+                                    ("relative_gap", "relative gap", 1, "{:11.2e}"),
+                                    ("seconds", "seconds", 1, "{:11.3f}")):
+        v = d.get(name)
+        if v:
+            lines.append(f"{label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES))
+    if s["worst_upper_bound"]:
+        lines.append(f"worst {len(s['worst_upper_bound'])} pair(s) by upper bound:")
+        for r in s["worst_upper_bound"]:
+            lines.append(f"  {r['image_name1']} {r['image_name2']}: {r['status']} UB {r['upper_bound_px']:.3f} px "
+                         f"LB {r['lower_bound_px']:.3f} px ({r['num_used']} corr., {r['seconds']:.2f} s)")
+    bad = [r for r in s["not_optimal"]]
+    if bad:
+        lines.append(f"not certified ({len(bad)} shown):")
+        for r in bad:
+            lines.append(f"  {r['image_name1']} {r['image_name2']}: {r['status']}: {r['reason']}")
+    return "\n".join(lines)
+
+
+def write_csv(rows: List[Dict[str, Any]], fh) -> None:
+    w = csv.writer(fh)
+    w.writerow(CERT_COLUMN_NAMES)
+    for r in rows:
+        w.writerow([r.get(c) for c in CERT_COLUMN_NAMES])
+
+
+def to_json(s: Dict[str, Any]) -> str:
+    return json.dumps(s, indent=2, sort_keys=False)

@@ -1,0 +1,1 @@
+"""certinit command line interface (installed as the ``certinit_cli`` package)."""

@@ -1,0 +1,203 @@
+"""``certinit`` command line (click).  Thin layer over the certinit library.
+
+Exit codes (also in docs/cli.md):
+
+* 0  success: every processed pair certified (OPTIMAL) or skipped with a reason
+* 1  finished, but some pairs did not reach the gap (time/cube/resolution limit) or failed
+* 2  bad input: missing file, not SQLite, not a COLMAP database, bad pair or pairs file, bad option
+* 3  the database is locked by another process (nothing written)
+* 130 interrupted (Ctrl-C); everything finished before the interrupt is committed
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from typing import Optional, Tuple
+
+import click
+
+EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def _setup_logging(quiet: int, verbose: int) -> None:
+    level = logging.INFO - 10 * verbose + 10 * quiet
+    level = max(logging.DEBUG, min(level, logging.ERROR))
+    log = logging.getLogger("certinit")
+    log.setLevel(level)
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("certinit: %(message)s" if level > logging.DEBUG
+                                     else "%(asctime)s certinit %(levelname)s: %(message)s"))
+    log.handlers[:] = [h]
+    log.propagate = False
+    try:
+        import pycolmap
+        pycolmap.logging.minloglevel = 2  # glog: errors only
+    except Exception:  # pragma: no cover
+        pass
+
+
+def _fail(msg: str, code: int) -> "None":
+    click.echo(f"certinit: error: {msg}", err=True)
+    sys.exit(code)
+
+
+def _run(fn):
+    """Map library errors to one-line messages and exit codes."""
+    from certinit.colmap_io import ProjectError
+    from certinit.errors import CertinitError
+    try:
+        return fn()
+    except ProjectError as e:
+        _fail(str(e), e.exit_code)
+    except CertinitError as e:
+        _fail(str(e), EXIT_BAD_INPUT)
+    except KeyboardInterrupt:
+        click.echo("certinit: interrupted; finished pairs are saved, run the same command to continue", err=True)
+        sys.exit(EXIT_INTERRUPTED)
+
+
+verbosity = [
+    click.option("-q", "--quiet", count=True, help="Less output (repeatable)."),
+    click.option("-v", "--verbose", count=True, help="More output (repeatable)."),
+]
+
+
+def _verbosity(f):
+    for o in reversed(verbosity):
+        f = o(f)
+    return f
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="certinit", prog_name="certinit")
+def main() -> None:
+    """Certified L-infinity relative poses for the verified pairs of a COLMAP database."""
+
+
+@main.command()
+@click.argument("database", type=click.Path(dir_okay=True, path_type=str))
+@click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
+              help="Only pairs with at least this many verified inlier matches (also the minimum after "
+                   "dropping invalid points).")
+@click.option("--pairs", "pairs_file", type=click.Path(path_type=str),
+              help="Pairs file, one 'name1 name2' per line (COLMAP/hloc format).")
+@click.option("--pair", "pair", type=(str, str), multiple=True, metavar="NAME1 NAME2",
+              help="Certify this pair (image names or ids); repeatable.")
+@click.option("--gap", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
+              help="Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap * UB).")
+@click.option("--gap-abs", type=click.FloatRange(0), default=1e-6, show_default=True,
+              help="Absolute gap tolerance in radians (1e-6 rad is ~0.001 px at f=1000).")
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
+              help="Per-pair time limit in seconds.")
+@click.option("--threads", type=click.IntRange(1), default=None,
+              help="Engine threads per pair (default: 1 for small pairs, all cores for big ones).")
+@click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
+              help="Pairs certified at the same time.")
+@click.option("--batch-size", type=click.IntRange(1), default=32, show_default=True,
+              help="Pairs per database transaction.")
+@click.option("--dry-run", is_flag=True, help="Certify but write nothing.")
+@click.option("--overwrite", is_flag=True,
+              help="Re-certify pairs already certified with the same settings.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@_verbosity
+def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tuple[Tuple[str, str], ...],
+            gap: float, gap_abs: float, time_limit: float, threads: Optional[int], workers: int,
+            batch_size: int, dry_run: bool, overwrite: bool, no_progress: bool, quiet: int,
+            verbose: int) -> None:
+    """Certify every verified pair of DATABASE and write the geometries and certificates back."""
+    _setup_logging(quiet, verbose)
+    from certinit.project import CERTIFIED, FAILED, GAP_NOT_REACHED, SKIPPED, CertifySettings, certify_project
+
+    settings = CertifySettings(gap_tol=gap, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers)
+    bar_holder = {}
+    show_bar = not no_progress and quiet == 0 and sys.stderr.isatty()
+
+    def progress(p) -> None:
+        if not show_bar:
+            return
+        bar = bar_holder.get("bar")
+        if bar is None:
+            bar = click.progressbar(length=p.total, label="certifying", file=sys.stderr, show_eta=True,
+                                    item_show_func=lambda _: None)
+            bar.__enter__()
+            bar_holder["bar"] = bar
+        c = p.counts
+        bar.label = (f"ok {c[CERTIFIED]} gap {c[GAP_NOT_REACHED]} fail {c[FAILED]} skip {c[SKIPPED]}")
+        bar.update(1)
+
+    def go():
+        try:
+            return certify_project(database, settings=settings, pairs=list(pair) if pair else None,
+                                   pairs_file=pairs_file, workers=workers, threads=threads, dry_run=dry_run,
+                                   overwrite=overwrite, batch_size=batch_size, progress=progress)
+        finally:
+            bar = bar_holder.get("bar")
+            if bar is not None:
+                bar.__exit__(None, None, None)
+
+    res = _run(go)
+    c = res.counts()
+    what = "would write" if dry_run else "wrote"
+    click.echo(f"{len(res.results)} pair(s) processed in {res.elapsed_s:.1f} s "
+               f"({res.pairs_per_second:.2f} pairs/s): certified {c[CERTIFIED]}, gap not reached "
+               f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; "
+               f"{len(res.already_done)} already done; {what} "
+               f"{sum(1 for r in res.results if r.rotation is not None) if dry_run else res.geometries_written}"
+               f" geometries", err=quiet > 0)
+    sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
+
+
+@main.command()
+@click.argument("database", type=click.Path(dir_okay=True, path_type=str))
+@click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write the summary as JSON to FILE ('-' = stdout).")
+@click.option("--csv", "csv_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write every certificate row as CSV to FILE ('-' = stdout).")
+@click.option("--worst", type=click.IntRange(0), default=10, show_default=True,
+              help="Number of worst pairs to list.")
+@_verbosity
+def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst: int, quiet: int,
+           verbose: int) -> None:
+    """Summarize the certificates stored in DATABASE."""
+    _setup_logging(quiet, verbose)
+    from certinit import report as rep
+    from certinit.database_writer import read_certificates
+
+    rows = _run(lambda: read_certificates(database))
+    s = rep.summarize(rows, worst=worst)
+    if json_out:
+        text = rep.to_json(s)
+        if json_out == "-":
+            click.echo(text)
+        else:
+            with open(json_out, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+    if csv_out:
+        if csv_out == "-":
+            rep.write_csv(rows, sys.stdout)
+        else:
+            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
+                rep.write_csv(rows, fh)
+    if not rows:
+        click.echo(f"{database}: no certificates (run 'certinit certify' first)", err=True)
+    elif json_out != "-" and csv_out != "-" and quiet == 0:
+        click.echo(rep.format_text(s))
+
+
+@main.command()
+@click.argument("database", type=click.Path(dir_okay=True, path_type=str))
+@_verbosity
+def restore(database: str, quiet: int, verbose: int) -> None:
+    """Put back every two-view geometry certinit replaced and drop the certinit tables."""
+    _setup_logging(quiet, verbose)
+    from certinit.database_writer import restore as do_restore
+
+    n = _run(lambda: do_restore(database))
+    if quiet == 0:
+        click.echo(f"restored {n} two-view geometr{'y' if n == 1 else 'ies'}; certinit tables removed")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
