@@ -54,6 +54,9 @@ class PhaseStats:
     pruned_lazy: int
     survived: int
     seconds: float
+    examined_pruned: int = 0
+    """Correspondences examined in pruned cubes (summed); with ``examined_feasible`` the cost driver."""
+    examined_feasible: int = 0
 
 
 @dataclass(frozen=True)

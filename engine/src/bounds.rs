@@ -18,6 +18,9 @@ pub struct CubeRotationBound {
     h: [V3; 4],
     remainder: f64,
     pub point_dependent: bool,
+    /// sin/cos of √3σ, and sin(√3σ/2), for the trigonometry-free path.
+    sc_sqrt3: (f64, f64),
+    half_sin_sqrt3: f64,
 }
 
 impl CubeRotationBound {
@@ -32,7 +35,14 @@ impl CubeRotationBound {
         let dmax = s3;
         let remainder = dmax * dmax / 8.0 * ((norm(centre) + dmax) / 2.0).exp();
         // Rounding allowance: the bound is used as an outer radius, so round it up generously.
-        CubeRotationBound { sqrt3_sigma: s3, h, remainder: remainder * (1.0 + 1e-12) + 1e-15, point_dependent }
+        CubeRotationBound {
+            sqrt3_sigma: s3,
+            h,
+            remainder: remainder * (1.0 + 1e-12) + 1e-15,
+            point_dependent,
+            sc_sqrt3: s3.sin_cos(),
+            half_sin_sqrt3: if s3 < std::f64::consts::PI { (0.5 * s3).sin() } else { 1.0 },
+        }
     }
 
     /// Upper bound (radians) on ∠(Rᵀp, R̄ᵀp) over the cube, for a unit vector p.
@@ -51,6 +61,37 @@ impl CubeRotationBound {
             return self.sqrt3_sigma;
         }
         (2.0 * s.asin()).min(self.sqrt3_sigma)
+    }
+}
+
+impl CubeRotationBound {
+    /// (sin ρ, cos ρ) of the same radius as [`radius`](Self::radius), without trigonometric calls;
+    /// None when ρ ≥ π/2 (the correspondence then constrains nothing).
+    #[inline(always)]
+    pub fn sin_cos_radius(&self, p: V3) -> Option<(f64, f64)> {
+        let s = if self.point_dependent {
+            let mut m2 = 0.0f64;
+            for k in 0..4 {
+                let c = cross(p, self.h[k]);
+                m2 = m2.max(dot(c, c));
+            }
+            m2.sqrt() * (1.0 + 1e-12) + self.remainder
+        } else {
+            f64::INFINITY
+        };
+        if s >= self.half_sin_sqrt3 {
+            // The √3σ bound is the smaller one.
+            if self.sqrt3_sigma >= std::f64::consts::FRAC_PI_2 {
+                return None;
+            }
+            return Some(self.sc_sqrt3);
+        }
+        // ρ = 2 asin(s): sin ρ = 2s√(1−s²), cos ρ = 1 − 2s²; ρ ≥ π/2 ⟺ s² ≥ 1/2.
+        let s2 = s * s;
+        if s2 >= 0.5 {
+            return None;
+        }
+        Some((2.0 * s * (1.0 - s2).sqrt(), 1.0 - 2.0 * s2))
     }
 }
 
@@ -77,6 +118,12 @@ mod tests {
             for _ in 0..20 {
                 let p = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
                 let rad = b.radius(p);
+                // The trigonometry-free form describes the same radius.
+                if let Some((sr, cr)) = b.sin_cos_radius(p) {
+                    assert!((sr.atan2(cr) - rad).abs() <= 1e-12 * (1.0 + rad), "{} vs {}", sr.atan2(cr), rad);
+                } else {
+                    assert!(rad >= std::f64::consts::FRAC_PI_2 * (1.0 - 1e-12));
+                }
                 gain += rad / b.sqrt3_sigma;
                 count += 1.0;
                 let ubar = mat_t_vec(&rc, p);

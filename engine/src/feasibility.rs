@@ -4,7 +4,7 @@
 
 use crate::bounds::CubeRotationBound;
 use crate::geometry::*;
-use crate::lens::{build_lens, Lens, LensResult};
+use crate::lens::{build_lens_sc, Lens, LensResult};
 use crate::lp2d::{bounded_polygon, HalfPlane, Lp2, Step};
 
 /// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
@@ -32,6 +32,9 @@ pub struct TestConfig {
     pub strip_test: bool,
     /// Choose as pivot a well-separated correspondence among the first few in the order (else the first).
     pub smart_pivot: bool,
+    /// Only the first `max_constraints` correspondences of the order are used (a subset of the constraints is
+    /// still a relaxation, so this is sound; it trades pruning power for time on feasible cubes).
+    pub max_constraints: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,10 +56,12 @@ pub struct Scratch {
     pub lp: Lp2,
     pub lenses: Vec<(u32, Lens)>,
     pub one_d_solves: u64,
+    /// Correspondences examined by the last test (its cost driver).
+    pub examined: u64,
 }
 impl Scratch {
     pub fn new() -> Self {
-        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0 }
+        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0, examined: 0 }
     }
 }
 
@@ -96,16 +101,21 @@ pub fn test(
     let a = inflate(eps);
     let sca = a.sin_cos();
     scratch.lenses.clear();
-    let radius = |p: V3| -> f64 {
-        match bound {
-            Some(b) => b.radius(p),
-            None => 0.0,
-        }
-    };
+    if a >= std::f64::consts::FRAC_PI_2 {
+        return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true };
+    }
     let lens_of = |i: u32| -> LensResult {
         let i = i as usize;
         let u = mat_t_vec(rbar, data.vp[i]);
-        build_lens(data.v[i], scale(u, -1.0), a, a + radius(data.vp[i]), sca)
+        let scb = match bound {
+            None => sca,
+            Some(bd) => match bd.sin_cos_radius(data.vp[i]) {
+                None => return LensResult::Free,
+                // b = a + ρ by angle addition.
+                Some((sr, cr)) => (sca.0 * cr + sca.1 * sr, sca.1 * cr - sca.0 * sr),
+            },
+        };
+        build_lens_sc(data.v[i], scale(u, -1.0), sca, scb)
     };
 
     // 1. Pivot: the first correspondence in the order that constrains t (paper), or the best-separated of the
@@ -116,7 +126,7 @@ pub fn test(
     let mut seen = 0;
     for (k, &i) in order.iter().enumerate() {
         if let LensResult::Lens(l) = lens_of(i) {
-            let sg = l.gamma.sin();
+            let sg = l.sin_g;
             if sg > best_sin {
                 best_sin = sg;
                 pivot = Some((k, l));
@@ -195,7 +205,9 @@ pub fn test(
             Step::Infeasible(_) => Some(PrunedBy::Lp),
         }
     };
-    for (k, &i) in order.iter().enumerate() {
+    let limit = cfg.max_constraints.min(order.len());
+    for (k, &i) in order[..limit].iter().enumerate() {
+        scratch.examined = k as u64 + 1;
         if k == pivot_pos {
             continue;
         }

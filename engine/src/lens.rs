@@ -19,17 +19,20 @@ pub struct Lens {
     pub e1: V3,
     pub e2: V3,
     pub e3: V3,
-    /// Dual cap radii: A = π/2 − a around v, B = π/2 − b around w.
-    pub big_a: f64,
-    pub big_b: f64,
+    /// sin and cos of the cap radii a (around v) and b (around w).
     pub sin_a: f64,
+    pub cos_a: f64,
     pub sin_b: f64,
-    pub gamma: f64,
-    /// Tip normals (ends of the lens on the e1–e2 great circle) and the angles φ of tips and centre.
+    pub cos_b: f64,
+    /// cos γ and sin γ, γ = ∠(v, w).
+    pub cos_g: f64,
+    pub sin_g: f64,
+    /// Tip normals (ends of the lens on the e1–e2 great circle); `hi_on_v`: the upper tip lies on v's dual
+    /// circle (φ_hi = A) rather than on w's (φ_hi = γ + B); likewise `lo_on_v` for φ_lo = −A.
     pub tip_lo: V3,
     pub tip_hi: V3,
-    pub phi_lo: f64,
-    pub phi_hi: f64,
+    pub hi_on_v: bool,
+    pub lo_on_v: bool,
     /// The two boundary-circle intersections (bitangent planes), if the circles intersect.
     pub corners: Option<[V3; 2]>,
 }
@@ -41,57 +44,59 @@ pub enum LensResult {
     Lens(Lens),
 }
 
-#[inline]
+#[inline(always)]
 fn phi_dir(e1: V3, e2: V3, c: f64, s: f64) -> V3 {
     [c * e1[0] + s * e2[0], c * e1[1] + s * e2[1], c * e1[2] + s * e2[2]]
 }
 
-/// Build the lens for caps cap(v, a), cap(w, b); v, w unit. `sin_cos_a` lets the caller hoist sin/cos of a
-/// common radius out of a loop.
+/// Build the lens for caps cap(v, a), cap(w, b) (v, w unit) from the radii in angle form.
 #[inline]
 pub fn build_lens(v: V3, w: V3, a: f64, b: f64, sin_cos_a: (f64, f64)) -> LensResult {
     if a >= FRAC_PI_2 || b >= FRAC_PI_2 {
         return LensResult::Free;
     }
+    build_lens_sc(v, w, sin_cos_a, b.sin_cos())
+}
+
+/// Build the lens from sin/cos of the cap radii (a, b ∈ [0, π/2) ⟺ cos > 0), without trigonometric calls:
+/// the per-cube hot path. All comparisons of angles in [0, π] are made on their cosines.
+#[inline]
+pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (f64, f64)) -> LensResult {
+    if cos_a <= 0.0 || cos_b <= 0.0 {
+        return LensResult::Free;
+    }
     let vxw = cross(v, w);
-    let s_g = norm(vxw);
-    let c_g = dot(v, w);
-    let gamma = s_g.atan2(c_g);
-    // Lens non-empty ⟺ γ < π − a − b ⟺ the caps around v and u = −w do not overlap.
-    if gamma >= std::f64::consts::PI - a - b {
+    let s_raw = norm(vxw);
+    let c_raw = dot(v, w);
+    let r = (s_raw * s_raw + c_raw * c_raw).sqrt();
+    let (cos_g, sin_g) = (c_raw / r, s_raw / r);
+    // Lens non-empty ⟺ γ < π − a − b ⟺ cos γ > −cos(a + b): the caps around v and u = −w do not overlap.
+    if cos_g <= sin_a * sin_b - cos_a * cos_b {
         return LensResult::Free;
     }
     let e1 = v;
-    let (e2, e3) = if s_g > 1e-12 {
-        let e3 = scale(vxw, 1.0 / s_g);
+    let (e2, e3) = if s_raw > 1e-12 {
+        let e3 = scale(vxw, 1.0 / s_raw);
         (cross(e3, e1), e3)
     } else {
         let e2 = any_perpendicular(v);
         (e2, cross(e1, e2))
     };
-    let (sin_a, cos_a) = sin_cos_a;
-    let (sin_b, cos_b) = b.sin_cos();
-    let big_a = FRAC_PI_2 - a;
-    let big_b = FRAC_PI_2 - b;
-    // Tips: φ_hi = min(A, γ + B), φ_lo = max(−A, γ − B). n(A) = sin a·e1 + cos a·e2; n(γ±B) is w rotated by ±B
-    // in the plane: cos B·w ± sin B·w⊥ with w⊥ = −sin γ e1 + cos γ e2 (so no extra trigonometry).
-    let (cg, sg) = if s_g > 1e-12 { (c_g / (s_g * s_g + c_g * c_g).sqrt(), s_g / (s_g * s_g + c_g * c_g).sqrt()) } else { (1.0, 0.0) };
-    let wperp = phi_dir(e1, e2, -sg, cg);
-    let wdir = phi_dir(e1, e2, cg, sg);
-    let (phi_hi, tip_hi) = if big_a <= gamma + big_b {
-        (big_a, phi_dir(e1, e2, sin_a, cos_a))
-    } else {
-        (gamma + big_b, add(scale(wdir, sin_b), scale(wperp, cos_b)))
-    };
-    let (phi_lo, tip_lo) = if -big_a >= gamma - big_b {
-        (-big_a, phi_dir(e1, e2, sin_a, -cos_a))
-    } else {
-        (gamma - big_b, sub(scale(wdir, sin_b), scale(wperp, cos_b)))
-    };
+    // Tips: φ_hi = min(A, γ + B), φ_lo = max(−A, γ − B), A = π/2 − a, B = π/2 − b. n(±A) = sin a·e1 ± cos a·e2;
+    // n(γ ± B) = sin b·w ± cos b·w⊥ with w⊥ = −sin γ e1 + cos γ e2.
+    let cos_bma = cos_b * cos_a + sin_b * sin_a; // cos(b − a)
+    // A ≤ γ + B ⟺ b − a ≤ γ.
+    let hi_on_v = if sin_b * cos_a >= cos_b * sin_a { cos_g <= cos_bma } else { true };
+    // −A ≥ γ − B ⟺ γ ≤ a − b.
+    let lo_on_v = if sin_a * cos_b >= cos_a * sin_b { cos_g >= cos_bma } else { false };
+    let wdir = phi_dir(e1, e2, cos_g, sin_g);
+    let wperp = phi_dir(e1, e2, -sin_g, cos_g);
+    let tip_hi = if hi_on_v { phi_dir(e1, e2, sin_a, cos_a) } else { axpy(cos_b, wperp, scale(wdir, sin_b)) };
+    let tip_lo = if lo_on_v { phi_dir(e1, e2, sin_a, -cos_a) } else { axpy(-cos_b, wperp, scale(wdir, sin_b)) };
     // Corners: n = x e1 + y e2 ± z e3 with n·v = sin a, n·w = sin b.
-    let corners = if sg > 1e-9 {
+    let corners = if sin_g > 1e-9 {
         let x = sin_a;
-        let y = (sin_b - sin_a * cg) / sg;
+        let y = (sin_b - sin_a * cos_g) / sin_g;
         let z2 = 1.0 - x * x - y * y;
         if z2 > 0.0 {
             let z = z2.sqrt();
@@ -103,15 +108,33 @@ pub fn build_lens(v: V3, w: V3, a: f64, b: f64, sin_cos_a: (f64, f64)) -> LensRe
     } else {
         None
     };
-    LensResult::Lens(Lens { v, w, e1, e2, e3, big_a, big_b, sin_a, sin_b, gamma, tip_lo, tip_hi, phi_lo, phi_hi, corners })
+    LensResult::Lens(Lens { v, w, e1, e2, e3, sin_a, cos_a, sin_b, cos_b, cos_g, sin_g, tip_lo, tip_hi, hi_on_v, lo_on_v, corners })
 }
 
 impl Lens {
+    /// Dual cap radii A = π/2 − a (around v) and B = π/2 − b (around w).
+    #[inline]
+    pub fn big_a(&self) -> f64 {
+        self.cos_a.atan2(self.sin_a)
+    }
+    #[inline]
+    pub fn big_b(&self) -> f64 {
+        self.cos_b.atan2(self.sin_b)
+    }
+    pub fn gamma(&self) -> f64 {
+        self.sin_g.atan2(self.cos_g)
+    }
+    /// Angles φ of the two tips on the e1–e2 great circle.
+    fn phis(&self) -> (f64, f64) {
+        let (ba, bb, g) = (self.big_a(), self.big_b(), self.gamma());
+        (if self.lo_on_v { -ba } else { g - bb }, if self.hi_on_v { ba } else { g + bb })
+    }
+
     /// The lens centre: midpoint of the tips on the e1–e2 great circle. It lies in the lens's relative interior,
-    /// so n0·t > 0 on the whole hull except t = 0 (docs/method.md §4: where to normalise the LP).
+    /// so n0·t > 0 on the whole hull except t = 0 (docs/method.md: where to normalise the LP).
     pub fn centre(&self) -> V3 {
-        let phi = 0.5 * (self.phi_lo + self.phi_hi);
-        let (s, c) = phi.sin_cos();
+        let (lo, hi) = self.phis();
+        let (s, c) = (0.5 * (lo + hi)).sin_cos();
         phi_dir(self.e1, self.e2, c, s)
     }
 
@@ -122,11 +145,10 @@ impl Lens {
         match self.corners {
             Some([c1, c2]) => [self.tip_lo, self.tip_hi, c1, c2],
             None => {
-                let phi = 0.5 * (self.phi_lo + self.phi_hi);
-                let d = 0.5 * (self.phi_hi - self.phi_lo);
-                let (s, c) = phi.sin_cos();
+                let (lo, hi) = self.phis();
+                let (s, c) = (0.5 * (lo + hi)).sin_cos();
                 let centre = phi_dir(self.e1, self.e2, c, s);
-                let (sd, cd) = d.sin_cos();
+                let (sd, cd) = (0.5 * (hi - lo)).sin_cos();
                 [self.tip_lo, self.tip_hi, axpy(sd, self.e3, scale(centre, cd)), axpy(-sd, self.e3, scale(centre, cd))]
             }
         }
@@ -140,22 +162,23 @@ impl Lens {
 
     /// Nearest point of the lens to the unit vector q, and its spherical distance.
     pub fn nearest(&self, q: V3) -> (V3, f64) {
+        let (big_a, big_b) = (self.big_a(), self.big_b());
         let dv = angle(q, self.v);
         let dw = angle(q, self.w);
-        if dv <= self.big_a && dw <= self.big_b {
+        if dv <= big_a && dw <= big_b {
             return (q, 0.0);
         }
         // Projection onto cap(v, A): if it lies in cap(w, B) it is the nearest point of the lens.
-        if dv > self.big_a {
-            let p = project_to_cap(q, self.v, self.big_a);
-            if angle(p, self.w) <= self.big_b {
-                return (p, dv - self.big_a);
+        if dv > big_a {
+            let p = project_to_cap(q, self.v, big_a);
+            if angle(p, self.w) <= big_b {
+                return (p, dv - big_a);
             }
         }
-        if dw > self.big_b {
-            let p = project_to_cap(q, self.w, self.big_b);
-            if angle(p, self.v) <= self.big_a {
-                return (p, dw - self.big_b);
+        if dw > big_b {
+            let p = project_to_cap(q, self.w, big_b);
+            if angle(p, self.v) <= big_a {
+                return (p, dw - big_b);
             }
         }
         match self.corners {
@@ -233,13 +256,13 @@ mod tests {
         }
     }
     fn cap_sample(rng: &mut ChaCha8Rng, c: V3, r: f64) -> V3 {
-        // Uniform-ish sample in the spherical cap (rejection).
-        loop {
-            let p = rand_unit(rng);
-            if angle(p, c) <= r {
-                return p;
-            }
-        }
+        // Direct sample in the spherical cap: angle θ ∈ [0, r] from c (area-weighted), uniform azimuth.
+        let cos_t = 1.0 - rng.gen_range(0.0..1.0f64) * (1.0 - r.cos());
+        let th = cos_t.clamp(-1.0, 1.0).acos();
+        let e1 = any_perpendicular(c);
+        let e2 = cross(c, e1);
+        let az: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+        normalize(add(scale(c, th.cos()), scale(add(scale(e1, az.cos()), scale(e2, az.sin())), th.sin())))
     }
 
     /// Every cut normal must be non-negative on every point of both caps' cone hull (dense sampling of the
@@ -268,7 +291,7 @@ mod tests {
                 }
                 // The cut normals lie in the lens (up to rounding).
                 for n in cuts {
-                    assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12);
+                    assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12, "normal outside the lens");
                 }
             }
         }
@@ -300,7 +323,7 @@ mod tests {
                     if !l.hull_contains(t) {
                         let (n, _) = l.nearest(scale(t, -1.0));
                         assert!(dot(n, t) < 0.0);
-                        assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12);
+                        assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12, "normal outside the lens");
                     }
                 }
             }
@@ -319,10 +342,18 @@ mod tests {
             let e = exact_error(v, u, t);
             // Brute force: X = λ a over a grid of directions a and depths λ, plus points at infinity.
             let mut best = 0.5 * angle(v, u);
-            for _ in 0..20000 {
-                let a = cap_sample(&mut rng, v, (best + 1e-3).min(1.5));
-                let lam = 10f64.powf(rng.gen_range(-2.0..3.0));
-                let x = scale(a, lam);
+            // Depths log-uniform over 1e-6..1e3 so that points near either camera centre (where the infimum
+            // may be approached) are sampled; half the samples are parametrised from camera 2.
+            for k in 0..40000 {
+                let lam = 10f64.powf(rng.gen_range(-6.0..3.0));
+                let x = if k % 2 == 0 {
+                    scale(cap_sample(&mut rng, v, (best + 1e-3).min(1.5)), lam)
+                } else {
+                    add(t, scale(cap_sample(&mut rng, u, (best + 1e-3).min(1.5)), lam))
+                };
+                if !(dot(x, x) > 0.0) || norm(sub(x, t)) == 0.0 {
+                    continue;
+                }
                 let err = angle(v, x).max(angle(u, sub(x, t)));
                 if err < best {
                     best = err;

@@ -120,6 +120,8 @@ fn certify<'py>(
         pd.set_item("pruned_lazy", p.pruned_lazy)?;
         pd.set_item("survived", p.survived)?;
         pd.set_item("seconds", p.seconds)?;
+        pd.set_item("examined_pruned", p.examined_pruned)?;
+        pd.set_item("examined_feasible", p.examined_feasible)?;
         phases.append(pd)?;
     }
     d.set_item("phases", phases)?;

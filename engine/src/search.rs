@@ -71,6 +71,9 @@ pub struct PhaseStats {
     pub pruned_lp: u64,
     pub pruned_lazy: u64,
     pub survived: u64,
+    /// Correspondences examined, summed over pruned / surviving cubes (the per-cube cost driver).
+    pub examined_pruned: u64,
+    pub examined_feasible: u64,
     pub seconds: f64,
 }
 
@@ -114,9 +117,15 @@ fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
 
 pub fn test_config(paper: bool) -> TestConfig {
     if paper {
-        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false }
+        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false, max_constraints: usize::MAX }
     } else {
-        TestConfig { cuts: Cuts::Hull, lazy_rounds: 2, strip_test: true, smart_pivot: true }
+        TestConfig {
+            cuts: Cuts::Hull,
+            lazy_rounds: std::env::var("CERTINIT_LAZY").ok().and_then(|s| s.parse().ok()).unwrap_or(0),
+            strip_test: true,
+            smart_pivot: true,
+            max_constraints: std::env::var("CERTINIT_MAXC").ok().and_then(|s| s.parse().ok()).unwrap_or(usize::MAX),
+        }
     }
 }
 
@@ -238,7 +247,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         eps_min_used = eps_min_used.min(eps);
         let t0 = Instant::now();
         let order = &ordering.order;
-        let results: Vec<(Outcome, u64)> = batch
+        let results: Vec<(Outcome, u64, u64)> = batch
             .par_iter()
             .with_min_len(32)
             .map_init(Scratch::new, |s, cube| {
@@ -247,7 +256,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 let o = test(data, &rbar, Some(&bound), eps, order, &cfg, s);
                 let od = s.one_d_solves;
                 s.one_d_solves = 0;
-                (o, od)
+                (o, od, s.examined)
             })
             .collect();
         cubes_tested += batch.len() as u64;
@@ -259,8 +268,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let ph = &mut phases[d];
         let mut killers = vec![];
         let mut survivors: Vec<Cube> = vec![];
-        for (cube, (o, od)) in batch.iter().zip(results.iter()) {
+        for (cube, (o, od, ex)) in batch.iter().zip(results.iter()) {
             one_d += od;
+            match o {
+                Outcome::Pruned { .. } => ph.examined_pruned += ex,
+                Outcome::Feasible { .. } => ph.examined_feasible += ex,
+            }
             ph.tested += 1;
             match o {
                 Outcome::Pruned { by, killer } => {
