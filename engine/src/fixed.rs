@@ -83,3 +83,61 @@ pub fn fixed_rotation_optimum(
     }
     Some(FixedOptimum { lo, lo_certified, hi, t: t_best })
 }
+
+fn subset(data: &Data, idx: &[usize]) -> Data {
+    Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
+}
+
+/// The same problem as [`fixed_rotation_optimum`] solved on an active set: the L∞ optimum depends on few
+/// correspondences, so the bisection runs on the hardest ones (starting with the first 64 of `hint`) and the
+/// witness is checked with exact errors on all of them; violators join the set. `lo` stays a valid lower
+/// bound (a subset's optimum never exceeds the full one); `hi` is the witness's exact full cost.
+pub fn fixed_rotation_optimum_active(
+    data: &Data,
+    r: &M3,
+    upper: Option<f64>,
+    rel_tol: f64,
+    hint: &[u32],
+    scratch: &mut Scratch,
+) -> Option<FixedOptimum> {
+    let n = data.v.len();
+    if n <= 96 {
+        let order: Vec<u32> = (0..n as u32).collect();
+        let opt = fixed_rotation_optimum(data, r, upper, rel_tol, &order, scratch)?;
+        let hi = exact_cost(data, r, opt.t);
+        return Some(FixedOptimum { hi, ..opt });
+    }
+    let mut in_set = vec![false; n];
+    let mut active: Vec<usize> = vec![];
+    for &i in hint.iter().take(64) {
+        if !in_set[i as usize] {
+            in_set[i as usize] = true;
+            active.push(i as usize);
+        }
+    }
+    let mut last: Option<FixedOptimum> = None;
+    for _ in 0..12 {
+        let sub = subset(data, &active);
+        let order: Vec<u32> = (0..active.len() as u32).collect();
+        let opt = fixed_rotation_optimum(&sub, r, upper, rel_tol, &order, scratch)?;
+        let errs = exact_errors(data, r, opt.t);
+        let maxe = errs.iter().cloned().fold(0.0, f64::max);
+        let result = FixedOptimum { hi: maxe, ..opt };
+        // Keep the witness with the smallest exact full cost seen so far.
+        if last.map_or(true, |l| maxe < l.hi) {
+            last = Some(result);
+        }
+        let level = crate::feasibility::inflate(opt.hi) * (1.0 + 1e-9);
+        let mut viol: Vec<usize> = (0..n).filter(|&i| !in_set[i] && errs[i] > level).collect();
+        if viol.is_empty() {
+            return Some(FixedOptimum { lo: opt.lo, lo_certified: opt.lo_certified, ..last.unwrap_or(result) });
+        }
+        viol.sort_by(|&a, &b| errs[b].partial_cmp(&errs[a]).unwrap_or(std::cmp::Ordering::Equal));
+        for &i in viol.iter().take(32) {
+            in_set[i] = true;
+            active.push(i);
+        }
+    }
+    // The lower end is only proven for the final set's problem; mark it uncertified at the full level.
+    last.map(|l| FixedOptimum { lo_certified: false, ..l })
+}

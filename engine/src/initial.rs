@@ -2,7 +2,7 @@
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
 use crate::feasibility::{Data, Scratch};
-use crate::fixed::{exact_cost, fixed_rotation_optimum};
+use crate::fixed::{exact_errors, fixed_rotation_optimum, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use nalgebra::{DMatrix, Matrix3};
 
@@ -58,26 +58,14 @@ pub struct Start {
     pub cost: f64,
     pub candidates_scored: usize,
     pub refine_trials: usize,
+    /// Size of the active set the local refinement ended with.
+    pub active_set: usize,
 }
 
-/// Best candidate rotation, locally refined. `rel_tol` is the bisection precision of the fixed-rotation
-/// optimum; the refinement stops below `min_step` radians.
-pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut Scratch) -> Start {
-    let mut cands: Vec<M3> = extra.to_vec();
-    cands.extend(eight_point_rotations(data));
-    cands.push(identity());
-    let mut best: Option<(M3, V3, f64)> = None;
-    for r in &cands {
-        let upper = best.as_ref().map(|b| b.2);
-        if let Some(opt) = fixed_rotation_optimum(data, r, upper, 1e-6, order, scratch) {
-            let cost = exact_cost(data, r, opt.t);
-            if best.as_ref().map_or(true, |b| cost < b.2) {
-                best = Some((*r, opt.t, cost));
-            }
-        }
-    }
-    let (best_r, best_t, mut cost) = best.expect("the identity candidate always has a finite optimum");
-    let (mut r, mut t) = (best_r, best_t);
+/// Pattern search on the rotation minimising the fixed-rotation optimum of `data` (the bisection level is the
+/// objective). Returns the refined rotation, its witness epipole and level.
+fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratch, trials: &mut usize) -> (M3, V3, f64) {
+    let order: Vec<u32> = (0..data.v.len() as u32).collect();
     let mut dirs: Vec<V3> = vec![];
     for k in 0..3 {
         let mut d = [0.0; 3];
@@ -92,38 +80,88 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
             }
         }
     }
-    let mut level = cost;
+    let (mut r, mut t, mut level) = (r0, t0, level0);
     let mut step = 2e-2;
-    let mut trials = 0;
-    while step > 1e-8 && trials < 4000 {
+    let mut local = 0;
+    while step > 1e-8 && local < 3000 {
         let mut improved = false;
         for d in &dirs {
-            trials += 1;
+            local += 1;
             let r2 = mat_mul(&rotation_from_rotvec(scale(*d, step)), &r);
-            // The bisection level `hi` is the refinement's objective (cheap); the exact cost is computed once at
-            // the end.
-            if let Some(opt) = fixed_rotation_optimum(data, &r2, Some(level * (1.0 - 1e-7)), 1e-7, order, scratch) {
-                let c2 = opt.hi;
-                if c2 < level {
+            if let Some(opt) = fixed_rotation_optimum(data, &r2, Some(level * (1.0 - 1e-7)), 1e-7, &order, scratch) {
+                if opt.hi < level {
                     r = r2;
                     t = opt.t;
-                    level = c2;
+                    level = opt.hi;
                     improved = true;
                     break;
                 }
             }
         }
-        if !improved {
-            step *= 0.5;
-        } else {
-            step *= 1.5;
+        step *= if improved { 1.5 } else { 0.5 };
+    }
+    *trials += local;
+    (r, t, level)
+}
+
+fn subset(data: &Data, idx: &[usize]) -> Data {
+    Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
+}
+
+/// Best candidate rotation, locally refined on an active set of the hardest correspondences (the L∞ optimum
+/// depends on few of them); the active set grows until the full data set agrees with it.
+pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut Scratch) -> Start {
+    let mut cands: Vec<M3> = extra.to_vec();
+    cands.extend(eight_point_rotations(data));
+    cands.push(identity());
+    let mut best: Option<(M3, V3, f64)> = None;
+    for r in &cands {
+        let upper = best.as_ref().map(|b| b.2);
+        if let Some(opt) = fixed_rotation_optimum_active(data, r, upper, 1e-6, order, scratch) {
+            if best.as_ref().map_or(true, |b| opt.hi < b.2) {
+                best = Some((*r, opt.t, opt.hi));
+            }
         }
     }
-    let refined = exact_cost(data, &r, t);
-    if refined < cost {
-        cost = refined;
-    } else {
-        (r, t) = (best_r, best_t);
+    let (mut r, mut t, mut cost) = best.expect("the identity candidate always has a finite optimum");
+    let n = data.v.len();
+    let mut trials = 0;
+    let mut errors = exact_errors(data, &r, t);
+    let mut by_error: Vec<usize> = (0..n).collect();
+    by_error.sort_by(|&a, &b| errors[b].partial_cmp(&errors[a]).unwrap_or(std::cmp::Ordering::Equal));
+    let mut active: Vec<usize> = by_error[..n.min(64)].to_vec();
+    let mut in_active = vec![false; n];
+    for &i in &active {
+        in_active[i] = true;
     }
-    Start { r, t, cost, candidates_scored: cands.len(), refine_trials: trials }
+    for _round in 0..6 {
+        let sub = subset(data, &active);
+        let level0 = active.iter().map(|&i| errors[i]).fold(0.0, f64::max);
+        let (r2, _t2, level) = pattern_search(&sub, r, t, level0, scratch, &mut trials);
+        // Score the refined rotation on all correspondences.
+        let hint: Vec<u32> = active.iter().map(|&i| i as u32).collect();
+        let full = match fixed_rotation_optimum_active(data, &r2, None, 1e-7, &hint, scratch) {
+            Some(o) => o,
+            None => break,
+        };
+        let e2 = exact_errors(data, &r2, full.t);
+        let c2 = e2.iter().cloned().fold(0.0, f64::max);
+        if c2 < cost {
+            r = r2;
+            t = full.t;
+            cost = c2;
+            errors = e2.clone();
+        }
+        // Correspondences outside the active set that the subset optimum violates join it.
+        let mut outside: Vec<usize> = (0..n).filter(|&i| !in_active[i] && e2[i] > level).collect();
+        outside.sort_by(|&a, &b| e2[b].partial_cmp(&e2[a]).unwrap_or(std::cmp::Ordering::Equal));
+        if outside.is_empty() {
+            break;
+        }
+        for &i in outside.iter().take(32) {
+            in_active[i] = true;
+            active.push(i);
+        }
+    }
+    Start { r, t, cost, candidates_scored: cands.len(), refine_trials: trials, active_set: active.len() }
 }

@@ -218,9 +218,49 @@ pub fn reachable(v: V3, u: V3, t: V3, a: f64, b: f64) -> bool {
 }
 
 /// Exact per-correspondence error e(R, t) = inf over X in front of both cameras (points at infinity allowed)
-/// of max(∠(v, X), ∠(u, X − t)), with u = Rᵀv' (radians). Bisection on the exact, monotone membership test;
-/// the bracket starts at [0, ∠(v,u)/2] because a point at infinity always achieves ∠(v,u)/2.
+/// of max(∠(v, X), ∠(u, X − t)), with u = Rᵀv' (radians).
+///
+/// A closed-form candidate (docs/method.md §2.3: the point at infinity ∠(v,u)/2, the caps d(t,v), d(t,w), or an
+/// epipolar great circle through t balancing the distances to v and w) is *verified* with the exact membership
+/// test on both sides; if the check fails, bisection on the membership test decides. Either way the returned
+/// value is a level at which membership holds, within 1e-10 (relative) of the infimum.
 pub fn exact_error(v: V3, u: V3, t: V3) -> f64 {
+    let t = normalize(t);
+    let w = scale(u, -1.0);
+    let mut e = 0.5 * angle(v, u);
+    e = e.min(angle(t, v)).min(angle(t, w));
+    // Epipolar great circles G through t (normal n ⟂ t): zeros of v·n or w·n, and the two balance points.
+    for d in [v, w, sub(v, w), add(v, w)] {
+        let n = cross(t, d);
+        let nn = norm(n);
+        if nn < 1e-300 {
+            continue;
+        }
+        let n = scale(n, 1.0 / nn);
+        let (vn, wn) = (dot(v, n), dot(w, n));
+        let cand = vn.abs().max(wn.abs()).min(1.0).asin();
+        if cand >= e {
+            continue;
+        }
+        // Feet of v and w on G; t must lie on the minor arc between them.
+        let a = axpy(-vn, n, v);
+        let b = axpy(-wn, n, w);
+        let m = cross(n, t);
+        let (am, bm) = (dot(a, m), dot(b, m));
+        if am * bm <= 0.0 && bm.abs() * dot(a, t) + am.abs() * dot(b, t) > 0.0 {
+            e = cand;
+        }
+    }
+    let up = e * (1.0 + 1e-10) + 1e-15;
+    let down = e * (1.0 - 1e-10) - 1e-15;
+    if reachable(v, u, t, up, up) && (down <= 0.0 || !reachable(v, u, t, down, down)) {
+        return up;
+    }
+    exact_error_bisection(v, u, t)
+}
+
+/// Reference implementation: bisection on the exact, monotone membership test over [0, ∠(v,u)/2].
+pub fn exact_error_bisection(v: V3, u: V3, t: V3) -> f64 {
     let mut hi = 0.5 * angle(v, u);
     let mut lo = 0.0;
     if reachable(v, u, t, 0.0, 0.0) {
@@ -331,6 +371,26 @@ mod tests {
         assert!(agree_in > 1000);
     }
 
+    /// The verified closed form agrees with bisection on many random cases (and rarely needs the fallback).
+    #[test]
+    fn closed_form_error_matches_bisection() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for k in 0..20000 {
+            let v = rand_unit(&mut rng);
+            // Mix of generic and nearly degenerate configurations (u ≈ ±v, t ≈ ±v).
+            let mut u = rand_unit(&mut rng);
+            let mut t = rand_unit(&mut rng);
+            if k % 4 == 1 {
+                u = normalize(axpy(1e-3 * rng.gen_range(0.0..1.0), rand_unit(&mut rng), v));
+            }
+            if k % 4 == 2 {
+                t = normalize(axpy(1e-4, rand_unit(&mut rng), scale(v, if k % 8 == 2 { 1.0 } else { -1.0 })));
+            }
+            let (e, eb) = (exact_error(v, u, t), exact_error_bisection(v, u, t));
+            assert!((e - eb).abs() <= 1e-9 * (1.0 + eb), "closed form {} vs bisection {}", e, eb);
+        }
+    }
+
     /// Exact error vs brute force over 3D points X in front of both cameras.
     #[test]
     fn exact_error_vs_brute_force() {
@@ -360,6 +420,8 @@ mod tests {
                 }
             }
             assert!(e <= best + 1e-9, "exact {} above a sampled point's error {}", e, best);
+            let eb = exact_error_bisection(v, u, t);
+            assert!((e - eb).abs() <= 1e-9 * (1.0 + eb), "closed form {} vs bisection {}", e, eb);
             assert!(best <= e + 0.02, "sampling far above exact: {} vs {}", best, e);
         }
     }

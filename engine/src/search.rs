@@ -7,7 +7,7 @@
 
 use crate::bounds::CubeRotationBound;
 use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
-use crate::fixed::{exact_cost, exact_errors, fixed_rotation_optimum};
+use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use crate::initial::initial_estimate;
 use rayon::prelude::*;
@@ -124,7 +124,9 @@ pub fn test_config(paper: bool) -> TestConfig {
             lazy_rounds: std::env::var("CERTINIT_LAZY").ok().and_then(|s| s.parse().ok()).unwrap_or(0),
             strip_test: true,
             smart_pivot: true,
-            max_constraints: std::env::var("CERTINIT_MAXC").ok().and_then(|s| s.parse().ok()).unwrap_or(usize::MAX),
+            // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
+            // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §8).
+            max_constraints: std::env::var("CERTINIT_MAXC").ok().and_then(|s| s.parse().ok()).unwrap_or(64),
         }
     }
 }
@@ -153,8 +155,13 @@ struct Ordering {
     hot: usize,
 }
 impl Ordering {
-    fn new(n: usize, seed: u64, paper: bool) -> Self {
-        let base = if paper { (0..n as u32).collect() } else { permutation(n, seed) };
+    /// `errors`: per-correspondence errors at the initial pose; the hardest correspondences come first (they
+    /// are the likeliest to prune), ties and the rest in a fixed random order.
+    fn new(n: usize, seed: u64, paper: bool, errors: Option<&[f64]>) -> Self {
+        let mut base: Vec<u32> = if paper { (0..n as u32).collect() } else { permutation(n, seed) };
+        if let (false, Some(e)) = (paper, errors) {
+            base.sort_by(|&a, &b| e[b as usize].partial_cmp(&e[a as usize]).unwrap_or(std::cmp::Ordering::Equal));
+        }
         Ordering { order: base.clone(), base, kills: vec![0; n], hot: if paper { 0 } else { 24 } }
     }
     fn update(&mut self, killers: &[u32]) {
@@ -184,9 +191,10 @@ impl Ordering {
 pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResult {
     let start = Instant::now();
     let n = data.v.len();
-    let mut ordering = Ordering::new(n, opts.seed, opts.paper);
     let mut scratch = Scratch::new();
-    let st = initial_estimate(data, initial, &ordering.order, &mut scratch);
+    let st = initial_estimate(data, initial, &Ordering::new(n, opts.seed, opts.paper, None).order, &mut scratch);
+    let init_errors = exact_errors(data, &st.r, st.t);
+    let mut ordering = Ordering::new(n, opts.seed, opts.paper, Some(&init_errors));
     let initial_seconds = start.elapsed().as_secs_f64();
     let (mut best_r, mut best_t, mut ub) = (st.r, st.t, st.cost);
     let initial_upper = ub;
@@ -293,37 +301,45 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         ph.seconds += t0.elapsed().as_secs_f64();
         ordering.update(&killers);
 
-        // Upper bound from survivors' centres: a cheap fixed-rotation test at a level that would be a real
-        // improvement, then bisection for the few that pass.
+        // Upper bound from survivors' centres: a cheap filter (the cube test without rotation uncertainty, on the
+        // hardest correspondences, at a level that would be a real improvement), then the active-set
+        // fixed-rotation optimum, scored by exact errors, for the first few that pass.
         if !survivors.is_empty() {
             let target = ub - 0.25 * (ub - eps);
             let stride = (survivors.len() / 2048).max(1);
             let order = &ordering.order;
-            let wcfg = crate::fixed::WITNESS_CFG;
-            let cands: Vec<usize> = (0..survivors.len())
-                .step_by(stride)
-                .collect::<Vec<_>>()
+            let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
+            let picks: Vec<usize> = (0..survivors.len()).step_by(stride).collect();
+            let cands: Vec<usize> = picks
                 .par_iter()
                 .map_init(Scratch::new, |s, &k| {
                     let r = rotation_from_rotvec(survivors[k].c);
-                    match test(data, &r, None, target, order, &wcfg, s) {
-                        Outcome::Feasible { verified: true, .. } => Some(k),
+                    match test(data, &r, None, target, order, &fcfg, s) {
+                        Outcome::Feasible { .. } => Some(k),
                         _ => None,
                     }
                 })
                 .filter_map(|x| x)
                 .collect();
+            let mut improved = false;
             for &k in cands.iter().take(8) {
                 let r = rotation_from_rotvec(survivors[k].c);
-                if let Some(opt) = fixed_rotation_optimum(data, &r, Some(target), 1e-7, &ordering.order, &mut scratch) {
-                    let c = exact_cost(data, &r, opt.t);
-                    if c < ub {
-                        ub = c;
+                if let Some(opt) = fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, &ordering.order, &mut scratch) {
+                    if opt.hi < ub {
+                        ub = opt.hi;
                         best_r = r;
                         best_t = opt.t;
                         upper_improvements += 1;
+                        improved = true;
                     }
                 }
+            }
+            if improved {
+                // Re-sort the constraint order by the errors of the new best pose.
+                let e = exact_errors(data, &best_r, best_t);
+                let kills = std::mem::take(&mut ordering.kills);
+                ordering = Ordering::new(n, opts.seed, opts.paper, Some(&e));
+                ordering.kills = kills;
             }
         }
 
