@@ -64,19 +64,16 @@ pub struct Start {
 
 /// Pattern search on the rotation minimising the fixed-rotation optimum of `data` (the bisection level is the
 /// objective). Returns the refined rotation, its witness epipole and level.
-fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratch, trials: &mut usize) -> (M3, V3, f64) {
+pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratch, trials: &mut usize) -> (M3, V3, f64) {
     let order: Vec<u32> = (0..data.v.len() as u32).collect();
+    // All 26 lattice neighbour directions: the L∞ landscape has ridges that axis steps alone cannot follow.
     let mut dirs: Vec<V3> = vec![];
-    for k in 0..3 {
-        let mut d = [0.0; 3];
-        d[k] = 1.0;
-        dirs.push(d);
-        dirs.push(scale(d, -1.0));
-    }
-    for sx in [-1.0, 1.0] {
-        for sy in [-1.0, 1.0] {
-            for sz in [-1.0, 1.0] {
-                dirs.push(normalize([sx, sy, sz]));
+    for sx in [-1.0, 0.0, 1.0] {
+        for sy in [-1.0, 0.0, 1.0] {
+            for sz in [-1.0, 0.0, 1.0] {
+                if sx != 0.0 || sy != 0.0 || sz != 0.0 {
+                    dirs.push(normalize([sx, sy, sz]));
+                }
             }
         }
     }
@@ -104,7 +101,7 @@ fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratc
     (r, t, level)
 }
 
-fn subset(data: &Data, idx: &[usize]) -> Data {
+pub fn subset(data: &Data, idx: &[usize]) -> Data {
     Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
 }
 

@@ -321,21 +321,51 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 })
                 .filter_map(|x| x)
                 .collect();
+            // Small problems can afford to score many candidates (cost ∝ N per candidate).
+            let budget = (40_000 / n.max(1)).clamp(8, 2048);
+            let order = &ordering.order;
+            let scored: Vec<(usize, f64, V3)> = cands
+                .iter()
+                .take(budget)
+                .copied()
+                .collect::<Vec<_>>()
+                .par_iter()
+                .map_init(Scratch::new, |s, &k| {
+                    let r = rotation_from_rotvec(survivors[k].c);
+                    fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, order, s).map(|o| (k, o.hi, o.t))
+                })
+                .filter_map(|x| x)
+                .collect();
             let mut improved = false;
-            for &k in cands.iter().take(8) {
-                let r = rotation_from_rotvec(survivors[k].c);
-                if let Some(opt) = fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, &ordering.order, &mut scratch) {
-                    if opt.hi < ub {
-                        ub = opt.hi;
-                        best_r = r;
-                        best_t = opt.t;
-                        upper_improvements += 1;
-                        improved = true;
-                    }
+            for (k, hi, t) in scored {
+                if hi < ub {
+                    ub = hi;
+                    best_r = rotation_from_rotvec(survivors[k].c);
+                    best_t = t;
+                    improved = true;
                 }
             }
             if improved {
-                // Re-sort the constraint order by the errors of the new best pose.
+                upper_improvements += 1;
+            }
+            if improved {
+                // Polish the new best rotation locally (on its hardest correspondences), then re-sort the
+                // constraint order by the errors of the new best pose.
+                let e = exact_errors(data, &best_r, best_t);
+                let mut idx: Vec<usize> = (0..n).collect();
+                idx.sort_by(|&a, &b| e[b].partial_cmp(&e[a]).unwrap_or(std::cmp::Ordering::Equal));
+                idx.truncate(96);
+                let sub = crate::initial::subset(data, &idx);
+                let mut trials = 0;
+                let (r2, _, _) = crate::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch, &mut trials);
+                let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
+                if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(ub), 1e-7, &hint, &mut scratch) {
+                    if opt.hi < ub {
+                        ub = opt.hi;
+                        best_r = r2;
+                        best_t = opt.t;
+                    }
+                }
                 let e = exact_errors(data, &best_r, best_t);
                 let kills = std::mem::take(&mut ordering.kills);
                 ordering = Ordering::new(n, opts.seed, opts.paper, Some(&e));
