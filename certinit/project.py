@@ -398,7 +398,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     finally:
         pool.shutdown(wait=not interrupted, cancel_futures=True)
     elapsed = time.perf_counter() - t_start
-    if todo:
+    if todo and math.isfinite(log_every_s):
         logger.info(prog.line())
     return ProjectResult(database=database, settings=settings, selection=selection, results=results,
                          already_done=already, geometries_written=written, elapsed_s=elapsed,

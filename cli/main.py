@@ -119,7 +119,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             return
         bar = bar_holder.get("bar")
         if bar is None:
-            bar = click.progressbar(length=p.total, label="certifying", file=sys.stderr, show_eta=True,
+            bar = click.progressbar(length=p.total, label="certifying", file=sys.stderr, show_eta=True, show_pos=True,
                                     item_show_func=lambda _: None)
             bar.__enter__()
             bar_holder["bar"] = bar
@@ -131,7 +131,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
         try:
             return certify_project(database, settings=settings, pairs=list(pair) if pair else None,
                                    pairs_file=pairs_file, workers=workers, threads=threads, dry_run=dry_run,
-                                   overwrite=overwrite, batch_size=batch_size, progress=progress)
+                                   overwrite=overwrite, batch_size=batch_size, progress=progress,
+                                   log_every_s=float("inf") if show_bar else 5.0)
         finally:
             bar = bar_holder.get("bar")
             if bar is not None:
