@@ -21,6 +21,10 @@ pub struct CubeRotationBound {
     /// sin/cos of √3σ, and sin(√3σ/2), for the trigonometry-free path.
     sc_sqrt3: (f64, f64),
     half_sin_sqrt3: f64,
+    /// For the directional margin (docs/method.md §5.3): J_l(r̄), σ and the second-order remainder κ.
+    pub jl: M3,
+    pub sigma: f64,
+    pub kappa: f64,
 }
 
 impl CubeRotationBound {
@@ -42,6 +46,11 @@ impl CubeRotationBound {
             point_dependent,
             sc_sqrt3: s3.sin_cos(),
             half_sin_sqrt3: if s3 < std::f64::consts::PI { (0.5 * s3).sin() } else { 1.0 },
+            jl: j,
+            sigma: half_side,
+            // |Q_Lᵀp − p − p×ω| ≤ (1−w)|ω| + 2|E| + 2|q_v|² with |q_v| ≤ √3σ/2, |ω| ≤ √3σ, 1−w ≤ |q_v|².
+            kappa: ((0.75 * half_side * half_side) * s3 + 2.0 * remainder + 1.5 * half_side * half_side) * (1.0 + 1e-9)
+                + 1e-15,
         }
     }
 
@@ -65,6 +74,18 @@ impl CubeRotationBound {
 }
 
 impl CubeRotationBound {
+    /// Upper bound on max over R in the cube of n·(Rᵀp) − n·(R̄ᵀp), for unit n and unit p, given g = R̄n:
+    /// σ·‖J_l(r̄)ᵀ(g × p)‖₁ + κ (first-order term exact over the cube's vertices, plus the remainder).
+    #[inline(always)]
+    pub fn directional_margin(&self, g: V3, p: V3) -> f64 {
+        let c = cross(g, p);
+        let j = &self.jl;
+        let m0 = j[0][0] * c[0] + j[1][0] * c[1] + j[2][0] * c[2];
+        let m1 = j[0][1] * c[0] + j[1][1] * c[1] + j[2][1] * c[2];
+        let m2 = j[0][2] * c[0] + j[1][2] * c[1] + j[2][2] * c[2];
+        (self.sigma * (m0.abs() + m1.abs() + m2.abs())) * (1.0 + 1e-12) + self.kappa
+    }
+
     /// (sin ρ, cos ρ) of the same radius as [`radius`](Self::radius), without trigonometric calls;
     /// None when ρ ≥ π/2 (the correspondence then constrains nothing).
     #[inline(always)]
@@ -100,6 +121,38 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The directional margin bounds n·(Rᵀp − R̄ᵀp) for sampled rotations of the cube and random normals.
+    #[test]
+    fn directional_margin_holds_on_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..400 {
+            let c = [rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)];
+            let sigma = 10f64.powf(rng.gen_range(-6.0..-0.7));
+            let b = CubeRotationBound::new(c, sigma, true);
+            let rc = rotation_from_rotvec(c);
+            for _ in 0..10 {
+                let p = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
+                let n = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
+                let m = b.directional_margin(mat_vec(&rc, n), p);
+                let ubar = mat_t_vec(&rc, p);
+                for k in 0..30 {
+                    let d: V3 = if k < 8 {
+                        [
+                            if k & 1 == 0 { sigma } else { -sigma },
+                            if k & 2 == 0 { sigma } else { -sigma },
+                            if k & 4 == 0 { sigma } else { -sigma },
+                        ]
+                    } else {
+                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
+                    };
+                    let u = mat_t_vec(&rotation_from_rotvec(add(c, d)), p);
+                    let lhs = dot(n, u) - dot(n, ubar);
+                    assert!(lhs <= m + 1e-15, "n·Δu = {} > margin {} (σ = {})", lhs, m, sigma);
+                }
+            }
+        }
+    }
 
     /// Sampled rotations in the cube (vertices, edges and interior) never move p by more than the bound.
     #[test]

@@ -35,6 +35,8 @@ pub struct TestConfig {
     /// Only the first `max_constraints` correspondences of the order are used (a subset of the constraints is
     /// still a relaxation, so this is sound; it trades pruning power for time on feasible cubes).
     pub max_constraints: usize,
+    /// Tighten the bitangent cuts with the directional rotation margin (docs/method.md §5.3).
+    pub directional: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,6 +86,34 @@ impl Frame {
     #[inline(always)]
     fn lift(&self, p: [f64; 2]) -> V3 {
         normalize(axpy(p[1], self.f2, axpy(p[0], self.f1, self.n0)))
+    }
+}
+
+/// A tighter bitangent normal for a rotation cube. The cap construction uses b = a + ρ (every rotated bearing
+/// within ρ of ū); the directional margin m(n) bounds how far n·(Rᵀv') can rise above n·ū over the cube, so any
+/// unit n with n·v ≥ sin a and n·w̄ − m(n) ≥ sin a is a valid cut (docs/method.md §5.3). The corner is recomputed
+/// for sin b' = sin a + m(n_old) and kept only if it passes that exact check; otherwise `n_old` is returned.
+const TIGHTEN_ROUNDS: usize = 1;
+
+#[inline]
+fn tighten(l: &Lens, n_old: V3, side: f64, rbar: &M3, bd: &CubeRotationBound, vp: V3) -> V3 {
+    let m_old = bd.directional_margin(mat_vec(rbar, n_old), vp);
+    let sb = l.sin_a + m_old * 1.02;
+    if sb >= dot(n_old, l.w) || l.sin_g <= 1e-9 {
+        return n_old;
+    }
+    let x = l.sin_a;
+    let y = (sb - l.sin_a * l.cos_g) / l.sin_g;
+    let z2 = 1.0 - x * x - y * y;
+    if z2 <= 0.0 {
+        return n_old;
+    }
+    let n = axpy(side * z2.sqrt(), l.e3, add(scale(l.e1, x), scale(l.e2, y)));
+    let m = bd.directional_margin(mat_vec(rbar, n), vp);
+    if dot(n, l.v) >= l.sin_a && dot(n, l.w) - m >= l.sin_a {
+        n
+    } else {
+        n_old
     }
 }
 
@@ -219,8 +249,20 @@ pub fn test(
         match cfg.cuts {
             Cuts::Hull => {
                 let cs = l.cuts();
+                let (c1, c2) = match (cfg.directional, bound, l.corners) {
+                    (true, Some(bd), Some(_)) => {
+                        let p = data.vp[i as usize];
+                        let (mut n1, mut n2) = (cs[2], cs[3]);
+                        for _ in 0..TIGHTEN_ROUNDS {
+                            n1 = tighten(&l, n1, 1.0, rbar, bd, p);
+                            n2 = tighten(&l, n2, -1.0, rbar, bd, p);
+                        }
+                        (n1, n2)
+                    }
+                    _ => (cs[2], cs[3]),
+                };
                 // Bitangent planes first: they are the tight ones.
-                hs = [Some(cs[2]), Some(cs[3]), Some(cs[0]), Some(cs[1])];
+                hs = [Some(c1), Some(c2), Some(cs[0]), Some(cs[1])];
             }
             Cuts::Lune => {
                 if let Some([c1, c2]) = l.lune_cuts() {

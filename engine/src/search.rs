@@ -117,7 +117,7 @@ fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
 
 pub fn test_config(paper: bool) -> TestConfig {
     if paper {
-        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false, max_constraints: usize::MAX }
+        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false, max_constraints: usize::MAX, directional: false }
     } else {
         TestConfig {
             cuts: Cuts::Hull,
@@ -127,6 +127,7 @@ pub fn test_config(paper: bool) -> TestConfig {
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §8).
             max_constraints: std::env::var("CERTINIT_MAXC").ok().and_then(|s| s.parse().ok()).unwrap_or(64),
+            directional: std::env::var("CERTINIT_DIR").map(|s| s != "0").unwrap_or(true),
         }
     }
 }
