@@ -14,6 +14,12 @@ from .relative_pose import (
     certify_relative_pose,
 )
 
+from .colmap_io import DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings, read_project
+from .database_writer import read_certificates
+from .database_writer import restore as restore_database
+from .pairs import select_pairs
+from .project import CertifySettings, ProjectResult, certify_project
+
 __version__ = "0.1.0"
 
 logging.getLogger("certinit").addHandler(logging.NullHandler())
@@ -27,5 +33,17 @@ __all__ = [
     "RelativePoseCertificate",
     "SearchStats",
     "certify_relative_pose",
+    "certify_project",
+    "CertifySettings",
+    "ProjectResult",
+    "read_project",
+    "keypoint_bearings",
+    "select_pairs",
+    "read_certificates",
+    "restore_database",
+    "ProjectError",
+    "DatabaseError",
+    "DatabaseLockedError",
+    "PairSelectionError",
     "__version__",
 ]

@@ -454,8 +454,12 @@ fn bounding_pass(
 ) -> f64 {
     let budget = (0.1 * opts.time_limit_s).max(0.5);
     let t0 = Instant::now();
+    // Past the time box a cube counts as "not pruned": the bisection then stops at the last proven level.
     let all_pruned = |level: f64| -> bool {
         cubes.par_iter().with_min_len(16).map_init(Scratch::new, |s, (c, half)| {
+            if t0.elapsed().as_secs_f64() > budget {
+                return false;
+            }
             let rbar = rotation_from_rotvec(*c);
             let bound = CubeRotationBound::new(*c, *half, !opts.paper);
             matches!(test(data, &rbar, Some(&bound), level, order, cfg, s), Outcome::Pruned { .. })
