@@ -151,7 +151,7 @@ def certify_relative_pose(
     rays2: Any,
     *,
     gap_tol: float = 0.01,
-    gap_abs: float = 0.0,
+    gap_abs: float = 1e-9,
     time_limit_s: float = 60.0,
     threads: Optional[int] = None,
     initial_pose: Any = None,

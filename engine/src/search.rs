@@ -253,6 +253,16 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let batch: Vec<Cube> = levels[d].split_off(from);
         alive -= batch.len();
         let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
+        if eps <= 0.0 {
+            // UB is within the gap of 0, and no pose has a negative error: LB = 0 closes the gap.
+            eps_min_used = 0.0;
+            for l in levels.iter_mut() {
+                l.clear();
+            }
+            levels[d].clear();
+            alive = 0;
+            continue;
+        }
         eps_min_used = eps_min_used.min(eps);
         let t0 = Instant::now();
         let order = &ordering.order;
