@@ -146,6 +146,24 @@ def _check_rays(name: str, rays: Any, normalize: bool) -> np.ndarray:
     return np.ascontiguousarray(arr / norms[:, None])
 
 
+def _ransac_rotation(rays1: np.ndarray, rays2: np.ndarray) -> Optional[np.ndarray]:
+    """A starting rotation from pycolmap's 5-point RANSAC on rays (angular threshold, seeded), or None."""
+    import pycolmap
+
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = 1e-2  # radians: the ray overload's threshold is angular
+    opts.min_num_trials = 100
+    opts.random_seed = 0
+    try:
+        est = pycolmap.estimate_relative_pose(rays1, rays2, opts)
+    except Exception as exc:  # an estimator failure only costs us a starting candidate
+        logger.debug("RANSAC start failed: %s", exc)
+        return None
+    if not est:
+        return None
+    return np.asarray(est["cam2_from_cam1"].rotation.matrix(), dtype=np.float64)
+
+
 def certify_relative_pose(
     rays1: Any,
     rays2: Any,
@@ -171,7 +189,7 @@ def certify_relative_pose(
             are still valid.
         threads: worker threads (None: all cores). Results do not depend on this number.
         initial_pose: optional ``pycolmap.Rigid3d`` estimate of cam2_from_cam1 (e.g. RANSAC); only its rotation
-            is used, as a starting candidate.
+            is used, as a starting candidate. None: pycolmap's 5-point RANSAC on the rays supplies one.
         mode: ``"default"`` (our bounds and ordering) or ``"paper"`` (Hartley & Kahl as published).
         max_cubes: budget of cube tests (None: unlimited).
         max_alive_cubes: above this many live cubes the search goes depth-first (bounds memory).
@@ -204,6 +222,10 @@ def certify_relative_pose(
         if rot.shape != (3, 3) or not np.isfinite(rot).all():
             raise InputError("initial_pose has an invalid rotation")
         init = rot[None]
+    else:
+        rot = _ransac_rotation(r1, r2)
+        if rot is not None:
+            init = rot[None]
     t0 = time.perf_counter()
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
