@@ -70,8 +70,13 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     let c_raw = dot(v, w);
     let r = (s_raw * s_raw + c_raw * c_raw).sqrt();
     let (cos_g, sin_g) = (c_raw / r, s_raw / r);
+    // Near γ = 0 or π comparing cosines loses precision (cos x ≈ 1 − x²/2 hides x < 1e-8), so there the
+    // comparisons below are made on the angles themselves (atan2: accurate everywhere).
+    let ill = cos_g.abs() > 0.999;
+    let (ang_g, ang_a, ang_b) = if ill { (s_raw.atan2(c_raw), sin_a.atan2(cos_a), sin_b.atan2(cos_b)) } else { (0.0, 0.0, 0.0) };
     // Lens non-empty ⟺ γ < π − a − b ⟺ cos γ > −cos(a + b): the caps around v and u = −w do not overlap.
-    if cos_g <= sin_a * sin_b - cos_a * cos_b {
+    let free = if ill { ang_g >= std::f64::consts::PI - ang_a - ang_b } else { cos_g <= sin_a * sin_b - cos_a * cos_b };
+    if free {
         return LensResult::Free;
     }
     let e1 = v;
@@ -86,9 +91,9 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     // n(γ ± B) = sin b·w ± cos b·w⊥ with w⊥ = −sin γ e1 + cos γ e2.
     let cos_bma = cos_b * cos_a + sin_b * sin_a; // cos(b − a)
     // A ≤ γ + B ⟺ b − a ≤ γ.
-    let hi_on_v = if sin_b * cos_a >= cos_b * sin_a { cos_g <= cos_bma } else { true };
+    let hi_on_v = if ill { ang_b - ang_a <= ang_g } else if sin_b * cos_a >= cos_b * sin_a { cos_g <= cos_bma } else { true };
     // −A ≥ γ − B ⟺ γ ≤ a − b.
-    let lo_on_v = if sin_a * cos_b >= cos_a * sin_b { cos_g >= cos_bma } else { false };
+    let lo_on_v = if ill { ang_g <= ang_a - ang_b } else if sin_a * cos_b >= cos_a * sin_b { cos_g >= cos_bma } else { false };
     let wdir = phi_dir(e1, e2, cos_g, sin_g);
     let wperp = phi_dir(e1, e2, -sin_g, cos_g);
     let tip_hi = if hi_on_v { phi_dir(e1, e2, sin_a, cos_a) } else { axpy(cos_b, wperp, scale(wdir, sin_b)) };
@@ -238,7 +243,10 @@ pub fn exact_error(v: V3, u: V3, t: V3) -> f64 {
         }
         let n = scale(n, 1.0 / nn);
         let (vn, wn) = (dot(v, n), dot(w, n));
-        let cand = vn.abs().max(wn.abs()).min(1.0).asin();
+        // Distance of v (w) to the great circle G as atan2(|v·n|, |v − (v·n)n|): asin(|v·n|) loses ~1e-8 near 90°.
+        let dv = vn.abs().atan2(norm(axpy(-vn, n, v)));
+        let dw = wn.abs().atan2(norm(axpy(-wn, n, w)));
+        let cand = dv.max(dw);
         if cand >= e {
             continue;
         }

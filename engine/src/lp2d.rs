@@ -73,11 +73,9 @@ impl Lp2 {
         let d = [-h.a[1], h.a[0]];
         let mut lo = f64::NEG_INFINITY;
         let mut hi = f64::INFINITY;
-        let mut scale = 1.0f64;
         for g in &self.cons {
             let den = g.a[0] * d[0] + g.a[1] * d[1];
             let num = g.eval(p0);
-            scale = scale.max(num.abs());
             if den.abs() < 1e-14 {
                 // Parallel: either the whole line or none of it. Only a clear violation counts.
                 if num < -EMPTY_MARGIN * (1.0 + num.abs()) {
@@ -95,7 +93,8 @@ impl Lp2 {
             }
         }
         if lo > hi {
-            let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + scale);
+            // Rounding in s = −num/den is relative to the magnitudes of the interval ends and of the line's anchor.
+            let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + h.b.abs());
             if lo - hi > tol {
                 return Step::Infeasible(h.src);
             }
