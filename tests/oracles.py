@@ -500,27 +500,28 @@ def hull_margin(v: np.ndarray, w: np.ndarray, t: np.ndarray, a: float, b: float)
         return np.inf
 
     def in_c1(n):
-        return n @ v >= math.sin(a) - 1e-13
+        return n @ v >= math.sin(a) - 1e-12
 
     def in_c2(n):
-        return n @ w >= math.sin(b) - 1e-13
+        return n @ w >= math.sin(b) - 1e-12
 
     cands: List[np.ndarray] = []
     cands.append(-t)
 
-    def circle_closest(ctr, rad, target):
-        # point of the circle ∠(n, ctr) = rad closest to target
+    def circle_closest(ctr, ang, target):
+        # point of the circle n·ctr = sin(ang) (dual-cap boundary, radius π/2 − ang) closest to target
         q = target - (target @ ctr) * ctr
+        q = q - (q @ ctr) * ctr
         nq = np.linalg.norm(q)
         if nq < 1e-15:
             p1, _ = perp_basis(ctr)
             q = p1
         else:
             q = q / nq
-        return math.cos(rad) * ctr + math.sin(rad) * q
+        return math.sin(ang) * ctr + math.cos(ang) * q
 
-    cands.append(circle_closest(v, r1, -t))
-    cands.append(circle_closest(w, r2, -t))
+    cands.append(circle_closest(v, a, -t))
+    cands.append(circle_closest(w, b, -t))
     # intersections of the two boundary circles: n·v = sin a, n·w = sin b, |n| = 1
     cvw = float(v @ w)
     den = 1 - cvw ** 2
