@@ -199,6 +199,9 @@ pub fn test(
         xlo = xlo.min(q[0]);
         xhi = xhi.max(q[0]);
     }
+    // Widen the strip by a rounding allowance: the strip test must only use a superset of the pivot polygon.
+    let pad = 1e-9 * (1.0 + xlo.abs().max(xhi.abs()));
+    let (xlo, xhi) = (xlo - pad, xhi + pad);
     let lp = &mut scratch.lp;
     lp.reset(p0, c);
     for h in pivot_hs {

@@ -124,34 +124,43 @@ impl Lp2 {
     }
 }
 
-/// Vertices of the polygon {p : h_k(p) ≥ 0} for a few half-planes, if it is bounded and non-empty
-/// (Sutherland–Hodgman clipping of a huge box; a vertex on the box means "unbounded" and returns None).
+/// Vertices of the polygon {p : h_k(p) ≥ 0} for a few half-planes, if it is bounded and non-empty.
+/// Bounded ⟺ the normals positively span the plane (largest angular gap between consecutive normals < π);
+/// the vertices are the pairwise line intersections that satisfy every constraint (no big bounding box: its
+/// coordinates would swamp the polygon's in rounding).
 pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
-    const M: f64 = 1e12;
-    let mut poly: Vec<[f64; 2]> = vec![[-M, -M], [M, -M], [M, M], [-M, M]];
-    for h in hs {
-        let mut out = Vec::with_capacity(poly.len() + 1);
-        for i in 0..poly.len() {
-            let p = poly[i];
-            let q = poly[(i + 1) % poly.len()];
-            let (fp, fq) = (h.eval(p), h.eval(q));
-            if fp >= 0.0 {
-                out.push(p);
-            }
-            if (fp >= 0.0) != (fq >= 0.0) {
-                let t = fp / (fp - fq);
-                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
-            }
-        }
-        poly = out;
-        if poly.is_empty() {
-            return None;
-        }
-    }
-    if poly.iter().any(|p| p[0].abs() >= 0.5 * M || p[1].abs() >= 0.5 * M) {
+    if hs.len() < 3 {
         return None;
     }
-    Some(poly)
+    let mut ang: Vec<f64> = hs.iter().map(|h| h.a[1].atan2(h.a[0])).collect();
+    ang.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    let mut gap = ang[0] + std::f64::consts::TAU - ang[ang.len() - 1];
+    for k in 1..ang.len() {
+        gap = gap.max(ang[k] - ang[k - 1]);
+    }
+    if gap >= std::f64::consts::PI - 1e-9 {
+        return None;
+    }
+    let mut verts = vec![];
+    for i in 0..hs.len() {
+        for j in i + 1..hs.len() {
+            let (g, h) = (hs[i], hs[j]);
+            let det = g.a[0] * h.a[1] - g.a[1] * h.a[0];
+            if det.abs() < 1e-15 {
+                continue;
+            }
+            let x = (-g.b * h.a[1] + h.b * g.a[1]) / det;
+            let y = (-h.b * g.a[0] + g.b * h.a[0]) / det;
+            let tol = 1e-12 * (1.0 + x.abs() + y.abs());
+            if hs.iter().all(|k| k.eval([x, y]) >= -tol) {
+                verts.push([x, y]);
+            }
+        }
+    }
+    if verts.is_empty() {
+        return None;
+    }
+    Some(verts)
 }
 
 #[cfg(test)]

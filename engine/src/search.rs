@@ -122,7 +122,7 @@ pub fn test_config(paper: bool) -> TestConfig {
         TestConfig {
             cuts: Cuts::Hull,
             lazy_rounds: std::env::var("CERTINIT_LAZY").ok().and_then(|s| s.parse().ok()).unwrap_or(0),
-            strip_test: true,
+            strip_test: std::env::var("CERTINIT_STRIP").map(|s| s != "0").unwrap_or(true),
             smart_pivot: true,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §8).
