@@ -266,7 +266,7 @@ FIXED_CASES = [(k, s, j) for k in KINDS for s in (0, 1) for j in (0, 1)]
 # Engine bug found by this oracle (see the final report): fixed_rotation_optimum returns a local optimum whose
 # lo exceeds the exact cost of an explicit centre found by the oracle (360° data at the true and a perturbed
 # rotation: engine [0.0752, 0.0752] vs an explicit centre with cost 9.1e-4; pure rotation: 2.31e-3 vs 1.76e-3).
-_FIXED_KNOWN_BAD = {("360", 0, 0), ("360", 0, 1), ("360", 1, 0), ("pure_rotation", 0, 0)}
+_FIXED_KNOWN_BAD: set = set()  # fixed in the engine: unverified witnesses no longer raise lo
 
 
 @pytest.mark.parametrize("kind,seed,j", [
@@ -304,10 +304,7 @@ def test_fixed_rotation_pure_rotation_zero_baseline():
 
 # ---------------------------------------------------------------------------------- cube feasibility
 @pytest.mark.parametrize("kind", [
-    pytest.param("sideways", marks=pytest.mark.xfail(strict=True, reason=(
-        "engine soundness bug: default-mode cube_feasible prunes (False) a cube of half-side 0..1e-6 centred "
-        "exactly on a rotation whose explicit centre reaches eps·(1−1e-4) (sideways seed 2, rotation perturbed "
-        "by 1e-2; paper mode says True)"))),
+    "sideways",
     "forward", "facing", "360", "planar"])
 def test_cube_feasible_never_prunes_a_reachable_cube(kind):
     """A cube containing a rotation R whose fixed-rotation optimum (an explicit, oracle-verified centre) is ≤ eps

@@ -35,6 +35,11 @@ pub struct FixedOptimum {
 
 /// Smallest level reachable with rotation R, to relative precision `rel_tol`, searching below `upper`
 /// (None: the trivial bound max ∠(v, u)/2). Returns None if nothing below `upper` was found.
+///
+/// Bisection on the outer LP test: an infeasible level is a proven lower bound (`lo`). A feasible level moves
+/// the upper end of the bracket; its LP point is a witness whose *exact* cost is computed, and the best
+/// witness gives `hi` (an achieved cost). A witness that the lazy cuts could not push inside every hull never
+/// raises `lo` (that would skip the optimum).
 pub fn fixed_rotation_optimum(
     data: &Data,
     r: &M3,
@@ -44,44 +49,47 @@ pub fn fixed_rotation_optimum(
     scratch: &mut Scratch,
 ) -> Option<FixedOptimum> {
     let trivial = (0..data.v.len()).map(|i| 0.5 * angle(data.v[i], mat_t_vec(r, data.vp[i]))).fold(0.0, f64::max);
-    let mut hi = trivial;
-    let mut t_best = [0.0, 0.0, 1.0];
-    let mut found = true;
+    let witness_cost = |t: V3| -> f64 {
+        let t = normalize(t);
+        (0..data.v.len()).map(|i| crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t)).fold(0.0, f64::max)
+    };
+    let mut top = trivial;
+    let mut best: Option<(f64, V3)> = Some((trivial, [0.0, 0.0, 1.0]));
     if let Some(u) = upper {
         if u < trivial {
-            hi = u;
-            found = false;
+            top = u;
+            best = None;
         }
     }
     let mut lo = 0.0;
-    let mut lo_certified = true;
     for _ in 0..100 {
-        if hi - lo <= rel_tol * hi + 1e-15 {
+        if top - lo <= rel_tol * top + 1e-15 {
             break;
         }
-        let mid = if !found && lo == 0.0 { hi * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + hi) };
+        let mid = if best.is_none() && lo == 0.0 { top * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + top) };
         match test(data, r, None, mid, order, &WITNESS_CFG, scratch) {
-            Outcome::Feasible { t, verified: true } => {
-                hi = mid;
-                t_best = t;
-                found = true;
-            }
-            Outcome::Feasible { verified: false, .. } => {
-                lo = mid;
-                lo_certified = false;
+            Outcome::Feasible { t, .. } => {
+                top = mid;
+                let c = witness_cost(t);
+                if best.map_or(true, |(bc, _)| c < bc) {
+                    best = Some((c, t));
+                }
             }
             Outcome::Pruned { .. } => {
                 lo = mid;
-                if !found {
+                if best.is_none() {
                     return None;
                 }
             }
         }
     }
-    if !found {
-        return None;
+    let (hi, t) = best?;
+    if let Some(u) = upper {
+        if hi >= u {
+            return None;
+        }
     }
-    Some(FixedOptimum { lo, lo_certified, hi, t: t_best })
+    Some(FixedOptimum { lo: lo.min(hi), lo_certified: true, hi, t })
 }
 
 fn subset(data: &Data, idx: &[usize]) -> Data {
