@@ -266,18 +266,30 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         eps_min_used = eps_min_used.min(eps);
         let t0 = Instant::now();
         let order = &ordering.order;
-        let results: Vec<(Outcome, u64, u64)> = batch
+        // Past the time limit the remaining cubes of the batch are left untested (kept alive, which is safe).
+        let limit = opts.time_limit_s;
+        let results: Vec<Option<(Outcome, u64, u64)>> = batch
             .par_iter()
             .with_min_len(32)
             .map_init(Scratch::new, |s, cube| {
+                if start.elapsed().as_secs_f64() > limit {
+                    return None;
+                }
                 let rbar = rotation_from_rotvec(cube.c);
                 let bound = CubeRotationBound::new(cube.c, half, !opts.paper);
                 let o = test(data, &rbar, Some(&bound), eps, order, &cfg, s);
                 let od = s.one_d_solves;
                 s.one_d_solves = 0;
-                (o, od, s.examined)
+                Some((o, od, s.examined))
             })
             .collect();
+        let untested: Vec<Cube> = batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c).collect();
+        let (batch, results): (Vec<Cube>, Vec<(Outcome, u64, u64)>) =
+            batch.iter().zip(results.into_iter()).filter_map(|(c, r)| r.map(|r| (*c, r))).unzip();
+        if !untested.is_empty() {
+            alive += untested.len();
+            levels[d].extend(untested);
+        }
         cubes_tested += batch.len() as u64;
         if phases.len() <= d {
             for k in phases.len()..=d {
