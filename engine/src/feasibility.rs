@@ -37,6 +37,8 @@ pub struct TestConfig {
     pub max_constraints: usize,
     /// Tighten the bitangent cuts with the directional rotation margin (docs/method.md §5.3).
     pub directional: bool,
+    /// Add the cheirality tips of non-pivot correspondences (Cuts::Hull).
+    pub tips: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -265,7 +267,7 @@ pub fn test(
                     _ => (cs[2], cs[3]),
                 };
                 // Bitangent planes first: they are the tight ones.
-                hs = [Some(c1), Some(c2), Some(cs[0]), Some(cs[1])];
+                hs = if cfg.tips { [Some(c1), Some(c2), Some(cs[0]), Some(cs[1])] } else { [Some(c1), Some(c2), None, None] };
             }
             Cuts::Lune => {
                 if let Some([c1, c2]) = l.lune_cuts() {

@@ -110,7 +110,10 @@ pub fn subset(data: &Data, idx: &[usize]) -> Data {
 pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut Scratch) -> Start {
     let mut cands: Vec<M3> = extra.to_vec();
     cands.extend(eight_point_rotations(data));
-    cands.push(identity());
+    // The identity is only a fallback: scoring it costs a full fixed-rotation optimum, usually far from optimal.
+    if cands.is_empty() {
+        cands.push(identity());
+    }
     let mut best: Option<(M3, V3, f64)> = None;
     for r in &cands {
         let upper = best.as_ref().map(|b| b.2);
