@@ -200,5 +200,59 @@ def restore(database: str, quiet: int, verbose: int) -> None:
         click.echo(f"restored {n} two-view geometr{'y' if n == 1 else 'ies'}; certinit tables removed")
 
 
+@main.command()
+@click.argument("database", type=click.Path(dir_okay=True, path_type=str))
+@click.argument("images", type=click.Path(path_type=str))
+@click.argument("output", type=click.Path(path_type=str))
+@click.option("--mapper", type=click.Choice(["incremental", "global"]), default="incremental", show_default=True,
+              help="pycolmap incremental mapping, or global mapping (GLOMAP).")
+@click.option("--init", "init", type=click.Choice(["certified", "colmap"]), default="certified", show_default=True,
+              help="certified: seed with the certified initial pair (incremental) / map certified poses (global); "
+                   "colmap: COLMAP's own initialisation / geometries.")
+@click.option("--init-pair", type=(str, str), default=None, metavar="NAME1 NAME2",
+              help="Force the initial pair (image names or ids).")
+@click.option("--candidates", type=click.IntRange(1), default=10, show_default=True,
+              help="Initial pair: consider the N pairs with the most inliers.")
+@click.option("--min-tri-angle", type=click.FloatRange(0), default=None,
+              help="Initial pair: minimum median triangulation angle in degrees (default: COLMAP's 16).")
+@click.option("--min-inliers", type=click.IntRange(0), default=None,
+              help="Initial pair: minimum inlier matches (default: COLMAP's 100).")
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
+              help="Per-pair certification time limit in seconds (on-demand certification).")
+@click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
+@_verbosity
+def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
+                init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],
+                min_inliers: Optional[int], time_limit: float, single_model: bool, quiet: int,
+                verbose: int) -> None:
+    """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
+    _setup_logging(quiet, verbose)
+    import pycolmap
+    from certinit.project import CertifySettings
+    from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
+
+    settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})
+    if mapper == "incremental":
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.extract_colors = False
+        if min_tri_angle is not None:
+            opts.mapper.init_min_tri_angle = min_tri_angle
+        if min_inliers is not None:
+            opts.mapper.init_min_num_inliers = min_inliers
+    else:
+        opts = pycolmap.GlobalPipelineOptions()
+    if single_model:
+        opts.multiple_models = False
+    res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
+                                      init_pair=init_pair, choose_options={"candidates": candidates},
+                                      settings=settings))
+    if quiet == 0:
+        click.echo(res.summary())
+        if res.choice is not None and verbose:
+            for c in res.choice.ranking:
+                click.echo("  " + c.line())
+    sys.exit(EXIT_OK if res.num_registered == res.num_images else EXIT_INCOMPLETE)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
