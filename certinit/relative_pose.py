@@ -177,6 +177,7 @@ def certify_relative_pose(
     max_cubes: Optional[int] = None,
     max_alive_cubes: int = 4_000_000,
     normalize: bool = True,
+    _ablation: Optional[dict] = None,
 ) -> RelativePoseCertificate:
     """Globally optimal L∞ relative pose of two calibrated views, with a certified lower bound.
 
@@ -194,6 +195,8 @@ def certify_relative_pose(
         max_cubes: budget of cube tests (None: unlimited).
         max_alive_cubes: above this many live cubes the search goes depth-first (bounds memory).
         normalize: normalise non-unit rays (True) or reject them with :class:`InputError` (False).
+        _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
+            bool, "max_constraints": int}); every setting is sound, only speed changes.
 
     Returns:
         A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
@@ -230,6 +233,7 @@ def certify_relative_pose(
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
         int(max_cubes if max_cubes is not None else 2**62), int(max_alive_cubes), mode == "paper", threads,
+        ablation=_ablation,
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out["R"])

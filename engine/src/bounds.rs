@@ -25,6 +25,7 @@ pub struct CubeRotationBound {
     pub jl: M3,
     pub sigma: f64,
     pub kappa: f64,
+    h2: [f64; 4],
 }
 
 impl CubeRotationBound {
@@ -47,6 +48,7 @@ impl CubeRotationBound {
             sc_sqrt3: s3.sin_cos(),
             half_sin_sqrt3: if s3 < std::f64::consts::PI { (0.5 * s3).sin() } else { 1.0 },
             jl: j,
+            h2: [dot(h[0], h[0]), dot(h[1], h[1]), dot(h[2], h[2]), dot(h[3], h[3])],
             sigma: half_side,
             // |Q_Lᵀp − p − p×ω| ≤ (1−w)|ω| + 2|E| + 2|q_v|² with |q_v| ≤ √3σ/2, |ω| ≤ √3σ, 1−w ≤ |q_v|².
             kappa: ((0.75 * half_side * half_side) * s3 + 2.0 * remainder + 1.5 * half_side * half_side) * (1.0 + 1e-9)
@@ -91,12 +93,13 @@ impl CubeRotationBound {
     #[inline(always)]
     pub fn sin_cos_radius(&self, p: V3) -> Option<(f64, f64)> {
         let s = if self.point_dependent {
+            // |p × h|² = |h|² − (p·h)² for unit p (clamped at 0 against rounding; the 1e-12 factor covers it).
             let mut m2 = 0.0f64;
             for k in 0..4 {
-                let c = cross(p, self.h[k]);
-                m2 = m2.max(dot(c, c));
+                let d = dot(p, self.h[k]);
+                m2 = m2.max(self.h2[k] - d * d);
             }
-            m2.sqrt() * (1.0 + 1e-12) + self.remainder
+            m2.max(0.0).sqrt() * (1.0 + 1e-12) + 1e-18 + self.remainder
         } else {
             f64::INFINITY
         };

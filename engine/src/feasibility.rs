@@ -96,11 +96,42 @@ impl Frame {
 /// unit n with n·v ≥ sin a and n·w̄ − m(n) ≥ sin a is a valid cut (docs/method.md §5.3). The corner is recomputed
 /// for sin b' = sin a + m(n_old) and kept only if it passes that exact check; otherwise `n_old` is returned.
 const TIGHTEN_ROUNDS: usize = 1;
+/// Head-room on the directional margin when the corner is recomputed (the margin changes with the normal; the
+/// exact check decides). 1.002 and 1.0002 were measured: no fewer cubes.
+const TIGHTEN_FACTOR: f64 = 1.02;
 
+/// Per-cube data of the directional margin in the camera-1 frame: m(n) = σ‖K(n × ū)‖₁ + κ with K = J_l(r̄)ᵀR̄
+/// (since R̄n × v' = R̄(n × ū)), and a Lipschitz constant L of m: |m(n1) − m(n2)| ≤ L·|n1 − n2|.
+pub struct Directional {
+    k: M3,
+    sigma: f64,
+    kappa: f64,
+    lipschitz: f64,
+}
+impl Directional {
+    pub fn new(bd: &CubeRotationBound, rbar: &M3) -> Self {
+        let k = mat_mul(&transpose(&bd.jl), rbar);
+        // ‖Kx‖₁ ≤ (max column sum of |K|)·‖x‖₁ ≤ (max column sum)·√3·|x|, and |(n1 − n2) × ū| ≤ |n1 − n2|.
+        let colmax = (0..3).map(|j| (0..3).map(|i| k[i][j].abs()).sum::<f64>()).fold(0.0, f64::max);
+        Directional { k, sigma: bd.sigma, kappa: bd.kappa, lipschitz: bd.sigma * colmax * 3f64.sqrt() * (1.0 + 1e-9) }
+    }
+    #[inline(always)]
+    fn margin(&self, n: V3, w: V3) -> f64 {
+        let c = cross(n, w);
+        let m = mat_vec(&self.k, c);
+        (self.sigma * (m[0].abs() + m[1].abs() + m[2].abs())) * (1.0 + 1e-12) + self.kappa
+    }
+}
+
+/// A tighter bitangent normal for a rotation cube. The cap construction uses b = a + ρ (every rotated bearing
+/// within ρ of ū); the directional margin m(n) bounds how far n·(Rᵀv') can rise above n·ū over the cube, so any
+/// unit n with n·v ≥ sin a and n·w̄ − m(n) ≥ sin a is a valid cut (docs/method.md §3.3). The corner is recomputed
+/// for sin b' = sin a + 1.02·m(n_old) and kept only if it passes that check (first by the Lipschitz bound of m,
+/// else by evaluating m again); otherwise `n_old` is returned.
 #[inline]
-fn tighten(l: &Lens, n_old: V3, side: f64, rbar: &M3, bd: &CubeRotationBound, vp: V3) -> V3 {
-    let m_old = bd.directional_margin(mat_vec(rbar, n_old), vp);
-    let sb = l.sin_a + m_old * 1.02;
+fn tighten(l: &Lens, n_old: V3, side: f64, dir: &Directional) -> V3 {
+    let m_old = dir.margin(n_old, l.w);
+    let sb = l.sin_a + m_old * TIGHTEN_FACTOR;
     if sb >= dot(n_old, l.w) || l.sin_g <= 1e-9 {
         return n_old;
     }
@@ -111,8 +142,11 @@ fn tighten(l: &Lens, n_old: V3, side: f64, rbar: &M3, bd: &CubeRotationBound, vp
         return n_old;
     }
     let n = axpy(side * z2.sqrt(), l.e3, add(scale(l.e1, x), scale(l.e2, y)));
-    let m = bd.directional_margin(mat_vec(rbar, n), vp);
-    if dot(n, l.v) >= l.sin_a && dot(n, l.w) - m >= l.sin_a {
+    if dot(n, l.v) < l.sin_a {
+        return n_old;
+    }
+    let slack = dot(n, l.w) - l.sin_a;
+    if slack - (m_old + dir.lipschitz * norm(sub(n, n_old))) >= 0.0 || slack - dir.margin(n, l.w) >= 0.0 {
         n
     } else {
         n_old
@@ -136,6 +170,10 @@ pub fn test(
     if a >= std::f64::consts::FRAC_PI_2 {
         return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true };
     }
+    let directional = match (cfg.directional, bound) {
+        (true, Some(bd)) => Some(Directional::new(bd, rbar)),
+        _ => None,
+    };
     let lens_of = |i: u32| -> LensResult {
         let i = i as usize;
         let u = mat_t_vec(rbar, data.vp[i]);
@@ -254,13 +292,12 @@ pub fn test(
         match cfg.cuts {
             Cuts::Hull => {
                 let cs = l.cuts();
-                let (c1, c2) = match (cfg.directional, bound, l.corners) {
-                    (true, Some(bd), Some(_)) => {
-                        let p = data.vp[i as usize];
+                let (c1, c2) = match (&directional, l.corners) {
+                    (Some(dir), Some(_)) => {
                         let (mut n1, mut n2) = (cs[2], cs[3]);
                         for _ in 0..TIGHTEN_ROUNDS {
-                            n1 = tighten(&l, n1, 1.0, rbar, bd, p);
-                            n2 = tighten(&l, n2, -1.0, rbar, bd, p);
+                            n1 = tighten(&l, n1, 1.0, dir);
+                            n2 = tighten(&l, n2, -1.0, dir);
                         }
                         (n1, n2)
                     }
@@ -326,4 +363,50 @@ pub fn test(
     scratch.one_d_solves += lp.one_d_solves;
     lp.one_d_solves = 0;
     Outcome::Feasible { t: frame.lift(lp.p), verified }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn unit(rng: &mut ChaCha8Rng) -> V3 {
+        normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)])
+    }
+
+    /// m(n) bounds n·(Rᵀv') − n·(R̄ᵀv') over sampled rotations of the cube, and L bounds |m(n1) − m(n2)|.
+    #[test]
+    fn directional_margin_in_camera1_frame() {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        for _ in 0..300 {
+            let c = [rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)];
+            let sigma = 10f64.powf(rng.gen_range(-6.0..-0.7));
+            let bd = CubeRotationBound::new(c, sigma, true);
+            let rbar = rotation_from_rotvec(c);
+            let dir = Directional::new(&bd, &rbar);
+            for _ in 0..10 {
+                let (p, n) = (unit(&mut rng), unit(&mut rng));
+                let ubar = mat_t_vec(&rbar, p);
+                let w = scale(ubar, -1.0);
+                let m = dir.margin(n, w);
+                for k in 0..30 {
+                    let d: V3 = if k < 8 {
+                        [
+                            if k & 1 == 0 { sigma } else { -sigma },
+                            if k & 2 == 0 { sigma } else { -sigma },
+                            if k & 4 == 0 { sigma } else { -sigma },
+                        ]
+                    } else {
+                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
+                    };
+                    let u = mat_t_vec(&rotation_from_rotvec(add(c, d)), p);
+                    assert!(dot(n, u) - dot(n, ubar) <= m + 1e-15);
+                }
+                let n2 = normalize(axpy(rng.gen_range(0.0..0.3), unit(&mut rng), n));
+                let dm = (dir.margin(n2, w) - m).abs();
+                assert!(dm <= dir.lipschitz * norm(sub(n2, n)) + 1e-15, "{} > L|Δn|", dm);
+            }
+        }
+    }
 }

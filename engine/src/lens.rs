@@ -70,13 +70,11 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     let c_raw = dot(v, w);
     let r = (s_raw * s_raw + c_raw * c_raw).sqrt();
     let (cos_g, sin_g) = (c_raw / r, s_raw / r);
-    // Near γ = 0 or π comparing cosines loses precision (cos x ≈ 1 − x²/2 hides x < 1e-8), so there the
-    // comparisons below are made on the angles themselves (atan2: accurate everywhere).
-    let ill = cos_g.abs() > 0.999;
-    let (ang_g, ang_a, ang_b) = if ill { (s_raw.atan2(c_raw), sin_a.atan2(cos_a), sin_b.atan2(cos_b)) } else { (0.0, 0.0, 0.0) };
-    // Lens non-empty ⟺ γ < π − a − b ⟺ cos γ > −cos(a + b): the caps around v and u = −w do not overlap.
-    let free = if ill { ang_g >= std::f64::consts::PI - ang_a - ang_b } else { cos_g <= sin_a * sin_b - cos_a * cos_b };
-    if free {
+    // Angles are compared through sin(x − y) = sin x cos y − cos x sin y, which resolves differences down to
+    // rounding everywhere in [0, π] (comparing cosines alone hides differences below ~1e-8 near 0 and π).
+    let (s_apb, c_apb) = (sin_a * cos_b + cos_a * sin_b, cos_a * cos_b - sin_a * sin_b); // a + b
+    // Lens non-empty ⟺ γ < π − a − b: the caps around v and u = −w do not overlap.
+    if angle_ge(sin_g, cos_g, s_apb, -c_apb) {
         return LensResult::Free;
     }
     let e1 = v;
@@ -89,11 +87,11 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     };
     // Tips: φ_hi = min(A, γ + B), φ_lo = max(−A, γ − B), A = π/2 − a, B = π/2 − b. n(±A) = sin a·e1 ± cos a·e2;
     // n(γ ± B) = sin b·w ± cos b·w⊥ with w⊥ = −sin γ e1 + cos γ e2.
-    let cos_bma = cos_b * cos_a + sin_b * sin_a; // cos(b − a)
-    // A ≤ γ + B ⟺ b − a ≤ γ.
-    let hi_on_v = if ill { ang_b - ang_a <= ang_g } else if sin_b * cos_a >= cos_b * sin_a { cos_g <= cos_bma } else { true };
-    // −A ≥ γ − B ⟺ γ ≤ a − b.
-    let lo_on_v = if ill { ang_g <= ang_a - ang_b } else if sin_a * cos_b >= cos_a * sin_b { cos_g >= cos_bma } else { false };
+    let (s_bma, c_bma) = (sin_b * cos_a - cos_b * sin_a, cos_b * cos_a + sin_b * sin_a); // b − a
+    // A ≤ γ + B ⟺ b − a ≤ γ (always when b < a).
+    let hi_on_v = s_bma < 0.0 || angle_ge(sin_g, cos_g, s_bma, c_bma);
+    // −A ≥ γ − B ⟺ γ ≤ a − b (never when a < b).
+    let lo_on_v = s_bma <= 0.0 && angle_ge(-s_bma, c_bma, sin_g, cos_g);
     let wdir = phi_dir(e1, e2, cos_g, sin_g);
     let wperp = phi_dir(e1, e2, -sin_g, cos_g);
     let tip_hi = if hi_on_v { phi_dir(e1, e2, sin_a, cos_a) } else { axpy(cos_b, wperp, scale(wdir, sin_b)) };
@@ -114,6 +112,17 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
         None
     };
     LensResult::Lens(Lens { v, w, e1, e2, e3, sin_a, cos_a, sin_b, cos_b, cos_g, sin_g, tip_lo, tip_hi, hi_on_v, lo_on_v, corners })
+}
+
+/// x ≥ y for angles x, y ∈ [0, π] given as (sin, cos) with sin ≥ 0.
+#[inline(always)]
+pub fn angle_ge(sx: f64, cx: f64, sy: f64, cy: f64) -> bool {
+    let d = sx * cy - cx * sy; // sin(x − y), x − y ∈ [−π, π]
+    if d != 0.0 {
+        return d > 0.0;
+    }
+    // x − y ∈ {0, ±π}: equal, or x = π, y = 0 (cos x < 0), or x = 0, y = π.
+    cx * cy + sx * sy > 0.0 || cx < 0.0
 }
 
 impl Lens {

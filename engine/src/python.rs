@@ -60,7 +60,7 @@ fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
 
 /// Certify the relative pose; returns a dict (see certinit/relative_pose.py for the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed))]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None))]
 #[allow(clippy::too_many_arguments)]
 fn certify<'py>(
     py: Python<'py>,
@@ -75,6 +75,7 @@ fn certify<'py>(
     paper: bool,
     threads: Option<usize>,
     seed: u64,
+    ablation: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = data_of(&rays1, &rays2)?;
     let ir = initial_rotations.as_array();
@@ -92,7 +93,19 @@ fn certify<'py>(
             m
         })
         .collect();
-    let opts = SearchOptions { gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, seed, ..Default::default() };
+    let mut opts = SearchOptions { gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, seed, ..Default::default() };
+    if let Some(ab) = ablation {
+        for (k, v) in ab.iter() {
+            let key: String = k.extract()?;
+            match key.as_str() {
+                "point_dependent" => opts.point_dependent = v.extract()?,
+                "directional" => opts.directional = v.extract()?,
+                "strip_test" => opts.strip_test = v.extract()?,
+                "max_constraints" => opts.max_constraints = v.extract()?,
+                _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
+            }
+        }
+    }
     let res = py.detach(|| with_threads(threads, || run_certify(&data, &init, &opts)))?;
     let d = PyDict::new(py);
     d.set_item("R", mat_to_py(py, &res.r))?;

@@ -33,6 +33,12 @@ pub struct SearchOptions {
     pub initial_divisions: usize,
     /// Deterministic seed of the fixed random part of the constraint order.
     pub seed: u64,
+    /// Ablation switches of default mode (each measured in benchmarks/ablation.py); ignored in paper mode.
+    pub point_dependent: bool,
+    pub directional: bool,
+    pub strip_test: bool,
+    /// Correspondences used per cube (a prefix of the error-sorted order).
+    pub max_constraints: usize,
 }
 
 impl Default for SearchOptions {
@@ -48,6 +54,10 @@ impl Default for SearchOptions {
             min_half_side: 1e-11,
             initial_divisions: 4,
             seed: 0x5eed,
+            point_dependent: true,
+            directional: true,
+            strip_test: false,
+            max_constraints: 64,
         }
     }
 }
@@ -116,18 +126,33 @@ fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
 }
 
 pub fn test_config(paper: bool) -> TestConfig {
-    if paper {
-        TestConfig { cuts: Cuts::Lune, lazy_rounds: 0, strip_test: true, smart_pivot: false, max_constraints: usize::MAX, directional: false, tips: false }
+    test_config_for(&SearchOptions { paper, ..Default::default() })
+}
+
+pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
+    if opts.paper {
+        TestConfig {
+            cuts: Cuts::Lune,
+            lazy_rounds: 0,
+            strip_test: true,
+            smart_pivot: false,
+            max_constraints: usize::MAX,
+            directional: false,
+            tips: false,
+        }
     } else {
         TestConfig {
             cuts: Cuts::Hull,
-            lazy_rounds: std::env::var("CERTINIT_LAZY").ok().and_then(|s| s.parse().ok()).unwrap_or(0),
-            strip_test: std::env::var("CERTINIT_STRIP").map(|s| s != "0").unwrap_or(true),
+            // Lazy exact cuts pruned almost nothing in the search (measured) and cost a full pass per survivor.
+            lazy_rounds: 0,
+            // Measured: the strip test prunes nothing the incremental LP would not (same cube counts), at ~5–25 %
+            // of the time; off by default in default mode, kept in paper mode.
+            strip_test: opts.strip_test,
             smart_pivot: true,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
-            // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §8).
-            max_constraints: std::env::var("CERTINIT_MAXC").ok().and_then(|s| s.parse().ok()).unwrap_or(64),
-            directional: std::env::var("CERTINIT_DIR").map(|s| s != "0").unwrap_or(true),
+            // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
+            max_constraints: opts.max_constraints.max(1),
+            directional: opts.directional,
             tips: true,
         }
     }
@@ -200,8 +225,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let initial_seconds = start.elapsed().as_secs_f64();
     let (mut best_r, mut best_t, mut ub) = (st.r, st.t, st.cost);
     let initial_upper = ub;
-    let cfg = test_config(opts.paper);
-    let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: std::env::var("CERTINIT_TIPS").map(|s| s == "1").unwrap_or(false), ..cfg } };
+    let cfg = test_config_for(opts);
+    let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: false, ..cfg } };
 
     // Initial cubes.
     let div = opts.initial_divisions.max(1);
@@ -278,7 +303,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     return None;
                 }
                 let rbar = rotation_from_rotvec(cube.c);
-                let bound = CubeRotationBound::new(cube.c, half, !opts.paper);
+                let bound = CubeRotationBound::new(cube.c, half, !opts.paper && opts.point_dependent);
                 // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
                 // without them at depth ≥ 7, at a third less work per correspondence).
                 let o = if half < 1e-2 {
@@ -491,7 +516,7 @@ fn bounding_pass(
                 return false;
             }
             let rbar = rotation_from_rotvec(*c);
-            let bound = CubeRotationBound::new(*c, *half, !opts.paper);
+            let bound = CubeRotationBound::new(*c, *half, !opts.paper && opts.point_dependent);
             matches!(test(data, &rbar, Some(&bound), level, order, cfg, s), Outcome::Pruned { .. })
         }).all(|p| p)
     };
