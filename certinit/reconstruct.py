@@ -54,6 +54,9 @@ from .project import CertifySettings, certify_project, initial_pose, pair_focal_
 
 logger = logging.getLogger("certinit")
 
+#: Files of a binary COLMAP model.
+MODEL_FILES = ("cameras.bin", "images.bin", "points3D.bin", "rigs.bin", "frames.bin")
+
 #: Settings for on-demand certification of candidates (looser gap than ``certinit certify``: the choice
 #: only needs the pose, the upper bound and the rotation region, not a 1 % gap).
 CHOOSER_SETTINGS = CertifySettings(gap_tol=0.05, time_limit_s=30.0)
@@ -697,6 +700,7 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
                 raise ReconstructionError(f"{database_path}: the certified seed {c.name1} {c.name2} has "
                                           f"{seed.num_points3D()} triangulated points after bundle adjustment")
             seed_dir = tempfile.mkdtemp(prefix="certinit-seed-")
+            before = set(os.listdir(output_path))
             try:
                 seed.write(seed_dir)
                 t = time.perf_counter()
@@ -705,6 +709,15 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
                 res.timings["mapping"] = time.perf_counter() - t
             finally:
                 shutil.rmtree(seed_dir, ignore_errors=True)
+            # Continuing from input_path, pycolmap writes the model into output_path itself; put every model
+            # in output_path/<index>, the layout of a fresh run.
+            for name in MODEL_FILES:
+                if name not in before and os.path.isfile(os.path.join(output_path, name)):
+                    os.remove(os.path.join(output_path, name))
+            for idx, r in res.reconstructions.items():
+                d = os.path.join(output_path, str(idx))
+                os.makedirs(d, exist_ok=True)
+                r.write(d)
             final = None
             for r in sorted(res.reconstructions.values(), key=lambda r: -r.num_reg_images()):
                 final = relative_pose_in_model(r, c.image_id1, c.image_id2)

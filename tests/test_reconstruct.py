@@ -1,0 +1,164 @@
+"""The reconstruction hook (certinit.reconstruct) on pycolmap-generated projects.
+
+Every reconstruction is checked against the generator's ground truth, not only against certinit's own
+numbers; COLMAP's default initialisation is run side by side where the test is about the difference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pycolmap
+import pytest
+
+from certinit.project import CertifySettings, certify_project
+from certinit.reconstruct import (choose_initial_pair, pose_difference_deg, reconstruct,
+                                  relative_pose_in_model)
+
+from colmap_helpers import cli, copy_db
+from reconstruct_helpers import (add_moving_object, gt_relative_pose, model_with, most_matched_pair,
+                                 pose_errors_deg, posed_project, synth_project)
+
+pycolmap.logging.minloglevel = 2
+#: on-demand certification settings of these tests (looser gap: the choice needs pose and UB only)
+FAST = CertifySettings(gap_tol=0.1, time_limit_s=30.0)
+
+
+def inc_options(**kw) -> "pycolmap.IncrementalPipelineOptions":
+    o = pycolmap.IncrementalPipelineOptions()
+    o.extract_colors = False
+    o.random_seed = 0
+    for k, v in kw.items():
+        setattr(o, k, v)
+    return o
+
+
+@pytest.fixture(scope="module")
+def images(tmp_path_factory):
+    return tmp_path_factory.mktemp("images")  # COLMAP needs an (empty) image directory
+
+
+def test_certified_seed_reconstructs_all_images_and_keeps_the_certified_pose(tmp_path, images):
+    db, gt = synth_project(str(tmp_path / "p"), frames=8, points=150, noise_px=0.5, seed=3)
+    res = reconstruct(db, images, tmp_path / "out", options=inc_options(), settings=FAST,
+                      choose_options=dict(candidates=3))
+    c = res.choice.pair
+    assert c.status == "OPTIMAL" and c.source == "certified" and c.rejected is None
+    assert res.seed_points3D > 50
+    assert len(res.reconstructions) == 1 and res.num_registered == 8 == res.num_images
+    rec = res.best
+    # the initial pair's pose in the final model equals the certificate's up to bundle adjustment
+    final = relative_pose_in_model(rec, c.image_id1, c.image_id2)
+    rot, tr = pose_difference_deg(final, c.certificate.cam2_from_cam1)
+    assert rot < 0.5 and tr < 1.0, (rot, tr)
+    assert res.initial_pair_rotation_change_deg == pytest.approx(rot)
+    # ... and both are close to the generator's truth
+    truth = gt_relative_pose(gt, c.image_id1, c.image_id2)
+    assert pose_difference_deg(c.certificate.cam2_from_cam1, truth)[0] < 0.5
+    max_rot, med_tr, n = pose_errors_deg(rec, gt)
+    assert n == 28 and max_rot < 0.5 and med_tr < 1.0, (max_rot, med_tr)
+    assert rec.compute_mean_reprojection_error() < 1.0
+    assert set(res.timings) >= {"choose", "seed", "mapping", "total"}
+
+
+def test_moving_object_pair_breaks_colmap_init_but_not_the_certified_one(tmp_path, images):
+    """The pair with the most correspondences also sees a rigid moving object (the majority of its stored
+    inliers). COLMAP's inlier-count heuristic picks it and its RANSAC re-estimation locks onto the
+    object's motion; the certificate's upper bound exposes that the inliers are not one geometry.
+
+    Honest note: with this construction COLMAP's retry logic recovers on many seeds (seeds 0-5 with 150 or
+    200 points: it ends with a wrong two-image model in 3 of 12); this seed is one where it does not."""
+    db, gt = synth_project(str(tmp_path / "p"), frames=8, points=150, noise_px=0.5, seed=4)
+    a, b, n_true = most_matched_pair(db)
+    assert add_moving_object(db, a, b, n=250, seed=1) >= 200
+    # COLMAP's own choice of initial pair and pose
+    with pycolmap.Database.open(db) as d:
+        cache = pycolmap.DatabaseCache.create(d, pycolmap.DatabaseCacheOptions(min_num_matches=15))
+    mapper = pycolmap.IncrementalMapper(cache)
+    mapper.begin_reconstruction(pycolmap.Reconstruction())
+    (i1, i2), colmap_pose = mapper.find_initial_image_pair(inc_options().get_mapper(), -1, -1)
+    assert {i1, i2} == {a, b}
+    colmap_err = pose_difference_deg(colmap_pose, gt_relative_pose(gt, i1, i2))[0]
+    assert colmap_err > 10.0, colmap_err
+    # COLMAP's default pipeline (one model, as many scripts run it): stuck with the bad seed
+    colmap = reconstruct(db, images, tmp_path / "colmap", options=inc_options(multiple_models=False),
+                         init="colmap")
+    assert colmap.num_registered == 2
+    assert pose_errors_deg(colmap.best, gt)[0] > 5.0
+    # with multiple models COLMAP keeps that wrong two-image model and starts a second one
+    multi = reconstruct(db, images, tmp_path / "multi", options=inc_options(), init="colmap")
+    assert len(multi.reconstructions) == 2 and min(r.num_reg_images() for r in multi.reconstructions.values()) == 2
+    # certified choice: the pair is rejected by its certified upper bound, another pair seeds the map
+    res = reconstruct(db, images, tmp_path / "cert", options=inc_options(multiple_models=False), settings=FAST,
+                      choose_options=dict(candidates=4))
+    bad = next(c for c in res.choice.ranking if {c.image_id1, c.image_id2} == {a, b})
+    assert bad.rejected is not None and "upper bound" in bad.rejected
+    assert bad.upper_bound_px > 10.0
+    assert {res.choice.image_id1, res.choice.image_id2} != {a, b}
+    assert res.num_registered == 8
+    max_rot, med_tr, _ = pose_errors_deg(res.best, gt)
+    assert max_rot < 0.5 and med_tr < 1.0, (max_rot, med_tr)
+    print(f"\nCOLMAP init: pair {i1} {i2}, pose {colmap_err:.1f} deg off, {colmap.num_registered}/8 registered; "
+          f"certified init: {res.choice.name1} {res.choice.name2}, 8/8, max rotation error {max_rot:.3f} deg")
+    assert len(res.reconstructions) == 1
+
+
+def test_choose_rejects_forward_motion_and_low_triangulation_angle(tmp_path):
+    # im1 -> im2: 1.5 units straight ahead (forward motion); im1 -> im3: 0.08 units sideways at ~4 units
+    # (triangulation angle ~1 deg); im4: a wide sideways view (the good partner).
+    db = posed_project(str(tmp_path / "p"), [(0, 0, 0), (0.05, 0, 1.5), (0.08, 0, 0), (1.5, 0, 0.2)],
+                       points=120, seed=2)
+    ch = choose_initial_pair(db, min_inliers=50, settings=FAST)
+    by = {(c.name1, c.name2): c for c in ch.ranking}
+    fwd, narrow = by[("im1.png", "im2.png")], by[("im1.png", "im3.png")]
+    assert fwd.rejected and "forward motion" in fwd.rejected and fwd.forward_motion > 0.95
+    assert narrow.rejected and "triangulation angle" in narrow.rejected and "forward" not in narrow.rejected
+    assert narrow.tri_angle_deg < 4.0 and narrow.forward_motion < 0.2
+    assert "im4.png" in (ch.name1, ch.name2) and ch.pair.rejected is None
+    # the geometry the chooser used is the truth's (independent: camera centres of the generator)
+    t = np.asarray(fwd.cam2_from_cam1.translation)
+    R = np.asarray(fwd.cam2_from_cam1.rotation.matrix())
+    centre2 = -R.T @ t  # camera 2's centre in camera 1's frame; truth: (0.05, 0, 1.5) / |.|
+    truth = np.array([0.05, 0.0, 1.5]) / np.linalg.norm([0.05, 0.0, 1.5])
+    assert np.degrees(np.arccos(np.clip(centre2 @ truth, -1, 1))) < 2.0
+    assert ch.ranking[0] is ch.pair and "best score" in ch.reason
+
+
+def test_global_mapping_runs_on_certified_poses(tmp_path, images):
+    db, gt = synth_project(str(tmp_path / "p"), frames=4, points=100, noise_px=0.5, seed=4)
+    plain = reconstruct(db, images, tmp_path / "plain", mapper="global", init="colmap")
+    # the generator stores no poses: COLMAP decomposes every pair itself
+    assert plain.pose_sources.with_stored_pose == 0 and plain.pose_sources.without_pose == plain.pose_sources.pairs
+    cdb = copy_db(tmp_path / "p" / "database.db", tmp_path / "cert" / "database.db")
+    pr = certify_project(str(cdb), settings=CertifySettings(gap_tol=0.1, time_limit_s=30.0))
+    assert pr.geometries_written == len(pr.selection.pair_ids) == 6
+    res = reconstruct(cdb, images, tmp_path / "glob", mapper="global", init="certified", certify_missing=False)
+    ps = res.pose_sources
+    assert ps.pairs == 6 and ps.with_stored_pose == ps.certified == 6 and ps.without_pose == 0
+    assert res.num_registered == 4
+    # GLOMAP starts from the certified two-view poses; its multi-view bundle adjustment ends closer to the
+    # truth than each two-view L∞ certificate (up to ~0.9 deg off here: 100 points, 0.5 px noise)
+    for r in pr.results:
+        T = relative_pose_in_model(res.best, r.image_id1, r.image_id2)
+        cert_pose = pycolmap.Rigid3d(pycolmap.Rotation3d(r.rotation), r.translation)
+        truth = gt_relative_pose(gt, r.image_id1, r.image_id2)
+        cert_err = pose_difference_deg(cert_pose, truth)[0]
+        assert cert_err < 2.0
+        assert pose_difference_deg(T, truth)[0] <= cert_err + 0.1
+    max_rot, med_tr, _ = pose_errors_deg(res.best, gt)
+    assert max_rot < 0.5 and med_tr < 1.0
+    assert res.database_used == str(cdb)
+
+
+def test_cli_reconstruct(tmp_path, images):
+    db = posed_project(str(tmp_path / "p"), [(0, 0, 0), (0.08, 0, 0), (1.5, 0, 0.2), (-1.2, 0.3, 0.3)],
+                       points=100, seed=3)
+    r = cli("reconstruct", db, images, tmp_path / "out", "--init-pair", "im1.png", "im3.png", "--min-inliers",
+            "50", "--time-limit", "20")
+    assert r.returncode == 0, r.stderr
+    assert "4/4 images registered" in r.stdout and "initial pair im1.png im3.png" in r.stdout
+    assert (tmp_path / "out" / "0" / "images.bin").exists() and not (tmp_path / "out" / "images.bin").exists()
+    assert pycolmap.Reconstruction(str(tmp_path / "out" / "0")).num_reg_images() == 4
+    r = cli("reconstruct", db, tmp_path / "no-such-dir", tmp_path / "out2")
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "image directory" in r.stderr
+    r = cli("reconstruct", db, images, tmp_path / "out3", "--init-pair", "im1.png", "nope.png")
+    assert r.returncode == 2 and "nope.png" in r.stderr
