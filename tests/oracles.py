@@ -106,6 +106,40 @@ def _dist_half_strip(v: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
     return best
 
 
+def _dist_half_strip_batch(v: np.ndarray, u: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """:func:`_dist_half_strip` for many centres at once: v, u (N,3), C (K,3) nonzero -> (K, N)."""
+    a = -u[None, :, :]
+    d = (v + u)[None, :, :]
+    c = C[:, None, :]
+    cc = np.sum(c * c, axis=2)  # (K,1)
+    dd = np.sum(d * d, axis=2)  # (1,N)
+    ad = np.sum(a * d, axis=2)
+    lam = np.clip(np.where(dd > 0, -ad / np.where(dd > 0, dd, 1.0), 0.0), 0.0, 1.0)
+    best = np.broadcast_to(np.linalg.norm(a + lam[..., None] * d, axis=2), (C.shape[0], v.shape[0])).copy()
+    for p0 in (v[None, :, :], a):
+        mu = np.maximum(0.0, np.sum(p0 * c, axis=2) / cc)
+        best = np.minimum(best, np.linalg.norm(p0 - mu[..., None] * c, axis=2))
+    dc = np.sum(d * c, axis=2)
+    ac = np.sum(a * c, axis=2)
+    det = dd * cc - dc * dc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = (-ad * cc + ac * dc) / det
+        mu = (ac * dd - ad * dc) / det
+        ok = (det > 1e-14 * np.maximum(dd * cc, 1e-300)) & (lam >= 0) & (lam <= 1) & (mu >= 0)
+        p = a + np.where(ok, lam, 0.0)[..., None] * d - np.where(ok, mu, 0.0)[..., None] * c
+    best = np.where(ok, np.minimum(best, np.linalg.norm(p, axis=2)), best)
+    return best
+
+
+def costs_dual_batch(R: np.ndarray, C: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
+    """max_i e_i(R, c) for each row c of C (K,3) -> (K,)."""
+    v = unit(np.atleast_2d(rays1))
+    u = unit(np.atleast_2d(rays2) @ np.asarray(R))
+    inf_val = 0.5 * angle(v, u)
+    fin = np.arcsin(np.minimum(1.0, _dist_half_strip_batch(v, u, np.atleast_2d(C))))
+    return np.max(np.minimum(inf_val[None, :], fin), axis=1)
+
+
 def error_dual(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
     """Exact per-correspondence errors by the closed-form dual (see module docstring). Vectorised, (N,)."""
     v = unit(np.atleast_2d(rays1))
@@ -364,45 +398,46 @@ def _sph(theta: float, phi: float) -> np.ndarray:
 
 
 def fixed_rotation_dense(R: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, n_dirs: int = 2000,
-                         extra: Iterable[np.ndarray] = (), seed: int = 0) -> DenseFixed:
+                         extra: Iterable[np.ndarray] = (), seed: int = 0, fine: bool = True) -> DenseFixed:
     """min over unit c of max_i e_i(R, c) (closed-form dual errors): Fibonacci sphere + Nelder–Mead polish.
 
     Each sublevel set of c ↦ max_i e_i is an intersection of convex cones, so it is connected on the sphere
     and a polished best sample finds the minimum (not a proof; a rigorous upper bound since the value is
-    achieved by the returned c).
+    achieved by the returned c). ``fine=False``: one start, short polish (for dense rotation searches).
     """
     k = np.arange(n_dirs) + 0.5
     th = np.arccos(1 - 2 * k / n_dirs)
     ph = np.pi * (1 + 5 ** 0.5) * k
     dirs = np.c_[np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)]
-    dirs = np.vstack([dirs] + [unit(np.asarray(e))[None] for e in extra]) if extra else dirs
-    v = unit(rays1)
-    u = unit(rays2 @ R)
-    inf_val = 0.5 * angle(v, u)
-    vals = np.array([float(np.max(np.minimum(inf_val, np.arcsin(np.minimum(1, _dist_half_strip(v, u, d))))))
-                     for d in dirs])
-    best_i = np.argsort(vals)[:3]
-    best_val, best_c = np.inf, dirs[best_i[0]]
+    extra = [unit(np.asarray(e))[None] for e in extra]
+    if extra:
+        dirs = np.vstack([dirs] + extra)
+    vals = costs_dual_batch(R, dirs, rays1, rays2)
+    best_i = np.argsort(vals)[: (3 if fine else 1)]
+    best_val, best_c = float(vals[best_i[0]]), dirs[best_i[0]]
+    g = np.linspace(-1.0, 1.0, 9)
+    offs = np.array(np.meshgrid(g, g)).reshape(2, -1).T  # 81 offsets incl. (0,0) and diagonals
+    h_stop = 1e-13 if fine else 1e-9
     for i in best_i:
-        c0 = dirs[i]
-        p1, p2 = perp_basis(c0)
-
-        def f(z, c0=c0, p1=p1, p2=p2):
-            cc = unit(c0 + z[0] * p1 + z[1] * p2)
-            return cost_dual(R, cc, rays1, rays2)
-
-        z = np.zeros(2)
-        step = 0.05
-        for _ in range(4):
-            r = minimize(f, z, method="Nelder-Mead",
-                         options={"xatol": 1e-13, "fatol": 1e-16, "maxiter": 3000,
-                                  "initial_simplex": np.array([z, z + [step, 0], z + [0, step]])})
-            z = r.x
-            step *= 0.1
-        cc = unit(c0 + z[0] * p1 + z[1] * p2)
-        val = cost_dual(R, cc, rays1, rays2)
+        # pattern search on the tangent plane: move to the best of a 9x9 local grid, halve the grid when the
+        # centre stays best (one batched evaluation per step)
+        cur, val = dirs[i], float(vals[i])
+        h = 2.0 / math.sqrt(n_dirs)
+        for _ in range(400):
+            if h < h_stop:
+                break
+            p1, p2 = perp_basis(cur)
+            cand = unit(cur[None, :] + h * (offs[:, :1] * p1[None, :] + offs[:, 1:] * p2[None, :]))
+            cv = costs_dual_batch(R, cand, rays1, rays2)
+            j = int(np.argmin(cv))
+            if cv[j] < val:
+                cur, val = cand[j], float(cv[j])
+                if abs(offs[j]).max() == 1.0:
+                    h *= 2.0
+            else:
+                h *= 0.25
         if val < best_val:
-            best_val, best_c = val, cc
+            best_val, best_c = val, cur
     return DenseFixed(value=best_val, c=best_c)
 
 
@@ -584,7 +619,8 @@ class GlobalSearch:
 
 
 def global_dense_search(rays1: np.ndarray, rays2: np.ndarray, centres: Sequence[np.ndarray], radius: float,
-                        n_samples: int = 300, seed: int = 0, n_dirs: int = 400, polish: int = 3) -> GlobalSearch:
+                        n_samples: int = 300, seed: int = 0, n_dirs: int = 400, polish: int = 3,
+                        polish_iters: int = 200) -> GlobalSearch:
     """Dense rotation search: random rotations in balls of ``radius`` (rad) around each angle-axis centre, each
     scored by :func:`fixed_rotation_dense`, then the best few are polished by Nelder–Mead over the rotation.
     The returned value is achieved by (rotvec, c), i.e. it is an upper bound on the global optimum."""
@@ -601,7 +637,7 @@ def global_dense_search(rays1: np.ndarray, rays2: np.ndarray, centres: Sequence[
             samples.append(d)
         for d in samples:
             rv = Rotation.from_matrix(rotmat(d) @ Rc).as_rotvec()
-            f = fixed_rotation_dense(rotmat(rv), rays1, rays2, n_dirs=n_dirs)
+            f = fixed_rotation_dense(rotmat(rv), rays1, rays2, n_dirs=n_dirs, fine=False)
             count += 1
             scored.append((f.value, rv, f.c))
     scored.sort(key=lambda x: x[0])
@@ -610,12 +646,12 @@ def global_dense_search(rays1: np.ndarray, rays2: np.ndarray, centres: Sequence[
 
         def obj(z, rv=rv):
             R = rotmat(z)
-            f = fixed_rotation_dense(R, rays1, rays2, n_dirs=60, extra=[cbox[0]])
+            f = fixed_rotation_dense(R, rays1, rays2, n_dirs=60, extra=[cbox[0]], fine=False)
             cbox[0] = f.c
             return f.value
 
         r = minimize(obj, rv, method="Nelder-Mead",
-                     options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 400,
+                     options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": polish_iters,
                               "initial_simplex": np.vstack([rv] + [rv + 0.2 * radius * e for e in np.eye(3)])})
         f = fixed_rotation_dense(rotmat(r.x), rays1, rays2, n_dirs=n_dirs, extra=[cbox[0]])
         cand = [(val, rv, c), (f.value, r.x, f.c)]
