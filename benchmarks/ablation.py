@@ -18,6 +18,7 @@ VARIANTS = [
     ("no directional margin", "default", {"directional": False}),
     ("no point-dependent radius", "default", {"point_dependent": False, "directional": False}),
     ("with the paper's strip test", "default", {"strip_test": True}),
+    ("pivot: best of first 12", "default", {"pivot_scan": 12}),
     ("all correspondences per cube", "default", {"max_constraints": 10**9}),
     ("paper", "paper", None),
 ]

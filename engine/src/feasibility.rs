@@ -39,6 +39,8 @@ pub struct TestConfig {
     pub directional: bool,
     /// Add the cheirality tips of non-pivot correspondences (Cuts::Hull).
     pub tips: bool,
+    /// How many constraining correspondences the smart pivot choice looks at.
+    pub pivot_scan: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -192,7 +194,7 @@ pub fn test(
     //    first few (largest sin γ gives the narrowest strip).
     let mut pivot: Option<(usize, Lens)> = None;
     let mut best_sin = -1.0;
-    let scan = if cfg.smart_pivot { 12 } else { 1 };
+    let scan = if cfg.smart_pivot { cfg.pivot_scan } else { 1 };
     let mut seen = 0;
     for (k, &i) in order.iter().enumerate() {
         if let LensResult::Lens(l) = lens_of(i) {

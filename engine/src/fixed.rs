@@ -21,7 +21,7 @@ pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
     exact_errors(data, r, t).into_iter().fold(0.0, f64::max)
 }
 
-pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 60, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true };
+pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 8, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12 };
 
 #[derive(Clone, Copy, Debug)]
 pub struct FixedOptimum {
@@ -54,11 +54,15 @@ pub fn fixed_rotation_optimum(
         (0..data.v.len()).map(|i| crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t)).fold(0.0, f64::max)
     };
     let mut top = trivial;
-    let mut best: Option<(f64, V3)> = Some((trivial, [0.0, 0.0, 1.0]));
+    // Witnesses: the LP point at the lowest feasible level, and the lowest one the lazy cuts verified (inside
+    // every exact hull). Their exact costs are computed once at the end.
+    let mut last: Option<V3> = None;
+    let mut verified_w: Option<V3> = None;
+    let mut have_trivial = true;
     if let Some(u) = upper {
         if u < trivial {
             top = u;
-            best = None;
+            have_trivial = false;
         }
     }
     let mut lo = 0.0;
@@ -66,21 +70,29 @@ pub fn fixed_rotation_optimum(
         if top - lo <= rel_tol * top + 1e-15 {
             break;
         }
-        let mid = if best.is_none() && lo == 0.0 { top * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + top) };
+        let found = have_trivial || last.is_some();
+        let mid = if !found && lo == 0.0 { top * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + top) };
         match test(data, r, None, mid, order, &WITNESS_CFG, scratch) {
-            Outcome::Feasible { t, .. } => {
+            Outcome::Feasible { t, verified } => {
                 top = mid;
-                let c = witness_cost(t);
-                if best.map_or(true, |(bc, _)| c < bc) {
-                    best = Some((c, t));
+                last = Some(t);
+                if verified {
+                    verified_w = Some(t);
                 }
             }
             Outcome::Pruned { .. } => {
                 lo = mid;
-                if best.is_none() {
+                if !found {
                     return None;
                 }
             }
+        }
+    }
+    let mut best: Option<(f64, V3)> = if have_trivial { Some((trivial, [0.0, 0.0, 1.0])) } else { None };
+    for t in [verified_w, last].into_iter().flatten() {
+        let c = witness_cost(t);
+        if best.map_or(true, |(bc, _)| c < bc) {
+            best = Some((c, t));
         }
     }
     let (hi, t) = best?;

@@ -102,6 +102,7 @@ fn certify<'py>(
                 "directional" => opts.directional = v.extract()?,
                 "strip_test" => opts.strip_test = v.extract()?,
                 "max_constraints" => opts.max_constraints = v.extract()?,
+                "pivot_scan" => opts.pivot_scan = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

@@ -39,6 +39,8 @@ pub struct SearchOptions {
     pub strip_test: bool,
     /// Correspondences used per cube (a prefix of the error-sorted order).
     pub max_constraints: usize,
+    /// Pivot: the best-separated of the first `pivot_scan` constraining correspondences (1 = the first).
+    pub pivot_scan: usize,
 }
 
 impl Default for SearchOptions {
@@ -58,6 +60,7 @@ impl Default for SearchOptions {
             directional: true,
             strip_test: false,
             max_constraints: 64,
+            pivot_scan: 1,
         }
     }
 }
@@ -139,6 +142,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             max_constraints: usize::MAX,
             directional: false,
             tips: false,
+            pivot_scan: 1,
         }
     } else {
         TestConfig {
@@ -148,7 +152,8 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             // Measured: the strip test prunes nothing the incremental LP would not (same cube counts), at ~5–25 %
             // of the time; off by default in default mode, kept in paper mode.
             strip_test: opts.strip_test,
-            smart_pivot: true,
+            smart_pivot: opts.pivot_scan > 1,
+            pivot_scan: opts.pivot_scan.max(1),
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
             max_constraints: opts.max_constraints.max(1),
