@@ -148,6 +148,29 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     assert max_rot < 0.5 and med_tr < 1.0
     assert res.database_used == str(cdb)
 
+    # The stored poses are what GLOMAP's rotation averaging starts from: without the final bundle adjustment
+    # (which repairs a lot on this easy scene), rotating every stored pose by ~20 deg ruins the model, and
+    # the certified poses give a model close to the truth.
+    bogus = copy_db(cdb, tmp_path / "bogus" / "database.db")
+    rng = np.random.default_rng(0)
+    from scipy.spatial.transform import Rotation
+    with pycolmap.Database.open(str(bogus)) as d:
+        ids, tvgs = d.read_two_view_geometries()
+        for pid, g in zip(ids, tvgs):
+            dR = Rotation.from_rotvec(np.radians(20.0) * rng.normal(size=3) / np.sqrt(3)).as_matrix()
+            P = g.cam2_from_cam1
+            g.cam2_from_cam1 = pycolmap.Rigid3d(pycolmap.Rotation3d(dR @ P.rotation.matrix()), P.translation)
+            d.update_two_view_geometry(int(pid) // 2147483647, int(pid) % 2147483647, g)
+    errs = {}
+    for name, path in (("certified", cdb), ("bogus", bogus)):
+        o = pycolmap.GlobalPipelineOptions()
+        o.random_seed = 0
+        o.mapper.skip_bundle_adjustment = True
+        o.mapper.skip_retriangulation = True
+        recs = pycolmap.global_mapping(str(path), str(images), str(tmp_path / f"noba-{name}"), o)
+        errs[name] = pose_errors_deg(max(recs.values(), key=lambda r: r.num_reg_images()), gt)[0]
+    assert errs["certified"] < 1.0 and errs["bogus"] > 5.0, errs
+
 
 def test_cli_reconstruct(tmp_path, images):
     db = posed_project(str(tmp_path / "p"), [(0, 0, 0), (0.08, 0, 0), (1.5, 0, 0.2), (-1.2, 0.3, 0.3)],
