@@ -436,6 +436,25 @@ def fixed_rotation_dense(R: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, n_
                     h *= 2.0
             else:
                 h *= 0.25
+        if fine:
+            # Nelder–Mead polish from the pattern-search result (the grid can stall on a ridge of the max)
+            q1, q2 = perp_basis(cur)
+
+            def f(z, c0=cur, q1=q1, q2=q2):
+                return float(costs_dual_batch(R, unit(c0 + z[0] * q1 + z[1] * q2)[None], rays1, rays2)[0])
+
+            z = np.zeros(2)
+            step = 1e-3
+            for _ in range(3):
+                r = minimize(f, z, method="Nelder-Mead",
+                             options={"xatol": 1e-14, "fatol": 1e-17, "maxiter": 600,
+                                      "initial_simplex": np.array([z, z + [step, 0], z + [0, step]])})
+                z = r.x
+                step *= 0.03
+            c2 = unit(cur + z[0] * q1 + z[1] * q2)
+            v2 = cost_dual(R, c2, rays1, rays2)
+            if v2 < val:
+                cur, val = c2, v2
         if val < best_val:
             best_val, best_c = val, cur
     return DenseFixed(value=best_val, c=best_c)
