@@ -49,7 +49,7 @@ from . import database_writer as dbw
 from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, ColmapProject, PairCorrespondences, ProjectError,
                         check_database, image_ids_from_pair_id, pair_correspondences, pair_id_from_image_ids,
                         read_project)
-from .pairs import PairSpec, resolve_image
+from .pairs import PairSpec, resolve_image, select_pairs
 from .project import CertifySettings, certify_project, initial_pose, pair_focal_px
 
 logger = logging.getLogger("certinit")
@@ -740,15 +740,19 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
                     logger.info("global mapping on a temporary copy with COLMAP's own geometries "
                                 "(%d certinit geometr%s put back)", n, "y" if n == 1 else "ies")
             elif certify_missing:
-                if not write_certificates:
-                    db = os.path.join(tmp, "database.db")
-                    shutil.copyfile(database_path, db)
-                t = time.perf_counter()
-                pr = certify_project(db, settings=settings or CertifySettings(), workers=2,
-                                     log_every_s=float("inf"))
-                res.timings["certify"] = time.perf_counter() - t
-                logger.info("certified %d pair(s) (%d already certified) %s", len(pr.results),
-                            len(pr.already_done), "in place" if db == database_path else "on a temporary copy")
+                cs = settings or CertifySettings()
+                missing = [pid for pid in select_pairs(project, min_inliers=cs.min_inliers).pair_ids
+                           if pid not in certified_before]
+                if missing:
+                    if not write_certificates:
+                        db = os.path.join(tmp, "database.db")
+                        shutil.copyfile(database_path, db)
+                    t = time.perf_counter()
+                    pr = certify_project(db, settings=cs, workers=2, log_every_s=float("inf"),
+                                         pairs=[image_ids_from_pair_id(pid) for pid in missing])
+                    res.timings["certify"] = time.perf_counter() - t
+                    logger.info("certified %d pair(s) without a certificate %s", len(pr.results),
+                                "in place" if db == database_path else "on a temporary copy")
             res.database_used = db
             res.pose_sources = _global_pose_sources(db, int(getattr(gopts, "min_num_matches", 15)))
             p = res.pose_sources

@@ -6,6 +6,8 @@ numbers; COLMAP's default initialisation is run side by side where the test is a
 
 from __future__ import annotations
 
+import sqlite3
+
 import numpy as np
 import pycolmap
 import pytest
@@ -14,7 +16,7 @@ from certinit.project import CertifySettings, certify_project
 from certinit.reconstruct import (choose_initial_pair, pose_difference_deg, reconstruct,
                                   relative_pose_in_model)
 
-from colmap_helpers import cli, copy_db
+from colmap_helpers import cli, copy_db, db_content
 from reconstruct_helpers import (add_moving_object, gt_relative_pose, model_with, most_matched_pair,
                                  pose_errors_deg, posed_project, synth_project)
 
@@ -129,8 +131,14 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     # the generator stores no poses: COLMAP decomposes every pair itself
     assert plain.pose_sources.with_stored_pose == 0 and plain.pose_sources.without_pose == plain.pose_sources.pairs
     cdb = copy_db(tmp_path / "p" / "database.db", tmp_path / "cert" / "database.db")
-    pr = certify_project(str(cdb), settings=CertifySettings(gap_tol=0.1, time_limit_s=30.0))
+    pr = certify_project(str(cdb), settings=FAST)
     assert pr.geometries_written == len(pr.selection.pair_ids) == 6
+    # the initial-pair chooser reads stored certificates instead of certifying again
+    ch = choose_initial_pair(cdb, min_inliers=50, min_tri_angle_deg=4.0, certify_missing=False)
+    assert all(c.source == "database" and c.certificate is None for c in ch.ranking)
+    stored = next(r for r in pr.results if r.pair_id == ch.pair_id)
+    assert np.allclose(ch.cam2_from_cam1.rotation.matrix(), stored.rotation, atol=1e-9)
+    assert ch.upper_bound_rad == stored.upper_bound_rad and ch.pair.rotation_extent_deg is None
     res = reconstruct(cdb, images, tmp_path / "glob", mapper="global", init="certified", certify_missing=False)
     ps = res.pose_sources
     assert ps.pairs == 6 and ps.with_stored_pose == ps.certified == 6 and ps.without_pose == 0
@@ -147,6 +155,18 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     max_rot, med_tr, _ = pose_errors_deg(res.best, gt)
     assert max_rot < 0.5 and med_tr < 1.0
     assert res.database_used == str(cdb)
+
+    # a pair without a certificate is certified on demand, on a temporary copy: the database stays as it was
+    pdb = copy_db(cdb, tmp_path / "partial" / "database.db")
+    con = sqlite3.connect(pdb)
+    con.execute("DELETE FROM certinit_certificates WHERE pair_id = ?", (pr.results[0].pair_id,))
+    con.commit()
+    con.close()
+    before = db_content(pdb)
+    auto = reconstruct(pdb, images, tmp_path / "auto", mapper="global", init="certified", settings=FAST)
+    assert auto.database_used == "<temporary copy>" and db_content(pdb) == before
+    assert "certify" in auto.timings and auto.pose_sources.certified == auto.pose_sources.pairs == 6
+    assert auto.num_registered == 4
 
     # The stored poses are what GLOMAP's rotation averaging starts from: without the final bundle adjustment
     # (which repairs a lot on this easy scene), rotating every stored pose by ~20 deg ruins the model, and
