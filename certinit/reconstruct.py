@@ -309,7 +309,7 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
     if c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
     else:
-        if c.status != "OPTIMAL":
+        if c.status != "OPTIMAL" and th["require_optimal"]:
             why.append(f"gap not reached ({c.status})")
         ub = c.upper_bound_px
         if ub is not None and ub > th["max_upper_bound_px"]:
@@ -339,7 +339,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
                         use_stored: bool = True, candidates: Optional[int] = 10,
                         pairs: Optional[Sequence[PairSpec]] = None,
                         settings: Optional[CertifySettings] = None, workers: int = 2,
-                        relax: bool = True) -> InitialPairChoice:
+                        relax: bool = True, require_optimal: bool = False) -> InitialPairChoice:
     """Choose the initial pair of an incremental reconstruction from certificates.
 
     Args:
@@ -356,6 +356,10 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         pairs: restrict the candidates to these pairs (image names or ids).
         settings: engine settings for on-demand certification (default :data:`CHOOSER_SETTINGS`).
         workers: pairs certified at the same time (engine single-threaded per pair).
+        require_optimal: reject pairs whose certification stopped before the gap (time/cube/resolution
+            limit). By default they stay candidates: their pose and upper bound are valid, and their
+            surviving rotation region, which such certificates keep, is checked against
+            ``max_rotation_extent_deg``.
         relax: if no pair passes, halve ``min_inliers`` then ``min_tri_angle_deg`` (as COLMAP's incremental
             pipeline does), at most twice each.
 
@@ -428,7 +432,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             list(ex.map(run, todo))
     th = dict(min_inliers=float(min_inliers), min_tri_angle_deg=float(min_tri_angle_deg),
               max_forward_motion=float(max_forward_motion), max_upper_bound_px=float(max_upper_bound_px),
-              max_rotation_extent_deg=float(max_rotation_extent_deg))
+              max_rotation_extent_deg=float(max_rotation_extent_deg), require_optimal=float(bool(require_optimal)))
     relaxations = 0
     schedule = ["min_inliers", "min_tri_angle_deg"] * 2 if relax and pairs is None else []
     while True:

@@ -205,3 +205,32 @@ def test_cli_reconstruct(tmp_path, images):
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "image directory" in r.stderr
     r = cli("reconstruct", db, images, tmp_path / "out3", "--init-pair", "im1.png", "nope.png")
     assert r.returncode == 2 and "nope.png" in r.stderr
+
+
+def test_rotation_region_and_triangulation_angles_against_sampling_and_geometry():
+    """The two diagnostics of the chooser against direct computation (scipy rotations, explicit points)."""
+    from scipy.spatial.transform import Rotation
+    from certinit.reconstruct import rotation_region, triangulation_angles
+
+    rng = np.random.default_rng(0)
+    R = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+    centres = np.array([0.3, -0.2, 0.1]) + rng.normal(0, 0.05, (20, 3))
+    halves = rng.uniform(0.001, 0.02, 20)
+    ext, vol = rotation_region(R, centres, halves)
+    pts = centres[:, None, :] + halves[:, None, None] * rng.uniform(-1, 1, (20, 500, 3))
+    ang = (Rotation.from_rotvec(pts.reshape(-1, 3)) * Rotation.from_matrix(R).inv()).magnitude()
+    assert ang.max() <= ext and ext - ang.max() < 2 * np.sqrt(3) * halves.max()
+    assert vol == pytest.approx(np.sum((2 * halves) ** 3))
+    assert rotation_region(R, np.zeros((0, 3)), np.zeros(0)) == (0.0, 0.0)
+    # triangulation angles: explicit points seen from two cameras (camera 2 at c, rotated by R2)
+    X = rng.uniform([-1, -1, 3], [1, 1, 5], (50, 3))
+    c = np.array([1.0, 0.2, 0.1])
+    R2 = Rotation.from_rotvec([0.0, -0.2, 0.02]).as_matrix()
+    t = -R2 @ c
+    r1 = X / np.linalg.norm(X, axis=1, keepdims=True)
+    x2 = (X - c) @ R2.T
+    r2 = x2 / np.linalg.norm(x2, axis=1, keepdims=True)
+    truth = np.arccos(np.einsum("ij,ij->i", X, X - c) / (np.linalg.norm(X, axis=1) * np.linalg.norm(X - c, axis=1)))
+    assert np.allclose(triangulation_angles(R2, t / np.linalg.norm(t), r1, r2), truth, atol=1e-9)
+    # points behind camera 2 (flip its rays) count as 0
+    assert np.all(triangulation_angles(R2, t, r1, -r2) == 0.0)
