@@ -21,7 +21,7 @@ pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
     exact_errors(data, r, t).into_iter().fold(0.0, f64::max)
 }
 
-pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 8, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12 };
+pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 60, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12 };
 
 #[derive(Clone, Copy, Debug)]
 pub struct FixedOptimum {
@@ -48,6 +48,21 @@ pub fn fixed_rotation_optimum(
     order: &[u32],
     scratch: &mut Scratch,
 ) -> Option<FixedOptimum> {
+    fixed_rotation_optimum_cfg(data, r, upper, rel_tol, order, scratch, &WITNESS_CFG)
+}
+
+/// Fewer lazy rounds: cheaper, slightly worse witnesses (the local pattern search only needs a descent signal).
+pub const WITNESS_CFG_FAST: TestConfig = TestConfig { lazy_rounds: 8, ..WITNESS_CFG };
+
+pub fn fixed_rotation_optimum_cfg(
+    data: &Data,
+    r: &M3,
+    upper: Option<f64>,
+    rel_tol: f64,
+    order: &[u32],
+    scratch: &mut Scratch,
+    cfg: &TestConfig,
+) -> Option<FixedOptimum> {
     let trivial = (0..data.v.len()).map(|i| 0.5 * angle(data.v[i], mat_t_vec(r, data.vp[i]))).fold(0.0, f64::max);
     let witness_cost = |t: V3| -> f64 {
         let t = normalize(t);
@@ -72,7 +87,7 @@ pub fn fixed_rotation_optimum(
         }
         let found = have_trivial || last.is_some();
         let mid = if !found && lo == 0.0 { top * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + top) };
-        match test(data, r, None, mid, order, &WITNESS_CFG, scratch) {
+        match test(data, r, None, mid, order, cfg, scratch) {
             Outcome::Feasible { t, verified } => {
                 top = mid;
                 last = Some(t);

@@ -2,7 +2,7 @@
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
 use crate::feasibility::{Data, Scratch};
-use crate::fixed::{exact_errors, fixed_rotation_optimum, fixed_rotation_optimum_active};
+use crate::fixed::{exact_errors, fixed_rotation_optimum_active, fixed_rotation_optimum_cfg, WITNESS_CFG_FAST};
 use crate::geometry::*;
 use nalgebra::{DMatrix, Matrix3};
 
@@ -85,7 +85,7 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
         for d in &dirs {
             local += 1;
             let r2 = mat_mul(&rotation_from_rotvec(scale(*d, step)), &r);
-            if let Some(opt) = fixed_rotation_optimum(data, &r2, Some(level * (1.0 - 1e-7)), 1e-7, &order, scratch) {
+            if let Some(opt) = fixed_rotation_optimum_cfg(data, &r2, Some(level * (1.0 - 1e-7)), 1e-7, &order, scratch, &WITNESS_CFG_FAST) {
                 if opt.hi < level {
                     r = r2;
                     t = opt.t;
