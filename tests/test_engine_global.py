@@ -199,3 +199,23 @@ def test_input_checks():
     assert 0 <= c5.lower_bound_rad <= c5.upper_bound_rad
     R, c = O.pose_to_rc(c5.rotation, c5.translation)
     assert abs(c5.upper_bound_rad - O.cost_dual(R, c, r1[:5], r2[:5])) <= 1e-9
+
+
+# ------------------------------------------------------------------------ medium problems vs pycolmap
+@pytest.mark.parametrize("kind,n", [("sideways", 100), ("360", 200)])
+def test_medium_problem_bounds_vs_pycolmap_pose(kind, n):
+    """The certified LB may not exceed the exact L∞ cost (closed-form dual) of pycolmap's RANSAC + refined pose,
+    nor that of the true pose; the certified UB is at most pycolmap's cost within the gap."""
+    pycolmap = pytest.importorskip("pycolmap")
+    p = _problem(kind, n, 0, 0.5)
+    cert = _certify(p, threads=None)
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = 4.0 / 800.0  # ray overload: angular threshold in radians
+    opts.random_seed = 0
+    est = pycolmap.estimate_relative_pose(p.rays1, p.rays2, opts)
+    assert est is not None
+    pose = pycolmap.refine_relative_pose(est["cam2_from_cam1"], p.rays1, p.rays2, est["inlier_mask"])["cam2_from_cam1"]
+    Rp, cp = O.pose_to_rc(pose.rotation.matrix(), pose.translation)
+    colmap_cost = O.cost_dual(Rp, O.unit(cp), p.rays1, p.rays2)
+    assert cert.lower_bound_rad <= colmap_cost * (1 + 1e-12), (cert.lower_bound_rad, colmap_cost)
+    _check_certificate(cert, p, upper_limit=colmap_cost)
