@@ -13,7 +13,11 @@ For each: registered images, models, mean reprojection error, pose error against
 (gauge-free, over every pair of registered images: max and median relative-rotation error, median
 translation-direction error) and wall time, both with ``multiple_models`` on (COLMAP's default) and off.
 
-Usage: python benchmarks/reconstruct.py [--rigs 3 --frames 10 --seed 7 --candidates 10 --out FILE]
+A second table (``--sweep N``, default 10) repeats the moving-object construction on small 8-image
+projects (tests/reconstruct_helpers.synth_project, seeds 0..N-1, 150 and 200 points) with
+``multiple_models = False`` and counts how often each initialisation ends with all 8 images.
+
+Usage: python benchmarks/reconstruct.py [--rigs 3 --frames 10 --seed 7 --candidates 10 --sweep 10 --out FILE]
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ sys.path.insert(0, os.path.join(ROOT, "sample_data"))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from make_sample import make_project  # noqa: E402
-from reconstruct_helpers import add_moving_object, gt_relative_pose, most_matched_pair  # noqa: E402
+from reconstruct_helpers import add_moving_object, gt_relative_pose, most_matched_pair, synth_project  # noqa: E402
 
 
 def pose_stats(rec, gt):
@@ -72,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--candidates", type=int, default=10)
+    ap.add_argument("--sweep", type=int, default=10)
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     import pycolmap
@@ -144,6 +149,41 @@ def main(argv=None) -> int:
             "over all pairs of that model's images; init err = rotation error (degrees) of the initial pair's two-view pose "
             "(COLMAP: find_initial_image_pair's RANSAC pose; certified: the certificate's); choose s = certifying "
             "candidates + ranking.")
+        if a.sweep:
+            out()
+            out(f"moving-object sweep: 8-image projects, seeds 0..{a.sweep - 1} x 150/200 points, "
+                f"multiple_models = False, 4 candidates")
+            out(f"{'init':<10} {'all 8 registered':>16} {'wrong 2-image model':>19} {'max rot err (ok runs)':>21} "
+                f"{'mean s':>7}")
+            stats = {"colmap": [], "certified": []}
+            for seed in range(a.sweep):
+                for pts in (150, 200):
+                    d = os.path.join(work, f"sweep-{seed}-{pts}")
+                    db, sgt = synth_project(d, frames=8, points=pts, noise_px=0.5, seed=seed)
+                    p1, p2, n = most_matched_pair(db)
+                    add_moving_object(db, p1, p2, n=250, seed=1)
+                    for init in ("colmap", "certified"):
+                        opts = pycolmap.IncrementalPipelineOptions()
+                        opts.extract_colors = False
+                        opts.random_seed = 0
+                        opts.multiple_models = False
+                        t = time.perf_counter()
+                        try:
+                            res = reconstruct(db, images, os.path.join(d, f"out-{init}"), options=opts, init=init,
+                                              settings=settings, choose_options={"candidates": 4})
+                            reg = res.num_registered
+                            err = pose_stats(res.best, sgt)[0] if res.best is not None else float("nan")
+                        except Exception as e:  # a failed run counts as not reconstructed
+                            print(f"  {init} seed {seed} {pts}: {e}")
+                            reg, err = 0, float("nan")
+                        stats[init].append((reg, err, time.perf_counter() - t))
+                    shutil.rmtree(d, ignore_errors=True)
+            for init, rows in stats.items():
+                ok = [r for r in rows if r[0] == 8]
+                two = sum(1 for r in rows if r[0] == 2)
+                worst = max((r[1] for r in ok), default=float("nan"))
+                out(f"{init:<10} {len(ok):>9}/{len(rows):<6} {two:>19} {worst:>21.3f} "
+                    f"{np.mean([r[2] for r in rows]):>7.1f}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if a.out:
