@@ -46,7 +46,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import database_writer as dbw
-from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, ColmapProject, PairCorrespondences, ProjectError,
+from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError,
                         check_database, image_ids_from_pair_id, pair_correspondences, pair_id_from_image_ids,
                         read_project)
 from .pairs import PairSpec, resolve_image, select_pairs

@@ -17,7 +17,7 @@ from certinit.reconstruct import (choose_initial_pair, pose_difference_deg, reco
                                   relative_pose_in_model)
 
 from colmap_helpers import cli, copy_db, db_content
-from reconstruct_helpers import (add_moving_object, gt_relative_pose, model_with, most_matched_pair,
+from reconstruct_helpers import (add_moving_object, gt_relative_pose, most_matched_pair,
                                  pose_errors_deg, posed_project, synth_project)
 
 pycolmap.logging.minloglevel = 2
@@ -155,6 +155,11 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     max_rot, med_tr, _ = pose_errors_deg(res.best, gt)
     assert max_rot < 0.5 and med_tr < 1.0
     assert res.database_used == str(cdb)
+
+    # --init colmap on a certified database maps COLMAP's own geometries (restored on a temporary copy)
+    own = reconstruct(cdb, images, tmp_path / "own", mapper="global", init="colmap")
+    assert own.database_used == "<temporary copy>" and own.pose_sources.certified == 0
+    assert own.pose_sources.with_stored_pose == 0 and own.num_registered == 4
 
     # a pair without a certificate is certified on demand, on a temporary copy: the database stays as it was
     pdb = copy_db(cdb, tmp_path / "partial" / "database.db")
