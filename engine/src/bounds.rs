@@ -76,18 +76,6 @@ impl CubeRotationBound {
 }
 
 impl CubeRotationBound {
-    /// Upper bound on max over R in the cube of n·(Rᵀp) − n·(R̄ᵀp), for unit n and unit p, given g = R̄n:
-    /// σ·‖J_l(r̄)ᵀ(g × p)‖₁ + κ (first-order term exact over the cube's vertices, plus the remainder).
-    #[inline(always)]
-    pub fn directional_margin(&self, g: V3, p: V3) -> f64 {
-        let c = cross(g, p);
-        let j = &self.jl;
-        let m0 = j[0][0] * c[0] + j[1][0] * c[1] + j[2][0] * c[2];
-        let m1 = j[0][1] * c[0] + j[1][1] * c[1] + j[2][1] * c[2];
-        let m2 = j[0][2] * c[0] + j[1][2] * c[1] + j[2][2] * c[2];
-        (self.sigma * (m0.abs() + m1.abs() + m2.abs())) * (1.0 + 1e-12) + self.kappa
-    }
-
     /// (sin ρ, cos ρ) of the same radius as [`radius`](Self::radius), without trigonometric calls;
     /// None when ρ ≥ π/2 (the correspondence then constrains nothing).
     #[inline(always)]
@@ -119,43 +107,23 @@ impl CubeRotationBound {
     }
 }
 
+/// Test helper: offset number k of a cube of half-side σ — its 8 vertices first, then uniform interior points.
+#[cfg(test)]
+pub(crate) fn cube_offset(rng: &mut rand_chacha::ChaCha8Rng, sigma: f64, k: usize) -> V3 {
+    use rand::Rng;
+    if k < 8 {
+        let s = |bit: usize| if k & bit == 0 { sigma } else { -sigma };
+        [s(1), s(2), s(4)]
+    } else {
+        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    /// The directional margin bounds n·(Rᵀp − R̄ᵀp) for sampled rotations of the cube and random normals.
-    #[test]
-    fn directional_margin_holds_on_samples() {
-        let mut rng = ChaCha8Rng::seed_from_u64(9);
-        for _ in 0..400 {
-            let c = [rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)];
-            let sigma = 10f64.powf(rng.gen_range(-6.0..-0.7));
-            let b = CubeRotationBound::new(c, sigma, true);
-            let rc = rotation_from_rotvec(c);
-            for _ in 0..10 {
-                let p = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
-                let n = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
-                let m = b.directional_margin(mat_vec(&rc, n), p);
-                let ubar = mat_t_vec(&rc, p);
-                for k in 0..30 {
-                    let d: V3 = if k < 8 {
-                        [
-                            if k & 1 == 0 { sigma } else { -sigma },
-                            if k & 2 == 0 { sigma } else { -sigma },
-                            if k & 4 == 0 { sigma } else { -sigma },
-                        ]
-                    } else {
-                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
-                    };
-                    let u = mat_t_vec(&rotation_from_rotvec(add(c, d)), p);
-                    let lhs = dot(n, u) - dot(n, ubar);
-                    assert!(lhs <= m + 1e-15, "n·Δu = {} > margin {} (σ = {})", lhs, m, sigma);
-                }
-            }
-        }
-    }
 
     /// Sampled rotations in the cube (vertices, edges and interior) never move p by more than the bound.
     #[test]
@@ -184,15 +152,7 @@ mod tests {
                 count += 1.0;
                 let ubar = mat_t_vec(&rc, p);
                 for k in 0..40 {
-                    let d: V3 = if k < 8 {
-                        [
-                            if k & 1 == 0 { sigma } else { -sigma },
-                            if k & 2 == 0 { sigma } else { -sigma },
-                            if k & 4 == 0 { sigma } else { -sigma },
-                        ]
-                    } else {
-                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
-                    };
+                    let d = cube_offset(&mut rng, sigma, k);
                     let r = rotation_from_rotvec(add(c, d));
                     let u = mat_t_vec(&r, p);
                     let ang = angle(u, ubar);

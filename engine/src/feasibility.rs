@@ -393,15 +393,7 @@ mod tests {
                 let w = scale(ubar, -1.0);
                 let m = dir.margin(n, w);
                 for k in 0..30 {
-                    let d: V3 = if k < 8 {
-                        [
-                            if k & 1 == 0 { sigma } else { -sigma },
-                            if k & 2 == 0 { sigma } else { -sigma },
-                            if k & 4 == 0 { sigma } else { -sigma },
-                        ]
-                    } else {
-                        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
-                    };
+                    let d = crate::bounds::cube_offset(&mut rng, sigma, k);
                     let u = mat_t_vec(&rotation_from_rotvec(add(c, d)), p);
                     assert!(dot(n, u) - dot(n, ubar) <= m + 1e-15);
                 }
