@@ -19,6 +19,14 @@ from .database_writer import read_certificates
 from .database_writer import restore as restore_database
 from .pairs import select_pairs
 from .project import CertifySettings, ProjectResult, certify_project
+from .reconstruct import (
+    CandidatePair,
+    InitialPairChoice,
+    NoInitialPairError,
+    ReconstructionResult,
+    choose_initial_pair,
+    reconstruct,
+)
 
 __version__ = "0.1.0"
 
@@ -45,5 +53,11 @@ __all__ = [
     "DatabaseError",
     "DatabaseLockedError",
     "PairSelectionError",
+    "CandidatePair",
+    "InitialPairChoice",
+    "NoInitialPairError",
+    "ReconstructionResult",
+    "choose_initial_pair",
+    "reconstruct",
     "__version__",
 ]
