@@ -16,6 +16,7 @@ from certinit.synthetic import make_problem
 VARIANTS = [
     ("default", "default", None),
     ("no directional margin", "default", {"directional": False}),
+    ("directional margin on all 64", "default", {"directional_prefix": 10**9}),
     ("no point-dependent radius", "default", {"point_dependent": False, "directional": False}),
     ("with the paper's strip test", "default", {"strip_test": True}),
     ("pivot: best of first 12", "default", {"pivot_scan": 12}),

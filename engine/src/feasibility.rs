@@ -41,6 +41,8 @@ pub struct TestConfig {
     pub tips: bool,
     /// How many constraining correspondences the smart pivot choice looks at.
     pub pivot_scan: usize,
+    /// The directional tightening is applied to the first `directional_prefix` correspondences of the order only.
+    pub directional_prefix: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -295,7 +297,7 @@ pub fn test(
             Cuts::Hull => {
                 let cs = l.cuts();
                 let (c1, c2) = match (&directional, l.corners) {
-                    (Some(dir), Some(_)) => {
+                    (Some(dir), Some(_)) if k < cfg.directional_prefix => {
                         let (mut n1, mut n2) = (cs[2], cs[3]);
                         for _ in 0..TIGHTEN_ROUNDS {
                             n1 = tighten(&l, n1, 1.0, dir);

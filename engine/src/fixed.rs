@@ -21,7 +21,7 @@ pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
     exact_errors(data, r, t).into_iter().fold(0.0, f64::max)
 }
 
-pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 60, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12 };
+pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 60, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12, directional_prefix: 0 };
 
 #[derive(Clone, Copy, Debug)]
 pub struct FixedOptimum {

@@ -103,6 +103,7 @@ fn certify<'py>(
                 "strip_test" => opts.strip_test = v.extract()?,
                 "max_constraints" => opts.max_constraints = v.extract()?,
                 "pivot_scan" => opts.pivot_scan = v.extract()?,
+                "directional_prefix" => opts.directional_prefix = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

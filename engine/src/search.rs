@@ -41,6 +41,8 @@ pub struct SearchOptions {
     pub max_constraints: usize,
     /// Pivot: the best-separated of the first `pivot_scan` constraining correspondences (1 = the first).
     pub pivot_scan: usize,
+    /// The directional margin tightens the cuts of the first `directional_prefix` correspondences of the order.
+    pub directional_prefix: usize,
 }
 
 impl Default for SearchOptions {
@@ -61,6 +63,7 @@ impl Default for SearchOptions {
             strip_test: false,
             max_constraints: 64,
             pivot_scan: 1,
+            directional_prefix: 8,
         }
     }
 }
@@ -143,6 +146,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             directional: false,
             tips: false,
             pivot_scan: 1,
+            directional_prefix: 0,
         }
     } else {
         TestConfig {
@@ -154,6 +158,9 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             strip_test: opts.strip_test,
             smart_pivot: opts.pivot_scan > 1,
             pivot_scan: opts.pivot_scan.max(1),
+            // Measured (benchmarks/ablation.py): tightening only the first 8 correspondences of the order keeps
+            // most of the cube reduction at a fraction of its cost.
+            directional_prefix: opts.directional_prefix,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
             max_constraints: opts.max_constraints.max(1),
