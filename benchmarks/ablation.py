@@ -34,6 +34,8 @@ def main() -> None:
              ("60deg N=794", make_problem("sideways", 794, seed=0))]
     if not a.quick:
         probs.append(("40deg N=16 s1", make_problem("sideways", 16, seed=1, fov_deg=40)))
+    # Warm-up (thread pool, imports, pycolmap) so that the first row is timed like the others.
+    certinit.certify_relative_pose(probs[0][1].rays1, probs[0][1].rays2)
     print(f"{'problem':15s} {'variant':30s} {'cubes':>9s} {'time s':>8s} {'us/cube':>8s} {'rel. cubes':>10s} {'rel. time':>9s}")
     for name, p in probs:
         base = None
