@@ -332,6 +332,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     written = 0
     last_flush = time.perf_counter()
     last_log = time.perf_counter()
+    logged_at = [0]  # pairs done when the progress line was last logged (a list: assigned inside handle())
     interrupted = False
 
     def flush() -> None:
@@ -360,6 +361,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         if now - last_log >= log_every_s:
             logger.info(prog.line())
             last_log = now
+            logged_at[0] = sum(prog.counts.values())
         if len(pending_writes) >= batch_size or now - last_flush >= batch_seconds:
             flush()
 
@@ -398,8 +400,8 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     finally:
         pool.shutdown(wait=not interrupted, cancel_futures=True)
     elapsed = time.perf_counter() - t_start
-    if todo and math.isfinite(log_every_s):
-        logger.info(prog.line())
+    if todo and math.isfinite(log_every_s) and logged_at[0] != sum(prog.counts.values()):
+        logger.info(prog.line())  # the final state, unless the periodic line just showed it
     return ProjectResult(database=database, settings=settings, selection=selection, results=results,
                          already_done=already, geometries_written=written, elapsed_s=elapsed,
                          dry_run=dry_run, interrupted=interrupted)
