@@ -70,7 +70,6 @@ def main() -> None:
     ap.add_argument("--gap", type=float, default=0.01)
     ap.add_argument("--out", default="")
     a = ap.parse_args()
-    rows = []
     head = (f"{'problem':24s} {'mode':8s} {'time s':>8s} {'cubes':>9s} {'UB rad':>10s} {'LB rad':>10s} "
             f"{'gap %':>6s} {'UB px':>7s} {'gap px':>8s} {'status':>11s}")
     lines = [head]

@@ -19,6 +19,7 @@ Design (see docs/database.md):
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
@@ -26,7 +27,7 @@ import logging
 import sqlite3
 import struct
 from dataclasses import dataclass
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -267,16 +268,11 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.0) -> int:
-    """Write one batch in a single transaction; returns the number of geometries written.
-
-    All or nothing: any error rolls the whole batch back.  A database locked by
-    another process for longer than ``timeout_s`` raises :class:`DatabaseLockedError`.
-    """
-    if not writes:
-        return 0
+@contextlib.contextmanager
+def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
+    """One ``BEGIN IMMEDIATE`` transaction on its own connection: COMMIT when the block ends, ROLLBACK on any
+    error. Lock and SQLite errors become one-line :class:`DatabaseLockedError` / :class:`DatabaseError`."""
     con = connect(path, timeout_s=timeout_s)
-    n_geo = 0
     try:
         try:
             con.execute("BEGIN IMMEDIATE")
@@ -285,51 +281,7 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
                 raise DatabaseLockedError(f"{path}: database is locked by another process") from None
             raise DatabaseError(f"{path}: cannot start a write transaction ({e})") from None
         try:
-            _create_tables(con)
-            tvg_cols = _tvg_columns(con)
-            data_cols = [c for c in tvg_cols if c != "pair_id"]
-            qdata = ", ".join(f'"{c}"' for c in data_cols)
-            now = _now()
-            for w in writes:
-                cert = dict(w.cert)
-                pid = int(cert["pair_id"])
-                cert.setdefault("created_at", now)
-                if w.geometry is not None:
-                    cur = con.execute(f'SELECT {qdata} FROM two_view_geometries WHERE pair_id=?',
-                                      (pid,)).fetchone()
-                    if cur is None:
-                        raise DatabaseError(f"pair {pid} vanished from two_view_geometries during the run")
-                    cur_sha = row_sha1(cur)
-                    prev = con.execute(f"SELECT geometry_sha1, geometry_written FROM {CERT_TABLE} "
-                                       "WHERE pair_id=?", (pid,)).fetchone()
-                    has_backup = con.execute(f"SELECT 1 FROM {BACKUP_TABLE} WHERE pair_id=?",
-                                             (pid,)).fetchone() is not None
-                    ours = prev is not None and prev[1] and prev[0] == cur_sha
-                    if not has_backup or not ours:
-                        # first overwrite, or someone (e.g. COLMAP) rewrote the row since: keep it
-                        con.execute(f"INSERT OR REPLACE INTO {BACKUP_TABLE} (pair_id, {qdata}, "
-                                    f"certinit_row_sha1, certinit_backed_up_at) VALUES "
-                                    f"(?, {', '.join('?' * len(data_cols))}, ?, ?)",
-                                    (pid, *cur, cur_sha, now))
-                    g = w.geometry
-                    new = dict(zip(("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
-                                    "camera1", "camera2"), g.values()))
-                    sets = [c for c in data_cols if c in new]
-                    cur_map = dict(zip(data_cols, cur))
-                    res = con.execute(
-                        f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in sets)} "
-                        "WHERE pair_id=?", (*[new[c] for c in sets], pid))
-                    if res.rowcount != 1:
-                        raise DatabaseError(f"pair {pid}: update of two_view_geometries failed")
-                    after = {**cur_map, **{c: new[c] for c in sets}}
-                    cert["geometry_sha1"] = row_sha1([after[c] for c in data_cols])
-                    cert["geometry_written"] = 1
-                    n_geo += 1
-                else:
-                    cert.setdefault("geometry_written", 0)
-                names = [c for c in CERT_COLUMN_NAMES if c in cert]
-                con.execute(f"INSERT OR REPLACE INTO {CERT_TABLE} ({', '.join(names)}) VALUES "
-                            f"({', '.join('?' * len(names))})", [cert[c] for c in names])
+            yield con
             con.execute("COMMIT")
         except BaseException:
             try:
@@ -340,9 +292,66 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     except sqlite3.OperationalError as e:
         if _is_locked(e):
             raise DatabaseLockedError(f"{path}: database is locked by another process") from None
-        raise DatabaseError(f"{path}: write failed ({e})") from None
+        raise DatabaseError(f"{path}: {what} failed ({e})") from None
     finally:
         con.close()
+
+
+def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.0) -> int:
+    """Write one batch in a single transaction; returns the number of geometries written.
+
+    All or nothing: any error rolls the whole batch back.  A database locked by
+    another process for longer than ``timeout_s`` raises :class:`DatabaseLockedError`.
+    """
+    if not writes:
+        return 0
+    n_geo = 0
+    with _write_transaction(path, timeout_s, "write") as con:
+        _create_tables(con)
+        tvg_cols = _tvg_columns(con)
+        data_cols = [c for c in tvg_cols if c != "pair_id"]
+        qdata = ", ".join(f'"{c}"' for c in data_cols)
+        now = _now()
+        for w in writes:
+            cert = dict(w.cert)
+            pid = int(cert["pair_id"])
+            cert.setdefault("created_at", now)
+            if w.geometry is not None:
+                cur = con.execute(f'SELECT {qdata} FROM two_view_geometries WHERE pair_id=?',
+                                  (pid,)).fetchone()
+                if cur is None:
+                    raise DatabaseError(f"pair {pid} vanished from two_view_geometries during the run")
+                cur_sha = row_sha1(cur)
+                prev = con.execute(f"SELECT geometry_sha1, geometry_written FROM {CERT_TABLE} "
+                                   "WHERE pair_id=?", (pid,)).fetchone()
+                has_backup = con.execute(f"SELECT 1 FROM {BACKUP_TABLE} WHERE pair_id=?",
+                                         (pid,)).fetchone() is not None
+                ours = prev is not None and prev[1] and prev[0] == cur_sha
+                if not has_backup or not ours:
+                    # first overwrite, or someone (e.g. COLMAP) rewrote the row since: keep it
+                    con.execute(f"INSERT OR REPLACE INTO {BACKUP_TABLE} (pair_id, {qdata}, "
+                                f"certinit_row_sha1, certinit_backed_up_at) VALUES "
+                                f"(?, {', '.join('?' * len(data_cols))}, ?, ?)",
+                                (pid, *cur, cur_sha, now))
+                g = w.geometry
+                new = dict(zip(("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
+                                "camera1", "camera2"), g.values()))
+                sets = [c for c in data_cols if c in new]
+                cur_map = dict(zip(data_cols, cur))
+                res = con.execute(
+                    f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in sets)} "
+                    "WHERE pair_id=?", (*[new[c] for c in sets], pid))
+                if res.rowcount != 1:
+                    raise DatabaseError(f"pair {pid}: update of two_view_geometries failed")
+                after = {**cur_map, **{c: new[c] for c in sets}}
+                cert["geometry_sha1"] = row_sha1([after[c] for c in data_cols])
+                cert["geometry_written"] = 1
+                n_geo += 1
+            else:
+                cert.setdefault("geometry_written", 0)
+            names = [c for c in CERT_COLUMN_NAMES if c in cert]
+            con.execute(f"INSERT OR REPLACE INTO {CERT_TABLE} ({', '.join(names)}) VALUES "
+                        f"({', '.join('?' * len(names))})", [cert[c] for c in names])
     return n_geo
 
 
@@ -350,51 +359,30 @@ def restore(path: str, *, timeout_s: float = 5.0) -> int:
     """Put every backed-up two_view_geometries row back byte for byte and drop the
     certinit tables, in one transaction.  Returns the number of rows restored."""
     check_database(path, for_writing=True)
-    con = connect(path, timeout_s=timeout_s)
-    try:
-        try:
-            con.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as e:
-            if _is_locked(e):
-                raise DatabaseLockedError(f"{path}: database is locked by another process") from None
-            raise
-        try:
-            n = 0
-            if _table_exists(con, BACKUP_TABLE):
-                tvg_cols = _tvg_columns(con)
-                bk_cols = {r[1] for r in con.execute(f"PRAGMA table_info({BACKUP_TABLE})")}
-                data_cols = [c for c in tvg_cols if c != "pair_id"]
-                missing = [c for c in data_cols if c not in bk_cols]
-                if missing:
-                    raise DatabaseError(f"{path}: {BACKUP_TABLE} lacks column(s) {', '.join(missing)}; "
-                                        "two_view_geometries changed schema since the backup")
-                qdata = ", ".join(f'"{c}"' for c in data_cols)
-                rows = con.execute(f"SELECT pair_id, {qdata} FROM {BACKUP_TABLE}").fetchall()
-                for r in rows:
-                    pid, vals = r[0], r[1:]
-                    res = con.execute(
-                        f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in data_cols)} "
-                        "WHERE pair_id=?", (*vals, pid))
-                    if res.rowcount == 0:
-                        con.execute(f"INSERT INTO two_view_geometries (pair_id, {qdata}) VALUES "
-                                    f"(?, {', '.join('?' * len(data_cols))})", (pid, *vals))
-                    n += 1
-                con.execute(f"DROP TABLE {BACKUP_TABLE}")
-            if _table_exists(con, CERT_TABLE):
-                con.execute(f"DROP TABLE {CERT_TABLE}")
-            con.execute("COMMIT")
-        except BaseException:
-            try:
-                con.execute("ROLLBACK")
-            except sqlite3.Error:
-                pass
-            raise
-    except sqlite3.OperationalError as e:
-        if _is_locked(e):
-            raise DatabaseLockedError(f"{path}: database is locked by another process") from None
-        raise DatabaseError(f"{path}: restore failed ({e})") from None
-    finally:
-        con.close()
+    with _write_transaction(path, timeout_s, "restore") as con:
+        n = 0
+        if _table_exists(con, BACKUP_TABLE):
+            tvg_cols = _tvg_columns(con)
+            bk_cols = {r[1] for r in con.execute(f"PRAGMA table_info({BACKUP_TABLE})")}
+            data_cols = [c for c in tvg_cols if c != "pair_id"]
+            missing = [c for c in data_cols if c not in bk_cols]
+            if missing:
+                raise DatabaseError(f"{path}: {BACKUP_TABLE} lacks column(s) {', '.join(missing)}; "
+                                    "two_view_geometries changed schema since the backup")
+            qdata = ", ".join(f'"{c}"' for c in data_cols)
+            rows = con.execute(f"SELECT pair_id, {qdata} FROM {BACKUP_TABLE}").fetchall()
+            for r in rows:
+                pid, vals = r[0], r[1:]
+                res = con.execute(
+                    f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in data_cols)} "
+                    "WHERE pair_id=?", (*vals, pid))
+                if res.rowcount == 0:
+                    con.execute(f"INSERT INTO two_view_geometries (pair_id, {qdata}) VALUES "
+                                f"(?, {', '.join('?' * len(data_cols))})", (pid, *vals))
+                n += 1
+            con.execute(f"DROP TABLE {BACKUP_TABLE}")
+        if _table_exists(con, CERT_TABLE):
+            con.execute(f"DROP TABLE {CERT_TABLE}")
     return n
 
 

@@ -28,10 +28,11 @@ import os
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from .bounds_view import BoundsInPixels
 from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, check_database,
                         pair_correspondences, read_project)
@@ -77,7 +78,7 @@ class CertifySettings:
 
 
 @dataclass
-class PairResult:
+class PairResult(BoundsInPixels):
     pair_id: int
     image_id1: int
     image_id2: int
@@ -107,16 +108,6 @@ class PairResult:
             return GAP_NOT_REACHED
         return SKIPPED if self.status == "SKIPPED" else FAILED
 
-    @property
-    def gap_rad(self) -> Optional[float]:
-        if self.upper_bound_rad is None or self.lower_bound_rad is None:
-            return None
-        return self.upper_bound_rad - self.lower_bound_rad
-
-    def px(self, a: Optional[float]) -> Optional[float]:
-        if a is None or self.focal_px is None:
-            return None
-        return math.tan(a) * self.focal_px
 
 
 @dataclass

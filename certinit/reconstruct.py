@@ -45,6 +45,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .bounds_view import BoundsInPixels
 from . import database_writer as dbw
 from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError,
                         check_database, image_ids_from_pair_id, pair_correspondences, pair_id_from_image_ids,
@@ -155,7 +156,7 @@ def certificate_rotation_region(cert) -> Tuple[float, float]:
 # results
 # --------------------------------------------------------------------------------------
 @dataclass
-class CandidatePair:
+class CandidatePair(BoundsInPixels):
     """One candidate pair, its certificate values and the verdict of the initial-pair criteria."""
 
     pair_id: int
@@ -180,24 +181,6 @@ class CandidatePair:
     certificate: Any = None  #: RelativePoseCertificate when certified in memory
     seconds: float = 0.0
 
-    @property
-    def gap_rad(self) -> Optional[float]:
-        if self.upper_bound_rad is None or self.lower_bound_rad is None:
-            return None
-        return self.upper_bound_rad - self.lower_bound_rad
-
-    def px(self, a: Optional[float]) -> Optional[float]:
-        if a is None or self.focal_px is None:
-            return None
-        return math.tan(a) * self.focal_px
-
-    @property
-    def upper_bound_px(self) -> Optional[float]:
-        return self.px(self.upper_bound_rad)
-
-    @property
-    def lower_bound_px(self) -> Optional[float]:
-        return self.px(self.lower_bound_rad)
 
     def line(self) -> str:
         def f(x, fmt):
