@@ -111,6 +111,9 @@ impl CubeRotationBound {
 #[cfg(test)]
 pub(crate) fn cube_offset(rng: &mut rand_chacha::ChaCha8Rng, sigma: f64, k: usize) -> V3 {
     use rand::Rng;
+    if sigma <= 0.0 {
+        return [0.0; 3];
+    }
     if k < 8 {
         let s = |bit: usize| if k & bit == 0 { sigma } else { -sigma };
         [s(1), s(2), s(4)]

@@ -406,3 +406,73 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod soundness {
+    //! The cube test must never prune a cube that contains a rotation reaching the level: the level here is the
+    //! exact cost (lens::exact_error, checked against brute force elsewhere) of an explicit pose (R0, t0) with
+    //! R0 inside the cube, on random scenes, cube sizes and positions of R0, in default and paper mode.
+    use super::*;
+    use crate::fixed::{exact_cost, fixed_rotation_optimum};
+    use crate::search::{test_config_for, SearchOptions};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn scene(rng: &mut ChaCha8Rng, n: usize, fov: f64, noise: f64) -> (Data, M3) {
+        let r = rotation_from_rotvec([rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2)]);
+        let c = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-0.3..0.3), rng.gen_range(-0.5..0.5)]);
+        let half = (0.5 * fov).tan();
+        let (mut v, mut vp) = (vec![], vec![]);
+        while v.len() < n {
+            let z: f64 = rng.gen_range(3.0..10.0);
+            let x = [rng.gen_range(-half..half) * z, rng.gen_range(-half..half) * z, z];
+            let y = mat_vec(&r, sub(x, c));
+            if y[2] <= 0.1 {
+                continue;
+            }
+            let jitter = |p: V3, rng: &mut ChaCha8Rng| {
+                normalize(add(normalize(p), [rng.gen_range(-noise..noise), rng.gen_range(-noise..noise), rng.gen_range(-noise..noise)]))
+            };
+            v.push(jitter(x, rng));
+            vp.push(jitter(y, rng));
+        }
+        (Data { v, vp }, r)
+    }
+
+    #[test]
+    fn cube_containing_a_reaching_rotation_is_never_pruned() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2024);
+        let mut checked = 0;
+        for case in 0..1500 {
+            let fov = [0.7, 1.05, 2.0][case % 3];
+            let (data, r_true) = scene(&mut rng, [8, 20, 60][case % 3], fov, 1e-3);
+            // A rotation near the truth, its best centre, and the exact cost of that explicit pose.
+            let r0 = mat_mul(&rotation_from_rotvec([rng.gen_range(-1e-2..1e-2), rng.gen_range(-1e-2..1e-2), rng.gen_range(-1e-2..1e-2)]), &r_true);
+            let order: Vec<u32> = (0..data.v.len() as u32).collect();
+            let mut s = Scratch::new();
+            let opt = fixed_rotation_optimum(&data, &r0, None, 1e-9, &order, &mut s).unwrap();
+            let level = exact_cost(&data, &r0, opt.t);
+            let r0vec = rotvec_from_rotation(&r0);
+            for &half in &[0.0, 1e-7, 1e-5, 1e-3, 3e-2] {
+                for _ in 0..3 {
+                    // R0 anywhere in the cube (including a corner).
+                    let k = rng.gen_range(0..12);
+                    let off = crate::bounds::cube_offset(&mut rng, half, k);
+                    let centre = sub(r0vec, off);
+                    for paper in [false, true] {
+                        let opts = SearchOptions { paper, ..Default::default() };
+                        let cfg = test_config_for(&opts);
+                        let bd = CubeRotationBound::new(centre, half, !paper);
+                        let o = test(&data, &rotation_from_rotvec(centre), Some(&bd), level, &order, &cfg, &mut s);
+                        assert!(
+                            matches!(o, Outcome::Feasible { .. }),
+                            "case {case}: pruned a cube (half {half}, paper {paper}) containing a rotation of cost {level}"
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 40_000);
+    }
+}
