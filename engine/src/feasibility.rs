@@ -5,7 +5,7 @@
 use crate::bounds::CubeRotationBound;
 use crate::geometry::*;
 use crate::lens::{build_lens_sc, Lens, LensResult};
-use crate::lp2d::{bounded_polygon, HalfPlane, Lp2, Step};
+use crate::lp2d::{bounded_polygon_into, HalfPlane, Lp2, Step};
 
 /// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
 /// absorbs rounding in the cut normals and the LP (docs/method.md §6).
@@ -221,22 +221,24 @@ pub fn test(
     let f1 = pl.e3;
     let f2 = cross(n0, f1);
     let frame = Frame { n0, f1, f2 };
-    let mut pivot_hs = Vec::with_capacity(4);
-    for n in pl.cuts() {
+    let mut pivot_hs: [HalfPlane; 4] = [HalfPlane { a: [0.0, 0.0], b: 0.0, src: 0 }; 4];
+    for (k, n) in pl.cuts().into_iter().enumerate() {
         match frame.half_plane(n, pivot_idx) {
-            Ok(Some(h)) => pivot_hs.push(h),
+            Ok(Some(h)) => pivot_hs[k] = h,
             // The centre is inside the lens so no pivot cut can be constant; treat as undecided.
             _ => return Outcome::Feasible { t: n0, verified: false },
         }
     }
-    let poly = match bounded_polygon(&pivot_hs) {
-        Some(p) => p,
-        None => return Outcome::Feasible { t: n0, verified: false },
-    };
+    let mut poly_buf = [[0.0; 2]; 8];
+    let n_poly = bounded_polygon_into(&pivot_hs, &mut poly_buf);
+    if n_poly == 0 {
+        return Outcome::Feasible { t: n0, verified: false };
+    }
+    let poly = &poly_buf[..n_poly];
     let c = [0.0, 1.0];
     let mut p0 = poly[0];
     let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for q in &poly {
+    for q in poly {
         if c[0] * q[0] + c[1] * q[1] < c[0] * p0[0] + c[1] * p0[1] {
             p0 = *q;
         }

@@ -147,6 +147,13 @@ impl Lens {
     /// The lens centre: midpoint of the tips on the e1–e2 great circle. It lies in the lens's relative interior,
     /// so n0·t > 0 on the whole hull except t = 0 (docs/method.md: where to normalise the LP).
     pub fn centre(&self) -> V3 {
+        // Both tips are unit vectors on the great circle, less than π apart (φ_hi − φ_lo ≤ 2A < π): the normalised
+        // sum is the midpoint, accurate while they are not nearly antipodal; else use the angles.
+        let sum = add(self.tip_lo, self.tip_hi);
+        let ns = norm(sum);
+        if ns > 0.2 {
+            return scale(sum, 1.0 / ns);
+        }
         let (lo, hi) = self.phis();
         let (s, c) = (0.5 * (lo + hi)).sin_cos();
         phi_dir(self.e1, self.e2, c, s)

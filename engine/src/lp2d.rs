@@ -125,23 +125,23 @@ impl Lp2 {
 }
 
 /// Vertices of the polygon {p : h_k(p) ≥ 0} for a few half-planes, if it is bounded and non-empty.
-/// Bounded ⟺ the normals positively span the plane (largest angular gap between consecutive normals < π);
-/// the vertices are the pairwise line intersections that satisfy every constraint (no big bounding box: its
-/// coordinates would swamp the polygon's in rounding).
-pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
-    if hs.len() < 3 {
-        return None;
+/// Bounded ⟺ no direction d has a_k·d ≥ 0 for every k; if such a cone of directions exists, one of its edges is
+/// perpendicular to some a_k, so it suffices to try d = ±a_k⊥. The vertices are the pairwise line intersections
+/// that satisfy every constraint (no big bounding box: its coordinates would swamp the polygon's in rounding).
+/// Written into `out` (at most 6 for 4 half-planes); returns the count, 0 when unbounded or empty.
+pub fn bounded_polygon_into(hs: &[HalfPlane], out: &mut [[f64; 2]; 8]) -> usize {
+    if hs.len() < 3 || hs.len() > 4 {
+        return 0;
     }
-    let mut ang: Vec<f64> = hs.iter().map(|h| h.a[1].atan2(h.a[0])).collect();
-    ang.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    let mut gap = ang[0] + std::f64::consts::TAU - ang[ang.len() - 1];
-    for k in 1..ang.len() {
-        gap = gap.max(ang[k] - ang[k - 1]);
+    for h in hs {
+        for sgn in [1.0, -1.0] {
+            let d = [-sgn * h.a[1], sgn * h.a[0]];
+            if hs.iter().all(|g| g.a[0] * d[0] + g.a[1] * d[1] >= -1e-12) {
+                return 0;
+            }
+        }
     }
-    if gap >= std::f64::consts::PI - 1e-9 {
-        return None;
-    }
-    let mut verts = vec![];
+    let mut n = 0;
     for i in 0..hs.len() {
         for j in i + 1..hs.len() {
             let (g, h) = (hs[i], hs[j]);
@@ -153,14 +153,19 @@ pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
             let y = (-h.b * g.a[0] + g.b * h.a[0]) / det;
             let tol = 1e-12 * (1.0 + x.abs() + y.abs());
             if hs.iter().all(|k| k.eval([x, y]) >= -tol) {
-                verts.push([x, y]);
+                out[n] = [x, y];
+                n += 1;
             }
         }
     }
-    if verts.is_empty() {
-        return None;
-    }
-    Some(verts)
+    n
+}
+
+/// Allocating form of [`bounded_polygon_into`] (None when unbounded or empty).
+pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
+    let mut buf = [[0.0; 2]; 8];
+    let n = bounded_polygon_into(hs, &mut buf);
+    if n == 0 { None } else { Some(buf[..n].to_vec()) }
 }
 
 #[cfg(test)]
@@ -191,6 +196,31 @@ mod tests {
             }
         }
         false
+    }
+
+    /// The trigonometry-free boundedness test agrees with the largest angular gap between the normals.
+    #[test]
+    fn boundedness_matches_angle_gap() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for _ in 0..20000 {
+            let hs: Vec<HalfPlane> = (0..4)
+                .map(|k| {
+                    let th: f64 = rng.gen_range(0.0..6.283);
+                    HalfPlane { a: [th.cos(), th.sin()], b: rng.gen_range(0.1..1.0), src: k }
+                })
+                .collect();
+            let mut ang: Vec<f64> = hs.iter().map(|h| h.a[1].atan2(h.a[0])).collect();
+            ang.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let mut gap = ang[0] + std::f64::consts::TAU - ang[3];
+            for k in 1..4 {
+                gap = gap.max(ang[k] - ang[k - 1]);
+            }
+            if (gap - std::f64::consts::PI).abs() < 1e-6 {
+                continue;
+            }
+            // b > 0: the origin is inside, so the region is non-empty; bounded iff the gap is below π.
+            assert_eq!(bounded_polygon(&hs).is_some(), gap < std::f64::consts::PI);
+        }
     }
 
     #[test]
