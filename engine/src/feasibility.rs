@@ -99,7 +99,7 @@ impl Frame {
 /// within ρ of ū); the directional margin m(n) bounds how far n·(Rᵀv') can rise above n·ū over the cube, so any
 /// unit n with n·v ≥ sin a and n·w̄ − m(n) ≥ sin a is a valid cut (docs/method.md §5.3). The corner is recomputed
 /// for sin b' = sin a + m(n_old) and kept only if it passes that exact check; otherwise `n_old` is returned.
-const TIGHTEN_ROUNDS: usize = 1;
+// One round: iterating the tightening from its own result was measured to remove no further cubes.
 /// Head-room on the directional margin when the corner is recomputed (the margin changes with the normal; the
 /// exact check decides). 1.002 and 1.0002 were measured: no fewer cubes.
 const TIGHTEN_FACTOR: f64 = 1.02;
@@ -300,12 +300,7 @@ pub fn test(
                 let cs = l.cuts();
                 let (c1, c2) = match (&directional, l.corners) {
                     (Some(dir), Some(_)) if k < cfg.directional_prefix => {
-                        let (mut n1, mut n2) = (cs[2], cs[3]);
-                        for _ in 0..TIGHTEN_ROUNDS {
-                            n1 = tighten(&l, n1, 1.0, dir);
-                            n2 = tighten(&l, n2, -1.0, dir);
-                        }
-                        (n1, n2)
+                        (tighten(&l, cs[2], 1.0, dir), tighten(&l, cs[3], -1.0, dir))
                     }
                     _ => (cs[2], cs[3]),
                 };

@@ -119,7 +119,8 @@ pub fn fixed_rotation_optimum_cfg(
     Some(FixedOptimum { lo: lo.min(hi), lo_certified: true, hi, t })
 }
 
-fn subset(data: &Data, idx: &[usize]) -> Data {
+/// The correspondences `idx` as a data set of their own.
+pub fn subset(data: &Data, idx: &[usize]) -> Data {
     Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
 }
 

@@ -2,7 +2,7 @@
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
 use crate::feasibility::{Data, Scratch};
-use crate::fixed::{exact_errors, fixed_rotation_optimum_active, fixed_rotation_optimum_cfg, WITNESS_CFG_FAST};
+use crate::fixed::{exact_errors, fixed_rotation_optimum_active, fixed_rotation_optimum_cfg, subset, WITNESS_CFG_FAST};
 use crate::geometry::*;
 use nalgebra::{DMatrix, Matrix3};
 
@@ -56,15 +56,11 @@ pub struct Start {
     pub t: V3,
     /// Exact L∞ cost of (r, t), radians.
     pub cost: f64,
-    pub candidates_scored: usize,
-    pub refine_trials: usize,
-    /// Size of the active set the local refinement ended with.
-    pub active_set: usize,
 }
 
 /// Pattern search on the rotation minimising the fixed-rotation optimum of `data` (the bisection level is the
 /// objective). Returns the refined rotation, its witness epipole and level.
-pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratch, trials: &mut usize) -> (M3, V3, f64) {
+pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Scratch) -> (M3, V3, f64) {
     let order: Vec<u32> = (0..data.v.len() as u32).collect();
     // All 26 lattice neighbour directions: the L∞ landscape has ridges that axis steps alone cannot follow.
     let mut dirs: Vec<V3> = vec![];
@@ -97,13 +93,9 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
         }
         step *= if improved { 1.5 } else { 0.5 };
     }
-    *trials += local;
     (r, t, level)
 }
 
-pub fn subset(data: &Data, idx: &[usize]) -> Data {
-    Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
-}
 
 /// Best candidate rotation, locally refined on an active set of the hardest correspondences (the L∞ optimum
 /// depends on few of them); the active set grows until the full data set agrees with it.
@@ -125,7 +117,6 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
     }
     let (mut r, mut t, mut cost) = best.expect("the identity candidate always has a finite optimum");
     let n = data.v.len();
-    let mut trials = 0;
     let mut errors = exact_errors(data, &r, t);
     let mut by_error: Vec<usize> = (0..n).collect();
     by_error.sort_by(|&a, &b| errors[b].partial_cmp(&errors[a]).unwrap_or(std::cmp::Ordering::Equal));
@@ -137,7 +128,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
     for _round in 0..6 {
         let sub = subset(data, &active);
         let level0 = active.iter().map(|&i| errors[i]).fold(0.0, f64::max);
-        let (r2, _t2, level) = pattern_search(&sub, r, t, level0, scratch, &mut trials);
+        let (r2, _t2, level) = pattern_search(&sub, r, t, level0, scratch);
         // Score the refined rotation on all correspondences.
         let hint: Vec<u32> = active.iter().map(|&i| i as u32).collect();
         let full = match fixed_rotation_optimum_active(data, &r2, None, 1e-7, &hint, scratch) {
@@ -163,5 +154,5 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
             active.push(i);
         }
     }
-    Start { r, t, cost, candidates_scored: cands.len(), refine_trials: trials, active_set: active.len() }
+    Start { r, t, cost }
 }

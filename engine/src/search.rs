@@ -423,9 +423,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 let mut idx: Vec<usize> = (0..n).collect();
                 idx.sort_by(|&a, &b| e[b].partial_cmp(&e[a]).unwrap_or(std::cmp::Ordering::Equal));
                 idx.truncate(96);
-                let sub = crate::initial::subset(data, &idx);
-                let mut trials = 0;
-                let (r2, _, _) = crate::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch, &mut trials);
+                let sub = crate::fixed::subset(data, &idx);
+                let (r2, _, _) = crate::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch);
                 let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
                 if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(ub), 1e-7, &hint, &mut scratch) {
                     if opt.hi < ub {
@@ -484,7 +483,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut lower = eps_min_used.min(ub);
     let mut lower_from_bounding_pass = false;
     if !survivors.is_empty() {
-        lower = bounding_pass(data, &survivors, lower, opts, &cfg, &ordering.order, start);
+        lower = bounding_pass(data, &survivors, lower, opts, &cfg, &ordering.order);
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(data, &best_r, best_t);
@@ -517,7 +516,6 @@ fn bounding_pass(
     opts: &SearchOptions,
     cfg: &TestConfig,
     order: &[u32],
-    start: Instant,
 ) -> f64 {
     let budget = (0.1 * opts.time_limit_s).max(0.5);
     let t0 = Instant::now();
@@ -532,7 +530,6 @@ fn bounding_pass(
             matches!(test(data, &rbar, Some(&bound), level, order, cfg, s), Outcome::Pruned { .. })
         }).all(|p| p)
     };
-    let _ = start;
     let (mut lo, mut top) = (0.0, hi);
     if all_pruned(top) {
         return top;
