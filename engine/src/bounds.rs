@@ -76,6 +76,20 @@ impl CubeRotationBound {
 }
 
 impl CubeRotationBound {
+    /// Upper bound (radians) on the rotation distance d∠(R, R̄) over the cube: d∠ = 2·asin|vec(q_R ⊗ q̄*)| and
+    /// |vec(q_R ⊗ q̄*)| ≤ max over vertices |J_l(r̄)δ/2| + |E| (convex first-order term, docs/method.md §5), never
+    /// above √3σ (Lemma 3.2). Used by the first-order camera-pose bound (docs/method.md §9).
+    pub fn rotation_distance_bound(&self) -> f64 {
+        let m2 = self.h2.iter().cloned().fold(0.0, f64::max);
+        let s = m2.sqrt() * (1.0 + 1e-12) + 1e-18 + self.remainder;
+        if s >= 1.0 {
+            return self.sqrt3_sigma;
+        }
+        (2.0 * s.asin() * (1.0 + 1e-12)).min(self.sqrt3_sigma)
+    }
+}
+
+impl CubeRotationBound {
     /// (sin ρ, cos ρ) of the same radius as [`radius`](Self::radius), without trigonometric calls;
     /// None when ρ ≥ π/2 (the correspondence then constrains nothing).
     #[inline(always)]

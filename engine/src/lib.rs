@@ -3,6 +3,7 @@
 //! `python` feature.
 
 pub mod bounds;
+pub mod camera_pose;
 pub mod feasibility;
 pub mod fixed;
 pub mod geometry;
@@ -10,6 +11,7 @@ pub mod initial;
 pub mod lens;
 pub mod lp2d;
 pub mod search;
+pub mod socp;
 
 #[cfg(feature = "python")]
 mod python;
