@@ -1,0 +1,200 @@
+"""Plots of an audit (``certinit audit --plots DIR``); needs matplotlib (the ``plot`` extra).
+
+* one PNG per audited item: the model's L∞ error against the certified interval [LB, UB] (pixels when the
+  camera has a focal length, else milliradians); for pairs also
+  - the surviving rotation region: angle-axis offsets (degrees) of the certificate's surviving cube centres
+    from the certified rotation, ``log(R_cube · R*ᵀ)``, projected on two planes, with the model's rotation
+    marked (a certificate that reached its gap has no survivors; the panel says so), and
+  - the best known error along the geodesic from the certified rotation (s = 0) to the model's rotation
+    (s = 1): at each rotation the smaller of the engine's fixed-rotation witness cost (exact, achieved) and,
+    at s = 1, the model's own error, with τ and LB marked;
+* ``summary.png``: model error against LB for every item (log-log, lines for ratios 1, 1.1 and 2) and the
+  histogram of ratios.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from typing import List, Optional
+
+import numpy as np
+
+from .audit import PAIR, AuditItem, AuditResult
+
+
+def _plt():
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        from .errors import CertinitError
+        raise CertinitError("plots need matplotlib: pip install 'certinit[plot]'") from e
+    return plt
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
+
+
+def item_filename(it: AuditItem) -> str:
+    if it.kind == PAIR:
+        return f"pair_{it.image_id1}_{it.image_id2}_{_safe(it.name1)}__{_safe(it.name2)}.png"
+    return f"image_{it.image_id1}_{_safe(it.name1)}.png"
+
+
+def _unit(it: AuditItem):
+    if it.focal_px:
+        f = float(it.focal_px)
+        return (lambda a: math.tan(a) * f), "px"
+    return (lambda a: a * 1e3), "mrad"
+
+
+def geodesic_profile(it: AuditItem, num: int = 25, s_max: float = 1.25) -> Optional[np.ndarray]:
+    """(num, 2) array of (s, best known error in rad) along R(s) = exp(s·log(R_model R*ᵀ)) R* for a pair item
+    kept with ``keep_data``; None otherwise."""
+    if it.kind != PAIR or it.certificate is None or it.rays is None or it.model_pose is None:
+        return None
+    from scipy.spatial.transform import Rotation
+
+    from . import _core
+    Ro = np.asarray(it.certificate.rotation, float)
+    Rm = np.asarray(it.model_pose.rotation.matrix(), float)
+    w = Rotation.from_matrix(Rm @ Ro.T).as_rotvec()
+    r1, r2 = (np.ascontiguousarray(a, np.float64) for a in it.rays)
+    out = []
+    for s in np.linspace(-0.25, s_max, num):
+        R = Rotation.from_rotvec(s * w).as_matrix() @ Ro
+        R = np.ascontiguousarray(R)
+        best = math.inf
+        try:
+            _lo, _hi, c, _ok = _core.fixed_rotation_optimum(R, r1, r2)
+            c = np.asarray(c, float)
+            if np.linalg.norm(c) > 0:
+                best = float(np.max(_core.exact_errors(R, np.ascontiguousarray(c / np.linalg.norm(c)), r1, r2)))
+        except Exception:
+            pass
+        out.append((s, best))
+    return np.array(out)
+
+
+def plot_item(it: AuditItem, path: str) -> str:
+    """Write the item's PNG to ``path``; returns ``path``."""
+    plt = _plt()
+    conv, unit = _unit(it)
+    pair = it.kind == PAIR and it.certificate is not None
+    fig, axes = plt.subplots(1, 3 if pair else 1, figsize=(15 if pair else 6, 4.2), squeeze=False)
+    ax = axes[0, 0]
+    lb, ub, me = (conv(v) if v is not None else None for v in (it.lower_bound_rad, it.upper_bound_rad,
+                                                               it.model_error_rad))
+    if lb is not None and ub is not None:
+        ax.barh([0], [max(ub - lb, 1e-12)], left=[lb], height=0.4, color="tab:green", alpha=0.6,
+                label="certified optimum [LB, UB]")
+    if me is not None:
+        ax.plot([me], [0], "r^", ms=12, label=f"model {me:.3g} {unit}")
+    if it.region_threshold_rad is not None:
+        ax.axvline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="tau (rotation region)")
+    vals = [v for v in (lb, ub, me) if v is not None]
+    if vals:
+        lo_x, hi_x = min(vals), max(vals)
+        pad = 0.1 * (hi_x - lo_x) + 1e-9 + 0.05 * hi_x
+        ax.set_xlim(max(0.0, lo_x - pad), hi_x + pad)
+    ax.set_yticks([])
+    ax.set_xlabel(f"L-infinity error [{unit}]")
+    r = it.ratio
+    ax.set_title(f"{it.kind} {it.label}\n{it.status}, ratio {r:.3f}" if r is not None else
+                 f"{it.kind} {it.label}\n{it.status}", fontsize=9)
+    ax.legend(fontsize=8, loc="upper left")
+    if pair:
+        cert = it.certificate
+        from scipy.spatial.transform import Rotation
+        Ro = np.asarray(cert.rotation, float)
+        m = np.degrees(Rotation.from_matrix(np.asarray(it.model_pose.rotation.matrix()) @ Ro.T).as_rotvec())
+        ax2 = axes[0, 1]
+        cen = np.asarray(cert.survivor_centres, float).reshape(-1, 3)
+        if cen.shape[0]:
+            off = np.degrees(Rotation.from_matrix(Rotation.from_rotvec(cen).as_matrix() @ Ro.T).as_rotvec())
+            ax2.scatter(off[:, 0], off[:, 1], s=6, c="tab:blue", alpha=0.5, label="survivor centres (x, y)")
+            ax2.scatter(off[:, 0], off[:, 2], s=6, c="tab:cyan", alpha=0.5, label="survivor centres (x, z)")
+        else:
+            ax2.text(0.5, 0.92, "no surviving cubes (gap reached):\nthe search excluded every rotation\n"
+                     "at level UB - gap", transform=ax2.transAxes, ha="center", va="top", fontsize=8)
+        ax2.plot([0], [0], "g+", ms=14, mew=2, label="certified rotation")
+        ax2.plot([m[0]], [m[1]], "r*", ms=12, label="model (x, y)")
+        ax2.plot([m[0]], [m[2]], "rx", ms=10, label="model (x, z)")
+        ax2.set_xlabel("rotation offset from the optimum, x [deg]")
+        ax2.set_ylabel("y or z [deg]")
+        ax2.set_title(f"rotation region; model {it.rotation_to_optimum_deg:.3f} deg from the optimum, "
+                      f"{'inside' if it.rotation_in_region else 'outside' if it.rotation_in_region is False else 'undecided'}",
+                      fontsize=9)
+        ax2.axis("equal")
+        ax2.legend(fontsize=7, loc="lower right")
+        ax3 = axes[0, 2]
+        prof = geodesic_profile(it)
+        if prof is not None:
+            ok = np.isfinite(prof[:, 1])
+            ax3.plot(prof[ok, 0], [conv(v) for v in prof[ok, 1]], "b.-", label="best known error with R(s)")
+        if me is not None:
+            ax3.plot([1.0], [me], "r^", ms=10, label="model")
+        if lb is not None:
+            ax3.axhline(lb, color="tab:green", ls=":", label="LB")
+        if it.region_threshold_rad is not None:
+            ax3.axhline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="tau")
+        ax3.set_xlabel("s (0 = certified rotation, 1 = model rotation)")
+        ax3.set_ylabel(f"error [{unit}]")
+        ax3.set_yscale("log")
+        ax3.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_summary(result: AuditResult, path: str) -> str:
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for kind, mk, col in (("pair", "o", "tab:blue"), ("image", "s", "tab:orange")):
+        its = [it for it in result.items if it.kind == kind and it.ratio is not None]
+        if its:
+            x = [max(it.lower_bound_rad, 1e-12) * 1e3 for it in its]
+            y = [max(it.model_error_rad, 1e-12) * 1e3 for it in its]
+            a1.scatter(x, y, marker=mk, c=col, s=18, label=f"{kind}s ({len(its)})")
+    lims = [v for it in result.items if it.ratio is not None
+            for v in (max(it.lower_bound_rad, 1e-12) * 1e3, max(it.model_error_rad, 1e-12) * 1e3)]
+    if lims:
+        lo, hi = min(lims) / 1.5, max(lims) * 1.5
+        xs = np.array([lo, hi])
+        for k, ls in ((1.0, "-"), (1.1, "--"), (2.0, ":")):
+            a1.plot(xs, k * xs, "k" + ls, lw=0.8, label=f"ratio {k:g}")
+        a1.set_xscale("log")
+        a1.set_yscale("log")
+    a1.set_xlabel("certified lower bound [mrad]")
+    a1.set_ylabel("model error [mrad]")
+    a1.set_title("model L-infinity error vs certified lower bound", fontsize=10)
+    a1.legend(fontsize=8)
+    ratios = [it.ratio for it in result.items if it.ratio is not None]
+    if ratios:
+        a2.hist(np.log10(ratios), bins=30, color="tab:gray")
+    a2.set_xlabel("log10(model error / LB)")
+    a2.set_ylabel("items")
+    for k in (1.01, 1.1, 2.0):
+        a2.axvline(math.log10(k), color="k", ls=":", lw=0.8)
+    a2.set_title("ratios (lines: 1 %, 10 %, 2x)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write_plots(result: AuditResult, directory: str) -> List[str]:
+    """One PNG per audited item plus ``summary.png`` in ``directory`` (created). Returns the paths."""
+    os.makedirs(directory, exist_ok=True)
+    out = []
+    for it in result.items:
+        if it.ratio is None:
+            continue
+        out.append(plot_item(it, os.path.join(directory, item_filename(it))))
+    out.append(plot_summary(result, os.path.join(directory, "summary.png")))
+    return out
