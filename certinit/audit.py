@@ -285,28 +285,48 @@ def camera_pose_errors(rotation: np.ndarray, translation: np.ndarray, points3D: 
     return np.arctan2(cr, dot)
 
 
+def best_error_with_rotation(rotation: np.ndarray, rays1: np.ndarray, rays2: np.ndarray,
+                             centres: Sequence[np.ndarray] = ()) -> Tuple[float, Optional[np.ndarray]]:
+    """(smallest exactly scored L∞ error found with rotation R, its unit camera-2 centre c) over the engine's
+    fixed-rotation witness and the candidate centres ``centres`` (camera-1 frame). Every value is an achieved
+    cost (``_core.exact_errors``), so it is an upper bound of the true best error with R; (inf, None) if none.
+    The fixed-rotation bisection's own lower end is not used (it is not needed for a sound verdict)."""
+    from . import _core
+    R = np.ascontiguousarray(rotation, dtype=np.float64)
+    r1 = np.ascontiguousarray(rays1, np.float64)
+    r2 = np.ascontiguousarray(rays2, np.float64)
+    cands = [np.asarray(c, float) for c in centres]
+    try:
+        cands.append(np.asarray(_core.fixed_rotation_optimum(R, r1, r2)[2], float))
+    except Exception as e:  # the witness is only one candidate
+        logger.debug("fixed-rotation optimum failed: %s", e)
+    best, best_c = math.inf, None
+    for c in cands:
+        n = float(np.linalg.norm(c))
+        if not (n > 0 and math.isfinite(n)):
+            continue
+        c = np.ascontiguousarray(c / n)
+        v = float(np.max(_core.exact_errors(R, c, r1, r2)))
+        if v < best:
+            best, best_c = v, c
+    return best, best_c
+
+
 def rotation_region_verdict(rotation: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, tau: float,
-                            model_error: float) -> Tuple[Optional[bool], float]:
+                            model_error: float, centres: Sequence[np.ndarray] = ()) -> Tuple[Optional[bool], float]:
     """(inside the region {R : best error with R ≤ τ}: True / False / None undecided, best known error with R).
 
-    Inside: the model's own error or the fixed-rotation optimum's witness (an exact, achieved cost) is ≤ τ.
-    Outside: the engine's cube test at half-side 0 proves no translation reaches τ with this rotation."""
+    Inside: the model's own error, or an exactly scored pose with rotation R (:func:`best_error_with_rotation`:
+    the fixed-rotation witness and the candidate centres, e.g. the certified one), reaches τ.
+    Outside: the engine's cube test at half-side 0 (Lemma 5 of docs/method.md) proves that no translation reaches
+    τ with this rotation."""
     from scipy.spatial.transform import Rotation
 
     from . import _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     r1 = np.ascontiguousarray(rays1, np.float64)
     r2 = np.ascontiguousarray(rays2, np.float64)
-    best = float(model_error)
-    try:
-        _lo, hi, c, _ok = _core.fixed_rotation_optimum(R, r1, r2)
-        c = np.asarray(c, float)
-        if np.linalg.norm(c) > 0:
-            # re-score the witness with exact errors: only an achieved cost is used
-            hi_exact = float(np.max(_core.exact_errors(R, np.ascontiguousarray(c / np.linalg.norm(c)), r1, r2)))
-            best = min(best, hi_exact)
-    except Exception as e:  # the witness is only an improvement; the model's own error is still valid
-        logger.debug("fixed-rotation optimum failed: %s", e)
+    best = min(float(model_error), best_error_with_rotation(R, r1, r2, centres)[0])
     if best <= tau:
         return True, best
     rv = Rotation.from_matrix(R).as_rotvec()
@@ -565,8 +585,9 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
     tau = item.upper_bound_rad * (1.0 + settings.region_tol)
     item.region_threshold_rad = tau
     try:
+        c_opt = -np.asarray(cert.rotation, float).T @ to  # the certified camera-2 centre (camera-1 frame)
         item.rotation_in_region, item.rotation_best_rad = rotation_region_verdict(
-            R, pc.rays1, pc.rays2, tau, item.model_error_rad)
+            R, pc.rays1, pc.rays2, tau, item.model_error_rad, centres=[c_opt, -R.T @ (t / n)])
     except Exception as e:  # pragma: no cover - defensive: the verdict stays undecided
         logger.debug("rotation region verdict failed for %s: %s", item.label, e)
     _check_consistency(item)
@@ -594,14 +615,14 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
         item.reason = (f"too few observations of 3-D points ({points3D.shape[0]} < "
                        f"{MIN_CAMERA_POSE_OBSERVATIONS}; {num_dropped} dropped)")
         return item
+    R = np.asarray(cam_from_world.rotation.matrix(), float)
+    t = np.asarray(cam_from_world.translation, float).copy()
+    item.model_error_rad = float(np.max(camera_pose_errors(R, t, points3D, rays)))
     fn = getattr(certinit, "certify_camera_pose", None)
     if fn is None:
         item.status, item.reason = "SKIPPED", "camera-pose certification is not available in this build"
         return item
-    R = np.asarray(cam_from_world.rotation.matrix(), float)
-    t = np.asarray(cam_from_world.translation, float).copy()
     try:
-        item.model_error_rad = float(np.max(camera_pose_errors(R, t, points3D, rays)))
         cert = fn(points3D, rays, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
                   time_limit_s=settings.time_limit_s, threads=threads, initial_pose=cam_from_world,
                   bound=settings.bound)

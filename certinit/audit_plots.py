@@ -59,23 +59,18 @@ def geodesic_profile(it: AuditItem, num: int = 25, s_max: float = 1.25) -> Optio
         return None
     from scipy.spatial.transform import Rotation
 
-    from . import _core
     Ro = np.asarray(it.certificate.rotation, float)
     Rm = np.asarray(it.model_pose.rotation.matrix(), float)
     w = Rotation.from_matrix(Rm @ Ro.T).as_rotvec()
     r1, r2 = (np.ascontiguousarray(a, np.float64) for a in it.rays)
+    from .audit import best_error_with_rotation
+    c_opt = -Ro.T @ np.asarray(it.certificate.translation, float)
     out = []
+    prev = None
     for s in np.linspace(-0.25, s_max, num):
-        R = Rotation.from_rotvec(s * w).as_matrix() @ Ro
-        R = np.ascontiguousarray(R)
-        best = math.inf
-        try:
-            _lo, _hi, c, _ok = _core.fixed_rotation_optimum(R, r1, r2)
-            c = np.asarray(c, float)
-            if np.linalg.norm(c) > 0:
-                best = float(np.max(_core.exact_errors(R, np.ascontiguousarray(c / np.linalg.norm(c)), r1, r2)))
-        except Exception:
-            pass
+        R = np.ascontiguousarray(Rotation.from_rotvec(s * w).as_matrix() @ Ro)
+        cands = [c_opt] + ([prev] if prev is not None else [])
+        best, prev = best_error_with_rotation(R, r1, r2, cands)
         out.append((s, best))
     return np.array(out)
 
@@ -101,6 +96,9 @@ def plot_item(it: AuditItem, path: str) -> str:
         lo_x, hi_x = min(vals), max(vals)
         pad = 0.1 * (hi_x - lo_x) + 1e-9 + 0.05 * hi_x
         ax.set_xlim(max(0.0, lo_x - pad), hi_x + pad)
+    if vals and min(vals) > 0 and max(vals) > 5 * min(vals):
+        ax.set_xscale("log")
+        ax.set_xlim(min(vals) / 1.3, max(vals) * 1.3)
     ax.set_yticks([])
     ax.set_xlabel(f"L-infinity error [{unit}]")
     r = it.ratio

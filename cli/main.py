@@ -6,6 +6,7 @@ Exit codes (also in docs/cli.md):
 * 1  finished, but some pairs did not reach the gap (time/cube/resolution limit) or failed
 * 2  bad input: missing file, not SQLite, not a COLMAP database, bad pair or pairs file, bad option
 * 3  the database is locked by another process (nothing written)
+* 4  (audit) no item exceeds --fail-above, but some items FAILED
 * 130 interrupted (Ctrl-C); everything finished before the interrupt is committed
 """
 
@@ -251,6 +252,128 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
             for c in res.choice.ranking:
                 click.echo("  " + c.line())
     sys.exit(EXIT_OK if res.num_registered == res.num_images else EXIT_INCOMPLETE)
+
+
+EXIT_AUDIT_FAILED_ITEMS = 4
+
+
+@main.command()
+@click.option("--database", required=True, type=click.Path(dir_okay=True, path_type=str),
+              help="The COLMAP database the model was built from.")
+@click.option("--model", required=True, type=click.Path(path_type=str),
+              help="The model directory (e.g. sparse/0; binary or text).")
+@click.option("--pairs", "pairs_spec", default="all", show_default=True,
+              help="Pairs to audit: 'all', 'none', a pairs file (one 'name1 name2' per line), or comma-separated "
+                   "items 'NAME1 NAME2' (one pair) or 'NAME' (every pair with that image); names or ids.")
+@click.option("--images", "images_spec", default="all", show_default=True,
+              help="Images to audit: 'all', 'none', a file (one name per line) or comma-separated names or ids.")
+@click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
+              help="Pairs: at least this many verified inlier matches in the database.")
+@click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write the summary (with every item) as JSON to FILE ('-' = stdout).")
+@click.option("--csv", "csv_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write every item with all columns as CSV to FILE ('-' = stdout).")
+@click.option("--fail-above", type=click.FloatRange(1.0), default=None,
+              help="Exit with code 1 when any item's ratio (model error / certified lower bound) exceeds RATIO.")
+@click.option("--plots", "plots_dir", type=click.Path(file_okay=False, path_type=str),
+              help="Write a PNG per audited item and summary.png into DIR (needs matplotlib).")
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
+              help="Per-item certification time limit in seconds.")
+@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
+              help="Relative gap of the certificates: stop when UB - LB <= max(gap_abs, gap_tol * UB).")
+@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=1e-6, show_default=True,
+              help="Absolute gap in radians; errors below it count as optimal in the ratio.")
+@click.option("--region-tol", type=click.FloatRange(0), default=0.1, show_default=True,
+              help="Pairs: the near-optimal rotation region is {R : best error with R <= UB * (1 + region_tol)}.")
+@click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
+              help="Items audited at the same time.")
+@click.option("--threads", type=click.IntRange(1), default=1, show_default=True,
+              help="Engine threads per item.")
+@click.option("--worst", type=click.IntRange(0), default=10, show_default=True,
+              help="Number of worst items listed.")
+@click.option("--dry-run", is_flag=True, help="Audit and print, but write nothing into the database.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@_verbosity
+def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inliers: int,
+          json_out: Optional[str], csv_out: Optional[str], fail_above: Optional[float], plots_dir: Optional[str],
+          time_limit: float, gap_tol: float, gap_abs: float, region_tol: float, workers: int, threads: int,
+          worst: int, dry_run: bool, no_progress: bool, quiet: int, verbose: int) -> None:
+    """Audit the poses of an existing COLMAP model against certified L-infinity optima.
+
+    Exit codes: 0 ok; 1 some item's ratio exceeds --fail-above; 2 bad input; 3 database locked;
+    4 no item exceeds --fail-above but some items FAILED; 130 interrupted.
+    """
+    _setup_logging(quiet, verbose)
+    from certinit import audit as aud
+
+    settings = aud.AuditSettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit,
+                                 min_inliers=min_inliers, region_tol=region_tol)
+    bar_holder = {}
+    show_bar = not no_progress and quiet == 0 and sys.stderr.isatty()
+
+    def progress(p) -> None:
+        if not show_bar:
+            return
+        bar = bar_holder.get("bar")
+        if bar is None:
+            bar = click.progressbar(length=p.total, label="auditing", file=sys.stderr, show_eta=True, show_pos=True,
+                                    item_show_func=lambda _: None)
+            bar.__enter__()
+            bar_holder["bar"] = bar
+        c = p.counts
+        bar.label = (f"<=1% {c['within_1pct']} <=10% {c['within_10pct']} <=2x {c['within_2x']} "
+                     f">2x {c['above_2x']} n/a {c['not_audited']}")
+        bar.update(1)
+
+    def go():
+        if plots_dir:
+            from certinit.audit_plots import _plt
+            _plt()  # fail early (exit 2) when matplotlib is missing
+        try:
+            return aud.audit_reconstruction(database, model, pairs=pairs_spec, images=images_spec,
+                                            settings=settings, workers=workers, threads=threads,
+                                            store=not dry_run, keep_data=bool(plots_dir), progress=progress,
+                                            log_every_s=float("inf") if show_bar else 5.0)
+        finally:
+            bar = bar_holder.get("bar")
+            if bar is not None:
+                bar.__exit__(None, None, None)
+
+    res = _run(go)
+    to_stdout = json_out == "-" or csv_out == "-"
+    if json_out:
+        text = aud.to_json(res.summary(worst=worst))
+        if json_out == "-":
+            click.echo(text)
+        else:
+            with open(json_out, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+    if csv_out:
+        if csv_out == "-":
+            aud.write_csv(res, sys.stdout)
+        else:
+            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
+                aud.write_csv(res, fh)
+    if plots_dir:
+        from certinit.audit_plots import write_plots
+        paths = write_plots(res, plots_dir)
+        if quiet == 0:
+            click.echo(f"wrote {len(paths)} plot(s) to {plots_dir}", err=True)
+    if quiet == 0:
+        text = aud.format_table(res, worst=worst)
+        stored = "not stored (--dry-run)" if dry_run else f"{res.rows_written} row(s) stored in certinit_audit"
+        text += (f"\n{len(res.items)} item(s) in {res.elapsed_s:.1f} s; {stored}")
+        click.echo(text, err=to_stdout)
+    if fail_above is not None:
+        bad = res.exceeding(fail_above)
+        if bad:
+            if quiet < 2:
+                click.echo(f"certinit: {len(bad)} item(s) above ratio {fail_above:g}: "
+                           + ", ".join(it.label for it in sorted(bad, key=lambda it: -it.ratio)[:10]), err=True)
+            sys.exit(EXIT_INCOMPLETE)
+    if any(it.status == "FAILED" for it in res.items):
+        sys.exit(EXIT_AUDIT_FAILED_ITEMS)
+    sys.exit(EXIT_OK)
 
 
 if __name__ == "__main__":  # pragma: no cover
