@@ -14,6 +14,7 @@ from .relative_pose import (
     certify_relative_pose,
 )
 
+from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
 from .colmap_io import DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings, read_project
 from .database_writer import read_certificates
 from .database_writer import restore as restore_database
@@ -41,6 +42,9 @@ __all__ = [
     "RelativePoseCertificate",
     "SearchStats",
     "certify_relative_pose",
+    "CameraPoseCertificate",
+    "certify_camera_pose",
+    "camera_pose_errors",
     "certify_project",
     "CertifySettings",
     "ProjectResult",

@@ -6,9 +6,7 @@ x2 = R x1 + t with |t| = 1. Angles are radians unless a name says ``_px`` (pixel
 
 from __future__ import annotations
 
-import enum
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -16,6 +14,7 @@ from typing import Any, Optional
 import numpy as np
 
 from . import _core
+from .certificate import CertificateStatus, CertifiedBounds, PhaseStats, SearchStats
 from .errors import InputError, TooFewCorrespondencesError
 
 logger = logging.getLogger("certinit")
@@ -25,65 +24,8 @@ MIN_CORRESPONDENCES = 5
 UNIT_NORM_TOLERANCE = 1e-6
 
 
-class CertificateStatus(enum.Enum):
-    """How the search ended."""
-
-    OPTIMAL = "optimal"
-    """Every rotation cube was pruned: UB − LB is within the gap tolerance."""
-    TIME_LIMIT = "time_limit"
-    """The time limit ended the search; the bounds are valid but the gap may exceed the tolerance."""
-    CUBE_LIMIT = "cube_limit"
-    """The cube budget ended the search; the bounds are valid, the gap may exceed the tolerance."""
-    RESOLUTION_LIMIT = "resolution_limit"
-    """Some cube reached the smallest size without being decided; the bounds are valid."""
-
-    @property
-    def gap_reached(self) -> bool:
-        return self is CertificateStatus.OPTIMAL
-
-
 @dataclass(frozen=True)
-class PhaseStats:
-    """Counts for one subdivision depth (a "phase" of the breadth-first search)."""
-
-    depth: int
-    half_side_rad: float
-    tested: int
-    pruned_strip: int
-    pruned_lp: int
-    pruned_lazy: int
-    survived: int
-    seconds: float
-    examined_pruned: int = 0
-    """Correspondences examined in pruned cubes (summed); with ``examined_feasible`` the cost driver."""
-    examined_feasible: int = 0
-
-
-@dataclass(frozen=True)
-class SearchStats:
-    cubes_tested: int
-    phases: list[PhaseStats]
-    initial_upper_bound_rad: float
-    initial_seconds: float
-    search_seconds: float
-    upper_bound_improvements: int
-    one_d_solves: int
-    lower_bound_from_bounding_pass: bool
-
-    @property
-    def pruned_by_strip_share(self) -> float:
-        """Share of all pruned cubes that the paper's early-exit strip test alone pruned."""
-        pruned = sum(p.pruned_strip + p.pruned_lp + p.pruned_lazy for p in self.phases)
-        return sum(p.pruned_strip for p in self.phases) / pruned if pruned else 0.0
-
-    @property
-    def remaining_volume(self) -> list[float]:
-        """Rotation volume (cubic radians, angle-axis) left alive after each phase."""
-        return [p.survived * (2.0 * p.half_side_rad) ** 3 for p in self.phases]
-
-
-@dataclass(frozen=True)
-class RelativePoseCertificate:
+class RelativePoseCertificate(CertifiedBounds):
     """Result of :func:`certify_relative_pose`.
 
     ``upper_bound_rad`` is the exactly recomputed L∞ error of ``cam2_from_cam1`` (max of ``errors_rad``); no
@@ -104,28 +46,6 @@ class RelativePoseCertificate:
     num_correspondences: int
     mode: str
     settings: dict = field(default_factory=dict)
-
-    @property
-    def gap_rad(self) -> float:
-        return self.upper_bound_rad - self.lower_bound_rad
-
-    @property
-    def relative_gap(self) -> float:
-        return self.gap_rad / self.upper_bound_rad if self.upper_bound_rad > 0 else 0.0
-
-    @staticmethod
-    def _px(angle_rad: float, focal_px: float) -> float:
-        return math.tan(angle_rad) * focal_px
-
-    def upper_bound_px(self, focal_px: float) -> float:
-        """Upper bound as a distance on an image plane of focal length ``focal_px`` (tan(angle)·f)."""
-        return self._px(self.upper_bound_rad, focal_px)
-
-    def lower_bound_px(self, focal_px: float) -> float:
-        return self._px(self.lower_bound_rad, focal_px)
-
-    def gap_px(self, focal_px: float) -> float:
-        return self.upper_bound_px(focal_px) - self.lower_bound_px(focal_px)
 
 
 def _check_rays(name: str, rays: Any, normalize: bool) -> np.ndarray:

@@ -7,7 +7,8 @@ use crate::fixed::{exact_errors, fixed_rotation_optimum};
 use crate::geometry::*;
 use crate::lens::{build_lens, LensResult};
 use crate::lp2d::{HalfPlane, Lp2, Step};
-use crate::search::{certify as run_certify, SearchOptions, Status};
+use crate::camera_pose::{self, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions};
+use crate::search::{certify as run_certify, PhaseStats, SearchOptions, Status};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -114,18 +115,33 @@ fn certify<'py>(
     d.set_item("c", PyArray1::from_vec(py, res.t.to_vec()))?;
     d.set_item("upper", res.upper)?;
     d.set_item("lower", res.lower)?;
-    d.set_item(
-        "status",
-        match res.status {
-            Status::Optimal => "optimal",
-            Status::TimeLimit => "time_limit",
-            Status::CubeLimit => "cube_limit",
-            Status::ResolutionLimit => "resolution_limit",
-        },
-    )?;
+    d.set_item("status", status_name(res.status))?;
     d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
-    let phases = pyo3::types::PyList::empty(py);
-    for p in &res.phases {
+    let phases = phases_to_py(py, &res.phases)?;
+    d.set_item("phases", phases)?;
+    d.set_item("survivors", survivors_array(py, &res.survivors))?;
+    d.set_item("initial_upper", res.initial_upper)?;
+    d.set_item("initial_seconds", res.initial_seconds)?;
+    d.set_item("search_seconds", res.search_seconds)?;
+    d.set_item("cubes_tested", res.cubes_tested)?;
+    d.set_item("upper_improvements", res.upper_improvements)?;
+    d.set_item("one_d_solves", res.one_d_solves)?;
+    d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
+    Ok(d)
+}
+
+fn status_name(s: Status) -> &'static str {
+    match s {
+        Status::Optimal => "optimal",
+        Status::TimeLimit => "time_limit",
+        Status::CubeLimit => "cube_limit",
+        Status::ResolutionLimit => "resolution_limit",
+    }
+}
+
+fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
+    let out = pyo3::types::PyList::empty(py);
+    for p in phases {
         let pd = PyDict::new(py);
         pd.set_item("depth", p.depth)?;
         pd.set_item("half_side_rad", p.half_side)?;
@@ -137,20 +153,148 @@ fn certify<'py>(
         pd.set_item("seconds", p.seconds)?;
         pd.set_item("examined_pruned", p.examined_pruned)?;
         pd.set_item("examined_feasible", p.examined_feasible)?;
-        phases.append(pd)?;
+        out.append(pd)?;
     }
-    d.set_item("phases", phases)?;
-    let surv: Vec<Vec<f64>> = res.survivors.iter().map(|(c, h)| vec![c[0], c[1], c[2], *h]).collect();
-    let surv_arr = if surv.is_empty() { PyArray2::zeros(py, [0, 4], false) } else { PyArray2::from_vec2(py, &surv).expect("rows") };
-    d.set_item("survivors", surv_arr)?;
+    Ok(out)
+}
+
+/// Live cubes as rows (centre x, y, z, half-side).
+fn survivors_array<'py>(py: Python<'py>, survivors: &[(V3, f64)]) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = survivors.iter().map(|(c, h)| vec![c[0], c[1], c[2], *h]).collect();
+    if rows.is_empty() {
+        PyArray2::zeros(py, [0, 4], false)
+    } else {
+        PyArray2::from_vec2(py, &rows).expect("rows of 4")
+    }
+}
+
+fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) -> PyResult<(PoseData, V3, f64)> {
+    let x = rows3(points, "points3D")?;
+    let v = rows3(rays, "rays")?;
+    if x.len() != v.len() {
+        return Err(PyValueError::new_err("points3D and rays must have the same number of rows"));
+    }
+    Ok(normalise(&x, &v))
+}
+
+fn bound_of(name: &str) -> PyResult<BoundOrder> {
+    match name {
+        "first" => Ok(BoundOrder::First),
+        "zeroth" => Ok(BoundOrder::Zeroth),
+        _ => Err(PyValueError::new_err(format!("bound must be 'first' or 'zeroth', got {name:?}"))),
+    }
+}
+
+/// Certify the camera pose (cam_from_world rotation R, centre C in world coordinates); returns a dict
+/// (see certinit/camera_pose.py for the typed wrapper).
+#[pyfunction]
+#[pyo3(signature = (points3d, rays, initial_rotations, initial_centres, gap_rel, gap_abs, time_limit_s, max_cubes, bound, threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn certify_camera_pose<'py>(
+    py: Python<'py>,
+    points3d: PyReadonlyArray2<f64>,
+    rays: PyReadonlyArray2<f64>,
+    initial_rotations: PyReadonlyArray3<f64>,
+    initial_centres: PyReadonlyArray2<f64>,
+    gap_rel: f64,
+    gap_abs: f64,
+    time_limit_s: f64,
+    max_cubes: u64,
+    bound: &str,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (data, m, s) = pose_data_of(&points3d, &rays)?;
+    let ir = initial_rotations.as_array();
+    let ic = rows3(&initial_centres, "initial_centres")?;
+    if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 || ir.shape()[0] != ic.len() {
+        return Err(PyValueError::new_err("initial_rotations must have shape (K, 3, 3) and initial_centres (K, 3)"));
+    }
+    let init: Vec<(M3, V3)> = (0..ic.len())
+        .map(|k| {
+            let mut r = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    r[i][j] = ir[[k, i, j]];
+                }
+            }
+            (r, scale(sub(ic[k], m), s))
+        })
+        .collect();
+    let opts = PoseOptions { gap_rel, gap_abs, time_limit_s, max_cubes, bound: bound_of(bound)?, ..Default::default() };
+    let res = py.detach(|| with_threads(threads, || certify_pose(&data, &init, &opts)))?;
+    let d = PyDict::new(py);
+    d.set_item("R", mat_to_py(py, &res.r))?;
+    d.set_item("C", PyArray1::from_vec(py, add(scale(res.c, 1.0 / s), m).to_vec()))?;
+    d.set_item("upper", res.upper)?;
+    d.set_item("lower", res.lower)?;
+    d.set_item("status", status_name(res.status))?;
+    d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
+    d.set_item("phases", phases_to_py(py, &res.phases)?)?;
+    d.set_item("survivors", survivors_array(py, &res.survivors))?;
     d.set_item("initial_upper", res.initial_upper)?;
     d.set_item("initial_seconds", res.initial_seconds)?;
     d.set_item("search_seconds", res.search_seconds)?;
     d.set_item("cubes_tested", res.cubes_tested)?;
     d.set_item("upper_improvements", res.upper_improvements)?;
-    d.set_item("one_d_solves", res.one_d_solves)?;
+    d.set_item("undecided", res.undecided)?;
+    d.set_item("socp_constraints", res.socp_constraints)?;
     d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
     Ok(d)
+}
+
+/// Exact per-point errors ∠(v_i, R(X_i − C)) (radians) of a camera pose.
+#[pyfunction]
+fn camera_pose_errors<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<f64>,
+    c: PyReadonlyArray1<f64>,
+    points3d: PyReadonlyArray2<f64>,
+    rays: PyReadonlyArray2<f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let x = rows3(&points3d, "points3D")?;
+    let v: Vec<V3> = rows3(&rays, "rays")?.into_iter().map(normalize).collect();
+    if x.len() != v.len() {
+        return Err(PyValueError::new_err("points3D and rays must have the same number of rows"));
+    }
+    let (r, c) = (mat3(&r, "R")?, vec3(&c, "C")?);
+    Ok(PyArray1::from_vec(py, camera_pose::exact_errors(&PoseData { x, v }, &r, c)))
+}
+
+/// Relaxed cube test of the camera pose: "pruned" (verified: no rotation in the cube reaches eps),
+/// "feasible" or "undecided".
+#[pyfunction]
+#[pyo3(signature = (centre, half_side, eps, points3d, rays, bound="first"))]
+fn camera_cube_test(
+    centre: PyReadonlyArray1<f64>,
+    half_side: f64,
+    eps: f64,
+    points3d: PyReadonlyArray2<f64>,
+    rays: PyReadonlyArray2<f64>,
+    bound: &str,
+) -> PyResult<&'static str> {
+    let (data, _, _) = pose_data_of(&points3d, &rays)?;
+    let order: Vec<u32> = (0..data.x.len() as u32).collect();
+    Ok(match cube_test(&data, vec3(&centre, "centre")?, half_side, eps, bound_of(bound)?, &order, 10) {
+        CubeOutcome::Pruned { .. } => "pruned",
+        CubeOutcome::Feasible { .. } => "feasible",
+        CubeOutcome::Undecided { .. } => "undecided",
+    })
+}
+
+/// Best centre for a fixed rotation R (cam_from_world): (exact cost, C in world coordinates).
+#[pyfunction]
+fn camera_fixed_rotation_optimum<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray2<f64>,
+    points3d: PyReadonlyArray2<f64>,
+    rays: PyReadonlyArray2<f64>,
+) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    let (data, m, s) = pose_data_of(&points3d, &rays)?;
+    let r = mat3(&r, "R")?;
+    let order: Vec<u32> = (0..data.x.len() as u32).collect();
+    // Start from the centre that sees the points' mean along the mean ray, at the RMS distance.
+    let (e, c) = py.detach(|| camera_pose::fixed_rotation_optimum(&data, &r, [0.0; 3], &order, 1e-9));
+    Ok((e, PyArray1::from_vec(py, add(scale(c, 1.0 / s), m).to_vec())))
 }
 
 /// Exact per-correspondence errors (radians) of the pose with camera-2 rotation R and unit centre c.
@@ -288,6 +432,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(hull_contains, m)?)?;
     m.add_function(wrap_pyfunction!(rotation_radius, m)?)?;
     m.add_function(wrap_pyfunction!(cube_feasible, m)?)?;
+    m.add_function(wrap_pyfunction!(certify_camera_pose, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_pose_errors, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_cube_test, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_fixed_rotation_optimum, m)?)?;
     m.add("__engine_version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,94 @@
+"""Pieces shared by every certificate certinit issues: the status enum, search statistics and the bounds'
+derived quantities (gap, relative gap, pixel equivalents). Angles are radians."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+
+class CertificateStatus(enum.Enum):
+    """How the search ended."""
+
+    OPTIMAL = "optimal"
+    """Every rotation cube was pruned: UB − LB is within the gap tolerance."""
+    TIME_LIMIT = "time_limit"
+    """The time limit ended the search; the bounds are valid but the gap may exceed the tolerance."""
+    CUBE_LIMIT = "cube_limit"
+    """The cube budget ended the search; the bounds are valid, the gap may exceed the tolerance."""
+    RESOLUTION_LIMIT = "resolution_limit"
+    """Some cube reached the smallest size without being decided; the bounds are valid."""
+
+    @property
+    def gap_reached(self) -> bool:
+        return self is CertificateStatus.OPTIMAL
+
+
+@dataclass(frozen=True)
+class PhaseStats:
+    """Counts for one subdivision depth (a "phase" of the breadth-first search)."""
+
+    depth: int
+    half_side_rad: float
+    tested: int
+    pruned_strip: int
+    pruned_lp: int
+    pruned_lazy: int
+    survived: int
+    seconds: float
+    examined_pruned: int = 0
+    """Correspondences examined in pruned cubes (summed); with ``examined_feasible`` the cost driver."""
+    examined_feasible: int = 0
+
+
+@dataclass(frozen=True)
+class SearchStats:
+    cubes_tested: int
+    phases: list[PhaseStats]
+    initial_upper_bound_rad: float
+    initial_seconds: float
+    search_seconds: float
+    upper_bound_improvements: int
+    one_d_solves: int
+    lower_bound_from_bounding_pass: bool
+
+    @property
+    def pruned_by_strip_share(self) -> float:
+        """Share of all pruned cubes that the paper's early-exit strip test alone pruned."""
+        pruned = sum(p.pruned_strip + p.pruned_lp + p.pruned_lazy for p in self.phases)
+        return sum(p.pruned_strip for p in self.phases) / pruned if pruned else 0.0
+
+    @property
+    def remaining_volume(self) -> list[float]:
+        """Rotation volume (cubic radians, angle-axis) left alive after each phase."""
+        return [p.survived * (2.0 * p.half_side_rad) ** 3 for p in self.phases]
+
+
+class CertifiedBounds:
+    """Mixin for certificates with ``upper_bound_rad`` and ``lower_bound_rad`` (radians)."""
+
+    upper_bound_rad: float
+    lower_bound_rad: float
+
+    @property
+    def gap_rad(self) -> float:
+        return self.upper_bound_rad - self.lower_bound_rad
+
+    @property
+    def relative_gap(self) -> float:
+        return self.gap_rad / self.upper_bound_rad if self.upper_bound_rad > 0 else 0.0
+
+    @staticmethod
+    def _px(angle_rad: float, focal_px: float) -> float:
+        return math.tan(angle_rad) * focal_px
+
+    def upper_bound_px(self, focal_px: float) -> float:
+        """Upper bound as a distance on an image plane of focal length ``focal_px`` (tan(angle)·f)."""
+        return self._px(self.upper_bound_rad, focal_px)
+
+    def lower_bound_px(self, focal_px: float) -> float:
+        return self._px(self.lower_bound_rad, focal_px)
+
+    def gap_px(self, focal_px: float) -> float:
+        return self.upper_bound_px(focal_px) - self.lower_bound_px(focal_px)
