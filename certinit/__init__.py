@@ -65,3 +65,7 @@ __all__ = [
     "reconstruct",
     "__version__",
 ]
+
+from .audit import AuditItem, AuditResult, AuditSettings, audit_reconstruction  # noqa: E402
+
+__all__ += ["AuditItem", "AuditResult", "AuditSettings", "audit_reconstruction"]
