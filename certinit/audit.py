@@ -208,8 +208,8 @@ class AuditProgress:
     def line(self) -> str:
         c = self.counts
         eta = self.eta_s
-        return (f"audited {self.done}/{self.total}: ≤1% {c['within_1pct']}, ≤10% {c['within_10pct']}, "
-                f"≤2x {c['within_2x']}, >2x {c['above_2x']}, not audited {c['not_audited']}; elapsed "
+        return (f"audited {self.done}/{self.total}: <=1% {c['within_1pct']}, <=10% {c['within_10pct']}, "
+                f"<=2x {c['within_2x']}, >2x {c['above_2x']}, not audited {c['not_audited']}; elapsed "
                 f"{self.elapsed:.1f} s" + (f", ETA {eta:.1f} s" if eta is not None else ""))
 
 
@@ -723,27 +723,34 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
                           keypoints=project.keypoints)
     cache = BearingCache(mproj, tol_px=settings.tol_px)
 
-    def focal(iid: int) -> float:
-        return float(mproj.camera_of(iid).mean_focal_length())
+    def focal(iid: int) -> Optional[float]:
+        try:
+            f = float(mproj.camera_of(iid).mean_focal_length())
+        except Exception:  # a model without a focal length (e.g. equirectangular): no pixel columns
+            return None
+        return f if math.isfinite(f) and f > 0 else None
 
-    jobs: List[Tuple[Callable[[], AuditItem], Tuple[str, int]]] = []
+    # Each job is prepared in the main thread (bearings, poses: pycolmap calls that hold the GIL) and returns
+    # the callable that a worker runs (the engine, which releases the GIL).
+    jobs: List[Tuple[Tuple[str, int], Callable[[], Callable[[], AuditItem]]]] = []
     for pid in pair_ids:
-        i1, i2 = image_ids_from_pair_id(pid)
-        pose = rec.images[i2].cam_from_world() * rec.images[i1].cam_from_world().inverse()
-
-        def job(pid=pid, i1=i1, i2=i2, pose=pose):
+        def prep(pid=pid):
+            i1, i2 = image_ids_from_pair_id(pid)
+            pose = rec.images[i2].cam_from_world() * rec.images[i1].cam_from_world().inverse()
             pc = pair_correspondences(mproj, pid, cache)
-            return audit_pair(pc, pose, settings, focal_px=0.5 * (focal(i1) + focal(i2)), threads=threads,
-                              keep_data=keep_data)
-        jobs.append((job, (PAIR, pid)))
+            f1, f2 = focal(i1), focal(i2)
+            f = None if f1 is None or f2 is None else 0.5 * (f1 + f2)
+            return lambda: audit_pair(pc, pose, settings, focal_px=f, threads=threads, keep_data=keep_data)
+        jobs.append(((PAIR, pid), prep))
     for iid in image_ids:
-        def job(iid=iid):
+        def prep(iid=iid):
             img = rec.images[iid]
             X, rays, dropped = image_observations(rec, iid, project.keypoints.get(iid, np.zeros((0, 2))),
                                                   mproj.camera_of(iid), tol_px=settings.tol_px)
-            return audit_image(iid, img.name, img.cam_from_world(), X, rays, settings, focal_px=focal(iid),
-                               num_dropped=dropped, threads=threads, keep_data=keep_data)
-        jobs.append((job, (IMAGE, iid)))
+            pose, f = img.cam_from_world(), focal(iid)
+            return lambda: audit_image(iid, img.name, pose, X, rays, settings, focal_px=f, num_dropped=dropped,
+                                       threads=threads, keep_data=keep_data)
+        jobs.append(((IMAGE, iid), prep))
 
     key = settings.key()
     version = _version()
@@ -764,7 +771,7 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     def handle(k: Tuple[str, int], it: AuditItem) -> None:
         nonlocal last_log, logged_at
         done[k] = it
-        pending.append(it.row(model, key, version))
+        pending.append(it.row(os.path.abspath(model), key, version))
         prog.done += 1
         prog.counts[bucket_of(it)] += 1
         prog.last = it
@@ -779,7 +786,6 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             logger.info(prog.line())
             last_log, logged_at = now, prog.done
 
-    # the main thread prepares inputs (pycolmap's Camera calls hold the GIL); workers run the engine
     pool = ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="certinit-audit")
     in_flight: Dict[Future, Tuple[str, int]] = {}
     interrupted = False
@@ -792,8 +798,8 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
                 if nxt is None:
                     exhausted = True
                     break
-                fn, k = nxt
-                in_flight[pool.submit(fn)] = k
+                k, prep = nxt
+                in_flight[pool.submit(prep())] = k
             if not in_flight:
                 break
             fin, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
@@ -890,7 +896,7 @@ def write_csv(result: AuditResult, fh) -> None:
     w.writerow(audit_store.AUDIT_COLUMN_NAMES)
     key, version = result.settings.key(), _version()
     for it in result.items:
-        r = it.row(result.model, key, version)
+        r = it.row(os.path.abspath(result.model), key, version)
         w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_store.AUDIT_COLUMN_NAMES])
 
 
