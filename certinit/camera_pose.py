@@ -93,7 +93,7 @@ def _pnp_start(points3D: np.ndarray, rays: np.ndarray) -> Optional[tuple[np.ndar
     local = rays @ q.T
     focal = 1000.0
     xy = focal * local[:, :2] / local[:, 2:3]
-    camera = pycolmap.Camera.create(0, pycolmap.CameraModelId.PINHOLE, focal, 1, 1)
+    camera = pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.PINHOLE, focal, 1, 1)
     camera.params = [focal, focal, 0.0, 0.0]
     opts = pycolmap.AbsolutePoseEstimationOptions()
     opts.ransac.max_error = 12.0
