@@ -342,3 +342,55 @@ def make_problem(kind: str, n: int, *, seed: int = 0, **kw: Any) -> TwoViewProbl
     if kind in MOTIONS:
         return perspective_pair(n, motion=kind, seed=seed, **kw)
     raise ValueError(f"unknown problem kind {kind!r}")
+
+
+@dataclass(frozen=True)
+class CameraPoseProblem:
+    """2D–3D observations of one camera with ground truth (camera-pose problem, issue 4).
+
+    Attributes:
+        points3D: (N, 3) world points.
+        rays: (N, 3) unit bearings in the camera frame (noisy; outliers included).
+        R: (3, 3) true rotation of cam_from_world.
+        C: (3,) true camera centre (world); x_cam = R (X − C).
+        focal_px: focal length used for the pixel noise (None for 360° data).
+        noise: pixel noise std (perspective) or angular noise std in radians (360°).
+        inliers: (N,) bool, False for observations replaced by a random bearing.
+    """
+
+    points3D: np.ndarray
+    rays: np.ndarray
+    R: np.ndarray
+    C: np.ndarray
+    focal_px: Optional[float]
+    noise: float
+    inliers: np.ndarray
+
+
+def camera_pose_problem(n: int, *, seed: int = 0, kind: str = "perspective", fov_deg: float = 60.0,
+                        focal_px: float = 800.0, noise_px: float = 0.5, noise_rad: float = 6e-4,
+                        depth: Tuple[float, float] = (2.0, 6.0), outliers: int = 0) -> CameraPoseProblem:
+    """A random camera (uniform rotation, centre ~ N(0, I)) seeing ``n`` points at depths ``depth`` (world
+    units): inside a ``fov_deg`` square field of view with ``noise_px`` pixel noise (``kind="perspective"``),
+    or all around with ``noise_rad`` angular noise (``kind="360"``). The first ``outliers`` bearings are random."""
+    rng = np.random.default_rng(seed)
+    R = Rotation.random(random_state=rng).as_matrix()
+    C = rng.normal(size=3)
+    if kind == "perspective":
+        width, height = _image_size(fov_deg, focal_px, 1.0)
+        px = rng.uniform([0.0, 0.0], [width, height], size=(n, 2))
+        d = backproject_perspective(px, focal_px, width, height)
+        noisy = backproject_perspective(px + rng.normal(scale=noise_px, size=px.shape), focal_px, width, height)
+        f, noise = focal_px, noise_px
+    elif kind == "360":
+        d = _unit(rng.normal(size=(n, 3)))
+        noisy = _tangent_noise(rng, d, noise_rad)
+        f, noise = None, noise_rad
+    else:
+        raise ValueError(f"kind must be 'perspective' or '360', got {kind!r}")
+    x_cam = d * rng.uniform(depth[0], depth[1], size=(n, 1))
+    points = x_cam @ R + C  # rows Rᵀ x_cam + C
+    inliers = np.ones(n, dtype=bool)
+    inliers[:outliers] = False
+    noisy[:outliers] = _unit(rng.normal(size=(outliers, 3)) + (d[:outliers] if kind == "perspective" else 0) * 2)
+    return CameraPoseProblem(points, noisy, R, C, f, noise, inliers)

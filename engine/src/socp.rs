@@ -156,8 +156,15 @@ pub fn verify_infeasible(cons: &[AngleConstraint], tau: f64, lambdas: &[V3]) -> 
         let lim = a * cot * (1.0 - 1e-9);
         let perp = if pn > lim { scale(perp, lim / pn) } else { perp };
         let m = axpy(a, con.w, perp);
-        // How far inside K_i* the multiplier is (m·w − |m| sin α ≥ 0 inside).
-        margin.push(dot(m, con.w) - norm(m) * sa);
+        // How far inside K_i* the multiplier is (m·w − |m| sin α ≥ 0 inside), less an allowance for the rounding
+        // of this very test; a multiplier not certainly inside is dropped (0 ∈ K_i* is always allowed).
+        let mg = dot(m, con.w) - norm(m) * sa - 4.0 * U * norm(m);
+        if mg < 0.0 {
+            mu.push([0.0; 3]);
+            margin.push(0.0);
+            continue;
+        }
+        margin.push(mg);
         mu.push(m);
     }
     // Pivot: the multiplier deepest inside its cone.
