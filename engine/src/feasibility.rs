@@ -159,6 +159,9 @@ fn tighten(l: &Lens, n_old: V3, side: f64, dir: &Directional) -> V3 {
 
 /// Test rotation R̄ (rows = R̄) at level `eps`, with per-point rotation radius from `bound` (None: exact
 /// rotation, radius 0). `order` lists correspondence indices in the order they are added.
+/// Angular slack (radians) below which a lazy-cut violation is ignored.
+pub const LAZY_SLACK: f64 = 1e-10;
+
 pub fn test(
     data: &Data,
     rbar: &M3,
@@ -339,7 +342,10 @@ pub fn test(
         let mut violated = false;
         for (i, l) in scratch.lenses.iter() {
             let (n, d) = l.nearest(scale(t, -1.0));
-            if d >= std::f64::consts::FRAC_PI_2 {
+            // Within LAZY_SLACK of the hull counts as inside: a cut for a rounding-level violation is nearly
+            // parallel to the previous one and only feeds the LP degenerate input (the witness is scored by its
+            // exact cost anyway).
+            if d >= std::f64::consts::FRAC_PI_2 - LAZY_SLACK {
                 continue;
             }
             violated = true;

@@ -177,3 +177,32 @@ pub fn fixed_rotation_optimum_active(
     // The lower end is only proven for the final set's problem; mark it uncertified at the full level.
     last.map(|l| FixedOptimum { lo_certified: false, ..l })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression (audit test model, pair (4, 5)): the fixed-rotation optimum returned lo = hi = 0.256 rad as
+    /// certified while the given pose reaches 0.00078 rad with that rotation. Cause: the LP declared a 1-D
+    /// interval empty from a nearly parallel lazy cut (den ≈ 1e-14, numerator pure rounding); fixed by the
+    /// violation/rounding accounting in `Lp2::add` and the lazy-cut slack.
+    /// Data: R (row-major), c, then rows (v, v').
+    #[test]
+    fn fixed_rotation_lower_end_is_below_an_achieved_cost() {
+        let s = include_str!("../testdata/fixed_rotation_regression.txt");
+        let rows: Vec<Vec<f64>> = s.lines().map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect()).collect();
+        let m = &rows[0];
+        let r = [[m[0], m[1], m[2]], [m[3], m[4], m[5]], [m[6], m[7], m[8]]];
+        let c = [rows[1][0], rows[1][1], rows[1][2]];
+        let data = Data {
+            v: rows[2..].iter().map(|x| normalize([x[0], x[1], x[2]])).collect(),
+            vp: rows[2..].iter().map(|x| normalize([x[3], x[4], x[5]])).collect(),
+        };
+        let achieved = exact_cost(&data, &r, c);
+        let order: Vec<u32> = (0..data.v.len() as u32).collect();
+        let opt = fixed_rotation_optimum(&data, &r, None, 1e-9, &order, &mut Scratch::new()).unwrap();
+        assert!(opt.lo <= achieved, "lo {} above the achieved cost {}", opt.lo, achieved);
+        assert!(opt.hi <= achieved * (1.0 + 1e-9));
+        assert!(exact_cost(&data, &r, opt.t) <= opt.hi * (1.0 + 1e-9));
+    }
+}

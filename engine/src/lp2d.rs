@@ -68,33 +68,50 @@ impl Lp2 {
             return Step::Ok;
         }
         self.one_d_solves += 1;
+        // The current point satisfies the previous constraints only up to rounding (or up to an undecided 1-D
+        // step): V bounds its violation. Seidel's argument holds for the constraints relaxed by V, whose
+        // feasible set contains the true one, so the 1-D interval is computed for g(p) + V ≥ 0 and declared
+        // empty only beyond the rounding error of each end (docs/method.md §4).
+        const U4: f64 = 4.0 * f64::EPSILON;
+        let pn = self.p[0].abs() + self.p[1].abs();
+        let mut viol = 0.0f64;
+        for g in &self.cons {
+            let e = g.eval(self.p);
+            viol = viol.max(-e + U4 * (pn + g.b.abs() + 1.0));
+        }
         // Line: p0 + s·d with p0 = −b·a, d = a⊥.
         let p0 = [-h.b * h.a[0], -h.b * h.a[1]];
         let d = [-h.a[1], h.a[0]];
-        let mut lo = f64::NEG_INFINITY;
-        let mut hi = f64::INFINITY;
+        let p0n = p0[0].abs() + p0[1].abs();
+        let (mut lo, mut lo_err) = (f64::NEG_INFINITY, 0.0);
+        let (mut hi, mut hi_err) = (f64::INFINITY, 0.0);
         for g in &self.cons {
             let den = g.a[0] * d[0] + g.a[1] * d[1];
-            let num = g.eval(p0);
+            // g relaxed by V, evaluated at the line's anchor; its rounding error is below U4·(|p0| + |b| + 1).
+            let num = g.eval(p0) + viol;
+            let num_err = U4 * (p0n + g.b.abs() + 1.0);
             if den.abs() < 1e-14 {
                 // Parallel: either the whole line or none of it. Only a clear violation counts.
-                if num < -EMPTY_MARGIN * (1.0 + num.abs()) {
+                if num + num_err < -EMPTY_MARGIN * (1.0 + num.abs()) {
                     return Step::Infeasible(h.src);
                 }
                 continue;
             }
             let s = -num / den;
+            let err = (num_err + U4 * num.abs()) / den.abs() + U4 * s.abs();
             if den > 0.0 {
                 if s > lo {
                     lo = s;
+                    lo_err = err;
                 }
             } else if s < hi {
                 hi = s;
+                hi_err = err;
             }
         }
         if lo > hi {
             // Rounding in s = −num/den is relative to the magnitudes of the interval ends and of the line's anchor.
-            let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + h.b.abs());
+            let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + h.b.abs()) + lo_err + hi_err;
             if lo - hi > tol {
                 return Step::Infeasible(h.src);
             }
