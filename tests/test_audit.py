@@ -14,7 +14,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -22,7 +21,6 @@ import numpy as np
 import pycolmap
 import pytest
 
-import certinit
 from certinit import audit as aud
 from certinit.audit_store import AUDIT_COLUMN_NAMES, AUDIT_TABLE, read_audit
 from certinit.colmap_io import image_ids_from_pair_id
@@ -33,8 +31,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from reconstruct_helpers import synth_project  # noqa: E402
 
 pycolmap.logging.minloglevel = 2
-HAS_CAMERA_POSE = hasattr(certinit, "certify_camera_pose")
-needs_camera_pose = pytest.mark.skipif(not HAS_CAMERA_POSE, reason="certinit.certify_camera_pose not built yet")
 
 SETTINGS = aud.AuditSettings(gap_tol=0.1, time_limit_s=15.0)
 CLI_SETTINGS = ["--gap-tol", "0.1", "--time-limit", "15", "--no-progress"]
@@ -115,7 +111,6 @@ def test_untouched_model_is_near_optimal(untouched):
     assert not res.exceeding(2.0)
 
 
-@needs_camera_pose
 def test_untouched_images_are_near_optimal(untouched):
     _db, res, _ = untouched
     assert len(res.images) == 5
@@ -257,10 +252,9 @@ def test_perturbed_pairs_flagged_by_name(perturbed_cli):
     worst_pairs = [x for x in s["worst"] if x["kind"] == "pair"][:4]
     assert all(name in (x["image_name1"], x["image_name2"]) for x in worst_pairs)
     assert s["counts"]["pairs"]["above_2x"] == 4
-    assert f"above ratio 3" in out.stderr and name in out.stderr
+    assert "above ratio 3" in out.stderr and name in out.stderr
 
 
-@needs_camera_pose
 def test_perturbed_image_flagged_by_name(perturbed_cli):
     _db, d, out, _, name = perturbed_cli
     s = json.loads((d / "a.json").read_text())
