@@ -6,13 +6,8 @@ Logging goes through the ``certinit`` logger; only the command line configures h
 import logging
 
 from .errors import CertinitError, InputError, TooFewCorrespondencesError
-from .relative_pose import (
-    CertificateStatus,
-    PhaseStats,
-    RelativePoseCertificate,
-    SearchStats,
-    certify_relative_pose,
-)
+from .certificate import CertificateStatus, PhaseStats, SearchStats
+from .relative_pose import RelativePoseCertificate, certify_relative_pose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
 from .colmap_io import DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings, read_project

@@ -16,9 +16,9 @@ from typing import Any, Optional
 import numpy as np
 
 from . import _core
-from .certificate import CertificateStatus, CertifiedBounds, PhaseStats, SearchStats
+from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError
-from .relative_pose import _check_rays
+from .inputs import check_rays, check_search_settings
 
 logger = logging.getLogger("certinit")
 
@@ -58,7 +58,7 @@ class CameraPoseCertificate(CertifiedBounds):
 def camera_pose_errors(cam_from_world: Any, points3D: Any, rays: Any) -> np.ndarray:
     """Exact angular errors (radians) of a pose: ∠(v_i, R X_i + t) for each observation."""
     x = _check_points(points3D)
-    r = _check_rays("rays", rays, True)
+    r = check_rays("rays", rays, True)
     rot = np.asarray(cam_from_world.rotation.matrix(), dtype=np.float64)
     centre = -rot.T @ np.asarray(cam_from_world.translation, dtype=np.float64)
     return np.asarray(_core.camera_pose_errors(rot, centre, x, r))
@@ -150,14 +150,9 @@ def certify_camera_pose(
 
     if bound not in BOUNDS:
         raise InputError(f"bound must be 'first' or 'zeroth', got {bound!r}")
-    if not (gap_tol >= 0 and gap_abs >= 0 and (gap_tol > 0 or gap_abs > 0)):
-        raise InputError("gap_tol and gap_abs must be ≥ 0 and not both 0")
-    if not time_limit_s > 0:
-        raise InputError("time_limit_s must be positive")
-    if threads is not None and threads < 1:
-        raise InputError("threads must be ≥ 1 or None")
+    check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
     x = _check_points(points3D)
-    r = _check_rays("rays", rays, normalize)
+    r = check_rays("rays", rays, normalize)
     if x.shape[0] != r.shape[0]:
         raise InputError(f"points3D has {x.shape[0]} rows but rays has {r.shape[0]}")
     if x.shape[0] < MIN_OBSERVATIONS:
@@ -186,12 +181,7 @@ def certify_camera_pose(
     centre = np.asarray(out["C"])
     translation = -rot @ centre
     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
-    stats = SearchStats(
-        cubes_tested=int(out["cubes_tested"]), phases=[PhaseStats(**p) for p in out["phases"]],
-        initial_upper_bound_rad=float(out["initial_upper"]), initial_seconds=float(out["initial_seconds"]),
-        search_seconds=float(out["search_seconds"]), upper_bound_improvements=int(out["upper_improvements"]),
-        one_d_solves=0, lower_bound_from_bounding_pass=bool(out["lower_from_bounding_pass"]),
-    )
+    stats = SearchStats.from_engine(out)
     surv = np.asarray(out["survivors"]).reshape(-1, 4)
     cert = CameraPoseCertificate(
         cam_from_world=pose, rotation=rot, translation=translation, centre=centre,

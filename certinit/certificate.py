@@ -53,6 +53,17 @@ class SearchStats:
     one_d_solves: int
     lower_bound_from_bounding_pass: bool
 
+    @classmethod
+    def from_engine(cls, out: dict) -> "SearchStats":
+        """From the dict the native engine returns."""
+        return cls(
+            cubes_tested=int(out["cubes_tested"]), phases=[PhaseStats(**p) for p in out["phases"]],
+            initial_upper_bound_rad=float(out["initial_upper"]), initial_seconds=float(out["initial_seconds"]),
+            search_seconds=float(out["search_seconds"]), upper_bound_improvements=int(out["upper_improvements"]),
+            one_d_solves=int(out.get("one_d_solves", 0)),
+            lower_bound_from_bounding_pass=bool(out["lower_from_bounding_pass"]),
+        )
+
     @property
     def pruned_by_strip_share(self) -> float:
         """Share of all pruned cubes that the paper's early-exit strip test alone pruned."""

@@ -14,14 +14,13 @@ from typing import Any, Optional
 import numpy as np
 
 from . import _core
-from .certificate import CertificateStatus, CertifiedBounds, PhaseStats, SearchStats
+from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError
+from .inputs import check_rays, check_search_settings
 
 logger = logging.getLogger("certinit")
 
 MIN_CORRESPONDENCES = 5
-#: Rays whose norm differs from 1 by more than this are "not unit".
-UNIT_NORM_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -46,24 +45,6 @@ class RelativePoseCertificate(CertifiedBounds):
     num_correspondences: int
     mode: str
     settings: dict = field(default_factory=dict)
-
-
-def _check_rays(name: str, rays: Any, normalize: bool) -> np.ndarray:
-    arr = np.asarray(rays, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"{name} must have shape (N, 3), got {arr.shape}")
-    bad = ~np.isfinite(arr).all(axis=1)
-    if bad.any():
-        raise InputError(f"{name} has {int(bad.sum())} non-finite rows (first: row {int(np.argmax(bad))})")
-    norms = np.linalg.norm(arr, axis=1)
-    if (norms == 0).any():
-        raise InputError(f"{name} has a zero ray at row {int(np.argmax(norms == 0))}")
-    off = np.abs(norms - 1.0) > UNIT_NORM_TOLERANCE
-    if off.any():
-        if not normalize:
-            raise InputError(f"{name} row {int(np.argmax(off))} is not a unit vector (norm {norms[off][0]:.6g})")
-        logger.debug("%s: normalising %d non-unit rays", name, int(off.sum()))
-    return np.ascontiguousarray(arr / norms[:, None])
 
 
 def _ransac_rotation(rays1: np.ndarray, rays2: np.ndarray) -> Optional[np.ndarray]:
@@ -126,14 +107,9 @@ def certify_relative_pose(
 
     if mode not in ("default", "paper"):
         raise InputError(f"mode must be 'default' or 'paper', got {mode!r}")
-    if not (gap_tol >= 0 and gap_abs >= 0 and (gap_tol > 0 or gap_abs > 0)):
-        raise InputError("gap_tol and gap_abs must be ≥ 0 and not both 0")
-    if not time_limit_s > 0:
-        raise InputError("time_limit_s must be positive")
-    if threads is not None and threads < 1:
-        raise InputError("threads must be ≥ 1 or None")
-    r1 = _check_rays("rays1", rays1, normalize)
-    r2 = _check_rays("rays2", rays2, normalize)
+    check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
+    r1 = check_rays("rays1", rays1, normalize)
+    r2 = check_rays("rays2", rays2, normalize)
     if r1.shape[0] != r2.shape[0]:
         raise InputError(f"rays1 has {r1.shape[0]} rows but rays2 has {r2.shape[0]}")
     if r1.shape[0] < MIN_CORRESPONDENCES:
@@ -161,13 +137,7 @@ def certify_relative_pose(
     centre = np.asarray(out["c"])
     translation = -rot @ centre
     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
-    phases = [PhaseStats(**p) for p in out["phases"]]
-    stats = SearchStats(
-        cubes_tested=int(out["cubes_tested"]), phases=phases,
-        initial_upper_bound_rad=float(out["initial_upper"]), initial_seconds=float(out["initial_seconds"]),
-        search_seconds=float(out["search_seconds"]), upper_bound_improvements=int(out["upper_improvements"]),
-        one_d_solves=int(out["one_d_solves"]), lower_bound_from_bounding_pass=bool(out["lower_from_bounding_pass"]),
-    )
+    stats = SearchStats.from_engine(out)
     surv = np.asarray(out["survivors"]).reshape(-1, 4)
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
