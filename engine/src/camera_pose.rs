@@ -13,6 +13,7 @@
 //! Pruning needs a Farkas certificate that our own code verified; clarabel's status alone never prunes.
 
 use crate::bounds::CubeRotationBound;
+use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
 use crate::geometry::*;
 use crate::search::{PhaseStats, Status};
 use crate::socp::{solve, AngleConstraint, SocpAnswer};
@@ -394,15 +395,6 @@ pub struct PoseResult {
     pub lower_from_bounding_pass: bool,
 }
 
-fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
-    let mut d2 = 0.0;
-    for k in 0..3 {
-        let e = (c[k].abs() - half).max(0.0);
-        d2 += e * e;
-    }
-    d2 <= PI * PI
-}
-
 fn hardest_first(errs: &[f64]) -> Vec<u32> {
     let mut o: Vec<u32> = (0..errs.len() as u32).collect();
     o.sort_by(|&a, &b| errs[b as usize].partial_cmp(&errs[a as usize]).unwrap_or(std::cmp::Ordering::Equal));
@@ -412,8 +404,6 @@ fn hardest_first(errs: &[f64]) -> Vec<u32> {
 /// Certify the camera pose of already normalised data. `initial`: (R, C) guesses in the same frame.
 pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> PoseResult {
     let start = Instant::now();
-    let n = d.x.len();
-    let natural: Vec<u32> = (0..n as u32).collect();
     // Initial estimate: every guess (and the DLT) refined locally; the best exact cost is the first UB.
     let mut guesses: Vec<(M3, V3)> = initial.to_vec();
     if let Some(g) = dlt(d) {
@@ -432,32 +422,13 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             best = Some((r2, c2, e2));
         }
     }
-    let _ = natural;
     let (mut best_r, mut best_c, mut ub) = best.unwrap();
     let initial_upper = ub;
     let initial_seconds = start.elapsed().as_secs_f64();
     let mut order = hardest_first(&exact_errors(d, &best_r, best_c));
 
-    let div = opts.initial_divisions.max(1);
-    let half0 = PI / div as f64;
-    let mut levels: Vec<Vec<V3>> = vec![vec![]];
-    for i in 0..div {
-        for j in 0..div {
-            for k in 0..div {
-                let c = [
-                    -PI + (2 * i + 1) as f64 * half0,
-                    -PI + (2 * j + 1) as f64 * half0,
-                    -PI + (2 * k + 1) as f64 * half0,
-                ];
-                if cube_meets_pi_ball(c, half0) {
-                    levels[0].push(c);
-                }
-            }
-        }
-    }
-    let mut alive = levels[0].len();
+    let mut queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
     let mut phases: Vec<PhaseStats> = vec![];
-    let mut unresolved: Vec<(V3, f64)> = vec![];
     let mut cubes_tested = 0u64;
     let mut eps_min_used = f64::INFINITY;
     let mut status = Status::Optimal;
@@ -467,16 +438,9 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     let k0 = opts.initial_constraints.max(1);
 
     loop {
-        let deepest_first = alive > opts.max_alive;
-        let dd = if deepest_first {
-            levels.iter().rposition(|l| !l.is_empty())
-        } else {
-            levels.iter().position(|l| !l.is_empty())
-        };
-        let dd = match dd {
-            Some(x) => x,
-            None => break,
-        };
+        if queue.alive() == 0 {
+            break;
+        }
         if start.elapsed().as_secs_f64() > opts.time_limit_s {
             status = Status::TimeLimit;
             break;
@@ -485,18 +449,15 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             status = Status::CubeLimit;
             break;
         }
-        let half = half0 / (1u64 << dd) as f64;
-        let take = levels[dd].len().min(opts.batch_size);
-        let from = levels[dd].len() - take;
-        let batch: Vec<V3> = levels[dd].split_off(from);
-        alive -= batch.len();
+        let Batch { depth: dd, half, cubes: batch } = match queue.next_batch(opts.max_alive, opts.batch_size) {
+            Some(b) => b,
+            None => break,
+        };
         let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
         if eps <= 0.0 {
+            // UB is within the gap of 0, and no pose has a negative error: LB = 0 closes the gap.
             eps_min_used = 0.0;
-            for l in levels.iter_mut() {
-                l.clear();
-            }
-            alive = 0;
+            queue.clear();
             continue;
         }
         eps_min_used = eps_min_used.min(eps);
@@ -513,20 +474,12 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
                 Some(cube_test(d, c, half, eps, bound, ord, k0))
             })
             .collect();
-        if phases.len() <= dd {
-            for k in phases.len()..=dd {
-                phases.push(PhaseStats { depth: k as u32, half_side: half0 / (1u64 << k) as f64, ..Default::default() });
-            }
-        }
-        let ph = &mut phases[dd];
+        let ph = phase_mut(&mut phases, dd, queue.half0);
         let mut survivors: Vec<V3> = vec![];
         let mut candidates: Vec<(M3, V3)> = vec![];
         for (c, o) in batch.iter().zip(results) {
             match o {
-                None => {
-                    levels[dd].push(*c);
-                    alive += 1;
-                }
+                None => queue.put_back(dd, [*c]),
                 Some(o) => {
                     cubes_tested += 1;
                     ph.tested += 1;
@@ -581,37 +534,11 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             }
         }
 
-        let child = half / 2.0;
-        if child < opts.min_half_side {
-            for c in &survivors {
-                unresolved.push((*c, half));
-            }
-            continue;
-        }
-        if levels.len() <= dd + 1 {
-            levels.push(vec![]);
-        }
-        for c in &survivors {
-            for k in 0..8 {
-                let cc = [
-                    c[0] + if k & 1 == 0 { -child } else { child },
-                    c[1] + if k & 2 == 0 { -child } else { child },
-                    c[2] + if k & 4 == 0 { -child } else { child },
-                ];
-                if cube_meets_pi_ball(cc, child) {
-                    levels[dd + 1].push(cc);
-                    alive += 1;
-                }
-            }
-        }
+        queue.subdivide(dd, &survivors);
     }
 
-    let mut survivors: Vec<(V3, f64)> = unresolved.clone();
-    for (k, l) in levels.iter().enumerate() {
-        let h = half0 / (1u64 << k) as f64;
-        survivors.extend(l.iter().map(|c| (*c, h)));
-    }
-    if status == Status::Optimal && !unresolved.is_empty() {
+    let (survivors, any_unresolved) = queue.into_survivors();
+    if status == Status::Optimal && any_unresolved {
         status = Status::ResolutionLimit;
     }
     if !eps_min_used.is_finite() {
@@ -620,7 +547,9 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     let mut lower = eps_min_used.min(ub);
     let mut lower_from_bounding_pass = false;
     if !survivors.is_empty() {
-        lower = bounding_pass(d, &survivors, lower, opts, &order);
+        lower = bounding_pass(&survivors, lower, (0.1 * opts.time_limit_s).max(0.5), |c, h, level| {
+            matches!(cube_test(d, c, h, level, opts.bound, &order, k0), CubeOutcome::Pruned { .. })
+        });
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(d, &best_r, best_c);
@@ -643,40 +572,6 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
         socp_constraints,
         lower_from_bounding_pass,
     }
-}
-
-/// Largest level ≤ `hi` at which every given cube is proven infeasible (bisection, time-boxed).
-fn bounding_pass(d: &PoseData, cubes: &[(V3, f64)], hi: f64, opts: &PoseOptions, order: &[u32]) -> f64 {
-    let budget = (0.1 * opts.time_limit_s).max(0.5);
-    let t0 = Instant::now();
-    let k0 = opts.initial_constraints.max(1);
-    let all_pruned = |level: f64| -> bool {
-        cubes
-            .par_iter()
-            .map(|&(c, h)| {
-                if t0.elapsed().as_secs_f64() > budget {
-                    return false;
-                }
-                matches!(cube_test(d, c, h, level, opts.bound, order, k0), CubeOutcome::Pruned { .. })
-            })
-            .all(|p| p)
-    };
-    let (mut lo, mut top) = (0.0, hi);
-    if all_pruned(top) {
-        return top;
-    }
-    for _ in 0..40 {
-        if t0.elapsed().as_secs_f64() > budget || top - lo <= 1e-3 * top {
-            break;
-        }
-        let mid = 0.5 * (lo + top);
-        if all_pruned(mid) {
-            lo = mid;
-        } else {
-            top = mid;
-        }
-    }
-    lo
 }
 
 /// Centre the points and scale them to unit RMS radius (angles are invariant under similarities).

@@ -6,12 +6,12 @@
 //! `max_alive` (bounded memory for weakly constrained data).
 
 use crate::bounds::CubeRotationBound;
+use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
 use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use crate::initial::initial_estimate;
 use rayon::prelude::*;
-use std::f64::consts::PI;
 use std::time::Instant;
 
 #[derive(Clone, Debug)]
@@ -114,21 +114,6 @@ pub struct SearchResult {
     pub upper_improvements: u32,
     pub one_d_solves: u64,
     pub lower_from_bounding_pass: bool,
-}
-
-#[derive(Clone, Copy)]
-struct Cube {
-    c: V3,
-}
-
-fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
-    // Distance from the origin to the closest point of the cube.
-    let mut d2 = 0.0;
-    for k in 0..3 {
-        let e = (c[k].abs() - half).max(0.0);
-        d2 += e * e;
-    }
-    d2 <= PI * PI
 }
 
 pub fn test_config(paper: bool) -> TestConfig {
@@ -240,44 +225,18 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let cfg = test_config_for(opts);
     let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: false, ..cfg } };
 
-    // Initial cubes.
-    let div = opts.initial_divisions.max(1);
-    let half0 = PI / div as f64;
-    let mut levels: Vec<Vec<Cube>> = vec![vec![]];
-    for i in 0..div {
-        for j in 0..div {
-            for k in 0..div {
-                let c = [
-                    -PI + (2 * i + 1) as f64 * half0,
-                    -PI + (2 * j + 1) as f64 * half0,
-                    -PI + (2 * k + 1) as f64 * half0,
-                ];
-                if cube_meets_pi_ball(c, half0) {
-                    levels[0].push(Cube { c });
-                }
-            }
-        }
-    }
+    let mut queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
     let mut phases: Vec<PhaseStats> = vec![];
-    let mut unresolved: Vec<(V3, f64)> = vec![];
     let mut cubes_tested: u64 = 0;
     let mut eps_min_used = f64::INFINITY;
     let mut status = Status::Optimal;
     let mut upper_improvements = 0;
     let mut one_d = 0u64;
-    let mut alive: usize = levels[0].len();
 
     loop {
-        let deepest_first = alive > opts.max_alive;
-        let d = if deepest_first {
-            levels.iter().rposition(|l| !l.is_empty())
-        } else {
-            levels.iter().position(|l| !l.is_empty())
-        };
-        let d = match d {
-            Some(d) => d,
-            None => break,
-        };
+        if queue.alive() == 0 {
+            break;
+        }
         if start.elapsed().as_secs_f64() > opts.time_limit_s {
             status = Status::TimeLimit;
             break;
@@ -286,20 +245,15 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             status = Status::CubeLimit;
             break;
         }
-        let half = half0 / (1u64 << d) as f64;
-        let take = levels[d].len().min(opts.batch_size);
-        let from = levels[d].len() - take;
-        let batch: Vec<Cube> = levels[d].split_off(from);
-        alive -= batch.len();
+        let Batch { depth: d, half, cubes: batch } = match queue.next_batch(opts.max_alive, opts.batch_size) {
+            Some(b) => b,
+            None => break,
+        };
         let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
         if eps <= 0.0 {
             // UB is within the gap of 0, and no pose has a negative error: LB = 0 closes the gap.
             eps_min_used = 0.0;
-            for l in levels.iter_mut() {
-                l.clear();
-            }
-            levels[d].clear();
-            alive = 0;
+            queue.clear();
             continue;
         }
         eps_min_used = eps_min_used.min(eps);
@@ -310,12 +264,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let results: Vec<Option<(Outcome, u64, u64)>> = batch
             .par_iter()
             .with_min_len(32)
-            .map_init(Scratch::new, |s, cube| {
+            .map_init(Scratch::new, |s, &c| {
                 if start.elapsed().as_secs_f64() > limit {
                     return None;
                 }
-                let rbar = rotation_from_rotvec(cube.c);
-                let bound = CubeRotationBound::new(cube.c, half, !opts.paper && opts.point_dependent);
+                let rbar = rotation_from_rotvec(c);
+                let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
                 // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
                 // without them at depth ≥ 7, at a third less work per correspondence).
                 let o = if half < 1e-2 {
@@ -328,22 +282,13 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 Some((o, od, s.examined))
             })
             .collect();
-        let untested: Vec<Cube> = batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c).collect();
-        let (batch, results): (Vec<Cube>, Vec<(Outcome, u64, u64)>) =
+        queue.put_back(d, batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c));
+        let (batch, results): (Vec<V3>, Vec<(Outcome, u64, u64)>) =
             batch.iter().zip(results.into_iter()).filter_map(|(c, r)| r.map(|r| (*c, r))).unzip();
-        if !untested.is_empty() {
-            alive += untested.len();
-            levels[d].extend(untested);
-        }
         cubes_tested += batch.len() as u64;
-        if phases.len() <= d {
-            for k in phases.len()..=d {
-                phases.push(PhaseStats { depth: k as u32, half_side: half0 / (1u64 << k) as f64, ..Default::default() });
-            }
-        }
-        let ph = &mut phases[d];
+        let ph = phase_mut(&mut phases, d, queue.half0);
         let mut killers = vec![];
-        let mut survivors: Vec<Cube> = vec![];
+        let mut survivors: Vec<V3> = vec![];
         for (cube, (o, od, ex)) in batch.iter().zip(results.iter()) {
             one_d += od;
             match o {
@@ -381,7 +326,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             let cands: Vec<usize> = picks
                 .par_iter()
                 .map_init(Scratch::new, |s, &k| {
-                    let r = rotation_from_rotvec(survivors[k].c);
+                    let r = rotation_from_rotvec(survivors[k]);
                     match test(data, &r, None, target, order, &fcfg, s) {
                         Outcome::Feasible { .. } => Some(k),
                         _ => None,
@@ -399,7 +344,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 .collect::<Vec<_>>()
                 .par_iter()
                 .map_init(Scratch::new, |s, &k| {
-                    let r = rotation_from_rotvec(survivors[k].c);
+                    let r = rotation_from_rotvec(survivors[k]);
                     fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, order, s).map(|o| (k, o.hi, o.t))
                 })
                 .filter_map(|x| x)
@@ -408,7 +353,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             for (k, hi, t) in scored {
                 if hi < ub {
                     ub = hi;
-                    best_r = rotation_from_rotvec(survivors[k].c);
+                    best_r = rotation_from_rotvec(survivors[k]);
                     best_t = t;
                     improved = true;
                 }
@@ -440,39 +385,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
         }
 
-        // Subdivide survivors.
-        let child_half = half / 2.0;
-        if child_half < opts.min_half_side {
-            for c in &survivors {
-                unresolved.push((c.c, half));
-            }
-            continue;
-        }
-        if levels.len() <= d + 1 {
-            levels.push(vec![]);
-        }
-        for cube in &survivors {
-            for k in 0..8 {
-                let c = [
-                    cube.c[0] + if k & 1 == 0 { -child_half } else { child_half },
-                    cube.c[1] + if k & 2 == 0 { -child_half } else { child_half },
-                    cube.c[2] + if k & 4 == 0 { -child_half } else { child_half },
-                ];
-                if cube_meets_pi_ball(c, child_half) {
-                    levels[d + 1].push(Cube { c });
-                    alive += 1;
-                }
-            }
-        }
+        queue.subdivide(d, &survivors);
     }
 
     // Survivors: live cubes (not yet tested at their level) and unresolved ones.
-    let mut survivors: Vec<(V3, f64)> = unresolved.clone();
-    for (d, l) in levels.iter().enumerate() {
-        let half = half0 / (1u64 << d) as f64;
-        survivors.extend(l.iter().map(|c| (c.c, half)));
-    }
-    if status == Status::Optimal && !unresolved.is_empty() {
+    let (survivors, any_unresolved) = queue.into_survivors();
+    if status == Status::Optimal && any_unresolved {
         status = Status::ResolutionLimit;
     }
     let eps_final = ub - opts.gap_abs.max(opts.gap_rel * ub);
@@ -483,7 +401,13 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut lower = eps_min_used.min(ub);
     let mut lower_from_bounding_pass = false;
     if !survivors.is_empty() {
-        lower = bounding_pass(data, &survivors, lower, opts, &cfg, &ordering.order);
+        let order = &ordering.order;
+        let point_dependent = !opts.paper && opts.point_dependent;
+        lower = bounding_pass(&survivors, lower, (0.1 * opts.time_limit_s).max(0.5), |c, half, level| {
+            let bound = CubeRotationBound::new(c, half, point_dependent);
+            let o = test(data, &rotation_from_rotvec(c), Some(&bound), level, order, &cfg, &mut Scratch::new());
+            matches!(o, Outcome::Pruned { .. })
+        });
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(data, &best_r, best_t);
@@ -505,45 +429,4 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         one_d_solves: one_d,
         lower_from_bounding_pass,
     }
-}
-
-/// Largest level L ≤ `hi` at which every given cube is proven infeasible (bisection over L; each step tests all
-/// cubes in parallel and stops at the first feasible one). Time-boxed; returns the best proven level (≥ 0).
-fn bounding_pass(
-    data: &Data,
-    cubes: &[(V3, f64)],
-    hi: f64,
-    opts: &SearchOptions,
-    cfg: &TestConfig,
-    order: &[u32],
-) -> f64 {
-    let budget = (0.1 * opts.time_limit_s).max(0.5);
-    let t0 = Instant::now();
-    // Past the time box a cube counts as "not pruned": the bisection then stops at the last proven level.
-    let all_pruned = |level: f64| -> bool {
-        cubes.par_iter().with_min_len(16).map_init(Scratch::new, |s, (c, half)| {
-            if t0.elapsed().as_secs_f64() > budget {
-                return false;
-            }
-            let rbar = rotation_from_rotvec(*c);
-            let bound = CubeRotationBound::new(*c, *half, !opts.paper && opts.point_dependent);
-            matches!(test(data, &rbar, Some(&bound), level, order, cfg, s), Outcome::Pruned { .. })
-        }).all(|p| p)
-    };
-    let (mut lo, mut top) = (0.0, hi);
-    if all_pruned(top) {
-        return top;
-    }
-    for _ in 0..40 {
-        if t0.elapsed().as_secs_f64() > budget || top - lo <= 1e-3 * top {
-            break;
-        }
-        let mid = 0.5 * (lo + top);
-        if all_pruned(mid) {
-            lo = mid;
-        } else {
-            top = mid;
-        }
-    }
-    lo
 }

@@ -1,0 +1,179 @@
+//! The cube bookkeeping shared by both searches (relative pose `search.rs`, camera pose `camera_pose.rs`):
+//! angle-axis cubes over [−π, π]³ kept when they meet the π-ball, per-depth queues, breadth-first order with a
+//! deepest-first fallback above a live-cube budget, subdivision into 8, and the time-boxed bounding pass that
+//! gives live cubes an honest lower bound.
+
+use crate::geometry::V3;
+use crate::search::PhaseStats;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+use std::time::Instant;
+
+/// Does the cube (centre c, half-side h) contain a point of the closed π-ball (a rotation vector)?
+pub fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
+    // Distance from the origin to the closest point of the cube.
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (c[k].abs() - half).max(0.0);
+        d2 += e * e;
+    }
+    d2 <= PI * PI
+}
+
+/// Live cubes by depth. Cubes of depth d have half-side `half0 / 2^d`.
+pub struct CubeQueue {
+    levels: Vec<Vec<V3>>,
+    pub half0: f64,
+    alive: usize,
+    unresolved: Vec<(V3, f64)>,
+    min_half_side: f64,
+}
+
+/// One batch: cubes of one depth, tested at one level.
+pub struct Batch {
+    pub depth: usize,
+    pub half: f64,
+    pub cubes: Vec<V3>,
+}
+
+impl CubeQueue {
+    /// `divisions`³ cubes over [−π, π]³, those meeting the π-ball. Cubes whose children would be smaller than
+    /// `min_half_side` are set aside as unresolved instead of being split.
+    pub fn new(divisions: usize, min_half_side: f64) -> Self {
+        let div = divisions.max(1);
+        let half0 = PI / div as f64;
+        let mut first = vec![];
+        for i in 0..div {
+            for j in 0..div {
+                for k in 0..div {
+                    let c = [
+                        -PI + (2 * i + 1) as f64 * half0,
+                        -PI + (2 * j + 1) as f64 * half0,
+                        -PI + (2 * k + 1) as f64 * half0,
+                    ];
+                    if cube_meets_pi_ball(c, half0) {
+                        first.push(c);
+                    }
+                }
+            }
+        }
+        let alive = first.len();
+        CubeQueue { levels: vec![first], half0, alive, unresolved: vec![], min_half_side }
+    }
+
+    pub fn half(&self, depth: usize) -> f64 {
+        self.half0 / (1u64 << depth) as f64
+    }
+
+    pub fn alive(&self) -> usize {
+        self.alive
+    }
+
+    /// The next batch (≤ `batch_size` cubes of the shallowest depth, or of the deepest while more than
+    /// `max_alive` cubes are live); None when no cube is left.
+    pub fn next_batch(&mut self, max_alive: usize, batch_size: usize) -> Option<Batch> {
+        let depth = if self.alive > max_alive {
+            self.levels.iter().rposition(|l| !l.is_empty())
+        } else {
+            self.levels.iter().position(|l| !l.is_empty())
+        }?;
+        let take = self.levels[depth].len().min(batch_size.max(1));
+        let from = self.levels[depth].len() - take;
+        let cubes = self.levels[depth].split_off(from);
+        self.alive -= cubes.len();
+        Some(Batch { depth, half: self.half(depth), cubes })
+    }
+
+    /// Cubes of a batch that were not tested (time limit): live again at their depth.
+    pub fn put_back(&mut self, depth: usize, cubes: impl IntoIterator<Item = V3>) {
+        for c in cubes {
+            self.levels[depth].push(c);
+            self.alive += 1;
+        }
+    }
+
+    /// Replace surviving cubes of `depth` by their 8 children (those meeting the π-ball), or set them aside as
+    /// unresolved when the children would be below the minimum size.
+    pub fn subdivide(&mut self, depth: usize, survivors: &[V3]) {
+        let half = self.half(depth);
+        let child = half / 2.0;
+        if child < self.min_half_side {
+            self.unresolved.extend(survivors.iter().map(|&c| (c, half)));
+            return;
+        }
+        if self.levels.len() <= depth + 1 {
+            self.levels.push(vec![]);
+        }
+        for c in survivors {
+            for k in 0..8 {
+                let cc = [
+                    c[0] + if k & 1 == 0 { -child } else { child },
+                    c[1] + if k & 2 == 0 { -child } else { child },
+                    c[2] + if k & 4 == 0 { -child } else { child },
+                ];
+                if cube_meets_pi_ball(cc, child) {
+                    self.levels[depth + 1].push(cc);
+                    self.alive += 1;
+                }
+            }
+        }
+    }
+
+    /// Drop every live cube (the gap is closed by other means).
+    pub fn clear(&mut self) {
+        for l in self.levels.iter_mut() {
+            l.clear();
+        }
+        self.alive = 0;
+    }
+
+    /// Everything not excluded: unresolved cubes and live ones, as (centre, half-side); and whether any cube
+    /// was unresolved (the resolution limit was hit).
+    pub fn into_survivors(self) -> (Vec<(V3, f64)>, bool) {
+        let any_unresolved = !self.unresolved.is_empty();
+        let mut out = self.unresolved;
+        for (d, l) in self.levels.iter().enumerate() {
+            let h = self.half0 / (1u64 << d) as f64;
+            out.extend(l.iter().map(|&c| (c, h)));
+        }
+        (out, any_unresolved)
+    }
+}
+
+/// The statistics row of `depth`, creating rows up to it.
+pub fn phase_mut(phases: &mut Vec<PhaseStats>, depth: usize, half0: f64) -> &mut PhaseStats {
+    for k in phases.len()..=depth {
+        phases.push(PhaseStats { depth: k as u32, half_side: half0 / (1u64 << k) as f64, ..Default::default() });
+    }
+    &mut phases[depth]
+}
+
+/// Largest level L ≤ `hi` at which `prunes(centre, half, L)` holds for every cube (bisection over L; each step
+/// tests all cubes in parallel). Time-boxed to `budget_s`; past it a cube counts as not pruned, so the
+/// bisection stops at the last proven level. Returns that level (0 if none).
+pub fn bounding_pass(cubes: &[(V3, f64)], hi: f64, budget_s: f64, prunes: impl Fn(V3, f64, f64) -> bool + Sync) -> f64 {
+    let t0 = Instant::now();
+    let all_pruned = |level: f64| -> bool {
+        cubes
+            .par_iter()
+            .with_min_len(16)
+            .map(|&(c, h)| t0.elapsed().as_secs_f64() <= budget_s && prunes(c, h, level))
+            .all(|p| p)
+    };
+    let (mut lo, mut top) = (0.0, hi);
+    if all_pruned(top) {
+        return top;
+    }
+    for _ in 0..40 {
+        if t0.elapsed().as_secs_f64() > budget_s || top - lo <= 1e-3 * top {
+            break;
+        }
+        let mid = 0.5 * (lo + top);
+        if all_pruned(mid) {
+            lo = mid;
+        } else {
+            top = mid;
+        }
+    }
+    lo
+}
