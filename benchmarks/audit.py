@@ -2,11 +2,14 @@
 
 Not a test. Builds a project with pycolmap.synthesize_dataset (SIMPLE_RADIAL cameras with a focal prior,
 0.5 px keypoint noise), reconstructs it with pycolmap.incremental_mapping, then audits every registered pair
-and image at the default 1 % gap (2 items in flight, 1 engine thread each). Prints the time per pair and per
-image, the share that reached the gap, and the summary buckets; also the time COLMAP's mapper took for scale.
+image, and the pairs of consecutive frames (k, k+1) by default, at the default 1 % gap (2 items in flight, 1
+engine thread each). In these generated projects every image sees every point, so all n(n−1)/2 pairs overlap;
+`--all-pairs` audits them all (435 pairs for 30 images: about half an hour here), otherwise the full audit time
+is extrapolated from the mean time per pair. Prints time per pair and per image, the share that reached the
+gap, the ratio model error / LB, and the summary buckets; also the time COLMAP's mapper took, for scale.
 
-    python benchmarks/audit.py                 # 30 images, 400 points
-    python benchmarks/audit.py --frames 40 --points 600
+    python benchmarks/audit.py                 # 30 images, 400 points, 29 consecutive pairs + 30 images
+    python benchmarks/audit.py --all-pairs
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=400)
     ap.add_argument("--gap-tol", type=float, default=0.01)
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--all-pairs", action="store_true")
     args = ap.parse_args()
     pycolmap.logging.minloglevel = 2
     with tempfile.TemporaryDirectory() as tmp:
@@ -54,7 +58,9 @@ def main() -> None:
               f"pycolmap incremental mapping {t_map:.1f} s")
         settings = AuditSettings(gap_tol=args.gap_tol, time_limit_s=args.time_limit)
         t0 = time.perf_counter()
-        res = audit_reconstruction(db, model, settings=settings, workers=2, threads=1)
+        names = sorted(img.name for img in rec.images.values())
+        pairs = None if args.all_pairs else ", ".join(f"{a} {b}" for a, b in zip(names, names[1:]))
+        res = audit_reconstruction(db, model, pairs=pairs, settings=settings, workers=2, threads=1)
         total = time.perf_counter() - t0
     print(f"audit (gap {100 * args.gap_tol:g} %, 2 workers x 1 thread): {total:.1f} s for "
           f"{len(res.pairs)} pairs and {len(res.images)} images")
@@ -72,6 +78,13 @@ def main() -> None:
               f"{np.median(ratios) if len(ratios) else float('nan'):12.3f} {ratios.max() if len(ratios) else float('nan'):9.3f}")
     s = res.summary()
     print("buckets:", {k: v for k, v in s["counts"].items()})
+    n = len(names)
+    done_pairs = [x for x in res.pairs if x.status not in ("SKIPPED", "FAILED")]
+    if done_pairs and not args.all_pairs:
+        per_pair = float(np.mean([x.seconds for x in done_pairs]))
+        per_image = float(np.mean([x.seconds for x in res.images])) if res.images else 0.0
+        full = (n * (n - 1) / 2 * per_pair + n * per_image) / 2
+        print(f"extrapolated full audit ({n * (n - 1) // 2} pairs + {n} images, 2 workers): {full / 60:.0f} min")
 
 
 if __name__ == "__main__":
