@@ -21,6 +21,30 @@ import click
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
+class _ProgressBar:
+    """A click progress bar on stderr, opened at the first update (when the total is known); the label shows
+    running counts (``describe(progress.counts)``). Disabled: updates do nothing."""
+
+    def __init__(self, enabled: bool, describe) -> None:
+        self.enabled = enabled
+        self._describe = describe
+        self._bar = None
+
+    def __call__(self, p) -> None:
+        if not self.enabled:
+            return
+        if self._bar is None:
+            self._bar = click.progressbar(length=p.total, label="", file=sys.stderr, show_eta=True, show_pos=True,
+                                          item_show_func=lambda _: None)
+            self._bar.__enter__()
+        self._bar.label = self._describe(p.counts)
+        self._bar.update(1)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
+
 def _setup_logging(quiet: int, verbose: int) -> None:
     level = logging.INFO - 10 * verbose + 10 * quiet
     level = max(logging.DEBUG, min(level, logging.ERROR))
@@ -111,32 +135,17 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     from certinit.project import CERTIFIED, FAILED, GAP_NOT_REACHED, SKIPPED, CertifySettings, certify_project
 
     settings = CertifySettings(gap_tol=gap, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers)
-    bar_holder = {}
-    show_bar = not no_progress and quiet == 0 and sys.stderr.isatty()
-
-    def progress(p) -> None:
-        if not show_bar:
-            return
-        bar = bar_holder.get("bar")
-        if bar is None:
-            bar = click.progressbar(length=p.total, label="certifying", file=sys.stderr, show_eta=True, show_pos=True,
-                                    item_show_func=lambda _: None)
-            bar.__enter__()
-            bar_holder["bar"] = bar
-        c = p.counts
-        bar.label = (f"ok {c[CERTIFIED]} gap {c[GAP_NOT_REACHED]} fail {c[FAILED]} skip {c[SKIPPED]}")
-        bar.update(1)
+    progress = _ProgressBar(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
+        f"ok {c[CERTIFIED]} gap {c[GAP_NOT_REACHED]} fail {c[FAILED]} skip {c[SKIPPED]}"))
 
     def go():
         try:
             return certify_project(database, settings=settings, pairs=list(pair) if pair else None,
                                    pairs_file=pairs_file, workers=workers, threads=threads, dry_run=dry_run,
                                    overwrite=overwrite, batch_size=batch_size, progress=progress,
-                                   log_every_s=float("inf") if show_bar else 5.0)
+                                   log_every_s=float("inf") if progress.enabled else 5.0)
         finally:
-            bar = bar_holder.get("bar")
-            if bar is not None:
-                bar.__exit__(None, None, None)
+            progress.close()
 
     res = _run(go)
     c = res.counts()
@@ -308,22 +317,9 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
 
     settings = aud.AuditSettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit,
                                  min_inliers=min_inliers, region_tol=region_tol)
-    bar_holder = {}
-    show_bar = not no_progress and quiet == 0 and sys.stderr.isatty()
-
-    def progress(p) -> None:
-        if not show_bar:
-            return
-        bar = bar_holder.get("bar")
-        if bar is None:
-            bar = click.progressbar(length=p.total, label="auditing", file=sys.stderr, show_eta=True, show_pos=True,
-                                    item_show_func=lambda _: None)
-            bar.__enter__()
-            bar_holder["bar"] = bar
-        c = p.counts
-        bar.label = (f"<=1% {c['within_1pct']} <=10% {c['within_10pct']} <=2x {c['within_2x']} "
-                     f">2x {c['above_2x']} n/a {c['not_audited']}")
-        bar.update(1)
+    progress = _ProgressBar(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
+        f"<=1% {c['within_1pct']} <=10% {c['within_10pct']} <=2x {c['within_2x']} "
+        f">2x {c['above_2x']} n/a {c['not_audited']}"))
 
     def go():
         if plots_dir:
@@ -333,11 +329,9 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
             return aud.audit_reconstruction(database, model, pairs=pairs_spec, images=images_spec,
                                             settings=settings, workers=workers, threads=threads,
                                             store=not dry_run, keep_data=bool(plots_dir), progress=progress,
-                                            log_every_s=float("inf") if show_bar else 5.0)
+                                            log_every_s=float("inf") if progress.enabled else 5.0)
         finally:
-            bar = bar_holder.get("bar")
-            if bar is not None:
-                bar.__exit__(None, None, None)
+            progress.close()
 
     res = _run(go)
     to_stdout = json_out == "-" or csv_out == "-"

@@ -516,9 +516,17 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             let mut scored: Vec<(f64, usize)> =
                 candidates.par_iter().enumerate().map(|(k, (r, c))| (cost(d, r, *c), k)).collect();
             scored.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+            // The best centre for each picked rotation first (cheap); the rotation steps only where that already
+            // beats the UB (measured: same cube counts as refining every pick, at a fraction of the time).
             let picks: Vec<usize> = scored.iter().take(4).filter(|s| s.0 < ub * 1.5).map(|s| s.1).collect();
-            let refined: Vec<(M3, V3, f64)> =
-                picks.par_iter().map(|&k| refine(d, &candidates[k].0, candidates[k].1, ord)).collect();
+            let refined: Vec<(M3, V3, f64)> = picks
+                .par_iter()
+                .filter_map(|&k| {
+                    let (r, c) = &candidates[k];
+                    let (e, c2) = fixed_rotation_optimum(d, r, *c, ord, 1e-6);
+                    (e < ub).then(|| refine(d, r, c2, ord))
+                })
+                .collect();
             let mut improved = false;
             for (r, c, e) in refined {
                 if e < ub {
