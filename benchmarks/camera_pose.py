@@ -6,6 +6,12 @@ zeroth/first ratios of cubes and time measured in the same run.
 
     python benchmarks/camera_pose.py                  # N = 4, 10, 50, 500, seeds 0-2, zeroth limited to 120 s
     python benchmarks/camera_pose.py --quick          # seeds 0-1, zeroth limited to 30 s
+    python benchmarks/camera_pose.py --socp-only      # only the SOCP backend comparison
+
+The last table compares the two ways of solving the per-cube SOCP: the clarabel Rust crate inside the native
+engine (what certinit uses; timed through the `_core.camera_cube_test` hook, one cube test = one SOCP of 10 cones
+and the δr ball at fine levels) and the clarabel Python package on the same problem shape (scipy matrices
+built per solve, as a Python-side search would).
 """
 
 from __future__ import annotations
@@ -33,10 +39,61 @@ def p3p_ms(p) -> float:
     return 1e3 * (time.perf_counter() - t0)
 
 
+def socp_backends(reps: int = 400) -> None:
+    """Per-SOCP time: the Rust crate inside the engine vs the clarabel Python package, same problem shape."""
+    import clarabel
+    import scipy.sparse as sp
+    from scipy.spatial.transform import Rotation
+
+    from certinit import _core
+
+    p = camera_pose_problem(10, seed=0, focal_px=F_PX, noise_px=0.5)
+    c = certinit.certify_camera_pose(p.points3D, p.rays)
+    r0 = Rotation.from_matrix(c.rotation).as_rotvec()
+    rng = np.random.default_rng(0)
+    half = 1e-3
+    centres = [r0 + rng.uniform(-3, 3, size=3) * half for _ in range(reps)]
+    t0 = time.perf_counter()
+    for cen in centres:
+        _core.camera_cube_test(cen, half, 0.99 * c.upper_bound_rad, p.points3D, p.rays, "first")
+    rust_ms = 1e3 * (time.perf_counter() - t0) / reps
+    # The same SOCP shape in the Python package: 10 cones of dimension 3 plus the 4-dimensional ball, 6 unknowns.
+    x = p.points3D - p.points3D.mean(0)
+    x /= np.sqrt((x ** 2).sum(1).mean())
+    t0 = time.perf_counter()
+    for cen in centres:
+        rbar = Rotation.from_rotvec(cen).as_matrix()
+        w = p.rays @ rbar
+        alpha = 0.99 * c.upper_bound_rad + 1.5e-6
+        rows, b = [], []
+        for xi, wi in zip(x, w):
+            e1 = np.cross(wi, [1.0, 0, 0] if abs(wi[0]) < 0.9 else [0, 1.0, 0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(wi, e1)
+            for t in (np.sin(alpha) * wi, np.cos(alpha) * e1, np.cos(alpha) * e2):
+                rows.append(np.r_[t, np.cross(t, xi)])
+                b.append(t @ xi)
+        rows += [np.zeros(6)] + [np.r_[np.zeros(3), -np.eye(3)[k] / 1.7e-3] for k in range(3)]
+        b += [1.0, 0.0, 0.0, 0.0]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        solver = clarabel.DefaultSolver(sp.csc_matrix((6, 6)), np.zeros(6), sp.csc_matrix(np.array(rows)),
+                                        np.array(b), [clarabel.SecondOrderConeT(3)] * len(x)
+                                        + [clarabel.SecondOrderConeT(4)], settings)
+        solver.solve()
+    py_ms = 1e3 * (time.perf_counter() - t0) / reps
+    print(f"per-cube SOCP, N=10, half-side {half:g}: Rust crate in the engine {rust_ms:.3f} ms (whole cube test, "
+          f"one thread) vs clarabel Python package {py_ms:.3f} ms (matrices + solve) -> {py_ms / rust_ms:.1f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--socp-only", action="store_true")
     args = ap.parse_args()
+    if args.socp_only:
+        socp_backends()
+        return
     seeds = (0, 1) if args.quick else (0, 1, 2)
     zeroth_limit = 30.0 if args.quick else 120.0
     print(f"camera pose, 60° FoV, f = {F_PX:.0f} px, 0.5 px noise, gap 1 %, "
@@ -67,6 +124,8 @@ def main() -> None:
     for n, seed, rc, rt, st, ms in ratios:
         print(f"{'N=%d s%d' % (n, seed):<12} {rc:19.1f} {rt:18.1f} {st:<14} {ms:13.2f}")
     print("(ratios are lower bounds where the zeroth-order search hit its time limit)")
+    print()
+    socp_backends()
 
 
 if __name__ == "__main__":
