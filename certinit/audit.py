@@ -41,7 +41,6 @@ import logging
 import math
 import os
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -53,6 +52,7 @@ from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, ColmapProject, PairSe
                         check_database, image_ids_from_pair_id, keypoint_bearings, pair_correspondences,
                         pair_id_from_image_ids, read_project)
 from .pairs import read_pairs_file, resolve_image
+from .pool import run_jobs
 
 logger = logging.getLogger("certinit")
 
@@ -786,37 +786,16 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             logger.info(prog.line())
             last_log, logged_at = now, prog.done
 
-    pool = ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="certinit-audit")
-    in_flight: Dict[Future, Tuple[str, int]] = {}
     interrupted = False
-    try:
-        it_jobs = iter(jobs)
-        exhausted = False
-        while True:
-            while not exhausted and len(in_flight) < 2 * max(1, int(workers)):
-                nxt = next(it_jobs, None)
-                if nxt is None:
-                    exhausted = True
-                    break
-                k, prep = nxt
-                in_flight[pool.submit(prep())] = k
-            if not in_flight:
-                break
-            fin, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
-            for f in sorted(fin, key=lambda f: in_flight[f]):
-                k = in_flight.pop(f)
-                handle(k, f.result())
-        flush()
-    except KeyboardInterrupt:
+
+    def on_interrupt() -> None:
+        nonlocal interrupted
         interrupted = True
         logger.warning("interrupted: saving the %d finished item(s) not yet written", len(pending))
-        for f in in_flight:
-            f.cancel()
-        flush()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    finally:
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
+
+    # prep() runs in the main thread when the job is taken (reads and bearings), its result in a worker.
+    run_jobs(((k, prep()) for k, prep in jobs), workers=workers, handle=handle, flush=flush,
+             on_interrupt=on_interrupt, thread_name="certinit-audit")
     if jobs and math.isfinite(log_every_s) and logged_at != prog.done:
         logger.info(prog.line())
     items_p = [done[(PAIR, p)] for p in pair_ids if (PAIR, p) in done]

@@ -21,12 +21,12 @@ Progress is reported through the ``certinit`` logger and an optional callback.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
 import os
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
@@ -37,6 +37,7 @@ from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, check_database,
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
+from .pool import run_jobs
 
 logger = logging.getLogger("certinit")
 
@@ -356,40 +357,20 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         if len(pending_writes) >= batch_size or now - last_flush >= batch_seconds:
             flush()
 
-    workers = max(1, int(workers))
-    max_in_flight = 2 * workers
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="certinit")
-    in_flight: Dict[Future, int] = {}
-    try:
-        it = iter(todo)
-        exhausted = False
-        while True:
-            while not exhausted and len(in_flight) < max_in_flight:
-                pid = next(it, None)
-                if pid is None:
-                    exhausted = True
-                    break
-                pc = pair_correspondences(project, pid, cache, source=settings.source)
-                nthreads = threads if threads is not None else (1 if pc.num_used <= big_pair else None)
-                focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
-                in_flight[pool.submit(certify_pair, pc, settings, focal_px=focal, threads=nthreads)] = pid
-            if not in_flight:
-                break
-            done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
-            for f in sorted(done, key=lambda f: in_flight[f]):
-                in_flight.pop(f)
-                handle(f.result())
-        flush()
-    except KeyboardInterrupt:
+    def on_interrupt() -> None:
+        nonlocal interrupted
         interrupted = True
         logger.warning("interrupted: saving the %d finished pair(s) not yet written", len(pending_writes))
-        for f in in_flight:
-            f.cancel()
-        flush()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    finally:
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
+
+    def jobs():
+        # Reading a pair's correspondences and bearings happens here, in the main thread; certifying in a worker.
+        for pid in todo:
+            pc = pair_correspondences(project, pid, cache, source=settings.source)
+            nthreads = threads if threads is not None else (1 if pc.num_used <= big_pair else None)
+            focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
+            yield pid, functools.partial(certify_pair, pc, settings, focal_px=focal, threads=nthreads)
+
+    run_jobs(jobs(), workers=workers, handle=lambda _pid, r: handle(r), flush=flush, on_interrupt=on_interrupt)
     elapsed = time.perf_counter() - t_start
     if todo and math.isfinite(log_every_s) and logged_at[0] != sum(prog.counts.values()):
         logger.info(prog.line())  # the final state, unless the periodic line just showed it

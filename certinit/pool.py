@@ -1,0 +1,55 @@
+"""The worker pool shared by ``certify_project`` and ``audit_reconstruction``.
+
+Jobs are prepared in the calling (main) thread — reading the database, building bearings — and run in worker
+threads (the engine releases the GIL). Results are handed back in the main thread, so writing them needs no
+locks; at most ``2·workers`` jobs are in flight, so memory stays bounded on large projects.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from typing import Any, Callable, Dict, Hashable, Iterable, Tuple
+
+
+def run_jobs(jobs: Iterable[Tuple[Hashable, Callable[[], Any]]], *, workers: int,
+             handle: Callable[[Any, Any], None], flush: Callable[[], None],
+             on_interrupt: Callable[[], None], thread_name: str = "certinit") -> None:
+    """Run ``(key, work)`` jobs on ``workers`` threads and call ``handle(key, work())`` in the main thread.
+
+    Advancing ``jobs`` prepares the next job (main thread). Results finished together are handled in key order.
+    ``flush()`` runs after the last result. On Ctrl-C, queued jobs are cancelled, ``on_interrupt()`` and
+    ``flush()`` run (so finished results are saved), and the KeyboardInterrupt is re-raised without waiting for
+    the jobs still running.
+    """
+    workers = max(1, int(workers))
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=thread_name)
+    in_flight: Dict[Future, Any] = {}
+    interrupted = False
+    try:
+        it = iter(jobs)
+        exhausted = False
+        while True:
+            while not exhausted and len(in_flight) < 2 * workers:
+                nxt = next(it, None)
+                if nxt is None:
+                    exhausted = True
+                    break
+                key, work = nxt
+                in_flight[pool.submit(work)] = key
+            if not in_flight:
+                break
+            done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=lambda f: in_flight[f]):
+                key = in_flight.pop(f)
+                handle(key, f.result())
+        flush()
+    except KeyboardInterrupt:
+        interrupted = True
+        on_interrupt()
+        for f in in_flight:
+            f.cancel()
+        flush()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
