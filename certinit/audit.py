@@ -568,16 +568,7 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
             time_limit_s=settings.time_limit_s, threads=threads, initial_pose=item.model_pose)
     except Exception as e:  # engine failure: reported per item, the run goes on
         return _engine_failure(item, e, t0)
-    item.status = cert.status.name
-    if cert.status.name != "OPTIMAL":
-        item.reason = f"gap not reached ({cert.status.value})"
-    item.lower_bound_rad = float(cert.lower_bound_rad)
-    item.upper_bound_rad = float(cert.upper_bound_rad)
-    item.optimum_pose = cert.cam2_from_cam1
-    item.cubes = int(cert.stats.cubes_tested)
-    item.num_survivors = int(len(cert.survivor_half_sides))
-    item.in_survivor_cube = _in_survivor_cube(R, cert.survivor_centres, cert.survivor_half_sides)
-    item.rotation_to_optimum_deg = _rotation_angle_deg(R, cert.rotation)
+    _take_certificate(item, cert, R, cert.cam2_from_cam1)
     to = np.asarray(cert.translation, float)
     if np.linalg.norm(to) > 1e-12:
         cosang = float(to @ (t / n)) / float(np.linalg.norm(to))
@@ -596,6 +587,20 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
         item.rays = (pc.rays1, pc.rays2)
     item.seconds = time.perf_counter() - t0
     return item
+
+
+def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum_pose) -> None:
+    """Copy a certificate's bounds, status and comparison with the model's rotation onto the item."""
+    item.status = cert.status.name
+    if cert.status.name != "OPTIMAL":
+        item.reason = f"gap not reached ({cert.status.value})"
+    item.lower_bound_rad = float(cert.lower_bound_rad)
+    item.upper_bound_rad = float(cert.upper_bound_rad)
+    item.optimum_pose = optimum_pose
+    item.cubes = int(cert.stats.cubes_tested)
+    item.num_survivors = int(len(cert.survivor_half_sides))
+    item.in_survivor_cube = _in_survivor_cube(model_rotation, cert.survivor_centres, cert.survivor_half_sides)
+    item.rotation_to_optimum_deg = _rotation_angle_deg(model_rotation, cert.rotation)
 
 
 def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, rays: np.ndarray,
@@ -618,26 +623,13 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
     R = np.asarray(cam_from_world.rotation.matrix(), float)
     t = np.asarray(cam_from_world.translation, float).copy()
     item.model_error_rad = float(np.max(camera_pose_errors(R, t, points3D, rays)))
-    fn = getattr(certinit, "certify_camera_pose", None)
-    if fn is None:
-        item.status, item.reason = "SKIPPED", "camera-pose certification is not available in this build"
-        return item
     try:
-        cert = fn(points3D, rays, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-                  time_limit_s=settings.time_limit_s, threads=threads, initial_pose=cam_from_world,
-                  bound=settings.bound)
-    except Exception as e:
+        cert = certinit.certify_camera_pose(
+            points3D, rays, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs, time_limit_s=settings.time_limit_s,
+            threads=threads, initial_pose=cam_from_world, bound=settings.bound)
+    except Exception as e:  # engine failure: reported per item, the run goes on
         return _engine_failure(item, e, t0)
-    item.status = cert.status.name
-    if cert.status.name != "OPTIMAL":
-        item.reason = f"gap not reached ({cert.status.value})"
-    item.lower_bound_rad = float(cert.lower_bound_rad)
-    item.upper_bound_rad = float(cert.upper_bound_rad)
-    item.optimum_pose = cert.cam_from_world
-    item.cubes = int(cert.stats.cubes_tested)
-    item.num_survivors = int(len(cert.survivor_half_sides))
-    item.in_survivor_cube = _in_survivor_cube(R, cert.survivor_centres, cert.survivor_half_sides)
-    item.rotation_to_optimum_deg = _rotation_angle_deg(R, cert.rotation)
+    _take_certificate(item, cert, R, cert.cam_from_world)
     c_model = -R.T @ t
     item.centre_to_optimum = float(np.linalg.norm(c_model - np.asarray(cert.centre, float)))
     _check_consistency(item)
