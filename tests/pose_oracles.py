@@ -84,6 +84,17 @@ def synthetic_pose(rng: np.random.Generator, n: int, noise_rad: float = 6e-4, ki
         d = np.c_[rng.uniform(-h, h, size=(n, 2)), np.ones(n)]
     elif kind == "360":
         d = rng.normal(size=(n, 3))
+    elif kind == "planar":  # points on one world plane (the DLT on bearings is degenerate there)
+        n_w = unit(rng.normal(size=3))
+        e1 = unit(np.cross(n_w, [1.0, 0, 0] if abs(n_w[0]) < 0.9 else [0, 1.0, 0]))
+        e2 = np.cross(n_w, e1)
+        centre = C + 4.0 * R[2]  # a point 4 units along the optical axis (R[2] = camera z in world)
+        X = centre + rng.uniform(-1.5, 1.5, size=(n, 1)) * e1 + rng.uniform(-1.5, 1.5, size=(n, 1)) * e2
+        pc = (X - C) @ R.T
+        keep = pc[:, 2] > 0.5
+        X, pc = X[keep], pc[keep]
+        rays = unit(unit(pc) + noise_rad * rng.normal(size=pc.shape))
+        return X, rays, R, C
     else:
         raise ValueError(kind)
     d = unit(d)

@@ -52,7 +52,7 @@ def _check_certificate(cert, X, rays):
 
 @pytest.mark.parametrize("n,kind,outliers,seed", [(4, "perspective", 0, 0), (5, "perspective", 0, 1),
                                                   (8, "360", 0, 2), (10, "perspective", 1, 3),
-                                                  (6, "360", 1, 4)])
+                                                  (6, "360", 1, 4), (9, "planar", 0, 5)])
 def test_global_optimum_against_dense_rotation_search(n, kind, outliers, seed):
     """LB ≤ every sampled rotation's fixed-rotation optimum (oracle SOCP); UB within the gap of the samples."""
     rng = np.random.default_rng(100 + seed)
