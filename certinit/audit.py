@@ -29,6 +29,7 @@ engine's relaxed cube test (Lemma 5 of docs/method.md, at half-side 0) proves th
 that rotation. Otherwise the verdict is ``None`` (undecided). The certificate's surviving cubes are reported
 too (``in_survivor_cube``), but a certificate that reached its gap has none: it excluded every rotation at level
 ``UB − gap`` and so does not localise the near-optimal rotations; this is why the verdict does not rely on them.
+**Images** get the same verdict over camera centres (:func:`camera_rotation_region_verdict`).
 
 Logging goes to the ``certinit`` logger only (nothing here prints).
 """
@@ -109,9 +110,9 @@ class AuditItem(BoundsInPixels):
     lower_bound_rad: Optional[float] = None  #: certified: no pose does better
     upper_bound_rad: Optional[float] = None  #: achieved by the certificate's pose
     focal_px: Optional[float] = None
-    rotation_best_rad: Optional[float] = None  #: pairs: best known error with the model's rotation
-    region_threshold_rad: Optional[float] = None  #: pairs: τ
-    rotation_in_region: Optional[bool] = None  #: pairs: see the module docstring; None = undecided
+    rotation_best_rad: Optional[float] = None  #: best known error with the model's rotation
+    region_threshold_rad: Optional[float] = None  #: τ
+    rotation_in_region: Optional[bool] = None  #: see the module docstring; None = undecided
     rotation_to_optimum_deg: Optional[float] = None  #: angle between the model's and the certified rotation
     translation_to_optimum_deg: Optional[float] = None  #: pairs: angle between the translation directions
     centre_to_optimum: Optional[float] = None  #: images: distance of the camera centres (model units)
@@ -331,6 +332,32 @@ def rotation_region_verdict(rotation: np.ndarray, rays1: np.ndarray, rays2: np.n
         return True, best
     rv = Rotation.from_matrix(R).as_rotvec()
     if not _core.cube_feasible(np.ascontiguousarray(rv), 0.0, float(tau), r1, r2, False):
+        return False, best
+    return None, best
+
+
+def camera_rotation_region_verdict(rotation: np.ndarray, points3D: np.ndarray, rays: np.ndarray, tau: float,
+                                   model_error: float) -> Tuple[Optional[bool], float]:
+    """Images: (is the model's rotation in {R : best error over camera centres with R ≤ τ}, best known error).
+
+    Inside: the model's own error, or the engine's fixed-rotation optimum (an exactly scored centre), reaches τ.
+    Outside: the camera-pose cube test at half-side 0 (docs/method.md §9, verified Farkas certificate) proves that
+    no centre reaches τ with this rotation. Otherwise None (undecided)."""
+    from scipy.spatial.transform import Rotation
+
+    from . import _core
+    R = np.ascontiguousarray(rotation, dtype=np.float64)
+    X = np.ascontiguousarray(points3D, np.float64)
+    v = np.ascontiguousarray(rays, np.float64)
+    best = float(model_error)
+    try:
+        best = min(best, float(_core.camera_fixed_rotation_optimum(R, X, v)[0]))
+    except Exception as e:  # the witness is only one candidate
+        logger.debug("camera fixed-rotation optimum failed: %s", e)
+    if best <= tau:
+        return True, best
+    rv = np.ascontiguousarray(Rotation.from_matrix(R).as_rotvec())
+    if _core.camera_cube_test(rv, 0.0, float(tau), X, v, "first") == "pruned":
         return False, best
     return None, best
 
@@ -632,6 +659,13 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
     _take_certificate(item, cert, R, cert.cam_from_world)
     c_model = -R.T @ t
     item.centre_to_optimum = float(np.linalg.norm(c_model - np.asarray(cert.centre, float)))
+    tau = item.upper_bound_rad * (1.0 + settings.region_tol)
+    item.region_threshold_rad = tau
+    try:
+        item.rotation_in_region, item.rotation_best_rad = camera_rotation_region_verdict(
+            R, points3D, rays, tau, item.model_error_rad)
+    except Exception as e:  # pragma: no cover - defensive: the verdict stays undecided
+        logger.debug("rotation region verdict failed for %s: %s", item.label, e)
     _check_consistency(item)
     if keep_data:
         item.certificate = cert
@@ -806,7 +840,8 @@ def _item_summary(it: AuditItem) -> Dict[str, Any]:
             "lower_bound_rad": it.lower_bound_rad, "upper_bound_rad": it.upper_bound_rad,
             "excess_rad": it.excess_rad, "model_error_px": it.model_error_px, "lower_bound_px": it.lower_bound_px,
             "upper_bound_px": it.upper_bound_px, "excess_px": it.excess_px,
-            "rotation_in_region": it.rotation_in_region, "rotation_to_optimum_deg": it.rotation_to_optimum_deg,
+            "rotation_in_region": it.rotation_in_region, "rotation_best_rad": it.rotation_best_rad,
+            "region_threshold_rad": it.region_threshold_rad, "rotation_to_optimum_deg": it.rotation_to_optimum_deg,
             "reason": it.reason}
 
 
@@ -827,10 +862,15 @@ def _counts(items: Sequence[AuditItem]) -> Dict[str, int]:
     return c
 
 
+def _region_counts(items: Sequence[AuditItem]) -> Dict[str, int]:
+    return {"inside": sum(1 for it in items if it.rotation_in_region is True),
+            "outside": sum(1 for it in items if it.rotation_in_region is False),
+            "undecided": sum(1 for it in items if it.audited and it.rotation_in_region is None)}
+
+
 def summarize(result: AuditResult, *, worst: int = 10) -> Dict[str, Any]:
     """JSON-able summary: counts (cumulative buckets), the worst items by ratio, every item."""
     ranked = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)
-    pairs_in = [it for it in result.pairs if it.rotation_in_region is not None]
     return {
         "database": result.database,
         "model": result.model,
@@ -838,10 +878,9 @@ def summarize(result: AuditResult, *, worst: int = 10) -> Dict[str, Any]:
         "elapsed_s": result.elapsed_s,
         "counts": {"pairs": _counts(result.pairs), "images": _counts(result.images),
                    "all": _counts(result.items)},
-        "rotation_in_region": {"inside": sum(1 for it in pairs_in if it.rotation_in_region),
-                               "outside": sum(1 for it in pairs_in if not it.rotation_in_region),
-                               "undecided": sum(1 for it in result.pairs if it.audited
-                                                and it.rotation_in_region is None)},
+        # pairs (as before) and, separately, images
+        "rotation_in_region": _region_counts(result.pairs),
+        "image_rotation_in_region": _region_counts(result.images),
         "excluded_pairs": dict(result.excluded_pairs),
         "by_status": {s: sum(1 for it in result.items if it.status == s)
                       for s in sorted({it.status for it in result.items})},
@@ -887,10 +926,11 @@ def format_table(result: AuditResult, *, worst: int = 10) -> str:
         lines.append(f"{kind}: {c['audited']} audited: within 1% of optimal {c['within_1pct']}, within 10% "
                      f"{c['within_10pct']}, within 2x {c['within_2x']}, above 2x {c['above_2x']}"
                      + (f"; {c['not_audited']} not audited" if c["not_audited"] else ""))
-    rr = s["rotation_in_region"]
-    if result.pairs:
-        lines.append(f"pair rotations in the near-optimal region (tau = UB*(1+{result.settings.region_tol:g})): "
-                     f"inside {rr['inside']}, outside {rr['outside']}, undecided {rr['undecided']}")
+    for kind, items, rr in (("pair", result.pairs, s["rotation_in_region"]),
+                            ("image", result.images, s["image_rotation_in_region"])):
+        if items:
+            lines.append(f"{kind} rotations in the near-optimal region (tau = UB*(1+{result.settings.region_tol:g})): "
+                         f"inside {rr['inside']}, outside {rr['outside']}, undecided {rr['undecided']}")
     ranked = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)[:worst]
     if ranked:
         lines.append(f"worst {len(ranked)} by ratio (model error / certified lower bound):")
@@ -898,7 +938,7 @@ def format_table(result: AuditResult, *, worst: int = 10) -> str:
         lines.append(f"  {'kind':<5} {'item':<{w}} {'ratio':>8} {'model px':>9} {'LB px':>8} {'UB px':>8} "
                      f"{'model mrad':>10} {'rot deg':>8} {'region':>7} status")
         for it in ranked:
-            reg = {True: "in", False: "out", None: "-"}[it.rotation_in_region] if it.kind == PAIR else ""
+            reg = {True: "in", False: "out", None: "-"}[it.rotation_in_region]
             lines.append(f"  {it.kind:<5} {it.label:<{w}} {_fmt(it.ratio, '8.3f'):>8} "
                          f"{_fmt(it.model_error_px, '9.3f'):>9} {_fmt(it.lower_bound_px, '8.3f'):>8} "
                          f"{_fmt(it.upper_bound_px, '8.3f'):>8} "

@@ -2,7 +2,7 @@
 //!
 //! A system of constraints ∠(w_i, y_i) ≤ α_i with y_i = x_i + δr × x_i − c, unknowns c ∈ ℝ³ and (optionally)
 //! δr ∈ ℝ³ with |δr| ≤ τ. Each constraint is the second-order cone (sin α·w·y, cos α·e1·y, cos α·e2·y) ∈ Q³
-//! ((w, e1, e2) orthonormal); the ball is (1, δr/τ) ∈ Q⁴.
+//! ((w, e1, e2) orthonormal); δr = τ·s and the ball is (1, s) ∈ Q⁴.
 //!
 //! clarabel's answer is a hint, never a proof (`../shared/docs/pitfalls.md` §7): an infeasibility is only
 //! reported as *verified* when [`verify_infeasible`] checks a Farkas certificate built from clarabel's dual
@@ -60,25 +60,26 @@ pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
                 ci.push(q);
                 vals.push(tj[q]);
             }
-            if ball.is_some() {
+            if let Some(tau) = ball {
+                // δr = τ·s with |s| ≤ 1: the scaled unknown keeps the ball well conditioned for any τ.
                 let g = cross(*tj, con.x);
                 for q in 0..3 {
                     ri.push(row);
                     ci.push(3 + q);
-                    vals.push(g[q]);
+                    vals.push(tau * g[q]);
                 }
             }
         }
         rows_t.push(t);
     }
     let mut cones: Vec<SupportedConeT<f64>> = vec![SupportedConeT::SecondOrderConeT(3); cons.len()];
-    if let Some(tau) = ball {
+    if ball.is_some() {
         let r0 = 3 * cons.len();
         b[r0] = 1.0;
         for q in 0..3 {
             ri.push(r0 + 1 + q);
             ci.push(3 + q);
-            vals.push(-1.0 / tau);
+            vals.push(-1.0);
         }
         cones.push(SupportedConeT::SecondOrderConeT(4));
     }
@@ -101,7 +102,10 @@ pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
             if x.iter().any(|v| !v.is_finite()) {
                 return SocpAnswer::Undecided;
             }
-            let dr = if ball.is_some() { [x[3], x[4], x[5]] } else { [0.0; 3] };
+            let dr = match ball {
+                Some(tau) => [tau * x[3], tau * x[4], tau * x[5]],
+                None => [0.0; 3],
+            };
             SocpAnswer::Feasible { c: [x[0], x[1], x[2]], dr }
         }
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
