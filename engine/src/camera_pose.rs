@@ -127,10 +127,10 @@ fn lazy_solve(cons: &[Option<AngleConstraint>], start: &[u32], k0: usize, ball: 
     for &i in &active {
         in_set[i] = true;
     }
-    for _round in 0..12 {
-        let sub: Vec<AngleConstraint> = active.iter().map(|&i| cons[i].unwrap()).collect();
-        *used = sub.len();
-        match solve(&sub, ball) {
+    for _ in 0..12 {
+        let subset: Vec<AngleConstraint> = active.iter().map(|&i| cons[i].unwrap()).collect();
+        *used = subset.len();
+        match solve(&subset, ball) {
             SocpAnswer::VerifiedInfeasible => return Lazy::VerifiedInfeasible,
             SocpAnswer::Undecided => return Lazy::Undecided,
             SocpAnswer::Feasible { c, dr } => {
@@ -140,7 +140,7 @@ fn lazy_solve(cons: &[Option<AngleConstraint>], start: &[u32], k0: usize, ball: 
                         if in_set[i] {
                             continue;
                         }
-                        let y = sub3(add(con.x, cross(dr, con.x)), c);
+                        let y = sub(add(con.x, cross(dr, con.x)), c);
                         let e = safe_angle(con.w, y) - con.alpha;
                         if e > 0.0 {
                             viol.push((e, i));
@@ -159,11 +159,6 @@ fn lazy_solve(cons: &[Option<AngleConstraint>], start: &[u32], k0: usize, ball: 
         }
     }
     Lazy::Undecided
-}
-
-#[inline]
-fn sub3(a: V3, b: V3) -> V3 {
-    sub(a, b)
 }
 
 /// Outcome of the relaxed test of one cube at one level.
@@ -355,7 +350,7 @@ pub fn dlt(d: &PoseData) -> Option<(M3, V3)> {
         let t = nalgebra::Vector3::new(p[3], p[7], p[11]) * sgn;
         let s = m.svd(true, true);
         let (u, vt2) = (s.u?, s.v_t?);
-        let mut rr = u * vt2;
+        let rr = u * vt2;
         if rr.determinant() < 0.0 {
             continue;
         }
@@ -363,7 +358,6 @@ pub fn dlt(d: &PoseData) -> Option<(M3, V3)> {
         if scale_ <= 0.0 {
             continue;
         }
-        rr = rr.transpose().transpose();
         let rm: M3 = [[rr[(0, 0)], rr[(0, 1)], rr[(0, 2)]], [rr[(1, 0)], rr[(1, 1)], rr[(1, 2)]], [rr[(2, 0)], rr[(2, 1)], rr[(2, 2)]]];
         let tt = [t[0] / scale_, t[1] / scale_, t[2] / scale_];
         let c = scale(mat_t_vec(&rm, tt), -1.0);
