@@ -29,6 +29,9 @@ def inc_options(**kw) -> "pycolmap.IncrementalPipelineOptions":
     o = pycolmap.IncrementalPipelineOptions()
     o.extract_colors = False
     o.random_seed = 0
+    # One thread: COLMAP's multi-threaded estimation is not reproducible from run to run even with a fixed seed
+    # (the moving-object test once saw COLMAP pick another initial pair in a full-suite run).
+    o.num_threads = 1
     for k, v in kw.items():
         setattr(o, k, v)
     return o
