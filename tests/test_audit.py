@@ -53,6 +53,7 @@ def project(tmp_path_factory):
     opts = pycolmap.IncrementalPipelineOptions()
     opts.extract_colors = False
     opts.random_seed = 0
+    opts.num_threads = 1  # COLMAP's multi-threaded mapping is not reproducible run to run
     recs = pycolmap.incremental_mapping(db, str(d / "p" / "images"), str(d / "p" / "sparse"), opts)
     rec = recs[0]
     assert rec.num_reg_images() == 5
