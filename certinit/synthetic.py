@@ -141,11 +141,10 @@ def _tangent_noise(rng: np.random.Generator, rays: np.ndarray, sigma: float) -> 
 
 def _motion(rng: np.random.Generator, motion: str, baseline: Optional[float], rotation_deg: Optional[float]):
     """Camera-2 rotation and centre for a named motion (perspective cameras looking along +z)."""
-    if motion == "sideways":
+    if motion in ("sideways", "planar"):  # "planar" differs in the scene (points on a plane), not the motion
         b = 1.0 if baseline is None else baseline
         rot = 5.0 if rotation_deg is None else rotation_deg
         c = np.array([b, 0.0, 0.0])
-        # rotate a little about a random axis, mostly about y so the views keep overlapping
         R = random_rotation(rng, np.deg2rad(rot))
     elif motion == "forward":
         b = 1.0 if baseline is None else baseline
@@ -157,11 +156,6 @@ def _motion(rng: np.random.Generator, motion: str, baseline: Optional[float], ro
         rot = 10.0 if rotation_deg is None else rotation_deg
         d = _unit(rng.normal(size=3))
         c = b * d
-        R = random_rotation(rng, np.deg2rad(rot))
-    elif motion == "planar":
-        b = 1.0 if baseline is None else baseline
-        rot = 5.0 if rotation_deg is None else rotation_deg
-        c = np.array([b, 0.0, 0.0])
         R = random_rotation(rng, np.deg2rad(rot))
     elif motion == "facing":
         # camera 2 stands in front of camera 1 and looks back at it: its optical axis is -z of camera 1.

@@ -45,6 +45,23 @@ class _ProgressBar:
             self._bar.__exit__(None, None, None)
             self._bar = None
 
+
+def _write_json_csv(json_out, json_text, csv_out, write_csv) -> None:
+    """Write ``json_text()`` to ``json_out`` and ``write_csv(file)`` to ``csv_out`` ("-" = stdout; None = skip)."""
+    if json_out:
+        text = json_text()
+        if json_out == "-":
+            click.echo(text)
+        else:
+            with open(json_out, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+    if csv_out:
+        if csv_out == "-":
+            write_csv(sys.stdout)
+        else:
+            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
+                write_csv(fh)
+
 def _setup_logging(quiet: int, verbose: int) -> None:
     level = logging.INFO - 10 * verbose + 10 * quiet
     level = max(logging.DEBUG, min(level, logging.ERROR))
@@ -177,19 +194,7 @@ def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst
 
     rows = _run(lambda: read_certificates(database))
     s = rep.summarize(rows, worst=worst)
-    if json_out:
-        text = rep.to_json(s)
-        if json_out == "-":
-            click.echo(text)
-        else:
-            with open(json_out, "w", encoding="utf-8") as fh:
-                fh.write(text + "\n")
-    if csv_out:
-        if csv_out == "-":
-            rep.write_csv(rows, sys.stdout)
-        else:
-            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
-                rep.write_csv(rows, fh)
+    _write_json_csv(json_out, lambda: rep.to_json(s), csv_out, lambda fh: rep.write_csv(rows, fh))
     if not rows:
         click.echo(f"{database}: no certificates (run 'certinit certify' first)", err=True)
     elif json_out != "-" and csv_out != "-" and quiet == 0:
@@ -335,19 +340,8 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
 
     res = _run(go)
     to_stdout = json_out == "-" or csv_out == "-"
-    if json_out:
-        text = aud.to_json(res.summary(worst=worst))
-        if json_out == "-":
-            click.echo(text)
-        else:
-            with open(json_out, "w", encoding="utf-8") as fh:
-                fh.write(text + "\n")
-    if csv_out:
-        if csv_out == "-":
-            aud.write_csv(res, sys.stdout)
-        else:
-            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
-                aud.write_csv(res, fh)
+    _write_json_csv(json_out, lambda: aud.to_json(res.summary(worst=worst)), csv_out,
+                    lambda fh: aud.write_csv(res, fh))
     if plots_dir:
         from certinit.audit_plots import write_plots
         paths = write_plots(res, plots_dir)

@@ -406,8 +406,9 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     if guesses.is_empty() {
         guesses.push((identity(), [0.0, 0.0, -3.0]));
     }
-    guesses.sort_by(|a, b| cost(d, &a.0, a.1).partial_cmp(&cost(d, &b.0, b.1)).unwrap());
-    guesses.truncate(3);
+    let mut scored_guesses: Vec<(f64, (M3, V3))> = guesses.into_iter().map(|g| (cost(d, &g.0, g.1), g)).collect();
+    scored_guesses.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let guesses: Vec<(M3, V3)> = scored_guesses.into_iter().take(3).map(|(_, g)| g).collect();
     let mut best: Option<(M3, V3, f64)> = None;
     for (r, c) in &guesses {
         let o = hardest_first(&exact_errors(d, r, *c));
@@ -509,7 +510,7 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
         if !candidates.is_empty() {
             let mut scored: Vec<(f64, usize)> =
                 candidates.par_iter().enumerate().map(|(k, (r, c))| (cost(d, r, *c), k)).collect();
-            scored.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+            scored.sort_by(|a, b| a.0.total_cmp(&b.0));
             // The best centre for each picked rotation first (cheap); the rotation steps only where that already
             // beats the UB (measured: same cube counts as refining every pick, at a fraction of the time).
             let picks: Vec<usize> = scored.iter().take(4).filter(|s| s.0 < ub * 1.5).map(|s| s.1).collect();
