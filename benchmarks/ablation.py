@@ -15,6 +15,8 @@ from certinit.synthetic import make_problem
 
 VARIANTS = [
     ("default", "default", None),
+    ("no coupled test", "default", {"coupled_max_half": 0.0}),
+    ("coupled test at every size", "default", {"coupled_max_half": 10.0}),
     ("no directional margin", "default", {"directional": False}),
     ("directional margin on all 64", "default", {"directional_prefix": 10**9}),
     ("no point-dependent radius", "default", {"point_dependent": False, "directional": False}),

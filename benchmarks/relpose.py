@@ -104,11 +104,11 @@ def main() -> None:
     c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap, time_limit_s=a.time_limit)
     lines.append("")
     lines.append("per phase, 60deg sideways N=100 (default mode):")
-    lines.append(f"{'depth':>5s} {'half-side':>10s} {'tested':>8s} {'strip':>7s} {'LP':>7s} {'survived':>8s} "
+    lines.append(f"{'depth':>5s} {'half-side':>10s} {'tested':>8s} {'strip':>7s} {'LP':>7s} {'coupled':>7s} {'survived':>8s} "
                  f"{'us/cube':>8s} {'corr/pruned':>11s} {'corr/surv':>9s}")
     for ph in c.stats.phases:
         pruned = ph.tested - ph.survived
-        lines.append(f"{ph.depth:5d} {ph.half_side_rad:10.2e} {ph.tested:8d} {ph.pruned_strip:7d} {ph.pruned_lp:7d} "
+        lines.append(f"{ph.depth:5d} {ph.half_side_rad:10.2e} {ph.tested:8d} {ph.pruned_strip:7d} {ph.pruned_lp:7d} {ph.pruned_coupled:7d} "
                      f"{ph.survived:8d} {1e6 * ph.seconds / max(ph.tested, 1):8.2f} "
                      f"{ph.examined_pruned / max(pruned, 1):11.1f} {ph.examined_feasible / max(ph.survived, 1):9.1f}")
     lines.append(f"share of pruned cubes pruned by the strip test alone: {100 * c.stats.pruned_by_strip_share:.1f} %; "

@@ -40,6 +40,8 @@ class PhaseStats:
     examined_pruned: int = 0
     """Correspondences examined in pruned cubes (summed); with ``examined_feasible`` the cost driver."""
     examined_feasible: int = 0
+    pruned_coupled: int = 0
+    """Cubes the LP kept and the coupled first-order test pruned (docs/method.md §3.4)."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,7 @@ class SearchStats:
     @property
     def pruned_by_strip_share(self) -> float:
         """Share of all pruned cubes that the paper's early-exit strip test alone pruned."""
-        pruned = sum(p.pruned_strip + p.pruned_lp + p.pruned_lazy for p in self.phases)
+        pruned = sum(p.pruned_strip + p.pruned_lp + p.pruned_lazy + p.pruned_coupled for p in self.phases)
         return sum(p.pruned_strip for p in self.phases) / pruned if pruned else 0.0
 
     @property

@@ -97,7 +97,8 @@ def certify_relative_pose(
         max_alive_cubes: above this many live cubes the search goes depth-first (bounds memory).
         normalize: normalise non-unit rays (True) or reject them with :class:`InputError` (False).
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
-            bool, "max_constraints", "pivot_scan", "directional_prefix": int}); every setting is sound, only
+            bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
+            0 = no coupled test}); every setting is sound, only
             speed changes.
 
     Returns:

@@ -50,6 +50,8 @@ pub enum PrunedBy {
     Strip,
     Lp,
     Lazy,
+    /// The coupled first-order test (`coupled.rs`), after the LP found the cube feasible.
+    Coupled,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -79,18 +81,18 @@ pub struct Data {
     pub vp: Vec<V3>,
 }
 
-struct Frame {
-    n0: V3,
-    f1: V3,
-    f2: V3,
+pub struct Frame {
+    pub n0: V3,
+    pub f1: V3,
+    pub f2: V3,
 }
 impl Frame {
     #[inline(always)]
-    fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, ()> {
+    pub fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, ()> {
         HalfPlane::new([dot(n, self.f1), dot(n, self.f2)], dot(n, self.n0), src)
     }
     #[inline(always)]
-    fn lift(&self, p: [f64; 2]) -> V3 {
+    pub fn lift(&self, p: [f64; 2]) -> V3 {
         normalize(axpy(p[1], self.f2, axpy(p[0], self.f1, self.n0)))
     }
 }
@@ -107,9 +109,9 @@ const TIGHTEN_FACTOR: f64 = 1.02;
 /// Per-cube data of the directional margin in the camera-1 frame: m(n) = σ‖K(n × ū)‖₁ + κ with K = J_l(r̄)ᵀR̄
 /// (since R̄n × v' = R̄(n × ū)), and a Lipschitz constant L of m: |m(n1) − m(n2)| ≤ L·|n1 − n2|.
 pub struct Directional {
-    k: M3,
-    sigma: f64,
-    kappa: f64,
+    pub k: M3,
+    pub sigma: f64,
+    pub kappa: f64,
     lipschitz: f64,
 }
 impl Directional {
@@ -162,6 +164,180 @@ fn tighten(l: &Lens, n_old: V3, side: f64, dir: &Directional) -> V3 {
 /// Angular slack (radians) below which a lazy-cut violation is ignored.
 pub const LAZY_SLACK: f64 = 1e-10;
 
+/// The camera-1 bearing and relaxed lens of correspondence i at radii (a, a + ρ_i) for a cube (ρ_i from
+/// `bound`), or (a, a) for a fixed rotation.
+#[inline]
+fn relaxed_lens(data: &Data, rbar: &M3, bound: Option<&CubeRotationBound>, sca: (f64, f64), i: u32) -> LensResult {
+    let i = i as usize;
+    let u = mat_t_vec(rbar, data.vp[i]);
+    let scb = match bound {
+        None => sca,
+        Some(bd) => match bd.sin_cos_radius(data.vp[i]) {
+            None => return LensResult::Free,
+            // b = a + ρ by angle addition.
+            Some((sr, cr)) => (sca.0 * cr + sca.1 * sr, sca.1 * cr - sca.0 * sr),
+        },
+    };
+    build_lens_sc(data.v[i], scale(u, -1.0), sca, scb)
+}
+
+/// The normalisation chart of one test (docs/method.md §4): t = n0 + x·f1 + y·f2, from the pivot's lens, with
+/// the pivot's four cuts and their polygon.
+pub struct Chart {
+    pub frame: Frame,
+    pub pivot_pos: usize,
+    pub pivot_idx: u32,
+    pub pivot_lens: Lens,
+    pub pivot_hs: [HalfPlane; 4],
+    poly_buf: [[f64; 2]; 8],
+    n_poly: usize,
+}
+impl Chart {
+    pub fn polygon(&self) -> &[[f64; 2]] {
+        &self.poly_buf[..self.n_poly]
+    }
+    /// The polygon's vertex with the lowest y (a feasible start for the pivot's cuts).
+    pub fn lowest_vertex(&self) -> [f64; 2] {
+        let mut p0 = self.poly_buf[0];
+        for q in self.polygon() {
+            if q[1] < p0[1] {
+                p0 = *q;
+            }
+        }
+        p0
+    }
+}
+
+pub enum ChartResult {
+    /// Nothing constrains t at this level: every epipole works.
+    Free,
+    /// A degenerate pivot: the test cannot decide (the cube is kept).
+    Undecided(V3),
+    Chart(Chart),
+}
+
+/// Pivot choice and chart: the first correspondence in the order that constrains t (paper), or the
+/// best-separated of the first `pivot_scan` (largest sin γ gives the narrowest strip).
+pub fn chart(
+    data: &Data,
+    rbar: &M3,
+    bound: Option<&CubeRotationBound>,
+    sca: (f64, f64),
+    order: &[u32],
+    cfg: &TestConfig,
+) -> ChartResult {
+    let mut pivot: Option<(usize, Lens)> = None;
+    let mut best_sin = -1.0;
+    let scan = if cfg.smart_pivot { cfg.pivot_scan } else { 1 };
+    let mut seen = 0;
+    for (k, &i) in order.iter().enumerate() {
+        if let LensResult::Lens(l) = relaxed_lens(data, rbar, bound, sca, i) {
+            let sg = l.sin_g;
+            if sg > best_sin {
+                best_sin = sg;
+                pivot = Some((k, l));
+            }
+            seen += 1;
+            if seen >= scan {
+                break;
+            }
+        }
+    }
+    let (pivot_pos, pl) = match pivot {
+        None => return ChartResult::Free,
+        Some(p) => p,
+    };
+    let pivot_idx = order[pivot_pos];
+    let n0 = pl.centre();
+    let f1 = pl.e3;
+    let f2 = cross(n0, f1);
+    let frame = Frame { n0, f1, f2 };
+    let mut pivot_hs: [HalfPlane; 4] = [HalfPlane { a: [0.0, 0.0], b: 0.0, src: 0 }; 4];
+    for (k, n) in pl.cuts().into_iter().enumerate() {
+        match frame.half_plane(n, pivot_idx) {
+            Ok(Some(h)) => pivot_hs[k] = h,
+            // The centre is inside the lens so no pivot cut can be constant; treat as undecided.
+            _ => return ChartResult::Undecided(n0),
+        }
+    }
+    let mut poly_buf = [[0.0; 2]; 8];
+    let n_poly = bounded_polygon_into(&pivot_hs, &mut poly_buf);
+    if n_poly == 0 {
+        return ChartResult::Undecided(n0);
+    }
+    ChartResult::Chart(Chart { frame, pivot_pos, pivot_idx, pivot_lens: pl, pivot_hs, poly_buf, n_poly })
+}
+
+/// The cut normals of one non-pivot correspondence (position k in the order): bitangent corners (tightened by
+/// the directional margin in the prefix), then the tips when `cfg.tips`; the lune's two planes in paper mode.
+#[inline]
+fn cut_normals(l: &Lens, k: usize, cfg: &TestConfig, directional: Option<&Directional>) -> [Option<V3>; 4] {
+    match cfg.cuts {
+        Cuts::Hull => {
+            let cs = l.cuts();
+            let (c1, c2) = match (directional, l.corners) {
+                (Some(dir), Some(_)) if k < cfg.directional_prefix => {
+                    (tighten(l, cs[2], 1.0, dir), tighten(l, cs[3], -1.0, dir))
+                }
+                _ => (cs[2], cs[3]),
+            };
+            // Bitangent planes first: they are the tight ones.
+            if cfg.tips {
+                [Some(c1), Some(c2), Some(cs[0]), Some(cs[1])]
+            } else {
+                [Some(c1), Some(c2), None, None]
+            }
+        }
+        Cuts::Lune => match l.lune_cuts() {
+            Some([c1, c2]) => [Some(c1), Some(c2), None, None],
+            None => [None; 4],
+        },
+    }
+}
+
+/// Every cut of the relaxed system of a cube at level `eps` (the pivot's four and those of the other
+/// correspondences of the prefix), as half-planes of the chart. None when the test could not even start
+/// (nothing constrains t, or a degenerate pivot) or a cut is constant and negative (then `test` prunes).
+pub fn relaxed_system(
+    data: &Data,
+    rbar: &M3,
+    bound: &CubeRotationBound,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    out: &mut Vec<HalfPlane>,
+) -> Option<Chart> {
+    let a = inflate(eps);
+    if a >= std::f64::consts::FRAC_PI_2 {
+        return None;
+    }
+    let sca = a.sin_cos();
+    let directional = if cfg.directional { Some(Directional::new(bound, rbar)) } else { None };
+    let ch = match chart(data, rbar, Some(bound), sca, order, cfg) {
+        ChartResult::Chart(c) => c,
+        _ => return None,
+    };
+    out.clear();
+    let limit = cfg.max_constraints.min(order.len());
+    for (k, &i) in order[..limit].iter().enumerate() {
+        if k == ch.pivot_pos {
+            continue;
+        }
+        let l = match relaxed_lens(data, rbar, Some(bound), sca, i) {
+            LensResult::Free => continue,
+            LensResult::Lens(l) => l,
+        };
+        for n in cut_normals(&l, k, cfg, directional.as_ref()).iter().flatten() {
+            match ch.frame.half_plane(*n, i) {
+                Err(()) => return None,
+                Ok(None) => {}
+                Ok(Some(h)) => out.push(h),
+            }
+        }
+    }
+    Some(ch)
+}
+
 pub fn test(
     data: &Data,
     rbar: &M3,
@@ -181,70 +357,18 @@ pub fn test(
         (true, Some(bd)) => Some(Directional::new(bd, rbar)),
         _ => None,
     };
-    let lens_of = |i: u32| -> LensResult {
-        let i = i as usize;
-        let u = mat_t_vec(rbar, data.vp[i]);
-        let scb = match bound {
-            None => sca,
-            Some(bd) => match bd.sin_cos_radius(data.vp[i]) {
-                None => return LensResult::Free,
-                // b = a + ρ by angle addition.
-                Some((sr, cr)) => (sca.0 * cr + sca.1 * sr, sca.1 * cr - sca.0 * sr),
-            },
-        };
-        build_lens_sc(data.v[i], scale(u, -1.0), sca, scb)
-    };
 
-    // 1. Pivot: the first correspondence in the order that constrains t (paper), or the best-separated of the
-    //    first few (largest sin γ gives the narrowest strip).
-    let mut pivot: Option<(usize, Lens)> = None;
-    let mut best_sin = -1.0;
-    let scan = if cfg.smart_pivot { cfg.pivot_scan } else { 1 };
-    let mut seen = 0;
-    for (k, &i) in order.iter().enumerate() {
-        if let LensResult::Lens(l) = lens_of(i) {
-            let sg = l.sin_g;
-            if sg > best_sin {
-                best_sin = sg;
-                pivot = Some((k, l));
-            }
-            seen += 1;
-            if seen >= scan {
-                break;
-            }
-        }
-    }
-    let (pivot_pos, pl) = match pivot {
-        // Nothing constrains t at this level: every epipole works.
-        None => return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true },
-        Some(p) => p,
+    // 1. Pivot and chart.
+    let ch = match chart(data, rbar, bound, sca, order, cfg) {
+        ChartResult::Free => return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true },
+        ChartResult::Undecided(n0) => return Outcome::Feasible { t: n0, verified: false },
+        ChartResult::Chart(c) => c,
     };
-    let pivot_idx = order[pivot_pos];
-    let n0 = pl.centre();
-    let f1 = pl.e3;
-    let f2 = cross(n0, f1);
-    let frame = Frame { n0, f1, f2 };
-    let mut pivot_hs: [HalfPlane; 4] = [HalfPlane { a: [0.0, 0.0], b: 0.0, src: 0 }; 4];
-    for (k, n) in pl.cuts().into_iter().enumerate() {
-        match frame.half_plane(n, pivot_idx) {
-            Ok(Some(h)) => pivot_hs[k] = h,
-            // The centre is inside the lens so no pivot cut can be constant; treat as undecided.
-            _ => return Outcome::Feasible { t: n0, verified: false },
-        }
-    }
-    let mut poly_buf = [[0.0; 2]; 8];
-    let n_poly = bounded_polygon_into(&pivot_hs, &mut poly_buf);
-    if n_poly == 0 {
-        return Outcome::Feasible { t: n0, verified: false };
-    }
-    let poly = &poly_buf[..n_poly];
+    let (pivot_pos, pivot_idx, pl, frame, pivot_hs) = (ch.pivot_pos, ch.pivot_idx, ch.pivot_lens, &ch.frame, ch.pivot_hs);
     let c = [0.0, 1.0];
-    let mut p0 = poly[0];
+    let p0 = ch.lowest_vertex();
     let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for q in poly {
-        if c[0] * q[0] + c[1] * q[1] < c[0] * p0[0] + c[1] * p0[1] {
-            p0 = *q;
-        }
+    for q in ch.polygon() {
         xlo = xlo.min(q[0]);
         xhi = xhi.max(q[0]);
     }
@@ -293,30 +417,11 @@ pub fn test(
         if k == pivot_pos {
             continue;
         }
-        let l = match lens_of(i) {
+        let l = match relaxed_lens(data, rbar, bound, sca, i) {
             LensResult::Free => continue,
             LensResult::Lens(l) => l,
         };
-        let mut hs: [Option<V3>; 4] = [None; 4];
-        match cfg.cuts {
-            Cuts::Hull => {
-                let cs = l.cuts();
-                let (c1, c2) = match (&directional, l.corners) {
-                    (Some(dir), Some(_)) if k < cfg.directional_prefix => {
-                        (tighten(&l, cs[2], 1.0, dir), tighten(&l, cs[3], -1.0, dir))
-                    }
-                    _ => (cs[2], cs[3]),
-                };
-                // Bitangent planes first: they are the tight ones.
-                hs = if cfg.tips { [Some(c1), Some(c2), Some(cs[0]), Some(cs[1])] } else { [Some(c1), Some(c2), None, None] };
-            }
-            Cuts::Lune => {
-                if let Some([c1, c2]) = l.lune_cuts() {
-                    hs[0] = Some(c1);
-                    hs[1] = Some(c2);
-                }
-            }
-        }
+        let hs = cut_normals(&l, k, cfg, directional.as_ref());
         for n in hs.iter().flatten() {
             match frame.half_plane(*n, i) {
                 Err(()) => return Outcome::Pruned { by: PrunedBy::Lp, killer: i },
@@ -411,7 +516,7 @@ mod tests {
 }
 
 #[cfg(test)]
-mod soundness {
+pub(crate) mod soundness {
     //! The cube test must never prune a cube that contains a rotation reaching the level: the level here is the
     //! exact cost (lens::exact_error, checked against brute force elsewhere) of an explicit pose (R0, t0) with
     //! R0 inside the cube, on random scenes, cube sizes and positions of R0, in default and paper mode.
@@ -421,7 +526,7 @@ mod soundness {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn scene(rng: &mut ChaCha8Rng, n: usize, fov: f64, noise: f64) -> (Data, M3) {
+    pub(crate) fn scene(rng: &mut ChaCha8Rng, n: usize, fov: f64, noise: f64) -> (Data, M3) {
         let r = rotation_from_rotvec([rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2)]);
         let c = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-0.3..0.3), rng.gen_range(-0.5..0.5)]);
         let half = (0.5 * fov).tan();
@@ -446,6 +551,8 @@ mod soundness {
     fn cube_containing_a_reaching_rotation_is_never_pruned() {
         let mut rng = ChaCha8Rng::seed_from_u64(2024);
         let mut checked = 0;
+        let mut coupled_checked = 0;
+        let mut cs = crate::coupled::CoupledScratch::new();
         for case in 0..1500 {
             let fov = [0.7, 1.05, 2.0][case % 3];
             let (data, r_true) = scene(&mut rng, [8, 20, 60][case % 3], fov, 1e-3);
@@ -472,10 +579,17 @@ mod soundness {
                             "case {case}: pruned a cube (half {half}, paper {paper}) containing a rotation of cost {level}"
                         );
                         checked += 1;
+                        if !paper && half > 0.0 {
+                            let pr = crate::coupled::prunes(&data, &rotation_from_rotvec(centre), &bd, level, &order, &cfg, &mut cs);
+                            assert!(!pr, "case {case}: the coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
+                            coupled_checked += 1;
+                        }
                     }
                 }
             }
         }
         assert!(checked > 40_000);
+        assert!(coupled_checked > 15_000);
+        eprintln!("coupled: {:?}", cs.counters);
     }
 }

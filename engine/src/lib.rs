@@ -4,6 +4,7 @@
 
 pub mod bounds;
 pub mod camera_pose;
+pub mod coupled;
 pub mod cubes;
 pub mod feasibility;
 pub mod fixed;

@@ -105,6 +105,7 @@ fn certify<'py>(
                 "max_constraints" => opts.max_constraints = v.extract()?,
                 "pivot_scan" => opts.pivot_scan = v.extract()?,
                 "directional_prefix" => opts.directional_prefix = v.extract()?,
+                "coupled_max_half" => opts.coupled_max_half = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }
@@ -149,6 +150,7 @@ fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Bound<'
         pd.set_item("pruned_strip", p.pruned_strip)?;
         pd.set_item("pruned_lp", p.pruned_lp)?;
         pd.set_item("pruned_lazy", p.pruned_lazy)?;
+        pd.set_item("pruned_coupled", p.pruned_coupled)?;
         pd.set_item("survived", p.survived)?;
         pd.set_item("seconds", p.seconds)?;
         pd.set_item("examined_pruned", p.examined_pruned)?;

@@ -6,6 +6,7 @@
 //! `max_alive` (bounded memory for weakly constrained data).
 
 use crate::bounds::CubeRotationBound;
+use crate::coupled::{self, CoupledScratch};
 use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
 use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
@@ -43,6 +44,9 @@ pub struct SearchOptions {
     pub pivot_scan: usize,
     /// The directional margin tightens the cuts of the first `directional_prefix` correspondences of the order.
     pub directional_prefix: usize,
+    /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
+    /// `coupled_max_half` (0 = never).
+    pub coupled_max_half: f64,
 }
 
 impl Default for SearchOptions {
@@ -64,6 +68,7 @@ impl Default for SearchOptions {
             max_constraints: 64,
             pivot_scan: 1,
             directional_prefix: 8,
+            coupled_max_half: 1e-2,
         }
     }
 }
@@ -86,6 +91,8 @@ pub struct PhaseStats {
     pub pruned_strip: u64,
     pub pruned_lp: u64,
     pub pruned_lazy: u64,
+    /// Pruned by the coupled first-order test after the LP kept them.
+    pub pruned_coupled: u64,
     pub survived: u64,
     /// Correspondences examined, summed over pruned / surviving cubes (the per-cube cost driver).
     pub examined_pruned: u64,
@@ -264,7 +271,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let results: Vec<Option<(Outcome, u64, u64)>> = batch
             .par_iter()
             .with_min_len(32)
-            .map_init(Scratch::new, |s, &c| {
+            .map_init(|| (Scratch::new(), CoupledScratch::new()), |(s, cs), &c| {
                 if start.elapsed().as_secs_f64() > limit {
                     return None;
                 }
@@ -276,6 +283,16 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     test(data, &rbar, Some(&bound), eps, order, &cfg_fine, s)
                 } else {
                     test(data, &rbar, Some(&bound), eps, order, &cfg, s)
+                };
+                let o = match o {
+                    Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
+                        if coupled::prunes(data, &rbar, &bound, eps, order, &cfg_fine, cs) {
+                            Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX }
+                        } else {
+                            o
+                        }
+                    }
+                    o => o,
                 };
                 let od = s.one_d_solves;
                 s.one_d_solves = 0;
@@ -298,11 +315,14 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             ph.tested += 1;
             match o {
                 Outcome::Pruned { by, killer } => {
-                    killers.push(*killer);
+                    if *killer != u32::MAX {
+                        killers.push(*killer);
+                    }
                     match by {
                         PrunedBy::Strip => ph.pruned_strip += 1,
                         PrunedBy::Lp => ph.pruned_lp += 1,
                         PrunedBy::Lazy => ph.pruned_lazy += 1,
+                        PrunedBy::Coupled => ph.pruned_coupled += 1,
                     }
                 }
                 Outcome::Feasible { .. } => {

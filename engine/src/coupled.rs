@@ -1,0 +1,571 @@
+//! The coupled first-order cube test (docs/method.md §3.4).
+//!
+//! The cube test of `feasibility` lets every rotated bearing move on its own by up to ρ_i (a bound of order
+//! σ): it ignores that one rotation moves them all. Here the rotation offset is an unknown shared by all
+//! correspondences. With δ = r − r̄ = σ·s, s ∈ [−1, 1]³, every rotated bearing is
+//! u_i(δ) = ū_i + ū_i × Kᵀδ + e_i with |e_i| ≤ κ (K = J_l(r̄)ᵀR̄, `Directional`), and each bitangent corner
+//! n̄ of the centre lens becomes the linear family of normals N(δ) = n̄ + λ(s)·g, g = v × n̄, whose first-order
+//! change cancels the motion of w = −u; it is a valid cut for every δ of the cube once two inequalities with
+//! second-order terms only are verified. The cut N(δ)·t ≥ 0 is bilinear in (t, s); on a box of the chart that
+//! provably holds every feasible epipole (the zeroth-order system, proven by the exact incremental LP), the
+//! product is split into a term linear in s and a bounded remainder. The result is a 5-variable LP in
+//! (x, y, s) whose infeasibility — a Farkas certificate from clarabel's dual, checked here with rounding
+//! allowances — proves that no rotation of the cube reaches the level.
+
+use crate::bounds::CubeRotationBound;
+use crate::feasibility::{inflate, relaxed_system, Data, Directional, TestConfig};
+use crate::geometry::*;
+use crate::lp2d::{HalfPlane, Lp2, Step};
+
+/// One row c·z ≥ β of the coupled LP, z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵.
+#[derive(Clone, Copy, Debug)]
+pub struct Row {
+    pub c: [f64; 5],
+    pub beta: f64,
+}
+
+/// Work and outcome counters of coupled tests (for the search statistics).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CoupledCounters {
+    pub tests: u64,
+    pub pruned: u64,
+    /// The chart box could not be proven to hold the zeroth-order feasible set.
+    pub box_unproven: u64,
+    /// clarabel reported infeasibility but the certificate did not verify.
+    pub unverified: u64,
+}
+
+/// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
+/// little with the corner; the exact check decides).
+const HEADROOM: f64 = 1.5;
+/// Relative growth of the chart box beyond the clipped polygon's bounding box (only a proven box is used).
+const BOX_GROWTH: f64 = 0.25;
+
+/// Frame of the centre lens of one correspondence: e1 = v, e3 ∥ v × w̄, cos γ = v·w̄, sin γ = |v × w̄|.
+struct CentreFrame {
+    v: V3,
+    w: V3,
+    e2: V3,
+    e3: V3,
+    cos_g: f64,
+    sin_g: f64,
+}
+impl CentreFrame {
+    fn new(v: V3, w: V3) -> Option<Self> {
+        let vxw = cross(v, w);
+        let s = norm(vxw);
+        if s < 1e-9 {
+            return None;
+        }
+        let e3 = scale(vxw, 1.0 / s);
+        let c = dot(v, w);
+        let r = (s * s + c * c).sqrt();
+        Some(CentreFrame { v, w, e2: cross(e3, v), e3, cos_g: c / r, sin_g: s / r })
+    }
+    /// The corner n = x·v + y·e2 ± z·e3 with n·v = sa, n·w = sb (unit), if the dual circles meet.
+    fn corner(&self, sa: f64, sb: f64, side: f64) -> Option<V3> {
+        if !(sa < 1.0 && sb < 1.0) {
+            return None;
+        }
+        let y = (sb - sa * self.cos_g) / self.sin_g;
+        let z2 = 1.0 - sa * sa - y * y;
+        if !(z2 > 0.0) {
+            return None;
+        }
+        Some(axpy(side * z2.sqrt(), self.e3, axpy(y, self.e2, scale(self.v, sa))))
+    }
+}
+
+/// The linear family of one corner: g = v × n, ℓ (λ(s) = s·ℓ) and the bounds the validity check needs.
+struct Family {
+    g: V3,
+    ell: V3,
+    /// max over the box of |λ(s)| = ‖ℓ‖₁.
+    lam_max: f64,
+    /// Bound on |n·L(δ) + λ(s)·g·w̄| (zero up to rounding: λ is chosen to cancel it).
+    resid: f64,
+}
+
+fn family(f: &CentreFrame, n: V3, dir: &Directional) -> Option<Family> {
+    let g = cross(f.v, n);
+    let delta = dot(g, f.w);
+    if !(delta.abs() > 1e-9) {
+        return None;
+    }
+    // n·L(δ) = n·(w̄ × Kᵀδ) = δ·K(n × w̄) = s·k with k = σK(n × w̄).
+    let k = scale(mat_vec(&dir.k, cross(n, f.w)), dir.sigma);
+    let ell = scale(k, -1.0 / delta);
+    let q = axpy(delta, ell, k);
+    let l1 = |a: V3| a[0].abs() + a[1].abs() + a[2].abs();
+    let lam_max = l1(ell) * (1.0 + 1e-12);
+    let resid = l1(q) + 1e-12 * (l1(k) + l1(ell) * delta.abs()) + 1e-300;
+    Some(Family { g, ell, lam_max, resid })
+}
+
+/// Validity of the family for every δ of the cube (docs/method.md §3.4): N(δ)/|N(δ)| lies in the lens of the
+/// rotation exp(r̄ + δ) at radii (a, a). Returns the bound on |N(δ)| when it holds.
+fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, kappa: f64) -> Option<f64> {
+    let gv = dot(fam.g, f.v).abs();
+    let gn = dot(fam.g, n).abs();
+    let g2 = dot(fam.g, fam.g);
+    let lam = fam.lam_max;
+    let nmax = (dot(n, n) + 2.0 * lam * gn + lam * lam * g2).sqrt() * (1.0 + 1e-12);
+    let need = sin_a * nmax * (1.0 + 1e-12) + 1e-15;
+    let v_ok = dot(n, f.v) - lam * gv >= need;
+    let w_ok = dot(n, f.w) - fam.resid - lam * g2.sqrt() * lm - nmax * kappa >= need;
+    if v_ok && w_ok {
+        Some(nmax)
+    } else {
+        None
+    }
+}
+
+/// The coupled cut of one corner (side ±1) of correspondence (v, v'), as an LP row; None when the corner
+/// family cannot be built or verified (the correspondence then contributes its zeroth-order cuts).
+#[allow(clippy::too_many_arguments)]
+fn coupled_row(
+    v: V3,
+    ubar: V3,
+    side: f64,
+    sin_a: f64,
+    dir: &Directional,
+    lm: f64,
+    kappa: f64,
+    chart: &BoxChart,
+) -> Option<Row> {
+    let f = CentreFrame::new(v, scale(ubar, -1.0))?;
+    // First pass at (a, a): estimate the second-order terms; second pass with head-room; then verify exactly.
+    let n0 = f.corner(sin_a, sin_a, side)?;
+    let fam0 = family(&f, n0, dir)?;
+    let g0 = norm(fam0.g);
+    let nm = (1.0 + (fam0.lam_max * g0).powi(2)).sqrt();
+    let sa = sin_a + HEADROOM * sin_a * (nm - 1.0) + 1e-14;
+    let sb = sin_a + HEADROOM * (sin_a * (nm - 1.0) + fam0.lam_max * g0 * lm + nm * kappa + fam0.resid) + 1e-14;
+    let n = f.corner(sa, sb, side)?;
+    let fam = family(&f, n, dir)?;
+    family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
+    // N(δ)·t = n·t̄ + X(n·f1)x' + Y(n·f2)y' + λ(s)(g·t̄) + λ(s)(g·dt), |λ(s)(g·dt)| ≤ η.
+    let (fr, tb) = (&chart.frame, chart.t_bar);
+    let cx = chart.hx * dot(n, fr.f1);
+    let cy = chart.hy * dot(n, fr.f2);
+    let gt = dot(fam.g, tb);
+    let cs = scale(fam.ell, gt);
+    let constant = dot(n, tb);
+    let eta = fam.lam_max * (chart.hx * dot(fam.g, fr.f1).abs() + chart.hy * dot(fam.g, fr.f2).abs());
+    let round = 1e-12 * (constant.abs() + cx.abs() + cy.abs() + cs[0].abs() + cs[1].abs() + cs[2].abs() + eta) + 1e-300;
+    Some(Row { c: [cx, cy, cs[0], cs[1], cs[2]], beta: -constant - eta * (1.0 + 1e-12) - round })
+}
+
+/// The proven chart box: every epipole of the zeroth-order system has x ∈ [x̄ ± X], y ∈ [ȳ ± Y].
+struct BoxChart {
+    frame: crate::feasibility::Frame,
+    hx: f64,
+    hy: f64,
+    t_bar: V3,
+}
+
+/// Clip a convex polygon by a half-plane h(p) ≥ 0 (Sutherland–Hodgman; approximate: only used to choose the
+/// box, which is then proven).
+fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) {
+    tmp.clear();
+    let n = poly.len();
+    for k in 0..n {
+        let (p, q) = (poly[k], poly[(k + 1) % n]);
+        let (fp, fq) = (h.eval(p), h.eval(q));
+        if fp >= 0.0 {
+            tmp.push(p);
+        }
+        if (fp >= 0.0) != (fq >= 0.0) {
+            let t = fp / (fp - fq);
+            tmp.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+        }
+    }
+    std::mem::swap(poly, tmp);
+}
+
+/// Is {pivot cuts, `cuts`, extra} empty? Proven by the incremental LP (an undecided case answers false).
+fn proven_empty(lp: &mut Lp2, p0: [f64; 2], pivot: &[HalfPlane; 4], cuts: &[HalfPlane], extra: HalfPlane) -> bool {
+    lp.reset(p0, [0.0, 1.0]);
+    for h in pivot {
+        lp.cons.push(*h);
+    }
+    if let Step::Infeasible(_) = lp.add(extra) {
+        return true;
+    }
+    for h in cuts {
+        if let Step::Infeasible(_) = lp.add(*h) {
+            return true;
+        }
+    }
+    false
+}
+
+/// Scratch memory of the coupled test (one per worker thread).
+pub struct CoupledScratch {
+    cuts: Vec<HalfPlane>,
+    poly: Vec<[f64; 2]>,
+    tmp: Vec<[f64; 2]>,
+    rows: Vec<Row>,
+    lp: Lp2,
+    pub counters: CoupledCounters,
+}
+impl CoupledScratch {
+    pub fn new() -> Self {
+        CoupledScratch { cuts: vec![], poly: vec![], tmp: vec![], rows: vec![], lp: Lp2::new(), counters: CoupledCounters::default() }
+    }
+}
+impl Default for CoupledScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// True when the coupled test proves that no rotation of the cube (centre r̄, `bound`) reaches `eps` with the
+/// first `cfg.max_constraints` correspondences of `order`. False is "not proven" (the cube is kept).
+pub fn prunes(
+    data: &Data,
+    rbar: &M3,
+    bound: &CubeRotationBound,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    sc: &mut CoupledScratch,
+) -> bool {
+    sc.counters.tests += 1;
+    let ch = match relaxed_system(data, rbar, bound, eps, order, cfg, &mut sc.cuts) {
+        Some(c) => c,
+        None => return false,
+    };
+    // 1. A box of the chart holding the zeroth-order feasible set: clip, grow, prove each side.
+    sc.poly.clear();
+    sc.poly.extend_from_slice(ch.polygon());
+    // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
+    let k = sc.poly.len() as f64;
+    let (cx, cy) = (sc.poly.iter().map(|p| p[0]).sum::<f64>() / k, sc.poly.iter().map(|p| p[1]).sum::<f64>() / k);
+    sc.poly.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).partial_cmp(&(q[1] - cy).atan2(q[0] - cx)).unwrap_or(std::cmp::Ordering::Equal));
+    for h in sc.cuts.iter() {
+        clip(&mut sc.poly, &mut sc.tmp, h);
+        if sc.poly.is_empty() {
+            return false;
+        }
+    }
+    let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in sc.poly.iter() {
+        xlo = xlo.min(p[0]);
+        xhi = xhi.max(p[0]);
+        ylo = ylo.min(p[1]);
+        yhi = yhi.max(p[1]);
+    }
+    if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
+        return false;
+    }
+    let (xbar, ybar) = (0.5 * (xlo + xhi), 0.5 * (ylo + yhi));
+    let pad = 1e-9 * (1.0 + xbar.abs() + ybar.abs());
+    let hx = 0.5 * (xhi - xlo) * (1.0 + BOX_GROWTH) + pad;
+    let hy = 0.5 * (yhi - ylo) * (1.0 + BOX_GROWTH) + pad;
+    let p0 = ch.lowest_vertex();
+    let sides = [([-1.0, 0.0], xbar - hx), ([1.0, 0.0], -(xbar + hx)), ([0.0, -1.0], ybar - hy), ([0.0, 1.0], -(ybar + hy))];
+    // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
+    for (a, b) in sides {
+        let extra = HalfPlane { a, b, src: u32::MAX };
+        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, &sc.cuts, extra) {
+            sc.counters.box_unproven += 1;
+            return false;
+        }
+    }
+    let frame = ch.frame;
+    let t_bar = axpy(ybar, frame.f2, axpy(xbar, frame.f1, frame.n0));
+    let bchart = BoxChart { frame, hx, hy, t_bar };
+
+    // 2. Rows: two coupled corners per correspondence, else its zeroth-order cuts as constant rows.
+    let a = inflate(eps);
+    let sin_a = a.sin();
+    let dir = Directional::new(bound, rbar);
+    // max |Kᵀδ| over the box ≤ σ Σ_k |row k of K|; κ' adds the rounding of K.
+    let lm = dir.sigma * (0..3).map(|r| norm(dir.k[r])).sum::<f64>() * (1.0 + 1e-12);
+    let kappa = dir.kappa + 1e-12 * lm;
+    sc.rows.clear();
+    let limit = cfg.max_constraints.min(order.len());
+    for &i in order[..limit].iter() {
+        let iu = i as usize;
+        let ubar = mat_t_vec(rbar, data.vp[iu]);
+        let r1 = coupled_row(data.v[iu], ubar, 1.0, sin_a, &dir, lm, kappa, &bchart);
+        let r2 = coupled_row(data.v[iu], ubar, -1.0, sin_a, &dir, lm, kappa, &bchart);
+        for r in [r1, r2].into_iter().flatten() {
+            sc.rows.push(r);
+        }
+        if r1.is_none() || r2.is_none() {
+            for h in sc.cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
+                // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
+                sc.rows.push(Row {
+                    c: [h.a[0] * hx, h.a[1] * hy, 0.0, 0.0, 0.0],
+                    beta: -(h.b + h.a[0] * xbar + h.a[1] * ybar) - 1e-12 * (1.0 + h.b.abs() + (h.a[0] * xbar).abs() + (h.a[1] * ybar).abs()),
+                });
+            }
+        }
+    }
+    // 3. The LP.
+    match solve_box_lp(&sc.rows) {
+        LpAnswer::VerifiedInfeasible => {
+            sc.counters.pruned += 1;
+            true
+        }
+        LpAnswer::Unverified => {
+            sc.counters.unverified += 1;
+            false
+        }
+        LpAnswer::Other => false,
+    }
+}
+
+#[derive(Debug, PartialEq, Eq)]
+pub enum LpAnswer {
+    VerifiedInfeasible,
+    /// clarabel says infeasible, the certificate did not verify.
+    Unverified,
+    /// Feasible or unsolved.
+    Other,
+}
+
+/// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_multipliers`], infeasibility only when
+/// [`verify_box_lp`] accepts them.
+pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
+    match dual_multipliers(rows) {
+        Some(l) if verify_box_lp(rows, &l) => LpAnswer::VerifiedInfeasible,
+        Some(_) => LpAnswer::Unverified,
+        None => LpAnswer::Other,
+    }
+}
+
+/// Solve a 6×6 system B x = r by Gaussian elimination with partial pivoting (None when singular).
+fn solve6(b: &[[f64; 6]; 6], r: [f64; 6]) -> Option<[f64; 6]> {
+    let mut a = *b;
+    let mut x = r;
+    for col in 0..6 {
+        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().partial_cmp(&a[j][col].abs()).unwrap_or(std::cmp::Ordering::Equal))?;
+        if !(a[piv][col].abs() > 1e-14) {
+            return None;
+        }
+        a.swap(col, piv);
+        x.swap(col, piv);
+        for i in col + 1..6 {
+            let f = a[i][col] / a[col][col];
+            if f != 0.0 {
+                for k in col..6 {
+                    a[i][k] -= f * a[col][k];
+                }
+                x[i] -= f * x[col];
+            }
+        }
+    }
+    for col in (0..6).rev() {
+        let mut v = x[col];
+        for k in col + 1..6 {
+            v -= a[col][k] * x[k];
+        }
+        x[col] = v / a[col][col];
+    }
+    Some(x)
+}
+
+/// Multipliers λ ≥ 0 that make max over the box of Σλ_j(c_j·z − β_j) as negative as possible, if some make it
+/// negative: the dual LP  min Σ_k(μ⁺_k + μ⁻_k) − Σ_j λ_j β_j  s.t.  Σ_j λ_j c_j + μ⁺ − μ⁻ = 0, Σ_j λ_j = 1,
+/// λ, μ ≥ 0 (6 equality rows), by the revised simplex method from the basis {λ_0, the five μ cancelling c_0}.
+/// A heuristic: its answer is only trusted after [`verify_box_lp`].
+pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
+    let m = rows.len();
+    if m == 0 {
+        return None;
+    }
+    // Rows scaled to unit ∞-norm (a positive scaling of a row scales its multiplier back).
+    let scale_of: Vec<f64> = rows
+        .iter()
+        .map(|r| 1.0 / r.c.iter().fold(r.beta.abs(), |acc, x| acc.max(x.abs())).max(1e-300))
+        .collect();
+    let ncol = m + 10;
+    let column = |j: usize| -> [f64; 6] {
+        if j < m {
+            let s = scale_of[j];
+            let c = rows[j].c;
+            [c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, 1.0]
+        } else {
+            let k = (j - m) / 2;
+            let mut a = [0.0; 6];
+            a[k] = if (j - m) % 2 == 0 { 1.0 } else { -1.0 };
+            a
+        }
+    };
+    let cost = |j: usize| -> f64 { if j < m { -rows[j].beta * scale_of[j] } else { 1.0 } };
+    let rhs = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k.
+    let a0 = column(0);
+    let mut basis = [0usize; 6];
+    basis[5] = 0;
+    for k in 0..5 {
+        basis[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
+    }
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for iter in 0..200 {
+        let mut bm = [[0.0; 6]; 6];
+        for (q, &j) in basis.iter().enumerate() {
+            let a = column(j);
+            for i in 0..6 {
+                bm[i][q] = a[i];
+            }
+        }
+        let xb = solve6(&bm, rhs)?;
+        let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
+        if best.as_ref().map_or(true, |(o, _)| obj < *o) {
+            let mut l = vec![0.0; m];
+            for (&j, &x) in basis.iter().zip(xb.iter()) {
+                if j < m {
+                    l[j] = x.max(0.0) * scale_of[j];
+                }
+            }
+            best = Some((obj, l));
+        }
+        // Duals y: Bᵀ y = c_B.
+        let mut bt = [[0.0; 6]; 6];
+        for i in 0..6 {
+            for q in 0..6 {
+                bt[i][q] = bm[q][i];
+            }
+        }
+        let cb = [cost(basis[0]), cost(basis[1]), cost(basis[2]), cost(basis[3]), cost(basis[4]), cost(basis[5])];
+        let y = solve6(&bt, cb)?;
+        // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
+        let bland = iter > 100;
+        let mut enter: Option<(usize, f64)> = None;
+        for j in 0..ncol {
+            if basis.contains(&j) {
+                continue;
+            }
+            let a = column(j);
+            let r = cost(j) - (0..6).map(|i| y[i] * a[i]).sum::<f64>();
+            if r < -1e-12 && (enter.map_or(true, |(_, rb)| r < rb) || (bland && enter.is_none())) {
+                enter = Some((j, r));
+                if bland {
+                    break;
+                }
+            }
+        }
+        let Some((je, _)) = enter else { break };
+        let d = solve6(&bm, column(je))?;
+        let mut leave: Option<(usize, f64)> = None;
+        for i in 0..6 {
+            if d[i] > 1e-12 {
+                let ratio = xb[i].max(0.0) / d[i];
+                if leave.map_or(true, |(_, rb)| ratio < rb) {
+                    leave = Some((i, ratio));
+                }
+            }
+        }
+        let Some((il, _)) = leave else { break };
+        basis[il] = je;
+    }
+    best.filter(|(o, _)| *o < 0.0).map(|(_, l)| l)
+}
+
+const U: f64 = f64::EPSILON; // unit roundoff ×2, deliberately generous
+
+/// Farkas check (docs/method.md §3.4): with λ ≥ 0, every feasible z has Σλ_j(c_j·z − β_j) ≥ 0; the maximum of
+/// that sum over the box is ‖Σλ_j c_j‖₁ − Σλ_j β_j, so a negative maximum (beyond the rounding of its
+/// evaluation) proves that no z of the box satisfies every row.
+pub fn verify_box_lp(rows: &[Row], lambdas: &[f64]) -> bool {
+    if rows.len() != lambdas.len() || lambdas.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
+        return false;
+    }
+    let mut c = [0.0f64; 5];
+    let (mut d, mut mag) = (0.0f64, 0.0f64);
+    for (r, &l) in rows.iter().zip(lambdas) {
+        if l == 0.0 {
+            continue;
+        }
+        for q in 0..5 {
+            c[q] += l * r.c[q];
+            mag += (l * r.c[q]).abs();
+        }
+        d += l * r.beta;
+        mag += (l * r.beta).abs();
+    }
+    let value = c.iter().map(|x| x.abs()).sum::<f64>() - d;
+    let err = 4.0 * (rows.len() as f64 + 8.0) * U * mag + 1e-300;
+    value.is_finite() && value + err < 0.0 && mag > 0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::feasibility::TestConfig;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The Farkas check never accepts a certificate for a box LP that has a feasible point (random rows built
+    /// around a known point, random multipliers and clarabel's own).
+    #[test]
+    fn verifier_never_accepts_a_feasible_system() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let z0: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let m = rng.gen_range(3..30);
+            let rows: Vec<Row> = (0..m)
+                .map(|_| {
+                    let c = [0; 5].map(|_| rng.gen_range(-1.0..1.0));
+                    let v: f64 = (0..5).map(|q| c[q] * z0[q]).sum();
+                    Row { c, beta: v - rng.gen_range(0.0..1e-3) }
+                })
+                .collect();
+            let l: Vec<f64> = (0..m).map(|_| rng.gen_range(0.0..1.0)).collect();
+            assert!(!verify_box_lp(&rows, &l));
+            assert_ne!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+        }
+    }
+
+    /// Never prunes a cube at the lowest cost found by dense sampling of its rotations (each sample scored by the
+    /// exact cost of its fixed-rotation optimum: a real pose), while it does prune most of them a little below.
+    #[test]
+    fn never_prunes_at_the_sampled_minimum_of_a_cube() {
+        use crate::feasibility::soundness::scene;
+        use crate::fixed::{exact_cost, fixed_rotation_optimum};
+        use crate::search::{test_config_for, SearchOptions};
+        let mut rng = ChaCha8Rng::seed_from_u64(77);
+        let cfg = TestConfig { tips: false, ..test_config_for(&SearchOptions::default()) };
+        let mut cs = CoupledScratch::new();
+        let mut s = crate::feasibility::Scratch::new();
+        let (mut cases, mut pruned_below) = (0, 0);
+        for case in 0..240 {
+            let fov = [0.7, 1.05, 2.0][case % 3];
+            let (data, r_true) = scene(&mut rng, [8, 20, 60][(case / 3) % 3], fov, 1e-3);
+            let order: Vec<u32> = (0..data.v.len() as u32).collect();
+            let half = [1e-4, 1e-3, 5e-3][(case / 9) % 3];
+            let r0 = rotvec_from_rotation(&r_true);
+            let centre = add(r0, crate::bounds::cube_offset(&mut rng, 2.0 * half, 20));
+            let mut level = f64::INFINITY;
+            for k in 0..49 {
+                let off = if k == 48 { [0.0; 3] } else { crate::bounds::cube_offset(&mut rng, half, k) };
+                let r = rotation_from_rotvec(add(centre, off));
+                if let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-10, &order, &mut s) {
+                    level = level.min(exact_cost(&data, &r, o.t));
+                }
+            }
+            let bd = CubeRotationBound::new(centre, half, true);
+            let rbar = rotation_from_rotvec(centre);
+            assert!(!prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs), "case {case}: pruned at a sampled cost {level}");
+            cases += 1;
+            if prunes(&data, &rbar, &bd, 0.97 * level, &order, &cfg, &mut cs) {
+                pruned_below += 1;
+            }
+        }
+        eprintln!("coupled: {cases} cubes, {pruned_below} pruned at 0.97 × the sampled minimum; {:?}", cs.counters);
+        assert!(pruned_below * 4 > cases, "the test is not challenging the bound");
+    }
+
+    /// An infeasible system (two opposite rows) is proven infeasible.
+    #[test]
+    fn infeasible_box_lp_is_proven() {
+        let rows = [Row { c: [1.0, 0.5, 0.0, 0.0, 0.2], beta: 0.3 }, Row { c: [-1.0, -0.5, 0.0, 0.0, -0.2], beta: 0.1 }];
+        assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+        let rows = [Row { c: [1.0, 0.0, 0.0, 0.0, 0.0], beta: 1.5 }];
+        assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+    }
+}
