@@ -31,8 +31,10 @@ pub struct CoupledCounters {
     pub pruned: u64,
     /// The chart box could not be proven to hold the zeroth-order feasible set.
     pub box_unproven: u64,
-    /// clarabel reported infeasibility but the certificate did not verify.
+    /// The dual simplex found multipliers but the certificate did not verify.
     pub unverified: u64,
+    /// Correspondences that fell back to their zeroth-order cuts (a corner family failed its check).
+    pub fallbacks: u64,
 }
 
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
@@ -120,31 +122,27 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
     }
 }
 
-/// The coupled cut of one corner (side ±1) of correspondence (v, v'), as an LP row; None when the corner
-/// family cannot be built or verified (the correspondence then contributes its zeroth-order cuts).
-#[allow(clippy::too_many_arguments)]
-fn coupled_row(
-    v: V3,
-    ubar: V3,
-    side: f64,
-    sin_a: f64,
-    dir: &Directional,
-    lm: f64,
-    kappa: f64,
-    chart: &BoxChart,
-) -> Option<Row> {
-    let f = CentreFrame::new(v, scale(ubar, -1.0))?;
-    // First pass at (a, a): estimate the second-order terms; second pass with head-room; then verify exactly.
-    let n0 = f.corner(sin_a, sin_a, side)?;
-    let fam0 = family(&f, n0, dir)?;
+/// The coupled cuts of both corners of correspondence (v, v') as LP rows; a corner whose family cannot be built
+/// or verified gives None (the correspondence then contributes its zeroth-order cuts).
+fn coupled_rows(v: V3, ubar: V3, sin_a: f64, dir: &Directional, lm: f64, kappa: f64, chart: &BoxChart) -> [Option<Row>; 2] {
+    let Some(f) = CentreFrame::new(v, scale(ubar, -1.0)) else { return [None, None] };
+    // Estimate the second-order terms at the corner (a, a) of one side (the other side's are similar: the exact
+    // check decides), then build both corners with head-room and verify each.
+    let Some(fam0) = f.corner(sin_a, sin_a, 1.0).and_then(|n0| family(&f, n0, dir)) else { return [None, None] };
     let g0 = norm(fam0.g);
     let nm = (1.0 + (fam0.lam_max * g0).powi(2)).sqrt();
     let sa = sin_a + HEADROOM * sin_a * (nm - 1.0) + 1e-14;
     let sb = sin_a + HEADROOM * (sin_a * (nm - 1.0) + fam0.lam_max * g0 * lm + nm * kappa + fam0.resid) + 1e-14;
-    let n = f.corner(sa, sb, side)?;
-    let fam = family(&f, n, dir)?;
-    family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
-    // N(δ)·t = n·t̄ + X(n·f1)x' + Y(n·f2)y' + λ(s)(g·t̄) + λ(s)(g·dt), |λ(s)(g·dt)| ≤ η.
+    [1.0, -1.0].map(|side| {
+        let n = f.corner(sa, sb, side)?;
+        let fam = family(&f, n, dir)?;
+        family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
+        Some(row_of(n, &fam, chart))
+    })
+}
+
+/// N(δ)·t = n·t̄ + X(n·f1)x' + Y(n·f2)y' + λ(s)(g·t̄) + λ(s)(g·dt) with |λ(s)(g·dt)| ≤ η (Lemma 8).
+fn row_of(n: V3, fam: &Family, chart: &BoxChart) -> Row {
     let (fr, tb) = (&chart.frame, chart.t_bar);
     let cx = chart.hx * dot(n, fr.f1);
     let cy = chart.hy * dot(n, fr.f2);
@@ -153,7 +151,7 @@ fn coupled_row(
     let constant = dot(n, tb);
     let eta = fam.lam_max * (chart.hx * dot(fam.g, fr.f1).abs() + chart.hy * dot(fam.g, fr.f2).abs());
     let round = 1e-12 * (constant.abs() + cx.abs() + cy.abs() + cs[0].abs() + cs[1].abs() + cs[2].abs() + eta) + 1e-300;
-    Some(Row { c: [cx, cy, cs[0], cs[1], cs[2]], beta: -constant - eta * (1.0 + 1e-12) - round })
+    Row { c: [cx, cy, cs[0], cs[1], cs[2]], beta: -constant - eta * (1.0 + 1e-12) - round }
 }
 
 /// The proven chart box: every epipole of the zeroth-order system has x ∈ [x̄ ± X], y ∈ [ȳ ± Y].
@@ -289,12 +287,12 @@ pub fn prunes(
     for &i in order[..limit].iter() {
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
-        let r1 = coupled_row(data.v[iu], ubar, 1.0, sin_a, &dir, lm, kappa, &bchart);
-        let r2 = coupled_row(data.v[iu], ubar, -1.0, sin_a, &dir, lm, kappa, &bchart);
+        let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa, &bchart);
         for r in [r1, r2].into_iter().flatten() {
             sc.rows.push(r);
         }
         if r1.is_none() || r2.is_none() {
+            sc.counters.fallbacks += 1;
             for h in sc.cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
                 // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
                 sc.rows.push(Row {
