@@ -229,10 +229,23 @@ pub fn prunes(
     cfg: &TestConfig,
     sc: &mut CoupledScratch,
 ) -> bool {
+    matches!(test(data, rbar, bound, eps, order, cfg, sc), CoupledOutcome::Pruned)
+}
+
+/// The coupled test of a cube at level `eps` (see [`prunes`]), with the LP's candidate rotation when kept.
+pub fn test(
+    data: &Data,
+    rbar: &M3,
+    bound: &CubeRotationBound,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    sc: &mut CoupledScratch,
+) -> CoupledOutcome {
     sc.counters.tests += 1;
     let ch = match relaxed_system(data, rbar, bound, eps, order, cfg, &mut sc.cuts) {
         Some(c) => c,
-        None => return false,
+        None => return CoupledOutcome::Kept { s: None },
     };
     // 1. A box of the chart holding the zeroth-order feasible set: clip, grow, prove each side.
     sc.poly.clear();
@@ -244,7 +257,7 @@ pub fn prunes(
     for h in sc.cuts.iter() {
         clip(&mut sc.poly, &mut sc.tmp, h);
         if sc.poly.is_empty() {
-            return false;
+            return CoupledOutcome::Kept { s: None };
         }
     }
     let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -255,7 +268,7 @@ pub fn prunes(
         yhi = yhi.max(p[1]);
     }
     if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
-        return false;
+        return CoupledOutcome::Kept { s: None };
     }
     let (xbar, ybar) = (0.5 * (xlo + xhi), 0.5 * (ylo + yhi));
     let pad = 1e-9 * (1.0 + xbar.abs() + ybar.abs());
@@ -268,7 +281,7 @@ pub fn prunes(
         let extra = HalfPlane { a, b, src: u32::MAX };
         if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, &sc.cuts, extra) {
             sc.counters.box_unproven += 1;
-            return false;
+            return CoupledOutcome::Kept { s: None };
         }
     }
     let frame = ch.frame;
@@ -303,17 +316,28 @@ pub fn prunes(
         }
     }
     // 3. The LP.
-    match solve_box_lp(&sc.rows) {
-        LpAnswer::VerifiedInfeasible => {
+    let dual = dual_simplex(&sc.rows);
+    match dual.lambdas {
+        Some(l) if verify_box_lp(&sc.rows, &l) => {
             sc.counters.pruned += 1;
-            true
+            CoupledOutcome::Pruned
         }
-        LpAnswer::Unverified => {
+        Some(_) => {
             sc.counters.unverified += 1;
-            false
+            CoupledOutcome::Kept { s: None }
         }
-        LpAnswer::Other => false,
+        None => CoupledOutcome::Kept { s: dual.point.map(|z| [z[2], z[3], z[4]]) },
     }
+}
+
+/// Outcome of the coupled test of one cube.
+#[derive(Clone, Copy, Debug)]
+pub enum CoupledOutcome {
+    /// Proven: no rotation of the cube reaches the level.
+    Pruned,
+    /// Not proven. `s`: the scaled rotation offset (δ = σ·s) of the LP's most feasible point, when the LP was
+    /// solved — a rotation worth scoring for the upper bound (it is only a candidate).
+    Kept { s: Option<V3> },
 }
 
 #[derive(Debug, PartialEq, Eq)]
@@ -328,7 +352,7 @@ pub enum LpAnswer {
 /// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_multipliers`], infeasibility only when
 /// [`verify_box_lp`] accepts them.
 pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
-    match dual_multipliers(rows) {
+    match dual_simplex(rows).lambdas {
         Some(l) if verify_box_lp(rows, &l) => LpAnswer::VerifiedInfeasible,
         Some(_) => LpAnswer::Unverified,
         None => LpAnswer::Other,
@@ -369,11 +393,14 @@ fn solve6(b: &[[f64; 6]; 6], r: [f64; 6]) -> Option<[f64; 6]> {
 /// Multipliers λ ≥ 0 that make max over the box of Σλ_j(c_j·z − β_j) as negative as possible, if some make it
 /// negative: the dual LP  min Σ_k(μ⁺_k + μ⁻_k) − Σ_j λ_j β_j  s.t.  Σ_j λ_j c_j + μ⁺ − μ⁻ = 0, Σ_j λ_j = 1,
 /// λ, μ ≥ 0 (6 equality rows), by the revised simplex method from the basis {λ_0, the five μ cancelling c_0}.
-/// A heuristic: its answer is only trusted after [`verify_box_lp`].
-pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
+/// A heuristic: its answer is only trusted after [`verify_box_lp`]. At an optimum with a non-negative value the
+/// system is (numerically) feasible and the dual of this LP, max_z min_j (c_j·z − β_j) over the box, has its
+/// maximiser at z = −y[0..5] (y the simplex multipliers): returned as `point`.
+pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
+    let none = DualAnswer { lambdas: None, point: None };
     let m = rows.len();
     if m == 0 {
-        return None;
+        return none;
     }
     // Rows scaled to unit ∞-norm (a positive scaling of a row scales its multiplier back).
     let scale_of: Vec<f64> = rows
@@ -403,6 +430,7 @@ pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
         basis[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
     }
     let mut best: Option<(f64, Vec<f64>)> = None;
+    let mut point = None;
     for iter in 0..200 {
         let mut bm = [[0.0; 6]; 6];
         for (q, &j) in basis.iter().enumerate() {
@@ -411,7 +439,7 @@ pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
                 bm[i][q] = a[i];
             }
         }
-        let xb = solve6(&bm, rhs)?;
+        let Some(xb) = solve6(&bm, rhs) else { return none };
         let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
         if best.as_ref().map_or(true, |(o, _)| obj < *o) {
             let mut l = vec![0.0; m];
@@ -430,7 +458,7 @@ pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
             }
         }
         let cb = [cost(basis[0]), cost(basis[1]), cost(basis[2]), cost(basis[3]), cost(basis[4]), cost(basis[5])];
-        let y = solve6(&bt, cb)?;
+        let Some(y) = solve6(&bt, cb) else { return none };
         // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
         let bland = iter > 100;
         let mut enter: Option<(usize, f64)> = None;
@@ -447,8 +475,12 @@ pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
                 }
             }
         }
-        let Some((je, _)) = enter else { break };
-        let d = solve6(&bm, column(je))?;
+        let Some((je, _)) = enter else {
+            // Optimal: the dual of this LP is max y5 subject to c_j·(−y[0..5]) − β_j ≥ y5, |y_k| ≤ 1.
+            point = Some([0, 1, 2, 3, 4].map(|k| (-y[k]).clamp(-1.0, 1.0)));
+            break;
+        };
+        let Some(d) = solve6(&bm, column(je)) else { return none };
         let mut leave: Option<(usize, f64)> = None;
         for i in 0..6 {
             if d[i] > 1e-12 {
@@ -461,7 +493,16 @@ pub fn dual_multipliers(rows: &[Row]) -> Option<Vec<f64>> {
         let Some((il, _)) = leave else { break };
         basis[il] = je;
     }
-    best.filter(|(o, _)| *o < 0.0).map(|(_, l)| l)
+    match best {
+        Some((o, l)) if o < 0.0 => DualAnswer { lambdas: Some(l), point: None },
+        _ => DualAnswer { lambdas: None, point },
+    }
+}
+
+/// Result of [`dual_simplex`]: multipliers with a negative value (to be verified), or the LP's most feasible point.
+pub struct DualAnswer {
+    pub lambdas: Option<Vec<f64>>,
+    pub point: Option<[f64; 5]>,
 }
 
 const U: f64 = f64::EPSILON; // unit roundoff ×2, deliberately generous

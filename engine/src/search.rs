@@ -6,7 +6,7 @@
 //! `max_alive` (bounded memory for weakly constrained data).
 
 use crate::bounds::CubeRotationBound;
-use crate::coupled::{self, CoupledScratch};
+use crate::coupled::{self, CoupledOutcome, CoupledScratch};
 use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
 use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
@@ -268,7 +268,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let order = &ordering.order;
         // Past the time limit the remaining cubes of the batch are left untested (kept alive, which is safe).
         let limit = opts.time_limit_s;
-        let results: Vec<Option<(Outcome, u64, u64)>> = batch
+        let results: Vec<Option<(Outcome, u64, u64, Option<(V3, V3, f64)>)>> = batch
             .par_iter()
             .with_min_len(32)
             .map_init(|| (Scratch::new(), CoupledScratch::new()), |(s, cs), &c| {
@@ -284,29 +284,44 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 } else {
                     test(data, &rbar, Some(&bound), eps, order, &cfg, s)
                 };
+                let mut cand = None;
                 let o = match o {
                     Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
-                        if coupled::prunes(data, &rbar, &bound, eps, order, &cfg_fine, cs) {
-                            Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX }
-                        } else {
-                            o
+                        match coupled::test(data, &rbar, &bound, eps, order, &cfg_fine, cs) {
+                            CoupledOutcome::Pruned => Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX },
+                            CoupledOutcome::Kept { s: sv } => {
+                                // The coupled LP's most feasible rotation is a good upper-bound candidate.
+                                if let Some(sv) = sv {
+                                    let rv = add(c, scale(sv, half));
+                                    cand = fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
+                                        .filter(|opt| opt.hi < ub)
+                                        .map(|opt| (rv, opt.t, opt.hi));
+                                }
+                                o
+                            }
                         }
                     }
                     o => o,
                 };
                 let od = s.one_d_solves;
                 s.one_d_solves = 0;
-                Some((o, od, s.examined))
+                Some((o, od, s.examined, cand))
             })
             .collect();
         queue.put_back(d, batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c));
-        let (batch, results): (Vec<V3>, Vec<(Outcome, u64, u64)>) =
+        let (batch, results): (Vec<V3>, Vec<(Outcome, u64, u64, Option<(V3, V3, f64)>)>) =
             batch.iter().zip(results.into_iter()).filter_map(|(c, r)| r.map(|r| (*c, r))).unzip();
         cubes_tested += batch.len() as u64;
         let ph = phase_mut(&mut phases, d, queue.half0);
         let mut killers = vec![];
         let mut survivors: Vec<V3> = vec![];
-        for (cube, (o, od, ex)) in batch.iter().zip(results.iter()) {
+        let mut lp_candidate: Option<(V3, V3, f64)> = None;
+        for (cube, (o, od, ex, cand)) in batch.iter().zip(results.iter()) {
+            if let Some(c) = cand {
+                if lp_candidate.as_ref().map_or(true, |b| c.2 < b.2) {
+                    lp_candidate = Some(*c);
+                }
+            }
             one_d += od;
             match o {
                 Outcome::Pruned { .. } => ph.examined_pruned += ex,
@@ -370,6 +385,14 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 .filter_map(|x| x)
                 .collect();
             let mut improved = false;
+            if let Some((rv, t, hi)) = lp_candidate {
+                if hi < ub {
+                    ub = hi;
+                    best_r = rotation_from_rotvec(rv);
+                    best_t = t;
+                    improved = true;
+                }
+            }
             for (k, hi, t) in scored {
                 if hi < ub {
                     ub = hi;
