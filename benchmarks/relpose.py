@@ -1,7 +1,8 @@
 """Relative-pose benchmark: default mode vs paper mode vs pycolmap RANSAC + refinement, side by side.
 
 Not a test. Prints one table per run (time, cubes, UB, LB, gap in radians and pixels at f = 800 px) and the
-paper/default time ratio measured in the same run, then the per-phase statistics of one problem.
+paper/default time ratio measured in the same run, then the per-phase statistics of one problem. Times are the
+median of --repeats runs (3) for runs under a second, after one warm-up call.
 
     python benchmarks/relpose.py                 # full set
     python benchmarks/relpose.py --quick         # smaller set
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import time
 
 import numpy as np
@@ -58,6 +60,20 @@ def pycolmap_baseline(p):
     return dt, err
 
 
+def timed(run, repeats: int):
+    """Median wall time of `run()` over `repeats` calls (one call when the first takes over a second), and the
+    last result."""
+    ts = []
+    out = None
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        out = run()
+        ts.append(time.perf_counter() - t0)
+        if ts[0] > 1.0:
+            break
+    return statistics.median(ts), out
+
+
 def px(a: float) -> float:
     return math.tan(a) * F_PX
 
@@ -69,7 +85,11 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=30.0)
     ap.add_argument("--gap", type=float, default=0.01)
     ap.add_argument("--out", default="")
+    ap.add_argument("--repeats", type=int, default=3, help="median of this many runs for runs under 1 s")
     a = ap.parse_args()
+    # Warm-up (thread pool, first-call costs), not reported.
+    w = make_problem("sideways", 29, seed=1, fov_deg=60, focal_px=F_PX, noise_px=0.5)
+    certinit.certify_relative_pose(w.rays1, w.rays2)
     head = (f"{'problem':24s} {'mode':8s} {'time s':>8s} {'cubes':>9s} {'UB rad':>10s} {'LB rad':>10s} "
             f"{'gap %':>6s} {'UB px':>7s} {'gap px':>8s} {'status':>11s}")
     lines = [head]
@@ -80,16 +100,16 @@ def main() -> None:
             continue
         times = {}
         for mode in ("default", "paper"):
-            t0 = time.perf_counter()
-            c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap, time_limit_s=a.time_limit, mode=mode)
-            dt = time.perf_counter() - t0
+            dt, c = timed(lambda: certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap,
+                                                                 time_limit_s=a.time_limit, mode=mode), a.repeats)
             times[mode] = dt
             line = (f"{name:24s} {mode:8s} {dt:8.3f} {c.stats.cubes_tested:9d} {c.upper_bound_rad:10.3e} "
                     f"{c.lower_bound_rad:10.3e} {100 * c.relative_gap:6.2f} {px(c.upper_bound_rad):7.3f} "
                     f"{c.gap_px(F_PX):8.4f} {c.status.value:>11s}")
             print(line, flush=True)
             lines.append(line)
-        dt, err = pycolmap_baseline(p)
+        runs = [pycolmap_baseline(p) for _ in range(max(a.repeats, 1))]
+        dt, err = statistics.median(r[0] for r in runs), runs[-1][1]
         line = f"{name:24s} {'pycolmap':8s} {dt:8.3f} {'-':>9s} {err:10.3e} {'-':>10s} {'-':>6s} {px(err):7.3f}"
         print(line, flush=True)
         lines.append(line)

@@ -81,7 +81,11 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
         for d in &dirs {
             local += 1;
             let r2 = mat_mul(&rotation_from_rotvec(scale(*d, step)), &r);
-            if let Some(opt) = fixed_rotation_optimum_cfg(data, &r2, Some(level * (1.0 - 1e-7)), 1e-7, &order, scratch, &WITNESS_CFG_FAST) {
+            // The bisection only needs the precision of the current step (an accepted level is the exact cost of
+            // its witness either way): 1e-7 relative once the steps are small, coarser before (measured: ~15 %
+            // less initial-estimate time, same upper bounds).
+            let tol = (0.1 * step).clamp(1e-7, 1e-2);
+            if let Some(opt) = fixed_rotation_optimum_cfg(data, &r2, Some(level * (1.0 - 1e-7)), tol, &order, scratch, &WITNESS_CFG_FAST) {
                 if opt.hi < level {
                     r = r2;
                     t = opt.t;

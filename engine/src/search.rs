@@ -284,6 +284,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 } else {
                     test(data, &rbar, Some(&bound), eps, order, &cfg, s)
                 };
+                // Counters of the cube test itself (the candidate scoring below reuses the scratch).
+                let (od, ex) = (s.one_d_solves, s.examined);
+                s.one_d_solves = 0;
                 let mut cand = None;
                 let o = match o {
                     Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
@@ -303,9 +306,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     }
                     o => o,
                 };
-                let od = s.one_d_solves;
                 s.one_d_solves = 0;
-                Some((o, od, s.examined, cand))
+                Some((o, od, ex, cand))
             })
             .collect();
         queue.put_back(d, batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c));
@@ -384,13 +386,13 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 })
                 .filter_map(|x| x)
                 .collect();
-            let mut improved = false;
+            let (mut from_lp, mut from_centre) = (false, false);
             if let Some((rv, t, hi)) = lp_candidate {
                 if hi < ub {
                     ub = hi;
                     best_r = rotation_from_rotvec(rv);
                     best_t = t;
-                    improved = true;
+                    from_lp = true;
                 }
             }
             for (k, hi, t) in scored {
@@ -398,15 +400,16 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     ub = hi;
                     best_r = rotation_from_rotvec(survivors[k]);
                     best_t = t;
-                    improved = true;
+                    from_centre = true;
                 }
             }
-            if improved {
+            if from_lp || from_centre {
                 upper_improvements += 1;
             }
-            if improved {
-                // Polish the new best rotation locally (on its hardest correspondences), then re-sort the
-                // constraint order by the errors of the new best pose.
+            // A new best from a survivor's centre is polished locally (on its hardest correspondences); one from
+            // the coupled LP is already the linearised problem's best point in its cube (measured: polishing it
+            // costs ~10 ms and gains nothing). Then the constraint order is re-sorted by the new best pose's errors.
+            if from_centre {
                 let e = exact_errors(data, &best_r, best_t);
                 let mut idx: Vec<usize> = (0..n).collect();
                 idx.sort_by(|&a, &b| e[b].partial_cmp(&e[a]).unwrap_or(std::cmp::Ordering::Equal));
@@ -421,6 +424,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                         best_t = opt.t;
                     }
                 }
+            }
+            if from_lp || from_centre {
                 let e = exact_errors(data, &best_r, best_t);
                 let kills = std::mem::take(&mut ordering.kills);
                 ordering = Ordering::new(n, opts.seed, opts.paper, Some(&e));
