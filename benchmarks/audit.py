@@ -4,7 +4,7 @@ Not a test. Builds a project with pycolmap.synthesize_dataset (SIMPLE_RADIAL cam
 0.5 px keypoint noise), reconstructs it with pycolmap.incremental_mapping, then audits every registered pair
 image, and the pairs of consecutive frames (k, k+1) by default, at the default 1 % gap (2 items in flight, 1
 engine thread each). In these generated projects every image sees every point, so all n(n−1)/2 pairs overlap;
-`--all-pairs` audits them all (435 pairs for 30 images: about half an hour here), otherwise the full audit time
+`--all-pairs` audits them all (435 pairs for 30 images: about 4 minutes here), otherwise the full audit time
 is extrapolated from the mean time per pair. Prints time per pair and per image, the share that reached the
 gap, the ratio model error / LB, and the summary buckets; also the time COLMAP's mapper took, for scale.
 
