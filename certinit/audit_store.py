@@ -17,7 +17,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 from . import database_writer as dbw
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, check_database
 
-AUDIT_TABLE = "certinit_audit"
+AUDIT_TABLE = dbw.AUDIT_TABLE
 
 #: (name, SQL type) of every column; units in docs/database.md.
 AUDIT_COLUMNS: Tuple[Tuple[str, str], ...] = (

@@ -36,6 +36,8 @@ from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path
 logger = logging.getLogger("certinit")
 
 CERT_TABLE = "certinit_certificates"
+# Written by `certinit audit` (certinit/audit_store.py); named here so that restore can drop it.
+AUDIT_TABLE = "certinit_audit"
 BACKUP_TABLE = "certinit_backup"
 
 TVG_COLUMNS = ("pair_id", "rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
@@ -355,9 +357,10 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     return n_geo
 
 
-def restore(path: str, *, timeout_s: float = 5.0) -> int:
+def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> int:
     """Put every backed-up two_view_geometries row back byte for byte and drop the
-    certinit tables, in one transaction.  Returns the number of rows restored."""
+    certinit tables (``certinit_backup``, ``certinit_certificates`` and, unless ``keep_audit``,
+    ``certinit_audit``), in one transaction.  Returns the number of rows restored."""
     check_database(path, for_writing=True)
     with _write_transaction(path, timeout_s, "restore") as con:
         n = 0
@@ -383,6 +386,8 @@ def restore(path: str, *, timeout_s: float = 5.0) -> int:
             con.execute(f"DROP TABLE {BACKUP_TABLE}")
         if _table_exists(con, CERT_TABLE):
             con.execute(f"DROP TABLE {CERT_TABLE}")
+        if not keep_audit and _table_exists(con, AUDIT_TABLE):
+            con.execute(f"DROP TABLE {AUDIT_TABLE}")
     return n
 
 

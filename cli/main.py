@@ -203,13 +203,14 @@ def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst
 
 @main.command()
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
+@click.option("--keep-audit", is_flag=True, help="Keep the certinit_audit table (the results of 'certinit audit').")
 @_verbosity
-def restore(database: str, quiet: int, verbose: int) -> None:
+def restore(database: str, keep_audit: bool, quiet: int, verbose: int) -> None:
     """Put back every two-view geometry certinit replaced and drop the certinit tables."""
     _setup_logging(quiet, verbose)
     from certinit.database_writer import restore as do_restore
 
-    n = _run(lambda: do_restore(database))
+    n = _run(lambda: do_restore(database, keep_audit=keep_audit))
     if quiet == 0:
         click.echo(f"restored {n} two-view geometr{'y' if n == 1 else 'ies'}; certinit tables removed")
 

@@ -221,6 +221,21 @@ def test_rerun_replaces_rows_of_the_same_items(project, untouched, tmp_path):
     assert json.loads(r["settings"])["gap_tol"] == 0.3
 
 
+def test_restore_drops_the_audit_table_unless_kept(untouched, tmp_path):
+    db0, _res, before = untouched
+    schema0, rows0 = before
+    kept = copy_db(db0, tmp_path / "kept.db")
+    r = cli("restore", str(kept), "--keep-audit")
+    assert r.returncode == 0, r.stderr
+    assert AUDIT_TABLE in tables(kept)
+    assert read_audit(str(kept)) == read_audit(str(db0))
+    dropped = copy_db(db0, tmp_path / "dropped.db")
+    r = cli("restore", str(dropped))
+    assert r.returncode == 0, r.stderr
+    schema1, rows1 = db_content(dropped)
+    assert rows1 == rows0 and schema1 == schema0  # as before the audit
+
+
 def test_plots(untouched, tmp_path):
     pytest.importorskip("matplotlib")
     from certinit.audit_plots import write_plots
