@@ -579,6 +579,12 @@ pub(crate) mod soundness {
                             "case {case}: pruned a cube (half {half}, paper {paper}) containing a rotation of cost {level}"
                         );
                         checked += 1;
+                        if !paper {
+                            // The search's last word on a cube: the LP with lazy exact-hull cuts.
+                            let lazy = TestConfig { lazy_rounds: 4, tips: false, ..cfg };
+                            let o = test(&data, &rotation_from_rotvec(centre), Some(&bd), level, &order, &lazy, &mut s);
+                            assert!(matches!(o, Outcome::Feasible { .. }), "case {case}: lazy cuts pruned a cube (half {half}) containing a rotation of cost {level}");
+                        }
                         if !paper && half > 0.0 {
                             let pr = crate::coupled::prunes(&data, &rotation_from_rotvec(centre), &bd, level, &order, &cfg, &mut cs);
                             assert!(!pr, "case {case}: the coupled test pruned a cube (half {half}) containing a rotation of cost {level}");

@@ -15,6 +15,9 @@ use crate::initial::initial_estimate;
 use rayon::prelude::*;
 use std::time::Instant;
 
+/// Rounds of lazy exact-hull cuts for the cubes the LP and the coupled test both keep.
+const LAZY_ROUNDS: u32 = 4;
+
 #[derive(Clone, Debug)]
 pub struct SearchOptions {
     /// Stop when UB − LB ≤ max(gap_abs, gap_rel·UB) (radians / fraction).
@@ -231,6 +234,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let initial_upper = ub;
     let cfg = test_config_for(opts);
     let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: false, ..cfg } };
+    // For the cubes both the LP and the coupled test keep: exact-hull separation of the LP's witness (lazy cuts).
+    let cfg_lazy = TestConfig { lazy_rounds: LAZY_ROUNDS, ..cfg_fine };
 
     let mut queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
     let mut phases: Vec<PhaseStats> = vec![];
@@ -293,6 +298,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                         match coupled::test(data, &rbar, &bound, eps, order, &cfg_fine, cs) {
                             CoupledOutcome::Pruned => Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX },
                             CoupledOutcome::Kept { s: sv } => {
+                                // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
+                                // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
+                                // remove it. Only for the few cubes everything else keeps.
+                                if let Outcome::Pruned { by, killer } = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s) {
+                                    return Some((Outcome::Pruned { by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by }, killer }, od, ex, None));
+                                }
                                 // The coupled LP's most feasible rotation is a good upper-bound candidate.
                                 if let Some(sv) = sv {
                                     let rv = add(c, scale(sv, half));
