@@ -148,11 +148,9 @@ pub fn phase_mut(phases: &mut Vec<PhaseStats>, depth: usize, half0: f64) -> &mut
     &mut phases[depth]
 }
 
-/// Largest level L ≤ `hi` at which `prunes(centre, half, L)` holds for every cube. The live cubes' own bound is
-/// usually a little below `hi`, so the levels hi·(0.99, 0.95, 0.9, 0.8, 0.6, 0.4, 0.2, 0.1) are tried from the top
-/// (a failing level stops at its first unpruned cube, a passing one tests every cube in parallel), then the
-/// bracket found is bisected. Time-boxed to `budget_s`; past it a cube counts as not pruned, so the answer is
-/// always a proven level (0 if none).
+/// Largest level L ≤ `hi` at which `prunes(centre, half, L)` holds for every cube (bisection over L; each step
+/// tests all cubes in parallel). Time-boxed to `budget_s`; past it a cube counts as not pruned, so the
+/// bisection stops at the last proven level. Returns that level (0 if none).
 pub fn bounding_pass(cubes: &[(V3, f64)], hi: f64, budget_s: f64, prunes: impl Fn(V3, f64, f64) -> bool + Sync) -> f64 {
     let t0 = Instant::now();
     let all_pruned = |level: f64| -> bool {
@@ -162,19 +160,9 @@ pub fn bounding_pass(cubes: &[(V3, f64)], hi: f64, budget_s: f64, prunes: impl F
             .map(|&(c, h)| t0.elapsed().as_secs_f64() <= budget_s && prunes(c, h, level))
             .all(|p| p)
     };
-    if all_pruned(hi) {
-        return hi;
-    }
     let (mut lo, mut top) = (0.0, hi);
-    for f in [0.99, 0.95, 0.9, 0.8, 0.6, 0.4, 0.2, 0.1] {
-        if t0.elapsed().as_secs_f64() > budget_s {
-            return 0.0;
-        }
-        if all_pruned(f * hi) {
-            lo = f * hi;
-            break;
-        }
-        top = f * hi;
+    if all_pruned(top) {
+        return top;
     }
     for _ in 0..40 {
         if t0.elapsed().as_secs_f64() > budget_s || top - lo <= 1e-3 * top {
