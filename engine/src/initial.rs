@@ -76,7 +76,9 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
     let (mut r, mut t, mut level) = (r0, t0, level0);
     let mut step = 2e-2;
     let mut local = 0;
-    while step > 1e-8 && local < 3000 {
+    // Steps end at 1e-6 rad: the search refines the upper bound further (its coupled-LP candidates); 1e-8 was
+    // measured to cost ~15 % more initial-estimate time for the same certificates.
+    while step > 1e-6 && local < 3000 {
         let mut improved = false;
         for d in &dirs {
             local += 1;
