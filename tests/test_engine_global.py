@@ -219,3 +219,26 @@ def test_medium_problem_bounds_vs_pycolmap_pose(kind, n):
     colmap_cost = O.cost_dual(Rp, O.unit(cp), p.rays1, p.rays2)
     assert cert.lower_bound_rad <= colmap_cost * (1 + 1e-12), (cert.lower_bound_rad, colmap_cost)
     _check_certificate(cert, p, upper_limit=colmap_cost)
+
+
+def test_large_error_pair_closes_its_gap():
+    """A generated-project pair whose L∞ optimum is ~0.0125 rad (tests/data/large_error_pair.txt): the polyhedral
+    cuts alone leave a slack above the 1 % gap there (it once ran into every limit with LB 0); with the lazy
+    exact-hull cuts on the cubes everything else keeps it must close the gap well inside a cube budget. The
+    returned UB is the dual oracle's exact cost of the returned pose, and the ground truth being unknown, the LB
+    is checked against the cost of pycolmap's RANSAC estimate."""
+    data = np.loadtxt(os.path.join(os.path.dirname(__file__), "data", "large_error_pair.txt"))
+    r1, r2 = data[:, :3], data[:, 3:]
+    cert = certinit.certify_relative_pose(r1, r2, gap_tol=GAP_TOL, gap_abs=GAP_ABS, time_limit_s=60.0,
+                                          threads=1, max_cubes=1_000_000)
+    assert cert.status == certinit.CertificateStatus.OPTIMAL, (cert.status, cert.stats.cubes_tested)
+    R, c = O.pose_to_rc(cert.rotation, cert.translation)
+    dual = O.error_dual(R, c, r1, r2)
+    assert abs(cert.upper_bound_rad - float(np.max(dual))) <= 1e-9
+    assert cert.gap_rad <= GAP_TOL * cert.upper_bound_rad * (1 + 1e-9)
+    assert 0.011 < cert.upper_bound_rad < 0.014
+    import pycolmap
+    est = pycolmap.estimate_relative_pose(r1, r2, pycolmap.RANSACOptions(max_error=0.05, random_seed=0))
+    if est is not None:
+        Rp, cp = O.pose_to_rc(est["cam2_from_cam1"].rotation.matrix(), est["cam2_from_cam1"].translation)
+        assert cert.lower_bound_rad <= float(np.max(O.error_dual(Rp, cp, r1, r2))) * (1 + 1e-12)
