@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pycolmap
@@ -23,6 +25,7 @@ import certinit
 from certinit.synthetic import make_problem
 
 F_PX = 800.0
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def problems(quick: bool):
@@ -36,6 +39,10 @@ def problems(quick: bool):
         out.append((f"weak 40deg N=16 s{s}", make_problem("sideways", 16, seed=s, fov_deg=40, focal_px=F_PX, noise_px=0.5)))
     for s in seeds:
         out.append((f"weak 60deg N=20 s{s}", make_problem("sideways", 20, seed=s, fov_deg=60, focal_px=F_PX, noise_px=0.5)))
+    if not quick:
+        # A generated-project pair with a large L∞ optimum (~0.0125 rad), tests/data/large_error_pair.txt.
+        d = np.loadtxt(os.path.join(ROOT, "tests", "data", "large_error_pair.txt"))
+        out.append(("large-error pair N=143", SimpleNamespace(rays1=d[:, :3], rays2=d[:, 3:])))
     return out
 
 
