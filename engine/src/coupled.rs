@@ -9,7 +9,7 @@
 //! second-order terms only are verified. The cut N(δ)·t ≥ 0 is bilinear in (t, s); on a box of the chart that
 //! provably holds every feasible epipole (the zeroth-order system, proven by the exact incremental LP), the
 //! product is split into a term linear in s and a bounded remainder. The result is a 5-variable LP in
-//! (x, y, s) whose infeasibility — a Farkas certificate from clarabel's dual, checked here with rounding
+//! (x, y, s) whose infeasibility — a Farkas certificate from our own dual simplex, checked here with rounding
 //! allowances — proves that no rotation of the cube reaches the level.
 
 use crate::bounds::CubeRotationBound;
@@ -343,7 +343,7 @@ pub enum CoupledOutcome {
 #[derive(Debug, PartialEq, Eq)]
 pub enum LpAnswer {
     VerifiedInfeasible,
-    /// clarabel says infeasible, the certificate did not verify.
+    /// The dual simplex found multipliers, the certificate did not verify.
     Unverified,
     /// Feasible or unsolved.
     Other,
@@ -540,7 +540,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// The Farkas check never accepts a certificate for a box LP that has a feasible point (random rows built
-    /// around a known point, random multipliers and clarabel's own).
+    /// around a known point, random multipliers and the dual simplex's own).
     #[test]
     fn verifier_never_accepts_a_feasible_system() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
