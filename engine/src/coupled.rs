@@ -13,7 +13,7 @@
 //! allowances — proves that no rotation of the cube reaches the level.
 
 use crate::bounds::CubeRotationBound;
-use crate::feasibility::{inflate, relaxed_system, Data, Directional, TestConfig};
+use crate::feasibility::{inflate, relaxed_system, Chart, Data, Directional, Frame, TestConfig};
 use crate::geometry::*;
 use crate::lp2d::{HalfPlane, Lp2, Step};
 
@@ -156,7 +156,7 @@ fn row_of(n: V3, fam: &Family, chart: &BoxChart) -> Row {
 
 /// The proven chart box: every epipole of the zeroth-order system has x ∈ [x̄ ± X], y ∈ [ȳ ± Y].
 struct BoxChart {
-    frame: crate::feasibility::Frame,
+    frame: Frame,
     hx: f64,
     hy: f64,
     t_bar: V3,
@@ -242,11 +242,33 @@ pub fn test(
     cfg: &TestConfig,
     sc: &mut CoupledScratch,
 ) -> CoupledOutcome {
-    sc.counters.tests += 1;
-    let ch = match relaxed_system(data, rbar, bound, eps, order, cfg, &mut sc.cuts) {
-        Some(c) => c,
-        None => return CoupledOutcome::Kept { s: None },
+    let mut cuts = std::mem::take(&mut sc.cuts);
+    let out = match relaxed_system(data, rbar, bound, eps, order, cfg, &mut cuts) {
+        Some(ch) => test_system(data, rbar, bound, eps, order, cfg, &ch, &cuts, sc),
+        None => {
+            sc.counters.tests += 1;
+            CoupledOutcome::Kept { s: None }
+        }
     };
+    sc.cuts = cuts;
+    out
+}
+
+/// The coupled test given the cube's zeroth-order system: its chart and every non-pivot cut (as the cube test
+/// just built them: `feasibility::Scratch::chart` and `lp.cons[4..]` after a feasible test).
+#[allow(clippy::too_many_arguments)]
+pub fn test_system(
+    data: &Data,
+    rbar: &M3,
+    bound: &CubeRotationBound,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    ch: &Chart,
+    cuts: &[HalfPlane],
+    sc: &mut CoupledScratch,
+) -> CoupledOutcome {
+    sc.counters.tests += 1;
     // 1. A box of the chart holding the zeroth-order feasible set: clip, grow, prove each side.
     sc.poly.clear();
     sc.poly.extend_from_slice(ch.polygon());
@@ -254,7 +276,7 @@ pub fn test(
     let k = sc.poly.len() as f64;
     let (cx, cy) = (sc.poly.iter().map(|p| p[0]).sum::<f64>() / k, sc.poly.iter().map(|p| p[1]).sum::<f64>() / k);
     sc.poly.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).partial_cmp(&(q[1] - cy).atan2(q[0] - cx)).unwrap_or(std::cmp::Ordering::Equal));
-    for h in sc.cuts.iter() {
+    for h in cuts.iter() {
         clip(&mut sc.poly, &mut sc.tmp, h);
         if sc.poly.is_empty() {
             return CoupledOutcome::Kept { s: None };
@@ -279,7 +301,7 @@ pub fn test(
     // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
     for (a, b) in sides {
         let extra = HalfPlane { a, b, src: u32::MAX };
-        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, &sc.cuts, extra) {
+        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, cuts, extra) {
             sc.counters.box_unproven += 1;
             return CoupledOutcome::Kept { s: None };
         }
@@ -306,7 +328,7 @@ pub fn test(
         }
         if r1.is_none() || r2.is_none() {
             sc.counters.fallbacks += 1;
-            for h in sc.cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
+            for h in cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
                 // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
                 sc.rows.push(Row {
                     c: [h.a[0] * hx, h.a[1] * hy, 0.0, 0.0, 0.0],

@@ -68,10 +68,13 @@ pub struct Scratch {
     pub one_d_solves: u64,
     /// Correspondences examined by the last test (its cost driver).
     pub examined: u64,
+    /// After a test that ended feasible with a chart: that chart; `lp.cons` then holds the pivot's four cuts
+    /// followed by every other cut of the relaxed system (the coupled test reuses them).
+    pub chart: Option<Chart>,
 }
 impl Scratch {
     pub fn new() -> Self {
-        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0, examined: 0 }
+        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0, examined: 0, chart: None }
     }
 }
 
@@ -81,6 +84,7 @@ pub struct Data {
     pub vp: Vec<V3>,
 }
 
+#[derive(Clone, Copy)]
 pub struct Frame {
     pub n0: V3,
     pub f1: V3,
@@ -350,6 +354,7 @@ pub fn test(
     let a = inflate(eps);
     let sca = a.sin_cos();
     scratch.lenses.clear();
+    scratch.chart = None;
     if a >= std::f64::consts::FRAC_PI_2 {
         return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true };
     }
@@ -474,7 +479,9 @@ pub fn test(
     }
     scratch.one_d_solves += lp.one_d_solves;
     lp.one_d_solves = 0;
-    Outcome::Feasible { t: frame.lift(lp.p), verified }
+    let t = frame.lift(lp.p);
+    scratch.chart = Some(ch);
+    Outcome::Feasible { t, verified }
 }
 
 #[cfg(test)]

@@ -295,7 +295,14 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 let mut cand = None;
                 let o = match o {
                     Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
-                        match coupled::test(data, &rbar, &bound, eps, order, &cfg_fine, cs) {
+                        // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
+                        let outcome = match &s.chart {
+                            Some(ch) if s.lp.cons.len() >= 4 => {
+                                coupled::test_system(data, &rbar, &bound, eps, order, &cfg_fine, ch, &s.lp.cons[4..], cs)
+                            }
+                            _ => CoupledOutcome::Kept { s: None },
+                        };
+                        match outcome {
                             CoupledOutcome::Pruned => Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX },
                             CoupledOutcome::Kept { s: sv } => {
                                 // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
