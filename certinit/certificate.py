@@ -19,10 +19,19 @@ class CertificateStatus(enum.Enum):
     """The cube budget ended the search; the bounds are valid, the gap may exceed the tolerance."""
     RESOLUTION_LIMIT = "resolution_limit"
     """Some cube reached the smallest size without being decided; the bounds are valid."""
+    INCONSISTENT = "inconsistent"
+    """Proven: no pose fits every used correspondence within the consistency level τ (LB ≥ τ)."""
+    AMBIGUOUS = "ambiguous"
+    """Stopped at a witness: a pose of exactly recomputed error ≤ the region level, far from the returned one."""
 
     @property
     def gap_reached(self) -> bool:
         return self is CertificateStatus.OPTIMAL
+
+    @property
+    def is_final(self) -> bool:
+        """A decision (optimal, inconsistent or ambiguous), not a limit that ended the search."""
+        return self in (CertificateStatus.OPTIMAL, CertificateStatus.INCONSISTENT, CertificateStatus.AMBIGUOUS)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ x2 = R x1 + t with |t| = 1. Angles are radians unless a name says ``_px`` (pixel
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -29,6 +30,13 @@ class RelativePoseCertificate(CertifiedBounds):
 
     ``upper_bound_rad`` is the exactly recomputed L∞ error of ``cam2_from_cam1`` (max of ``errors_rad``); no
     relative pose has an L∞ error below ``lower_bound_rad``.
+
+    The certified pose region (docs/method.md §8): every relative pose whose L∞ error is at most
+    ``region_level_rad`` (L = region_factor × UB) has a rotation within ``rotation_extent_deg`` of
+    ``cam2_from_cam1``'s and a baseline direction (camera-2 centre seen from camera 1) within
+    ``translation_extent_deg`` of its. Read as set membership: if every inlier's true error is at most L, the true
+    pose lies in that region. ``ambiguous``: a *witness* pose (``witness``, cam2_from_cam1, exact error
+    ``witness_cost_rad`` ≤ L) lies beyond a threshold — many poses fit these inliers equally well.
     """
 
     cam2_from_cam1: Any  # pycolmap.Rigid3d
@@ -45,6 +53,29 @@ class RelativePoseCertificate(CertifiedBounds):
     num_correspondences: int
     mode: str
     settings: dict = field(default_factory=dict)
+    region_level_rad: float = math.nan
+    """L (radians) of the region; NaN when no region was computed (region off, or INCONSISTENT)."""
+    rotation_extent_deg: float = math.nan
+    """Proven bound (degrees) on the rotation angle between any pose of error ≤ L and the returned one."""
+    translation_extent_deg: float = math.nan
+    """Proven bound (degrees) on the angle between baseline directions of any pose of error ≤ L and the returned one."""
+    region_pinned: bool = False
+    """Both extents within the thresholds they were searched against."""
+    ambiguous: bool = False
+    witness: Any = None  # pycolmap.Rigid3d (cam2_from_cam1, unit translation) or None
+    witness_cost_rad: float = math.nan
+    consistency_level_rad: Optional[float] = None
+    """τ (radians) the pair was tested against, or None."""
+
+    def __repr__(self) -> str:
+        mrad = 1e3
+        gap = f"{100 * self.relative_gap:.1f} %" if self.upper_bound_rad > 0 else "0 %"
+        extra = ""
+        if math.isfinite(self.rotation_extent_deg):
+            extra = f", region {self.rotation_extent_deg:.2f}°/{self.translation_extent_deg:.1f}°"
+        return (f"RelativePoseCertificate({self.status.name}, UB {self.upper_bound_rad * mrad:.3f} mrad, "
+                f"LB {self.lower_bound_rad * mrad:.3f} mrad, gap {gap}{extra}, {self.num_correspondences} corr., "
+                f"{self.elapsed_s:.2f} s)")
 
 
 def _ransac_rotation(rays1: np.ndarray, rays2: np.ndarray) -> Optional[np.ndarray]:
@@ -78,6 +109,11 @@ def certify_relative_pose(
     max_cubes: Optional[int] = None,
     max_alive_cubes: int = 4_000_000,
     normalize: bool = True,
+    max_error_rad: Optional[float] = None,
+    region_factor: float = 1.5,
+    max_rotation_extent_deg: float = 2.0,
+    max_translation_extent_deg: float = 10.0,
+    stop_if_ambiguous: bool = False,
     _ablation: Optional[dict] = None,
 ) -> RelativePoseCertificate:
     """Globally optimal L∞ relative pose of two calibrated views, with a certified lower bound.
@@ -96,6 +132,13 @@ def certify_relative_pose(
         max_cubes: budget of cube tests (None: unlimited).
         max_alive_cubes: above this many live cubes the search goes depth-first (bounds memory).
         normalize: normalise non-unit rays (True) or reject them with :class:`InputError` (False).
+        max_error_rad: τ, radians (None: no decision). Decided first: when the search proves that no pose fits
+            every correspondence within τ, it stops with status INCONSISTENT (LB ≥ τ).
+        region_factor: k ≥ 1; the certified pose region is bounded at level L = k·UB (0 turns it off).
+        max_rotation_extent_deg, max_translation_extent_deg: thresholds (degrees) of the region: a pose of
+            error ≤ L beyond either one is a witness of ambiguity (``ambiguous``); a region within both is
+            ``region_pinned``.
+        stop_if_ambiguous: end with status AMBIGUOUS at the first witness (else optimise to the gap anyway).
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test}); every setting is sound, only
@@ -109,6 +152,14 @@ def certify_relative_pose(
     if mode not in ("default", "paper"):
         raise InputError(f"mode must be 'default' or 'paper', got {mode!r}")
     check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
+    if max_error_rad is not None and not (math.isfinite(max_error_rad) and 0 < max_error_rad < math.pi / 2):
+        raise InputError(f"max_error_rad must be in (0, π/2) radians, got {max_error_rad!r}")
+    if not (math.isfinite(region_factor) and (region_factor == 0 or region_factor >= 1)):
+        raise InputError(f"region_factor must be 0 (off) or ≥ 1, got {region_factor!r}")
+    for name, v in (("max_rotation_extent_deg", max_rotation_extent_deg),
+                    ("max_translation_extent_deg", max_translation_extent_deg)):
+        if not (math.isfinite(v) and 0 < v <= 180):
+            raise InputError(f"{name} must be in (0, 180] degrees, got {v!r}")
     r1 = check_rays("rays1", rays1, normalize)
     r2 = check_rays("rays2", rays2, normalize)
     if r1.shape[0] != r2.shape[0]:
@@ -131,7 +182,9 @@ def certify_relative_pose(
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
         int(max_cubes if max_cubes is not None else 2**62), int(max_alive_cubes), mode == "paper", threads,
-        ablation=_ablation,
+        ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
+        region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
+        max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out["R"])
@@ -140,6 +193,20 @@ def certify_relative_pose(
     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
     stats = SearchStats.from_engine(out)
     surv = np.asarray(out["survivors"]).reshape(-1, 4)
+    region = out.get("region")
+    region_fields: dict = {}
+    if region is not None:
+        w = region["witness"]
+        witness = None
+        if w is not None:
+            wr = np.asarray(w["R"])
+            witness = pycolmap.Rigid3d(pycolmap.Rotation3d(wr), -wr @ np.asarray(w["c"]))
+        region_fields = dict(
+            region_level_rad=float(region["level"]), rotation_extent_deg=math.degrees(region["rotation_extent"]),
+            translation_extent_deg=math.degrees(region["translation_extent"]), region_pinned=bool(region["pinned"]),
+            ambiguous=w is not None, witness=witness,
+            witness_cost_rad=float(w["cost"]) if w is not None else math.nan,
+        )
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
         upper_bound_rad=float(out["upper"]), lower_bound_rad=float(out["lower"]),
@@ -147,7 +214,10 @@ def certify_relative_pose(
         survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
         num_correspondences=int(r1.shape[0]), mode=mode,
         settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "mode": mode,
-                  "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes},
+                  "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes, "max_error_rad": max_error_rad,
+                  "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
+                  "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous},
+        consistency_level_rad=max_error_rad, **region_fields,
     )
     logger.debug(
         "certified %d correspondences: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",

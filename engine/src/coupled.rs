@@ -198,6 +198,50 @@ fn proven_empty(lp: &mut Lp2, p0: [f64; 2], pivot: &[HalfPlane; 4], cuts: &[Half
     false
 }
 
+/// A box [x̄ ± X] × [ȳ ± Y] of the chart that provably holds every point of the system {pivot cuts, `cuts`}
+/// (docs/method.md §3.4, Lemma 7): chosen from an approximate clipping of the pivot polygon, grown by 25 %, then
+/// each of its four outsides proven empty by the incremental LP. None when a side could not be proven (or the
+/// clipping found nothing to bound). Returns (x̄, ȳ, X, Y).
+pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Option<(f64, f64, f64, f64)> {
+    sc.poly.clear();
+    sc.poly.extend_from_slice(ch.polygon());
+    // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
+    let k = sc.poly.len() as f64;
+    let (cx, cy) = (sc.poly.iter().map(|p| p[0]).sum::<f64>() / k, sc.poly.iter().map(|p| p[1]).sum::<f64>() / k);
+    sc.poly.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).total_cmp(&(q[1] - cy).atan2(q[0] - cx)));
+    for h in cuts.iter() {
+        clip(&mut sc.poly, &mut sc.tmp, h);
+        if sc.poly.is_empty() {
+            return None;
+        }
+    }
+    let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in sc.poly.iter() {
+        xlo = xlo.min(p[0]);
+        xhi = xhi.max(p[0]);
+        ylo = ylo.min(p[1]);
+        yhi = yhi.max(p[1]);
+    }
+    if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
+        return None;
+    }
+    let (xbar, ybar) = (0.5 * (xlo + xhi), 0.5 * (ylo + yhi));
+    let pad = 1e-9 * (1.0 + xbar.abs() + ybar.abs());
+    let hx = 0.5 * (xhi - xlo) * (1.0 + BOX_GROWTH) + pad;
+    let hy = 0.5 * (yhi - ylo) * (1.0 + BOX_GROWTH) + pad;
+    let p0 = ch.lowest_vertex();
+    let sides = [([-1.0, 0.0], xbar - hx), ([1.0, 0.0], -(xbar + hx)), ([0.0, -1.0], ybar - hy), ([0.0, 1.0], -(ybar + hy))];
+    // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
+    for (a, b) in sides {
+        let extra = HalfPlane { a, b, src: u32::MAX };
+        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, cuts, extra) {
+            sc.counters.box_unproven += 1;
+            return None;
+        }
+    }
+    Some((xbar, ybar, hx, hy))
+}
+
 /// Scratch memory of the coupled test (one per worker thread).
 pub struct CoupledScratch {
     cuts: Vec<HalfPlane>,
@@ -269,43 +313,11 @@ pub fn test_system(
     sc: &mut CoupledScratch,
 ) -> CoupledOutcome {
     sc.counters.tests += 1;
-    // 1. A box of the chart holding the zeroth-order feasible set: clip, grow, prove each side.
-    sc.poly.clear();
-    sc.poly.extend_from_slice(ch.polygon());
-    // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
-    let k = sc.poly.len() as f64;
-    let (cx, cy) = (sc.poly.iter().map(|p| p[0]).sum::<f64>() / k, sc.poly.iter().map(|p| p[1]).sum::<f64>() / k);
-    sc.poly.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).partial_cmp(&(q[1] - cy).atan2(q[0] - cx)).unwrap_or(std::cmp::Ordering::Equal));
-    for h in cuts.iter() {
-        clip(&mut sc.poly, &mut sc.tmp, h);
-        if sc.poly.is_empty() {
-            return CoupledOutcome::Kept { s: None };
-        }
-    }
-    let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for p in sc.poly.iter() {
-        xlo = xlo.min(p[0]);
-        xhi = xhi.max(p[0]);
-        ylo = ylo.min(p[1]);
-        yhi = yhi.max(p[1]);
-    }
-    if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
-        return CoupledOutcome::Kept { s: None };
-    }
-    let (xbar, ybar) = (0.5 * (xlo + xhi), 0.5 * (ylo + yhi));
-    let pad = 1e-9 * (1.0 + xbar.abs() + ybar.abs());
-    let hx = 0.5 * (xhi - xlo) * (1.0 + BOX_GROWTH) + pad;
-    let hy = 0.5 * (yhi - ylo) * (1.0 + BOX_GROWTH) + pad;
-    let p0 = ch.lowest_vertex();
-    let sides = [([-1.0, 0.0], xbar - hx), ([1.0, 0.0], -(xbar + hx)), ([0.0, -1.0], ybar - hy), ([0.0, 1.0], -(ybar + hy))];
-    // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
-    for (a, b) in sides {
-        let extra = HalfPlane { a, b, src: u32::MAX };
-        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, cuts, extra) {
-            sc.counters.box_unproven += 1;
-            return CoupledOutcome::Kept { s: None };
-        }
-    }
+    // 1. A box of the chart holding the zeroth-order feasible set (Lemma 7).
+    let (xbar, ybar, hx, hy) = match proven_box(ch, cuts, sc) {
+        Some(b) => b,
+        None => return CoupledOutcome::Kept { s: None },
+    };
     let frame = ch.frame;
     let t_bar = axpy(ybar, frame.f2, axpy(xbar, frame.f1, frame.n0));
     let bchart = BoxChart { frame, hx, hy, t_bar };

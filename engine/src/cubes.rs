@@ -119,6 +119,21 @@ impl CubeQueue {
         }
     }
 
+    /// Depth of the shallowest live cube (None when nothing is live).
+    pub fn shallowest(&self) -> Option<usize> {
+        self.levels.iter().position(|l| !l.is_empty())
+    }
+
+    /// Every live cube and every unresolved one, as (centre, half-side), without consuming the queue.
+    pub fn live_cubes(&self) -> Vec<(V3, f64)> {
+        let mut out = self.unresolved.clone();
+        for (d, l) in self.levels.iter().enumerate() {
+            let h = self.half(d);
+            out.extend(l.iter().map(|&c| (c, h)));
+        }
+        out
+    }
+
     /// Drop every live cube (the gap is closed by other means).
     pub fn clear(&mut self) {
         for l in self.levels.iter_mut() {

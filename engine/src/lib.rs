@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod initial;
 pub mod lens;
 pub mod lp2d;
+pub mod region;
 pub mod search;
 pub mod socp;
 

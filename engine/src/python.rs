@@ -61,7 +61,7 @@ fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
 
 /// Certify the relative pose; returns a dict (see certinit/relative_pose.py for the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None))]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false))]
 #[allow(clippy::too_many_arguments)]
 fn certify<'py>(
     py: Python<'py>,
@@ -77,6 +77,11 @@ fn certify<'py>(
     threads: Option<usize>,
     seed: u64,
     ablation: Option<Bound<'py, PyDict>>,
+    consistency_level: Option<f64>,
+    region_factor: f64,
+    max_rotation_extent: f64,
+    max_translation_extent: f64,
+    stop_if_ambiguous: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = data_of(&rays1, &rays2)?;
     let ir = initial_rotations.as_array();
@@ -94,7 +99,21 @@ fn certify<'py>(
             m
         })
         .collect();
-    let mut opts = SearchOptions { gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, seed, ..Default::default() };
+    let mut opts = SearchOptions {
+        gap_rel,
+        gap_abs,
+        time_limit_s,
+        max_cubes,
+        max_alive,
+        paper,
+        seed,
+        consistency_level,
+        region_factor,
+        max_rotation_extent,
+        max_translation_extent,
+        stop_if_ambiguous,
+        ..Default::default()
+    };
     if let Some(ab) = ablation {
         for (k, v) in ab.iter() {
             let key: String = k.extract()?;
@@ -128,6 +147,27 @@ fn certify<'py>(
     d.set_item("upper_improvements", res.upper_improvements)?;
     d.set_item("one_d_solves", res.one_d_solves)?;
     d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
+    match &res.region {
+        None => d.set_item("region", py.None())?,
+        Some(reg) => {
+            let rd = PyDict::new(py);
+            rd.set_item("level", reg.level)?;
+            rd.set_item("rotation_extent", reg.extents.rotation)?;
+            rd.set_item("translation_extent", reg.extents.translation)?;
+            rd.set_item("pinned", reg.pinned)?;
+            match &reg.witness {
+                None => rd.set_item("witness", py.None())?,
+                Some(w) => {
+                    let wd = PyDict::new(py);
+                    wd.set_item("R", mat_to_py(py, &w.r))?;
+                    wd.set_item("c", PyArray1::from_vec(py, w.t.to_vec()))?;
+                    wd.set_item("cost", w.cost)?;
+                    rd.set_item("witness", wd)?;
+                }
+            }
+            d.set_item("region", rd)?;
+        }
+    }
     Ok(d)
 }
 
@@ -137,6 +177,8 @@ fn status_name(s: Status) -> &'static str {
         Status::TimeLimit => "time_limit",
         Status::CubeLimit => "cube_limit",
         Status::ResolutionLimit => "resolution_limit",
+        Status::Inconsistent => "inconsistent",
+        Status::Ambiguous => "ambiguous",
     }
 }
 

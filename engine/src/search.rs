@@ -12,6 +12,7 @@ use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfi
 use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use crate::initial::initial_estimate;
+use crate::region::{self, Extents, RegionSpec, Witness};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -50,6 +51,18 @@ pub struct SearchOptions {
     /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
     /// `coupled_max_half` (0 = never).
     pub coupled_max_half: f64,
+    /// τ (radians): decide first whether any pose fits every correspondence within τ; a search that prunes
+    /// every cube at level τ ends with `Status::Inconsistent` (LB ≥ τ). None: no such decision.
+    pub consistency_level: Option<f64>,
+    /// k: the certified pose region is computed at level L = k·UB (docs/method.md §8); values below 1 turn the
+    /// region stage off.
+    pub region_factor: f64,
+    /// Region thresholds (radians): a pose of cost ≤ L farther than these from the returned pose is a witness
+    /// of ambiguity; a region within both is pinned down.
+    pub max_rotation_extent: f64,
+    pub max_translation_extent: f64,
+    /// End with `Status::Ambiguous` as soon as a witness is found (else optimise to the gap regardless).
+    pub stop_if_ambiguous: bool,
 }
 
 impl Default for SearchOptions {
@@ -72,6 +85,11 @@ impl Default for SearchOptions {
             pivot_scan: 1,
             directional_prefix: 8,
             coupled_max_half: 1e-2,
+            consistency_level: None,
+            region_factor: 0.0,
+            max_rotation_extent: 2f64.to_radians(),
+            max_translation_extent: 10f64.to_radians(),
+            stop_if_ambiguous: false,
         }
     }
 }
@@ -84,6 +102,22 @@ pub enum Status {
     CubeLimit,
     /// Some cube reached `min_half_side` without being pruned (numerically undecidable at that gap).
     ResolutionLimit,
+    /// Every cube was pruned at the consistency level τ: no pose fits all correspondences within τ (LB ≥ τ).
+    Inconsistent,
+    /// Stopped at a witness of ambiguity (`stop_if_ambiguous`): a pose of exact cost ≤ L far from the returned one.
+    Ambiguous,
+}
+
+/// The certified pose region of a search (docs/method.md §8).
+#[derive(Clone, Copy, Debug)]
+pub struct RegionResult {
+    /// L (radians): every pose of L∞ error ≤ L has a rotation within `extents.rotation` of the returned pose's
+    /// and a centre direction within `extents.translation` of its.
+    pub level: f64,
+    pub extents: Extents,
+    /// Both extents within their thresholds (decided by the search, before any gap closing).
+    pub pinned: bool,
+    pub witness: Option<Witness>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -124,6 +158,8 @@ pub struct SearchResult {
     pub upper_improvements: u32,
     pub one_d_solves: u64,
     pub lower_from_bounding_pass: bool,
+    /// The region (None when the region stage was off or the pair was proven inconsistent).
+    pub region: Option<RegionResult>,
 }
 
 pub fn test_config(paper: bool) -> TestConfig {
@@ -244,9 +280,41 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut status = Status::Optimal;
     let mut upper_improvements = 0;
     let mut one_d = 0u64;
+    // Stages (docs/method.md §8): decide the consistency level τ, then the region at L = k·UB, then the gap.
+    let region_on = opts.region_factor >= 1.0;
+    let spec_of = |ub: f64| RegionSpec {
+        level: opts.region_factor * ub,
+        max_rotation: opts.max_rotation_extent,
+        max_translation: opts.max_translation_extent,
+    };
+    let mut stage = match opts.consistency_level {
+        Some(tau) if ub > tau => Stage::Consistency,
+        _ if region_on => Stage::Region,
+        _ => Stage::Optimise,
+    };
+    let mut region_result: Option<RegionResult> = None;
+    // The best pose at which the translation probes last ran (they run again when it changes).
+    let mut probed: Option<f64> = None;
+    // The pose the region was bounded around.
+    let mut region_ref: Option<(M3, V3)> = None;
+    // Region stage: survivors within both thresholds, set aside until the region is decided.
+    let mut settled: Vec<Settled> = vec![];
 
     loop {
         if queue.alive() == 0 {
+            if stage == Stage::Consistency {
+                // Every cube pruned at τ: no pose reaches τ.
+                status = Status::Inconsistent;
+            } else if stage == Stage::Region && settled.is_empty() {
+                // Nothing reaches L ≥ UB although the best pose does: only rounding can do this; the region is
+                // then the best pose alone, which the bookkeeping below reports as pinned with zero extents.
+                region_result = Some(RegionResult {
+                    level: spec_of(ub).level,
+                    extents: Extents { rotation: 0.0, translation: 0.0 },
+                    pinned: true,
+                    witness: None,
+                });
+            }
             break;
         }
         if start.elapsed().as_secs_f64() > opts.time_limit_s {
@@ -261,8 +329,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             Some(b) => b,
             None => break,
         };
-        let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
-        if eps <= 0.0 {
+        let eps = match stage {
+            Stage::Consistency => opts.consistency_level.unwrap_or(ub),
+            Stage::Region => spec_of(ub).level,
+            Stage::Optimise => ub - opts.gap_abs.max(opts.gap_rel * ub),
+        };
+        if eps <= 0.0 && stage == Stage::Optimise {
             // UB is within the gap of 0, and no pose has a negative error: LB = 0 closes the gap.
             eps_min_used = 0.0;
             queue.clear();
@@ -273,7 +345,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let order = &ordering.order;
         // Past the time limit the remaining cubes of the batch are left untested (kept alive, which is safe).
         let limit = opts.time_limit_s;
-        let results: Vec<Option<(Outcome, u64, u64, Option<(V3, V3, f64)>)>> = batch
+        let in_region = stage == Stage::Region;
+        let results: Vec<Option<CubeResult>> = batch
             .par_iter()
             .with_min_len(32)
             .map_init(|| (Scratch::new(), CoupledScratch::new()), |(s, cs), &c| {
@@ -293,6 +366,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 let (od, ex) = (s.one_d_solves, s.examined);
                 s.one_d_solves = 0;
                 let mut cand = None;
+                let mut bounds = None;
                 let o = match o {
                     Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
                         // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
@@ -309,7 +383,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                                 // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
                                 // remove it. Only for the few cubes everything else keeps.
                                 if let Outcome::Pruned { by, killer } = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s) {
-                                    return Some((Outcome::Pruned { by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by }, killer }, od, ex, None));
+                                    return Some((Outcome::Pruned { by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by }, killer }, od, ex, None, None));
+                                }
+                                if in_region {
+                                    bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
                                 }
                                 // The coupled LP's most feasible rotation is a good upper-bound candidate.
                                 if let Some(sv) = sv {
@@ -322,21 +399,27 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                             }
                         }
                     }
-                    o => o,
+                    o => {
+                        if in_region && matches!(o, Outcome::Feasible { .. }) {
+                            bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                        }
+                        o
+                    }
                 };
                 s.one_d_solves = 0;
-                Some((o, od, ex, cand))
+                Some((o, od, ex, cand, bounds))
             })
             .collect();
         queue.put_back(d, batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c));
-        let (batch, results): (Vec<V3>, Vec<(Outcome, u64, u64, Option<(V3, V3, f64)>)>) =
+        let (batch, results): (Vec<V3>, Vec<CubeResult>) =
             batch.iter().zip(results.into_iter()).filter_map(|(c, r)| r.map(|r| (*c, r))).unzip();
         cubes_tested += batch.len() as u64;
         let ph = phase_mut(&mut phases, d, queue.half0);
         let mut killers = vec![];
         let mut survivors: Vec<V3> = vec![];
+        let mut survivor_bounds: Vec<Option<region::CubeBounds>> = vec![];
         let mut lp_candidate: Option<(V3, V3, f64)> = None;
-        for (cube, (o, od, ex, cand)) in batch.iter().zip(results.iter()) {
+        for (cube, (o, od, ex, cand, cb)) in batch.iter().zip(results.iter()) {
             if let Some(c) = cand {
                 if lp_candidate.as_ref().map_or(true, |b| c.2 < b.2) {
                     lp_candidate = Some(*c);
@@ -363,6 +446,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 Outcome::Feasible { .. } => {
                     ph.survived += 1;
                     survivors.push(*cube);
+                    survivor_bounds.push(*cb);
                 }
             }
         }
@@ -373,7 +457,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         // hardest correspondences, at a level that would be a real improvement), then the active-set
         // fixed-rotation optimum, scored by exact errors, for the first few that pass.
         if !survivors.is_empty() {
-            let target = ub - 0.25 * (ub - eps);
+            // Below the UB only: the consistency and region levels can lie above it.
+            let target = if eps < ub { ub - 0.25 * (ub - eps) } else { ub };
             let stride = (survivors.len() / 2048).max(1);
             let order = &ordering.order;
             let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
@@ -451,9 +536,116 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
         }
 
+        // Region stage (docs/method.md §8): survivors whose bounds are within both thresholds are settled (set
+        // aside: their inside needs no finer tiling for the decision); the others are subdivided, and witnesses of
+        // ambiguity are looked for among them (and, once per best pose, in translation at the best rotation).
+        let mut witness: Option<Witness> = None;
+        if stage == Stage::Region {
+            let spec = spec_of(ub);
+            let mut unsettled: Vec<V3> = vec![];
+            let mut far: Vec<(f64, V3, V3)> = vec![];
+            for (c, cb) in survivors.iter().zip(survivor_bounds.iter()) {
+                match cb {
+                    Some(b) if b.rotation <= spec.max_rotation => match b.translation {
+                        // Settled only at a resolution that leaves the reported extents informative (a cube's
+                        // radius at most 1/8 of the rotation threshold), not merely within the thresholds.
+                        region::CubeTranslation::Within(a) if a <= spec.max_translation && b.radius <= SETTLE_RADIUS * spec.max_rotation => {
+                            settled.push(Settled { centre: *c, depth: d, half, translation: a, t_ref: best_t });
+                        }
+                        tr => {
+                            let a = if let region::CubeTranslation::Within(a) = tr { a } else { std::f64::consts::PI };
+                            if let Some(corner) = b.far_corner {
+                                far.push((a, *c, corner));
+                            }
+                            unsettled.push(*c);
+                        }
+                    },
+                    _ => unsettled.push(*c),
+                }
+            }
+            if probed != Some(ub) {
+                probed = Some(ub);
+                witness = region::translation_witness(data, &best_r, best_t, &spec);
+            }
+            let budget = (20_000 / n.max(1)).clamp(4, 64);
+            if witness.is_none() && !unsettled.is_empty() {
+                let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
+                witness = region::centre_witness(data, &unsettled, &best_r, best_t, &spec, &ordering.order, &fcfg, budget);
+            }
+            if witness.is_none() && !far.is_empty() {
+                far.sort_by(|a, b| b.0.total_cmp(&a.0));
+                let order = &ordering.order;
+                let (r_ref, t_ref) = (best_r, best_t);
+                witness = far
+                    .par_iter()
+                    .take(budget / 2 + 1)
+                    .map_init(Scratch::new, |s, &(_, c, corner)| {
+                        region::translation_witness_toward(data, &rotation_from_rotvec(c), corner, t_ref, &spec, order, s)
+                    })
+                    .collect::<Vec<_>>()
+                    .into_iter()
+                    .flatten()
+                    .find(|w| region::is_far(w, &r_ref, t_ref, &spec));
+            }
+            survivors = unsettled;
+        }
         queue.subdivide(d, &survivors);
+        if stage == Stage::Region {
+            let spec = spec_of(ub);
+            let decided = if let Some(w) = witness {
+                Some((region_extents(data, &queue.live_cubes(), &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts), Some(w)))
+            } else if queue.alive() == 0 {
+                // Every cube pruned or settled: the region is the settled cubes.
+                Some((Extents { rotation: 0.0, translation: 0.0 }, None))
+            } else if queue.alive() > REGION_MAX_LIVE && 3f64.sqrt() * half <= SETTLE_RADIUS * spec.max_rotation {
+                // Too wide to tile at the resolution the thresholds need, and no witness yet: undecided. (At
+                // coarser cubes many live cubes are only the relaxation's slack, as in any search.)
+                Some((region_extents(data, &queue.live_cubes(), &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts), None))
+            } else {
+                None
+            };
+            if let Some((ext, w)) = decided {
+                let se = settled_extents(&settled, &best_r, best_t);
+                let ext = Extents { rotation: ext.rotation.max(se.rotation), translation: ext.translation.max(se.translation) };
+                let pinned = w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
+                region_result = Some(RegionResult { level: spec.level, extents: ext, pinned, witness: w });
+                region_ref = Some((best_r, best_t));
+                restore_settled(&mut queue, &mut settled);
+                if w.is_some() && opts.stop_if_ambiguous {
+                    status = Status::Ambiguous;
+                    break;
+                }
+                stage = Stage::Optimise;
+            }
+        }
+        if stage == Stage::Consistency {
+            if let Some(tau) = opts.consistency_level {
+                if ub <= tau {
+                    // Consistent. The cubes pruned so far were pruned at τ: still valid at any lower level, but not
+                    // at a region level above τ, where the search starts again.
+                    let next = if region_on { spec_of(ub).level } else { ub - opts.gap_abs.max(opts.gap_rel * ub) };
+                    if next > tau {
+                        queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
+                        eps_min_used = f64::INFINITY;
+                    }
+                    stage = if region_on { Stage::Region } else { Stage::Optimise };
+                }
+            }
+        }
+    }
+    if region_on && region_result.is_none() && stage == Stage::Region {
+        // Stopped by a limit before the region was decided: its extents over what is still alive.
+        let live = queue.live_cubes();
+        let spec = spec_of(ub);
+        let ext = region_extents(data, &live, &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts);
+        let se = settled_extents(&settled, &best_r, best_t);
+        let ext = Extents { rotation: ext.rotation.max(se.rotation), translation: ext.translation.max(se.translation) };
+        region_result = Some(RegionResult { level: spec.level, extents: ext, pinned: false, witness: None });
+        region_ref = Some((best_r, best_t));
     }
 
+    // Settled cubes are live: they go back before anything reads the queue (the LB's bounding pass needs them).
+    restore_settled(&mut queue, &mut settled);
     // Survivors: live cubes (not yet tested at their level) and unresolved ones.
     let (survivors, any_unresolved) = queue.into_survivors();
     if status == Status::Optimal && any_unresolved {
@@ -469,7 +661,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     if !survivors.is_empty() {
         let order = &ordering.order;
         let point_dependent = !opts.paper && opts.point_dependent;
-        lower = bounding_pass(&survivors, lower, (0.1 * opts.time_limit_s).max(0.5), |c, half, level| {
+        // An early stop (ambiguous) keeps the bounding pass short: its LB is not what such a pair is about.
+        let budget = if status == Status::Ambiguous { (0.02 * opts.time_limit_s).clamp(0.2, 2.0) } else { (0.1 * opts.time_limit_s).max(0.5) };
+        lower = bounding_pass(&survivors, lower, budget, |c, half, level| {
             let bound = CubeRotationBound::new(c, half, point_dependent);
             let o = test(data, &rotation_from_rotvec(c), Some(&bound), level, order, &cfg, &mut Scratch::new());
             matches!(o, Outcome::Pruned { .. })
@@ -477,7 +671,27 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(data, &best_r, best_t);
-    let upper = errors.iter().cloned().fold(0.0, f64::max);
+    // A NaN error is never dropped from the maximum.
+    let upper = errors.iter().cloned().fold(0.0, |m: f64, e| if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e) });
+    // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
+    // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
+    if let Some(reg) = region_result.as_mut() {
+        if let Some((r_ref, t_ref)) = region_ref {
+            let dr = rotation_distance(&r_ref, &best_r);
+            let dt = angle(normalize(t_ref), normalize(best_t));
+            if dr > 0.0 || dt > 0.0 {
+                reg.extents.rotation = (reg.extents.rotation + dr).min(std::f64::consts::PI);
+                reg.extents.translation = (reg.extents.translation + dt).min(std::f64::consts::PI);
+                reg.pinned = reg.extents.rotation <= opts.max_rotation_extent && reg.extents.translation <= opts.max_translation_extent;
+            }
+        }
+        let spec = RegionSpec { level: reg.level, ..spec_of(ub) };
+        if let Some(w) = reg.witness {
+            if !region::is_far(&w, &best_r, best_t, &spec) {
+                reg.witness = None;
+            }
+        }
+    }
     SearchResult {
         r: best_r,
         t: normalize(best_t),
@@ -494,5 +708,72 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         upper_improvements,
         one_d_solves: one_d,
         lower_from_bounding_pass,
+        region: region_result,
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    Consistency,
+    Region,
+    Optimise,
+}
+
+/// Live cubes above which the region's translation analysis is not attempted (its extent is then π).
+const REGION_MAX_CUBES: usize = 20_000;
+/// A region-stage survivor within both thresholds settles once its own rotation radius is at most this fraction
+/// of the rotation threshold.
+const SETTLE_RADIUS: f64 = 0.125;
+/// Unsettled live cubes above which the region stage ends undecided (no witness, not pinned down).
+const REGION_MAX_LIVE: usize = 60_000;
+
+/// A survivor of the region stage whose bounds are within both thresholds (its translation bound relative to
+/// `t_ref`, the best centre of its time).
+struct Settled {
+    centre: V3,
+    depth: usize,
+    half: f64,
+    translation: f64,
+    t_ref: V3,
+}
+
+/// Extents of the settled cubes relative to the pose (r, t): rotation recomputed, translation moved by the
+/// triangle inequality from the reference it was bounded against.
+fn settled_extents(settled: &[Settled], r: &M3, t: V3) -> Extents {
+    let (mut rot, mut tra): (f64, f64) = (0.0, 0.0);
+    for st in settled {
+        rot = rot.max(region::rotation_extent(r, &[(st.centre, st.half)]));
+        tra = tra.max(st.translation + angle(normalize(st.t_ref), normalize(t)));
+    }
+    Extents { rotation: rot.min(std::f64::consts::PI), translation: tra.min(std::f64::consts::PI) }
+}
+
+/// Settled cubes back into the queue, as the survivors they are (subdivided at their depth).
+fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
+    settled.sort_by_key(|s| s.depth);
+    let mut k = 0;
+    while k < settled.len() {
+        let d = settled[k].depth;
+        let group: Vec<V3> = settled[k..].iter().take_while(|s| s.depth == d).map(|s| s.centre).collect();
+        k += group.len();
+        queue.subdivide(d, &group);
+    }
+    settled.clear();
+}
+
+/// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate
+/// (rotation vector, centre, cost) and, in the region stage, the kept cube's bounds.
+type CubeResult = (Outcome, u64, u64, Option<(V3, V3, f64)>, Option<region::CubeBounds>);
+/// Time box of one translation analysis of the live cubes (seconds).
+const REGION_BUDGET_S: f64 = 2.0;
+
+/// Extents over the live cubes: rotation always, translation when the cubes are few enough (else π).
+#[allow(clippy::too_many_arguments)]
+fn region_extents(data: &Data, live: &[(V3, f64)], spec: &RegionSpec, r: &M3, t: V3, order: &[u32], cfg: &TestConfig, opts: &SearchOptions) -> Extents {
+    if live.len() <= REGION_MAX_CUBES {
+        let budget = REGION_BUDGET_S.min(0.05 * opts.time_limit_s).max(0.2);
+        region::extents(data, live, spec.level, r, t, order, cfg, budget)
+    } else {
+        Extents { rotation: region::rotation_extent(r, live), translation: std::f64::consts::PI }
     }
 }
