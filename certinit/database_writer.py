@@ -79,11 +79,23 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("settings", "TEXT NOT NULL"),
     ("certinit_version", "TEXT"),
     ("created_at", "TEXT"),
+    # The certified pose region (docs/method.md §8) and the decision it supports (docs/database.md).
+    ("max_error_px", "REAL"),
+    ("region_level_rad", "REAL"),
+    ("rotation_extent_deg", "REAL"),
+    ("translation_extent_deg", "REAL"),
+    ("region_pinned", "INTEGER"),
+    ("ambiguous", "INTEGER"),
+    ("witness_cost_rad", "REAL"),
+    ("wqw", "REAL"), ("wqx", "REAL"), ("wqy", "REAL"), ("wqz", "REAL"),
+    ("wtx", "REAL"), ("wty", "REAL"), ("wtz", "REAL"),
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
-#: statuses with an engine result (a pose and bounds); a geometry is written for these.
-ENGINE_STATUSES = ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+#: statuses with an engine result (a pose and bounds).
+ENGINE_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+#: engine statuses that are decisions (the others are limits that ended a search).
+FINAL_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS")
 ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")
 
 #: TwoViewGeometryConfiguration.CALIBRATED
@@ -211,6 +223,11 @@ def _table_exists(con: sqlite3.Connection, name: str) -> bool:
 def _create_tables(con: sqlite3.Connection) -> None:
     cols = ", ".join(f"{n} {t}" for n, t in CERT_COLUMNS)
     con.execute(f"CREATE TABLE IF NOT EXISTS {CERT_TABLE} ({cols})")
+    # A table made by an earlier certinit gains the columns added since (NULL for its old rows).
+    have = {r[1] for r in con.execute(f"PRAGMA table_info({CERT_TABLE})")}
+    for name, sql_type in CERT_COLUMNS:
+        if name not in have:
+            con.execute(f"ALTER TABLE {CERT_TABLE} ADD COLUMN {name} {sql_type.replace('NOT NULL', '')}")
     # Backup columns are declared WITHOUT a type: SQLite then applies no type
     # affinity and keeps every value (NULL/INTEGER/REAL/TEXT/BLOB) exactly as copied.
     tvg_cols = [r[1] for r in con.execute("PRAGMA table_info(two_view_geometries)")]
@@ -299,6 +316,22 @@ def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlit
         con.close()
 
 
+def _unwrite_geometry(con: sqlite3.Connection, pid: int, data_cols: List[str], qdata: str) -> None:
+    """A pair that gets no geometry now keeps COLMAP's row: one certinit wrote earlier (still as written, by its
+    sha1) is put back from the backup, byte for byte. A row someone else rewrote since is left alone."""
+    prev = con.execute(f"SELECT geometry_sha1, geometry_written FROM {CERT_TABLE} WHERE pair_id=?",
+                       (pid,)).fetchone()
+    if prev is None or not prev[1]:
+        return
+    backup = con.execute(f"SELECT {qdata} FROM {BACKUP_TABLE} WHERE pair_id=?", (pid,)).fetchone()
+    cur = con.execute(f"SELECT {qdata} FROM two_view_geometries WHERE pair_id=?", (pid,)).fetchone()
+    if backup is None or cur is None or row_sha1(cur) != prev[0]:
+        return
+    con.execute(f"UPDATE two_view_geometries SET {', '.join(f'{chr(34)}{c}{chr(34)}=?' for c in data_cols)} "
+                "WHERE pair_id=?", (*backup, pid))
+    con.execute(f"DELETE FROM {BACKUP_TABLE} WHERE pair_id=?", (pid,))
+
+
 def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.0) -> int:
     """Write one batch in a single transaction; returns the number of geometries written.
 
@@ -351,6 +384,7 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
                 n_geo += 1
             else:
                 cert.setdefault("geometry_written", 0)
+                _unwrite_geometry(con, pid, data_cols, qdata)
             names = [c for c in CERT_COLUMN_NAMES if c in cert]
             con.execute(f"INSERT OR REPLACE INTO {CERT_TABLE} ({', '.join(names)}) VALUES "
                         f"({', '.join('?' * len(names))})", [cert[c] for c in names])

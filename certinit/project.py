@@ -28,7 +28,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -43,9 +43,15 @@ logger = logging.getLogger("certinit")
 
 #: status groups used for counts and exit codes
 CERTIFIED = "certified"
+AMBIGUOUS = "ambiguous"
+INCONSISTENT = "inconsistent"
 GAP_NOT_REACHED = "gap_not_reached"
 FAILED = "failed"
 SKIPPED = "skipped"
+GROUPS = (CERTIFIED, AMBIGUOUS, INCONSISTENT, GAP_NOT_REACHED, FAILED, SKIPPED)
+#: --write choices: only pinned-down optimal poses (default), or every engine result (the old behaviour)
+WRITE_PINNED = "pinned"
+WRITE_ALL = "all"
 
 
 def _version() -> str:
@@ -70,6 +76,12 @@ class CertifySettings:
     tol_px: float = 1e-2
     source: str = "inliers"
     ransac_max_error_px: float = 4.0
+    max_error_px: Optional[float] = 4.0  # τ: the verification threshold (COLMAP's default), pixels; None: no test
+    region_factor: float = 1.5
+    max_rotation_extent_deg: float = 2.0
+    max_translation_extent_deg: float = 10.0
+    stop_if_ambiguous: bool = True
+    write: str = WRITE_PINNED
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
@@ -85,7 +97,7 @@ class PairResult(BoundsInPixels):
     image_id2: int
     name1: str
     name2: str
-    status: str  # OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
+    status: str  # OPTIMAL | AMBIGUOUS | INCONSISTENT | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
     reason: Optional[str] = None
     num_input: int = 0
     num_used: int = 0
@@ -100,14 +112,80 @@ class PairResult(BoundsInPixels):
     seconds: float = 0.0
     threads: Optional[int] = None
     matches: Optional[np.ndarray] = None  # used matches (stored order)
+    max_error_px: Optional[float] = None
+    region_level_rad: Optional[float] = None
+    rotation_extent_deg: Optional[float] = None
+    translation_extent_deg: Optional[float] = None
+    region_pinned: bool = False
+    ambiguous: bool = False
+    witness_rotation: Optional[np.ndarray] = None
+    witness_translation: Optional[np.ndarray] = None
+    witness_cost_rad: Optional[float] = None
 
     @property
     def group(self) -> str:
         if self.status == "OPTIMAL":
             return CERTIFIED
+        if self.status == "AMBIGUOUS":
+            return AMBIGUOUS
+        if self.status == "INCONSISTENT":
+            return INCONSISTENT
         if self.status in dbw.ENGINE_STATUSES:
             return GAP_NOT_REACHED
         return SKIPPED if self.status == "SKIPPED" else FAILED
+
+    def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
+        """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
+        whose UB is within τ and whose certified region lies inside both thresholds (docs/database.md)."""
+        if self.status not in dbw.ENGINE_STATUSES or self.rotation is None:
+            return False, self.reason
+        if settings.write == WRITE_ALL:
+            return True, self.reason
+        px = self.px
+        if self.status == "INCONSISTENT":
+            return False, (f"inconsistent: no pose fits all {self.num_used} correspondences within "
+                           f"{settings.max_error_px:g} px (LB {_fmt_px(px(self.lower_bound_rad))})")
+        if self.status == "AMBIGUOUS" or self.ambiguous:
+            return False, (f"ambiguous: a pose {_fmt_deg(self.witness_rotation_deg)} / "
+                           f"{_fmt_deg(self.witness_translation_deg)} away (rotation / baseline direction) fits "
+                           f"within {_fmt_px(px(self.region_level_rad))} (L = {settings.region_factor:g}×UB)")
+        if self.status != "OPTIMAL":
+            return False, self.reason
+        if (settings.max_error_px is not None and self.upper_bound_rad is not None
+                and px(self.upper_bound_rad) > settings.max_error_px):
+            return False, f"UB {_fmt_px(px(self.upper_bound_rad))} above τ = {settings.max_error_px:g} px"
+        if not self.region_pinned:
+            return False, (f"region not pinned down: rotation ≤ {_fmt_deg(self.rotation_extent_deg)}, baseline "
+                           f"direction ≤ {_fmt_deg(self.translation_extent_deg)} (thresholds "
+                           f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°)")
+        return True, None
+
+    @property
+    def witness_rotation_deg(self) -> Optional[float]:
+        if self.witness_rotation is None or self.rotation is None:
+            return None
+        c = (np.trace(self.rotation.T @ self.witness_rotation) - 1.0) / 2.0
+        return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+    @property
+    def witness_translation_deg(self) -> Optional[float]:
+        """Angle between the baseline directions (camera-2 centres in camera 1) of the pose and the witness."""
+        if self.witness_rotation is None or self.rotation is None or self.translation is None:
+            return None
+        a = -self.rotation.T @ self.translation
+        b = -self.witness_rotation.T @ self.witness_translation
+        na, nb = np.linalg.norm(a), np.linalg.norm(b)
+        if na < 1e-12 or nb < 1e-12:
+            return None
+        return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b / (na * nb))))))
+
+
+def _fmt_px(v: Optional[float]) -> str:
+    return "?" if v is None else f"{v:.2f} px"
+
+
+def _fmt_deg(v: Optional[float]) -> str:
+    return "?" if v is None else f"{v:.2f}°"
 
 
 
@@ -115,8 +193,7 @@ class PairResult(BoundsInPixels):
 class Progress:
     total: int
     done: int = 0
-    counts: Dict[str, int] = field(default_factory=lambda: {CERTIFIED: 0, GAP_NOT_REACHED: 0, FAILED: 0,
-                                                            SKIPPED: 0})
+    counts: Dict[str, int] = field(default_factory=lambda: {g: 0 for g in GROUPS})
     started: float = field(default_factory=time.perf_counter)
     last: Optional[PairResult] = None
 
@@ -133,8 +210,9 @@ class Progress:
     def line(self) -> str:
         eta = self.eta_s
         c = self.counts
-        return (f"pairs {self.done}/{self.total}: certified {c[CERTIFIED]}, gap not reached "
-                f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; "
+        return (f"pairs {self.done}/{self.total}: optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
+                f"inconsistent {c[INCONSISTENT]}, gap not reached {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
+                f"skipped {c[SKIPPED]}; "
                 f"elapsed {self.elapsed:.1f} s" + (f", ETA {eta:.1f} s" if eta is not None else ""))
 
 
@@ -151,7 +229,7 @@ class ProjectResult:
     interrupted: bool = False
 
     def counts(self) -> Dict[str, int]:
-        c = {CERTIFIED: 0, GAP_NOT_REACHED: 0, FAILED: 0, SKIPPED: 0}
+        c = {g: 0 for g in GROUPS}
         for r in self.results:
             c[r.group] += 1
         return c
@@ -200,8 +278,8 @@ def initial_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: float, *, 
 def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
                  threads: Optional[int]) -> PairResult:
     """Certify one pair's correspondences; never raises for per-pair problems."""
-    import certinit
     from .errors import InputError, TooFewCorrespondencesError
+    from .relative_pose import certify_relative_pose
 
     res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
                      name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
@@ -218,10 +296,15 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         return res
     try:
         init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-        cert = certinit.certify_relative_pose(
+        tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
+        res.max_error_px = settings.max_error_px
+        cert = certify_relative_pose(
             pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
             time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-            max_cubes=settings.max_cubes)
+            max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
+            max_rotation_extent_deg=settings.max_rotation_extent_deg,
+            max_translation_extent_deg=settings.max_translation_extent_deg,
+            stop_if_ambiguous=settings.stop_if_ambiguous)
     except TooFewCorrespondencesError as e:
         res.status, res.reason = "SKIPPED", str(e)
         res.seconds = time.perf_counter() - t0
@@ -235,8 +318,18 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.seconds = time.perf_counter() - t0
         return res
     res.status = cert.status.name
-    if cert.status.name != "OPTIMAL":
+    if not cert.status.is_final:
         res.reason = f"gap not reached ({cert.status.value})"
+    if math.isfinite(cert.region_level_rad):
+        res.region_level_rad = float(cert.region_level_rad)
+        res.rotation_extent_deg = float(cert.rotation_extent_deg)
+        res.translation_extent_deg = float(cert.translation_extent_deg)
+        res.region_pinned = bool(cert.region_pinned)
+    res.ambiguous = bool(cert.ambiguous)
+    if cert.witness is not None:
+        res.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
+        res.witness_translation = np.asarray(cert.witness.translation, float)
+        res.witness_cost_rad = float(cert.witness_cost_rad)
     res.upper_bound_rad = float(cert.upper_bound_rad)
     res.lower_bound_rad = float(cert.lower_bound_rad)
     res.initial_upper_bound_rad = float(cert.stats.initial_upper_bound_rad)
@@ -249,14 +342,18 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
     return res
 
 
-def to_write(project: ColmapProject, r: PairResult, settings_key: str, input_sha1: Optional[str]) -> dbw.PairWrite:
-    """Certificate row (and geometry for engine results) for one pair result."""
+def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
+             input_sha1: Optional[str]) -> dbw.PairWrite:
+    """Certificate row for one pair result, and the geometry when the write policy passes it
+    (:meth:`PairResult.geometry_decision`)."""
+    settings_key = settings.key()
+    write_geometry, reason = r.geometry_decision(settings)
     rec = project.geometries.get(r.pair_id)
     img1, img2 = project.images.get(r.image_id1), project.images.get(r.image_id2)
     cert: Dict[str, Any] = dict(
         pair_id=r.pair_id, image_id1=r.image_id1, image_id2=r.image_id2, image_name1=r.name1,
         image_name2=r.name2, camera_id1=img1.camera_id if img1 else None,
-        camera_id2=img2.camera_id if img2 else None, status=r.status, reason=r.reason,
+        camera_id2=img2.camera_id if img2 else None, status=r.status, reason=reason,
         num_input=r.num_input, num_used=r.num_used, num_dropped=int(sum(r.dropped.values())),
         dropped_json=json.dumps(r.dropped, sort_keys=True), upper_bound_rad=r.upper_bound_rad,
         lower_bound_rad=r.lower_bound_rad, gap_rad=r.gap_rad, focal_px=r.focal_px,
@@ -265,14 +362,24 @@ def to_write(project: ColmapProject, r: PairResult, settings_key: str, input_sha
         initial_upper_bound_rad=r.initial_upper_bound_rad, cubes=r.cubes, seconds=r.seconds,
         threads=r.threads, previous_config=rec.config if rec else None,
         previous_num_inliers=rec.num_inliers if rec else None, input_sha1=input_sha1,
-        settings=settings_key, certinit_version=_version(), geometry_written=0)
+        settings=settings_key, certinit_version=_version(), geometry_written=0,
+        max_error_px=r.max_error_px, region_level_rad=r.region_level_rad,
+        rotation_extent_deg=r.rotation_extent_deg, translation_extent_deg=r.translation_extent_deg,
+        region_pinned=int(r.region_pinned) if r.region_level_rad is not None else None,
+        ambiguous=int(r.ambiguous) if r.status in dbw.ENGINE_STATUSES else None,
+        witness_cost_rad=r.witness_cost_rad)
     geometry = None
     if r.status in dbw.ENGINE_STATUSES and r.rotation is not None:
         q = dbw.quat_wxyz_from_matrix(r.rotation)
         cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=r.translation[0], ty=r.translation[1],
                     tz=r.translation[2])
-        geometry = dbw.encode_geometry(r.matches, r.rotation, r.translation,
-                                       project.camera_of(r.image_id1), project.camera_of(r.image_id2))
+        if r.witness_rotation is not None and r.witness_translation is not None:
+            wq = dbw.quat_wxyz_from_matrix(r.witness_rotation)
+            wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
+            cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
+        if write_geometry:
+            geometry = dbw.encode_geometry(r.matches, r.rotation, r.translation,
+                                           project.camera_of(r.image_id1), project.camera_of(r.image_id2))
     return dbw.PairWrite(cert=cert, geometry=geometry)
 
 
@@ -338,7 +445,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     def handle(r: PairResult) -> None:
         nonlocal last_log
         results.append(r)
-        pending_writes.append(to_write(project, r, key, hashes.get(r.pair_id)))
+        pending_writes.append(to_write(project, r, settings, hashes.get(r.pair_id)))
         prog.done += 1
         prog.counts[r.group] += 1
         prog.last = r

@@ -40,11 +40,25 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "gap_px": _dist([r["gap_px"] for r in eng]),
         "seconds": _dist([r["seconds"] for r in rows if r.get("seconds") is not None]),
         "num_used": _dist([r["num_used"] for r in rows if r.get("num_used") is not None]),
+        "rotation_extent_deg": _dist([r.get("rotation_extent_deg") for r in eng]),
+        "translation_extent_deg": _dist([r.get("translation_extent_deg") for r in eng]),
     }
     keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
-            "upper_bound_rad", "lower_bound_rad", "num_used", "num_dropped", "seconds", "reason")
+            "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
+            "geometry_written", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
+    # The worst pairs of each status, by what makes a pair of that status bad.
+    badness = {
+        "OPTIMAL": lambda r: -max(r.get("rotation_extent_deg") or 0.0, (r.get("translation_extent_deg") or 0.0) / 5),
+        "AMBIGUOUS": lambda r: -(r.get("rotation_extent_deg") or 0.0),
+        "INCONSISTENT": lambda r: -(r.get("lower_bound_px") or 0.0),
+    }
+    worst_by_status: Dict[str, List[Dict[str, Any]]] = {}
+    for st in sorted({r["status"] for r in rows}):
+        members = [r for r in rows if r["status"] == st]
+        key = badness.get(st, lambda r: -(r.get("upper_bound_px") or 0.0))
+        worst_by_status[st] = [{k: r.get(k) for k in keys} for r in sorted(members, key=key)[:max(worst, 0)]]
     return {
         "pairs": len(rows),
         "by_status": by_status,
@@ -54,6 +68,8 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "distributions": dist,
         "worst_upper_bound": [{k: r.get(k) for k in keys} for r in worst_ub],
         "not_optimal": [{k: r.get(k) for k in keys} for r in not_ok[:max(worst, 0)]],
+        "worst_by_status": worst_by_status,
+        "not_written": sum(1 for r in rows if not r.get("geometry_written")),
         "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
         "settings": sorted({r.get("settings") for r in rows}),
     }
@@ -78,17 +94,28 @@ def format_text(s: Dict[str, Any]) -> str:
         v = d.get(name)
         if v:
             lines.append(f"{label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES))
+    for name, label in (("rotation_extent_deg", "rotation extent [deg]"),
+                        ("translation_extent_deg", "baseline extent [deg]")):
+        v = d.get(name)
+        if v:
+            lines.append(f"{label:<22}" + " ".join(f"{v[f'p{p}']:6.2f}" for p in PERCENTILES))
+    for st, members in s.get("worst_by_status", {}).items():
+        if st == "OPTIMAL" or not members:
+            continue
+        lines.append(f"{st} ({s['by_status'].get(st, len(members))}), worst {len(members)}:")
+        for r in members:
+            lines.append(f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])} LB "
+                         f"{_px(r['lower_bound_px'])}; {r['reason']}")
     if s["worst_upper_bound"]:
         lines.append(f"worst {len(s['worst_upper_bound'])} pair(s) by upper bound:")
         for r in s["worst_upper_bound"]:
             lines.append(f"  {r['image_name1']} {r['image_name2']}: {r['status']} UB {r['upper_bound_px']:.3f} px "
                          f"LB {r['lower_bound_px']:.3f} px ({r['num_used']} corr., {r['seconds']:.2f} s)")
-    bad = [r for r in s["not_optimal"]]
-    if bad:
-        lines.append(f"not certified ({len(bad)} shown):")
-        for r in bad:
-            lines.append(f"  {r['image_name1']} {r['image_name2']}: {r['status']}: {r['reason']}")
     return "\n".join(lines)
+
+
+def _px(v: Optional[float]) -> str:
+    return "?" if v is None else f"{v:.2f} px"
 
 
 def write_csv(rows: List[Dict[str, Any]], fh) -> None:

@@ -2,8 +2,8 @@
 
 Exit codes (also in docs/cli.md):
 
-* 0  success: every processed pair certified (OPTIMAL) or skipped with a reason
-* 1  finished, but some pairs did not reach the gap (time/cube/resolution limit) or failed
+* 0  success: every processed pair got a final status (OPTIMAL, AMBIGUOUS, INCONSISTENT) or was skipped with a reason
+* 1  finished, but some pairs ended at a time/cube/resolution limit or failed
 * 2  bad input: missing file, not SQLite, not a COLMAP database, bad pair or pairs file, bad option
 * 3  the database is locked by another process (nothing written)
 * 4  (audit) no item exceeds --fail-above, but some items FAILED
@@ -132,6 +132,20 @@ def main() -> None:
               help="Absolute gap tolerance in radians (1e-6 rad is ~0.001 px at f=1000).")
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
               help="Per-pair time limit in seconds.")
+@click.option("--max-error-px", type=click.FloatRange(0, min_open=True), default=4.0, show_default=True,
+              help="τ, the verification threshold (COLMAP's default 4 px): a pair whose inliers provably fit no "
+                   "calibrated pose within τ is INCONSISTENT.")
+@click.option("--region-factor", type=click.FloatRange(1), default=1.5, show_default=True,
+              help="The certified pose region holds every pose of L-infinity error <= this factor times the "
+                   "optimum.")
+@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=2.0,
+              show_default=True, help="A pose of the region farther than this in rotation makes the pair AMBIGUOUS.")
+@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=10.0,
+              show_default=True,
+              help="A pose of the region whose baseline direction is farther than this makes the pair AMBIGUOUS.")
+@click.option("--write", "write", type=click.Choice(["pinned", "all"]), default="pinned", show_default=True,
+              help="Geometries written back: 'pinned' = only OPTIMAL pairs with UB <= tau and a region inside both "
+                   "thresholds (every other pair keeps its COLMAP row); 'all' = every engine result.")
 @click.option("--threads", type=click.IntRange(1), default=None,
               help="Engine threads per pair (default: 1 for small pairs, all cores for big ones).")
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
@@ -144,16 +158,25 @@ def main() -> None:
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @_verbosity
 def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tuple[Tuple[str, str], ...],
-            gap: float, gap_abs: float, time_limit: float, threads: Optional[int], workers: int,
-            batch_size: int, dry_run: bool, overwrite: bool, no_progress: bool, quiet: int,
-            verbose: int) -> None:
-    """Certify every verified pair of DATABASE and write the geometries and certificates back."""
-    _setup_logging(quiet, verbose)
-    from certinit.project import CERTIFIED, FAILED, GAP_NOT_REACHED, SKIPPED, CertifySettings, certify_project
+            gap: float, gap_abs: float, time_limit: float, max_error_px: float, region_factor: float,
+            max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
+            threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
+            no_progress: bool, quiet: int, verbose: int) -> None:
+    """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
 
-    settings = CertifySettings(gap_tol=gap, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers)
+    Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
+    the optimum fits as well), INCONSISTENT (no calibrated pose fits within --max-error-px), or at a limit."""
+    _setup_logging(quiet, verbose)
+    from certinit.project import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
+                                  CertifySettings, certify_project)
+
+    settings = CertifySettings(gap_tol=gap, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
+                               max_error_px=max_error_px, region_factor=region_factor,
+                               max_rotation_extent_deg=max_rotation_extent_deg,
+                               max_translation_extent_deg=max_translation_extent_deg, write=write)
     progress = _ProgressBar(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
-        f"ok {c[CERTIFIED]} gap {c[GAP_NOT_REACHED]} fail {c[FAILED]} skip {c[SKIPPED]}"))
+        f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} lim {c[GAP_NOT_REACHED]} "
+        f"fail {c[FAILED]} skip {c[SKIPPED]}"))
 
     def go():
         try:
@@ -168,10 +191,10 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     click.echo(f"{len(res.results)} pair(s) processed in {res.elapsed_s:.1f} s "
-               f"({res.pairs_per_second:.2f} pairs/s): certified {c[CERTIFIED]}, gap not reached "
-               f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; "
-               f"{len(res.already_done)} already done; {what} "
-               f"{sum(1 for r in res.results if r.rotation is not None) if dry_run else res.geometries_written}"
+               f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
+               f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
+               f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
+               f"{sum(1 for r in res.results if r.geometry_decision(settings)[0]) if dry_run else res.geometries_written}"
                f" geometries", err=quiet > 0)
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 

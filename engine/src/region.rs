@@ -271,6 +271,79 @@ pub fn translation_witness_toward(
     None
 }
 
+/// Cost (exact, radians) of the best centre for rotation r, searched below `upper`; +∞ when none is found.
+fn best_cost_at(data: &Data, r: &M3, upper: f64, order: &[u32], s: &mut Scratch) -> (f64, V3) {
+    match fixed_rotation_optimum_active(data, r, Some(upper), 1e-2, order, s) {
+        Some(o) => {
+            let t = normalize(o.t);
+            (exact_cost(data, r, t), t)
+        }
+        None => (f64::INFINITY, [0.0, 0.0, 1.0]),
+    }
+}
+
+/// A witness of rotation ambiguity along a valley of near-optimal rotations (narrow fields of view, clustered
+/// points): the rotations at angle α = 1.1 × the threshold from r_ref, R = exp(α d) R_ref, are scored by their
+/// best centre for 26 directions d; when the best of them comes within 2L, a pattern search over d on that sphere
+/// looks for one of exact cost ≤ L. Cheap next to tiling the valley with cubes; finding nothing proves nothing.
+pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, order: &[u32], s: &mut Scratch) -> Option<Witness> {
+    let alpha = spec.max_rotation * 1.1 + 1e-9;
+    if alpha >= PI {
+        return None;
+    }
+    let rot_at = |d: V3| -> M3 { mat_mul(&rotation_from_rotvec(scale(normalize(d), alpha)), r_ref) };
+    let upper = 2.0 * spec.level;
+    let mut best: Option<(f64, V3, V3)> = None;
+    for i in -1i32..=1 {
+        for j in -1i32..=1 {
+            for k in -1i32..=1 {
+                if i == 0 && j == 0 && k == 0 {
+                    continue;
+                }
+                let d = normalize([i as f64, j as f64, k as f64]);
+                let (c, t) = best_cost_at(data, &rot_at(d), upper, order, s);
+                if c.is_finite() && best.map_or(true, |b| c < b.0) {
+                    best = Some((c, d, t));
+                }
+            }
+        }
+    }
+    let (mut cost, mut d, mut t) = best?;
+    let witness = |cost: f64, d: V3, t: V3| -> Option<Witness> {
+        let r = rot_at(d);
+        let w = Witness { r, t, cost };
+        (cost <= spec.level && is_far(&w, r_ref, t_ref, spec)).then_some(w)
+    };
+    if let Some(w) = witness(cost, d, t) {
+        return Some(w);
+    }
+    // Pattern search on the sphere of directions, steps (radians on that sphere) from 0.25 down to 0.01.
+    let mut step = 0.25;
+    let mut evals = 0;
+    while step >= 0.01 && evals < 80 {
+        let e1 = normalize(any_perpendicular(d));
+        let e2 = cross(d, e1);
+        let mut improved = false;
+        for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
+            let dn = normalize(add(d, add(scale(e1, a * step), scale(e2, b * step))));
+            let (c, tn) = best_cost_at(data, &rot_at(dn), upper.min(cost), order, s);
+            evals += 1;
+            if c < cost {
+                (cost, d, t) = (c, dn, tn);
+                improved = true;
+                if let Some(w) = witness(cost, d, t) {
+                    return Some(w);
+                }
+                break;
+            }
+        }
+        if !improved {
+            step *= 0.5;
+        }
+    }
+    None
+}
+
 /// Witnesses among cube centres: the exact fixed-rotation optimum at centres far from r_ref in rotation (or
 /// whose optimum lies far in translation), the farthest first, at most `budget` of them. The first pose of
 /// exact cost ≤ L beyond a threshold is returned.

@@ -565,7 +565,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
             if probed != Some(ub) {
                 probed = Some(ub);
-                witness = region::translation_witness(data, &best_r, best_t, &spec);
+                witness = region::translation_witness(data, &best_r, best_t, &spec)
+                    .or_else(|| region::valley_witness(data, &best_r, best_t, &spec, &ordering.order, &mut scratch));
             }
             let budget = (20_000 / n.max(1)).clamp(4, 64);
             if witness.is_none() && !unsettled.is_empty() {
