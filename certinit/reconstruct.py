@@ -167,14 +167,16 @@ class CandidatePair(BoundsInPixels):
     num_inliers: int  #: verified inlier matches stored in the database
     num_used: int = 0  #: valid, de-duplicated correspondences the certificate covers
     source: str = "none"  #: "database" (stored certificate), "certified" (in memory now) or "none"
-    status: Optional[str] = None  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | FAILED | SKIPPED
+    status: Optional[str] = None  #: OPTIMAL | AMBIGUOUS | INCONSISTENT | TIME_LIMIT | ... | FAILED | SKIPPED
     upper_bound_rad: Optional[float] = None
     lower_bound_rad: Optional[float] = None
     focal_px: Optional[float] = None
     cam2_from_cam1: Any = None  #: pycolmap.Rigid3d, unit translation, stored order
     forward_motion: Optional[float] = None  #: |t_z| of the unit translation
     tri_angle_deg: Optional[float] = None  #: median triangulation angle, degrees
-    rotation_extent_deg: Optional[float] = None  #: None when the survivors are unknown (stored certificate)
+    rotation_extent_deg: Optional[float] = None  #: certified region (docs/method.md §8); None: not computed
+    translation_extent_deg: Optional[float] = None  #: certified region, baseline direction; None: not computed
+    ambiguous: bool = False  #: a witness pose far from the certified one fits as well
     rotation_volume: Optional[float] = None  #: rad³
     score: Optional[float] = None
     rejected: Optional[str] = None  #: None: passes every criterion; else the reasons
@@ -267,12 +269,15 @@ def _stored_certificates(database: str) -> Dict[int, Dict[str, Any]]:
 
 def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal_px: float,
                        threads: Optional[int]):
-    import certinit
+    from .relative_pose import certify_relative_pose
     init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-    return certinit.certify_relative_pose(
+    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
+    return certify_relative_pose(
         pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
         time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-        max_cubes=settings.max_cubes)
+        max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
+        max_rotation_extent_deg=settings.max_rotation_extent_deg,
+        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous)
 
 
 def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: np.ndarray) -> None:
@@ -289,7 +294,10 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
     why = []
     if c.num_inliers < th["min_inliers"]:
         why.append(f"too few inliers ({c.num_inliers} < {th['min_inliers']:g})")
-    if c.cam2_from_cam1 is None:
+    if c.status in ("AMBIGUOUS", "INCONSISTENT") or c.ambiguous:
+        why.append("ambiguous: a pose far from the certified one fits as well" if c.status != "INCONSISTENT"
+                   else "inconsistent: no calibrated pose fits its inliers within τ")
+    elif c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
     else:
         if c.status != "OPTIMAL" and th["require_optimal"]:
@@ -303,22 +311,31 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
             why.append(f"median triangulation angle {c.tri_angle_deg or 0.0:.2f} deg < "
                        f"{th['min_tri_angle_deg']:g} deg")
         if c.rotation_extent_deg is not None and c.rotation_extent_deg > th["max_rotation_extent_deg"]:
-            why.append(f"rotation not well constrained (surviving region extends "
+            why.append(f"rotation not pinned down (certified region extends "
                        f"{c.rotation_extent_deg:.3f} deg > {th['max_rotation_extent_deg']:g} deg)")
+        if (c.translation_extent_deg is not None
+                and c.translation_extent_deg > th["max_translation_extent_deg"]):
+            why.append(f"baseline direction not pinned down (certified region extends "
+                       f"{c.translation_extent_deg:.2f} deg > {th['max_translation_extent_deg']:g} deg)")
     c.rejected = "; ".join(why) if why else None
     c.score = None
     if c.cam2_from_cam1 is not None and c.tri_angle_deg is not None:
-        # "information" of the pair: more correspondences, wider triangulation angles, a smaller certified
-        # error and a tighter rotation region all help the seed.
-        ub = c.upper_bound_px or 0.0
-        ext = c.rotation_extent_deg or 0.0
-        c.score = (c.num_used * math.sin(math.radians(min(c.tri_angle_deg, 90.0)))
-                   / ((1.0 + ub) * (1.0 + ext)))
+        if c.rotation_extent_deg is not None and c.translation_extent_deg is not None:
+            # Ranked by the certified region: the pair whose pose the inliers pin down tightest (both extents
+            # relative to their thresholds) seeds the map.
+            c.score = 100.0 / (c.rotation_extent_deg / th["max_rotation_extent_deg"]
+                               + c.translation_extent_deg / th["max_translation_extent_deg"] + 1e-3)
+        else:
+            # A stored certificate of an earlier certinit without a region: the old heuristic, scaled below
+            # any certified region's score.
+            ub = c.upper_bound_px or 0.0
+            c.score = 1e-3 * (c.num_used * math.sin(math.radians(min(c.tri_angle_deg, 90.0))) / (1.0 + ub))
 
 
 def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_angle_deg: float = 16.0,
                         max_forward_motion: float = 0.95, max_upper_bound_px: float = 4.0,
-                        max_rotation_extent_deg: float = 2.0, certify_missing: bool = True,
+                        max_rotation_extent_deg: float = 2.0, max_translation_extent_deg: float = 10.0,
+                        certify_missing: bool = True,
                         use_stored: bool = True, candidates: Optional[int] = 10,
                         pairs: Optional[Sequence[PairSpec]] = None,
                         settings: Optional[CertifySettings] = None, workers: int = 2,
@@ -331,7 +348,9 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         min_tri_angle_deg: minimum median triangulation angle in degrees (``init_min_tri_angle``).
         max_forward_motion: maximum ``|t_z|`` of the unit translation (``init_max_forward_motion``).
         max_upper_bound_px: maximum certified L∞ error in pixels (COLMAP's 4 px ``init_max_error``).
-        max_rotation_extent_deg: maximum extent of the surviving rotation region, degrees.
+        max_rotation_extent_deg: maximum rotation extent of the certified pose region, degrees.
+        max_translation_extent_deg: maximum baseline-direction extent of the certified region, degrees.
+            AMBIGUOUS and INCONSISTENT pairs are never chosen; passing pairs are ranked by their extents.
         certify_missing: certify (in memory) candidates without a usable stored certificate.
         use_stored: use certificates stored by ``certinit certify`` (their survivor region is not stored, so
             the rotation-region criterion is not applied to them).
@@ -387,6 +406,9 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         if s is not None:
             c.source, c.status = "database", s["status"]
             c.upper_bound_rad, c.lower_bound_rad = s["upper_bound_rad"], s["lower_bound_rad"]
+            c.rotation_extent_deg = s.get("rotation_extent_deg")
+            c.translation_extent_deg = s.get("translation_extent_deg")
+            c.ambiguous = bool(s.get("ambiguous"))
             R = dbw_rotation(s)
             _fill_geometry(c, pc, R, np.array([s["tx"], s["ty"], s["tz"]], float))
             continue
@@ -409,13 +431,20 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             c.upper_bound_rad, c.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
             _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
             ext, vol = certificate_rotation_region(cert)
-            c.rotation_extent_deg, c.rotation_volume = math.degrees(ext), vol
+            c.rotation_volume = vol
+            c.ambiguous = bool(cert.ambiguous)
+            if math.isfinite(cert.rotation_extent_deg):
+                c.rotation_extent_deg = float(cert.rotation_extent_deg)
+                c.translation_extent_deg = float(cert.translation_extent_deg)
+            else:
+                c.rotation_extent_deg = math.degrees(ext)
 
         with ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="certinit-init") as ex:
             list(ex.map(run, todo))
     th = dict(min_inliers=float(min_inliers), min_tri_angle_deg=float(min_tri_angle_deg),
               max_forward_motion=float(max_forward_motion), max_upper_bound_px=float(max_upper_bound_px),
-              max_rotation_extent_deg=float(max_rotation_extent_deg), require_optimal=float(bool(require_optimal)))
+              max_rotation_extent_deg=float(max_rotation_extent_deg),
+              max_translation_extent_deg=float(max_translation_extent_deg), require_optimal=float(bool(require_optimal)))
     relaxations = 0
     schedule = ["min_inliers", "min_tri_angle_deg"] * 2 if relax and pairs is None else []
     while True:
@@ -449,8 +478,10 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         reason = (f"best score {best.score:.1f} of {len(ok)} passing candidate(s) ({len(rej)} rejected): "
                   f"{best.num_used} correspondences, certified UB {best.upper_bound_px:.2f} px "
                   f"({best.status}), median triangulation angle {best.tri_angle_deg:.1f} deg, "
-                  f"|t_z| {best.forward_motion:.2f}, rotation extent "
-                  + ("not stored" if best.rotation_extent_deg is None else f"{best.rotation_extent_deg:.3f} deg")
+                  f"|t_z| {best.forward_motion:.2f}, certified region "
+                  + ("not stored" if best.rotation_extent_deg is None else
+                     f"{best.rotation_extent_deg:.2f} deg / "
+                     + ("?" if best.translation_extent_deg is None else f"{best.translation_extent_deg:.1f} deg"))
                   + (f"; next best {nxt.name1} {nxt.name2} scores {nxt.score:.1f}" if nxt else ""))
     choice = InitialPairChoice(pair=best, reason=reason, ranking=ranking, thresholds=th,
                                relaxations=relaxations, not_considered=n_all - len(cands),
@@ -495,6 +526,7 @@ class ReconstructionResult:
     database_used: str = ""  #: database actually mapped (a temporary copy for some global runs)
     timings: Dict[str, float] = field(default_factory=dict)  #: seconds per stage and "total"
     output_path: str = ""
+    fallback_reason: Optional[str] = None  #: why COLMAP's own initialisation was used instead of a certified pair
 
     @property
     def best(self):
@@ -606,7 +638,7 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
                 init: str = "certified", mapper: str = "incremental",
                 init_pair: Optional[Tuple[Any, Any]] = None, choose_options: Optional[Dict[str, Any]] = None,
                 settings: Optional[CertifySettings] = None, certify_missing: bool = True,
-                write_certificates: bool = False) -> ReconstructionResult:
+                write_certificates: bool = False, strict: bool = False) -> ReconstructionResult:
     """Reconstruct a COLMAP database with pycolmap, starting from certified geometry.
 
     Args:
@@ -629,6 +661,9 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
             copy of the database for global mapping, unless ``write_certificates``).
         write_certificates: global mapping: certify missing pairs into ``database_path`` itself
             (as ``certinit certify`` would) instead of a temporary copy.
+        strict: incremental, init "certified": raise :class:`NoInitialPairError` when no pair passes. By
+            default the reconstruction falls back to COLMAP's own initialisation (``fallback_reason`` says why):
+            a user never gets less than plain COLMAP.
 
     Returns:
         A :class:`ReconstructionResult`.
@@ -657,13 +692,8 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
     if mapper == "incremental":
         opts = options if options is not None else pycolmap.IncrementalPipelineOptions()
         opts = pycolmap.IncrementalPipelineOptions(opts.todict()) if hasattr(opts, "todict") else opts
-        if init == "colmap":
-            if ids is not None:
-                opts.init_image_id1, opts.init_image_id2 = ids
-            t = time.perf_counter()
-            res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path, opts))
-            res.timings["mapping"] = time.perf_counter() - t
-        else:
+        choice = None
+        if init == "certified":
             mo = opts.mapper
             kw = dict(min_inliers=int(mo.init_min_num_inliers), min_tri_angle_deg=float(mo.init_min_tri_angle),
                       max_forward_motion=float(mo.init_max_forward_motion), certify_missing=certify_missing,
@@ -672,8 +702,23 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
             if ids is not None:
                 kw["pairs"] = [ids]
             t = time.perf_counter()
-            choice = choose_initial_pair(database_path, **kw)
+            try:
+                choice = choose_initial_pair(database_path, **kw)
+            except NoInitialPairError as e:
+                if strict:
+                    raise
+                res.fallback_reason = str(e)
+                logger.warning("no certified initial pair (%s); falling back to COLMAP's own initialisation "
+                               "(--strict refuses instead)", e)
             res.timings["choose"] = time.perf_counter() - t
+        if choice is None:
+            if ids is not None:
+                opts.init_image_id1, opts.init_image_id2 = ids
+            t = time.perf_counter()
+            res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path, opts))
+            res.timings["mapping"] = time.perf_counter() - t
+        else:
+            mo = opts.mapper
             res.choice = choice
             c = choice.pair
             t = time.perf_counter()

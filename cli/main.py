@@ -258,10 +258,13 @@ def restore(database: str, keep_audit: bool, quiet: int, verbose: int) -> None:
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
+@click.option("--strict", is_flag=True,
+              help="Fail when no candidate pair is certified OPTIMAL with a pinned-down region (default: fall back "
+                   "to COLMAP's own initialisation and say why).")
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],
-                min_inliers: Optional[int], time_limit: float, single_model: bool, quiet: int,
+                min_inliers: Optional[int], time_limit: float, single_model: bool, strict: bool, quiet: int,
                 verbose: int) -> None:
     """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
     _setup_logging(quiet, verbose)
@@ -283,7 +286,10 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
         opts.multiple_models = False
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
                                       init_pair=init_pair, choose_options={"candidates": candidates},
-                                      settings=settings))
+                                      settings=settings, strict=strict))
+    if res.fallback_reason is not None:
+        click.echo(f"certinit: no certified initial pair, used COLMAP's own initialisation: {res.fallback_reason}",
+                   err=True)
     if quiet == 0:
         click.echo(res.summary())
         if res.choice is not None and verbose:

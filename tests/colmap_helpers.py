@@ -17,7 +17,8 @@ sys.path.insert(0, str(ROOT / "sample_data"))
 from make_sample import make_project  # noqa: E402
 
 #: settings that keep the tests fast and deterministic (no time limit is hit)
-FAST = dict(gap_tol=0.05, time_limit_s=60.0, min_inliers=15)
+# Project mechanics (write-back, resume, restore) are tested on every pair: --write all.
+FAST = dict(gap_tol=0.05, time_limit_s=60.0, min_inliers=15, write="all")
 
 
 def tiny_project(dirpath: Path, *, seed: int = 1, rigs: int = 2, frames: int = 2, points: int = 60) -> Path:

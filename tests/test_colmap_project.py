@@ -21,7 +21,8 @@ from colmap_helpers import (FAST, cli, copy_db, db_content, file_bytes, get_inli
                             set_inliers, set_keypoints, table_rows, tables, tiny_project)
 
 pycolmap.logging.minloglevel = 2
-CLI_FAST = ["--gap", str(FAST["gap_tol"]), "--time-limit", str(FAST["time_limit_s"]), "-q", "--no-progress"]
+CLI_FAST = ["--gap", str(FAST["gap_tol"]), "--time-limit", str(FAST["time_limit_s"]), "--write", FAST["write"], "-q",
+            "--no-progress"]
 
 
 @pytest.fixture(scope="module")
@@ -43,12 +44,18 @@ def test_every_verified_pair_gets_a_certificate(original, certified):
     rows = {r["pair_id"]: r for r in read_certificates(str(db))}
     assert set(rows) == set(proj.geometries)
     for pid, r in rows.items():
-        assert r["status"] == "OPTIMAL", r
+        # A final status for every pair; on these 60-point pairs a witness 2° away can make one AMBIGUOUS.
+        assert r["status"] in ("OPTIMAL", "AMBIGUOUS"), r
+        assert sum(row["status"] == "OPTIMAL" for row in rows.values()) >= len(rows) - 2
         i1, i2 = image_ids_from_pair_id(pid)
         assert (r["image_id1"], r["image_id2"]) == (i1, i2)
         assert r["image_name1"] == proj.images[i1].name and r["image_name2"] == proj.images[i2].name
         assert r["lower_bound_rad"] <= r["upper_bound_rad"] + 1e-15
-        assert r["gap_rad"] <= max(FAST["gap_tol"] * r["upper_bound_rad"], 1e-6) * (1 + 1e-9)
+        if r["status"] == "OPTIMAL":
+            assert r["gap_rad"] <= max(FAST["gap_tol"] * r["upper_bound_rad"], 1e-6) * (1 + 1e-9)
+            assert r["rotation_extent_deg"] <= 2.0 and r["translation_extent_deg"] <= 10.0 and r["region_pinned"]
+        else:
+            assert r["ambiguous"] == 1 and r["wqw"] is not None and r["witness_cost_rad"] <= r["region_level_rad"]
         assert r["upper_bound_px"] == pytest.approx(np.tan(r["upper_bound_rad"]) * r["focal_px"])
         assert r["num_used"] + r["num_dropped"] == r["num_input"]
         assert r["geometry_written"] == 1 and r["cubes"] > 0 and r["seconds"] > 0
@@ -286,7 +293,10 @@ def test_cli_dry_run_and_report(certified, original, tmp_path):
     r = cli("report", certified[0], "--json", "-", "--worst", "2")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["pairs"] == len(certified[1].results) and s["by_status"]["OPTIMAL"] == s["pairs"]
+    counts = {st: sum(r.status == st for r in certified[1].results) for st in ("OPTIMAL", "AMBIGUOUS")}
+    assert s["pairs"] == len(certified[1].results)
+    assert s["by_status"]["OPTIMAL"] == counts["OPTIMAL"] and s["by_status"]["AMBIGUOUS"] == counts["AMBIGUOUS"]
+    assert sum(len(v) for v in s["worst_by_status"].values()) <= 2 * len(s["worst_by_status"])
     assert len(s["worst_upper_bound"]) == 2
     csv_path = tmp_path / "c.csv"
     r = cli("report", certified[0], "--csv", csv_path)

@@ -22,7 +22,8 @@ from reconstruct_helpers import (add_moving_object, gt_relative_pose, most_match
 
 pycolmap.logging.minloglevel = 2
 #: on-demand certification settings of these tests (looser gap: the choice needs pose and UB only)
-FAST = CertifySettings(gap_tol=0.1, time_limit_s=30.0)
+# Write-back mechanics on every pair: --write all, optimised past any witness (as the API does by default).
+FAST = CertifySettings(gap_tol=0.1, time_limit_s=30.0, write="all", stop_if_ambiguous=False)
 
 
 def inc_options(**kw) -> "pycolmap.IncrementalPipelineOptions":
@@ -44,8 +45,10 @@ def images(tmp_path_factory):
 
 def test_certified_seed_reconstructs_all_images_and_keeps_the_certified_pose(tmp_path, images):
     db, gt = synth_project(str(tmp_path / "p"), frames=8, points=150, noise_px=0.5, seed=3)
+    # 10 candidates: on this generator the pairs with the most inliers are forward motions, and a few of the
+    # others are AMBIGUOUS at the default 2° / 10° thresholds (witnesses confirmed in test_region.py).
     res = reconstruct(db, images, tmp_path / "out", options=inc_options(), settings=FAST,
-                      choose_options=dict(candidates=3))
+                      choose_options=dict(candidates=10), strict=True)
     c = res.choice.pair
     assert c.status == "OPTIMAL" and c.source == "certified" and c.rejected is None
     assert res.seed_points3D > 50

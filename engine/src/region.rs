@@ -11,7 +11,6 @@ use crate::fixed::{exact_cost, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use rayon::prelude::*;
 use std::f64::consts::PI;
-use std::time::Instant;
 
 /// Rounding allowance added to every extent (radians).
 const EXTENT_PAD: f64 = 1e-9;
@@ -139,57 +138,6 @@ fn kept_cube_translation(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> (Cu
     (CubeTranslation::Within(worst * (1.0 + 1e-9) + EXTENT_PAD), far)
 }
 
-/// Extents of the region at `level` around (r_ref, t_ref), given live cubes that cover every rotation reaching
-/// the level. The translation analysis is time-boxed: past `budget_s` a cube counts as unbounded.
-#[allow(clippy::too_many_arguments)]
-pub fn extents(
-    data: &Data,
-    cubes: &[(V3, f64)],
-    level: f64,
-    r_ref: &M3,
-    t_ref: V3,
-    order: &[u32],
-    cfg: &TestConfig,
-    budget_s: f64,
-) -> Extents {
-    let t0 = Instant::now();
-    let t_ref = normalize(t_ref);
-    let per_cube: Vec<(CubeTranslation, f64)> = cubes
-        .par_iter()
-        .with_min_len(8)
-        .map_init(
-            || (Scratch::new(), CoupledScratch::new()),
-            |(s, cs), &(c, h)| {
-                if t0.elapsed().as_secs_f64() > budget_s {
-                    return (CubeTranslation::Unbounded, rotation_extent(r_ref, &[(c, h)]));
-                }
-                let tr = cube_translation(data, c, h, level, t_ref, order, cfg, s, cs);
-                (tr, rotation_extent(r_ref, &[(c, h)]))
-            },
-        )
-        .collect();
-    let (mut rot, mut tra): (f64, f64) = (0.0, 0.0);
-    if std::env::var("CERTINIT_DEBUG_REGION").is_ok() {
-        let ex = per_cube.iter().filter(|p| p.0 == CubeTranslation::Excluded).count();
-        let un = per_cube.iter().filter(|p| p.0 == CubeTranslation::Unbounded).count();
-        eprintln!("extents: {} cubes, {} excluded, {} unbounded, {:.3} s", per_cube.len(), ex, un, t0.elapsed().as_secs_f64());
-    }
-    for (tr, r) in per_cube {
-        match tr {
-            CubeTranslation::Excluded => {}
-            CubeTranslation::Within(a) => {
-                tra = tra.max(a);
-                rot = rot.max(r);
-            }
-            CubeTranslation::Unbounded => {
-                tra = PI;
-                rot = rot.max(r);
-            }
-        }
-    }
-    Extents { rotation: rot.min(PI), translation: tra.min(PI) }
-}
-
 /// Directions at which the translation of the reference rotation is probed for a witness.
 const TRANSLATION_PROBES: usize = 16;
 
@@ -283,17 +231,24 @@ fn best_cost_at(data: &Data, r: &M3, upper: f64, order: &[u32], s: &mut Scratch)
 }
 
 /// A witness of rotation ambiguity along a valley of near-optimal rotations (narrow fields of view, clustered
-/// points): the rotations at angle α = 1.1 × the threshold from r_ref, R = exp(α d) R_ref, are scored by their
-/// best centre for 26 directions d; when the best of them comes within 2L, a pattern search over d on that sphere
-/// looks for one of exact cost ≤ L. Cheap next to tiling the valley with cubes; finding nothing proves nothing.
+/// points, few points): the rotations R = exp(α d) R_ref at growing angles α from r_ref are scored by their best
+/// centre; at the first α the best of 26 directions d is taken, and at every next α a pattern search over d starts
+/// from the previous one (following the valley). The first pose beyond the threshold of exact cost ≤ L is a
+/// witness. Cheap next to tiling the valley with cubes; finding nothing proves nothing.
 pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, order: &[u32], s: &mut Scratch) -> Option<Witness> {
-    let alpha = spec.max_rotation * 1.1 + 1e-9;
-    if alpha >= PI {
+    let thr = spec.max_rotation;
+    if thr * 1.25 >= PI {
         return None;
     }
-    let rot_at = |d: V3| -> M3 { mat_mul(&rotation_from_rotvec(scale(normalize(d), alpha)), r_ref) };
     let upper = 2.0 * spec.level;
-    let mut best: Option<(f64, V3, V3)> = None;
+    let mut cost_at = |alpha: f64, d: V3| -> (f64, V3, M3) {
+        let r = mat_mul(&rotation_from_rotvec(scale(normalize(d), alpha)), r_ref);
+        let (c, t) = best_cost_at(data, &r, upper, order, s);
+        (c, t, r)
+    };
+    // The first rung: the best of 26 directions.
+    let alpha0 = 0.3 * thr;
+    let mut best: Option<(f64, V3)> = None;
     for i in -1i32..=1 {
         for j in -1i32..=1 {
             for k in -1i32..=1 {
@@ -301,44 +256,50 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
                     continue;
                 }
                 let d = normalize([i as f64, j as f64, k as f64]);
-                let (c, t) = best_cost_at(data, &rot_at(d), upper, order, s);
+                let (c, _, _) = cost_at(alpha0, d);
                 if c.is_finite() && best.map_or(true, |b| c < b.0) {
-                    best = Some((c, d, t));
+                    best = Some((c, d));
                 }
             }
         }
     }
-    let (mut cost, mut d, mut t) = best?;
-    let witness = |cost: f64, d: V3, t: V3| -> Option<Witness> {
-        let r = rot_at(d);
-        let w = Witness { r, t, cost };
-        (cost <= spec.level && is_far(&w, r_ref, t_ref, spec)).then_some(w)
-    };
-    if let Some(w) = witness(cost, d, t) {
-        return Some(w);
-    }
-    // Pattern search on the sphere of directions, steps (radians on that sphere) from 0.25 down to 0.01.
-    let mut step = 0.25;
-    let mut evals = 0;
-    while step >= 0.01 && evals < 80 {
-        let e1 = normalize(any_perpendicular(d));
-        let e2 = cross(d, e1);
-        let mut improved = false;
-        for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
-            let dn = normalize(add(d, add(scale(e1, a * step), scale(e2, b * step))));
-            let (c, tn) = best_cost_at(data, &rot_at(dn), upper.min(cost), order, s);
-            evals += 1;
-            if c < cost {
-                (cost, d, t) = (c, dn, tn);
-                improved = true;
-                if let Some(w) = witness(cost, d, t) {
-                    return Some(w);
+    let (_, mut d) = best?;
+    // Rungs up the valley; the last two lie beyond the threshold (a margin for the best pose moving later).
+    for &f in &[0.3, 0.55, 0.8, 0.95, 1.05, 1.25] {
+        let alpha = f * thr + 1e-9;
+        let (mut cost, mut t, mut r) = cost_at(alpha, d);
+        let mut step = 0.3 / f.max(0.3);
+        let mut evals = 0;
+        while step >= 0.02 && evals < 24 {
+            let e1 = normalize(any_perpendicular(d));
+            let e2 = cross(d, e1);
+            let mut improved = false;
+            for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
+                let dn = normalize(add(d, add(scale(e1, a * step), scale(e2, b * step))));
+                let (c, tn, rn) = cost_at(alpha, dn);
+                evals += 1;
+                if c < cost {
+                    (cost, d, t, r) = (c, dn, tn, rn);
+                    improved = true;
+                    break;
                 }
+            }
+            if !improved {
+                step *= 0.5;
+            }
+            if f > 1.0 && cost <= spec.level {
                 break;
             }
         }
-        if !improved {
-            step *= 0.5;
+        if f > 1.0 && cost <= spec.level {
+            let w = Witness { r, t, cost };
+            if is_far(&w, r_ref, t_ref, spec) {
+                return Some(w);
+            }
+        }
+        // The valley ends well before the threshold along this path: give up (the search decides the rest).
+        if cost > 1.25 * spec.level {
+            return None;
         }
     }
     None

@@ -299,6 +299,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut region_ref: Option<(M3, V3)> = None;
     // Region stage: survivors within both thresholds, set aside until the region is decided.
     let mut settled: Vec<Settled> = vec![];
+    // Region stage: per depth, the largest translation bound of an unsettled survivor (relative to `anchor`,
+    // π when unbounded); every live cube below it inherits that bound (docs/method.md §8).
+    let mut inherited: Vec<Option<f64>> = vec![];
+    let anchor = best_t;
 
     loop {
         if queue.alive() == 0 {
@@ -346,6 +350,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         // Past the time limit the remaining cubes of the batch are left untested (kept alive, which is safe).
         let limit = opts.time_limit_s;
         let in_region = stage == Stage::Region;
+        let fixed_level = stage != Stage::Optimise && n > cfg.max_constraints;
         let results: Vec<Option<CubeResult>> = batch
             .par_iter()
             .with_min_len(32)
@@ -382,8 +387,21 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                                 // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
                                 // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
                                 // remove it. Only for the few cubes everything else keeps.
-                                if let Outcome::Pruned { by, killer } = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s) {
+                                let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
+                                if let Outcome::Pruned { by, killer } = lazy {
                                     return Some((Outcome::Pruned { by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by }, killer }, od, ex, None, None));
+                                }
+                                // Fixed-level stages reach rotations far from the best pose, where the correspondences
+                                // that matter need not be in the constraint prefix (sorted at the best pose): those
+                                // the LP's epipole violates at the centre go first in a second test.
+                                if fixed_level {
+                                    if let Outcome::Feasible { t, .. } = lazy {
+                                        if let Some(first) = violated_first(data, &rbar, t, eps, order) {
+                                            if let Outcome::Pruned { killer, .. } = test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s) {
+                                                return Some((Outcome::Pruned { by: PrunedBy::Lazy, killer }, od, ex, None, None));
+                                            }
+                                        }
+                                    }
                                 }
                                 if in_region {
                                     bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
@@ -557,10 +575,19 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                             if let Some(corner) = b.far_corner {
                                 far.push((a, *c, corner));
                             }
+                            inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
                             unsettled.push(*c);
                         }
                     },
-                    _ => unsettled.push(*c),
+                    Some(b) => {
+                        let a = if let region::CubeTranslation::Within(a) = b.translation { a } else { std::f64::consts::PI };
+                        inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
+                        unsettled.push(*c);
+                    }
+                    None => {
+                        inherit(&mut inherited, d, std::f64::consts::PI);
+                        unsettled.push(*c);
+                    }
                 }
             }
             if probed != Some(ub) {
@@ -594,14 +621,14 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         if stage == Stage::Region {
             let spec = spec_of(ub);
             let decided = if let Some(w) = witness {
-                Some((region_extents(data, &queue.live_cubes(), &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts), Some(w)))
+                Some((live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t), Some(w)))
             } else if queue.alive() == 0 {
                 // Every cube pruned or settled: the region is the settled cubes.
                 Some((Extents { rotation: 0.0, translation: 0.0 }, None))
             } else if queue.alive() > REGION_MAX_LIVE && 3f64.sqrt() * half <= SETTLE_RADIUS * spec.max_rotation {
                 // Too wide to tile at the resolution the thresholds need, and no witness yet: undecided. (At
                 // coarser cubes many live cubes are only the relaxation's slack, as in any search.)
-                Some((region_extents(data, &queue.live_cubes(), &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts), None))
+                Some((live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t), None))
             } else {
                 None
             };
@@ -638,7 +665,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         // Stopped by a limit before the region was decided: its extents over what is still alive.
         let live = queue.live_cubes();
         let spec = spec_of(ub);
-        let ext = region_extents(data, &live, &spec, &best_r, best_t, &ordering.order, &cfg_lazy, opts);
+        let ext = live_extents(&live, queue.half0, &inherited, anchor, &best_r, best_t);
         let se = settled_extents(&settled, &best_r, best_t);
         let ext = Extents { rotation: ext.rotation.max(se.rotation), translation: ext.translation.max(se.translation) };
         region_result = Some(RegionResult { level: spec.level, extents: ext, pinned: false, witness: None });
@@ -689,7 +716,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let spec = RegionSpec { level: reg.level, ..spec_of(ub) };
         if let Some(w) = reg.witness {
             if !region::is_far(&w, &best_r, best_t, &spec) {
-                reg.witness = None;
+                // The best pose moved towards the witness: look again around the final pose (cheap probes).
+                reg.witness = region::translation_witness(data, &best_r, best_t, &spec)
+                    .or_else(|| region::valley_witness(data, &best_r, best_t, &spec, &ordering.order, &mut scratch));
             }
         }
     }
@@ -720,8 +749,6 @@ enum Stage {
     Optimise,
 }
 
-/// Live cubes above which the region's translation analysis is not attempted (its extent is then π).
-const REGION_MAX_CUBES: usize = 20_000;
 /// A region-stage survivor within both thresholds settles once its own rotation radius is at most this fraction
 /// of the rotation threshold.
 const SETTLE_RADIUS: f64 = 0.125;
@@ -765,16 +792,48 @@ fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
 /// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate
 /// (rotation vector, centre, cost) and, in the region stage, the kept cube's bounds.
 type CubeResult = (Outcome, u64, u64, Option<(V3, V3, f64)>, Option<region::CubeBounds>);
-/// Time box of one translation analysis of the live cubes (seconds).
-const REGION_BUDGET_S: f64 = 2.0;
 
-/// Extents over the live cubes: rotation always, translation when the cubes are few enough (else π).
-#[allow(clippy::too_many_arguments)]
-fn region_extents(data: &Data, live: &[(V3, f64)], spec: &RegionSpec, r: &M3, t: V3, order: &[u32], cfg: &TestConfig, opts: &SearchOptions) -> Extents {
-    if live.len() <= REGION_MAX_CUBES {
-        let budget = REGION_BUDGET_S.min(0.05 * opts.time_limit_s).max(0.2);
-        region::extents(data, live, spec.level, r, t, order, cfg, budget)
-    } else {
-        Extents { rotation: region::rotation_extent(r, live), translation: std::f64::consts::PI }
+/// The constraint order with the correspondences that epipole `t` violates at rotation `r` (exact error above
+/// `level`, at most 32 of them, the worst first) in front; None when it violates none.
+fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32]) -> Option<Vec<u32>> {
+    let t = normalize(t);
+    let mut viol: Vec<(f64, u32)> = (0..data.v.len())
+        .filter_map(|i| {
+            let e = crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t);
+            (e > level || e.is_nan()).then_some((e, i as u32))
+        })
+        .collect();
+    if viol.is_empty() {
+        return None;
     }
+    viol.sort_by(|a, b| b.0.total_cmp(&a.0));
+    viol.truncate(32);
+    let mut first: Vec<u32> = viol.iter().map(|&(_, i)| i).collect();
+    first.extend(order.iter().copied().filter(|i| !viol.iter().any(|&(_, j)| j == *i)));
+    Some(first)
+}
+
+/// Raise the inherited translation bound of depth `d` (None: no survivor of that depth was bounded).
+fn inherit(inherited: &mut Vec<Option<f64>>, d: usize, a: f64) {
+    if inherited.len() <= d {
+        inherited.resize(d + 1, None);
+    }
+    // A NaN bound is unbounded, never dropped.
+    let a = if a.is_nan() { std::f64::consts::PI } else { a };
+    inherited[d] = Some(inherited[d].map_or(a, |b| b.max(a)));
+}
+
+/// Extents over the live cubes of the region stage: rotation from the cubes themselves; translation from the
+/// bound each live cube inherits from its parent, an unsettled survivor of the depth above (a survivor's bound
+/// holds for every sub-cube at every lower level), moved from `anchor` to the current best centre by the triangle
+/// inequality. A cube whose parent depth has no bound (depth 0, or a parent tested before the region stage): π.
+fn live_extents(live: &[(V3, f64)], half0: f64, inherited: &[Option<f64>], anchor: V3, r: &M3, t: V3) -> Extents {
+    let shift = angle(normalize(anchor), normalize(t));
+    let mut tra: f64 = 0.0;
+    for &(_, h) in live {
+        let depth = (half0 / h).log2().round().max(0.0) as usize;
+        let bound = depth.checked_sub(1).and_then(|k| inherited.get(k).copied().flatten()).unwrap_or(std::f64::consts::PI);
+        tra = tra.max(bound + shift);
+    }
+    Extents { rotation: region::rotation_extent(r, live), translation: tra.min(std::f64::consts::PI) }
 }
