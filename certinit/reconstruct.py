@@ -297,7 +297,7 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
     if c.status in ("AMBIGUOUS", "INCONSISTENT") or c.ambiguous:
         why.append("ambiguous: a pose far from the certified one fits as well" if c.status != "INCONSISTENT"
                    else "inconsistent: no calibrated pose fits its inliers within τ")
-    elif c.cam2_from_cam1 is None:
+    if c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
     else:
         if c.status != "OPTIMAL" and th["require_optimal"]:

@@ -242,7 +242,7 @@ def triangulate_primal(v: np.ndarray, u: np.ndarray, c: np.ndarray, starts: int 
     return best, bx
 
 
-def error_primal(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndarray,
+def error_primal(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, thorough: bool = False,
                  ) -> Tuple[np.ndarray, List[Optional[np.ndarray]]]:
     """Brute-force per-correspondence errors: min(best finite X found, point-at-infinity ∠(v,u)/2).
 
@@ -255,7 +255,9 @@ def error_primal(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndar
     pts: List[Optional[np.ndarray]] = []
     for i in range(len(v)):
         inf_val = 0.5 * float(angle(v[i], u[i]))
-        val, x = triangulate_primal(v[i], u[i], c, rng=np.random.default_rng(i))
+        # thorough: SLSQP from the 20 best starts, not 6 (scipy ≥ 1.16 stalls on some far-off poses from fewer)
+        kw = dict(n_best=20) if thorough else {}
+        val, x = triangulate_primal(v[i], u[i], c, rng=np.random.default_rng(i), **kw)
         if x is not None and val < inf_val:
             out[i] = val
             pts.append(x)

@@ -50,7 +50,7 @@ def test_exact_errors_vs_brute_force(kind):
         assert eng.shape == (p.n,)
         assert np.all(np.abs(eng - dual) <= 1e-9), (kind, np.max(np.abs(eng - dual)))
         sub = slice(0, 6)
-        primal, _ = O.error_primal(R, c, p.rays1[sub], p.rays2[sub])
+        primal, _ = O.error_primal(R, c, p.rays1[sub], p.rays2[sub], thorough=True)
         assert np.all(eng[sub] <= primal + 1e-9), (kind, eng[sub] - primal)
         # the brute force is not far above the engine either (it converged): both meet the dual bound
         assert np.all(primal <= dual[sub] + 1e-9), (kind, primal - dual[sub])

@@ -97,7 +97,7 @@ def test_moving_object_pair_breaks_colmap_init_but_not_the_certified_one(tmp_pat
     assert len(multi.reconstructions) == 2 and min(r.num_reg_images() for r in multi.reconstructions.values()) == 2
     # certified choice: the pair is rejected by its certified upper bound, another pair seeds the map
     res = reconstruct(db, images, tmp_path / "cert", options=inc_options(multiple_models=False), settings=FAST,
-                      choose_options=dict(candidates=4))
+                      choose_options=dict(candidates=10), strict=True)
     bad = next(c for c in res.choice.ranking if {c.image_id1, c.image_id2} == {a, b})
     assert bad.rejected is not None and "upper bound" in bad.rejected
     assert bad.upper_bound_px > 10.0
@@ -144,7 +144,10 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     assert all(c.source == "database" and c.certificate is None for c in ch.ranking)
     stored = next(r for r in pr.results if r.pair_id == ch.pair_id)
     assert np.allclose(ch.cam2_from_cam1.rotation.matrix(), stored.rotation, atol=1e-9)
-    assert ch.upper_bound_rad == stored.upper_bound_rad and ch.pair.rotation_extent_deg is None
+    assert ch.upper_bound_rad == stored.upper_bound_rad
+    # the certified region is stored with the certificate and read back with it
+    assert ch.pair.rotation_extent_deg == stored.rotation_extent_deg
+    assert ch.pair.translation_extent_deg == stored.translation_extent_deg
     res = reconstruct(cdb, images, tmp_path / "glob", mapper="global", init="certified", certify_missing=False)
     ps = res.pose_sources
     assert ps.pairs == 6 and ps.with_stored_pose == ps.certified == 6 and ps.without_pose == 0

@@ -272,6 +272,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: false, ..cfg } };
     // For the cubes both the LP and the coupled test keep: exact-hull separation of the LP's witness (lazy cuts).
     let cfg_lazy = TestConfig { lazy_rounds: LAZY_ROUNDS, ..cfg_fine };
+    // The upper-bound candidates' filter: the plain LP at a fixed rotation.
+    let cfg_filter = TestConfig { lazy_rounds: 0, ..cfg };
 
     let mut queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
     let mut phases: Vec<PhaseStats> = vec![];
@@ -407,12 +409,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                                     bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
                                 }
                                 // The coupled LP's most feasible rotation is a good upper-bound candidate.
-                                if let Some(sv) = sv {
-                                    let rv = add(c, scale(sv, half));
-                                    cand = fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
-                                        .filter(|opt| opt.hi < ub)
-                                        .map(|opt| (rv, opt.t, opt.hi));
-                                }
+                                // (Scored after the batch, a bounded number of them: the exact fixed-rotation optimum
+                                // costs ~30 cube tests at N ≈ 1000, and flat valleys keep many cubes.)
+                                cand = sv.map(|sv| add(c, scale(sv, half)));
                                 o
                             }
                         }
@@ -436,12 +435,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let mut killers = vec![];
         let mut survivors: Vec<V3> = vec![];
         let mut survivor_bounds: Vec<Option<region::CubeBounds>> = vec![];
-        let mut lp_candidate: Option<(V3, V3, f64)> = None;
+        let mut lp_points: Vec<V3> = vec![];
         for (cube, (o, od, ex, cand, cb)) in batch.iter().zip(results.iter()) {
-            if let Some(c) = cand {
-                if lp_candidate.as_ref().map_or(true, |b| c.2 < b.2) {
-                    lp_candidate = Some(*c);
-                }
+            if let Some(rv) = cand {
+                lp_points.push(*rv);
             }
             one_d += od;
             match o {
@@ -470,6 +467,34 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         }
         ph.seconds += t0.elapsed().as_secs_f64();
         ordering.update(&killers);
+
+        // Upper-bound candidates from the coupled LPs: the fixed-rotation test at the UB on the constraint prefix
+        // first (a rotation it proves unable to reach the UB cannot improve it), then the exact fixed-rotation optimum
+        // for a bounded, evenly spread number of the rest.
+        let mut lp_candidate: Option<(V3, V3, f64)> = None;
+        if !lp_points.is_empty() {
+            let order = &ordering.order;
+            let passing: Vec<V3> = lp_points
+                .par_iter()
+                .map_init(Scratch::new, |s, &rv| {
+                    matches!(test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s), Outcome::Feasible { .. })
+                        .then_some(rv)
+                })
+                .filter_map(|x| x)
+                .collect();
+            let budget = (40_000 / n.max(1)).clamp(8, 256);
+            let stride = (passing.len() / budget).max(1);
+            let picks: Vec<V3> = passing.iter().step_by(stride).take(budget).copied().collect();
+            lp_candidate = picks
+                .par_iter()
+                .map_init(Scratch::new, |s, &rv| {
+                    fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
+                        .filter(|opt| opt.hi < ub)
+                        .map(|opt| (rv, opt.t, opt.hi))
+                })
+                .filter_map(|x| x)
+                .min_by(|a, b| a.2.total_cmp(&b.2));
+        }
 
         // Upper bound from survivors' centres: a cheap filter (the cube test without rotation uncertainty, on the
         // hardest correspondences, at a level that would be a real improvement), then the active-set
@@ -789,9 +814,9 @@ fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
     settled.clear();
 }
 
-/// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate
-/// (rotation vector, centre, cost) and, in the region stage, the kept cube's bounds.
-type CubeResult = (Outcome, u64, u64, Option<(V3, V3, f64)>, Option<region::CubeBounds>);
+/// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate rotation
+/// (the coupled LP's most feasible point, a rotation vector) and, in the region stage, the kept cube's bounds.
+type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
 
 /// The constraint order with the correspondences that epipole `t` violates at rotation `r` (exact error above
 /// `level`, at most 32 of them, the worst first) in front; None when it violates none.
