@@ -13,7 +13,7 @@ import pycolmap
 import pytest
 
 from certinit.project import CertifySettings, certify_project
-from certinit.reconstruct import (choose_initial_pair, pose_difference_deg, reconstruct,
+from certinit.reconstruct import (NoInitialPairError, choose_initial_pair, pose_difference_deg, reconstruct,
                                   relative_pose_in_model)
 
 from colmap_helpers import cli, copy_db, db_content
@@ -248,3 +248,19 @@ def test_rotation_region_and_triangulation_angles_against_sampling_and_geometry(
     assert np.allclose(triangulation_angles(R2, t / np.linalg.norm(t), r1, r2), truth, atol=1e-9)
     # points behind camera 2 (flip its rays) count as 0
     assert np.all(triangulation_angles(R2, t, r1, -r2) == 0.0)
+
+
+def test_no_passing_pair_falls_back_to_colmap_unless_strict(tmp_path, images):
+    """A user never gets less than plain COLMAP: with thresholds no pair can meet (every pair AMBIGUOUS at 0.01°),
+    the certified chooser finds nothing, reconstruct says why and runs COLMAP's own initialisation."""
+    db, gt = synth_project(str(tmp_path / "p"), frames=5, points=120, noise_px=0.5, seed=6)
+    tight = CertifySettings(gap_tol=0.1, time_limit_s=30.0, max_rotation_extent_deg=0.01,
+                            max_translation_extent_deg=0.05)
+    res = reconstruct(db, images, tmp_path / "out", options=inc_options(), settings=tight,
+                      choose_options=dict(candidates=4, max_rotation_extent_deg=0.01, max_translation_extent_deg=0.05))
+    assert res.choice is None and res.fallback_reason and "no initial pair" in res.fallback_reason
+    assert res.num_registered == 5
+    with pytest.raises(NoInitialPairError):
+        reconstruct(db, images, tmp_path / "strict", options=inc_options(), settings=tight, strict=True,
+                    choose_options=dict(candidates=4, max_rotation_extent_deg=0.01,
+                                        max_translation_extent_deg=0.05))
