@@ -97,7 +97,7 @@ def main() -> None:
     # Warm-up (thread pool, first-call costs), not reported.
     w = make_problem("sideways", 29, seed=1, fov_deg=60, focal_px=F_PX, noise_px=0.5)
     certinit.certify_relative_pose(w.rays1, w.rays2)
-    head = (f"{'problem':24s} {'mode':8s} {'time s':>8s} {'cubes':>9s} {'UB rad':>10s} {'LB rad':>10s} "
+    head = (f"{'problem':24s} {'mode':9s} {'time s':>8s} {'cubes':>9s} {'UB rad':>10s} {'LB rad':>10s} "
             f"{'gap %':>6s} {'UB px':>7s} {'gap px':>8s} {'status':>11s}")
     lines = [head]
     print(head, flush=True)
@@ -106,25 +106,29 @@ def main() -> None:
         if a.only and a.only not in name:
             continue
         times = {}
-        for mode in ("default", "paper"):
+        # "default" is the API's default (certified region at 1.5 × UB, then the gap); "no-region" the same search
+        # without the region stage (region_factor=0); "paper" Hartley & Kahl as published (region off too).
+        for mode, kw in (("default", {}), ("no-region", {"region_factor": 0.0}),
+                         ("paper", {"mode": "paper", "region_factor": 0.0})):
             dt, c = timed(lambda: certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap,
-                                                                 time_limit_s=a.time_limit, mode=mode), a.repeats)
+                                                                 time_limit_s=a.time_limit, **kw), a.repeats)
             times[mode] = dt
-            line = (f"{name:24s} {mode:8s} {dt:8.3f} {c.stats.cubes_tested:9d} {c.upper_bound_rad:10.3e} "
+            line = (f"{name:24s} {mode:9s} {dt:8.3f} {c.stats.cubes_tested:9d} {c.upper_bound_rad:10.3e} "
                     f"{c.lower_bound_rad:10.3e} {100 * c.relative_gap:6.2f} {px(c.upper_bound_rad):7.3f} "
                     f"{c.gap_px(F_PX):8.4f} {c.status.value:>11s}")
             print(line, flush=True)
             lines.append(line)
         runs = [pycolmap_baseline(p) for _ in range(max(a.repeats, 1))]
         dt, err = statistics.median(r[0] for r in runs), runs[-1][1]
-        line = f"{name:24s} {'pycolmap':8s} {dt:8.3f} {'-':>9s} {err:10.3e} {'-':>10s} {'-':>6s} {px(err):7.3f}"
+        line = f"{name:24s} {'pycolmap':9s} {dt:8.3f} {'-':>9s} {err:10.3e} {'-':>10s} {'-':>6s} {px(err):7.3f}"
         print(line, flush=True)
         lines.append(line)
-        ratios.append((name, times["paper"] / times["default"], times["default"] / max(dt, 1e-9)))
+        ratios.append((name, times["paper"] / times["default"], times["default"] / times["no-region"],
+                       times["default"] / max(dt, 1e-9)))
     lines.append("")
-    lines.append(f"{'problem':24s} {'paper/default time':>20s} {'default/pycolmap time':>22s}")
-    for name, r, rc in ratios:
-        lines.append(f"{name:24s} {r:20.2f} {rc:22.1f}")
+    lines.append(f"{'problem':24s} {'paper/default time':>20s} {'default/no-region':>18s} {'default/pycolmap time':>22s}")
+    for name, r, rr, rc in ratios:
+        lines.append(f"{name:24s} {r:20.2f} {rr:18.2f} {rc:22.1f}")
     print("\n".join(lines[-len(ratios) - 1:]))
     # Where the time goes, for one representative problem.
     p = make_problem("sideways", 100, seed=0, fov_deg=60, focal_px=F_PX, noise_px=0.5)
