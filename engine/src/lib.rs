@@ -13,6 +13,7 @@ pub mod initial;
 pub mod lens;
 pub mod lp2d;
 pub mod region;
+pub mod region_stage;
 pub mod search;
 pub mod socp;
 

@@ -270,7 +270,11 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
         let (mut cost, mut t, mut r) = cost_at(alpha, d);
         let mut step = 0.3 / f.max(0.3);
         let mut evals = 0;
-        while step >= 0.02 && evals < 24 {
+        // Still inside the region along the previous rung's direction: no need to steer.
+        if cost <= spec.level {
+            step = 0.0;
+        }
+        while step >= 0.02 && evals < 16 {
             let e1 = normalize(any_perpendicular(d));
             let e2 = cross(d, e1);
             let mut improved = false;

@@ -13,6 +13,7 @@ use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
 use crate::geometry::*;
 use crate::initial::initial_estimate;
 use crate::region::{self, Extents, RegionSpec, Witness};
+use crate::region_stage::{inherit, live_extents, restore_settled, settled_extents, violated_first, Settled, REGION_MAX_LIVE, SETTLE_RADIUS};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -767,6 +768,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     }
 }
 
+/// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate rotation
+/// (the coupled LP's most feasible point, a rotation vector) and, in the region stage, the kept cube's bounds.
+type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Stage {
     Consistency,
@@ -774,91 +779,3 @@ enum Stage {
     Optimise,
 }
 
-/// A region-stage survivor within both thresholds settles once its own rotation radius is at most this fraction
-/// of the rotation threshold.
-const SETTLE_RADIUS: f64 = 0.125;
-/// Unsettled live cubes above which the region stage ends undecided (no witness, not pinned down).
-const REGION_MAX_LIVE: usize = 60_000;
-
-/// A survivor of the region stage whose bounds are within both thresholds (its translation bound relative to
-/// `t_ref`, the best centre of its time).
-struct Settled {
-    centre: V3,
-    depth: usize,
-    half: f64,
-    translation: f64,
-    t_ref: V3,
-}
-
-/// Extents of the settled cubes relative to the pose (r, t): rotation recomputed, translation moved by the
-/// triangle inequality from the reference it was bounded against.
-fn settled_extents(settled: &[Settled], r: &M3, t: V3) -> Extents {
-    let (mut rot, mut tra): (f64, f64) = (0.0, 0.0);
-    for st in settled {
-        rot = rot.max(region::rotation_extent(r, &[(st.centre, st.half)]));
-        tra = tra.max(st.translation + angle(normalize(st.t_ref), normalize(t)));
-    }
-    Extents { rotation: rot.min(std::f64::consts::PI), translation: tra.min(std::f64::consts::PI) }
-}
-
-/// Settled cubes back into the queue, as the survivors they are (subdivided at their depth).
-fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
-    settled.sort_by_key(|s| s.depth);
-    let mut k = 0;
-    while k < settled.len() {
-        let d = settled[k].depth;
-        let group: Vec<V3> = settled[k..].iter().take_while(|s| s.depth == d).map(|s| s.centre).collect();
-        k += group.len();
-        queue.subdivide(d, &group);
-    }
-    settled.clear();
-}
-
-/// Per-cube result of a batch: outcome, LP solves, correspondences examined, an upper-bound candidate rotation
-/// (the coupled LP's most feasible point, a rotation vector) and, in the region stage, the kept cube's bounds.
-type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
-
-/// The constraint order with the correspondences that epipole `t` violates at rotation `r` (exact error above
-/// `level`, at most 32 of them, the worst first) in front; None when it violates none.
-fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32]) -> Option<Vec<u32>> {
-    let t = normalize(t);
-    let mut viol: Vec<(f64, u32)> = (0..data.v.len())
-        .filter_map(|i| {
-            let e = crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t);
-            (e > level || e.is_nan()).then_some((e, i as u32))
-        })
-        .collect();
-    if viol.is_empty() {
-        return None;
-    }
-    viol.sort_by(|a, b| b.0.total_cmp(&a.0));
-    viol.truncate(32);
-    let mut first: Vec<u32> = viol.iter().map(|&(_, i)| i).collect();
-    first.extend(order.iter().copied().filter(|i| !viol.iter().any(|&(_, j)| j == *i)));
-    Some(first)
-}
-
-/// Raise the inherited translation bound of depth `d` (None: no survivor of that depth was bounded).
-fn inherit(inherited: &mut Vec<Option<f64>>, d: usize, a: f64) {
-    if inherited.len() <= d {
-        inherited.resize(d + 1, None);
-    }
-    // A NaN bound is unbounded, never dropped.
-    let a = if a.is_nan() { std::f64::consts::PI } else { a };
-    inherited[d] = Some(inherited[d].map_or(a, |b| b.max(a)));
-}
-
-/// Extents over the live cubes of the region stage: rotation from the cubes themselves; translation from the
-/// bound each live cube inherits from its parent, an unsettled survivor of the depth above (a survivor's bound
-/// holds for every sub-cube at every lower level), moved from `anchor` to the current best centre by the triangle
-/// inequality. A cube whose parent depth has no bound (depth 0, or a parent tested before the region stage): π.
-fn live_extents(live: &[(V3, f64)], half0: f64, inherited: &[Option<f64>], anchor: V3, r: &M3, t: V3) -> Extents {
-    let shift = angle(normalize(anchor), normalize(t));
-    let mut tra: f64 = 0.0;
-    for &(_, h) in live {
-        let depth = (half0 / h).log2().round().max(0.0) as usize;
-        let bound = depth.checked_sub(1).and_then(|k| inherited.get(k).copied().flatten()).unwrap_or(std::f64::consts::PI);
-        tra = tra.max(bound + shift);
-    }
-    Extents { rotation: region::rotation_extent(r, live), translation: tra.min(std::f64::consts::PI) }
-}
