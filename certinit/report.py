@@ -40,8 +40,9 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "gap_px": _dist([r["gap_px"] for r in eng]),
         "seconds": _dist([r["seconds"] for r in rows if r.get("seconds") is not None]),
         "num_used": _dist([r["num_used"] for r in rows if r.get("num_used") is not None]),
-        "rotation_extent_deg": _dist([r.get("rotation_extent_deg") for r in eng]),
-        "translation_extent_deg": _dist([r.get("translation_extent_deg") for r in eng]),
+        # The region's extents of OPTIMAL pairs (an AMBIGUOUS pair stops at its witness, with wide extents).
+        "rotation_extent_deg": _dist([r.get("rotation_extent_deg") for r in eng if r["status"] == "OPTIMAL"]),
+        "translation_extent_deg": _dist([r.get("translation_extent_deg") for r in eng if r["status"] == "OPTIMAL"]),
     }
     keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
             "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
@@ -94,11 +95,11 @@ def format_text(s: Dict[str, Any]) -> str:
         v = d.get(name)
         if v:
             lines.append(f"{label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES))
-    for name, label in (("rotation_extent_deg", "rotation extent [deg]"),
-                        ("translation_extent_deg", "baseline extent [deg]")):
+    for name, label in (("rotation_extent_deg", "OPTIMAL: rotation extent [deg]"),
+                        ("translation_extent_deg", "OPTIMAL: baseline extent [deg]")):
         v = d.get(name)
         if v:
-            lines.append(f"{label:<22}" + " ".join(f"{v[f'p{p}']:6.2f}" for p in PERCENTILES))
+            lines.append(f"{label:<31}" + " ".join(f"{v[f'p{p}']:6.2f}" for p in PERCENTILES))
     for st, members in s.get("worst_by_status", {}).items():
         if st == "OPTIMAL" or not members:
             continue

@@ -399,7 +399,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                                 // the LP's epipole violates at the centre go first in a second test.
                                 if fixed_level {
                                     if let Outcome::Feasible { t, .. } = lazy {
-                                        if let Some(first) = violated_first(data, &rbar, t, eps, order) {
+                                        let checked = if in_region { 256 } else { usize::MAX };
+                                        if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
                                             if let Outcome::Pruned { killer, .. } = test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s) {
                                                 return Some((Outcome::Pruned { by: PrunedBy::Lazy, killer }, od, ex, None, None));
                                             }
