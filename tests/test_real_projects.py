@@ -34,7 +34,7 @@ def real(tmp_path_factory):
     return d
 
 
-@pytest.mark.parametrize("name", ["kermit", "bundler_et"])
+@pytest.mark.parametrize("name", ["kermit", "bundler_et", "sacre_coeur"])
 def test_real_project_ends_with_final_statuses_and_writes_only_pinned_poses(real, tmp_path, name):
     src = real / name / "database.db"
     db = copy_db(src, tmp_path / "database.db")
