@@ -265,7 +265,7 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
     }
     let (_, mut d) = best?;
     // Rungs up the valley; the last two lie beyond the threshold (a margin for the best pose moving later).
-    for &f in &[0.3, 0.55, 0.8, 0.95, 1.05, 1.25] {
+    for &f in &[0.3, 0.55, 0.8, 0.95, 1.01, 1.05, 1.25] {
         let alpha = f * thr + 1e-9;
         let (mut cost, mut t, mut r) = cost_at(alpha, d);
         let mut step = 0.3 / f.max(0.3);
