@@ -189,7 +189,8 @@ pub fn translation_witness_toward(
     }
     let toward = normalize(toward);
     let span = angle(tc, toward);
-    if !(span > 1e-9) || angle(toward, t_ref) <= spec.max_translation {
+    // A NaN span counts as degenerate.
+    if span.is_nan() || span <= 1e-9 || angle(toward, t_ref) <= spec.max_translation {
         return None;
     }
     // Points of the arc tc → toward (slerp).
@@ -257,7 +258,7 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
                 }
                 let d = normalize([i as f64, j as f64, k as f64]);
                 let (c, _, _) = cost_at(alpha0, d);
-                if c.is_finite() && best.map_or(true, |b| c < b.0) {
+                if c.is_finite() && best.is_none_or(|b| c < b.0) {
                     best = Some((c, d));
                 }
             }
@@ -328,7 +329,8 @@ pub fn centre_witness(
         .iter()
         .enumerate()
         .map(|(k, &c)| (rotation_distance(r_ref, &rotation_from_rotvec(c)), k))
-        .filter(|(d, _)| !(*d <= spec.max_rotation))
+        // Far, or a NaN distance (never taken as near).
+        .filter(|(d, _)| d.is_nan() || *d > spec.max_rotation)
         .collect();
     far.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     // The farthest half of the budget, the rest spread over the remaining far centres (the farthest ones sit on
