@@ -34,21 +34,12 @@ SHARED = ROOT.parent / "shared"
 
 
 def colmap_seconds(db: str, pair_ids) -> float:
-    import pycolmap
-    from certinit.colmap_io import image_ids_from_pair_id, read_project
-    p = read_project(db)
-    opts = pycolmap.TwoViewGeometryOptions()
-    opts.compute_relative_pose = True
-    opts.ransac.random_seed = 0
-    total = 0.0
-    for pid in pair_ids:
-        i1, i2 = image_ids_from_pair_id(pid)
-        m = p.geometries[pid].inlier_matches
-        t0 = time.perf_counter()
-        pycolmap.estimate_calibrated_two_view_geometry(p.camera_of(i1), p.keypoints[i1], p.camera_of(i2),
-                                                       p.keypoints[i2], m, opts)
-        total += time.perf_counter() - t0
-    return total
+    """COLMAP's estimate_calibrated_two_view_geometry on the pairs' verified inliers, one after the other (the
+    same measurement as benchmarks/project.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from project import colmap_time  # benchmarks/project.py
+
+    return colmap_time(db, pair_ids)
 
 
 def certify(db: str, args) -> dict:
@@ -69,7 +60,6 @@ def certify(db: str, args) -> dict:
 
 def per_cube(projects, args) -> list:
     """µs per cube test: large real pairs vs generated pairs of the same N (region off, 1 % gap)."""
-    import numpy as np
     import certinit
     from certinit.colmap_io import BearingCache, pair_correspondences, read_project
     from certinit.synthetic import perspective_pair
