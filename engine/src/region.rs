@@ -242,9 +242,14 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
         return None;
     }
     let upper = 2.0 * spec.level;
-    let mut cost_at = |alpha: f64, d: V3| -> (f64, V3, M3) {
+    // Below the threshold the walk is steered by the cost on the hardest correspondences at the reference pose (a
+    // lower bound of the full cost, ~N/96 times cheaper); beyond it, where a witness must be, by the full exact cost.
+    let keep: Vec<usize> = order.iter().take(96).map(|&i| i as usize).collect();
+    let sub = crate::fixed::subset(data, &keep);
+    let sub_order: Vec<u32> = (0..keep.len() as u32).collect();
+    let mut cost_at = |alpha: f64, d: V3, full: bool| -> (f64, V3, M3) {
         let r = mat_mul(&rotation_from_rotvec(scale(normalize(d), alpha)), r_ref);
-        let (c, t) = best_cost_at(data, &r, upper, order, s);
+        let (c, t) = if full { best_cost_at(data, &r, upper, order, s) } else { best_cost_at(&sub, &r, upper, &sub_order, s) };
         (c, t, r)
     };
     // The first rung: the best of 26 directions.
@@ -257,7 +262,7 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
                     continue;
                 }
                 let d = normalize([i as f64, j as f64, k as f64]);
-                let (c, _, _) = cost_at(alpha0, d);
+                let (c, _, _) = cost_at(alpha0, d, false);
                 if c.is_finite() && best.is_none_or(|b| c < b.0) {
                     best = Some((c, d));
                 }
@@ -265,10 +270,11 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
         }
     }
     let (_, mut d) = best?;
-    // Rungs up the valley; the last two lie beyond the threshold (a margin for the best pose moving later).
+    // Rungs up the valley; the last ones lie beyond the threshold (a margin for the best pose moving later).
     for &f in &[0.3, 0.55, 0.8, 0.95, 1.01, 1.05, 1.25] {
+        let full = f > 1.0;
         let alpha = f * thr + 1e-9;
-        let (mut cost, mut t, mut r) = cost_at(alpha, d);
+        let (mut cost, mut t, mut r) = cost_at(alpha, d, full);
         let mut step = 0.3 / f.max(0.3);
         let mut evals = 0;
         // Still inside the region along the previous rung's direction: no need to steer.
@@ -281,7 +287,7 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
             let mut improved = false;
             for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
                 let dn = normalize(add(d, add(scale(e1, a * step), scale(e2, b * step))));
-                let (c, tn, rn) = cost_at(alpha, dn);
+                let (c, tn, rn) = cost_at(alpha, dn, full);
                 evals += 1;
                 if c < cost {
                     (cost, d, t, r) = (c, dn, tn, rn);
@@ -292,11 +298,11 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
             if !improved {
                 step *= 0.5;
             }
-            if f > 1.0 && cost <= spec.level {
+            if full && cost <= spec.level {
                 break;
             }
         }
-        if f > 1.0 && cost <= spec.level {
+        if full && cost <= spec.level {
             let w = Witness { r, t, cost };
             if is_far(&w, r_ref, t_ref, spec) {
                 return Some(w);
