@@ -137,10 +137,13 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
     # the generator stores no poses: COLMAP decomposes every pair itself
     assert plain.pose_sources.with_stored_pose == 0 and plain.pose_sources.without_pose == plain.pose_sources.pairs
     cdb = copy_db(tmp_path / "p" / "database.db", tmp_path / "cert" / "database.db")
-    pr = certify_project(str(cdb), settings=FAST)
+    # 100 points, 4 frames: the regions of these pairs reach about 2°, so the chooser part uses 5° / 20° thresholds.
+    loose = CertifySettings(**{**FAST.as_dict(), "max_rotation_extent_deg": 5.0, "max_translation_extent_deg": 20.0})
+    pr = certify_project(str(cdb), settings=loose)
     assert pr.geometries_written == len(pr.selection.pair_ids) == 6
     # the initial-pair chooser reads stored certificates instead of certifying again
-    ch = choose_initial_pair(cdb, min_inliers=50, min_tri_angle_deg=4.0, certify_missing=False)
+    ch = choose_initial_pair(cdb, min_inliers=50, min_tri_angle_deg=4.0, certify_missing=False,
+                             max_rotation_extent_deg=5.0, max_translation_extent_deg=20.0)
     assert all(c.source == "database" and c.certificate is None for c in ch.ranking)
     stored = next(r for r in pr.results if r.pair_id == ch.pair_id)
     assert np.allclose(ch.cam2_from_cam1.rotation.matrix(), stored.rotation, atol=1e-9)

@@ -298,6 +298,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut region_result: Option<RegionResult> = None;
     // The best pose at which the translation probes last ran (they run again when it changes).
     let mut probed: Option<f64> = None;
+    // The search proper stops at 90 % of the time limit: the rest is the bounding pass's (the limit is the caller's
+    // wall-clock budget for the whole certificate).
+    let search_limit = 0.9 * opts.time_limit_s;
     // The pose the region was bounded around.
     let mut region_ref: Option<(M3, V3)> = None;
     // Region stage: survivors within both thresholds, set aside until the region is decided.
@@ -324,7 +327,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
             break;
         }
-        if start.elapsed().as_secs_f64() > opts.time_limit_s {
+        if start.elapsed().as_secs_f64() > search_limit {
             status = Status::TimeLimit;
             break;
         }
@@ -351,7 +354,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let t0 = Instant::now();
         let order = &ordering.order;
         // Past the time limit the remaining cubes of the batch are left untested (kept alive, which is safe).
-        let limit = opts.time_limit_s;
+        let limit = search_limit;
         let in_region = stage == Stage::Region;
         let fixed_level = stage != Stage::Optimise && n > cfg.max_constraints;
         let results: Vec<Option<CubeResult>> = batch
@@ -717,7 +720,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let order = &ordering.order;
         let point_dependent = !opts.paper && opts.point_dependent;
         // An early stop (ambiguous) keeps the bounding pass short: its LB is not what such a pair is about.
-        let budget = if status == Status::Ambiguous { (0.02 * opts.time_limit_s).clamp(0.2, 2.0) } else { (0.1 * opts.time_limit_s).max(0.5) };
+        // The bounding pass runs inside the time limit: it gets what the search left (at least 0.05 s).
+        let left = (opts.time_limit_s - start.elapsed().as_secs_f64()).max(0.05);
+        let budget = if status == Status::Ambiguous { (0.02 * opts.time_limit_s).clamp(0.2, 2.0).min(left) } else { left.min((0.1 * opts.time_limit_s).max(0.5)) };
         lower = bounding_pass(&survivors, lower, budget, |c, half, level| {
             let bound = CubeRotationBound::new(c, half, point_dependent);
             let o = test(data, &rotation_from_rotvec(c), Some(&bound), level, order, &cfg, &mut Scratch::new());
