@@ -34,7 +34,7 @@ import numpy as np
 
 from .bounds_view import BoundsInPixels
 from . import database_writer as dbw
-from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, check_database,
+from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
 from .pool import run_jobs
@@ -406,6 +406,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     database = os.fspath(database)
     check_database(database, for_writing=not dry_run)
     project = read_project(database, check=False, raw_matches=(settings.source == "matches"))
+    if not project.geometries:
+        raise PairSelectionError(f"{database}: no verified image pairs (two_view_geometries is empty); run COLMAP's "
+                                 "feature matching with geometric verification first (e.g. pycolmap.match_exhaustive)")
     selection = select_pairs(project, min_inliers=settings.min_inliers, pairs=pairs, pairs_file=pairs_file)
     logger.info("%s: %d images, %d two-view geometries; %s", database, len(project.images),
                 len(project.geometries), selection.summary())

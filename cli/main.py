@@ -46,8 +46,15 @@ class _ProgressBar:
             self._bar = None
 
 
+def _check_outputs(json_out, csv_out) -> None:
+    """Refuse two outputs on stdout before any work is done (exit 2)."""
+    if json_out == "-" and csv_out == "-":
+        _fail("--json - and --csv - would both write to stdout; send one of them to a file", EXIT_BAD_INPUT)
+
+
 def _write_json_csv(json_out, json_text, csv_out, write_csv) -> None:
     """Write ``json_text()`` to ``json_out`` and ``write_csv(file)`` to ``csv_out`` ("-" = stdout; None = skip)."""
+    _check_outputs(json_out, csv_out)
     if json_out:
         text = json_text()
         if json_out == "-":
@@ -211,6 +218,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
 def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst: int, quiet: int,
            verbose: int) -> None:
     """Summarize the certificates stored in DATABASE."""
+    _check_outputs(json_out, csv_out)
     _setup_logging(quiet, verbose)
     from certinit import report as rep
     from certinit.database_writer import read_certificates
@@ -347,6 +355,7 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
     Exit codes: 0 ok; 1 some item's ratio exceeds --fail-above; 2 bad input; 3 database locked;
     4 no item exceeds --fail-above but some items FAILED; 130 interrupted.
     """
+    _check_outputs(json_out, csv_out)
     _setup_logging(quiet, verbose)
     from certinit import audit as aud
 

@@ -302,3 +302,26 @@ def test_cli_dry_run_and_report(certified, original, tmp_path):
     r = cli("report", certified[0], "--csv", csv_path)
     assert r.returncode == 0 and "by status" in r.stdout
     assert len(csv_path.read_text().splitlines()) == s["pairs"] + 1
+
+
+def test_cli_no_verified_pairs_is_bad_input_with_a_hint(original, tmp_path):
+    db = copy_db(original, tmp_path / "empty.db")
+    con = sqlite3.connect(db)
+    con.execute("DELETE FROM two_view_geometries")
+    con.commit()
+    con.close()
+    before = table_rows(db)
+    for extra in ([], ["--dry-run"]):
+        r = cli("certify", db, "-q", "--no-progress", *extra)
+        assert r.returncode == 2, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("certinit: error: ") and "no verified image pairs" in lines[0]
+        assert "geometric verification" in lines[0]
+    # nothing written (byte identity of read-only runs is issue 12's item 4: pycolmap's open changes the header)
+    assert table_rows(db) == before and "certinit_certificates" not in tables(db)
+
+
+def test_cli_refuses_json_and_csv_both_on_stdout(certified):
+    r = cli("report", certified[0], "--json", "-", "--csv", "-")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().startswith("certinit: error: ") and "stdout" in r.stderr
