@@ -602,7 +602,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                         }
                         tr => {
                             let a = if let region::CubeTranslation::Within(a) = tr { a } else { std::f64::consts::PI };
-                            if let Some(corner) = b.far_corner {
+                            // Only a box reaching past the threshold can hold a translation witness.
+                            if let (Some(corner), true) = (b.far_corner, a > spec.max_translation) {
                                 far.push((a, *c, corner));
                             }
                             inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
