@@ -164,9 +164,10 @@ def test_two_rigid_motions_in_one_inlier_set_are_inconsistent():
     assert paper.status.name == "INCONSISTENT" and paper.lower_bound_rad >= TAU
 
 
-def test_consistent_pair_is_not_called_inconsistent_and_limits_are_honest():
+def test_consistency_level_decides_both_ways():
     p = perspective_pair(40, motion="sideways", seed=9, noise_px=0.5, focal_px=FOCAL)
-    cert = _certify(p, max_error_rad=math.atan2(0.2, FOCAL))  # τ below the optimum: inconsistent at 0.2 px
+    # τ below the optimum (0.2 px): proven INCONSISTENT; τ well above it (20 px): never called inconsistent
+    cert = _certify(p, max_error_rad=math.atan2(0.2, FOCAL))
     assert cert.status.name == "INCONSISTENT" and cert.lower_bound_rad >= math.atan2(0.2, FOCAL)
     ok = _certify(p, max_error_rad=math.atan2(20.0, FOCAL))
     assert ok.status.name in ("OPTIMAL", "AMBIGUOUS") and ok.upper_bound_rad <= math.atan2(20.0, FOCAL)

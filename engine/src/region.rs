@@ -48,14 +48,26 @@ pub struct Extents {
 /// Upper bound on d∠(R_ref, R) over every rotation R of the cubes: d∠(R_ref, R̄) + the cube's rotation-distance
 /// bound (triangle inequality of the angle metric, Lemma 3.2 / docs/method.md §3.2).
 pub fn rotation_extent(r_ref: &M3, cubes: &[(V3, f64)]) -> f64 {
-    let mut ext: f64 = 0.0;
-    for &(c, h) in cubes {
-        let bd = CubeRotationBound::new(c, h, true);
-        let d = rotation_distance(r_ref, &rotation_from_rotvec(c)) + bd.rotation_distance_bound();
-        // A NaN distance is never dropped from the maximum: it counts as unbounded.
-        ext = if d.is_nan() { PI } else { ext.max(d) };
+    cubes
+        .iter()
+        .map(|&(c, h)| cube_rotation_extent(r_ref, c, CubeRotationBound::new(c, h, true).rotation_distance_bound()))
+        .fold(0.0, f64::max)
+}
+
+/// d∠(R_ref, exp c) + `radius` (the cube's rotation-distance bound), padded for rounding; a NaN counts as π.
+fn cube_rotation_extent(r_ref: &M3, c: V3, radius: f64) -> f64 {
+    let d = rotation_distance(r_ref, &rotation_from_rotvec(c)) + radius;
+    if d.is_nan() {
+        return PI;
     }
-    (ext * (1.0 + 1e-12) + EXTENT_PAD).min(PI)
+    (d * (1.0 + 1e-12) + EXTENT_PAD).min(PI)
+}
+
+impl Extents {
+    /// The larger of two bounds on each extent (both hold, so the maximum does).
+    pub fn max(self, other: Extents) -> Extents {
+        Extents { rotation: self.rotation.max(other.rotation), translation: self.translation.max(other.translation) }
+    }
 }
 
 /// What one cube says about the translation direction at a level.
@@ -105,7 +117,7 @@ pub struct CubeBounds {
 pub fn kept_cube_bounds(c: V3, half: f64, s: &Scratch, cs: &mut CoupledScratch, r_ref: &M3, t_ref: V3) -> CubeBounds {
     let (translation, far_corner) = kept_cube_translation(s, normalize(t_ref), cs);
     let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
-    CubeBounds { rotation: rotation_extent(r_ref, &[(c, half)]), radius, translation, far_corner }
+    CubeBounds { rotation: cube_rotation_extent(r_ref, c, radius), radius, translation, far_corner }
 }
 
 /// The angle to t_ref is quasi-convex on the chart plane below π/2 (its sublevel sets are the plane's

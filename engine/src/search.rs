@@ -665,7 +665,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             };
             if let Some((ext, w)) = decided {
                 let se = settled_extents(&settled, &best_r, best_t);
-                let ext = Extents { rotation: ext.rotation.max(se.rotation), translation: ext.translation.max(se.translation) };
+                let ext = ext.max(se);
                 let pinned = w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
                 region_result = Some(RegionResult { level: spec.level, extents: ext, pinned, witness: w });
                 region_ref = Some((best_r, best_t));
@@ -698,7 +698,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let spec = spec_of(ub);
         let ext = live_extents(&live, queue.half0, &inherited, anchor, &best_r, best_t);
         let se = settled_extents(&settled, &best_r, best_t);
-        let ext = Extents { rotation: ext.rotation.max(se.rotation), translation: ext.translation.max(se.translation) };
+        let ext = ext.max(se);
         region_result = Some(RegionResult { level: spec.level, extents: ext, pinned: false, witness: None });
         region_ref = Some((best_r, best_t));
     }
