@@ -275,11 +275,26 @@ def initial_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: float, *, 
     return pose
 
 
+def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
+                            threads: Optional[int]):
+    """The certificate of one pair's correspondences under ``settings``: RANSAC start, τ and the region
+    thresholds converted at the pair's focal length (pixels → radians). Raises the API's input errors."""
+    from .relative_pose import certify_relative_pose
+
+    init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
+    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
+    return certify_relative_pose(
+        pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
+        time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
+        max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
+        max_rotation_extent_deg=settings.max_rotation_extent_deg,
+        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous)
+
+
 def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
                  threads: Optional[int]) -> PairResult:
     """Certify one pair's correspondences; never raises for per-pair problems."""
     from .errors import InputError, TooFewCorrespondencesError
-    from .relative_pose import certify_relative_pose
 
     res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
                      name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
@@ -295,16 +310,8 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
                       f"{pc.num_dropped} of {pc.num_input} dropped)")
         return res
     try:
-        init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-        tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
         res.max_error_px = settings.max_error_px
-        cert = certify_relative_pose(
-            pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-            time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-            max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
-            max_rotation_extent_deg=settings.max_rotation_extent_deg,
-            max_translation_extent_deg=settings.max_translation_extent_deg,
-            stop_if_ambiguous=settings.stop_if_ambiguous)
+        cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads)
     except TooFewCorrespondencesError as e:
         res.status, res.reason = "SKIPPED", str(e)
         res.seconds = time.perf_counter() - t0

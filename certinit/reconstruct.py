@@ -51,7 +51,7 @@ from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, 
                         check_database, image_ids_from_pair_id, pair_correspondences, pair_id_from_image_ids,
                         read_project)
 from .pairs import PairSpec, resolve_image, select_pairs
-from .project import CertifySettings, certify_project, initial_pose, pair_focal_px
+from .project import CertifySettings, certify_correspondences, certify_project, pair_focal_px
 
 logger = logging.getLogger("certinit")
 
@@ -269,15 +269,7 @@ def _stored_certificates(database: str) -> Dict[int, Dict[str, Any]]:
 
 def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal_px: float,
                        threads: Optional[int]):
-    from .relative_pose import certify_relative_pose
-    init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
-    return certify_relative_pose(
-        pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-        time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-        max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
-        max_rotation_extent_deg=settings.max_rotation_extent_deg,
-        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous)
+    return certify_correspondences(pc, settings, focal_px=focal_px, threads=threads)
 
 
 def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: np.ndarray) -> None:
