@@ -1,7 +1,8 @@
 """Plots of an audit (``certinit audit --plots DIR``); needs matplotlib (the ``plot`` extra).
 
-* one PNG per audited item: the model's L∞ error against the certified interval [LB, UB] (pixels when the
-  camera has a focal length, else milliradians); for pairs also
+* one PNG for each of the ``worst`` items with the largest ratio (a real project has thousands of items): the
+  model's L∞ error next to the certified LB and UB as labelled bars (pixels when the camera has a focal length,
+  else milliradians); for pairs also
   - the surviving rotation region: angle-axis offsets (degrees) of the certificate's surviving cube centres
     from the certified rotation, ``log(R_cube · R*ᵀ)``, projected on two planes, with the model's rotation
     marked (a certificate that reached its gap has no survivors; the panel says so), and
@@ -20,6 +21,9 @@ import re
 from typing import List, Optional
 
 import numpy as np
+
+#: per-item PNGs written by default (``certinit audit --plots-worst``)
+DEFAULT_PLOTS_WORST = 12
 
 from .audit import PAIR, AuditItem, AuditResult
 
@@ -84,27 +88,27 @@ def plot_item(it: AuditItem, path: str) -> str:
     ax = axes[0, 0]
     lb, ub, me = (conv(v) if v is not None else None for v in (it.lower_bound_rad, it.upper_bound_rad,
                                                                it.model_error_rad))
-    if lb is not None and ub is not None:
-        ax.barh([0], [max(ub - lb, 1e-12)], left=[lb], height=0.4, color="tab:green", alpha=0.6,
-                label="certified optimum [LB, UB]")
-    if me is not None:
-        ax.plot([me], [0], "r^", ms=12, label=f"model {me:.3g} {unit}")
-    if it.region_threshold_rad is not None:
-        ax.axvline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="tau (rotation region)")
-    vals = [v for v in (lb, ub, me) if v is not None]
-    if vals:
-        lo_x, hi_x = min(vals), max(vals)
-        pad = 0.1 * (hi_x - lo_x) + 1e-9 + 0.05 * hi_x
-        ax.set_xlim(max(0.0, lo_x - pad), hi_x + pad)
-    if vals and min(vals) > 0 and max(vals) > 5 * min(vals):
-        ax.set_xscale("log")
-        ax.set_xlim(min(vals) / 1.3, max(vals) * 1.3)
-    ax.set_yticks([])
+    tau = conv(it.region_threshold_rad) if it.region_threshold_rad is not None else None
+    # labelled bars, one per quantity, value written beside each: readable at a glance (a number line with
+    # three markers a few percent apart was not)
+    bars = [(n, v, c) for n, v, c in (("certified LB", lb, "tab:green"), ("certified UB", ub, "tab:olive"),
+                                      ("tau (region)", tau, "tab:gray"), ("model", me, "tab:red"))
+            if v is not None]
+    if bars:
+        ys = np.arange(len(bars))[::-1]
+        ax.barh(ys, [max(v, 0.0) for _, v, _ in bars], color=[c for _, _, c in bars], height=0.6)
+        ax.set_yticks(ys)
+        ax.set_yticklabels([n for n, _, _ in bars], fontsize=8)
+        top = max(v for _, v, _ in bars)
+        ax.set_xlim(0.0, 1.3 * top if top > 0 else 1.0)
+        for y, (_, v, _) in zip(ys, bars):
+            ax.text(v + 0.02 * (top or 1.0), y, f"{v:.4g}", va="center", fontsize=8)
+    else:
+        ax.set_yticks([])
     ax.set_xlabel(f"L-infinity error [{unit}]")
     r = it.ratio
     ax.set_title(f"{it.kind} {it.label}\n{it.status}, ratio {r:.3f}" if r is not None else
                  f"{it.kind} {it.label}\n{it.status}", fontsize=9)
-    ax.legend(fontsize=8, loc="upper left")
     if pair:
         cert = it.certificate
         from scipy.spatial.transform import Rotation
@@ -116,19 +120,21 @@ def plot_item(it: AuditItem, path: str) -> str:
             off = np.degrees(Rotation.from_matrix(Rotation.from_rotvec(cen).as_matrix() @ Ro.T).as_rotvec())
             ax2.scatter(off[:, 0], off[:, 1], s=6, c="tab:blue", alpha=0.5, label="survivor centres (x, y)")
             ax2.scatter(off[:, 0], off[:, 2], s=6, c="tab:cyan", alpha=0.5, label="survivor centres (x, z)")
-        else:
-            ax2.text(0.5, 0.92, "no surviving cubes (gap reached):\nthe search excluded every rotation\n"
-                     "at level UB - gap", transform=ax2.transAxes, ha="center", va="top", fontsize=8)
+        note = ("" if cen.shape[0] else
+                "\nno surviving cubes: the gap was reached, every other rotation excluded at UB - gap")
         ax2.plot([0], [0], "g+", ms=14, mew=2, label="certified rotation")
         ax2.plot([m[0]], [m[1]], "r*", ms=12, label="model (x, y)")
         ax2.plot([m[0]], [m[2]], "rx", ms=10, label="model (x, z)")
         ax2.set_xlabel("rotation offset from the optimum, x [deg]")
         ax2.set_ylabel("y or z [deg]")
-        ax2.set_title(f"rotation region; model {it.rotation_to_optimum_deg:.3f} deg from the optimum, "
-                      f"{'inside' if it.rotation_in_region else 'outside' if it.rotation_in_region is False else 'undecided'}",
-                      fontsize=9)
+        where = ("inside" if it.rotation_in_region else "outside" if it.rotation_in_region is False
+                 else "undecided")
+        # the note goes into the title, not the axes: text inside the axes covered the markers
+        ax2.set_title(f"rotation region; model {it.rotation_to_optimum_deg:.3f} deg from the optimum, {where}"
+                      + note, fontsize=8)
         ax2.axis("equal")
-        ax2.legend(fontsize=7, loc="lower right")
+        ax2.margins(0.25)
+        ax2.legend(fontsize=7, loc="best", framealpha=0.8)
         ax3 = axes[0, 2]
         prof = geodesic_profile(it)
         if prof is not None:
@@ -142,12 +148,23 @@ def plot_item(it: AuditItem, path: str) -> str:
             ax3.axhline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="tau")
         ax3.set_xlabel("s (0 = certified rotation, 1 = model rotation)")
         ax3.set_ylabel(f"error [{unit}]")
-        ax3.set_yscale("log")
-        ax3.legend(fontsize=7)
+        ys3 = [v for ln in ax3.get_lines() for v in np.asarray(ln.get_ydata(), float) if np.isfinite(v) and v > 0]
+        if ys3 and max(ys3) > 10 * min(ys3):  # log only over a decade: a narrow log range crowds its tick labels
+            _log_axis(ax3.yaxis)
+            ax3.set_yscale("log")
+        ax3.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def _log_axis(axis) -> None:
+    """Major ticks at powers of ten only, no minor labels (matplotlib labels minor ticks of short log ranges,
+    and they collide)."""
+    from matplotlib.ticker import LogLocator, NullFormatter
+    axis.set_major_locator(LogLocator(base=10, numticks=6))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def plot_summary(result: AuditResult, path: str) -> str:
@@ -168,6 +185,8 @@ def plot_summary(result: AuditResult, path: str) -> str:
             a1.plot(xs, k * xs, "k" + ls, lw=0.8, label=f"ratio {k:g}")
         a1.set_xscale("log")
         a1.set_yscale("log")
+        _log_axis(a1.xaxis)
+        _log_axis(a1.yaxis)
     a1.set_xlabel("certified lower bound [mrad]")
     a1.set_ylabel("model error [mrad]")
     a1.set_title("model L-infinity error vs certified lower bound", fontsize=10)
@@ -186,13 +205,13 @@ def plot_summary(result: AuditResult, path: str) -> str:
     return path
 
 
-def write_plots(result: AuditResult, directory: str) -> List[str]:
-    """One PNG per audited item plus ``summary.png`` in ``directory`` (created). Returns the paths."""
+def write_plots(result: AuditResult, directory: str, *, worst: Optional[int] = DEFAULT_PLOTS_WORST) -> List[str]:
+    """``summary.png`` and one PNG for each of the ``worst`` audited items with the largest ratio (``None``:
+    every item) in ``directory`` (created). Returns the paths."""
     os.makedirs(directory, exist_ok=True)
     out = []
-    for it in result.items:
-        if it.ratio is None:
-            continue
+    items = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)
+    for it in items if worst is None else items[:worst]:
         out.append(plot_item(it, os.path.join(directory, item_filename(it))))
     out.append(plot_summary(result, os.path.join(directory, "summary.png")))
     return out

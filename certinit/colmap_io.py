@@ -75,6 +75,12 @@ class DatabaseLockedError(ProjectError):
     exit_code = 3
 
 
+class DatabaseWriteError(ProjectError):
+    """Writing failed in the storage (disk full, I/O error); the transaction was rolled back."""
+
+    exit_code = 4
+
+
 class PairSelectionError(ProjectError, ValueError):
     """A requested pair or a pairs-file line is invalid."""
 
@@ -101,8 +107,11 @@ def image_ids_from_pair_id(pair_id: int) -> Tuple[int, int]:
 # pre-flight check (stdlib sqlite3, read only, closed before pycolmap opens the file)
 # --------------------------------------------------------------------------------------
 def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float = 0.0) -> None:
-    """Raise a one-line :class:`DatabaseError` / :class:`DatabaseLockedError` unless
-    ``path`` is an existing, unlocked COLMAP database.  Writes nothing."""
+    """Raise a one-line :class:`DatabaseError` / :class:`DatabaseLockedError` unless ``path`` is an existing,
+    unlocked COLMAP database (``for_writing``: one this process may write). Writes nothing, and leaves no
+    ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`)."""
+    from .db_access import connect_read, is_locked_error, is_writable
+
     path = os.fspath(path)
     if not os.path.exists(path):
         raise DatabaseError(f"{path}: no such file")
@@ -115,16 +124,16 @@ def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float
         raise DatabaseError(f"{path}: cannot read: {e.strerror or e}") from None
     if header != b"SQLite format 3\x00":
         raise DatabaseError(f"{path}: not an SQLite database")
-    uri = "file:" + _uri_path(path) + ("" if for_writing else "?mode=ro")
-    try:
-        con = sqlite3.connect(uri, uri=True, timeout=lock_timeout_s, isolation_level=None)
-    except sqlite3.Error as e:
-        raise DatabaseError(f"{path}: cannot open as SQLite: {e}") from None
+    if for_writing and not is_writable(path):
+        # SQLite would fall back to reading, or (WAL) write into -wal/-shm beside an immutable file
+        where = "file" if not os.access(path, os.W_OK) else "directory (SQLite needs its journal beside the file)"
+        raise DatabaseError(f"{path}: database is read-only (the {where} cannot be written)")
+    con = connect_read(path, timeout_s=lock_timeout_s)
     try:
         try:
             rows = con.execute("SELECT name FROM sqlite_master WHERE type='table'").fetchall()
         except sqlite3.OperationalError as e:
-            if _is_locked(e):
+            if is_locked_error(e):
                 raise DatabaseLockedError(f"{path}: database is locked by another process") from None
             raise DatabaseError(f"{path}: not a readable SQLite database ({e})") from None
         except sqlite3.DatabaseError as e:
@@ -144,7 +153,7 @@ def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float
                 con.execute("BEGIN IMMEDIATE")
                 con.execute("ROLLBACK")
             except sqlite3.OperationalError as e:
-                if _is_locked(e):
+                if is_locked_error(e):
                     raise DatabaseLockedError(f"{path}: database is locked by another process") from None
                 if "readonly" in str(e) or "read-only" in str(e):
                     raise DatabaseError(f"{path}: database is read-only") from None
@@ -211,14 +220,20 @@ def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
 
     ``keypoints_for``: image ids whose keypoints are loaded (default: every image
     that appears in a two-view geometry).  ``raw_matches=True`` also loads the raw
-    (unverified) ``matches`` table.  The pycolmap database is closed on return.
+    (unverified) ``matches`` table.  pycolmap reads a temporary snapshot of the
+    file (:func:`certinit.db_access.pycolmap_snapshot`), removed on return.
     """
     import pycolmap
+
+    from .db_access import pycolmap_snapshot
 
     path = os.fspath(path)
     if check:
         check_database(path, for_writing=False)
-    with pycolmap.Database.open(path) as db:
+    # pycolmap reads a snapshot: its open would switch the user's file to WAL, change its header, and fail on a
+    # read-only file (certinit/db_access.py)
+    with pycolmap_snapshot(path, extra_tables=("matches",) if raw_matches else ()) as snap, \
+            pycolmap.Database.open(snap) as db:
         cameras = {c.camera_id: c for c in db.read_all_cameras()}
         images = {i.image_id: i for i in db.read_all_images()}
         ids, tvgs = db.read_two_view_geometries()

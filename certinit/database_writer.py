@@ -32,6 +32,7 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
+from .db_access import connect_read, sqlite_error
 
 logger = logging.getLogger("certinit")
 
@@ -205,9 +206,12 @@ def row_sha1(values: Sequence[Any]) -> str:
 # connections
 # --------------------------------------------------------------------------------------
 def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sqlite3.Connection:
-    """A stdlib sqlite3 connection in autocommit mode (transactions are explicit).
+    """A stdlib sqlite3 connection in autocommit mode (transactions are explicit). ``readonly``: one that
+    leaves no ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`).
 
     Never call this while a ``pycolmap.Database`` is open on the same file."""
+    if readonly:
+        return connect_read(path, timeout_s=timeout_s)
     uri = "file:" + _uri_path(path) + ("?mode=ro" if readonly else "?mode=rw")
     try:
         con = sqlite3.connect(uri, uri=True, timeout=timeout_s, isolation_level=None)
@@ -290,7 +294,7 @@ def _now() -> str:
 @contextlib.contextmanager
 def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
     """One ``BEGIN IMMEDIATE`` transaction on its own connection: COMMIT when the block ends, ROLLBACK on any
-    error. Lock and SQLite errors become one-line :class:`DatabaseLockedError` / :class:`DatabaseError`."""
+    error. SQLite errors become one line (:func:`certinit.db_access.sqlite_error`: locked 3, storage 4, else 2)."""
     con = connect(path, timeout_s=timeout_s)
     try:
         try:
@@ -308,10 +312,10 @@ def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlit
             except sqlite3.Error:
                 pass
             raise
-    except sqlite3.OperationalError as e:
-        if _is_locked(e):
-            raise DatabaseLockedError(f"{path}: database is locked by another process") from None
-        raise DatabaseError(f"{path}: {what} failed ({e})") from None
+    except sqlite3.Error as e:
+        # locked → exit 3; disk full / I/O error → exit 4 (SQLite rolled the transaction back: the file holds
+        # every earlier commit and nothing of this one); anything else → exit 2
+        raise sqlite_error(path, e, what) from None
     finally:
         con.close()
 

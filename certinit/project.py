@@ -238,6 +238,15 @@ class ProjectResult:
     def pairs_per_second(self) -> float:
         return len(self.results) / self.elapsed_s if self.elapsed_s > 0 else float("nan")
 
+    def __repr__(self) -> str:
+        # one line: every pair's result stays in .results
+        c = self.counts()
+        wrote = "dry run" if self.dry_run else f"{self.geometries_written} geometries written"
+        return (f"ProjectResult({os.path.basename(self.database)}, {len(self.results)} pair(s): optimal "
+                f"{c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, inconsistent {c[INCONSISTENT]}, at a limit "
+                f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; {len(self.already_done)} already "
+                f"done; {wrote}; {self.elapsed_s:.1f} s" + ("; interrupted" if self.interrupted else "") + ")")
+
 
 # --------------------------------------------------------------------------------------
 # one pair

@@ -250,6 +250,14 @@ class InitialPairChoice:
     def rejected(self) -> List[CandidatePair]:
         return [c for c in self.ranking if c.rejected is not None]
 
+    def __repr__(self) -> str:
+        # one line: the full ranking (with every candidate's certificate) stays in .ranking
+        c = self.pair
+        ub = "?" if c.upper_bound_px is None else f"{c.upper_bound_px:.2f} px"
+        score = "" if c.score is None else f", score {c.score:.1f}"
+        return (f"InitialPairChoice({c.name1} {c.name2}, {c.status}, UB {ub}{score}, {len(self.ranking)} "
+                f"candidate(s) ({len(self.rejected)} rejected), {self.seconds:.2f} s)")
+
 
 # --------------------------------------------------------------------------------------
 # certificates of candidates
@@ -537,6 +545,9 @@ class ReconstructionResult:
         b = self.best
         return [] if b is None else sorted(int(i) for i in b.reg_image_ids())
 
+    def __repr__(self) -> str:
+        return f"ReconstructionResult({self.summary()})"
+
     def summary(self) -> str:
         parts = [f"{self.mapper} mapping ({self.init} init): {self.num_registered}/{self.num_images} images "
                  f"registered in {len(self.reconstructions)} model(s)"]
@@ -667,7 +678,8 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
     if mapper not in ("incremental", "global"):
         raise ReconstructInputError(f"mapper must be 'incremental' or 'global', got {mapper!r}")
     database_path, image_path, output_path = map(os.fspath, (database_path, image_path, output_path))
-    check_database(database_path, for_writing=write_certificates)
+    # COLMAP's mappers open the database read-write (pycolmap), so a read-only file is bad input here
+    check_database(database_path, for_writing=True)
     if not os.path.isdir(image_path):
         raise ReconstructInputError(f"{image_path}: image directory does not exist")
     os.makedirs(output_path, exist_ok=True)

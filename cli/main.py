@@ -1,49 +1,66 @@
 """``certinit`` command line (click).  Thin layer over the certinit library.
 
-Exit codes (also in docs/cli.md):
+Exit codes (also in docs/cli.md and in every ``--help``):
 
 * 0  success: every processed pair got a final status (OPTIMAL, AMBIGUOUS, INCONSISTENT) or was skipped with a reason
-* 1  finished, but some pairs ended at a time/cube/resolution limit or failed
-* 2  bad input: missing file, not SQLite, not a COLMAP database, bad pair or pairs file, bad option
+* 1  finished, but some pairs ended at a time/cube/resolution limit or failed (audit: --fail-above exceeded, or
+     some items failed)
+* 2  bad input: missing file, read-only database, not SQLite, not a COLMAP database, no verified pairs, bad pair
+     or pairs file, bad option
 * 3  the database is locked by another process (nothing written)
-* 4  (audit) no item exceeds --fail-above, but some items FAILED
+* 4  a write failed (disk full, I/O error): the transaction was rolled back, earlier batches are kept
 * 130 interrupted (Ctrl-C); everything finished before the interrupt is committed
 """
 
 from __future__ import annotations
 
+import errno
 import logging
+import sqlite3
 import sys
 from typing import Optional, Tuple
 
 import click
 
-EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+try:
+    from .progress import BarAwareHandler, ProgressLine
+except ImportError:  # run as a script (python cli/main.py): its directory is on sys.path
+    from progress import BarAwareHandler, ProgressLine  # type: ignore[no-redef]
+
+EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+
+_EXIT_LINES = {
+    0: "done",
+    1: "done, but some pairs ended at a limit (TIME_LIMIT, CUBE_LIMIT, RESOLUTION_LIMIT) or FAILED",
+    2: "bad input: missing, unreadable or read-only file, not a COLMAP database, bad option",
+    3: "the database is locked by another process; nothing was written",
+    4: "a write failed (disk full, I/O error); the database keeps every earlier commit",
+    130: "interrupted (Ctrl-C); what finished is saved, run the same command to continue",
+}
 
 
-class _ProgressBar:
-    """A click progress bar on stderr, opened at the first update (when the total is known); the label shows
-    running counts (``describe(progress.counts)``). Disabled: updates do nothing."""
+def exit_help(*codes: int, **special: str) -> str:
+    """The 'Exit codes' epilog of a command's --help (``special``: ``c1="..."`` overrides a line)."""
+    lines = ["\b", "Exit codes (errors: one line on stderr, 'certinit: error: <file>: <problem>'):"]
+    for c in codes:
+        lines.append(f"  {c:<4} {special.get(f'c{c}', _EXIT_LINES[c])}")
+    return "\n".join(lines)
 
-    def __init__(self, enabled: bool, describe) -> None:
-        self.enabled = enabled
-        self._describe = describe
-        self._bar = None
 
-    def __call__(self, p) -> None:
-        if not self.enabled:
-            return
-        if self._bar is None:
-            self._bar = click.progressbar(length=p.total, label="", file=sys.stderr, show_eta=True, show_pos=True,
-                                          item_show_func=lambda _: None)
-            self._bar.__enter__()
-        self._bar.label = self._describe(p.counts)
-        self._bar.update(1)
+#: the handler the progress line registers with, so log records never land on the drawn line
+_HANDLER = BarAwareHandler(sys.stderr)
 
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.__exit__(None, None, None)
-            self._bar = None
+
+def _progress(enabled: bool, describe, unit: str) -> ProgressLine:
+    bar = ProgressLine(enabled, describe, unit=unit)
+    if enabled:
+        _HANDLER.bar = bar
+    return bar
+
+
+def _close_progress(bar: ProgressLine) -> None:
+    bar.close()
+    _HANDLER.bar = None
 
 
 def _check_outputs(json_out, csv_out) -> None:
@@ -55,29 +72,34 @@ def _check_outputs(json_out, csv_out) -> None:
 def _write_json_csv(json_out, json_text, csv_out, write_csv) -> None:
     """Write ``json_text()`` to ``json_out`` and ``write_csv(file)`` to ``csv_out`` ("-" = stdout; None = skip)."""
     _check_outputs(json_out, csv_out)
-    if json_out:
-        text = json_text()
-        if json_out == "-":
-            click.echo(text)
-        else:
-            with open(json_out, "w", encoding="utf-8") as fh:
-                fh.write(text + "\n")
-    if csv_out:
-        if csv_out == "-":
-            write_csv(sys.stdout)
-        else:
-            with open(csv_out, "w", newline="", encoding="utf-8") as fh:
-                write_csv(fh)
+    for out, write in ((json_out, lambda fh: fh.write(json_text() + "\n")), (csv_out, write_csv)):
+        if not out:
+            continue
+        if out == "-":
+            write(sys.stdout)
+            continue
+        try:
+            with open(out, "w", newline="", encoding="utf-8") as fh:
+                write(fh)
+        except OSError as e:
+            code = EXIT_WRITE_FAILED if e.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT) else EXIT_BAD_INPUT
+            _fail(f"{out}: cannot write: {e.strerror or e}", code)
+
+
+def _levels(quiet: int, verbose: int) -> Tuple[int, int]:
+    """-q/-v of the command plus those given before it (``certinit -v certify``)."""
+    obj = click.get_current_context().find_root().obj or {}
+    return quiet + obj.get("quiet", 0), verbose + obj.get("verbose", 0)
+
 
 def _setup_logging(quiet: int, verbose: int) -> None:
     level = logging.INFO - 10 * verbose + 10 * quiet
     level = max(logging.DEBUG, min(level, logging.ERROR))
     log = logging.getLogger("certinit")
     log.setLevel(level)
-    h = logging.StreamHandler(sys.stderr)
-    h.setFormatter(logging.Formatter("certinit: %(message)s" if level > logging.DEBUG
-                                     else "%(asctime)s certinit %(levelname)s: %(message)s"))
-    log.handlers[:] = [h]
+    _HANDLER.setFormatter(logging.Formatter("certinit: %(message)s" if level > logging.DEBUG
+                                            else "%(asctime)s certinit %(levelname)s: %(message)s"))
+    log.handlers[:] = [_HANDLER]
     log.propagate = False
     try:
         import pycolmap
@@ -91,9 +113,10 @@ def _fail(msg: str, code: int) -> "None":
     sys.exit(code)
 
 
-def _run(fn):
+def _run(fn, database: Optional[str] = None):
     """Map library errors to one-line messages and exit codes."""
     from certinit.colmap_io import ProjectError
+    from certinit.db_access import sqlite_error
     from certinit.errors import CertinitError
     try:
         return fn()
@@ -101,7 +124,15 @@ def _run(fn):
         _fail(str(e), e.exit_code)
     except CertinitError as e:
         _fail(str(e), EXIT_BAD_INPUT)
+    except sqlite3.Error as e:  # an SQLite error the library did not classify: still one line, the right code
+        err = sqlite_error(database or "database", e, "database access")
+        _fail(str(err), getattr(err, "exit_code", EXIT_BAD_INPUT))
+    except OSError as e:
+        if e.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT):
+            _fail(f"{e.filename or database}: write failed: {e.strerror}", EXIT_WRITE_FAILED)
+        raise
     except KeyboardInterrupt:
+        # on its own line: the progress line was closed (newline) before this
         click.echo("certinit: interrupted; finished pairs are saved, run the same command to continue", err=True)
         sys.exit(EXIT_INTERRUPTED)
 
@@ -118,13 +149,23 @@ def _verbosity(f):
     return f
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(context_settings={"help_option_names": ["-h", "--help"]},
+             epilog=exit_help(0, 1, 2, 3, 4, 130))
 @click.version_option(package_name="certinit", prog_name="certinit")
-def main() -> None:
+@click.option("-q", "--quiet", count=True, help="Less output (repeatable; also after the command).")
+@click.option("-v", "--verbose", count=True, help="More output (repeatable; also after the command).")
+@click.pass_context
+def main(ctx: click.Context, quiet: int, verbose: int) -> None:
     """Certified L-infinity relative poses for the verified pairs of a COLMAP database."""
+    ctx.obj = {"quiet": quiet, "verbose": verbose}
 
 
-@main.command()
+GAP_ABS_HELP = ("Absolute gap tolerance in radians, > 0: stop when UB - LB <= max(gap_abs, gap_tol * UB); "
+                "1e-6 rad is ~0.001 px at f = 1000, the precision of float32 keypoints.")
+GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_tol * UB)."
+
+
+@main.command(epilog=exit_help(0, 1, 2, 3, 4, 130))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
               help="Only pairs with at least this many verified inlier matches (also the minimum after "
@@ -133,10 +174,12 @@ def main() -> None:
               help="Pairs file, one 'name1 name2' per line (COLMAP/hloc format).")
 @click.option("--pair", "pair", type=(str, str), multiple=True, metavar="NAME1 NAME2",
               help="Certify this pair (image names or ids); repeatable.")
-@click.option("--gap", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
-              help="Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap * UB).")
-@click.option("--gap-abs", type=click.FloatRange(0), default=1e-6, show_default=True,
-              help="Absolute gap tolerance in radians (1e-6 rad is ~0.001 px at f=1000).")
+@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
+              help=GAP_TOL_HELP)
+@click.option("--gap", "gap_alias", type=click.FloatRange(0, 1, min_open=True), default=None, hidden=True,
+              help="Deprecated spelling of --gap-tol.")
+@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=1e-6, show_default=True,
+              help=GAP_ABS_HELP)
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
               help="Per-pair time limit in seconds.")
 @click.option("--max-error-px", type=click.FloatRange(0, min_open=True), default=4.0, show_default=True,
@@ -165,7 +208,7 @@ def main() -> None:
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @_verbosity
 def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tuple[Tuple[str, str], ...],
-            gap: float, gap_abs: float, time_limit: float, max_error_px: float, region_factor: float,
+            gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float, region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
             no_progress: bool, quiet: int, verbose: int) -> None:
@@ -173,17 +216,20 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
 
     Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
     the optimum fits as well), INCONSISTENT (no calibrated pose fits within --max-error-px), or at a limit."""
+    quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
+    if gap_alias is not None:
+        gap_tol = gap_alias
     from certinit.project import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
                                   CertifySettings, certify_project)
 
-    settings = CertifySettings(gap_tol=gap, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
+    settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write)
-    progress = _ProgressBar(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
+    progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} lim {c[GAP_NOT_REACHED]} "
-        f"fail {c[FAILED]} skip {c[SKIPPED]}"))
+        f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")
 
     def go():
         try:
@@ -192,9 +238,9 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                    overwrite=overwrite, batch_size=batch_size, progress=progress,
                                    log_every_s=float("inf") if progress.enabled else 5.0)
         finally:
-            progress.close()
+            _close_progress(progress)
 
-    res = _run(go)
+    res = _run(go, database)
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     click.echo(f"{len(res.results)} pair(s) processed in {res.elapsed_s:.1f} s "
@@ -206,7 +252,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 
-@main.command()
+@main.command(epilog=exit_help(0, 2, 3, 4, c0="done (also when there are no certificates yet)",
+                                c4="writing --json/--csv failed (disk full, I/O error)"))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
               help="Write the summary as JSON to FILE ('-' = stdout).")
@@ -217,13 +264,14 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
 @_verbosity
 def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst: int, quiet: int,
            verbose: int) -> None:
-    """Summarize the certificates stored in DATABASE."""
+    """Summarize the certificates stored in DATABASE (reads only: the file and its directory stay as they were)."""
     _check_outputs(json_out, csv_out)
+    quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     from certinit import report as rep
     from certinit.database_writer import read_certificates
 
-    rows = _run(lambda: read_certificates(database))
+    rows = _run(lambda: read_certificates(database), database)
     s = rep.summarize(rows, worst=worst)
     _write_json_csv(json_out, lambda: rep.to_json(s), csv_out, lambda fh: rep.write_csv(rows, fh))
     if not rows:
@@ -232,21 +280,26 @@ def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst
         click.echo(rep.format_text(s))
 
 
-@main.command()
+@main.command(epilog=exit_help(0, 2, 3, 4, c0="done (also when there was nothing to restore)",
+                                c4="the write failed (disk full, I/O error); rolled back, nothing changed"))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--keep-audit", is_flag=True, help="Keep the certinit_audit table (the results of 'certinit audit').")
 @_verbosity
 def restore(database: str, keep_audit: bool, quiet: int, verbose: int) -> None:
     """Put back every two-view geometry certinit replaced and drop the certinit tables."""
+    quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     from certinit.database_writer import restore as do_restore
 
-    n = _run(lambda: do_restore(database, keep_audit=keep_audit))
+    n = _run(lambda: do_restore(database, keep_audit=keep_audit), database)
     if quiet == 0:
         click.echo(f"restored {n} two-view geometr{'y' if n == 1 else 'ies'}; certinit tables removed")
 
 
-@main.command()
+@main.command(epilog=exit_help(
+    0, 1, 2, 3, 4, 130, c0="every image of the database registered",
+    c1="finished, but not every image registered (or no initial pair passes, with --strict)",
+    c2="bad input (also a read-only database: COLMAP's mappers open it read-write)"))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.argument("images", type=click.Path(path_type=str))
 @click.argument("output", type=click.Path(path_type=str))
@@ -275,6 +328,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 min_inliers: Optional[int], time_limit: float, single_model: bool, strict: bool, quiet: int,
                 verbose: int) -> None:
     """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
+    quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     import pycolmap
     from certinit.project import CertifySettings
@@ -294,24 +348,22 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
         opts.multiple_models = False
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
                                       init_pair=init_pair, choose_options={"candidates": candidates},
-                                      settings=settings, strict=strict))
+                                      settings=settings, strict=strict), database)
     if res.fallback_reason is not None:
         click.echo(f"certinit: no certified initial pair, used COLMAP's own initialisation: {res.fallback_reason}",
                    err=True)
     if quiet == 0:
+        # with -v the ranking of the candidates is in the log (once, as the chooser judges them)
         click.echo(res.summary())
-        if res.choice is not None and verbose:
-            for c in res.choice.ranking:
-                click.echo("  " + c.line())
     sys.exit(EXIT_OK if res.num_registered == res.num_images else EXIT_INCOMPLETE)
 
 
-EXIT_AUDIT_FAILED_ITEMS = 4
-
-
-@main.command()
-@click.option("--database", required=True, type=click.Path(dir_okay=True, path_type=str),
-              help="The COLMAP database the model was built from.")
+@main.command(epilog=exit_help(
+    0, 1, 2, 3, 4, 130, c0="done: no item above --fail-above, none FAILED",
+    c1="done, but some item's ratio exceeds --fail-above, or some items FAILED"))
+@click.argument("database", required=False, type=click.Path(dir_okay=True, path_type=str))
+@click.option("--database", "database_opt", type=click.Path(dir_okay=True, path_type=str), hidden=True,
+              help="Deprecated spelling of the DATABASE argument.")
 @click.option("--model", required=True, type=click.Path(path_type=str),
               help="The model directory (e.g. sparse/0; binary or text).")
 @click.option("--pairs", "pairs_spec", default="all", show_default=True,
@@ -328,13 +380,16 @@ EXIT_AUDIT_FAILED_ITEMS = 4
 @click.option("--fail-above", type=click.FloatRange(1.0), default=None,
               help="Exit with code 1 when any item's ratio (model error / certified lower bound) exceeds RATIO.")
 @click.option("--plots", "plots_dir", type=click.Path(file_okay=False, path_type=str),
-              help="Write a PNG per audited item and summary.png into DIR (needs matplotlib).")
+              help="Write summary.png and a PNG for each of the --plots-worst worst items into DIR "
+                   "(needs matplotlib).")
+@click.option("--plots-worst", type=click.IntRange(0), default=12, show_default=True,
+              help="Per-item PNGs: this many items with the largest ratio (0 = summary only).")
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
               help="Per-item certification time limit in seconds.")
 @click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
-              help="Relative gap of the certificates: stop when UB - LB <= max(gap_abs, gap_tol * UB).")
+              help=GAP_TOL_HELP)
 @click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=1e-6, show_default=True,
-              help="Absolute gap in radians; errors below it count as optimal in the ratio.")
+              help=GAP_ABS_HELP + " Errors below it count as optimal in the ratio.")
 @click.option("--region-tol", type=click.FloatRange(0), default=0.1, show_default=True,
               help="Pairs: the near-optimal rotation region is {R : best error with R <= UB * (1 + region_tol)}.")
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
@@ -346,24 +401,29 @@ EXIT_AUDIT_FAILED_ITEMS = 4
 @click.option("--dry-run", is_flag=True, help="Audit and print, but write nothing into the database.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @_verbosity
-def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inliers: int,
-          json_out: Optional[str], csv_out: Optional[str], fail_above: Optional[float], plots_dir: Optional[str],
-          time_limit: float, gap_tol: float, gap_abs: float, region_tol: float, workers: int, threads: int,
-          worst: int, dry_run: bool, no_progress: bool, quiet: int, verbose: int) -> None:
-    """Audit the poses of an existing COLMAP model against certified L-infinity optima.
-
-    Exit codes: 0 ok; 1 some item's ratio exceeds --fail-above; 2 bad input; 3 database locked;
-    4 no item exceeds --fail-above but some items FAILED; 130 interrupted.
-    """
+def audit(database: Optional[str], database_opt: Optional[str], model: str, pairs_spec: str, images_spec: str,
+          min_inliers: int, json_out: Optional[str], csv_out: Optional[str], fail_above: Optional[float],
+          plots_dir: Optional[str], plots_worst: int, time_limit: float, gap_tol: float, gap_abs: float,
+          region_tol: float, workers: int, threads: int, worst: int, dry_run: bool, no_progress: bool, quiet: int,
+          verbose: int) -> None:
+    """Audit the poses of an existing COLMAP model (--model) built from DATABASE against certified
+    L-infinity optima."""
+    if database is None or database_opt is not None:
+        if database is not None and database_opt is not None and database != database_opt:
+            raise click.UsageError("DATABASE given twice (argument and --database) with different values")
+        database = database or database_opt
+    if database is None:
+        raise click.UsageError("Missing argument 'DATABASE'.")
     _check_outputs(json_out, csv_out)
+    quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     from certinit import audit as aud
 
     settings = aud.AuditSettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit,
                                  min_inliers=min_inliers, region_tol=region_tol)
-    progress = _ProgressBar(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
+    progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"<=1% {c['within_1pct']} <=10% {c['within_10pct']} <=2x {c['within_2x']} "
-        f">2x {c['above_2x']} n/a {c['not_audited']}"))
+        f">2x {c['above_2x']} n/a {c['not_audited']}"), unit="items")
 
     def go():
         if plots_dir:
@@ -375,15 +435,15 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
                                             store=not dry_run, keep_data=bool(plots_dir), progress=progress,
                                             log_every_s=float("inf") if progress.enabled else 5.0)
         finally:
-            progress.close()
+            _close_progress(progress)
 
-    res = _run(go)
+    res = _run(go, database)
     to_stdout = json_out == "-" or csv_out == "-"
     _write_json_csv(json_out, lambda: aud.to_json(res.summary(worst=worst)), csv_out,
                     lambda fh: aud.write_csv(res, fh))
     if plots_dir:
         from certinit.audit_plots import write_plots
-        paths = write_plots(res, plots_dir)
+        paths = _run(lambda: write_plots(res, plots_dir, worst=plots_worst), plots_dir)
         if quiet == 0:
             click.echo(f"wrote {len(paths)} plot(s) to {plots_dir}", err=True)
     if quiet == 0:
@@ -391,16 +451,14 @@ def audit(database: str, model: str, pairs_spec: str, images_spec: str, min_inli
         stored = "not stored (--dry-run)" if dry_run else f"{res.rows_written} row(s) stored in certinit_audit"
         text += (f"\n{len(res.items)} item(s) in {res.elapsed_s:.1f} s; {stored}")
         click.echo(text, err=to_stdout)
-    if fail_above is not None:
-        bad = res.exceeding(fail_above)
-        if bad:
-            if quiet < 2:
-                click.echo(f"certinit: {len(bad)} item(s) above ratio {fail_above:g}: "
-                           + ", ".join(it.label for it in sorted(bad, key=lambda it: -it.ratio)[:10]), err=True)
-            sys.exit(EXIT_INCOMPLETE)
-    if any(it.status == "FAILED" for it in res.items):
-        sys.exit(EXIT_AUDIT_FAILED_ITEMS)
-    sys.exit(EXIT_OK)
+    failed = [it for it in res.items if it.status == "FAILED"]
+    bad = res.exceeding(fail_above) if fail_above is not None else []
+    if bad and quiet < 2:
+        click.echo(f"certinit: {len(bad)} item(s) above ratio {fail_above:g}: "
+                   + ", ".join(it.label for it in sorted(bad, key=lambda it: -it.ratio)[:10]), err=True)
+    if failed and quiet < 2:
+        click.echo(f"certinit: {len(failed)} item(s) FAILED: " + ", ".join(it.label for it in failed[:10]), err=True)
+    sys.exit(EXIT_INCOMPLETE if bad or failed else EXIT_OK)
 
 
 if __name__ == "__main__":  # pragma: no cover
