@@ -1,0 +1,172 @@
+"""Issue 12: what a new user meets on the command line — help with exit codes, option spellings, -v before the
+command, the progress line on a terminal and Ctrl-C, reconstruct -v, short reprs, audit plots through the CLI's
+own import order."""
+
+from __future__ import annotations
+
+import collections
+import os
+import pty
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from colmap_helpers import ROOT, cli, copy_db
+
+sys.path.insert(0, str(ROOT / "cli"))
+sys.path.insert(0, str(ROOT / "sample_data"))
+from make_sample import make_project  # noqa: E402
+
+try:
+    from certinit_cli.main import main as cli_main
+    from certinit_cli.progress import eta_seconds, format_duration, rate_per_second
+except ImportError:  # pragma: no cover - the CLI is not installed: its source
+    from main import main as cli_main  # type: ignore[no-redef]
+    from progress import eta_seconds, format_duration, rate_per_second  # type: ignore[no-redef]
+
+FAST = ["--gap-tol", "0.05", "--write", "all"]
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    d = tmp_path_factory.mktemp("usability")
+    db = Path(make_project(str(d), rigs=2, frames=2, points=60, seed=1, write_gt=True))
+    (d / "images").mkdir()
+    return db, d / "gt", d / "images"
+
+
+@pytest.mark.parametrize("command", [[], ["certify"], ["report"], ["restore"], ["reconstruct"], ["audit"]])
+def test_every_help_lists_the_exit_codes(command):
+    out = CliRunner().invoke(cli_main, [*command, "--help"]).output
+    assert "Exit codes" in out and "certinit: error: <file>: <problem>" in out
+    codes = {int(m) for m in re.findall(r"^\s+(\d+)\s{2,}", out.split("Exit codes")[1], re.M)}
+    assert {0, 2, 3, 4} <= codes, out
+    if command and command[0] in ("certify", "reconstruct", "audit"):
+        assert {1, 130} <= codes
+
+
+def test_option_spellings_old_and_new_and_verbosity_before_the_command(project, tmp_path):
+    db = copy_db(project[0], tmp_path / "database.db")
+    # canonical names in help, old spellings hidden
+    h = CliRunner().invoke(cli_main, ["certify", "--help"]).output
+    assert "--gap-tol" in h and not re.search(r"--gap\b(?!-)", h)
+    h = CliRunner().invoke(cli_main, ["audit", "--help"]).output
+    assert "DATABASE" in h and "--database" not in h and "--plots-worst" in h
+    for cmd in ("certify", "audit"):  # the same absolute-gap semantics (> 0) and default
+        h = " ".join(CliRunner().invoke(cli_main, [cmd, "--help"]).output.split())
+        assert "--gap-abs FLOAT RANGE Absolute gap tolerance in radians, > 0" in h and "[default: 1e-06; x>0]" in h
+        assert CliRunner().invoke(cli_main, [cmd, str(db), "--model", "x", "--gap-abs", "0"][:2 + 2 * (cmd == "audit")]
+                                  + ["--gap-abs", "0"]).exit_code == 2
+    # -v before the command, and the deprecated --gap still works
+    r = cli("-v", "certify", db, "--dry-run", "--no-progress", "--gap", "0.05", "--pair", 1, 2)
+    assert r.returncode == 0, r.stderr
+    assert " DEBUG: pair " in r.stderr and '"gap_tol": 0.05' not in r.stderr
+    r = cli("audit", "--database", db, "--model", project[1], "--dry-run", "--pairs", "none", "--images", "none")
+    assert r.returncode == 0, r.stderr
+
+
+def test_eta_and_rate():
+    started = 0.0
+    done = collections.deque([10.0, 20.0], maxlen=20)  # two items in 20 s: 0.1 items/s
+    assert rate_per_second(2, started, done) == pytest.approx(0.1)
+    assert eta_seconds(2, 5, started, done, now=20.0) == pytest.approx(30.0)
+    assert eta_seconds(2, 5, started, done, now=25.0) == pytest.approx(25.0)  # counts down between completions
+    assert eta_seconds(2, 5, started, done, now=90.0) == 0.0
+    assert eta_seconds(5, 5, started, done, now=20.0) == 0.0 and eta_seconds(0, 5, started, collections.deque(), 1.0) is None
+    window = collections.deque([float(t) for t in range(100, 120)], maxlen=20)  # the recent rate: 1 item/s
+    assert rate_per_second(60, started, window) == pytest.approx(1.0)
+    assert format_duration(65) == "1 min 05 s" and format_duration(None) == "?"
+
+
+def _run_on_a_terminal(args, interrupt_after: str = "", timeout: float = 120.0):
+    """Run the CLI with stderr on a pseudo-terminal; returns (exit code, everything written to it). With
+    ``interrupt_after``, send SIGINT once that text has appeared."""
+    master, slave = pty.openpty()
+    cmd = [sys.executable, "-c", "import sys; from certinit_cli.main import main; sys.exit(main())"]
+    p = subprocess.Popen(cmd + [str(a) for a in args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=slave, close_fds=True)
+    os.close(slave)
+    out, sent, t0 = b"", False, time.time()
+    while time.time() - t0 < timeout:
+        r, _, _ = select.select([master], [], [], 0.2)
+        if r:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+        if interrupt_after and not sent and interrupt_after.encode() in out:
+            p.send_signal(signal.SIGINT)
+            sent = True
+        if p.poll() is not None and not r:
+            break
+    os.close(master)
+    return p.wait(timeout=30), out.decode(errors="replace")
+
+
+def test_progress_line_on_a_terminal_shows_rate_and_eta_and_ctrl_c_on_its_own_line(project, tmp_path):
+    db = copy_db(project[0], tmp_path / "database.db")
+    code, out = _run_on_a_terminal(["certify", db, *FAST, "--workers", "1"])
+    assert code == 0, out
+    assert re.search(r"\] 6/6 pairs · [0-9.]+ pairs/s · ETA 0 s · opt 5", out), out
+    db2 = copy_db(project[0], tmp_path / "db2.db")
+    code, out = _run_on_a_terminal(["certify", db2, *FAST, "--workers", "1", "--overwrite", "-v"],
+                                   interrupt_after="] 1/6 pairs")
+    assert code == 130, out
+    lines = out.replace("\r\n", "\n").split("\n")
+    msg = [ln for ln in lines if "certinit: interrupted; finished pairs are saved" in ln]
+    # the message starts its own line: nothing of the progress line before it
+    assert len(msg) == 1 and msg[0].split("\r")[-1].lstrip("\x1b[K").startswith("certinit: interrupted"), out
+    # debug log lines never share a line with the progress line
+    assert all("pairs/s" not in ln.split("\r")[-1] for ln in lines if " DEBUG: " in ln.split("\r")[-1])
+
+
+def test_reconstruct_verbose_prints_the_ranking_once(project, tmp_path):
+    db = copy_db(project[0], tmp_path / "database.db")
+    r = cli("-v", "reconstruct", db, project[2], tmp_path / "out", "--min-inliers", "10", "--min-tri-angle", "1")
+    assert r.returncode in (0, 1), r.stderr
+    cand = [ln.split("initial-pair candidate ", 1)[-1].strip() for ln in (r.stdout + r.stderr).splitlines()
+            if ", score " in ln]
+    assert cand and len(cand) == len(set(cand)), cand
+
+
+def test_reprs_are_one_short_line(project, tmp_path):
+    from certinit import choose_initial_pair, certify_project
+    from certinit.project import CertifySettings
+
+    db = copy_db(project[0], tmp_path / "database.db")
+    res = certify_project(str(db), settings=CertifySettings(gap_tol=0.05), dry_run=True)
+    ch = choose_initial_pair(str(db), min_inliers=10, min_tri_angle_deg=1.0, settings=CertifySettings(gap_tol=0.05))
+    for obj, start in ((res, "ProjectResult(database.db, 6 pair(s)"), (ch, "InitialPairChoice(")):
+        text = repr(obj)
+        assert "\n" not in text and len(text) < 250 and text.startswith(start), text
+    assert len(res.results) == 6 and ch.ranking  # the full data stays accessible
+
+
+def test_audit_plots_through_the_cli_are_complete_pngs(project, tmp_path):
+    """Issue 12 item 1: the CLI imports pycolmap (whose extension carries its own zlib) before matplotlib; with
+    pillow 13 / matplotlib 3.11 the reported SIGABRT does not reproduce, this keeps the CLI's real path tested."""
+    pytest.importorskip("matplotlib")
+    PIL = pytest.importorskip("PIL.Image")
+    db = copy_db(project[0], tmp_path / "database.db")
+    plots = tmp_path / "plots"
+    r = cli("audit", db, "--model", project[1], "--dry-run", "--no-progress", "--plots", plots, "--plots-worst", "2",
+            "--images", "none", "--gap-tol", "0.05")
+    assert r.returncode in (0, 1), r.stderr  # 1: a pair's ratio; no crash (a signal would be negative)
+    pngs = sorted(plots.glob("*.png"))
+    assert len(pngs) == 3 and (plots / "summary.png") in pngs, pngs  # 2 worst items + the summary
+    for p in pngs:
+        data = p.read_bytes()
+        assert data.startswith(b"\x89PNG\r\n\x1a\n") and data.endswith(b"IEND\xaeB`\x82"), p
+        with PIL.open(p) as im:
+            im.load()  # decodes every row: a truncated file raises
+            assert im.size[0] > 400
