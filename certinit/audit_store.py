@@ -15,6 +15,7 @@ import sqlite3
 from typing import Any, Dict, List, Sequence, Tuple
 
 from . import database_writer as dbw
+from .byte_copy import ensure_byte_copy
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, check_database
 
 AUDIT_TABLE = dbw.AUDIT_TABLE
@@ -73,6 +74,7 @@ def write_audit_rows(path: str, rows: Sequence[Dict[str, Any]], *, timeout_s: fl
     if not rows:
         return 0
     now = dbw._now()
+    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore
     with dbw._write_transaction(path, timeout_s, "audit write") as con:
         _create_table(con)
         for r in rows:

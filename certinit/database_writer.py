@@ -32,6 +32,7 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
+from .byte_copy import ensure_byte_copy, restore_bytes
 from .db_access import connect_read, sqlite_error
 
 logger = logging.getLogger("certinit")
@@ -345,6 +346,7 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     if not writes:
         return 0
     n_geo = 0
+    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/byte_copy.py)
     with _write_transaction(path, timeout_s, "write") as con:
         _create_tables(con)
         tvg_cols = _tvg_columns(con)
@@ -398,7 +400,9 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
 def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> int:
     """Put every backed-up two_view_geometries row back byte for byte and drop the
     certinit tables (``certinit_backup``, ``certinit_certificates`` and, unless ``keep_audit``,
-    ``certinit_audit``), in one transaction.  Returns the number of rows restored."""
+    ``certinit_audit``), in one transaction.  Then, if nothing but certinit changed the database, the byte
+    copy taken before the first write replaces the file (:mod:`certinit.byte_copy`): byte-identical.
+    Returns the number of rows restored."""
     check_database(path, for_writing=True)
     with _write_transaction(path, timeout_s, "restore") as con:
         n = 0
@@ -426,6 +430,9 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> i
             con.execute(f"DROP TABLE {CERT_TABLE}")
         if not keep_audit and _table_exists(con, AUDIT_TABLE):
             con.execute(f"DROP TABLE {AUDIT_TABLE}")
+        dropped_all = not _table_exists(con, AUDIT_TABLE)
+    if dropped_all and restore_bytes(path):
+        logger.debug("%s: byte copy put back, the file is as before certinit's first write", path)
     return n
 
 

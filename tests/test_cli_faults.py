@@ -203,7 +203,8 @@ def test_disk_full_tmpfs_exit_4_loses_nothing(project, tmp_path):
         free = st.f_bavail * st.f_frsize
         # leave room for the -shm (32 KiB, touched when a connection opens) and a couple of WAL frames
         (mnt / "filler").write_bytes(b"\0" * max(0, free - 40 * 1024))
-        r = cli("certify", db, *FAST, "-q", "--batch-size", "1", "--workers", "1")
+        # -qq: the warning that no byte copy fits either is expected here
+        r = cli("certify", db, *FAST, "-qq", "--batch-size", "1", "--workers", "1")
         _one_error_line(r, 4, str(db), "full")
         (mnt / "filler").unlink()
         _check_nothing_lost(db, original)
@@ -212,3 +213,27 @@ def test_disk_full_tmpfs_exit_4_loses_nothing(project, tmp_path):
         assert _check_nothing_lost(db, original) == 6
     finally:
         subprocess.run(["umount", "-l", str(mnt)])
+
+
+# --------------------------------------------------------------------------------------
+# restore gives the file back byte for byte (the copy kept beside it at the first write)
+# --------------------------------------------------------------------------------------
+def test_restore_is_byte_identical_unless_colmap_changed_the_database(project, tmp_path):
+    db = copy_db(project[0], tmp_path / "a" / "database.db")
+    before, listing = file_bytes(db), _listing(db.parent)
+    assert cli("certify", db, *FAST, "-q").returncode == 0
+    assert (db.parent / "database.db.certinit-before").read_bytes() == before
+    assert cli("certify", db, *FAST, "-q", "--overwrite").returncode == 0  # the first run's copy stays
+    r = cli("restore", db)
+    assert r.returncode == 0, r.stderr
+    assert file_bytes(db) == before and _listing(db.parent) == listing
+    # COLMAP (here: sqlite3) changed a table of its own after certify: the rows come back, the copy is kept
+    db = copy_db(project[0], tmp_path / "b" / "database.db")
+    assert cli("certify", db, *FAST, "-q").returncode == 0
+    con = sqlite3.connect(db)
+    con.execute("UPDATE images SET name = name || '.renamed' WHERE image_id = 1")
+    con.commit()
+    con.close()
+    r = cli("restore", db)
+    assert r.returncode == 0 and "the database changed since" in r.stderr, r.stderr
+    assert "certinit_certificates" not in tables(db) and (db.parent / "database.db.certinit-before").exists()
