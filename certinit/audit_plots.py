@@ -22,10 +22,10 @@ from typing import List, Optional
 
 import numpy as np
 
+from .audit import PAIR, AuditItem, AuditResult
+
 #: per-item PNGs written by default (``certinit audit --plots-worst``)
 DEFAULT_PLOTS_WORST = 12
-
-from .audit import PAIR, AuditItem, AuditResult
 
 
 def _plt():
@@ -150,8 +150,9 @@ def plot_item(it: AuditItem, path: str) -> str:
         ax3.set_ylabel(f"error [{unit}]")
         ys3 = [v for ln in ax3.get_lines() for v in np.asarray(ln.get_ydata(), float) if np.isfinite(v) and v > 0]
         if ys3 and max(ys3) > 10 * min(ys3):  # log only over a decade: a narrow log range crowds its tick labels
-            _log_axis(ax3.yaxis)
-            ax3.set_yscale("log")
+            ax3.set_yscale("log")  # before the locators: set_yscale resets them
+            _log_axis(ax3.yaxis, min(ys3), max(ys3))
+        ax3.margins(y=0.12)
         ax3.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -159,11 +160,14 @@ def plot_item(it: AuditItem, path: str) -> str:
     return path
 
 
-def _log_axis(axis) -> None:
-    """Major ticks at powers of ten only, no minor labels (matplotlib labels minor ticks of short log ranges,
-    and they collide)."""
-    from matplotlib.ticker import LogLocator, NullFormatter
-    axis.set_major_locator(LogLocator(base=10, numticks=6))
+def _log_axis(axis, lo: float, hi: float) -> None:
+    """Log-axis ticks that do not collide: 1-2-5 per decade over at most two decades, powers of ten beyond;
+    plain numbers, no minor labels (matplotlib labels the minor ticks of short log ranges, and they collide)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    decades = math.log10(hi / lo) if lo > 0 and hi > lo else 1.0
+    subs = (1.0, 2.0, 5.0) if decades <= 2 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10, subs=subs, numticks=12))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
     axis.set_minor_formatter(NullFormatter())
 
 
@@ -185,8 +189,8 @@ def plot_summary(result: AuditResult, path: str) -> str:
             a1.plot(xs, k * xs, "k" + ls, lw=0.8, label=f"ratio {k:g}")
         a1.set_xscale("log")
         a1.set_yscale("log")
-        _log_axis(a1.xaxis)
-        _log_axis(a1.yaxis)
+        _log_axis(a1.xaxis, lo, hi)
+        _log_axis(a1.yaxis, lo, hi)
     a1.set_xlabel("certified lower bound [mrad]")
     a1.set_ylabel("model error [mrad]")
     a1.set_title("model L-infinity error vs certified lower bound", fontsize=10)
@@ -196,6 +200,8 @@ def plot_summary(result: AuditResult, path: str) -> str:
         a2.hist(np.log10(ratios), bins=30, color="tab:gray")
     a2.set_xlabel("log10(model error / LB)")
     a2.set_ylabel("items")
+    from matplotlib.ticker import MaxNLocator
+    a2.yaxis.set_major_locator(MaxNLocator(integer=True))
     for k in (1.01, 1.1, 2.0):
         a2.axvline(math.log10(k), color="k", ls=":", lw=0.8)
     a2.set_title("ratios (lines: 1 %, 10 %, 2x)", fontsize=10)

@@ -208,7 +208,8 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @_verbosity
 def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tuple[Tuple[str, str], ...],
-            gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float, region_factor: float,
+            gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
+            region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
             no_progress: bool, quiet: int, verbose: int) -> None:

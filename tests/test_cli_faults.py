@@ -121,7 +121,8 @@ def test_read_commands_leave_file_and_directory_as_they_were(project, tmp_path):
     assert cli("certify", db, *FAST, "-q").returncode == 0
     before, listing = file_bytes(db), _listing(db.parent)
     for args in (["report", db], ["report", db, "--json", "-"], ["certify", db, "--dry-run", "--overwrite", *FAST],
-                 ["audit", db, "--model", project[1], "--dry-run", "--pairs", "none", "--images", "none", "--no-progress"]):
+                 ["audit", db, "--model", project[1], "--dry-run", "--pairs", "none", "--images", "none",
+                  "--no-progress"]):
         r = cli(*args)
         assert r.returncode == 0, (args, r.stderr)
         assert file_bytes(db) == before and _listing(db.parent) == listing, args
@@ -180,8 +181,8 @@ def test_write_fault_page_limit_exit_4_loses_nothing(project, tmp_path):
     db = copy_db(project[0], tmp_path / "database.db")
     original = table_rows(db)
     # limit 3: the certinit tables and the first batches fit, a later batch does not
-    r = subprocess.run([sys.executable, "-c", PAGE_LIMITED_CLI, "3", "certify", str(db), *FAST, "-q", "--batch-size", "1",
-                        "--workers", "1"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", PAGE_LIMITED_CLI, "3", "certify", str(db), *FAST, "-q",
+                        "--batch-size", "1", "--workers", "1"], capture_output=True, text=True, timeout=300)
     _one_error_line(r, 4, str(db), "full", "run the same command")
     assert 0 < _check_nothing_lost(db, original) < 6
     r = cli("certify", db, *FAST, "-q")  # the same command continues

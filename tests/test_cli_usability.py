@@ -79,7 +79,8 @@ def test_eta_and_rate():
     assert eta_seconds(2, 5, started, done, now=20.0) == pytest.approx(30.0)
     assert eta_seconds(2, 5, started, done, now=25.0) == pytest.approx(25.0)  # counts down between completions
     assert eta_seconds(2, 5, started, done, now=90.0) == 0.0
-    assert eta_seconds(5, 5, started, done, now=20.0) == 0.0 and eta_seconds(0, 5, started, collections.deque(), 1.0) is None
+    assert eta_seconds(5, 5, started, done, now=20.0) == 0.0
+    assert eta_seconds(0, 5, started, collections.deque(), 1.0) is None
     window = collections.deque([float(t) for t in range(100, 120)], maxlen=20)  # the recent rate: 1 item/s
     assert rate_per_second(60, started, window) == pytest.approx(1.0)
     assert format_duration(65) == "1 min 05 s" and format_duration(None) == "?"
