@@ -5,11 +5,13 @@ own import order."""
 from __future__ import annotations
 
 import collections
+import json
 import os
 import pty
 import re
 import select
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -65,9 +67,13 @@ def test_option_spellings_old_and_new_and_verbosity_before_the_command(project, 
         assert CliRunner().invoke(cli_main, [cmd, str(db), "--model", "x", "--gap-abs", "0"][:2 + 2 * (cmd == "audit")]
                                   + ["--gap-abs", "0"]).exit_code == 2
     # -v before the command, and the deprecated --gap still works
-    r = cli("-v", "certify", db, "--dry-run", "--no-progress", "--gap", "0.05", "--pair", 1, 2)
+    r = cli("-v", "certify", db, "--no-progress", "--gap", "0.05", "--pair", 1, 2)
     assert r.returncode == 0, r.stderr
-    assert " DEBUG: pair " in r.stderr and '"gap_tol": 0.05' not in r.stderr
+    assert " DEBUG: pair " in r.stderr
+    con = sqlite3.connect(db)
+    (settings,), = con.execute("SELECT settings FROM certinit_certificates").fetchall()
+    con.close()
+    assert json.loads(settings)["gap_tol"] == 0.05
     r = cli("audit", "--database", db, "--model", project[1], "--dry-run", "--pairs", "none", "--images", "none")
     assert r.returncode == 0, r.stderr
 
