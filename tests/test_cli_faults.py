@@ -238,3 +238,43 @@ def test_restore_is_byte_identical_unless_colmap_changed_the_database(project, t
     r = cli("restore", db)
     assert r.returncode == 0 and "the database changed since" in r.stderr, r.stderr
     assert "certinit_certificates" not in tables(db) and (db.parent / "database.db.certinit-before").exists()
+
+
+# --------------------------------------------------------------------------------------
+# kill -9 at a few points: nothing lost, the same command finishes, restore gives the bytes back
+# --------------------------------------------------------------------------------------
+def _certificates(db: Path) -> int:
+    from certinit.db_access import connect_read
+    try:
+        con = connect_read(str(db), timeout_s=0.1)
+        try:
+            return con.execute("SELECT count(*) FROM certinit_certificates").fetchone()[0]
+        finally:
+            con.close()
+    except (sqlite3.Error, Exception):
+        return 0
+
+
+def test_kill_9_at_a_few_points_loses_nothing(project, tmp_path):
+    import signal
+    import time
+
+    from colmap_helpers import popen_cli
+
+    db = copy_db(project[0], tmp_path / "database.db")
+    before, original = file_bytes(db), table_rows(db)
+    copy = db.parent / "database.db.certinit-before"
+    # just as the byte copy appears (before or during the first commit), then after 1 and 3 committed pairs
+    for reached in (lambda: copy.exists(), lambda: _certificates(db) >= 1, lambda: _certificates(db) >= 3):
+        p = popen_cli("certify", db, *FAST, "-q", "--batch-size", "1", "--workers", "1")
+        deadline = time.time() + 120
+        while p.poll() is None and time.time() < deadline and not reached():
+            time.sleep(0.01)
+        p.send_signal(signal.SIGKILL)
+        p.communicate()
+        _check_nothing_lost(db, original)
+    r = cli("certify", db, *FAST, "-q")
+    assert r.returncode == 0, r.stderr
+    assert _check_nothing_lost(db, original) == 6
+    assert cli("restore", db).returncode == 0 and file_bytes(db) == before
+    assert sorted(os.listdir(db.parent)) == ["database.db"]
