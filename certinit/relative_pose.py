@@ -141,7 +141,8 @@ def certify_relative_pose(
         stop_if_ambiguous: end with status AMBIGUOUS at the first witness (else optimise to the gap anyway).
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
-            0 = no coupled test}); every setting is sound, only
+            0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
+            coupled_max_half}); every setting is sound, only
             speed changes.
 
     Returns:

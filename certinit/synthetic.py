@@ -128,6 +128,12 @@ def _in_image(px: np.ndarray, z: np.ndarray, width: float, height: float) -> np.
     return (z > 1e-9) & (px[:, 0] >= 0) & (px[:, 0] <= width) & (px[:, 1] >= 0) & (px[:, 1] <= height)
 
 
+def _random_line(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """A line through a random point of the box [lo, hi] (pixels) in a random direction: (point, unit direction)."""
+    a = rng.uniform(0.0, np.pi)
+    return rng.uniform(lo, hi), np.array([np.cos(a), np.sin(a)])
+
+
 def _tangent_noise(rng: np.random.Generator, rays: np.ndarray, sigma: float) -> np.ndarray:
     """Perturb unit rays by isotropic Gaussian noise of std ``sigma`` rad per tangent coordinate."""
     if sigma <= 0:
@@ -189,6 +195,8 @@ def perspective_pair(
     rotation_deg: Optional[float] = None,
     aspect: float = 0.75,
     plane_tilt_deg: float = 20.0,
+    patch: float = 1.0,
+    line_width_px: Optional[float] = None,
 ) -> TwoViewProblem:
     """Two perspective cameras with the same intrinsics (horizontal FOV ``fov_deg``, focal ``focal_px`` px).
 
@@ -214,11 +222,18 @@ def perspective_pair(
         rotation_deg: rotation angle of camera 2 about a random axis (on top of the 180° turn for "facing").
         aspect: image height / width.
         plane_tilt_deg: tilt of the scene plane about the x axis for motion="planar".
+        patch: side of the image-1 region the points are drawn from, as a fraction of the image width and
+            height (1 = the whole image; 0.25 = a quarter-side patch at a random place in the image):
+            points clustered in part of the image.
+        line_width_px: if given, points are drawn within this many pixels (half-width) of a random line
+            through image 1: nearly collinear image points.
     """
     if n < 1:
         raise ValueError("n must be >= 1")
     if not 0 < fov_deg < 180:
         raise ValueError("fov_deg must be in (0, 180)")
+    if not 0 < patch <= 1:
+        raise ValueError("patch must be in (0, 1]")
     rng = np.random.default_rng(seed)
     R, c = _motion(rng, motion, baseline, rotation_deg)
     b = float(np.linalg.norm(c))
@@ -226,6 +241,9 @@ def perspective_pair(
     if depth_range is None:
         depth_range = (0.25 * max(b, 1e-12), 0.75 * max(b, 1e-12)) if motion == "facing" else (4.0, 10.0)
     t = -R @ c
+    lo = rng.uniform(0.0, 1.0 - patch, size=2) * [width, height]
+    hi = lo + patch * np.array([width, height])
+    line = _random_line(rng, lo, hi) if line_width_px is not None else None
     pts = np.zeros((0, 3))
     tries = 0
     while len(pts) < n:
@@ -233,7 +251,13 @@ def perspective_pair(
         if tries > 10000:
             raise RuntimeError("could not generate enough mutually visible points; widen the FOV or depth range")
         m = max(4 * (n - len(pts)), 64)
-        px1 = rng.uniform([0.0, 0.0], [width, height], size=(m, 2))
+        px1 = rng.uniform(lo, hi, size=(m, 2))
+        if line is not None:
+            p0, direction = line
+            along = rng.uniform(-1.0, 1.0, size=m) * np.linalg.norm(hi - lo)
+            across = rng.uniform(-1.0, 1.0, size=m) * float(line_width_px)
+            px1 = p0 + along[:, None] * direction + across[:, None] * np.array([-direction[1], direction[0]])
+            px1 = px1[np.all((px1 >= lo) & (px1 <= hi), axis=1)]
         d1 = backproject_perspective(px1, focal_px, width, height)
         if motion == "planar":
             # plane through (0,0,zc) with normal tilted about x: points satisfy nrm·X = nrm·(0,0,zc)
@@ -244,7 +268,7 @@ def perspective_pair(
             X = d1 * lam[:, None]
             X = X[(lam > 0) & (X[:, 2] >= depth_range[0] * 0.5) & (X[:, 2] <= depth_range[1] * 2)]
         else:
-            z = rng.uniform(depth_range[0], depth_range[1], size=m)
+            z = rng.uniform(depth_range[0], depth_range[1], size=len(d1))
             X = d1 / d1[:, 2:3] * z[:, None]
         x2 = X @ R.T + t
         ok = _in_image(project_perspective(x2, focal_px, width, height), x2[:, 2], width, height)
@@ -270,7 +294,7 @@ def perspective_pair(
     rays1 = backproject_perspective(px1, focal_px, width, height)
     rays2 = backproject_perspective(px2, focal_px, width, height)
     meta = dict(generator="perspective_pair", n=n, fov_deg=fov_deg, focal_px=focal_px, noise_px=noise_px,
-                motion=motion, outlier_ratio=outlier_ratio, seed=seed, depth_range=tuple(depth_range),
+                motion=motion, patch=patch, line_width_px=line_width_px, outlier_ratio=outlier_ratio, seed=seed, depth_range=tuple(depth_range),
                 baseline=b, width_px=width, height_px=height)
     return TwoViewProblem(rays1=rays1, rays2=rays2, R=R, t=t, c=c, points=pts, inliers=inliers,
                           focal_px=focal_px, fov_deg=fov_deg, noise_px=noise_px, noise_rad=noise_px / focal_px,

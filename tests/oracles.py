@@ -190,6 +190,11 @@ def triangulate_primal(v: np.ndarray, u: np.ndarray, c: np.ndarray, starts: int 
         cand.append(lam * scale * v)
         cand.append(c + lam * scale * u)
         cand.append(lam * scale * unit(v + u) if np.linalg.norm(v + u) > 1e-12 else lam * scale * v)
+    # Points almost at a camera centre: the infimum over X can be approached only there (an outlier whose v points
+    # at camera 2's centre has error → ∠(v, c) as X → c along u; measured: 4e-12 baselines away).
+    for lam in np.logspace(-12, -4, 5):
+        cand.append(lam * scale * v)
+        cand.append(c + lam * scale * u)
     if starts:
         rng = rng or np.random.default_rng(0)
         for _ in range(starts):
@@ -255,8 +260,9 @@ def error_primal(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndar
     pts: List[Optional[np.ndarray]] = []
     for i in range(len(v)):
         inf_val = 0.5 * float(angle(v[i], u[i]))
-        # thorough: SLSQP from the 20 best starts, not 6 (scipy ≥ 1.16 stalls on some far-off poses from fewer)
-        kw = dict(n_best=20) if thorough else {}
+        # thorough: SLSQP from the 20 best starts, not 6 (scipy ≥ 1.16 stalls on some far-off poses from fewer),
+        # then Nelder–Mead on the exact objective (SLSQP stalls at points a hair from a camera centre)
+        kw = dict(n_best=20, polish=True) if thorough else {}
         val, x = triangulate_primal(v[i], u[i], c, rng=np.random.default_rng(i), **kw)
         if x is not None and val < inf_val:
             out[i] = val

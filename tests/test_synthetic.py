@@ -111,3 +111,20 @@ def test_tiny_baseline_and_bad_args():
         perspective_pair(10, fov_deg=200)
     with pytest.raises(ValueError):
         make_problem("nope", 10)
+
+
+def test_clustered_and_collinear_points():
+    """patch: image-1 points inside a patch of that fraction of the image; line_width_px: within that many
+    pixels of one line."""
+    p = perspective_pair(200, fov_deg=60.0, patch=0.125, noise_px=0.0, seed=4)
+    w, h = p.meta["width_px"], p.meta["height_px"]
+    px1 = project_perspective(p.points, p.focal_px, w, h)
+    span = px1.max(axis=0) - px1.min(axis=0)
+    assert np.all(span <= 0.125 * np.array([w, h]) + 1e-6)
+    q = perspective_pair(200, fov_deg=60.0, line_width_px=2.0, noise_px=0.0, seed=4)
+    px1 = project_perspective(q.points, q.focal_px, w, h)
+    centred = px1 - px1.mean(axis=0)
+    normal = np.linalg.svd(centred)[2][1]  # the direction of least spread
+    assert np.max(np.abs(centred @ normal)) <= 4.0 + 1e-6
+    with pytest.raises(ValueError):
+        perspective_pair(10, patch=0.0)

@@ -125,6 +125,7 @@ fn certify<'py>(
                 "pivot_scan" => opts.pivot_scan = v.extract()?,
                 "directional_prefix" => opts.directional_prefix = v.extract()?,
                 "coupled_max_half" => opts.coupled_max_half = v.extract()?,
+                "coupled_level_scale" => opts.coupled_level_scale = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

@@ -52,6 +52,8 @@ pub struct SearchOptions {
     /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
     /// `coupled_max_half` (0 = never).
     pub coupled_max_half: f64,
+    /// c: the coupled test also runs on kept cubes of half-side ≤ √(c·level) (capped; 0 = only `coupled_max_half`).
+    pub coupled_level_scale: f64,
     /// τ (radians): decide first whether any pose fits every correspondence within τ; a search that prunes
     /// every cube at level τ ends with `Status::Inconsistent` (LB ≥ τ). None: no such decision.
     pub consistency_level: Option<f64>,
@@ -86,6 +88,7 @@ impl Default for SearchOptions {
             pivot_scan: 1,
             directional_prefix: 8,
             coupled_max_half: 1e-2,
+            coupled_level_scale: 1.0 / 0.75,
             consistency_level: None,
             region_factor: 0.0,
             max_rotation_extent: 2f64.to_radians(),
@@ -93,6 +96,30 @@ impl Default for SearchOptions {
             stop_if_ambiguous: false,
         }
     }
+}
+
+/// Largest half-side of the cubes the LP keeps that get the coupled first-order test. Its validity terms are of
+/// second order in the cube's radius (≈ 1.5·half², docs/method.md §3.4), so it can only prune where that is below
+/// the level: the configured limit, raised to √(c·level) for large levels (measured in
+/// benchmarks/hard_geometry.py: a 10 %-outlier pair at UB ≈ 0.17 rad, points clustered in a quarter of the
+/// image), capped where the test costs more than it prunes, and only in searches that keep many cubes alive.
+/// Efficiency only: the test is sound at any size.
+const COUPLED_HALF_CAP: f64 = 0.05;
+/// The limit is raised only while this many cubes are live (a search the LP alone handles well never gets
+/// there: the easy problems of benchmarks/relpose.py keep < 2·10⁴; deterministic, it depends on counts only).
+const COUPLED_RAISE_MIN_LIVE: usize = 50_000;
+/// ... or at levels this large (radians; 8 px at f = 800 px), where the zeroth-order test's slack of order ε is
+/// far above the gap and the coupled test is what prunes (measured: a 10 %-outlier pair at 0.17 rad, 10× faster).
+const COUPLED_RAISE_MIN_LEVEL: f64 = 1e-2;
+
+fn coupled_half_limit(opts: &SearchOptions, level: f64, live: usize) -> f64 {
+    if opts.paper || opts.coupled_max_half <= 0.0 {
+        return 0.0;
+    }
+    if opts.coupled_level_scale <= 0.0 || (live < COUPLED_RAISE_MIN_LIVE && level < COUPLED_RAISE_MIN_LEVEL) {
+        return opts.coupled_max_half;
+    }
+    opts.coupled_max_half.max((opts.coupled_level_scale * level.max(0.0)).sqrt().min(COUPLED_HALF_CAP))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -357,6 +384,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let limit = search_limit;
         let in_region = stage == Stage::Region;
         let fixed_level = stage != Stage::Optimise && n > cfg.max_constraints;
+        let coupled_half = coupled_half_limit(opts, eps, queue.alive() + batch.len());
         let results: Vec<Option<CubeResult>> = batch
             .par_iter()
             .with_min_len(32)
@@ -379,7 +407,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 let mut cand = None;
                 let mut bounds = None;
                 let o = match o {
-                    Outcome::Feasible { .. } if !opts.paper && half <= opts.coupled_max_half => {
+                    Outcome::Feasible { .. } if half <= coupled_half => {
                         // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
                         let outcome = match &s.chart {
                             Some(ch) if s.lp.cons.len() >= 4 => {

@@ -1,0 +1,84 @@
+"""Issue 11's degenerate families (clustered, collinear, narrow field, tiny baseline, planar, outliers): the whole
+search against an independent dense rotation search (tests/oracles.py), with the coupled test at the sizes the
+engine raises it to and, as a stress, at far larger cubes than it would choose. Never the engine against itself.
+
+Facts used: the dense search's value is the cost of an explicit pose, so no certified lower bound may exceed
+it; with status OPTIMAL, UB ≤ (value + gap_abs)/(1 − gap_tol).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import oracles as O  # noqa: E402
+from certinit.synthetic import make_problem  # noqa: E402
+
+certinit = pytest.importorskip("certinit")
+pytest.importorskip("certinit._core")
+
+# A 5 % gap keeps the degenerate families to seconds each (the checks below use the same tolerance).
+GAP_TOL = 0.05
+GAP_ABS = 1e-9
+
+FAMILIES = {
+    "eighth": ("sideways", dict(fov_deg=60.0, patch=0.125)),
+    "collinear": ("sideways", dict(fov_deg=60.0, line_width_px=3.0)),
+    "fov20": ("sideways", dict(fov_deg=20.0)),
+    "tiny-baseline": ("sideways", dict(fov_deg=60.0, baseline=0.05)),
+    "planar": ("planar", dict(fov_deg=60.0)),
+    "outliers": ("sideways", dict(fov_deg=60.0, outlier_ratio=0.2)),
+}
+
+
+def _check_against_dense(p, cert):
+    rv_truth = O.Rotation.from_matrix(p.R).as_rotvec()
+    rv_eng = O.Rotation.from_matrix(cert.rotation).as_rotvec()
+    dense = O.global_dense_search(p.rays1, p.rays2, [rv_truth, rv_eng], radius=0.05, n_samples=16, n_dirs=200,
+                                  polish=1, polish_iters=60)
+    assert cert.lower_bound_rad <= dense.value * (1 + 1e-12) + 1e-15, (cert.lower_bound_rad, dense.value)
+    R, c = O.pose_to_rc(cert.rotation, cert.translation)
+    assert abs(cert.upper_bound_rad - O.cost_dual(R, c, p.rays1, p.rays2)) <= 1e-9
+    # the returned pose's errors by brute force (SLSQP over the points) on its worst and two other correspondences,
+    # their points in front of both cameras
+    idx = np.r_[np.argsort(cert.errors_rad)[-3:], [0, 1]]
+    primal, pts = O.error_primal(R, c, p.rays1[idx], p.rays2[idx])
+    assert np.all(np.abs(primal - cert.errors_rad[idx]) <= 1e-9), primal - cert.errors_rad[idx]
+    d1, d2 = O.depths_in_front(R, c, p.rays1[idx], p.rays2[idx], pts)
+    assert np.all(d1 > 0) and np.all(d2 > 0), (d1, d2)
+    if cert.status == certinit.CertificateStatus.OPTIMAL:
+        assert cert.upper_bound_rad <= (dense.value + GAP_ABS) / (1 - GAP_TOL) * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("family,coupled", [(f, "engine") for f in sorted(FAMILIES)]
+                         + [(f, "stress") for f in ("eighth", "collinear", "outliers")])
+def test_degenerate_family_vs_dense_search(family, coupled):
+    """'engine': the coupled test where the engine puts it (raised for large levels / many live cubes);
+    'stress': on every kept cube of half-side ≤ 0.2 rad, where its second-order terms are large."""
+    kind, kw = FAMILIES[family]
+    p = make_problem(kind, 10, seed=3, focal_px=800.0, noise_px=1.0, **kw)
+    abl = {"coupled_max_half": 0.2} if coupled == "stress" else None
+    cert = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=GAP_TOL, gap_abs=GAP_ABS, time_limit_s=30.0,
+                                          region_factor=0.0, _ablation=abl)
+    assert cert.status == certinit.CertificateStatus.OPTIMAL, cert
+    _check_against_dense(p, cert)
+
+
+def test_raised_coupled_limit_changes_work_not_bounds():
+    """A 20 %-outlier pair (level ≫ 1e-2 rad: the raised coupled limit applies) certified with and without the
+    raise: both sound against the dense search, both reach the gap, and their optima agree within it."""
+    kind, kw = FAMILIES["outliers"]
+    p = make_problem(kind, 30, seed=1, focal_px=800.0, noise_px=0.5, **kw)
+    runs = [certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=GAP_TOL, time_limit_s=20.0,
+                                           region_factor=0.0, _ablation={"coupled_level_scale": s})
+            for s in (0.0, 1.0 / 0.75)]
+    for cert in runs:
+        assert cert.status == certinit.CertificateStatus.OPTIMAL
+        _check_against_dense(p, cert)
+    a, b = runs
+    assert a.lower_bound_rad <= b.upper_bound_rad and b.lower_bound_rad <= a.upper_bound_rad
