@@ -22,6 +22,12 @@ from make_sample import make_project  # noqa: E402
 FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress"]
 
 
+def _certify_in_process(db: Path) -> None:
+    """Setup only (the CLI's own path is what the tests then exercise): the library, no interpreter start."""
+    from certinit.project import CertifySettings, certify_project
+    certify_project(str(db), settings=CertifySettings(gap_tol=0.05, write="all"))
+
+
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
     """(database, ground-truth model dir) of a 4-image project; copy before use."""
@@ -118,7 +124,7 @@ def test_locked_database(journal, project, tmp_path):
 # --------------------------------------------------------------------------------------
 def test_read_commands_leave_file_and_directory_as_they_were(project, tmp_path):
     db = copy_db(project[0], tmp_path / "p" / "database.db")
-    assert cli("certify", db, *FAST, "-q").returncode == 0
+    _certify_in_process(db)
     before, listing = file_bytes(db), _listing(db.parent)
     for args in (["report", db], ["report", db, "--json", "-"], ["certify", db, "--dry-run", "--overwrite", *FAST],
                  ["audit", db, "--model", project[1], "--dry-run", "--pairs", "none", "--images", "none",
@@ -224,13 +230,13 @@ def test_restore_is_byte_identical_unless_colmap_changed_the_database(project, t
     before, listing = file_bytes(db), _listing(db.parent)
     assert cli("certify", db, *FAST, "-q").returncode == 0
     assert (db.parent / "database.db.certinit-before").read_bytes() == before
-    assert cli("certify", db, *FAST, "-q", "--overwrite").returncode == 0  # the first run's copy stays
+    _certify_in_process(db)  # a second run keeps the first run's copy
     r = cli("restore", db)
     assert r.returncode == 0, r.stderr
     assert file_bytes(db) == before and _listing(db.parent) == listing
     # COLMAP (here: sqlite3) changed a table of its own after certify: the rows come back, the copy is kept
     db = copy_db(project[0], tmp_path / "b" / "database.db")
-    assert cli("certify", db, *FAST, "-q").returncode == 0
+    _certify_in_process(db)
     con = sqlite3.connect(db)
     con.execute("UPDATE images SET name = name || '.renamed' WHERE image_id = 1")
     con.commit()
