@@ -36,6 +36,7 @@ Logging goes to the ``certinit`` logger only (nothing here prints).
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
 import logging
@@ -43,7 +44,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -53,7 +54,7 @@ from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, ColmapProject, PairSe
                         check_database, image_ids_from_pair_id, keypoint_bearings, pair_correspondences,
                         pair_id_from_image_ids, read_project)
 from .pairs import read_pairs_file, resolve_image
-from .pool import run_jobs
+from .pool import RATE_WINDOW, eta_seconds, run_jobs
 
 logger = logging.getLogger("certinit")
 
@@ -197,6 +198,7 @@ class AuditProgress:
     counts: Dict[str, int] = field(default_factory=lambda: {k: 0 for k in BUCKET_NAMES})
     started: float = field(default_factory=time.perf_counter)
     last: Optional[AuditItem] = None
+    completions: Deque[float] = field(default_factory=lambda: collections.deque(maxlen=RATE_WINDOW))
 
     @property
     def elapsed(self) -> float:
@@ -204,7 +206,7 @@ class AuditProgress:
 
     @property
     def eta_s(self) -> Optional[float]:
-        return None if self.done == 0 else self.elapsed / self.done * (self.total - self.done)
+        return eta_seconds(self.done, self.total, self.started, self.completions, time.perf_counter())
 
     def line(self) -> str:
         c = self.counts
@@ -799,6 +801,7 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
         done[k] = it
         pending.append(it.row(os.path.abspath(model), key, version))
         prog.done += 1
+        prog.completions.append(time.perf_counter())
         prog.counts[bucket_of(it)] += 1
         prog.last = it
         logger.debug("%s %s: %s, model %s rad, LB %s rad, ratio %s", it.kind, it.label, it.status,

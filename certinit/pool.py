@@ -8,7 +8,35 @@ locks; at most ``2·workers`` jobs are in flight, so memory stays bounded on lar
 from __future__ import annotations
 
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from typing import Any, Callable, Dict, Hashable, Iterable, Tuple
+from typing import Any, Callable, Deque, Dict, Hashable, Iterable, Optional, Tuple
+
+#: completions the rate is measured over (recent ones: the mix of pair sizes changes during a run)
+RATE_WINDOW = 20
+
+
+def rate_per_second(done: int, started: float, completions: Deque[float]) -> Optional[float]:
+    """Items per second over the last :data:`RATE_WINDOW` completion times (from the start while fewer)."""
+    if done <= 0 or not completions:
+        return None
+    if len(completions) >= RATE_WINDOW:
+        span, n = completions[-1] - completions[0], len(completions) - 1
+    else:
+        span, n = completions[-1] - started, len(completions)
+    return n / span if span > 0 else None
+
+
+def eta_seconds(done: int, total: int, started: float, completions: Deque[float], now: float) -> Optional[float]:
+    """Seconds left: the remaining items at the recent rate, less the time since the last completion (work on
+    the items in flight has gone on since). ``elapsed / done × remaining`` was 10–40 s off near the end of real
+    runs (pairs finish in bursts). None before the first completion."""
+    if done <= 0 or not completions:
+        return None
+    if total <= done:
+        return 0.0
+    rate = rate_per_second(done, started, completions)
+    if not rate:
+        return None
+    return max(0.0, (total - done) / rate - (now - completions[-1]))
 
 
 def run_jobs(jobs: Iterable[Tuple[Hashable, Callable[[], Any]]], *, workers: int,

@@ -21,6 +21,7 @@ Progress is reported through the ``certinit`` logger and an optional callback.
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import logging
@@ -28,7 +29,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
-from .pool import run_jobs
+from .pool import RATE_WINDOW, eta_seconds, run_jobs
 
 logger = logging.getLogger("certinit")
 
@@ -196,6 +197,7 @@ class Progress:
     counts: Dict[str, int] = field(default_factory=lambda: {g: 0 for g in GROUPS})
     started: float = field(default_factory=time.perf_counter)
     last: Optional[PairResult] = None
+    completions: Deque[float] = field(default_factory=lambda: collections.deque(maxlen=RATE_WINDOW))
 
     @property
     def elapsed(self) -> float:
@@ -203,9 +205,7 @@ class Progress:
 
     @property
     def eta_s(self) -> Optional[float]:
-        if self.done == 0:
-            return None
-        return self.elapsed / self.done * (self.total - self.done)
+        return eta_seconds(self.done, self.total, self.started, self.completions, time.perf_counter())
 
     def line(self) -> str:
         eta = self.eta_s
@@ -466,6 +466,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         results.append(r)
         pending_writes.append(to_write(project, r, settings, hashes.get(r.pair_id)))
         prog.done += 1
+        prog.completions.append(time.perf_counter())
         prog.counts[r.group] += 1
         prog.last = r
         if r.group in (FAILED, SKIPPED):

@@ -16,34 +16,7 @@ import threading
 import time
 from typing import Callable, Deque, Optional, TextIO
 
-#: completions the rate is measured over (recent ones: the mix of pair sizes changes during a run)
-RATE_WINDOW = 20
-
-
-def eta_seconds(done: int, total: int, started: float, completions: Deque[float], now: float) -> Optional[float]:
-    """Seconds left: the remaining items at the recent rate, less the time since the last completion (work on
-    the items in flight has gone on since). None before the first completion."""
-    if done <= 0 or not completions:
-        return None
-    remaining = max(0, total - done)
-    if remaining == 0:
-        return 0.0
-    rate = rate_per_second(done, started, completions)
-    if not rate:
-        return None
-    return max(0.0, remaining / rate - (now - completions[-1]))
-
-
-def rate_per_second(done: int, started: float, completions: Deque[float]) -> Optional[float]:
-    """Items per second over the last :data:`RATE_WINDOW` completions (from the start while fewer)."""
-    if done <= 0 or not completions:
-        return None
-    if len(completions) >= RATE_WINDOW:
-        span, n = completions[-1] - completions[0], len(completions) - 1
-    else:
-        span, n = completions[-1] - started, len(completions)
-    return n / span if span > 0 else None
-
+from certinit.pool import RATE_WINDOW, eta_seconds, rate_per_second
 
 def format_duration(s: Optional[float]) -> str:
     if s is None:

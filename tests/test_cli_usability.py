@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from certinit.pool import eta_seconds, rate_per_second
 from colmap_helpers import ROOT, cli, copy_db
 
 sys.path.insert(0, str(ROOT / "cli"))
@@ -28,10 +29,10 @@ from make_sample import make_project  # noqa: E402
 
 try:
     from certinit_cli.main import main as cli_main
-    from certinit_cli.progress import eta_seconds, format_duration, rate_per_second
+    from certinit_cli.progress import format_duration
 except ImportError:  # pragma: no cover - the CLI is not installed: its source
     from main import main as cli_main  # type: ignore[no-redef]
-    from progress import eta_seconds, format_duration, rate_per_second  # type: ignore[no-redef]
+    from progress import format_duration  # type: ignore[no-redef]
 
 FAST = ["--gap-tol", "0.05", "--write", "all"]
 
