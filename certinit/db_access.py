@@ -20,7 +20,7 @@ import os
 import shutil
 import sqlite3
 import tempfile
-from typing import Iterable, Iterator, Optional
+from typing import Dict, Iterable, Iterator, Optional
 from urllib.parse import quote
 
 from .colmap_io import DatabaseError, DatabaseLockedError, DatabaseWriteError
@@ -96,6 +96,55 @@ def sqlite_error(path: str, e: BaseException, what: str) -> Exception:
     return DatabaseError(f"{path}: {what} failed ({e})")
 
 
+def _camera_param_counts() -> Dict[int, int]:
+    """COLMAP camera model id → number of parameters (pycolmap's own models)."""
+    import pycolmap
+    out = {}
+    for m in pycolmap.CameraModelId.__members__.values():
+        if int(m.value) >= 0:
+            out[int(m.value)] = len(pycolmap.Camera.create_from_model_id(0, m, 1.0, 1, 1).params)
+    return out
+
+
+def check_blobs(con: sqlite3.Connection, path: str, *, raw_matches: bool = False) -> None:
+    """Raise a one-line :class:`DatabaseError` naming the row when a blob pycolmap would read does not have the
+    size its row declares, or a camera has an unknown model: pycolmap would fail with a C++ check (a traceback)
+    or, for the camera model, silently mis-read it."""
+    def fail(what: str, got: int, want: str) -> None:
+        raise DatabaseError(f"{path}: {what}: {got} byte(s) stored, {want}; the database is corrupt")
+
+    counts = _camera_param_counts()
+    for cid, model, params in con.execute("SELECT camera_id, model, length(params) FROM cameras"):
+        if model not in counts:
+            raise DatabaseError(f"{path}: camera {cid}: unknown camera model id {model!r}")
+        if (params or 0) != 8 * counts[model]:
+            fail(f"camera {cid} params", params or 0, f"{counts[model]} float64 expected")
+    for iid, name, rows, cols, n in con.execute(
+            "SELECT k.image_id, i.name, k.rows, k.cols, length(k.data) FROM keypoints k "
+            "LEFT JOIN images i ON i.image_id = k.image_id WHERE ifnull(length(k.data), 0) != k.rows * k.cols * 4 "
+            "OR (k.rows > 0 AND k.cols NOT IN (2, 4, 6))"):
+        fail(f"keypoints of image {iid} ({name})", n or 0, f"rows × cols × 4 = {rows} × {cols} × 4 expected "
+             "(cols 2, 4 or 6)")
+    geometry_checks = [("data", "rows * cols * 4"), ("F", "72"), ("E", "72"), ("H", "72"), ("qvec", "32"),
+                       ("tvec", "24")]
+    for col, size in geometry_checks:
+        cond = (f"ifnull(length(data), 0) != {size} OR (rows > 0 AND cols != 2)" if col == "data"
+                else f'"{col}" IS NOT NULL AND length("{col}") != {size}')
+        row = con.execute(f'SELECT pair_id, length("{col}"), rows, cols FROM two_view_geometries WHERE {cond} '
+                          "LIMIT 1").fetchone()
+        if row is not None:
+            pid = int(row[0])
+            pair = f"pair {pid // 2147483647} {pid % 2147483647}"
+            fail(f"two_view_geometries {col} of {pair}", row[1] or 0,
+                 f"{row[2]} × 2 uint32 expected" if col == "data" else f"{size} expected")
+    if raw_matches:
+        row = con.execute("SELECT pair_id, length(data), rows FROM matches WHERE ifnull(length(data), 0) != "
+                          "rows * cols * 4 OR (rows > 0 AND cols != 2) LIMIT 1").fetchone()
+        if row is not None:
+            fail(f"matches of pair {row[0] // 2147483647} {row[0] % 2147483647}", row[1] or 0,
+                 f"{row[2]} × 2 uint32 expected")
+
+
 @contextlib.contextmanager
 def pycolmap_snapshot(path: str, *, extra_tables: Iterable[str] = (), lock_timeout_s: float = 5.0,
                       tmp_dir: Optional[str] = None) -> Iterator[str]:
@@ -109,6 +158,7 @@ def pycolmap_snapshot(path: str, *, extra_tables: Iterable[str] = (), lock_timeo
         try:
             try:
                 src.execute("BEGIN")  # one consistent state of every table
+                check_blobs(src, path, raw_matches="matches" in set(extra_tables))
                 schema = src.execute("SELECT name, sql FROM sqlite_master WHERE type='table' AND sql IS NOT NULL "
                                      "AND name NOT LIKE 'sqlite_%' AND name NOT LIKE 'certinit_%'").fetchall()
                 version = src.execute("PRAGMA user_version").fetchone()[0]
