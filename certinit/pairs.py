@@ -60,15 +60,26 @@ def read_pairs_file(path: str) -> List[Tuple[int, str, str]]:
     if not os.path.isfile(path):
         raise PairSelectionError(f"{path}: pairs file not found")
     out = []
-    with open(path, encoding="utf-8") as fh:
-        for no, line in enumerate(fh, 1):
-            s = line.strip()
-            if not s or s.startswith("#"):
-                continue
-            parts = s.split()
-            if len(parts) < 2:
-                raise PairSelectionError(f"{path}:{no}: expected 'name1 name2', got {s!r}")
-            out.append((no, parts[0], parts[1]))
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as e:
+        raise PairSelectionError(f"{path}: cannot read the pairs file ({e.strerror or e})") from None
+    for no, bline in enumerate(raw.splitlines(), 1):
+        try:
+            line = bline.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise PairSelectionError(f"{path}:{no}: not UTF-8 text (byte {e.start + 1}); a pairs file holds "
+                                     "'name1 name2' lines") from None
+        if "\x00" in line:
+            raise PairSelectionError(f"{path}:{no}: a NUL byte; a pairs file holds 'name1 name2' lines")
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split()
+        if len(parts) < 2:
+            raise PairSelectionError(f"{path}:{no}: expected 'name1 name2', got {s!r}")
+        out.append((no, parts[0], parts[1]))
     return out
 
 

@@ -57,3 +57,19 @@ def test_corrupt_row_is_a_one_line_error_and_nothing_is_written(kind, original, 
         assert r.returncode == 2 and len(err) == 1, r.stderr
         assert err[0].startswith(f"certinit: error: {db}: ") and NEEDLE[kind] in err[0], err[0]
     assert file_bytes(db) == before
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"\xff\xfe\x00garbage\n", "pairs.txt:1: not UTF-8 text"),
+    (b"# ok\n\na.png b.png\x00\n", "pairs.txt:3: a NUL byte"),
+    (b"only_one_name.png\n", "pairs.txt:1: expected 'name1 name2'"),
+])
+def test_corrupt_pairs_file_is_a_one_line_error(content, needle, original, tmp_path):
+    db = copy_db(original, tmp_path / "database.db")
+    pf = tmp_path / "pairs.txt"
+    pf.write_bytes(content)
+    before = file_bytes(db)
+    r = cli("certify", db, "-q", "--no-progress", "--pairs", pf)
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(err) == 1 and needle in err[0], r.stderr
+    assert file_bytes(db) == before
