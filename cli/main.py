@@ -99,6 +99,7 @@ def _setup_logging(quiet: int, verbose: int) -> None:
     log.setLevel(level)
     _HANDLER.setFormatter(logging.Formatter("certinit: %(message)s" if level > logging.DEBUG
                                             else "%(asctime)s certinit %(levelname)s: %(message)s"))
+    _HANDLER.setStream(sys.stderr)  # the stderr of this invocation (click's test runner swaps it)
     log.handlers[:] = [_HANDLER]
     log.propagate = False
     try:

@@ -36,11 +36,11 @@ class ProgressLine:
     does nothing. A daemon thread redraws it once a second."""
 
     def __init__(self, enabled: bool, describe: Callable[[dict], str], unit: str = "pairs",
-                 stream: TextIO = sys.stderr) -> None:
+                 stream: Optional[TextIO] = None) -> None:
         self.enabled = enabled
         self._describe = describe
         self._unit = unit
-        self._stream = stream
+        self._stream = sys.stderr if stream is None else stream
         self._lock = threading.RLock()
         self._p = None
         self._started = time.perf_counter()
