@@ -23,6 +23,8 @@ class CertificateStatus(enum.Enum):
     """Proven: no pose fits every used correspondence within the consistency level τ (LB ≥ τ)."""
     AMBIGUOUS = "ambiguous"
     """Stopped at a witness: a pose of exactly recomputed error ≤ the region level, far from the returned one."""
+    NUMERICAL_ERROR = "numerical_error"
+    """The exact error of the returned pose is not a number: nothing is certified (the lower bound is 0)."""
 
     @property
     def gap_reached(self) -> bool:

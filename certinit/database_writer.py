@@ -95,7 +95,8 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
 #: statuses with an engine result (a pose and bounds).
-ENGINE_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+ENGINE_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT",
+                   "NUMERICAL_ERROR")
 #: engine statuses that are decisions (the others are limits that ended a search).
 FINAL_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS")
 ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")

@@ -114,6 +114,7 @@ def certify_relative_pose(
     max_rotation_extent_deg: float = 2.0,
     max_translation_extent_deg: float = 10.0,
     stop_if_ambiguous: bool = False,
+    resolution_rad: Optional[float] = None,
     _ablation: Optional[dict] = None,
 ) -> RelativePoseCertificate:
     """Globally optimal L∞ relative pose of two calibrated views, with a certified lower bound.
@@ -139,6 +140,10 @@ def certify_relative_pose(
             error ≤ L beyond either one is a witness of ambiguity (``ambiguous``); a region within both is
             ``region_pinned``.
         stop_if_ambiguous: end with status AMBIGUOUS at the first witness (else optimise to the gap anyway).
+        resolution_rad: smallest cube half-side, radians (None: 1e-11). Cubes still undecided at this size are
+            not split further but kept, and reported in ``survivor_centres`` / ``survivor_half_sides`` (status
+            RESOLUTION_LIMIT): with ``gap_tol=0`` and a tiny ``gap_abs`` (say 1e-15) that is the set of rotations
+            not excluded at the optimum, at this resolution (e.g. the solution sets of minimal cases).
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
@@ -153,6 +158,8 @@ def certify_relative_pose(
     if mode not in ("default", "paper"):
         raise InputError(f"mode must be 'default' or 'paper', got {mode!r}")
     check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
+    if resolution_rad is not None and not (math.isfinite(resolution_rad) and resolution_rad > 0):
+        raise InputError(f"resolution_rad must be a positive number of radians, got {resolution_rad!r}")
     if max_error_rad is not None and not (math.isfinite(max_error_rad) and 0 < max_error_rad < math.pi / 2):
         raise InputError(f"max_error_rad must be in (0, π/2) radians, got {max_error_rad!r}")
     if not (math.isfinite(region_factor) and (region_factor == 0 or region_factor >= 1)):
@@ -186,6 +193,7 @@ def certify_relative_pose(
         ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
         region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
         max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
+        min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out["R"])
@@ -217,7 +225,8 @@ def certify_relative_pose(
         settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "mode": mode,
                   "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes, "max_error_rad": max_error_rad,
                   "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
-                  "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous},
+                  "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
+                  "resolution_rad": resolution_rad},
         consistency_level_rad=max_error_rad, **region_fields,
     )
     logger.debug(

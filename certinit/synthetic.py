@@ -129,9 +129,12 @@ def _in_image(px: np.ndarray, z: np.ndarray, width: float, height: float) -> np.
 
 
 def _random_line(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """A line through a random point of the box [lo, hi] (pixels) in a random direction: (point, unit direction)."""
+    """A line through a random point of the middle half of the box [lo, hi] (pixels) in a random direction:
+    (point, unit direction). (Through the middle: a line clipping a corner of image 1 may leave no point that
+    image 2 sees.)"""
     a = rng.uniform(0.0, np.pi)
-    return rng.uniform(lo, hi), np.array([np.cos(a), np.sin(a)])
+    q = 0.25 * (hi - lo)
+    return rng.uniform(lo + q, hi - q), np.array([np.cos(a), np.sin(a)])
 
 
 def _tangent_noise(rng: np.random.Generator, rays: np.ndarray, sigma: float) -> np.ndarray:
@@ -241,7 +244,8 @@ def perspective_pair(
     if depth_range is None:
         depth_range = (0.25 * max(b, 1e-12), 0.75 * max(b, 1e-12)) if motion == "facing" else (4.0, 10.0)
     t = -R @ c
-    lo = rng.uniform(0.0, 1.0 - patch, size=2) * [width, height]
+    # Drawn only when asked for: the default problems keep the random streams they always had.
+    lo = rng.uniform(0.0, 1.0 - patch, size=2) * [width, height] if patch < 1.0 else np.zeros(2)
     hi = lo + patch * np.array([width, height])
     line = _random_line(rng, lo, hi) if line_width_px is not None else None
     pts = np.zeros((0, 3))

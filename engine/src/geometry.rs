@@ -10,7 +10,11 @@ pub fn dot(a: V3, b: V3) -> f64 {
 }
 #[inline(always)]
 pub fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 #[inline(always)]
 pub fn norm(a: V3) -> f64 {
@@ -44,7 +48,13 @@ pub fn angle(a: V3, b: V3) -> f64 {
 }
 /// Some unit vector perpendicular to the unit vector `a`.
 pub fn any_perpendicular(a: V3) -> V3 {
-    let c = if a[0].abs() < 0.6 { [1.0, 0.0, 0.0] } else if a[1].abs() < 0.6 { [0.0, 1.0, 0.0] } else { [0.0, 0.0, 1.0] };
+    let c = if a[0].abs() < 0.6 {
+        [1.0, 0.0, 0.0]
+    } else if a[1].abs() < 0.6 {
+        [0.0, 1.0, 0.0]
+    } else {
+        [0.0, 0.0, 1.0]
+    };
     normalize(cross(a, c))
 }
 
@@ -71,7 +81,11 @@ pub fn mat_mul(a: &M3, b: &M3) -> M3 {
     c
 }
 pub fn transpose(a: &M3) -> M3 {
-    [[a[0][0], a[1][0], a[2][0]], [a[0][1], a[1][1], a[2][1]], [a[0][2], a[1][2], a[2][2]]]
+    [
+        [a[0][0], a[1][0], a[2][0]],
+        [a[0][1], a[1][1], a[2][1]],
+        [a[0][2], a[1][2], a[2][2]],
+    ]
 }
 pub fn identity() -> M3 {
     [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
@@ -86,7 +100,10 @@ pub fn rotation_from_rotvec(r: V3) -> M3 {
     let th = th2.sqrt();
     // Series for small angles keeps full precision where (1-cos)/θ² cancels.
     let (a, b) = if th < 1e-4 {
-        (1.0 - th2 / 6.0 + th2 * th2 / 120.0, 0.5 - th2 / 24.0 + th2 * th2 / 720.0)
+        (
+            1.0 - th2 / 6.0 + th2 * th2 / 120.0,
+            0.5 - th2 / 24.0 + th2 * th2 / 720.0,
+        )
     } else {
         (th.sin() / th, (1.0 - th.cos()) / th2)
     };
@@ -118,16 +135,36 @@ pub fn quat_from_rotation(m: &M3) -> [f64; 4] {
     let tr = m[0][0] + m[1][1] + m[2][2];
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
-        [0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s]
+        [
+            0.25 * s,
+            (m[2][1] - m[1][2]) / s,
+            (m[0][2] - m[2][0]) / s,
+            (m[1][0] - m[0][1]) / s,
+        ]
     } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
         let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
-        [(m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s]
+        [
+            (m[2][1] - m[1][2]) / s,
+            0.25 * s,
+            (m[0][1] + m[1][0]) / s,
+            (m[0][2] + m[2][0]) / s,
+        ]
     } else if m[1][1] > m[2][2] {
         let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
-        [(m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s]
+        [
+            (m[0][2] - m[2][0]) / s,
+            (m[0][1] + m[1][0]) / s,
+            0.25 * s,
+            (m[1][2] + m[2][1]) / s,
+        ]
     } else {
         let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
-        [(m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s]
+        [
+            (m[1][0] - m[0][1]) / s,
+            (m[0][2] + m[2][0]) / s,
+            (m[1][2] + m[2][1]) / s,
+            0.25 * s,
+        ]
     };
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     let sgn = if q[0] < 0.0 { -1.0 } else { 1.0 };
@@ -139,7 +176,10 @@ pub fn left_jacobian(phi: V3) -> M3 {
     let th2 = dot(phi, phi);
     let th = th2.sqrt();
     let (a, b) = if th < 1e-4 {
-        (0.5 - th2 / 24.0 + th2 * th2 / 720.0, 1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0)
+        (
+            0.5 - th2 / 24.0 + th2 * th2 / 720.0,
+            1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0,
+        )
     } else {
         ((1.0 - th.cos()) / th2, (th - th.sin()) / (th2 * th))
     };
@@ -165,7 +205,12 @@ mod tests {
     use super::*;
     #[test]
     fn rotvec_roundtrip_and_jacobian() {
-        for r in [[0.1, -0.2, 0.3], [1e-9, 0.0, 2e-9], [3.0, 0.5, -0.2], [0.0, 0.0, 3.14159]] {
+        for r in [
+            [0.1, -0.2, 0.3],
+            [1e-9, 0.0, 2e-9],
+            [3.0, 0.5, -0.2],
+            [0.0, 0.0, std::f64::consts::PI - 2.65e-6], // just below π (a near-π rotation, not π itself)
+        ] {
             let m = rotation_from_rotvec(r);
             let r2 = rotvec_from_rotation(&m);
             let m2 = rotation_from_rotvec(r2);

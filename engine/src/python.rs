@@ -1,14 +1,16 @@
 //! The only module that knows about Python: PyO3 + rust-numpy wrappers around the engine.
 //! The search runs with the GIL released (`py.detach`).
 
-use crate::bounds::CubeRotationBound;
-use crate::feasibility::{test, Data, Outcome, Scratch};
-use crate::fixed::{exact_errors, fixed_rotation_optimum};
+use crate::abspose::search::{
+    self as abspose, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions,
+};
+use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::lens::{build_lens, LensResult};
-use crate::lp2d::{HalfPlane, Lp2, Step};
-use crate::camera_pose::{self, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions};
-use crate::search::{certify as run_certify, PhaseStats, SearchOptions, Status};
+use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
+use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
+use crate::relpose::lens::{build_lens, LensResult};
+use crate::relpose::lp2d::{HalfPlane, Lp2, NeverSatisfied, Step};
+use crate::relpose::search::{certify as run_certify, PhaseStats, SearchOptions};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -17,7 +19,10 @@ use pyo3::types::PyDict;
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(PyValueError::new_err(format!("{what} must have shape (N, 3), got {:?}", v.shape())));
+        return Err(PyValueError::new_err(format!(
+            "{what} must have shape (N, 3), got {:?}",
+            v.shape()
+        )));
     }
     Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
 }
@@ -33,15 +38,24 @@ fn mat3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<M3> {
     if v.shape() != [3, 3] {
         return Err(PyValueError::new_err(format!("{what} must have shape (3, 3)")));
     }
-    Ok([[v[[0, 0]], v[[0, 1]], v[[0, 2]]], [v[[1, 0]], v[[1, 1]], v[[1, 2]]], [v[[2, 0]], v[[2, 1]], v[[2, 2]]]])
+    Ok([
+        [v[[0, 0]], v[[0, 1]], v[[0, 2]]],
+        [v[[1, 0]], v[[1, 1]], v[[1, 2]]],
+        [v[[2, 0]], v[[2, 1]], v[[2, 2]]],
+    ])
 }
 fn data_of(r1: &PyReadonlyArray2<f64>, r2: &PyReadonlyArray2<f64>) -> PyResult<Data> {
     let v = rows3(r1, "rays1")?;
     let vp = rows3(r2, "rays2")?;
     if v.len() != vp.len() {
-        return Err(PyValueError::new_err("rays1 and rays2 must have the same number of rows"));
+        return Err(PyValueError::new_err(
+            "rays1 and rays2 must have the same number of rows",
+        ));
     }
-    Ok(Data { v: v.into_iter().map(normalize).collect(), vp: vp.into_iter().map(normalize).collect() })
+    Ok(Data {
+        v: v.into_iter().map(normalize).collect(),
+        vp: vp.into_iter().map(normalize).collect(),
+    })
 }
 fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> PyResult<T> {
     match threads {
@@ -61,7 +75,7 @@ fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
 
 /// Certify the relative pose; returns a dict (see certinit/relative_pose.py for the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false))]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11))]
 #[allow(clippy::too_many_arguments)]
 fn certify<'py>(
     py: Python<'py>,
@@ -82,8 +96,12 @@ fn certify<'py>(
     max_rotation_extent: f64,
     max_translation_extent: f64,
     stop_if_ambiguous: bool,
+    min_half_side: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = data_of(&rays1, &rays2)?;
+    if !(min_half_side > 0.0 && min_half_side.is_finite()) {
+        return Err(PyValueError::new_err("min_half_side must be a positive number of radians"));
+    }
     let ir = initial_rotations.as_array();
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
         return Err(PyValueError::new_err("initial_rotations must have shape (K, 3, 3)"));
@@ -112,6 +130,7 @@ fn certify<'py>(
         max_rotation_extent,
         max_translation_extent,
         stop_if_ambiguous,
+        min_half_side,
         ..Default::default()
     };
     if let Some(ab) = ablation {
@@ -136,7 +155,7 @@ fn certify<'py>(
     d.set_item("c", PyArray1::from_vec(py, res.t.to_vec()))?;
     d.set_item("upper", res.upper)?;
     d.set_item("lower", res.lower)?;
-    d.set_item("status", status_name(res.status))?;
+    d.set_item("status", res.status.name())?;
     d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
     let phases = phases_to_py(py, &res.phases)?;
     d.set_item("phases", phases)?;
@@ -170,17 +189,6 @@ fn certify<'py>(
         }
     }
     Ok(d)
-}
-
-fn status_name(s: Status) -> &'static str {
-    match s {
-        Status::Optimal => "optimal",
-        Status::TimeLimit => "time_limit",
-        Status::CubeLimit => "cube_limit",
-        Status::ResolutionLimit => "resolution_limit",
-        Status::Inconsistent => "inconsistent",
-        Status::Ambiguous => "ambiguous",
-    }
 }
 
 fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
@@ -217,7 +225,9 @@ fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) ->
     let x = rows3(points, "points3D")?;
     let v = rows3(rays, "rays")?;
     if x.len() != v.len() {
-        return Err(PyValueError::new_err("points3D and rays must have the same number of rows"));
+        return Err(PyValueError::new_err(
+            "points3D and rays must have the same number of rows",
+        ));
     }
     Ok(normalise(&x, &v))
 }
@@ -226,7 +236,9 @@ fn bound_of(name: &str) -> PyResult<BoundOrder> {
     match name {
         "first" => Ok(BoundOrder::First),
         "zeroth" => Ok(BoundOrder::Zeroth),
-        _ => Err(PyValueError::new_err(format!("bound must be 'first' or 'zeroth', got {name:?}"))),
+        _ => Err(PyValueError::new_err(format!(
+            "bound must be 'first' or 'zeroth', got {name:?}"
+        ))),
     }
 }
 
@@ -252,7 +264,9 @@ fn certify_camera_pose<'py>(
     let ir = initial_rotations.as_array();
     let ic = rows3(&initial_centres, "initial_centres")?;
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 || ir.shape()[0] != ic.len() {
-        return Err(PyValueError::new_err("initial_rotations must have shape (K, 3, 3) and initial_centres (K, 3)"));
+        return Err(PyValueError::new_err(
+            "initial_rotations must have shape (K, 3, 3) and initial_centres (K, 3)",
+        ));
     }
     let init: Vec<(M3, V3)> = (0..ic.len())
         .map(|k| {
@@ -265,14 +279,21 @@ fn certify_camera_pose<'py>(
             (r, scale(sub(ic[k], m), s))
         })
         .collect();
-    let opts = PoseOptions { gap_rel, gap_abs, time_limit_s, max_cubes, bound: bound_of(bound)?, ..Default::default() };
+    let opts = PoseOptions {
+        gap_rel,
+        gap_abs,
+        time_limit_s,
+        max_cubes,
+        bound: bound_of(bound)?,
+        ..Default::default()
+    };
     let res = py.detach(|| with_threads(threads, || certify_pose(&data, &init, &opts)))?;
     let d = PyDict::new(py);
     d.set_item("R", mat_to_py(py, &res.r))?;
     d.set_item("C", PyArray1::from_vec(py, add(scale(res.c, 1.0 / s), m).to_vec()))?;
     d.set_item("upper", res.upper)?;
     d.set_item("lower", res.lower)?;
-    d.set_item("status", status_name(res.status))?;
+    d.set_item("status", res.status.name())?;
     d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
     d.set_item("phases", phases_to_py(py, &res.phases)?)?;
     d.set_item("survivors", survivors_array(py, &res.survivors))?;
@@ -299,10 +320,12 @@ fn camera_pose_errors<'py>(
     let x = rows3(&points3d, "points3D")?;
     let v: Vec<V3> = rows3(&rays, "rays")?.into_iter().map(normalize).collect();
     if x.len() != v.len() {
-        return Err(PyValueError::new_err("points3D and rays must have the same number of rows"));
+        return Err(PyValueError::new_err(
+            "points3D and rays must have the same number of rows",
+        ));
     }
     let (r, c) = (mat3(&r, "R")?, vec3(&c, "C")?);
-    Ok(PyArray1::from_vec(py, camera_pose::exact_errors(&PoseData { x, v }, &r, c)))
+    Ok(PyArray1::from_vec(py, abspose::exact_errors(&PoseData { x, v }, &r, c)))
 }
 
 /// Relaxed cube test of the camera pose: "pruned" (verified: no rotation in the cube reaches eps),
@@ -310,6 +333,7 @@ fn camera_pose_errors<'py>(
 #[pyfunction]
 #[pyo3(signature = (centre, half_side, eps, points3d, rays, bound="first"))]
 fn camera_cube_test(
+    py: Python<'_>,
     centre: PyReadonlyArray1<f64>,
     half_side: f64,
     eps: f64,
@@ -319,7 +343,10 @@ fn camera_cube_test(
 ) -> PyResult<&'static str> {
     let (data, _, _) = pose_data_of(&points3d, &rays)?;
     let order: Vec<u32> = (0..data.x.len() as u32).collect();
-    Ok(match cube_test(&data, vec3(&centre, "centre")?, half_side, eps, bound_of(bound)?, &order, 10) {
+    let (c, bound) = (vec3(&centre, "centre")?, bound_of(bound)?);
+    // The audit calls this from worker threads: the GIL is released while the SOCP runs.
+    let outcome = py.detach(|| cube_test(&data, c, half_side, eps, bound, &order, 10));
+    Ok(match outcome {
         CubeOutcome::Pruned { .. } => "pruned",
         CubeOutcome::Feasible { .. } => "feasible",
         CubeOutcome::Undecided { .. } => "undecided",
@@ -338,7 +365,7 @@ fn camera_fixed_rotation_optimum<'py>(
     let r = mat3(&r, "R")?;
     let order: Vec<u32> = (0..data.x.len() as u32).collect();
     // Start from the centre that sees the points' mean along the mean ray, at the RMS distance.
-    let (e, c) = py.detach(|| camera_pose::fixed_rotation_optimum(&data, &r, [0.0; 3], &order, 1e-9));
+    let (e, c) = py.detach(|| abspose::fixed_rotation_optimum(&data, &r, [0.0; 3], &order, 1e-9));
     Ok((e, PyArray1::from_vec(py, add(scale(c, 1.0 / s), m).to_vec())))
 }
 
@@ -381,7 +408,11 @@ fn py_fixed<'py>(
 
 /// Feasibility of {p : A p + b ≥ 0} within the box [−1e6, 1e6]²: (feasible, point).
 #[pyfunction]
-fn lp2_feasible<'py>(py: Python<'py>, a: PyReadonlyArray2<f64>, b: PyReadonlyArray1<f64>) -> PyResult<(bool, Bound<'py, PyArray1<f64>>)> {
+fn lp2_feasible<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<f64>,
+    b: PyReadonlyArray1<f64>,
+) -> PyResult<(bool, Bound<'py, PyArray1<f64>>)> {
     let (a, b) = (a.as_array(), b.as_array());
     if a.ncols() != 2 || a.nrows() != b.len() {
         return Err(PyValueError::new_err("A must be (M, 2) and b (M,)"));
@@ -390,12 +421,16 @@ fn lp2_feasible<'py>(py: Python<'py>, a: PyReadonlyArray2<f64>, b: PyReadonlyArr
     const M: f64 = 1e6;
     lp.reset([-M, -M], [0.3, 1.0]);
     for (aa, bb) in [([1.0, 0.0], M), ([-1.0, 0.0], M), ([0.0, 1.0], M), ([0.0, -1.0], M)] {
-        lp.cons.push(HalfPlane { a: aa, b: bb, src: u32::MAX });
+        lp.cons.push(HalfPlane {
+            a: aa,
+            b: bb,
+            src: u32::MAX,
+        });
     }
     let mut feasible = true;
     for k in 0..a.nrows() {
         match HalfPlane::new([a[[k, 0]], a[[k, 1]]], b[k], k as u32) {
-            Err(()) => {
+            Err(NeverSatisfied) => {
                 feasible = false;
                 break;
             }
@@ -413,17 +448,31 @@ fn lp2_feasible<'py>(py: Python<'py>, a: PyReadonlyArray2<f64>, b: PyReadonlyArr
 
 /// Outer cut normals of the cone hull of cap(v, a) ∪ cap(w, b); (0, 3) when there is no constraint.
 #[pyfunction]
-fn lens_cuts<'py>(py: Python<'py>, v: PyReadonlyArray1<f64>, w: PyReadonlyArray1<f64>, a: f64, b: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn lens_cuts<'py>(
+    py: Python<'py>,
+    v: PyReadonlyArray1<f64>,
+    w: PyReadonlyArray1<f64>,
+    a: f64,
+    b: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (v, w) = (normalize(vec3(&v, "v")?), normalize(vec3(&w, "w")?));
     match build_lens(v, w, a, b, a.sin_cos()) {
         LensResult::Free => Ok(PyArray2::zeros(py, [0, 3], false)),
-        LensResult::Lens(l) => Ok(PyArray2::from_vec2(py, &l.cuts().iter().map(|n| n.to_vec()).collect::<Vec<_>>()).expect("4x3")),
+        LensResult::Lens(l) => {
+            Ok(PyArray2::from_vec2(py, &l.cuts().iter().map(|n| n.to_vec()).collect::<Vec<_>>()).expect("4x3"))
+        }
     }
 }
 
 /// Exact membership of t in the cone hull of cap(v, a) ∪ cap(w, b) (True when there is no constraint).
 #[pyfunction]
-fn hull_contains(v: PyReadonlyArray1<f64>, w: PyReadonlyArray1<f64>, t: PyReadonlyArray1<f64>, a: f64, b: f64) -> PyResult<bool> {
+fn hull_contains(
+    v: PyReadonlyArray1<f64>,
+    w: PyReadonlyArray1<f64>,
+    t: PyReadonlyArray1<f64>,
+    a: f64,
+    b: f64,
+) -> PyResult<bool> {
     let (v, w, t) = (normalize(vec3(&v, "v")?), normalize(vec3(&w, "w")?), vec3(&t, "t")?);
     Ok(match build_lens(v, w, a, b, a.sin_cos()) {
         LensResult::Free => true,
@@ -444,13 +493,17 @@ fn rotation_radius<'py>(
     let c = vec3(&centre, "centre")?;
     let b = CubeRotationBound::new(c, half_side, point_dependent);
     let pts = rows3(&points, "points")?;
-    Ok(PyArray1::from_vec(py, pts.into_iter().map(|p| b.radius(normalize(p))).collect()))
+    Ok(PyArray1::from_vec(
+        py,
+        pts.into_iter().map(|p| b.radius(normalize(p))).collect(),
+    ))
 }
 
 /// The relaxed cube test; False = proven that no rotation in the cube reaches eps.
 #[pyfunction]
 #[pyo3(signature = (centre, half_side, eps, rays1, rays2, paper=false))]
 fn cube_feasible(
+    py: Python<'_>,
     centre: PyReadonlyArray1<f64>,
     half_side: f64,
     eps: f64,
@@ -460,11 +513,17 @@ fn cube_feasible(
 ) -> PyResult<bool> {
     let data = data_of(&rays1, &rays2)?;
     let c = vec3(&centre, "centre")?;
-    let b = CubeRotationBound::new(c, half_side, !paper);
-    let cfg = crate::search::test_config(paper);
-    let order: Vec<u32> = (0..data.v.len() as u32).collect();
-    let mut s = Scratch::new();
-    Ok(!matches!(test(&data, &rotation_from_rotvec(c), Some(&b), eps, &order, &cfg, &mut s), Outcome::Pruned { .. }))
+    // The audit calls this from worker threads: the GIL is released during the test.
+    Ok(py.detach(|| {
+        let b = CubeRotationBound::new(c, half_side, !paper);
+        let cfg = crate::relpose::search::test_config(paper);
+        let order: Vec<u32> = (0..data.v.len() as u32).collect();
+        let mut s = Scratch::new();
+        !matches!(
+            test(&data, &rotation_from_rotvec(c), Some(&b), eps, &order, &cfg, &mut s),
+            Outcome::Pruned { .. }
+        )
+    }))
 }
 
 #[pymodule]

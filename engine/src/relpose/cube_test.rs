@@ -2,10 +2,10 @@
 //! (docs/method.md §3–§4): "is there an epipole t such that every correspondence's relaxed hull contains t?"
 //! Infeasible ⇒ no rotation in the cube reaches the level. Feasible or undecided ⇒ the cube stays.
 
-use crate::bounds::CubeRotationBound;
+use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::lens::{build_lens_sc, Lens, LensResult};
-use crate::lp2d::{bounded_polygon_into, HalfPlane, Lp2, Step};
+use crate::relpose::lens::{build_lens_sc, Lens, LensResult};
+use crate::relpose::lp2d::{bounded_polygon_into, HalfPlane, Lp2, NeverSatisfied, Step};
 
 /// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
 /// absorbs rounding in the cut normals and the LP (docs/method.md §6).
@@ -56,9 +56,15 @@ pub enum PrunedBy {
 
 #[derive(Clone, Copy, Debug)]
 pub enum Outcome {
-    Pruned { by: PrunedBy, killer: u32 },
+    Pruned {
+        by: PrunedBy,
+        killer: u32,
+    },
     /// Feasible; `t` is the LP's epipole (unit); `verified` when t is inside every exact relaxed hull.
-    Feasible { t: V3, verified: bool },
+    Feasible {
+        t: V3,
+        verified: bool,
+    },
 }
 
 /// Scratch memory reused across tests on one worker thread.
@@ -72,9 +78,21 @@ pub struct Scratch {
     /// followed by every other cut of the relaxed system (the coupled test reuses them).
     pub chart: Option<Chart>,
 }
+impl Default for Scratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Scratch {
     pub fn new() -> Self {
-        Scratch { lp: Lp2::new(), lenses: Vec::new(), one_d_solves: 0, examined: 0, chart: None }
+        Scratch {
+            lp: Lp2::new(),
+            lenses: Vec::new(),
+            one_d_solves: 0,
+            examined: 0,
+            chart: None,
+        }
     }
 }
 
@@ -92,7 +110,7 @@ pub struct Frame {
 }
 impl Frame {
     #[inline(always)]
-    pub fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, ()> {
+    pub fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, NeverSatisfied> {
         HalfPlane::new([dot(n, self.f1), dot(n, self.f2)], dot(n, self.n0), src)
     }
     #[inline(always)]
@@ -122,8 +140,15 @@ impl Directional {
     pub fn new(bd: &CubeRotationBound, rbar: &M3) -> Self {
         let k = mat_mul(&transpose(&bd.jl), rbar);
         // ‖Kx‖₁ ≤ (max column sum of |K|)·‖x‖₁ ≤ (max column sum)·√3·|x|, and |(n1 − n2) × ū| ≤ |n1 − n2|.
-        let colmax = (0..3).map(|j| (0..3).map(|i| k[i][j].abs()).sum::<f64>()).fold(0.0, f64::max);
-        Directional { k, sigma: bd.sigma, kappa: bd.kappa, lipschitz: bd.sigma * colmax * 3f64.sqrt() * (1.0 + 1e-9) }
+        let colmax = (0..3)
+            .map(|j| (0..3).map(|i| k[i][j].abs()).sum::<f64>())
+            .fold(0.0, f64::max);
+        Directional {
+            k,
+            sigma: bd.sigma,
+            kappa: bd.kappa,
+            lipschitz: bd.sigma * colmax * 3f64.sqrt() * (1.0 + 1e-9),
+        }
     }
     #[inline(always)]
     fn margin(&self, n: V3, w: V3) -> f64 {
@@ -256,7 +281,11 @@ pub fn chart(
     let f1 = pl.e3;
     let f2 = cross(n0, f1);
     let frame = Frame { n0, f1, f2 };
-    let mut pivot_hs: [HalfPlane; 4] = [HalfPlane { a: [0.0, 0.0], b: 0.0, src: 0 }; 4];
+    let mut pivot_hs: [HalfPlane; 4] = [HalfPlane {
+        a: [0.0, 0.0],
+        b: 0.0,
+        src: 0,
+    }; 4];
     for (k, n) in pl.cuts().into_iter().enumerate() {
         match frame.half_plane(n, pivot_idx) {
             Ok(Some(h)) => pivot_hs[k] = h,
@@ -269,7 +298,15 @@ pub fn chart(
     if n_poly == 0 {
         return ChartResult::Undecided(n0);
     }
-    ChartResult::Chart(Chart { frame, pivot_pos, pivot_idx, pivot_lens: pl, pivot_hs, poly_buf, n_poly })
+    ChartResult::Chart(Chart {
+        frame,
+        pivot_pos,
+        pivot_idx,
+        pivot_lens: pl,
+        pivot_hs,
+        poly_buf,
+        n_poly,
+    })
 }
 
 /// The cut normals of one non-pivot correspondence (position k in the order): bitangent corners (tightened by
@@ -316,7 +353,11 @@ pub fn relaxed_system(
         return None;
     }
     let sca = a.sin_cos();
-    let directional = if cfg.directional { Some(Directional::new(bound, rbar)) } else { None };
+    let directional = if cfg.directional {
+        Some(Directional::new(bound, rbar))
+    } else {
+        None
+    };
     let ch = match chart(data, rbar, Some(bound), sca, order, cfg) {
         ChartResult::Chart(c) => c,
         _ => return None,
@@ -333,7 +374,7 @@ pub fn relaxed_system(
         };
         for n in cut_normals(&l, k, cfg, directional.as_ref()).iter().flatten() {
             match ch.frame.half_plane(*n, i) {
-                Err(()) => return None,
+                Err(NeverSatisfied) => return None,
                 Ok(None) => {}
                 Ok(Some(h)) => out.push(h),
             }
@@ -356,7 +397,10 @@ pub fn test(
     scratch.lenses.clear();
     scratch.chart = None;
     if a >= std::f64::consts::FRAC_PI_2 {
-        return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true };
+        return Outcome::Feasible {
+            t: [0.0, 0.0, 1.0],
+            verified: true,
+        };
     }
     let directional = match (cfg.directional, bound) {
         (true, Some(bd)) => Some(Directional::new(bd, rbar)),
@@ -365,11 +409,17 @@ pub fn test(
 
     // 1. Pivot and chart.
     let ch = match chart(data, rbar, bound, sca, order, cfg) {
-        ChartResult::Free => return Outcome::Feasible { t: [0.0, 0.0, 1.0], verified: true },
+        ChartResult::Free => {
+            return Outcome::Feasible {
+                t: [0.0, 0.0, 1.0],
+                verified: true,
+            }
+        }
         ChartResult::Undecided(n0) => return Outcome::Feasible { t: n0, verified: false },
         ChartResult::Chart(c) => c,
     };
-    let (pivot_pos, pivot_idx, pl, frame, pivot_hs) = (ch.pivot_pos, ch.pivot_idx, ch.pivot_lens, &ch.frame, ch.pivot_hs);
+    let (pivot_pos, pivot_idx, pl, frame, pivot_hs) =
+        (ch.pivot_pos, ch.pivot_idx, ch.pivot_lens, &ch.frame, ch.pivot_hs);
     let c = [0.0, 1.0];
     let p0 = ch.lowest_vertex();
     let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -429,7 +479,12 @@ pub fn test(
         let hs = cut_normals(&l, k, cfg, directional.as_ref());
         for n in hs.iter().flatten() {
             match frame.half_plane(*n, i) {
-                Err(()) => return Outcome::Pruned { by: PrunedBy::Lp, killer: i },
+                Err(NeverSatisfied) => {
+                    return Outcome::Pruned {
+                        by: PrunedBy::Lp,
+                        killer: i,
+                    }
+                }
                 Ok(None) => {}
                 Ok(Some(h)) => {
                     if let Some(by) = add_cut(lp, h, &mut ylo, &mut yhi) {
@@ -460,13 +515,21 @@ pub fn test(
             }
             violated = true;
             match frame.half_plane(n, *i) {
-                Err(()) => return Outcome::Pruned { by: PrunedBy::Lazy, killer: *i },
+                Err(NeverSatisfied) => {
+                    return Outcome::Pruned {
+                        by: PrunedBy::Lazy,
+                        killer: *i,
+                    }
+                }
                 Ok(None) => {}
                 Ok(Some(h)) => {
                     if let Step::Infeasible(_) = lp.add(h) {
                         scratch.one_d_solves += lp.one_d_solves;
                         lp.one_d_solves = 0;
-                        return Outcome::Pruned { by: PrunedBy::Lazy, killer: *i };
+                        return Outcome::Pruned {
+                            by: PrunedBy::Lazy,
+                            killer: *i,
+                        };
                     }
                     t = frame.lift(lp.p);
                 }
@@ -491,7 +554,11 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn unit(rng: &mut ChaCha8Rng) -> V3 {
-        normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)])
+        normalize([
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ])
     }
 
     /// m(n) bounds n·(Rᵀv') − n·(R̄ᵀv') over sampled rotations of the cube, and L bounds |m(n1) − m(n2)|.
@@ -499,7 +566,11 @@ mod tests {
     fn directional_margin_in_camera1_frame() {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
         for _ in 0..300 {
-            let c = [rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)];
+            let c = [
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-2.0..2.0),
+            ];
             let sigma = 10f64.powf(rng.gen_range(-6.0..-0.7));
             let bd = CubeRotationBound::new(c, sigma, true);
             let rbar = rotation_from_rotvec(c);
@@ -510,7 +581,7 @@ mod tests {
                 let w = scale(ubar, -1.0);
                 let m = dir.margin(n, w);
                 for k in 0..30 {
-                    let d = crate::bounds::cube_offset(&mut rng, sigma, k);
+                    let d = crate::bnb::rotation_bound::cube_offset(&mut rng, sigma, k);
                     let u = mat_t_vec(&rotation_from_rotvec(add(c, d)), p);
                     assert!(dot(n, u) - dot(n, ubar) <= m + 1e-15);
                 }
@@ -528,14 +599,22 @@ pub(crate) mod soundness {
     //! exact cost (lens::exact_error, checked against brute force elsewhere) of an explicit pose (R0, t0) with
     //! R0 inside the cube, on random scenes, cube sizes and positions of R0, in default and paper mode.
     use super::*;
-    use crate::fixed::{exact_cost, fixed_rotation_optimum};
-    use crate::search::{test_config_for, SearchOptions};
+    use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
+    use crate::relpose::search::{test_config_for, SearchOptions};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     pub(crate) fn scene(rng: &mut ChaCha8Rng, n: usize, fov: f64, noise: f64) -> (Data, M3) {
-        let r = rotation_from_rotvec([rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2)]);
-        let c = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-0.3..0.3), rng.gen_range(-0.5..0.5)]);
+        let r = rotation_from_rotvec([
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.2..0.2),
+        ]);
+        let c = normalize([
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-0.3..0.3),
+            rng.gen_range(-0.5..0.5),
+        ]);
         let half = (0.5 * fov).tan();
         let (mut v, mut vp) = (vec![], vec![]);
         while v.len() < n {
@@ -546,7 +625,14 @@ pub(crate) mod soundness {
                 continue;
             }
             let jitter = |p: V3, rng: &mut ChaCha8Rng| {
-                normalize(add(normalize(p), [rng.gen_range(-noise..noise), rng.gen_range(-noise..noise), rng.gen_range(-noise..noise)]))
+                normalize(add(
+                    normalize(p),
+                    [
+                        rng.gen_range(-noise..noise),
+                        rng.gen_range(-noise..noise),
+                        rng.gen_range(-noise..noise),
+                    ],
+                ))
             };
             v.push(jitter(x, rng));
             vp.push(jitter(y, rng));
@@ -559,12 +645,19 @@ pub(crate) mod soundness {
         let mut rng = ChaCha8Rng::seed_from_u64(2024);
         let mut checked = 0;
         let mut coupled_checked = 0;
-        let mut cs = crate::coupled::CoupledScratch::new();
+        let mut cs = crate::relpose::coupled::CoupledScratch::new();
         for case in 0..1500 {
             let fov = [0.7, 1.05, 2.0][case % 3];
             let (data, r_true) = scene(&mut rng, [8, 20, 60][case % 3], fov, 1e-3);
             // A rotation near the truth, its best centre, and the exact cost of that explicit pose.
-            let r0 = mat_mul(&rotation_from_rotvec([rng.gen_range(-1e-2..1e-2), rng.gen_range(-1e-2..1e-2), rng.gen_range(-1e-2..1e-2)]), &r_true);
+            let r0 = mat_mul(
+                &rotation_from_rotvec([
+                    rng.gen_range(-1e-2..1e-2),
+                    rng.gen_range(-1e-2..1e-2),
+                    rng.gen_range(-1e-2..1e-2),
+                ]),
+                &r_true,
+            );
             let order: Vec<u32> = (0..data.v.len() as u32).collect();
             let mut s = Scratch::new();
             let opt = fixed_rotation_optimum(&data, &r0, None, 1e-9, &order, &mut s).unwrap();
@@ -574,13 +667,24 @@ pub(crate) mod soundness {
                 for _ in 0..3 {
                     // R0 anywhere in the cube (including a corner).
                     let k = rng.gen_range(0..12);
-                    let off = crate::bounds::cube_offset(&mut rng, half, k);
+                    let off = crate::bnb::rotation_bound::cube_offset(&mut rng, half, k);
                     let centre = sub(r0vec, off);
                     for paper in [false, true] {
-                        let opts = SearchOptions { paper, ..Default::default() };
+                        let opts = SearchOptions {
+                            paper,
+                            ..Default::default()
+                        };
                         let cfg = test_config_for(&opts);
                         let bd = CubeRotationBound::new(centre, half, !paper);
-                        let o = test(&data, &rotation_from_rotvec(centre), Some(&bd), level, &order, &cfg, &mut s);
+                        let o = test(
+                            &data,
+                            &rotation_from_rotvec(centre),
+                            Some(&bd),
+                            level,
+                            &order,
+                            &cfg,
+                            &mut s,
+                        );
                         assert!(
                             matches!(o, Outcome::Feasible { .. }),
                             "case {case}: pruned a cube (half {half}, paper {paper}) containing a rotation of cost {level}"
@@ -588,12 +692,32 @@ pub(crate) mod soundness {
                         checked += 1;
                         if !paper {
                             // The search's last word on a cube: the LP with lazy exact-hull cuts.
-                            let lazy = TestConfig { lazy_rounds: 4, tips: false, ..cfg };
-                            let o = test(&data, &rotation_from_rotvec(centre), Some(&bd), level, &order, &lazy, &mut s);
+                            let lazy = TestConfig {
+                                lazy_rounds: 4,
+                                tips: false,
+                                ..cfg
+                            };
+                            let o = test(
+                                &data,
+                                &rotation_from_rotvec(centre),
+                                Some(&bd),
+                                level,
+                                &order,
+                                &lazy,
+                                &mut s,
+                            );
                             assert!(matches!(o, Outcome::Feasible { .. }), "case {case}: lazy cuts pruned a cube (half {half}) containing a rotation of cost {level}");
                         }
                         if !paper && half > 0.0 {
-                            let pr = crate::coupled::prunes(&data, &rotation_from_rotvec(centre), &bd, level, &order, &cfg, &mut cs);
+                            let pr = crate::relpose::coupled::prunes(
+                                &data,
+                                &rotation_from_rotvec(centre),
+                                &bd,
+                                level,
+                                &order,
+                                &cfg,
+                                &mut cs,
+                            );
                             assert!(!pr, "case {case}: the coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
                             coupled_checked += 1;
                         }

@@ -17,16 +17,24 @@ pub struct HalfPlane {
     pub src: u32,
 }
 
+/// A constraint that no point satisfies (a ≈ 0 with b clearly negative).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NeverSatisfied;
+
 impl HalfPlane {
     /// From a·p + b ≥ 0 with a of any length; `None` when a ≈ 0 (then the constraint is b ≥ 0 everywhere).
     #[inline]
-    pub fn new(a: [f64; 2], b: f64, src: u32) -> Result<Option<HalfPlane>, ()> {
+    pub fn new(a: [f64; 2], b: f64, src: u32) -> Result<Option<HalfPlane>, NeverSatisfied> {
         let n = (a[0] * a[0] + a[1] * a[1]).sqrt();
         if n < 1e-13 {
             // Constant constraint: clearly negative ⇒ infeasible, otherwise no constraint.
-            return if b < -1e-9 { Err(()) } else { Ok(None) };
+            return if b < -1e-9 { Err(NeverSatisfied) } else { Ok(None) };
         }
-        Ok(Some(HalfPlane { a: [a[0] / n, a[1] / n], b: b / n, src }))
+        Ok(Some(HalfPlane {
+            a: [a[0] / n, a[1] / n],
+            b: b / n,
+            src,
+        }))
     }
     #[inline(always)]
     pub fn eval(&self, p: [f64; 2]) -> f64 {
@@ -49,9 +57,20 @@ pub struct Lp2 {
     pub one_d_solves: u64,
 }
 
+impl Default for Lp2 {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Lp2 {
     pub fn new() -> Self {
-        Lp2 { cons: Vec::with_capacity(64), p: [0.0, 0.0], c: [0.0, 1.0], one_d_solves: 0 }
+        Lp2 {
+            cons: Vec::with_capacity(64),
+            p: [0.0, 0.0],
+            c: [0.0, 1.0],
+            one_d_solves: 0,
+        }
     }
     pub fn reset(&mut self, p: [f64; 2], c: [f64; 2]) {
         self.cons.clear();
@@ -123,9 +142,21 @@ impl Lp2 {
         }
         let cd = self.c[0] * d[0] + self.c[1] * d[1];
         let s = if cd > 0.0 {
-            if lo.is_finite() { lo } else if hi.is_finite() { hi } else { 0.0 }
+            if lo.is_finite() {
+                lo
+            } else if hi.is_finite() {
+                hi
+            } else {
+                0.0
+            }
         } else if cd < 0.0 {
-            if hi.is_finite() { hi } else if lo.is_finite() { lo } else { 0.0 }
+            if hi.is_finite() {
+                hi
+            } else if lo.is_finite() {
+                lo
+            } else {
+                0.0
+            }
         } else if lo.is_finite() && hi.is_finite() {
             0.5 * (lo + hi)
         } else if lo.is_finite() {
@@ -182,7 +213,11 @@ pub fn bounded_polygon_into(hs: &[HalfPlane], out: &mut [[f64; 2]; 8]) -> usize 
 pub fn bounded_polygon(hs: &[HalfPlane]) -> Option<Vec<[f64; 2]>> {
     let mut buf = [[0.0; 2]; 8];
     let n = bounded_polygon_into(hs, &mut buf);
-    if n == 0 { None } else { Some(buf[..n].to_vec()) }
+    if n == 0 {
+        None
+    } else {
+        Some(buf[..n].to_vec())
+    }
 }
 
 #[cfg(test)]
@@ -195,7 +230,12 @@ mod tests {
     /// intersection (or the box corner) satisfies all constraints (bounded by a box).
     fn brute(hs: &[HalfPlane]) -> bool {
         let mut all = hs.to_vec();
-        for (a, b) in [([1.0, 0.0], 10.0), ([-1.0, 0.0], 10.0), ([0.0, 1.0], 10.0), ([0.0, -1.0], 10.0)] {
+        for (a, b) in [
+            ([1.0, 0.0], 10.0),
+            ([-1.0, 0.0], 10.0),
+            ([0.0, 1.0], 10.0),
+            ([0.0, -1.0], 10.0),
+        ] {
             all.push(HalfPlane { a, b, src: 0 });
         }
         for i in 0..all.len() {
@@ -222,12 +262,16 @@ mod tests {
         for _ in 0..20000 {
             let hs: Vec<HalfPlane> = (0..4)
                 .map(|k| {
-                    let th: f64 = rng.gen_range(0.0..6.283);
-                    HalfPlane { a: [th.cos(), th.sin()], b: rng.gen_range(0.1..1.0), src: k }
+                    let th: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                    HalfPlane {
+                        a: [th.cos(), th.sin()],
+                        b: rng.gen_range(0.1..1.0),
+                        src: k,
+                    }
                 })
                 .collect();
             let mut ang: Vec<f64> = hs.iter().map(|h| h.a[1].atan2(h.a[0])).collect();
-            ang.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            ang.sort_by(|a, b| crate::bnb::cmp_f64(*a, *b));
             let mut gap = ang[0] + std::f64::consts::TAU - ang[3];
             for k in 1..4 {
                 gap = gap.max(ang[k] - ang[k - 1]);
@@ -247,12 +291,21 @@ mod tests {
         for _ in 0..3000 {
             let m = rng.gen_range(1..12);
             let mut hs = vec![];
-            for (a, b) in [([1.0, 0.0], 10.0), ([-1.0, 0.0], 10.0), ([0.0, 1.0], 10.0), ([0.0, -1.0], 10.0)] {
+            for (a, b) in [
+                ([1.0, 0.0], 10.0),
+                ([-1.0, 0.0], 10.0),
+                ([0.0, 1.0], 10.0),
+                ([0.0, -1.0], 10.0),
+            ] {
                 hs.push(HalfPlane { a, b, src: 99 });
             }
             for k in 0..m {
-                let th: f64 = rng.gen_range(0.0..6.283);
-                hs.push(HalfPlane { a: [th.cos(), th.sin()], b: rng.gen_range(-2.0..1.0), src: k });
+                let th: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                hs.push(HalfPlane {
+                    a: [th.cos(), th.sin()],
+                    b: rng.gen_range(-2.0..1.0),
+                    src: k,
+                });
             }
             let mut lp = Lp2::new();
             lp.reset([-10.0, -10.0], [0.3, 1.0]);

@@ -5,15 +5,19 @@
 //! Order: breadth-first by depth ("phases"), switching to deepest-first while the number of live cubes is above
 //! `max_alive` (bounded memory for weakly constrained data).
 
-use crate::bounds::CubeRotationBound;
-use crate::coupled::{self, CoupledOutcome, CoupledScratch};
-use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
-use crate::feasibility::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
-use crate::fixed::{exact_errors, fixed_rotation_optimum_active};
+use crate::bnb::queue::{bounding_pass, phase_mut, Batch, CubeQueue};
+use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::{cmp_f64, max_error};
+pub use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
-use crate::initial::initial_estimate;
-use crate::region::{self, Extents, RegionSpec, Witness};
-use crate::region_stage::{inherit, live_extents, restore_settled, settled_extents, violated_first, Settled, REGION_MAX_LIVE, SETTLE_RADIUS};
+use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
+use crate::relpose::cube_test::{test, Cuts, Data, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
+use crate::relpose::initial::initial_estimate;
+use crate::relpose::region::{self, Extents, RegionSpec, Witness};
+use crate::relpose::region_stage::{
+    inherit, live_extents, restore_settled, settled_extents, violated_first, Settled, REGION_MAX_LIVE, SETTLE_RADIUS,
+};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -119,21 +123,8 @@ fn coupled_half_limit(opts: &SearchOptions, level: f64, live: usize) -> f64 {
     if opts.coupled_level_scale <= 0.0 || (live < COUPLED_RAISE_MIN_LIVE && level < COUPLED_RAISE_MIN_LEVEL) {
         return opts.coupled_max_half;
     }
-    opts.coupled_max_half.max((opts.coupled_level_scale * level.max(0.0)).sqrt().min(COUPLED_HALF_CAP))
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Status {
-    /// Every cube pruned: the gap tolerance is reached.
-    Optimal,
-    TimeLimit,
-    CubeLimit,
-    /// Some cube reached `min_half_side` without being pruned (numerically undecidable at that gap).
-    ResolutionLimit,
-    /// Every cube was pruned at the consistency level τ: no pose fits all correspondences within τ (LB ≥ τ).
-    Inconsistent,
-    /// Stopped at a witness of ambiguity (`stop_if_ambiguous`): a pose of exact cost ≤ L far from the returned one.
-    Ambiguous,
+    opts.coupled_max_half
+        .max((opts.coupled_level_scale * level.max(0.0)).sqrt().min(COUPLED_HALF_CAP))
 }
 
 /// The certified pose region of a search (docs/method.md §8).
@@ -146,23 +137,6 @@ pub struct RegionResult {
     /// Both extents within their thresholds (decided by the search, before any gap closing).
     pub pinned: bool,
     pub witness: Option<Witness>,
-}
-
-#[derive(Clone, Debug, Default)]
-pub struct PhaseStats {
-    pub depth: u32,
-    pub half_side: f64,
-    pub tested: u64,
-    pub pruned_strip: u64,
-    pub pruned_lp: u64,
-    pub pruned_lazy: u64,
-    /// Pruned by the coupled first-order test after the LP kept them.
-    pub pruned_coupled: u64,
-    pub survived: u64,
-    /// Correspondences examined, summed over pruned / surviving cubes (the per-cube cost driver).
-    pub examined_pruned: u64,
-    pub examined_feasible: u64,
-    pub seconds: f64,
 }
 
 #[derive(Clone, Debug)]
@@ -191,7 +165,10 @@ pub struct SearchResult {
 }
 
 pub fn test_config(paper: bool) -> TestConfig {
-    test_config_for(&SearchOptions { paper, ..Default::default() })
+    test_config_for(&SearchOptions {
+        paper,
+        ..Default::default()
+    })
 }
 
 pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
@@ -256,11 +233,20 @@ impl Ordering {
     /// `errors`: per-correspondence errors at the initial pose; the hardest correspondences come first (they
     /// are the likeliest to prune), ties and the rest in a fixed random order.
     fn new(n: usize, seed: u64, paper: bool, errors: Option<&[f64]>) -> Self {
-        let mut base: Vec<u32> = if paper { (0..n as u32).collect() } else { permutation(n, seed) };
+        let mut base: Vec<u32> = if paper {
+            (0..n as u32).collect()
+        } else {
+            permutation(n, seed)
+        };
         if let (false, Some(e)) = (paper, errors) {
-            base.sort_by(|&a, &b| e[b as usize].partial_cmp(&e[a as usize]).unwrap_or(std::cmp::Ordering::Equal));
+            base.sort_by(|&a, &b| cmp_f64(e[b as usize], e[a as usize]));
         }
-        Ordering { order: base.clone(), base, kills: vec![0; n], hot: if paper { 0 } else { 24 } }
+        Ordering {
+            order: base.clone(),
+            base,
+            kills: vec![0; n],
+            hot: if paper { 0 } else { 24 },
+        }
     }
     fn update(&mut self, killers: &[u32]) {
         if self.hot == 0 || killers.is_empty() {
@@ -272,7 +258,9 @@ impl Ordering {
         for &k in killers {
             self.kills[k as usize] += 4;
         }
-        let mut top: Vec<u32> = (0..self.kills.len() as u32).filter(|&i| self.kills[i as usize] > 0).collect();
+        let mut top: Vec<u32> = (0..self.kills.len() as u32)
+            .filter(|&i| self.kills[i as usize] > 0)
+            .collect();
         top.sort_by(|&a, &b| self.kills[b as usize].cmp(&self.kills[a as usize]).then(a.cmp(&b)));
         top.truncate(self.hot);
         let mut is_top = vec![false; self.kills.len()];
@@ -281,7 +269,8 @@ impl Ordering {
         }
         self.order.clear();
         self.order.extend_from_slice(&top);
-        self.order.extend(self.base.iter().copied().filter(|&i| !is_top[i as usize]));
+        self.order
+            .extend(self.base.iter().copied().filter(|&i| !is_top[i as usize]));
     }
 }
 
@@ -290,16 +279,28 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let start = Instant::now();
     let n = data.v.len();
     let mut scratch = Scratch::new();
-    let st = initial_estimate(data, initial, &Ordering::new(n, opts.seed, opts.paper, None).order, &mut scratch);
+    let st = initial_estimate(
+        data,
+        initial,
+        &Ordering::new(n, opts.seed, opts.paper, None).order,
+        &mut scratch,
+    );
     let init_errors = exact_errors(data, &st.r, st.t);
     let mut ordering = Ordering::new(n, opts.seed, opts.paper, Some(&init_errors));
     let initial_seconds = start.elapsed().as_secs_f64();
     let (mut best_r, mut best_t, mut ub) = (st.r, st.t, st.cost);
     let initial_upper = ub;
     let cfg = test_config_for(opts);
-    let cfg_fine = if opts.paper { cfg } else { TestConfig { tips: false, ..cfg } };
+    let cfg_fine = if opts.paper {
+        cfg
+    } else {
+        TestConfig { tips: false, ..cfg }
+    };
     // For the cubes both the LP and the coupled test keep: exact-hull separation of the LP's witness (lazy cuts).
-    let cfg_lazy = TestConfig { lazy_rounds: LAZY_ROUNDS, ..cfg_fine };
+    let cfg_lazy = TestConfig {
+        lazy_rounds: LAZY_ROUNDS,
+        ..cfg_fine
+    };
     // The upper-bound candidates' filter: the plain LP at a fixed rotation.
     let cfg_filter = TestConfig { lazy_rounds: 0, ..cfg };
 
@@ -307,7 +308,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let mut phases: Vec<PhaseStats> = vec![];
     let mut cubes_tested: u64 = 0;
     let mut eps_min_used = f64::INFINITY;
-    let mut status = Status::Optimal;
+    let mut status = Status::Unsolved;
     let mut upper_improvements = 0;
     let mut one_d = 0u64;
     // Stages (docs/method.md §8): decide the consistency level τ, then the region at L = k·UB, then the gap.
@@ -347,7 +348,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 // then the best pose alone, which the bookkeeping below reports as pinned with zero extents.
                 region_result = Some(RegionResult {
                     level: spec_of(ub).level,
-                    extents: Extents { rotation: 0.0, translation: 0.0 },
+                    extents: Extents {
+                        rotation: 0.0,
+                        translation: 0.0,
+                    },
                     pinned: true,
                     witness: None,
                 });
@@ -362,7 +366,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             status = Status::CubeLimit;
             break;
         }
-        let Batch { depth: d, half, cubes: batch } = match queue.next_batch(opts.max_alive, opts.batch_size) {
+        let Batch {
+            depth: d,
+            half,
+            cubes: batch,
+        } = match queue.next_batch(opts.max_alive, opts.batch_size) {
             Some(b) => b,
             None => break,
         };
@@ -388,81 +396,125 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let results: Vec<Option<CubeResult>> = batch
             .par_iter()
             .with_min_len(32)
-            .map_init(|| (Scratch::new(), CoupledScratch::new()), |(s, cs), &c| {
-                if start.elapsed().as_secs_f64() > limit {
-                    return None;
-                }
-                let rbar = rotation_from_rotvec(c);
-                let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
-                // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
-                // without them at depth ≥ 7, at a third less work per correspondence).
-                let o = if half < 1e-2 {
-                    test(data, &rbar, Some(&bound), eps, order, &cfg_fine, s)
-                } else {
-                    test(data, &rbar, Some(&bound), eps, order, &cfg, s)
-                };
-                // Counters of the cube test itself (the candidate scoring below reuses the scratch).
-                let (od, ex) = (s.one_d_solves, s.examined);
-                s.one_d_solves = 0;
-                let mut cand = None;
-                let mut bounds = None;
-                let o = match o {
-                    Outcome::Feasible { .. } if half <= coupled_half => {
-                        // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
-                        let outcome = match &s.chart {
-                            Some(ch) if s.lp.cons.len() >= 4 => {
-                                coupled::test_system(data, &rbar, &bound, eps, order, &cfg_fine, ch, &s.lp.cons[4..], cs)
-                            }
-                            _ => CoupledOutcome::Kept { s: None },
-                        };
-                        match outcome {
-                            CoupledOutcome::Pruned => Outcome::Pruned { by: PrunedBy::Coupled, killer: u32::MAX },
-                            CoupledOutcome::Kept { s: sv } => {
-                                // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
-                                // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
-                                // remove it. Only for the few cubes everything else keeps.
-                                let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
-                                if let Outcome::Pruned { by, killer } = lazy {
-                                    return Some((Outcome::Pruned { by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by }, killer }, od, ex, None, None));
-                                }
-                                // Fixed-level stages reach rotations far from the best pose, where the correspondences
-                                // that matter need not be in the constraint prefix (sorted at the best pose): those
-                                // the LP's epipole violates at the centre go first in a second test.
-                                if fixed_level {
-                                    if let Outcome::Feasible { t, .. } = lazy {
-                                        let checked = if in_region { 256 } else { usize::MAX };
-                                        if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
-                                            if let Outcome::Pruned { killer, .. } = test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s) {
-                                                return Some((Outcome::Pruned { by: PrunedBy::Lazy, killer }, od, ex, None, None));
+            .map_init(
+                || (Scratch::new(), CoupledScratch::new()),
+                |(s, cs), &c| {
+                    if start.elapsed().as_secs_f64() > limit {
+                        return None;
+                    }
+                    let rbar = rotation_from_rotvec(c);
+                    let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
+                    // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
+                    // without them at depth ≥ 7, at a third less work per correspondence).
+                    let o = if half < 1e-2 {
+                        test(data, &rbar, Some(&bound), eps, order, &cfg_fine, s)
+                    } else {
+                        test(data, &rbar, Some(&bound), eps, order, &cfg, s)
+                    };
+                    // Counters of the cube test itself (the candidate scoring below reuses the scratch).
+                    let (od, ex) = (s.one_d_solves, s.examined);
+                    s.one_d_solves = 0;
+                    let mut cand = None;
+                    let mut bounds = None;
+                    let o = match o {
+                        Outcome::Feasible { .. } if half <= coupled_half => {
+                            // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
+                            let outcome = match &s.chart {
+                                Some(ch) if s.lp.cons.len() >= 4 => coupled::test_system(
+                                    data,
+                                    &rbar,
+                                    &bound,
+                                    eps,
+                                    order,
+                                    &cfg_fine,
+                                    ch,
+                                    &s.lp.cons[4..],
+                                    cs,
+                                ),
+                                _ => CoupledOutcome::Kept { s: None },
+                            };
+                            match outcome {
+                                CoupledOutcome::Pruned => Outcome::Pruned {
+                                    by: PrunedBy::Coupled,
+                                    killer: u32::MAX,
+                                },
+                                CoupledOutcome::Kept { s: sv } => {
+                                    // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
+                                    // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
+                                    // remove it. Only for the few cubes everything else keeps.
+                                    let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
+                                    if let Outcome::Pruned { by, killer } = lazy {
+                                        return Some((
+                                            Outcome::Pruned {
+                                                by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by },
+                                                killer,
+                                            },
+                                            od,
+                                            ex,
+                                            None,
+                                            None,
+                                        ));
+                                    }
+                                    // Fixed-level stages reach rotations far from the best pose, where the correspondences
+                                    // that matter need not be in the constraint prefix (sorted at the best pose): those
+                                    // the LP's epipole violates at the centre go first in a second test.
+                                    if fixed_level {
+                                        if let Outcome::Feasible { t, .. } = lazy {
+                                            let checked = if in_region { 256 } else { usize::MAX };
+                                            if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
+                                                if let Outcome::Pruned { killer, .. } =
+                                                    test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
+                                                {
+                                                    return Some((
+                                                        Outcome::Pruned {
+                                                            by: PrunedBy::Lazy,
+                                                            killer,
+                                                        },
+                                                        od,
+                                                        ex,
+                                                        None,
+                                                        None,
+                                                    ));
+                                                }
                                             }
                                         }
                                     }
+                                    if in_region {
+                                        bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                                    }
+                                    // The coupled LP's most feasible rotation is a good upper-bound candidate.
+                                    // (Scored after the batch, a bounded number of them: the exact fixed-rotation optimum
+                                    // costs ~30 cube tests at N ≈ 1000, and flat valleys keep many cubes.)
+                                    cand = sv.map(|sv| add(c, scale(sv, half)));
+                                    o
                                 }
-                                if in_region {
-                                    bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
-                                }
-                                // The coupled LP's most feasible rotation is a good upper-bound candidate.
-                                // (Scored after the batch, a bounded number of them: the exact fixed-rotation optimum
-                                // costs ~30 cube tests at N ≈ 1000, and flat valleys keep many cubes.)
-                                cand = sv.map(|sv| add(c, scale(sv, half)));
-                                o
                             }
                         }
-                    }
-                    o => {
-                        if in_region && matches!(o, Outcome::Feasible { .. }) {
-                            bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                        o => {
+                            if in_region && matches!(o, Outcome::Feasible { .. }) {
+                                bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                            }
+                            o
                         }
-                        o
-                    }
-                };
-                s.one_d_solves = 0;
-                Some((o, od, ex, cand, bounds))
-            })
+                    };
+                    s.one_d_solves = 0;
+                    Some((o, od, ex, cand, bounds))
+                },
+            )
             .collect();
-        queue.put_back(d, batch.iter().zip(results.iter()).filter(|(_, r)| r.is_none()).map(|(c, _)| *c));
-        let (batch, results): (Vec<V3>, Vec<CubeResult>) =
-            batch.iter().zip(results.into_iter()).filter_map(|(c, r)| r.map(|r| (*c, r))).unzip();
+        queue.put_back(
+            d,
+            batch
+                .iter()
+                .zip(results.iter())
+                .filter(|(_, r)| r.is_none())
+                .map(|(c, _)| *c),
+        );
+        let (batch, results): (Vec<V3>, Vec<CubeResult>) = batch
+            .iter()
+            .zip(results)
+            .filter_map(|(c, r)| r.map(|r| (*c, r)))
+            .unzip();
         cubes_tested += batch.len() as u64;
         let ph = phase_mut(&mut phases, d, queue.half0);
         let mut killers = vec![];
@@ -510,8 +562,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             let passing: Vec<V3> = lp_points
                 .par_iter()
                 .map_init(Scratch::new, |s, &rv| {
-                    matches!(test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s), Outcome::Feasible { .. })
-                        .then_some(rv)
+                    matches!(
+                        test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s),
+                        Outcome::Feasible { .. }
+                    )
+                    .then_some(rv)
                 })
                 .filter_map(|x| x)
                 .collect();
@@ -591,10 +646,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             if from_centre {
                 let e = exact_errors(data, &best_r, best_t);
                 let mut idx: Vec<usize> = (0..n).collect();
-                idx.sort_by(|&a, &b| e[b].partial_cmp(&e[a]).unwrap_or(std::cmp::Ordering::Equal));
+                idx.sort_by(|&a, &b| cmp_f64(e[b], e[a]));
                 idx.truncate(96);
-                let sub = crate::fixed::subset(data, &idx);
-                let (r2, _, _) = crate::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch);
+                let sub = crate::relpose::fixed_rotation::subset(data, &idx);
+                let (r2, _, _) = crate::relpose::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch);
                 let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
                 if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(ub), 1e-7, &hint, &mut scratch) {
                     if opt.hi < ub {
@@ -625,11 +680,23 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     Some(b) if b.rotation <= spec.max_rotation => match b.translation {
                         // Settled only at a resolution that leaves the reported extents informative (a cube's
                         // radius at most 1/8 of the rotation threshold), not merely within the thresholds.
-                        region::CubeTranslation::Within(a) if a <= spec.max_translation && b.radius <= SETTLE_RADIUS * spec.max_rotation => {
-                            settled.push(Settled { centre: *c, depth: d, half, translation: a, t_ref: best_t });
+                        region::CubeTranslation::Within(a)
+                            if a <= spec.max_translation && b.radius <= SETTLE_RADIUS * spec.max_rotation =>
+                        {
+                            settled.push(Settled {
+                                centre: *c,
+                                depth: d,
+                                half,
+                                translation: a,
+                                t_ref: best_t,
+                            });
                         }
                         tr => {
-                            let a = if let region::CubeTranslation::Within(a) = tr { a } else { std::f64::consts::PI };
+                            let a = if let region::CubeTranslation::Within(a) = tr {
+                                a
+                            } else {
+                                std::f64::consts::PI
+                            };
                             // Only a box reaching past the threshold can hold a translation witness.
                             if let (Some(corner), true) = (b.far_corner, a > spec.max_translation) {
                                 far.push((a, *c, corner));
@@ -639,7 +706,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                         }
                     },
                     Some(b) => {
-                        let a = if let region::CubeTranslation::Within(a) = b.translation { a } else { std::f64::consts::PI };
+                        let a = if let region::CubeTranslation::Within(a) = b.translation {
+                            a
+                        } else {
+                            std::f64::consts::PI
+                        };
                         inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
                         unsettled.push(*c);
                     }
@@ -657,7 +728,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             let budget = (20_000 / n.max(1)).clamp(4, 64);
             if witness.is_none() && !unsettled.is_empty() {
                 let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
-                witness = region::centre_witness(data, &unsettled, &best_r, best_t, &spec, &ordering.order, &fcfg, budget);
+                witness =
+                    region::centre_witness(data, &unsettled, &best_r, best_t, &spec, &ordering.order, &fcfg, budget);
             }
             if witness.is_none() && !far.is_empty() {
                 far.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -667,7 +739,15 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     .par_iter()
                     .take(budget / 2 + 1)
                     .map_init(Scratch::new, |s, &(_, c, corner)| {
-                        region::translation_witness_toward(data, &rotation_from_rotvec(c), corner, t_ref, &spec, order, s)
+                        region::translation_witness_toward(
+                            data,
+                            &rotation_from_rotvec(c),
+                            corner,
+                            t_ref,
+                            &spec,
+                            order,
+                            s,
+                        )
                     })
                     .collect::<Vec<_>>()
                     .into_iter()
@@ -680,22 +760,40 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         if stage == Stage::Region {
             let spec = spec_of(ub);
             let decided = if let Some(w) = witness {
-                Some((live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t), Some(w)))
+                Some((
+                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
+                    Some(w),
+                ))
             } else if queue.alive() == 0 {
                 // Every cube pruned or settled: the region is the settled cubes.
-                Some((Extents { rotation: 0.0, translation: 0.0 }, None))
+                Some((
+                    Extents {
+                        rotation: 0.0,
+                        translation: 0.0,
+                    },
+                    None,
+                ))
             } else if queue.alive() > REGION_MAX_LIVE && 3f64.sqrt() * half <= SETTLE_RADIUS * spec.max_rotation {
                 // Too wide to tile at the resolution the thresholds need, and no witness yet: undecided. (At
                 // coarser cubes many live cubes are only the relaxation's slack, as in any search.)
-                Some((live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t), None))
+                Some((
+                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
+                    None,
+                ))
             } else {
                 None
             };
             if let Some((ext, w)) = decided {
                 let se = settled_extents(&settled, &best_r, best_t);
                 let ext = ext.max(se);
-                let pinned = w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
-                region_result = Some(RegionResult { level: spec.level, extents: ext, pinned, witness: w });
+                let pinned =
+                    w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
+                region_result = Some(RegionResult {
+                    level: spec.level,
+                    extents: ext,
+                    pinned,
+                    witness: w,
+                });
                 region_ref = Some((best_r, best_t));
                 restore_settled(&mut queue, &mut settled);
                 if w.is_some() && opts.stop_if_ambiguous {
@@ -710,7 +808,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 if ub <= tau {
                     // Consistent. The cubes pruned so far were pruned at τ: still valid at any lower level, but not
                     // at a region level above τ, where the search starts again.
-                    let next = if region_on { spec_of(ub).level } else { ub - opts.gap_abs.max(opts.gap_rel * ub) };
+                    let next = if region_on {
+                        spec_of(ub).level
+                    } else {
+                        ub - opts.gap_abs.max(opts.gap_rel * ub)
+                    };
                     if next > tau {
                         queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
                         eps_min_used = f64::INFINITY;
@@ -727,7 +829,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let ext = live_extents(&live, queue.half0, &inherited, anchor, &best_r, best_t);
         let se = settled_extents(&settled, &best_r, best_t);
         let ext = ext.max(se);
-        region_result = Some(RegionResult { level: spec.level, extents: ext, pinned: false, witness: None });
+        region_result = Some(RegionResult {
+            level: spec.level,
+            extents: ext,
+            pinned: false,
+            witness: None,
+        });
         region_ref = Some((best_r, best_t));
     }
 
@@ -735,9 +842,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     restore_settled(&mut queue, &mut settled);
     // Survivors: live cubes (not yet tested at their level) and unresolved ones.
     let (survivors, any_unresolved) = queue.into_survivors();
-    if status == Status::Optimal && any_unresolved {
-        status = Status::ResolutionLimit;
-    }
+    status = status.finish(any_unresolved);
     let eps_final = ub - opts.gap_abs.max(opts.gap_rel * ub);
     if !eps_min_used.is_finite() {
         eps_min_used = eps_final;
@@ -751,17 +856,32 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         // An early stop (ambiguous) keeps the bounding pass short: its LB is not what such a pair is about.
         // The bounding pass runs inside the time limit: it gets what the search left (at least 0.05 s).
         let left = (opts.time_limit_s - start.elapsed().as_secs_f64()).max(0.05);
-        let budget = if status == Status::Ambiguous { (0.02 * opts.time_limit_s).clamp(0.2, 2.0).min(left) } else { left.min((0.1 * opts.time_limit_s).max(0.5)) };
+        let budget = if status == Status::Ambiguous {
+            (0.02 * opts.time_limit_s).clamp(0.2, 2.0).min(left)
+        } else {
+            left.min((0.1 * opts.time_limit_s).max(0.5))
+        };
         lower = bounding_pass(&survivors, lower, budget, |c, half, level| {
             let bound = CubeRotationBound::new(c, half, point_dependent);
-            let o = test(data, &rotation_from_rotvec(c), Some(&bound), level, order, &cfg, &mut Scratch::new());
+            let o = test(
+                data,
+                &rotation_from_rotvec(c),
+                Some(&bound),
+                level,
+                order,
+                &cfg,
+                &mut Scratch::new(),
+            );
             matches!(o, Outcome::Pruned { .. })
         });
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(data, &best_r, best_t);
     // A NaN error is never dropped from the maximum.
-    let upper = errors.iter().cloned().fold(0.0, |m: f64, e| if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e) });
+    let upper = max_error(&errors);
+    if upper.is_nan() {
+        status = Status::NumericalError;
+    }
     // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
     // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
     if let Some(reg) = region_result.as_mut() {
@@ -771,10 +891,14 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             if dr > 0.0 || dt > 0.0 {
                 reg.extents.rotation = (reg.extents.rotation + dr).min(std::f64::consts::PI);
                 reg.extents.translation = (reg.extents.translation + dt).min(std::f64::consts::PI);
-                reg.pinned = reg.extents.rotation <= opts.max_rotation_extent && reg.extents.translation <= opts.max_translation_extent;
+                reg.pinned = reg.extents.rotation <= opts.max_rotation_extent
+                    && reg.extents.translation <= opts.max_translation_extent;
             }
         }
-        let spec = RegionSpec { level: reg.level, ..spec_of(ub) };
+        let spec = RegionSpec {
+            level: reg.level,
+            ..spec_of(ub)
+        };
         if let Some(w) = reg.witness {
             if !region::is_far(&w, &best_r, best_t, &spec) {
                 // The best pose moved towards the witness: look again around the final pose (cheap probes).
@@ -787,7 +911,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         r: best_r,
         t: normalize(best_t),
         upper,
-        lower: lower.min(upper).max(0.0),
+        lower: if upper.is_nan() { 0.0 } else { lower.min(upper).max(0.0) },
         status,
         errors,
         phases,
@@ -813,4 +937,3 @@ enum Stage {
     Region,
     Optimise,
 }
-

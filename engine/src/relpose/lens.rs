@@ -73,7 +73,7 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     // Angles are compared through sin(x − y) = sin x cos y − cos x sin y, which resolves differences down to
     // rounding everywhere in [0, π] (comparing cosines alone hides differences below ~1e-8 near 0 and π).
     let (s_apb, c_apb) = (sin_a * cos_b + cos_a * sin_b, cos_a * cos_b - sin_a * sin_b); // a + b
-    // Lens non-empty ⟺ γ < π − a − b: the caps around v and u = −w do not overlap.
+                                                                                         // Lens non-empty ⟺ γ < π − a − b: the caps around v and u = −w do not overlap.
     if angle_ge(sin_g, cos_g, s_apb, -c_apb) {
         return LensResult::Free;
     }
@@ -88,14 +88,22 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     // Tips: φ_hi = min(A, γ + B), φ_lo = max(−A, γ − B), A = π/2 − a, B = π/2 − b. n(±A) = sin a·e1 ± cos a·e2;
     // n(γ ± B) = sin b·w ± cos b·w⊥ with w⊥ = −sin γ e1 + cos γ e2.
     let (s_bma, c_bma) = (sin_b * cos_a - cos_b * sin_a, cos_b * cos_a + sin_b * sin_a); // b − a
-    // A ≤ γ + B ⟺ b − a ≤ γ (always when b < a).
+                                                                                         // A ≤ γ + B ⟺ b − a ≤ γ (always when b < a).
     let hi_on_v = s_bma < 0.0 || angle_ge(sin_g, cos_g, s_bma, c_bma);
     // −A ≥ γ − B ⟺ γ ≤ a − b (never when a < b).
     let lo_on_v = s_bma <= 0.0 && angle_ge(-s_bma, c_bma, sin_g, cos_g);
     let wdir = phi_dir(e1, e2, cos_g, sin_g);
     let wperp = phi_dir(e1, e2, -sin_g, cos_g);
-    let tip_hi = if hi_on_v { phi_dir(e1, e2, sin_a, cos_a) } else { axpy(cos_b, wperp, scale(wdir, sin_b)) };
-    let tip_lo = if lo_on_v { phi_dir(e1, e2, sin_a, -cos_a) } else { axpy(-cos_b, wperp, scale(wdir, sin_b)) };
+    let tip_hi = if hi_on_v {
+        phi_dir(e1, e2, sin_a, cos_a)
+    } else {
+        axpy(cos_b, wperp, scale(wdir, sin_b))
+    };
+    let tip_lo = if lo_on_v {
+        phi_dir(e1, e2, sin_a, -cos_a)
+    } else {
+        axpy(-cos_b, wperp, scale(wdir, sin_b))
+    };
     // Corners: n = x e1 + y e2 ± z e3 with n·v = sin a, n·w = sin b.
     let corners = if sin_g > 1e-9 {
         let x = sin_a;
@@ -111,7 +119,24 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     } else {
         None
     };
-    LensResult::Lens(Lens { v, w, e1, e2, e3, sin_a, cos_a, sin_b, cos_b, cos_g, sin_g, tip_lo, tip_hi, hi_on_v, lo_on_v, corners })
+    LensResult::Lens(Lens {
+        v,
+        w,
+        e1,
+        e2,
+        e3,
+        sin_a,
+        cos_a,
+        sin_b,
+        cos_b,
+        cos_g,
+        sin_g,
+        tip_lo,
+        tip_hi,
+        hi_on_v,
+        lo_on_v,
+        corners,
+    })
 }
 
 /// x ≥ y for angles x, y ∈ [0, π] given as (sin, cos) with sin ≥ 0.
@@ -141,7 +166,10 @@ impl Lens {
     /// Angles φ of the two tips on the e1–e2 great circle.
     fn phis(&self) -> (f64, f64) {
         let (ba, bb, g) = (self.big_a(), self.big_b(), self.gamma());
-        (if self.lo_on_v { -ba } else { g - bb }, if self.hi_on_v { ba } else { g + bb })
+        (
+            if self.lo_on_v { -ba } else { g - bb },
+            if self.hi_on_v { ba } else { g + bb },
+        )
     }
 
     /// The lens centre: midpoint of the tips on the e1–e2 great circle. It lies in the lens's relative interior,
@@ -170,7 +198,12 @@ impl Lens {
                 let (s, c) = (0.5 * (lo + hi)).sin_cos();
                 let centre = phi_dir(self.e1, self.e2, c, s);
                 let (sd, cd) = (0.5 * (hi - lo)).sin_cos();
-                [self.tip_lo, self.tip_hi, axpy(sd, self.e3, scale(centre, cd)), axpy(-sd, self.e3, scale(centre, cd))]
+                [
+                    self.tip_lo,
+                    self.tip_hi,
+                    axpy(sd, self.e3, scale(centre, cd)),
+                    axpy(-sd, self.e3, scale(centre, cd)),
+                ]
             }
         }
     }
@@ -205,7 +238,11 @@ impl Lens {
         match self.corners {
             Some([c1, c2]) => {
                 let (d1, d2) = (angle(q, c1), angle(q, c2));
-                if d1 <= d2 { (c1, d1) } else { (c2, d2) }
+                if d1 <= d2 {
+                    (c1, d1)
+                } else {
+                    (c2, d2)
+                }
             }
             // Not reachable for a non-empty lens: without corners one dual cap contains the other and one of
             // the projections above lands in the lens. Return the centre with distance 0 (never prunes).
@@ -225,7 +262,11 @@ fn project_to_cap(q: V3, c: V3, r: f64) -> V3 {
     let along = dot(q, c);
     let perp = axpy(-along, c, q);
     let pn = norm(perp);
-    let s = if pn > 1e-300 { scale(perp, 1.0 / pn) } else { any_perpendicular(c) };
+    let s = if pn > 1e-300 {
+        scale(perp, 1.0 / pn)
+    } else {
+        any_perpendicular(c)
+    };
     let (sr, cr) = r.sin_cos();
     axpy(sr, s, scale(c, cr))
 }
@@ -312,7 +353,11 @@ mod tests {
 
     fn rand_unit(rng: &mut ChaCha8Rng) -> V3 {
         loop {
-            let p = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+            let p = [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ];
             let n = norm(p);
             if n > 0.1 && n < 1.0 {
                 return scale(p, 1.0 / n);
@@ -326,7 +371,10 @@ mod tests {
         let e1 = any_perpendicular(c);
         let e2 = cross(c, e1);
         let az: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
-        normalize(add(scale(c, th.cos()), scale(add(scale(e1, az.cos()), scale(e2, az.sin())), th.sin())))
+        normalize(add(
+            scale(c, th.cos()),
+            scale(add(scale(e1, az.cos()), scale(e2, az.sin())), th.sin()),
+        ))
     }
 
     /// Every cut normal must be non-negative on every point of both caps' cone hull (dense sampling of the
@@ -355,7 +403,10 @@ mod tests {
                 }
                 // The cut normals lie in the lens (up to rounding).
                 for n in cuts {
-                    assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12, "normal outside the lens");
+                    assert!(
+                        dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12,
+                        "normal outside the lens"
+                    );
                 }
             }
         }
@@ -387,7 +438,10 @@ mod tests {
                     if !l.hull_contains(t) {
                         let (n, _) = l.nearest(scale(t, -1.0));
                         assert!(dot(n, t) < 0.0);
-                        assert!(dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12, "normal outside the lens");
+                        assert!(
+                            dot(n, v) >= l.sin_a - 1e-12 && dot(n, w) >= l.sin_b - 1e-12,
+                            "normal outside the lens"
+                        );
                     }
                 }
             }
@@ -408,10 +462,19 @@ mod tests {
                 u = normalize(axpy(1e-3 * rng.gen_range(0.0..1.0), rand_unit(&mut rng), v));
             }
             if k % 4 == 2 {
-                t = normalize(axpy(1e-4, rand_unit(&mut rng), scale(v, if k % 8 == 2 { 1.0 } else { -1.0 })));
+                t = normalize(axpy(
+                    1e-4,
+                    rand_unit(&mut rng),
+                    scale(v, if k % 8 == 2 { 1.0 } else { -1.0 }),
+                ));
             }
             let (e, eb) = (exact_error(v, u, t), exact_error_bisection(v, u, t));
-            assert!((e - eb).abs() <= 1e-9 * (1.0 + eb), "closed form {} vs bisection {}", e, eb);
+            assert!(
+                (e - eb).abs() <= 1e-9 * (1.0 + eb),
+                "closed form {} vs bisection {}",
+                e,
+                eb
+            );
         }
     }
 
@@ -445,7 +508,12 @@ mod tests {
             }
             assert!(e <= best + 1e-9, "exact {} above a sampled point's error {}", e, best);
             let eb = exact_error_bisection(v, u, t);
-            assert!((e - eb).abs() <= 1e-9 * (1.0 + eb), "closed form {} vs bisection {}", e, eb);
+            assert!(
+                (e - eb).abs() <= 1e-9 * (1.0 + eb),
+                "closed form {} vs bisection {}",
+                e,
+                eb
+            );
             assert!(best <= e + 0.02, "sampling far above exact: {} vs {}", best, e);
         }
     }

@@ -12,11 +12,11 @@
 //!
 //! Pruning needs a Farkas certificate that our own code verified; clarabel's status alone never prunes.
 
-use crate::bounds::CubeRotationBound;
-use crate::cubes::{bounding_pass, phase_mut, Batch, CubeQueue};
+use crate::abspose::socp::{solve, AngleConstraint, SocpAnswer};
+use crate::bnb::queue::{bounding_pass, phase_mut, Batch, CubeQueue};
+use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::{cmp_f64, max_error, PhaseStats, Status};
 use crate::geometry::*;
-use crate::search::{PhaseStats, Status};
-use crate::socp::{solve, AngleConstraint, SocpAnswer};
 use rayon::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::time::Instant;
@@ -84,11 +84,14 @@ fn safe_angle(a: V3, b: V3) -> f64 {
 
 /// Per-point errors ∠(v_i, R(X_i − C)), radians.
 pub fn exact_errors(d: &PoseData, r: &M3, c: V3) -> Vec<f64> {
-    d.x.iter().zip(&d.v).map(|(&x, &v)| safe_angle(v, mat_vec(r, sub(x, c)))).collect()
+    d.x.iter()
+        .zip(&d.v)
+        .map(|(&x, &v)| safe_angle(v, mat_vec(r, sub(x, c))))
+        .collect()
 }
 
 pub fn cost(d: &PoseData, r: &M3, c: V3) -> f64 {
-    exact_errors(d, r, c).into_iter().fold(0.0, f64::max)
+    max_error(&exact_errors(d, r, c))
 }
 
 /// g(r) = asin(√((sin r − r)² + (1 − cos r)²)), the first-order model's worst angular error for a rotation of
@@ -122,7 +125,12 @@ enum Lazy {
 
 /// `cons[i]` = None: correspondence i gives no constraint. `start`: indices tried first (kept in order).
 fn lazy_solve(cons: &[Option<AngleConstraint>], start: &[u32], k0: usize, ball: Option<f64>, used: &mut usize) -> Lazy {
-    let mut active: Vec<usize> = start.iter().map(|&i| i as usize).filter(|&i| cons[i].is_some()).take(k0).collect();
+    let mut active: Vec<usize> = start
+        .iter()
+        .map(|&i| i as usize)
+        .filter(|&i| cons[i].is_some())
+        .take(k0)
+        .collect();
     let mut in_set = vec![false; cons.len()];
     for &i in &active {
         in_set[i] = true;
@@ -150,7 +158,7 @@ fn lazy_solve(cons: &[Option<AngleConstraint>], start: &[u32], k0: usize, ball: 
                 if viol.is_empty() {
                     return Lazy::Feasible { c, dr };
                 }
-                viol.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap());
+                viol.sort_by(|a, b| cmp_f64(b.0, a.0));
                 for &(_, i) in viol.iter().take(8) {
                     in_set[i] = true;
                     active.push(i);
@@ -173,7 +181,15 @@ pub enum CubeOutcome {
 }
 
 /// The relaxed test of the cube (centre r̄, half-side σ) at level ε (docs/method.md §9.2).
-pub fn cube_test(d: &PoseData, centre: V3, half: f64, eps: f64, bound: BoundOrder, order: &[u32], k0: usize) -> CubeOutcome {
+pub fn cube_test(
+    d: &PoseData,
+    centre: V3,
+    half: f64,
+    eps: f64,
+    bound: BoundOrder,
+    order: &[u32],
+    k0: usize,
+) -> CubeOutcome {
     let rbar = rotation_from_rotvec(centre);
     let cb = CubeRotationBound::new(centre, half, bound == BoundOrder::First);
     let (ball, common) = match bound {
@@ -187,24 +203,27 @@ pub fn cube_test(d: &PoseData, centre: V3, half: f64, eps: f64, bound: BoundOrde
         }
         BoundOrder::Zeroth => (None, Some(cb.sqrt3_sigma)),
     };
-    let cons: Vec<Option<AngleConstraint>> = d
-        .x
-        .iter()
-        .zip(&d.v)
-        .map(|(&x, &v)| {
-            let widen = match common {
-                Some(g) => g,
-                None => cb.radius(v),
-            };
-            // 1e-15: allowance for the rounding in w = R̄ᵀv (widening is always safe).
-            let alpha = eps + widen + 1e-15;
-            if alpha >= FRAC_PI_2 - 1e-9 {
-                None
-            } else {
-                Some(AngleConstraint { w: normalize(mat_t_vec(&rbar, v)), x, alpha })
-            }
-        })
-        .collect();
+    let cons: Vec<Option<AngleConstraint>> =
+        d.x.iter()
+            .zip(&d.v)
+            .map(|(&x, &v)| {
+                let widen = match common {
+                    Some(g) => g,
+                    None => cb.radius(v),
+                };
+                // 1e-15: allowance for the rounding in w = R̄ᵀv (widening is always safe).
+                let alpha = eps + widen + 1e-15;
+                if alpha >= FRAC_PI_2 - 1e-9 {
+                    None
+                } else {
+                    Some(AngleConstraint {
+                        w: normalize(mat_t_vec(&rbar, v)),
+                        x,
+                        alpha,
+                    })
+                }
+            })
+            .collect();
     let mut used = 0;
     // A ball of radius 0 would make δr determined; treat tiny radii as first order all the same.
     match lazy_solve(&cons, order, k0, ball.map(|r| r.max(1e-300)), &mut used) {
@@ -219,7 +238,10 @@ pub fn cube_test(d: &PoseData, centre: V3, half: f64, eps: f64, bound: BoundOrde
             } else {
                 (rbar, c)
             };
-            CubeOutcome::Feasible { candidate: Some((r, cc)), used }
+            CubeOutcome::Feasible {
+                candidate: Some((r, cc)),
+                used,
+            }
         }
     }
 }
@@ -240,20 +262,23 @@ pub fn fixed_rotation_optimum(d: &PoseData, r: &M3, c0: V3, order: &[u32], rel_t
         }
         let mid = 0.5 * (lo + top);
         let cons: Vec<Option<AngleConstraint>> =
-            d.x.iter().zip(&w).map(|(&x, &w)| Some(AngleConstraint { w, x, alpha: mid })).collect();
+            d.x.iter()
+                .zip(&w)
+                .map(|(&x, &w)| Some(AngleConstraint { w, x, alpha: mid }))
+                .collect();
         let mut used = 0;
         match lazy_solve(&cons, &hint, 8, None, &mut used) {
             Lazy::Feasible { c, .. } => {
                 top = mid;
                 let errs = exact_errors(d, r, c);
-                let e = errs.iter().cloned().fold(0.0, f64::max);
+                let e = max_error(&errs);
                 if e < best {
                     best = e;
                     best_c = c;
                 }
                 // Hardest constraints at the new centre first, for the next round.
                 hint = order.to_vec();
-                hint.sort_by(|&a, &b| errs[b as usize].partial_cmp(&errs[a as usize]).unwrap());
+                hint.sort_by(|&a, &b| cmp_f64(errs[b as usize], errs[a as usize]));
             }
             _ => lo = mid,
         }
@@ -274,7 +299,7 @@ pub fn refine(d: &PoseData, r0: &M3, c0: V3, order: &[u32]) -> (M3, V3, f64) {
         }
         let errs = exact_errors(d, &r, c);
         let mut hint: Vec<u32> = (0..d.x.len() as u32).collect();
-        hint.sort_by(|&a, &b| errs[b as usize].partial_cmp(&errs[a as usize]).unwrap());
+        hint.sort_by(|&a, &b| cmp_f64(errs[b as usize], errs[a as usize]));
         let w: Vec<V3> = d.v.iter().map(|&v| mat_t_vec(&r, v)).collect();
         // Smallest level of the linearised problem (bisection on [0, cst]).
         let (mut lo, mut hi) = (0.0, cst.min(FRAC_PI_2 - 1e-6));
@@ -285,7 +310,10 @@ pub fn refine(d: &PoseData, r0: &M3, c0: V3, order: &[u32]) -> (M3, V3, f64) {
             }
             let mid = 0.5 * (lo + hi);
             let cons: Vec<Option<AngleConstraint>> =
-                d.x.iter().zip(&w).map(|(&x, &w)| Some(AngleConstraint { w, x, alpha: mid })).collect();
+                d.x.iter()
+                    .zip(&w)
+                    .map(|(&x, &w)| Some(AngleConstraint { w, x, alpha: mid }))
+                    .collect();
             let mut used = 0;
             match lazy_solve(&cons, &hint, 8, Some(tau), &mut used) {
                 Lazy::Feasible { c, dr } => {
@@ -342,7 +370,11 @@ pub fn dlt(d: &PoseData) -> Option<(M3, V3)> {
     }
     let svd = a.svd(false, true);
     let vt = svd.v_t?;
-    let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.partial_cmp(b.1).unwrap())?;
+    let (imin, _) = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .min_by(|a, b| cmp_f64(*a.1, *b.1))?;
     let p: Vec<f64> = vt.row(imin).iter().copied().collect();
     let mut best: Option<(M3, V3, f64)> = None;
     for sgn in [1.0, -1.0] {
@@ -358,11 +390,15 @@ pub fn dlt(d: &PoseData) -> Option<(M3, V3)> {
         if scale_ <= 0.0 {
             continue;
         }
-        let rm: M3 = [[rr[(0, 0)], rr[(0, 1)], rr[(0, 2)]], [rr[(1, 0)], rr[(1, 1)], rr[(1, 2)]], [rr[(2, 0)], rr[(2, 1)], rr[(2, 2)]]];
+        let rm: M3 = [
+            [rr[(0, 0)], rr[(0, 1)], rr[(0, 2)]],
+            [rr[(1, 0)], rr[(1, 1)], rr[(1, 2)]],
+            [rr[(2, 0)], rr[(2, 1)], rr[(2, 2)]],
+        ];
         let tt = [t[0] / scale_, t[1] / scale_, t[2] / scale_];
         let c = scale(mat_t_vec(&rm, tt), -1.0);
         let e = cost(d, &rm, c);
-        if best.as_ref().map_or(true, |b| e < b.2) {
+        if best.as_ref().is_none_or(|b| e < b.2) {
             best = Some((rm, c, e));
         }
     }
@@ -391,7 +427,7 @@ pub struct PoseResult {
 
 fn hardest_first(errs: &[f64]) -> Vec<u32> {
     let mut o: Vec<u32> = (0..errs.len() as u32).collect();
-    o.sort_by(|&a, &b| errs[b as usize].partial_cmp(&errs[a as usize]).unwrap_or(std::cmp::Ordering::Equal));
+    o.sort_by(|&a, &b| cmp_f64(errs[b as usize], errs[a as usize]));
     o
 }
 
@@ -413,7 +449,7 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     for (r, c) in &guesses {
         let o = hardest_first(&exact_errors(d, r, *c));
         let (r2, c2, e2) = refine(d, r, *c, &o);
-        if best.as_ref().map_or(true, |b| e2 < b.2) {
+        if best.as_ref().is_none_or(|b| e2 < b.2) {
             best = Some((r2, c2, e2));
         }
     }
@@ -426,7 +462,7 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     let mut phases: Vec<PhaseStats> = vec![];
     let mut cubes_tested = 0u64;
     let mut eps_min_used = f64::INFINITY;
-    let mut status = Status::Optimal;
+    let mut status = Status::Unsolved;
     let mut upper_improvements = 0u32;
     let mut undecided = 0u64;
     let mut socp_constraints = 0u64;
@@ -444,7 +480,11 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             status = Status::CubeLimit;
             break;
         }
-        let Batch { depth: dd, half, cubes: batch } = match queue.next_batch(opts.max_alive, opts.batch_size) {
+        let Batch {
+            depth: dd,
+            half,
+            cubes: batch,
+        } = match queue.next_batch(opts.max_alive, opts.batch_size) {
             Some(b) => b,
             None => break,
         };
@@ -508,8 +548,11 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
 
         // Upper bound: exact costs of the poses read off the relaxations; the best few are refined locally.
         if !candidates.is_empty() {
-            let mut scored: Vec<(f64, usize)> =
-                candidates.par_iter().enumerate().map(|(k, (r, c))| (cost(d, r, *c), k)).collect();
+            let mut scored: Vec<(f64, usize)> = candidates
+                .par_iter()
+                .enumerate()
+                .map(|(k, (r, c))| (cost(d, r, *c), k))
+                .collect();
             scored.sort_by(|a, b| a.0.total_cmp(&b.0));
             // The best centre for each picked rotation first (cheap); the rotation steps only where that already
             // beats the UB (measured: same cube counts as refining every pick, at a fraction of the time).
@@ -541,9 +584,7 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     }
 
     let (survivors, any_unresolved) = queue.into_survivors();
-    if status == Status::Optimal && any_unresolved {
-        status = Status::ResolutionLimit;
-    }
+    status = status.finish(any_unresolved);
     if !eps_min_used.is_finite() {
         eps_min_used = ub - opts.gap_abs.max(opts.gap_rel * ub);
     }
@@ -551,17 +592,23 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     let mut lower_from_bounding_pass = false;
     if !survivors.is_empty() {
         lower = bounding_pass(&survivors, lower, (0.1 * opts.time_limit_s).max(0.5), |c, h, level| {
-            matches!(cube_test(d, c, h, level, opts.bound, &order, k0), CubeOutcome::Pruned { .. })
+            matches!(
+                cube_test(d, c, h, level, opts.bound, &order, k0),
+                CubeOutcome::Pruned { .. }
+            )
         });
         lower_from_bounding_pass = true;
     }
     let errors = exact_errors(d, &best_r, best_c);
-    let upper = errors.iter().cloned().fold(0.0, f64::max);
+    let upper = max_error(&errors);
+    if upper.is_nan() {
+        status = Status::NumericalError;
+    }
     PoseResult {
         r: best_r,
         c: best_c,
         upper,
-        lower: lower.min(upper).max(0.0),
+        lower: if upper.is_nan() { 0.0 } else { lower.min(upper).max(0.0) },
         status,
         errors,
         phases,
@@ -588,7 +635,14 @@ pub fn normalise(x: &[V3], v: &[V3]) -> (PoseData, V3, f64) {
     m = scale(m, 1.0 / n);
     let rms = (x.iter().map(|p| dot(sub(*p, m), sub(*p, m))).sum::<f64>() / n).sqrt();
     let s = if rms > 0.0 && rms.is_finite() { 1.0 / rms } else { 1.0 };
-    (PoseData { x: x.iter().map(|p| scale(sub(*p, m), s)).collect(), v: v.iter().map(|&u| normalize(u)).collect() }, m, s)
+    (
+        PoseData {
+            x: x.iter().map(|p| scale(sub(*p, m), s)).collect(),
+            v: v.iter().map(|&u| normalize(u)).collect(),
+        },
+        m,
+        s,
+    )
 }
 
 #[cfg(test)]
@@ -598,7 +652,11 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn rand_unit(rng: &mut ChaCha8Rng) -> V3 {
-        normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)])
+        normalize([
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ])
     }
 
     /// g(r) bounds the first-order model's error on sampled rotations and vectors, and g(r) ≤ r²/2 below 0.73.
@@ -612,7 +670,11 @@ mod tests {
             let exact = mat_vec(&rotation_from_rotvec(dr), v);
             let approx = add(v, cross(dr, v));
             let a = angle(exact, approx);
-            assert!(a <= first_order_term(r) * (1.0 + 1e-9) + 1e-16, "r={r} angle {a} > {}", first_order_term(r));
+            assert!(
+                a <= first_order_term(r) * (1.0 + 1e-9) + 1e-16,
+                "r={r} angle {a} > {}",
+                first_order_term(r)
+            );
             if r < 0.73 {
                 assert!(first_order_term(r) <= r * r / 2.0 * (1.0 + 1e-9) + 1e-300);
             }
@@ -624,13 +686,17 @@ mod tests {
     fn rotation_distance_bound_holds() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for _ in 0..500 {
-            let c = [rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5)];
+            let c = [
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-2.5..2.5),
+            ];
             let sigma = 10f64.powf(rng.gen_range(-6.0..-0.3));
             let b = CubeRotationBound::new(c, sigma, true);
             let rd = b.rotation_distance_bound();
             let rc = rotation_from_rotvec(c);
             for k in 0..30 {
-                let off = crate::bounds::cube_offset(&mut rng, sigma, k);
+                let off = crate::bnb::rotation_bound::cube_offset(&mut rng, sigma, k);
                 let r = rotation_from_rotvec(add(c, off));
                 assert!(rotation_distance(&rc, &r) <= rd * (1.0 + 1e-9) + 1e-15);
             }
@@ -638,8 +704,16 @@ mod tests {
     }
 
     fn instance(rng: &mut ChaCha8Rng, n: usize, noise: f64) -> (PoseData, M3, V3) {
-        let r = rotation_from_rotvec([rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)]);
-        let c = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+        let r = rotation_from_rotvec([
+            rng.gen_range(-2.0..2.0),
+            rng.gen_range(-2.0..2.0),
+            rng.gen_range(-2.0..2.0),
+        ]);
+        let c = [
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ];
         let mut x = vec![];
         let mut v = vec![];
         for _ in 0..n {
@@ -668,11 +742,18 @@ mod tests {
             for _ in 0..6 {
                 let sigma = 10f64.powf(rng.gen_range(-5.0..-0.5));
                 // Cube centre anywhere such that the true rotation lies in the cube.
-                let off = [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)];
+                let off = [
+                    rng.gen_range(-sigma..sigma),
+                    rng.gen_range(-sigma..sigma),
+                    rng.gen_range(-sigma..sigma),
+                ];
                 let centre = sub(rv, off);
                 for bound in [BoundOrder::First, BoundOrder::Zeroth] {
                     let o = cube_test(&dn, centre, sigma, e, bound, &order, 6);
-                    assert!(!matches!(o, CubeOutcome::Pruned { .. }), "trial {trial} σ={sigma} {bound:?}");
+                    assert!(
+                        !matches!(o, CubeOutcome::Pruned { .. }),
+                        "trial {trial} σ={sigma} {bound:?}"
+                    );
                     tested += 1;
                 }
             }
@@ -687,7 +768,14 @@ mod tests {
         for _ in 0..4 {
             let (d, r, c) = instance(&mut rng, 12, 0.0);
             let (dn, m, s) = normalise(&d.x, &d.v);
-            let res = certify_pose(&dn, &[], &PoseOptions { gap_abs: 1e-9, ..Default::default() });
+            let res = certify_pose(
+                &dn,
+                &[],
+                &PoseOptions {
+                    gap_abs: 1e-9,
+                    ..Default::default()
+                },
+            );
             assert!(res.upper < 1e-6, "upper {}", res.upper);
             assert!(rotation_distance(&res.r, &r) < 1e-5);
             let c_world = add(scale(res.c, 1.0 / s), m);

@@ -1,9 +1,10 @@
 //! Fixed-rotation problems: exact errors of a pose, and the smallest level a rotation reaches
 //! (bisection on the exact-witness LP test).
 
-use crate::feasibility::{test, Cuts, Data, Outcome, Scratch, TestConfig};
+use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
-use crate::lens::exact_error;
+use crate::relpose::cube_test::{test, Cuts, Data, Outcome, Scratch, TestConfig};
+use crate::relpose::lens::exact_error;
 use rayon::prelude::*;
 
 /// Exact per-correspondence errors (radians) of the pose (R, t): camera 2 has rotation R and centre t.
@@ -18,10 +19,20 @@ pub fn exact_errors(data: &Data, r: &M3, t: V3) -> Vec<f64> {
 
 /// L∞ cost of a pose: the largest exact error.
 pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
-    exact_errors(data, r, t).into_iter().fold(0.0, f64::max)
+    max_error(&exact_errors(data, r, t))
 }
 
-pub const WITNESS_CFG: TestConfig = TestConfig { cuts: Cuts::Hull, lazy_rounds: 60, strip_test: false, smart_pivot: true, max_constraints: usize::MAX, directional: false, tips: true, pivot_scan: 12, directional_prefix: 0 };
+pub const WITNESS_CFG: TestConfig = TestConfig {
+    cuts: Cuts::Hull,
+    lazy_rounds: 60,
+    strip_test: false,
+    smart_pivot: true,
+    max_constraints: usize::MAX,
+    directional: false,
+    tips: true,
+    pivot_scan: 12,
+    directional_prefix: 0,
+};
 
 #[derive(Clone, Copy, Debug)]
 pub struct FixedOptimum {
@@ -52,7 +63,10 @@ pub fn fixed_rotation_optimum(
 }
 
 /// Fewer lazy rounds: cheaper, slightly worse witnesses (the local pattern search only needs a descent signal).
-pub const WITNESS_CFG_FAST: TestConfig = TestConfig { lazy_rounds: 8, ..WITNESS_CFG };
+pub const WITNESS_CFG_FAST: TestConfig = TestConfig {
+    lazy_rounds: 8,
+    ..WITNESS_CFG
+};
 
 pub fn fixed_rotation_optimum_cfg(
     data: &Data,
@@ -63,10 +77,14 @@ pub fn fixed_rotation_optimum_cfg(
     scratch: &mut Scratch,
     cfg: &TestConfig,
 ) -> Option<FixedOptimum> {
-    let trivial = (0..data.v.len()).map(|i| 0.5 * angle(data.v[i], mat_t_vec(r, data.vp[i]))).fold(0.0, f64::max);
+    let trivial = (0..data.v.len())
+        .map(|i| 0.5 * angle(data.v[i], mat_t_vec(r, data.vp[i])))
+        .fold(0.0, nan_max);
     let witness_cost = |t: V3| -> f64 {
         let t = normalize(t);
-        (0..data.v.len()).map(|i| crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t)).fold(0.0, f64::max)
+        (0..data.v.len())
+            .map(|i| crate::relpose::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t))
+            .fold(0.0, nan_max)
     };
     let mut top = trivial;
     // Witnesses: the LP point at the lowest feasible level, and the lowest one the lazy cuts verified (inside
@@ -86,7 +104,11 @@ pub fn fixed_rotation_optimum_cfg(
             break;
         }
         let found = have_trivial || last.is_some();
-        let mid = if !found && lo == 0.0 { top * (1.0 - 0.25 * rel_tol.max(1e-6)) } else { 0.5 * (lo + top) };
+        let mid = if !found && lo == 0.0 {
+            top * (1.0 - 0.25 * rel_tol.max(1e-6))
+        } else {
+            0.5 * (lo + top)
+        };
         match test(data, r, None, mid, order, cfg, scratch) {
             Outcome::Feasible { t, verified } => {
                 top = mid;
@@ -103,10 +125,14 @@ pub fn fixed_rotation_optimum_cfg(
             }
         }
     }
-    let mut best: Option<(f64, V3)> = if have_trivial { Some((trivial, [0.0, 0.0, 1.0])) } else { None };
+    let mut best: Option<(f64, V3)> = if have_trivial {
+        Some((trivial, [0.0, 0.0, 1.0]))
+    } else {
+        None
+    };
     for t in [verified_w, last].into_iter().flatten() {
         let c = witness_cost(t);
-        if best.map_or(true, |(bc, _)| c < bc) {
+        if best.is_none_or(|(bc, _)| c < bc) {
             best = Some((c, t));
         }
     }
@@ -116,12 +142,20 @@ pub fn fixed_rotation_optimum_cfg(
             return None;
         }
     }
-    Some(FixedOptimum { lo: lo.min(hi), lo_certified: true, hi, t })
+    Some(FixedOptimum {
+        lo: lo.min(hi),
+        lo_certified: true,
+        hi,
+        t,
+    })
 }
 
 /// The correspondences `idx` as a data set of their own.
 pub fn subset(data: &Data, idx: &[usize]) -> Data {
-    Data { v: idx.iter().map(|&i| data.v[i]).collect(), vp: idx.iter().map(|&i| data.vp[i]).collect() }
+    Data {
+        v: idx.iter().map(|&i| data.v[i]).collect(),
+        vp: idx.iter().map(|&i| data.vp[i]).collect(),
+    }
 }
 
 /// The same problem as [`fixed_rotation_optimum`] solved on an active set: the L∞ optimum depends on few
@@ -157,25 +191,32 @@ pub fn fixed_rotation_optimum_active(
         let order: Vec<u32> = (0..active.len() as u32).collect();
         let opt = fixed_rotation_optimum(&sub, r, upper, rel_tol, &order, scratch)?;
         let errs = exact_errors(data, r, opt.t);
-        let maxe = errs.iter().cloned().fold(0.0, f64::max);
+        let maxe = max_error(&errs);
         let result = FixedOptimum { hi: maxe, ..opt };
         // Keep the witness with the smallest exact full cost seen so far.
-        if last.map_or(true, |l| maxe < l.hi) {
+        if last.is_none_or(|l| maxe < l.hi) {
             last = Some(result);
         }
-        let level = crate::feasibility::inflate(opt.hi) * (1.0 + 1e-9);
+        let level = crate::relpose::cube_test::inflate(opt.hi) * (1.0 + 1e-9);
         let mut viol: Vec<usize> = (0..n).filter(|&i| !in_set[i] && errs[i] > level).collect();
         if viol.is_empty() {
-            return Some(FixedOptimum { lo: opt.lo, lo_certified: opt.lo_certified, ..last.unwrap_or(result) });
+            return Some(FixedOptimum {
+                lo: opt.lo,
+                lo_certified: opt.lo_certified,
+                ..last.unwrap_or(result)
+            });
         }
-        viol.sort_by(|&a, &b| errs[b].partial_cmp(&errs[a]).unwrap_or(std::cmp::Ordering::Equal));
+        viol.sort_by(|&a, &b| cmp_f64(errs[b], errs[a]));
         for &i in viol.iter().take(32) {
             in_set[i] = true;
             active.push(i);
         }
     }
     // The lower end is only proven for the final set's problem; mark it uncertified at the full level.
-    last.map(|l| FixedOptimum { lo_certified: false, ..l })
+    last.map(|l| FixedOptimum {
+        lo_certified: false,
+        ..l
+    })
 }
 
 #[cfg(test)]
@@ -189,8 +230,11 @@ mod tests {
     /// Data: R (row-major), c, then rows (v, v').
     #[test]
     fn fixed_rotation_lower_end_is_below_an_achieved_cost() {
-        let s = include_str!("../testdata/fixed_rotation_regression.txt");
-        let rows: Vec<Vec<f64>> = s.lines().map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect()).collect();
+        let s = include_str!("../../testdata/fixed_rotation_regression.txt");
+        let rows: Vec<Vec<f64>> = s
+            .lines()
+            .map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect())
+            .collect();
         let m = &rows[0];
         let r = [[m[0], m[1], m[2]], [m[3], m[4], m[5]], [m[6], m[7], m[8]]];
         let c = [rows[1][0], rows[1][1], rows[1][2]];

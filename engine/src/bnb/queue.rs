@@ -3,8 +3,8 @@
 //! deepest-first fallback above a live-cube budget, subdivision into 8, and the time-boxed bounding pass that
 //! gives live cubes an honest lower bound.
 
+use crate::bnb::PhaseStats;
 use crate::geometry::V3;
-use crate::search::PhaseStats;
 use rayon::prelude::*;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -58,7 +58,13 @@ impl CubeQueue {
             }
         }
         let alive = first.len();
-        CubeQueue { levels: vec![first], half0, alive, unresolved: vec![], min_half_side }
+        CubeQueue {
+            levels: vec![first],
+            half0,
+            alive,
+            unresolved: vec![],
+            min_half_side,
+        }
     }
 
     pub fn half(&self, depth: usize) -> f64 {
@@ -81,7 +87,11 @@ impl CubeQueue {
         let from = self.levels[depth].len() - take;
         let cubes = self.levels[depth].split_off(from);
         self.alive -= cubes.len();
-        Some(Batch { depth, half: self.half(depth), cubes })
+        Some(Batch {
+            depth,
+            half: self.half(depth),
+            cubes,
+        })
     }
 
     /// Cubes of a batch that were not tested (time limit): live again at their depth.
@@ -158,7 +168,11 @@ impl CubeQueue {
 /// The statistics row of `depth`, creating rows up to it.
 pub fn phase_mut(phases: &mut Vec<PhaseStats>, depth: usize, half0: f64) -> &mut PhaseStats {
     for k in phases.len()..=depth {
-        phases.push(PhaseStats { depth: k as u32, half_side: half0 / (1u64 << k) as f64, ..Default::default() });
+        phases.push(PhaseStats {
+            depth: k as u32,
+            half_side: half0 / (1u64 << k) as f64,
+            ..Default::default()
+        });
     }
     &mut phases[depth]
 }

@@ -1,9 +1,12 @@
 //! Initial upper bound: candidate rotations (8-point on bearings, caller's estimates, identity), each scored by
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
-use crate::feasibility::{Data, Scratch};
-use crate::fixed::{exact_errors, fixed_rotation_optimum_active, fixed_rotation_optimum_cfg, subset, WITNESS_CFG_FAST};
+use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
+use crate::relpose::cube_test::{Data, Scratch};
+use crate::relpose::fixed_rotation::{
+    exact_errors, fixed_rotation_optimum_active, fixed_rotation_optimum_cfg, subset, WITNESS_CFG_FAST,
+};
 use nalgebra::{DMatrix, Matrix3};
 
 /// Rotation candidates from the 8-point algorithm on bearings (needs ≥ 8 correspondences).
@@ -45,7 +48,11 @@ pub fn eight_point_rotations(data: &Data) -> Vec<M3> {
     let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
     let mut out = vec![];
     for r in [u * w * vt, u * w.transpose() * vt] {
-        let m: M3 = [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]];
+        let m: M3 = [
+            [r[(0, 0)], r[(0, 1)], r[(0, 2)]],
+            [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
+            [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
+        ];
         out.push(m);
     }
     out
@@ -87,7 +94,15 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
             // its witness either way): 1e-7 relative once the steps are small, coarser before (measured: ~15 %
             // less initial-estimate time, same upper bounds).
             let tol = (0.1 * step).clamp(1e-7, 1e-2);
-            if let Some(opt) = fixed_rotation_optimum_cfg(data, &r2, Some(level * (1.0 - 1e-7)), tol, &order, scratch, &WITNESS_CFG_FAST) {
+            if let Some(opt) = fixed_rotation_optimum_cfg(
+                data,
+                &r2,
+                Some(level * (1.0 - 1e-7)),
+                tol,
+                &order,
+                scratch,
+                &WITNESS_CFG_FAST,
+            ) {
                 if opt.hi < level {
                     r = r2;
                     t = opt.t;
@@ -102,7 +117,6 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
     (r, t, level)
 }
 
-
 /// Best candidate rotation, locally refined on an active set of the hardest correspondences (the L∞ optimum
 /// depends on few of them); the active set grows until the full data set agrees with it.
 pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut Scratch) -> Start {
@@ -116,7 +130,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
     for r in &cands {
         let upper = best.as_ref().map(|b| b.2);
         if let Some(opt) = fixed_rotation_optimum_active(data, r, upper, 1e-6, order, scratch) {
-            if best.as_ref().map_or(true, |b| opt.hi < b.2) {
+            if best.as_ref().is_none_or(|b| opt.hi < b.2) {
                 best = Some((*r, opt.t, opt.hi));
             }
         }
@@ -125,7 +139,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
     let n = data.v.len();
     let mut errors = exact_errors(data, &r, t);
     let mut by_error: Vec<usize> = (0..n).collect();
-    by_error.sort_by(|&a, &b| errors[b].partial_cmp(&errors[a]).unwrap_or(std::cmp::Ordering::Equal));
+    by_error.sort_by(|&a, &b| cmp_f64(errors[b], errors[a]));
     let mut active: Vec<usize> = by_error[..n.min(64)].to_vec();
     let mut in_active = vec![false; n];
     for &i in &active {
@@ -133,7 +147,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
     }
     for _round in 0..6 {
         let sub = subset(data, &active);
-        let level0 = active.iter().map(|&i| errors[i]).fold(0.0, f64::max);
+        let level0 = active.iter().map(|&i| errors[i]).fold(0.0, nan_max);
         let (r2, _t2, level) = pattern_search(&sub, r, t, level0, scratch);
         // Score the refined rotation on all correspondences.
         let hint: Vec<u32> = active.iter().map(|&i| i as u32).collect();
@@ -142,7 +156,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
             None => break,
         };
         let e2 = exact_errors(data, &r2, full.t);
-        let c2 = e2.iter().cloned().fold(0.0, f64::max);
+        let c2 = max_error(&e2);
         if c2 < cost {
             r = r2;
             t = full.t;
@@ -151,7 +165,7 @@ pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut 
         }
         // Correspondences outside the active set that the subset optimum violates join it.
         let mut outside: Vec<usize> = (0..n).filter(|&i| !in_active[i] && e2[i] > level).collect();
-        outside.sort_by(|&a, &b| e2[b].partial_cmp(&e2[a]).unwrap_or(std::cmp::Ordering::Equal));
+        outside.sort_by(|&a, &b| cmp_f64(e2[b], e2[a]));
         if outside.is_empty() {
             break;
         }

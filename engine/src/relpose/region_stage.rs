@@ -2,10 +2,10 @@
 //! translation bounds live cubes inherit from their parents, and the constraint order for cubes far from the
 //! best pose.
 
-use crate::cubes::CubeQueue;
-use crate::feasibility::Data;
+use crate::bnb::queue::CubeQueue;
 use crate::geometry::*;
-use crate::region::{self, Extents};
+use crate::relpose::cube_test::Data;
+use crate::relpose::region::{self, Extents};
 
 /// A region-stage survivor within both thresholds settles once its own rotation radius is at most this fraction
 /// of the rotation threshold.
@@ -31,7 +31,10 @@ pub fn settled_extents(settled: &[Settled], r: &M3, t: V3) -> Extents {
         rot = rot.max(region::rotation_extent(r, &[(st.centre, st.half)]));
         tra = tra.max(st.translation + angle(normalize(st.t_ref), normalize(t)));
     }
-    Extents { rotation: rot.min(std::f64::consts::PI), translation: tra.min(std::f64::consts::PI) }
+    Extents {
+        rotation: rot.min(std::f64::consts::PI),
+        translation: tra.min(std::f64::consts::PI),
+    }
 }
 
 /// Settled cubes back into the queue, as the survivors they are (subdivided at their depth).
@@ -40,13 +43,16 @@ pub fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
     let mut k = 0;
     while k < settled.len() {
         let d = settled[k].depth;
-        let group: Vec<V3> = settled[k..].iter().take_while(|s| s.depth == d).map(|s| s.centre).collect();
+        let group: Vec<V3> = settled[k..]
+            .iter()
+            .take_while(|s| s.depth == d)
+            .map(|s| s.centre)
+            .collect();
         k += group.len();
         queue.subdivide(d, &group);
     }
     settled.clear();
 }
-
 
 /// The constraint order with correspondences that epipole `t` violates at rotation `r` (exact error above
 /// `level`; at most 32, the worst first) in front; None when it violates none. Checked on every correspondence, or
@@ -59,7 +65,7 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
     let mut viol: Vec<(f64, u32)> = (0..n)
         .step_by(stride)
         .filter_map(|i| {
-            let e = crate::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t);
+            let e = crate::relpose::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t);
             (e > level || e.is_nan()).then_some((e, i as u32))
         })
         .collect();
@@ -92,8 +98,14 @@ pub fn live_extents(live: &[(V3, f64)], half0: f64, inherited: &[Option<f64>], a
     let mut tra: f64 = 0.0;
     for &(_, h) in live {
         let depth = (half0 / h).log2().round().max(0.0) as usize;
-        let bound = depth.checked_sub(1).and_then(|k| inherited.get(k).copied().flatten()).unwrap_or(std::f64::consts::PI);
+        let bound = depth
+            .checked_sub(1)
+            .and_then(|k| inherited.get(k).copied().flatten())
+            .unwrap_or(std::f64::consts::PI);
         tra = tra.max(bound + shift);
     }
-    Extents { rotation: region::rotation_extent(r, live), translation: tra.min(std::f64::consts::PI) }
+    Extents {
+        rotation: region::rotation_extent(r, live),
+        translation: tra.min(std::f64::consts::PI),
+    }
 }

@@ -46,7 +46,11 @@ impl CubeRotationBound {
             remainder: remainder * (1.0 + 1e-12) + 1e-15,
             point_dependent,
             sc_sqrt3: s3.sin_cos(),
-            half_sin_sqrt3: if s3 < std::f64::consts::PI { (0.5 * s3).sin() } else { 1.0 },
+            half_sin_sqrt3: if s3 < std::f64::consts::PI {
+                (0.5 * s3).sin()
+            } else {
+                1.0
+            },
             jl: j,
             h2: [dot(h[0], h[0]), dot(h[1], h[1]), dot(h[2], h[2]), dot(h[3], h[3])],
             sigma: half_side,
@@ -132,7 +136,11 @@ pub(crate) fn cube_offset(rng: &mut rand_chacha::ChaCha8Rng, sigma: f64, k: usiz
         let s = |bit: usize| if k & bit == 0 { sigma } else { -sigma };
         [s(1), s(2), s(4)]
     } else {
-        [rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma), rng.gen_range(-sigma..sigma)]
+        [
+            rng.gen_range(-sigma..sigma),
+            rng.gen_range(-sigma..sigma),
+            rng.gen_range(-sigma..sigma),
+        ]
     }
 }
 
@@ -149,7 +157,11 @@ mod tests {
         let mut gain = 0.0;
         let mut count = 0.0;
         for _ in 0..300 {
-            let c = [rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5), rng.gen_range(-2.5..2.5)];
+            let c = [
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-2.5..2.5),
+            ];
             if norm(c) > 3.1 {
                 continue;
             }
@@ -157,11 +169,20 @@ mod tests {
             let b = CubeRotationBound::new(c, sigma, true);
             let rc = rotation_from_rotvec(c);
             for _ in 0..20 {
-                let p = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
+                let p = normalize([
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                ]);
                 let rad = b.radius(p);
                 // The trigonometry-free form describes the same radius.
                 if let Some((sr, cr)) = b.sin_cos_radius(p) {
-                    assert!((sr.atan2(cr) - rad).abs() <= 1e-12 * (1.0 + rad), "{} vs {}", sr.atan2(cr), rad);
+                    assert!(
+                        (sr.atan2(cr) - rad).abs() <= 1e-12 * (1.0 + rad),
+                        "{} vs {}",
+                        sr.atan2(cr),
+                        rad
+                    );
                 } else {
                     assert!(rad >= std::f64::consts::FRAC_PI_2 * (1.0 - 1e-12));
                 }
@@ -173,10 +194,20 @@ mod tests {
                     let r = rotation_from_rotvec(add(c, d));
                     let u = mat_t_vec(&r, p);
                     let ang = angle(u, ubar);
-                    assert!(ang <= rad * (1.0 + 1e-9) + 1e-15, "angle {} > bound {} (σ={})", ang, rad, sigma);
+                    assert!(
+                        ang <= rad * (1.0 + 1e-9) + 1e-15,
+                        "angle {} > bound {} (σ={})",
+                        ang,
+                        rad,
+                        sigma
+                    );
                 }
             }
         }
-        assert!(gain / count < 0.95, "point-dependent bound should be tighter on average: {}", gain / count);
+        assert!(
+            gain / count < 0.95,
+            "point-dependent bound should be tighter on average: {}",
+            gain / count
+        );
     }
 }

@@ -12,10 +12,10 @@
 //! (x, y, s) whose infeasibility — a Farkas certificate from our own dual simplex, checked here with rounding
 //! allowances — proves that no rotation of the cube reaches the level.
 
-use crate::bounds::CubeRotationBound;
-use crate::feasibility::{inflate, relaxed_system, Chart, Data, Directional, Frame, TestConfig};
+use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::lp2d::{HalfPlane, Lp2, Step};
+use crate::relpose::cube_test::{inflate, relaxed_system, Chart, Data, Directional, Frame, TestConfig};
+use crate::relpose::lp2d::{HalfPlane, Lp2, Step};
 
 /// One row c·z ≥ β of the coupled LP, z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵.
 #[derive(Clone, Copy, Debug)]
@@ -62,7 +62,14 @@ impl CentreFrame {
         let e3 = scale(vxw, 1.0 / s);
         let c = dot(v, w);
         let r = (s * s + c * c).sqrt();
-        Some(CentreFrame { v, w, e2: cross(e3, v), e3, cos_g: c / r, sin_g: s / r })
+        Some(CentreFrame {
+            v,
+            w,
+            e2: cross(e3, v),
+            e3,
+            cos_g: c / r,
+            sin_g: s / r,
+        })
     }
     /// The corner n = x·v + y·e2 ± z·e3 with n·v = sa, n·w = sb (unit), if the dual circles meet.
     fn corner(&self, sa: f64, sb: f64, side: f64) -> Option<V3> {
@@ -124,11 +131,23 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
 
 /// The coupled cuts of both corners of correspondence (v, v') as LP rows; a corner whose family cannot be built
 /// or verified gives None (the correspondence then contributes its zeroth-order cuts).
-fn coupled_rows(v: V3, ubar: V3, sin_a: f64, dir: &Directional, lm: f64, kappa: f64, chart: &BoxChart) -> [Option<Row>; 2] {
-    let Some(f) = CentreFrame::new(v, scale(ubar, -1.0)) else { return [None, None] };
+fn coupled_rows(
+    v: V3,
+    ubar: V3,
+    sin_a: f64,
+    dir: &Directional,
+    lm: f64,
+    kappa: f64,
+    chart: &BoxChart,
+) -> [Option<Row>; 2] {
+    let Some(f) = CentreFrame::new(v, scale(ubar, -1.0)) else {
+        return [None, None];
+    };
     // Estimate the second-order terms at the corner (a, a) of one side (the other side's are similar: the exact
     // check decides), then build both corners with head-room and verify each.
-    let Some(fam0) = f.corner(sin_a, sin_a, 1.0).and_then(|n0| family(&f, n0, dir)) else { return [None, None] };
+    let Some(fam0) = f.corner(sin_a, sin_a, 1.0).and_then(|n0| family(&f, n0, dir)) else {
+        return [None, None];
+    };
     let g0 = norm(fam0.g);
     let nm = (1.0 + (fam0.lam_max * g0).powi(2)).sqrt();
     let sa = sin_a + HEADROOM * sin_a * (nm - 1.0) + 1e-14;
@@ -151,7 +170,10 @@ fn row_of(n: V3, fam: &Family, chart: &BoxChart) -> Row {
     let constant = dot(n, tb);
     let eta = fam.lam_max * (chart.hx * dot(fam.g, fr.f1).abs() + chart.hy * dot(fam.g, fr.f2).abs());
     let round = 1e-12 * (constant.abs() + cx.abs() + cy.abs() + cs[0].abs() + cs[1].abs() + cs[2].abs() + eta) + 1e-300;
-    Row { c: [cx, cy, cs[0], cs[1], cs[2]], beta: -constant - eta * (1.0 + 1e-12) - round }
+    Row {
+        c: [cx, cy, cs[0], cs[1], cs[2]],
+        beta: -constant - eta * (1.0 + 1e-12) - round,
+    }
 }
 
 /// The proven chart box: every epipole of the zeroth-order system has x ∈ [x̄ ± X], y ∈ [ȳ ± Y].
@@ -207,8 +229,12 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
     sc.poly.extend_from_slice(ch.polygon());
     // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
     let k = sc.poly.len() as f64;
-    let (cx, cy) = (sc.poly.iter().map(|p| p[0]).sum::<f64>() / k, sc.poly.iter().map(|p| p[1]).sum::<f64>() / k);
-    sc.poly.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).total_cmp(&(q[1] - cy).atan2(q[0] - cx)));
+    let (cx, cy) = (
+        sc.poly.iter().map(|p| p[0]).sum::<f64>() / k,
+        sc.poly.iter().map(|p| p[1]).sum::<f64>() / k,
+    );
+    sc.poly
+        .sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).total_cmp(&(q[1] - cy).atan2(q[0] - cx)));
     for h in cuts.iter() {
         clip(&mut sc.poly, &mut sc.tmp, h);
         if sc.poly.is_empty() {
@@ -230,7 +256,12 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
     let hx = 0.5 * (xhi - xlo) * (1.0 + BOX_GROWTH) + pad;
     let hy = 0.5 * (yhi - ylo) * (1.0 + BOX_GROWTH) + pad;
     let p0 = ch.lowest_vertex();
-    let sides = [([-1.0, 0.0], xbar - hx), ([1.0, 0.0], -(xbar + hx)), ([0.0, -1.0], ybar - hy), ([0.0, 1.0], -(ybar + hy))];
+    let sides = [
+        ([-1.0, 0.0], xbar - hx),
+        ([1.0, 0.0], -(xbar + hx)),
+        ([0.0, -1.0], ybar - hy),
+        ([0.0, 1.0], -(ybar + hy)),
+    ];
     // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
     for (a, b) in sides {
         let extra = HalfPlane { a, b, src: u32::MAX };
@@ -253,7 +284,14 @@ pub struct CoupledScratch {
 }
 impl CoupledScratch {
     pub fn new() -> Self {
-        CoupledScratch { cuts: vec![], poly: vec![], tmp: vec![], rows: vec![], lp: Lp2::new(), counters: CoupledCounters::default() }
+        CoupledScratch {
+            cuts: vec![],
+            poly: vec![],
+            tmp: vec![],
+            rows: vec![],
+            lp: Lp2::new(),
+            counters: CoupledCounters::default(),
+        }
     }
 }
 impl Default for CoupledScratch {
@@ -344,7 +382,8 @@ pub fn test_system(
                 // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
                 sc.rows.push(Row {
                     c: [h.a[0] * hx, h.a[1] * hy, 0.0, 0.0, 0.0],
-                    beta: -(h.b + h.a[0] * xbar + h.a[1] * ybar) - 1e-12 * (1.0 + h.b.abs() + (h.a[0] * xbar).abs() + (h.a[1] * ybar).abs()),
+                    beta: -(h.b + h.a[0] * xbar + h.a[1] * ybar)
+                        - 1e-12 * (1.0 + h.b.abs() + (h.a[0] * xbar).abs() + (h.a[1] * ybar).abs()),
                 });
             }
         }
@@ -360,7 +399,9 @@ pub fn test_system(
             sc.counters.unverified += 1;
             CoupledOutcome::Kept { s: None }
         }
-        None => CoupledOutcome::Kept { s: dual.point.map(|z| [z[2], z[3], z[4]]) },
+        None => CoupledOutcome::Kept {
+            s: dual.point.map(|z| [z[2], z[3], z[4]]),
+        },
     }
 }
 
@@ -398,7 +439,7 @@ fn solve6(b: &[[f64; 6]; 6], r: [f64; 6]) -> Option<[f64; 6]> {
     let mut a = *b;
     let mut x = r;
     for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().partial_cmp(&a[j][col].abs()).unwrap_or(std::cmp::Ordering::Equal))?;
+        let piv = (col..6).max_by(|&i, &j| crate::bnb::cmp_f64(a[i][col].abs(), a[j][col].abs()))?;
         if !(a[piv][col].abs() > 1e-14) {
             return None;
         }
@@ -431,7 +472,10 @@ fn solve6(b: &[[f64; 6]; 6], r: [f64; 6]) -> Option<[f64; 6]> {
 /// system is (numerically) feasible and the dual of this LP, max_z min_j (c_j·z − β_j) over the box, has its
 /// maximiser at z = −y[0..5] (y the simplex multipliers): returned as `point`.
 pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
-    let none = DualAnswer { lambdas: None, point: None };
+    let none = DualAnswer {
+        lambdas: None,
+        point: None,
+    };
     let m = rows.len();
     if m == 0 {
         return none;
@@ -450,11 +494,17 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         } else {
             let k = (j - m) / 2;
             let mut a = [0.0; 6];
-            a[k] = if (j - m) % 2 == 0 { 1.0 } else { -1.0 };
+            a[k] = if (j - m).is_multiple_of(2) { 1.0 } else { -1.0 };
             a
         }
     };
-    let cost = |j: usize| -> f64 { if j < m { -rows[j].beta * scale_of[j] } else { 1.0 } };
+    let cost = |j: usize| -> f64 {
+        if j < m {
+            -rows[j].beta * scale_of[j]
+        } else {
+            1.0
+        }
+    };
     let rhs = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
     // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k.
     let a0 = column(0);
@@ -475,7 +525,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         }
         let Some(xb) = solve6(&bm, rhs) else { return none };
         let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
-        if best.as_ref().map_or(true, |(o, _)| obj < *o) {
+        if best.as_ref().is_none_or(|(o, _)| obj < *o) {
             let mut l = vec![0.0; m];
             for (&j, &x) in basis.iter().zip(xb.iter()) {
                 if j < m {
@@ -491,7 +541,14 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
                 bt[i][q] = bm[q][i];
             }
         }
-        let cb = [cost(basis[0]), cost(basis[1]), cost(basis[2]), cost(basis[3]), cost(basis[4]), cost(basis[5])];
+        let cb = [
+            cost(basis[0]),
+            cost(basis[1]),
+            cost(basis[2]),
+            cost(basis[3]),
+            cost(basis[4]),
+            cost(basis[5]),
+        ];
         let Some(y) = solve6(&bt, cb) else { return none };
         // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
         let bland = iter > 100;
@@ -502,7 +559,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
             }
             let a = column(j);
             let r = cost(j) - (0..6).map(|i| y[i] * a[i]).sum::<f64>();
-            if r < -1e-12 && (enter.map_or(true, |(_, rb)| r < rb) || (bland && enter.is_none())) {
+            if r < -1e-12 && (enter.is_none_or(|(_, rb)| r < rb) || (bland && enter.is_none())) {
                 enter = Some((j, r));
                 if bland {
                     break;
@@ -519,7 +576,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         for i in 0..6 {
             if d[i] > 1e-12 {
                 let ratio = xb[i].max(0.0) / d[i];
-                if leave.map_or(true, |(_, rb)| ratio < rb) {
+                if leave.is_none_or(|(_, rb)| ratio < rb) {
                     leave = Some((i, ratio));
                 }
             }
@@ -528,7 +585,10 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         basis[il] = je;
     }
     match best {
-        Some((o, l)) if o < 0.0 => DualAnswer { lambdas: Some(l), point: None },
+        Some((o, l)) if o < 0.0 => DualAnswer {
+            lambdas: Some(l),
+            point: None,
+        },
         _ => DualAnswer { lambdas: None, point },
     }
 }
@@ -569,7 +629,7 @@ pub fn verify_box_lp(rows: &[Row], lambdas: &[f64]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::feasibility::TestConfig;
+    use crate::relpose::cube_test::TestConfig;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -585,7 +645,10 @@ mod tests {
                 .map(|_| {
                     let c = [0; 5].map(|_| rng.gen_range(-1.0..1.0));
                     let v: f64 = (0..5).map(|q| c[q] * z0[q]).sum();
-                    Row { c, beta: v - rng.gen_range(0.0..1e-3) }
+                    Row {
+                        c,
+                        beta: v - rng.gen_range(0.0..1e-3),
+                    }
                 })
                 .collect();
             let l: Vec<f64> = (0..m).map(|_| rng.gen_range(0.0..1.0)).collect();
@@ -598,13 +661,16 @@ mod tests {
     /// exact cost of its fixed-rotation optimum: a real pose), while it does prune most of them a little below.
     #[test]
     fn never_prunes_at_the_sampled_minimum_of_a_cube() {
-        use crate::feasibility::soundness::scene;
-        use crate::fixed::{exact_cost, fixed_rotation_optimum};
-        use crate::search::{test_config_for, SearchOptions};
+        use crate::relpose::cube_test::soundness::scene;
+        use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
+        use crate::relpose::search::{test_config_for, SearchOptions};
         let mut rng = ChaCha8Rng::seed_from_u64(77);
-        let cfg = TestConfig { tips: false, ..test_config_for(&SearchOptions::default()) };
+        let cfg = TestConfig {
+            tips: false,
+            ..test_config_for(&SearchOptions::default())
+        };
         let mut cs = CoupledScratch::new();
-        let mut s = crate::feasibility::Scratch::new();
+        let mut s = crate::relpose::cube_test::Scratch::new();
         let (mut cases, mut pruned_below) = (0, 0);
         for case in 0..240 {
             let fov = [0.7, 1.05, 2.0][case % 3];
@@ -612,10 +678,14 @@ mod tests {
             let order: Vec<u32> = (0..data.v.len() as u32).collect();
             let half = [1e-4, 1e-3, 5e-3][(case / 9) % 3];
             let r0 = rotvec_from_rotation(&r_true);
-            let centre = add(r0, crate::bounds::cube_offset(&mut rng, 2.0 * half, 20));
+            let centre = add(r0, crate::bnb::rotation_bound::cube_offset(&mut rng, 2.0 * half, 20));
             let mut level = f64::INFINITY;
             for k in 0..49 {
-                let off = if k == 48 { [0.0; 3] } else { crate::bounds::cube_offset(&mut rng, half, k) };
+                let off = if k == 48 {
+                    [0.0; 3]
+                } else {
+                    crate::bnb::rotation_bound::cube_offset(&mut rng, half, k)
+                };
                 let r = rotation_from_rotvec(add(centre, off));
                 if let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-10, &order, &mut s) {
                     level = level.min(exact_cost(&data, &r, o.t));
@@ -623,22 +693,40 @@ mod tests {
             }
             let bd = CubeRotationBound::new(centre, half, true);
             let rbar = rotation_from_rotvec(centre);
-            assert!(!prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs), "case {case}: pruned at a sampled cost {level}");
+            assert!(
+                !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs),
+                "case {case}: pruned at a sampled cost {level}"
+            );
             cases += 1;
             if prunes(&data, &rbar, &bd, 0.97 * level, &order, &cfg, &mut cs) {
                 pruned_below += 1;
             }
         }
-        eprintln!("coupled: {cases} cubes, {pruned_below} pruned at 0.97 × the sampled minimum; {:?}", cs.counters);
+        eprintln!(
+            "coupled: {cases} cubes, {pruned_below} pruned at 0.97 × the sampled minimum; {:?}",
+            cs.counters
+        );
         assert!(pruned_below * 4 > cases, "the test is not challenging the bound");
     }
 
     /// An infeasible system (two opposite rows) is proven infeasible.
     #[test]
     fn infeasible_box_lp_is_proven() {
-        let rows = [Row { c: [1.0, 0.5, 0.0, 0.0, 0.2], beta: 0.3 }, Row { c: [-1.0, -0.5, 0.0, 0.0, -0.2], beta: 0.1 }];
+        let rows = [
+            Row {
+                c: [1.0, 0.5, 0.0, 0.0, 0.2],
+                beta: 0.3,
+            },
+            Row {
+                c: [-1.0, -0.5, 0.0, 0.0, -0.2],
+                beta: 0.1,
+            },
+        ];
         assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
-        let rows = [Row { c: [1.0, 0.0, 0.0, 0.0, 0.0], beta: 1.5 }];
+        let rows = [Row {
+            c: [1.0, 0.0, 0.0, 0.0, 0.0],
+            beta: 1.5,
+        }];
         assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
     }
 }

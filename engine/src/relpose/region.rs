@@ -4,11 +4,11 @@
 //!
 //! Extents are upper bounds, never estimates: a cube that cannot be analysed counts as unbounded (π).
 
-use crate::bounds::CubeRotationBound;
-use crate::coupled::{proven_box, CoupledScratch};
-use crate::feasibility::{test, Data, Outcome, Scratch, TestConfig};
-use crate::fixed::{exact_cost, fixed_rotation_optimum_active};
+use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
+use crate::relpose::coupled::{proven_box, CoupledScratch};
+use crate::relpose::cube_test::{test, Data, Outcome, Scratch, TestConfig};
+use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
@@ -51,7 +51,7 @@ pub fn rotation_extent(r_ref: &M3, cubes: &[(V3, f64)]) -> f64 {
     cubes
         .iter()
         .map(|&(c, h)| cube_rotation_extent(r_ref, c, CubeRotationBound::new(c, h, true).rotation_distance_bound()))
-        .fold(0.0, f64::max)
+        .fold(0.0, crate::bnb::nan_max)
 }
 
 /// d∠(R_ref, exp c) + `radius` (the cube's rotation-distance bound), padded for rounding; a NaN counts as π.
@@ -66,7 +66,10 @@ fn cube_rotation_extent(r_ref: &M3, c: V3, radius: f64) -> f64 {
 impl Extents {
     /// The larger of two bounds on each extent (both hold, so the maximum does).
     pub fn max(self, other: Extents) -> Extents {
-        Extents { rotation: self.rotation.max(other.rotation), translation: self.translation.max(other.translation) }
+        Extents {
+            rotation: self.rotation.max(other.rotation),
+            translation: self.translation.max(other.translation),
+        }
     }
 }
 
@@ -117,7 +120,12 @@ pub struct CubeBounds {
 pub fn kept_cube_bounds(c: V3, half: f64, s: &Scratch, cs: &mut CoupledScratch, r_ref: &M3, t_ref: V3) -> CubeBounds {
     let (translation, far_corner) = kept_cube_translation(s, normalize(t_ref), cs);
     let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
-    CubeBounds { rotation: cube_rotation_extent(r_ref, c, radius), radius, translation, far_corner }
+    CubeBounds {
+        rotation: cube_rotation_extent(r_ref, c, radius),
+        radius,
+        translation,
+        far_corner,
+    }
 }
 
 /// The angle to t_ref is quasi-convex on the chart plane below π/2 (its sublevel sets are the plane's
@@ -172,7 +180,11 @@ pub fn translation_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec
     probes.push(scale(t_ref, -1.0));
     probes
         .into_iter()
-        .map(|t| Witness { r: *r_ref, t, cost: exact_cost(data, r_ref, t) })
+        .map(|t| Witness {
+            r: *r_ref,
+            t,
+            cost: exact_cost(data, r_ref, t),
+        })
         .find(|w| w.cost <= spec.level && angle(w.t, t_ref) > spec.max_translation)
 }
 
@@ -214,7 +226,11 @@ pub fn translation_witness_toward(
     let end = at(1.0);
     let c_end = exact_cost(data, r, end);
     if c_end <= spec.level {
-        return Some(Witness { r: *r, t: end, cost: c_end });
+        return Some(Witness {
+            r: *r,
+            t: end,
+            cost: c_end,
+        });
     }
     for _ in 0..24 {
         let mid = 0.5 * (lo + hi);
@@ -248,7 +264,14 @@ fn best_cost_at(data: &Data, r: &M3, upper: f64, order: &[u32], s: &mut Scratch)
 /// centre; at the first α the best of 26 directions d is taken, and at every next α a pattern search over d starts
 /// from the previous one (following the valley). The first pose beyond the threshold of exact cost ≤ L is a
 /// witness. Cheap next to tiling the valley with cubes; finding nothing proves nothing.
-pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, order: &[u32], s: &mut Scratch) -> Option<Witness> {
+pub fn valley_witness(
+    data: &Data,
+    r_ref: &M3,
+    t_ref: V3,
+    spec: &RegionSpec,
+    order: &[u32],
+    s: &mut Scratch,
+) -> Option<Witness> {
     let thr = spec.max_rotation;
     if thr * 1.25 >= PI {
         return None;
@@ -257,11 +280,15 @@ pub fn valley_witness(data: &Data, r_ref: &M3, t_ref: V3, spec: &RegionSpec, ord
     // Below the threshold the walk is steered by the cost on the hardest correspondences at the reference pose (a
     // lower bound of the full cost, ~N/96 times cheaper); beyond it, where a witness must be, by the full exact cost.
     let keep: Vec<usize> = order.iter().take(96).map(|&i| i as usize).collect();
-    let sub = crate::fixed::subset(data, &keep);
+    let sub = crate::relpose::fixed_rotation::subset(data, &keep);
     let sub_order: Vec<u32> = (0..keep.len() as u32).collect();
     let mut cost_at = |alpha: f64, d: V3, full: bool| -> (f64, V3, M3) {
         let r = mat_mul(&rotation_from_rotvec(scale(normalize(d), alpha)), r_ref);
-        let (c, t) = if full { best_cost_at(data, &r, upper, order, s) } else { best_cost_at(&sub, &r, upper, &sub_order, s) };
+        let (c, t) = if full {
+            best_cost_at(data, &r, upper, order, s)
+        } else {
+            best_cost_at(&sub, &r, upper, &sub_order, s)
+        };
         (c, t, r)
     };
     // The first rung: the best of 26 directions.
@@ -368,7 +395,11 @@ pub fn centre_witness(
             }
             let opt = fixed_rotation_optimum_active(data, &r, Some(spec.level * (1.0 + 1e-6)), 1e-6, order, s)?;
             let cost = exact_cost(data, &r, opt.t);
-            (cost <= spec.level).then_some(Witness { r, t: normalize(opt.t), cost })
+            (cost <= spec.level).then_some(Witness {
+                r,
+                t: normalize(opt.t),
+                cost,
+            })
         })
         .collect();
     found.into_iter().flatten().find(|w| is_far(w, r_ref, t_ref, spec))
@@ -382,9 +413,9 @@ pub fn is_far(w: &Witness, r_ref: &M3, t_ref: V3, spec: &RegionSpec) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::feasibility::soundness::scene;
-    use crate::fixed::exact_cost;
-    use crate::search::test_config;
+    use crate::relpose::cube_test::soundness::scene;
+    use crate::relpose::fixed_rotation::exact_cost;
+    use crate::relpose::search::test_config;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -403,7 +434,8 @@ mod tests {
                 // scene() puts camera 2's centre along +x scaled; recover it as the best centre at r_true.
                 let mut s = Scratch::new();
                 let order: Vec<u32> = (0..n as u32).collect();
-                match crate::fixed::fixed_rotation_optimum(&data, &r_true, None, 1e-9, &order, &mut s) {
+                match crate::relpose::fixed_rotation::fixed_rotation_optimum(&data, &r_true, None, 1e-9, &order, &mut s)
+                {
                     Some(o) => o.t,
                     None => continue,
                 }
@@ -411,7 +443,11 @@ mod tests {
             let c_true = rotvec_from_rotation(&r_true);
             let cost_true = exact_cost(&data, &r_true, t_true);
             let half = 10f64.powf(rng.gen_range(-4.0..-1.5));
-            let off = [rng.gen_range(-half..half), rng.gen_range(-half..half), rng.gen_range(-half..half)];
+            let off = [
+                rng.gen_range(-half..half),
+                rng.gen_range(-half..half),
+                rng.gen_range(-half..half),
+            ];
             let c = sub(c_true, off);
             let level = cost_true * rng.gen_range(1.0..2.0);
             let order: Vec<u32> = (0..n as u32).collect();
@@ -419,19 +455,35 @@ mod tests {
             let t_ref = normalize(add(t_true, [0.05, -0.02, 0.01]));
             let verdict = cube_translation(&data, c, half, level, t_ref, &order, &cfg, &mut s, &mut cs);
             // The true pose (inside the cube, cost ≤ level) must be covered.
-            assert_ne!(verdict, CubeTranslation::Excluded, "trial {trial}: a cube holding a reaching pose was excluded");
+            assert_ne!(
+                verdict,
+                CubeTranslation::Excluded,
+                "trial {trial}: a cube holding a reaching pose was excluded"
+            );
             if let CubeTranslation::Within(bound) = verdict {
                 bounded += 1;
-                assert!(angle(t_true, t_ref) <= bound, "trial {trial}: true centre outside the bound");
+                assert!(
+                    angle(t_true, t_ref) <= bound,
+                    "trial {trial}: true centre outside the bound"
+                );
                 // Sampled rotations of the cube with their best centres.
                 for _ in 0..20 {
-                    let d = [rng.gen_range(-half..half), rng.gen_range(-half..half), rng.gen_range(-half..half)];
+                    let d = [
+                        rng.gen_range(-half..half),
+                        rng.gen_range(-half..half),
+                        rng.gen_range(-half..half),
+                    ];
                     let r = rotation_from_rotvec(add(c, d));
                     let mut s2 = Scratch::new();
-                    if let Some(o) = crate::fixed::fixed_rotation_optimum(&data, &r, None, 1e-9, &order, &mut s2) {
+                    if let Some(o) =
+                        crate::relpose::fixed_rotation::fixed_rotation_optimum(&data, &r, None, 1e-9, &order, &mut s2)
+                    {
                         if exact_cost(&data, &r, o.t) <= level {
                             checked += 1;
-                            assert!(angle(o.t, t_ref) <= bound, "trial {trial}: sampled reaching pose outside the bound");
+                            assert!(
+                                angle(o.t, t_ref) <= bound,
+                                "trial {trial}: sampled reaching pose outside the bound"
+                            );
                         }
                     }
                 }
@@ -445,12 +497,20 @@ mod tests {
     fn rotation_extent_covers_the_cube() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for _ in 0..200 {
-            let r_ref = rotation_from_rotvec([rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-1.0..1.0)]);
-            let c = [rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-1.0..1.0)];
+            let r_ref = rotation_from_rotvec([
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-1.0..1.0),
+            ]);
+            let c = [
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-1.0..1.0),
+            ];
             let h = 10f64.powf(rng.gen_range(-5.0..-0.5));
             let ext = rotation_extent(&r_ref, &[(c, h)]);
             for k in 0..30 {
-                let d = crate::bounds::cube_offset(&mut rng, h, k);
+                let d = crate::bnb::rotation_bound::cube_offset(&mut rng, h, k);
                 let r = rotation_from_rotvec(add(c, d));
                 assert!(rotation_distance(&r_ref, &r) <= ext);
             }

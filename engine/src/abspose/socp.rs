@@ -40,11 +40,18 @@ fn frame(w: V3) -> (V3, V3) {
 /// None fixes δr = 0 (zeroth order, fixed rotation).
 pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
     if cons.is_empty() {
-        return SocpAnswer::Feasible { c: [0.0; 3], dr: [0.0; 3] };
+        return SocpAnswer::Feasible {
+            c: [0.0; 3],
+            dr: [0.0; 3],
+        };
     }
     let n = if ball.is_some() { 6 } else { 3 };
     let m = 3 * cons.len() + if ball.is_some() { 4 } else { 0 };
-    let (mut ri, mut ci, mut vals) = (Vec::with_capacity(m * 6), Vec::with_capacity(m * 6), Vec::with_capacity(m * 6));
+    let (mut ri, mut ci, mut vals) = (
+        Vec::with_capacity(m * 6),
+        Vec::with_capacity(m * 6),
+        Vec::with_capacity(m * 6),
+    );
     let mut b = vec![0.0; m];
     let mut rows_t: Vec<[V3; 3]> = Vec::with_capacity(cons.len());
     for (k, con) in cons.iter().enumerate() {
@@ -86,7 +93,12 @@ pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
     let a = CscMatrix::new_from_triplets(m, n, ri, ci, vals);
     let p = CscMatrix::<f64>::zeros((n, n));
     let q = vec![0.0; n];
-    let settings = match DefaultSettingsBuilder::default().verbose(false).max_iter(80).presolve_enable(false).build() {
+    let settings = match DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(80)
+        .presolve_enable(false)
+        .build()
+    {
         Ok(s) => s,
         Err(_) => return SocpAnswer::Undecided,
     };
@@ -106,7 +118,10 @@ pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
                 Some(tau) => [tau * x[3], tau * x[4], tau * x[5]],
                 None => [0.0; 3],
             };
-            SocpAnswer::Feasible { c: [x[0], x[1], x[2]], dr }
+            SocpAnswer::Feasible {
+                c: [x[0], x[1], x[2]],
+                dr,
+            }
         }
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
             // λ_i = T_iᵀ z_i: the multiplier of constraint i in world coordinates.
@@ -172,7 +187,9 @@ pub fn verify_infeasible(cons: &[AngleConstraint], tau: f64, lambdas: &[V3]) -> 
         mu.push(m);
     }
     // Pivot: the multiplier deepest inside its cone.
-    let k = (0..n).max_by(|&i, &j| margin[i].partial_cmp(&margin[j]).unwrap()).unwrap();
+    let k = (0..n)
+        .max_by(|&i, &j| crate::bnb::cmp_f64(margin[i], margin[j]))
+        .unwrap();
     if margin[k] <= 0.0 {
         return false;
     }
@@ -219,7 +236,11 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn rand_unit(rng: &mut ChaCha8Rng) -> V3 {
-        normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)])
+        normalize([
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ])
     }
 
     /// Points seen from a known centre: feasible at any α > noise, and infeasible (verified) well below the
@@ -231,7 +252,11 @@ mod tests {
         let mut verified = 0;
         for trial in 0..300 {
             let n = 4 + trial % 20;
-            let c0 = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+            let c0 = [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ];
             let noise = 10f64.powf(rng.gen_range(-4.0..-1.0));
             let mut cons = vec![];
             for _ in 0..n {
@@ -241,15 +266,33 @@ mod tests {
                 let w = normalize(axpy(noise, rand_unit(&mut rng), d));
                 cons.push((w, x, angle(w, d)));
             }
-            let worst = cons.iter().map(|c| c.2).fold(0.0, f64::max);
+            let worst = cons.iter().map(|c| c.2).fold(0.0, crate::bnb::nan_max);
             // Feasible level: c0 itself satisfies every constraint at α = worst.
-            let feas: Vec<AngleConstraint> =
-                cons.iter().map(|&(w, x, _)| AngleConstraint { w, x, alpha: worst * 1.0000001 + 1e-12 }).collect();
-            assert!(!matches!(solve(&feas, None), SocpAnswer::VerifiedInfeasible), "trial {trial}");
-            assert!(!matches!(solve(&feas, Some(0.1)), SocpAnswer::VerifiedInfeasible), "trial {trial}");
+            let feas: Vec<AngleConstraint> = cons
+                .iter()
+                .map(|&(w, x, _)| AngleConstraint {
+                    w,
+                    x,
+                    alpha: worst * 1.0000001 + 1e-12,
+                })
+                .collect();
+            assert!(
+                !matches!(solve(&feas, None), SocpAnswer::VerifiedInfeasible),
+                "trial {trial}"
+            );
+            assert!(
+                !matches!(solve(&feas, Some(0.1)), SocpAnswer::VerifiedInfeasible),
+                "trial {trial}"
+            );
             // A much lower level is usually infeasible, and the verifier should accept most such certificates.
-            let low: Vec<AngleConstraint> =
-                cons.iter().map(|&(w, x, _)| AngleConstraint { w, x, alpha: worst * 0.01 }).collect();
+            let low: Vec<AngleConstraint> = cons
+                .iter()
+                .map(|&(w, x, _)| AngleConstraint {
+                    w,
+                    x,
+                    alpha: worst * 0.01,
+                })
+                .collect();
             if let SocpAnswer::VerifiedInfeasible = solve(&low, None) {
                 verified += 1;
             }
@@ -263,17 +306,33 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for _ in 0..2000 {
             let n = 2 + rng.gen_range(0..6);
-            let c0 = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+            let c0 = [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ];
             let cons: Vec<AngleConstraint> = (0..n)
                 .map(|_| {
                     let x = add(c0, scale(rand_unit(&mut rng), rng.gen_range(0.5..3.0)));
-                    AngleConstraint { w: normalize(sub(x, c0)), x, alpha: rng.gen_range(0.0..1.5) }
+                    AngleConstraint {
+                        w: normalize(sub(x, c0)),
+                        x,
+                        alpha: rng.gen_range(0.0..1.5),
+                    }
                 })
                 .collect();
-            let lambdas: Vec<V3> = (0..n).map(|_| scale(rand_unit(&mut rng), rng.gen_range(0.0..2.0))).collect();
+            let lambdas: Vec<V3> = (0..n)
+                .map(|_| scale(rand_unit(&mut rng), rng.gen_range(0.0..2.0)))
+                .collect();
             // c0 satisfies every constraint with δr = 0, so no certificate may be accepted.
             assert!(!verify_infeasible(&cons, 0.0, &lambdas));
-            assert!(!verify_infeasible(&cons, 0.3, &lambdas), "{:?} {:?} c0 {:?}", cons, lambdas, c0);
+            assert!(
+                !verify_infeasible(&cons, 0.3, &lambdas),
+                "{:?} {:?} c0 {:?}",
+                cons,
+                lambdas,
+                c0
+            );
         }
     }
 }

@@ -1,0 +1,9 @@
+//! The rotation-space branch-and-bound machinery both problems share: the cube queue (angle-axis cubes in the
+//! π-ball, split in eight), the rotation-distance bound of a cube, the time-boxed bounding pass that turns live
+//! cubes into a lower bound, and the status and statistics a search reports.
+
+pub mod queue;
+pub mod rotation_bound;
+pub mod status;
+
+pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};

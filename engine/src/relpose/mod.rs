@@ -1,0 +1,19 @@
+//! Relative pose (two calibrated views, Hartley & Kahl §4): the L∞-optimal rotation and unit translation of
+//! camera 2, certified by a branch-and-bound over rotations whose per-cube test is an exact 2-variable LP for
+//! the epipole (docs/method.md §2–§8).
+//!
+//! - `search`: the staged search (consistency at τ → certified region at k·UB → optimise to the gap).
+//! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
+//! - `coupled`: the coupled first-order cube test (§3.4). `lens`, `lp2d`: its geometric and LP primitives.
+//! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
+//! - `initial`: the first upper bound. `region`, `region_stage`: the certified pose region (§8).
+
+pub mod coupled;
+pub mod cube_test;
+pub mod fixed_rotation;
+pub mod initial;
+pub mod lens;
+pub mod lp2d;
+pub mod region;
+pub mod region_stage;
+pub mod search;
