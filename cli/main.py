@@ -463,5 +463,11 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
     sys.exit(EXIT_INCOMPLETE if bad or failed else EXIT_OK)
 
 
+try:  # certinit explain (issue 15): its own module
+    from .explain_cmd import explain as _explain
+except ImportError:  # run as a script (python cli/main.py)
+    from explain_cmd import explain as _explain  # type: ignore[no-redef]
+main.add_command(_explain)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

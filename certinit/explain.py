@@ -1,0 +1,613 @@
+"""Why one pair got the certificate it got (``certinit explain DATABASE --pair NAME1 NAME2 --out DIR``).
+
+The pair's verified inlier matches are read, cleaned and unprojected exactly as ``certinit certify`` does
+(:func:`certinit.colmap_io.pair_correspondences`) and certified again, in memory, through the same call
+(:func:`certinit.project.certify_correspondences`) with the settings stored in the pair's certificate row
+(``certinit_certificates.settings``), or certify's defaults when the pair has no row yet. The database is only
+read (a snapshot for pycolmap, a read-only SQLite connection for the certificate row): nothing is ever written
+to it.
+
+What is explained (:class:`PairExplanation`, ``explain.json`` and ``verdict.txt`` in the output directory):
+
+* the verdict: OPTIMAL / AMBIGUOUS / INCONSISTENT / a limit, and why, in one paragraph;
+* the search phases: cubes tested and surviving per subdivision depth, and the rotation volume left (cubic
+  radians of angle-axis space, ``survived · (2·half_side)³``);
+* the certified region: the proven extents (degrees) at level L = region_factor × UB, and a sample of the
+  region itself — rotations ``exp(ω) · R*`` (``ω`` in radians, ``R*`` = the certified cam2_from_cam1 rotation)
+  whose best translation reaches L, found by bisection along random directions with the engine's exact
+  fixed-rotation optimum; each such pose's baseline direction (camera-2 centre in the camera-1 frame) too;
+* the error profile: the exact L∞ error of every used correspondence under the certified pose (radians, and
+  pixels as ``tan(angle) · f`` at the pair's mean focal length f), worst first, against LB, UB, L and τ.
+
+Plots (``phases.png``, ``region.png``, ``errors.png``, and with images ``epipolar.png``) are drawn by
+:mod:`certinit.explain_plots`, which imports matplotlib / OpenCV only inside its functions.
+
+Frames: ``cam2_from_cam1`` maps camera-1 coordinates to camera-2 coordinates, x2 = R x1 + t, |t| = 1; camera 1
+is the pair's first image in COLMAP's stored order (image_id1 < image_id2), whatever order the user wrote.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import sqlite3
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple, Union
+
+import numpy as np
+
+from .colmap_io import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
+                        PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
+                        read_project)
+from .errors import CertinitError, InputError
+
+logger = logging.getLogger("certinit")
+
+#: correspondences listed (and drawn over the images) by default, worst first
+DEFAULT_WORST = 10
+#: random directions sampled for the region's boundary
+REGION_DIRECTIONS = 96
+
+
+class ExplainError(CertinitError):
+    """A one-line problem with explain's input (unknown image, no verified geometry, missing image file)."""
+
+
+@dataclass
+class PhaseRow:
+    """One subdivision depth of the search: cubes of half-side ``half_side_rad`` (radians)."""
+
+    depth: int
+    half_side_rad: float
+    tested: int
+    survived: int
+    pruned: int
+    volume_rad3: float
+    """Rotation volume left after this depth, cubic radians (angle-axis): survived · (2·half_side)³."""
+    seconds: float
+
+
+@dataclass
+class RegionSample:
+    """Boundary points of the certified region found by bisection, as offsets from the certified pose.
+
+    ``rotation_offsets_rad`` (K, 3): ω = log(R · R*ᵀ), radians, for rotations R whose best translation has an
+    exact L∞ error ≤ ``level_rad``; ``baseline_offsets_deg`` (K,): the angle (degrees) between that pose's
+    baseline direction and the certified one; ``costs_rad`` (K,): the exact error reached."""
+
+    level_rad: float
+    rotation_offsets_rad: np.ndarray
+    baseline_offsets_deg: np.ndarray
+    baseline_dirs: np.ndarray
+    """(K, 3) unit baseline directions (camera-2 centre in the camera-1 frame) of the sampled poses."""
+    costs_rad: np.ndarray
+    max_rotation_deg: float
+    max_baseline_deg: float
+
+
+@dataclass
+class PairExplanation:
+    """Everything ``certinit explain`` reports for one pair (angles in radians unless ``_deg``/``_px``)."""
+
+    database: str
+    pair_id: int
+    image_id1: int
+    image_id2: int
+    name1: str
+    name2: str
+    config: str
+    num_input: int
+    num_used: int
+    dropped: Dict[str, int]
+    focal_px: float
+    settings: Dict[str, Any]
+    settings_source: str
+    """"stored certificate" (the settings of the pair's row) or "defaults" (no row: certify's defaults)."""
+    status: str
+    verdict: str
+    upper_bound_rad: float
+    lower_bound_rad: float
+    initial_upper_bound_rad: float
+    max_error_rad: Optional[float]
+    """τ, radians (None: no consistency test)."""
+    region_level_rad: Optional[float]
+    rotation_extent_deg: Optional[float]
+    translation_extent_deg: Optional[float]
+    region_pinned: bool
+    ambiguous: bool
+    witness_rotation_deg: Optional[float]
+    witness_baseline_deg: Optional[float]
+    witness_cost_rad: Optional[float]
+    geometry_written_now: bool
+    """Would ``certify`` (with these settings) write this pair's geometry."""
+    not_written_reason: Optional[str]
+    rotation_wxyz: List[float]
+    translation: List[float]
+    cubes: int
+    seconds: float
+    phases: List[PhaseRow]
+    errors_rad: np.ndarray
+    """(N,) exact error of each used correspondence under the certified pose, radians (matches order)."""
+    matches: np.ndarray
+    """(N, 2) uint32 keypoint indices (image_id1, image_id2) of the used correspondences."""
+    points1_px: np.ndarray
+    points2_px: np.ndarray
+    stored: Optional[Dict[str, Any]] = None
+    """The pair's certificate row as stored (a subset of columns), or None."""
+    agrees_with_stored: Optional[bool] = None
+    region: Optional[RegionSample] = None
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    """(3, 3) certified rotation of cam2_from_cam1."""
+    witness_rotation: Optional[np.ndarray] = None
+    witness_translation: Optional[np.ndarray] = None
+    files: List[str] = field(default_factory=list)
+    camera1: Any = None
+    """pycolmap.Camera of image_id1 (for drawing; not in the JSON)."""
+    camera2: Any = None
+
+    # ------------------------------------------------------------------------------------------
+    def px(self, angle_rad: Optional[float]) -> Optional[float]:
+        """An angle (radians) as pixels on the image plane of focal length ``focal_px``: tan(angle)·f."""
+        if angle_rad is None or not math.isfinite(angle_rad):
+            return None
+        return math.tan(angle_rad) * self.focal_px
+
+    @property
+    def worst_order(self) -> np.ndarray:
+        """Indices of the used correspondences, largest error first."""
+        return np.argsort(-self.errors_rad, kind="stable")
+
+    def worst(self, n: int = DEFAULT_WORST) -> List[Dict[str, Any]]:
+        """The ``n`` worst correspondences: keypoint indices, pixel positions and errors (rad, px)."""
+        rows = []
+        for i in self.worst_order[:n]:
+            e = float(self.errors_rad[i])
+            rows.append({"index": int(i), "keypoint1": int(self.matches[i, 0]), "keypoint2": int(self.matches[i, 1]),
+                         "xy1_px": [float(v) for v in self.points1_px[i]],
+                         "xy2_px": [float(v) for v in self.points2_px[i]],
+                         "error_rad": e, "error_px": self.px(e)})
+        return rows
+
+    def to_json(self, worst: int = DEFAULT_WORST) -> Dict[str, Any]:
+        """The explanation as plain JSON types (per-correspondence arrays included)."""
+        px = self.px
+        d: Dict[str, Any] = {
+            "database": self.database, "pair_id": self.pair_id, "image_id1": self.image_id1,
+            "image_id2": self.image_id2, "image_name1": self.name1, "image_name2": self.name2,
+            "config": self.config, "num_input": self.num_input, "num_used": self.num_used, "dropped": self.dropped,
+            "focal_px": self.focal_px, "settings": self.settings, "settings_source": self.settings_source,
+            "status": self.status, "verdict": self.verdict,
+            "upper_bound_rad": self.upper_bound_rad, "lower_bound_rad": self.lower_bound_rad,
+            "upper_bound_px": px(self.upper_bound_rad), "lower_bound_px": px(self.lower_bound_rad),
+            "initial_upper_bound_rad": self.initial_upper_bound_rad, "max_error_rad": self.max_error_rad,
+            "region_level_rad": self.region_level_rad, "rotation_extent_deg": self.rotation_extent_deg,
+            "translation_extent_deg": self.translation_extent_deg, "region_pinned": self.region_pinned,
+            "ambiguous": self.ambiguous, "witness_rotation_deg": self.witness_rotation_deg,
+            "witness_baseline_deg": self.witness_baseline_deg, "witness_cost_rad": self.witness_cost_rad,
+            "geometry_written_now": self.geometry_written_now, "not_written_reason": self.not_written_reason,
+            "cam2_from_cam1": {"qw_qx_qy_qz": self.rotation_wxyz, "t": self.translation},
+            "cubes": self.cubes, "seconds": self.seconds,
+            "phases": [dataclasses.asdict(p) for p in self.phases],
+            "errors_rad": [float(e) for e in self.errors_rad],
+            "worst": self.worst(worst),
+            "stored": self.stored, "agrees_with_stored": self.agrees_with_stored,
+            "files": self.files,
+        }
+        if self.region is not None:
+            r = self.region
+            d["region_sample"] = {
+                "level_rad": r.level_rad, "num_points": int(len(r.costs_rad)),
+                "max_rotation_deg": r.max_rotation_deg, "max_baseline_deg": r.max_baseline_deg,
+                "rotation_offsets_rad": r.rotation_offsets_rad.tolist(),
+                "baseline_offsets_deg": r.baseline_offsets_deg.tolist()}
+        return d
+
+    def text(self, worst: int = DEFAULT_WORST) -> str:
+        """The human-readable report (``verdict.txt``)."""
+        px = self.px
+
+        def fpx(a: Optional[float]) -> str:
+            v = px(a)
+            return "n/a" if v is None else f"{v:.3f} px"
+
+        lines = [f"pair {self.name1} {self.name2} (image ids {self.image_id1} < {self.image_id2}, "
+                 f"pair_id {self.pair_id}, COLMAP config {self.config})",
+                 f"{self.status}: {self.verdict}", ""]
+        drop = ", ".join(f"{k} {v}" for k, v in sorted(self.dropped.items())) or "none"
+        lines.append(f"correspondences: {self.num_input} inlier matches read, {self.num_used} used "
+                     f"(dropped: {drop}); f = {self.focal_px:.1f} px")
+        lines.append(f"bounds: UB {fpx(self.upper_bound_rad)} ({self.upper_bound_rad * 1e3:.4f} mrad), "
+                     f"LB {fpx(self.lower_bound_rad)} ({self.lower_bound_rad * 1e3:.4f} mrad); "
+                     f"starting pose {fpx(self.initial_upper_bound_rad)}")
+        if self.max_error_rad is not None:
+            lines.append(f"tau (--max-error-px) {fpx(self.max_error_rad)}")
+        if self.region_level_rad is not None:
+            lines.append(f"certified region at L = {fpx(self.region_level_rad)}: rotation within "
+                         f"{_deg(self.rotation_extent_deg)}, baseline direction within "
+                         f"{_deg(self.translation_extent_deg)} of the certified pose"
+                         + (" (pinned down)" if self.region_pinned else " (not pinned down)"))
+        if self.region is not None and len(self.region.costs_rad):
+            lines.append(f"region sample: {len(self.region.costs_rad)} boundary poses found, up to "
+                         f"{self.region.max_rotation_deg:.3f}° in rotation and {self.region.max_baseline_deg:.3f}° in "
+                         "baseline direction away (achieved poses: inner bounds on the extents)")
+        if self.witness_rotation_deg is not None:
+            lines.append(f"witness: {_deg(self.witness_rotation_deg)} in rotation, "
+                         f"{_deg(self.witness_baseline_deg)} in baseline direction away, error "
+                         f"{fpx(self.witness_cost_rad)}")
+        lines.append(f"written by certify with these settings: {'yes' if self.geometry_written_now else 'no'}"
+                     + (f" ({self.not_written_reason})" if self.not_written_reason else ""))
+        lines.append(f"search: {self.cubes} cubes in {len(self.phases)} phases, {self.seconds:.2f} s")
+        lines.append("")
+        lines.append("phase  half-side(rad)  tested  survived  volume(rad^3)")
+        for p in self.phases:
+            lines.append(f"{p.depth:5d}  {p.half_side_rad:14.3e}  {p.tested:6d}  {p.survived:8d}  {p.volume_rad3:12.3e}")
+        lines.append("")
+        lines.append(f"worst {min(worst, self.num_used)} correspondences (error under the certified pose):")
+        for w in self.worst(worst):
+            lines.append(f"  #{w['index']:<5d} kp {w['keypoint1']:>6d} ({w['xy1_px'][0]:8.2f},{w['xy1_px'][1]:8.2f}) "
+                         f"<-> kp {w['keypoint2']:>6d} ({w['xy2_px'][0]:8.2f},{w['xy2_px'][1]:8.2f})  "
+                         f"{fpx(w['error_rad'])}")
+        if self.stored is not None:
+            lines.append("")
+            s = self.stored
+            lines.append(f"stored certificate: {s.get('status')}, UB {_num(s.get('upper_bound_px'), 'px')}, "
+                         f"LB {_num(s.get('lower_bound_px'), 'px')}, geometry_written {s.get('geometry_written')}, "
+                         f"created {s.get('created_at')}")
+            if self.agrees_with_stored is False:
+                lines.append("  the re-run differs from the stored certificate (status, or UB/LB beyond the gap): the "
+                             "inputs or the certinit version changed since, or a time limit was hit")
+        else:
+            lines.append("")
+            lines.append("no stored certificate for this pair: certified now, in memory, with certify's defaults")
+        lines.append("(explain never writes to the database)")
+        return "\n".join(lines) + "\n"
+
+
+def _deg(v: Optional[float]) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.3f}°"
+
+
+def _num(v: Any, unit: str) -> str:
+    return "n/a" if v is None else f"{float(v):.3f} {unit}"
+
+
+# ----------------------------------------------------------------------------------------------
+# rotations
+# ----------------------------------------------------------------------------------------------
+def rotation_exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the angle-axis vector ``w`` (radians), Rodrigues' formula."""
+    th = float(np.linalg.norm(w))
+    if th < 1e-15:
+        return np.eye(3)
+    k = np.asarray(w, float) / th
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * kx @ kx
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """Angle-axis vector (radians) of the rotation matrix ``R``."""
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    th = math.acos(c)
+    if th < 1e-12:
+        return np.zeros(3)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if math.pi - th < 1e-6:  # near π: from the symmetric part
+        M = (R + np.eye(3)) / 2.0
+        k = np.sqrt(np.maximum(np.diag(M), 0.0))
+        k = k * np.sign(np.where(v == 0, 1.0, v))
+        return th * k / max(np.linalg.norm(k), 1e-15)
+    return th * v / (2.0 * math.sin(th))
+
+
+def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (degrees) of the rotation between ``Ra`` and ``Rb``."""
+    c = (float(np.trace(Ra.T @ Rb)) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < 1e-12 or nb < 1e-12:
+        return float("nan")
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b) / (na * nb)))))
+
+
+def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, rays2: np.ndarray,
+                  level_rad: float, max_radius_rad: float, *, directions: int = REGION_DIRECTIONS,
+                  steps: int = 10, seed: int = 0, time_budget_s: float = 10.0) -> RegionSample:
+    """Boundary points of {R : min over baselines of the exact L∞ error ≤ ``level_rad``} around ``rotation``.
+
+    Along each of ``directions`` random unit directions u (angle-axis), s ∈ [0, ``max_radius_rad``] is bisected
+    for the largest s at which R = exp(s·u)·``rotation`` still has a baseline reaching the level (the engine's
+    exact fixed-rotation optimum, :func:`certinit._core.fixed_rotation_optimum`; its upper value is an achieved
+    cost, so every returned point is a pose of the region). The region need not be star-shaped: these are
+    inner points of it, so the largest offsets are lower bounds on the true extents. ``centre``: the certified
+    unit baseline (camera-2 centre in the camera-1 frame). Angles in radians."""
+    from . import _core
+
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(directions, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t_end = time.perf_counter() + time_budget_s
+    offs, cdirs, costs = [], [], []
+
+    def cost_at(w: np.ndarray) -> Tuple[float, np.ndarray]:
+        R = rotation_exp(w) @ rotation
+        _lo, hi, c, _ok = _core.fixed_rotation_optimum(np.ascontiguousarray(R), rays1, rays2, 1e-6)
+        return float(hi), np.asarray(c, float)
+
+    for d in u:
+        if time.perf_counter() > t_end:
+            break
+        lo, hi = 0.0, float(max_radius_rad)
+        best: Optional[Tuple[float, float, np.ndarray]] = None
+        cost_hi, c_hi = cost_at(hi * d)
+        if cost_hi <= level_rad:
+            best = (hi, cost_hi, c_hi)
+        else:
+            for _ in range(steps):
+                mid = 0.5 * (lo + hi)
+                cm, cc = cost_at(mid * d)
+                if cm <= level_rad:
+                    lo, best = mid, (mid, cm, cc)
+                else:
+                    hi = mid
+        if best is not None:
+            s, cm, cc = best
+            offs.append(s * d)
+            cdirs.append(cc / max(np.linalg.norm(cc), 1e-15))
+            costs.append(cm)
+    offs_a = np.asarray(offs, float).reshape(-1, 3)
+    cd = np.asarray(cdirs, float).reshape(-1, 3)
+    base = [_angle_deg(c, centre) for c in cd]
+    rot_deg = np.degrees(np.linalg.norm(offs_a, axis=1)) if len(offs_a) else np.zeros(0)
+    return RegionSample(level_rad=float(level_rad), rotation_offsets_rad=offs_a,
+                        baseline_offsets_deg=np.asarray(base, float), baseline_dirs=cd,
+                        costs_rad=np.asarray(costs, float),
+                        max_rotation_deg=float(rot_deg.max()) if len(rot_deg) else 0.0,
+                        max_baseline_deg=float(np.nanmax(base)) if len(base) and np.isfinite(base).any() else 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# reading the pair
+# ----------------------------------------------------------------------------------------------
+def _resolve(project: ColmapProject, token: str) -> int:
+    from .pairs import resolve_image
+    try:
+        return resolve_image(project, token, where="--pair")
+    except PairSelectionError as e:
+        raise ExplainError(f"{project.path}: {e}") from None
+
+
+def _stored_row(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
+    """The pair's ``certinit_certificates`` row (read-only), or None."""
+    from .db_access import connect_read
+    con = connect_read(database)
+    try:
+        has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
+                          ).fetchone()
+        if not has:
+            return None
+        con.row_factory = sqlite3.Row
+        r = con.execute("SELECT * FROM certinit_certificates WHERE pair_id = ?", (int(pair_id),)).fetchone()
+        return dict(r) if r is not None else None
+    finally:
+        con.close()
+
+
+def _settings_from_row(row: Optional[Dict[str, Any]]):
+    """CertifySettings of a stored row (unknown keys ignored), or certify's defaults."""
+    from .project import CertifySettings
+    if row is None or not row.get("settings"):
+        return CertifySettings(), "defaults"
+    try:
+        stored = json.loads(row["settings"])
+    except (TypeError, ValueError):
+        logger.warning("the stored settings of this pair are not JSON; using certify's defaults")
+        return CertifySettings(), "defaults"
+    names = {f.name for f in dataclasses.fields(CertifySettings)}
+    if "gap" in stored and "gap_tol" not in stored:
+        stored["gap_tol"] = stored["gap"]
+    kw = {k: v for k, v in stored.items() if k in names}
+    try:
+        return CertifySettings(**kw), "stored certificate"
+    except TypeError:  # pragma: no cover - defensive
+        return CertifySettings(), "defaults"
+
+
+def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
+              ) -> Tuple[ColmapProject, PairCorrespondences]:
+    """The project (cameras, images, both images' keypoints) and the pair's valid correspondences.
+
+    Raises :class:`ExplainError` (one line, naming the database and the pair) for an unknown image, the same
+    image twice, a pair without a verified geometry, or a per-pair data problem."""
+    database = os.fspath(database)
+    check_database(database, for_writing=False)
+    head = read_project(database, with_keypoints=False, check=False)
+    i1, i2 = _resolve(head, str(name1)), _resolve(head, str(name2))
+    if i1 == i2:
+        raise ExplainError(f"{database}: --pair {name1!r} {name2!r}: the same image twice")
+    pid = pair_id_from_image_ids(i1, i2)
+    a, b = sorted((i1, i2))
+    label = f"{head.images[a].name} {head.images[b].name}"
+    rec = head.geometries.get(pid)
+    if rec is None:
+        raise ExplainError(f"{database}: pair {label}: no two-view geometry (the images were not matched, or "
+                           "geometric verification found no inliers)")
+    if rec.config not in CERTIFIABLE_CONFIGS:
+        raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
+                           f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
+    project = read_project(database, keypoints_for=[a, b], check=False)
+    pc = pair_correspondences(project, pid, BearingCache(project))
+    if pc.error is not None:
+        raise ExplainError(f"{database}: pair {label}: {pc.error}")
+    if pc.num_used < 5:
+        raise ExplainError(f"{database}: pair {label}: only {pc.num_used} valid correspondences "
+                           f"({pc.num_input} read); the relative pose needs at least 5")
+    return project, pc
+
+
+def _quat_wxyz(R: np.ndarray) -> List[float]:
+    from .database_writer import quat_wxyz_from_matrix
+    return [float(v) for v in quat_wxyz_from_matrix(R)]
+
+
+def _verdict(ex: PairExplanation, settings) -> str:
+    """One paragraph: the status and why."""
+    px = ex.px
+    f = lambda a: "n/a" if px(a) is None else f"{px(a):.2f} px"  # noqa: E731
+    n = ex.num_used
+    st = ex.status
+    if st == "INCONSISTENT":
+        worst = ex.worst(3)
+        return (f"proven: no calibrated relative pose fits all {n} correspondences within tau = "
+                f"{f(ex.max_error_rad)} (lower bound {f(ex.lower_bound_rad)} >= tau). Wrong intrinsics, an "
+                f"uncalibrated/planar configuration forced into a calibrated model, mismatches or two motions; the "
+                f"worst correspondences under the best pose found are at "
+                + ", ".join(f(w["error_rad"]) for w in worst) + ".")
+    if st == "AMBIGUOUS":
+        return (f"a witness pose {_deg(ex.witness_rotation_deg)} away in rotation and "
+                f"{_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
+                f"{f(ex.witness_cost_rad)} <= L = {settings.region_factor:g} x UB = {f(ex.region_level_rad)} "
+                f"(thresholds {settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°): "
+                f"many poses fit these {n} inliers about equally well (pure rotation, a plane, a narrow field of "
+                "view, few or clustered points), so the minimax pose is not more right than the witness.")
+    if st == "OPTIMAL":
+        s = (f"the certified L-infinity optimum of {n} correspondences: UB {f(ex.upper_bound_rad)}, "
+             f"LB {f(ex.lower_bound_rad)} (no pose does better than LB).")
+        if ex.rotation_extent_deg is not None and math.isfinite(ex.rotation_extent_deg):
+            s += (f" Every pose within L = {f(ex.region_level_rad)} is within {_deg(ex.rotation_extent_deg)} in "
+                  f"rotation and {_deg(ex.translation_extent_deg)} in baseline direction of it"
+                  + (": pinned down." if ex.region_pinned else
+                     f": not pinned down (thresholds {settings.max_rotation_extent_deg:g}° / "
+                     f"{settings.max_translation_extent_deg:g}°)."))
+        if settings.max_error_px is not None and px(ex.upper_bound_rad) is not None \
+                and px(ex.upper_bound_rad) > settings.max_error_px:
+            s += f" Its UB is above tau = {settings.max_error_px:g} px."
+        return s
+    return (f"the search stopped at a limit ({st}) before a decision; the bounds are valid: UB "
+            f"{f(ex.upper_bound_rad)}, LB {f(ex.lower_bound_rad)}. More --time-limit may decide it.")
+
+
+def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], *,
+                 time_limit_s: Optional[float] = None, threads: Optional[int] = None,
+                 region_sample: bool = True) -> PairExplanation:
+    """Certify one pair again, in memory, and explain the result (see the module docstring).
+
+    ``name1``/``name2``: image names or ids, either order. ``time_limit_s`` overrides the stored/default time
+    limit (seconds). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
+    with one-line messages."""
+    from .project import PairResult, certify_correspondences, pair_focal_px
+
+    project, pc = read_pair(database, name1, name2)
+    row = _stored_row(os.fspath(database), pc.pair_id)
+    settings, source = _settings_from_row(row)
+    if time_limit_s is not None:
+        settings = dataclasses.replace(settings, time_limit_s=float(time_limit_s))
+    focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
+    t0 = time.perf_counter()
+    try:
+        cert = certify_correspondences(pc, settings, focal_px=focal, threads=threads)
+    except InputError as e:
+        raise ExplainError(f"{database}: pair {pc.name1} {pc.name2}: {e}") from None
+    seconds = time.perf_counter() - t0
+    # the write decision exactly as certify takes it
+    pr = PairResult(
+        pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1, name2=pc.name2,
+        status=cert.status.name, num_input=pc.num_input, num_used=pc.num_used, focal_px=focal)
+    pr.upper_bound_rad, pr.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
+    pr.rotation = np.asarray(cert.rotation, float)
+    t = np.asarray(cert.translation, float)
+    nt = float(np.linalg.norm(t))
+    pr.translation = t / nt if nt > 1e-12 else np.zeros(3)
+    if math.isfinite(cert.region_level_rad):
+        pr.region_level_rad = float(cert.region_level_rad)
+        pr.rotation_extent_deg = float(cert.rotation_extent_deg)
+        pr.translation_extent_deg = float(cert.translation_extent_deg)
+        pr.region_pinned = bool(cert.region_pinned)
+    pr.ambiguous = bool(cert.ambiguous)
+    if cert.witness is not None:
+        pr.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
+        pr.witness_translation = np.asarray(cert.witness.translation, float)
+        pr.witness_cost_rad = float(cert.witness_cost_rad)
+    if not cert.status.is_final:
+        pr.reason = f"gap not reached ({cert.status.value})"
+    written, reason = pr.geometry_decision(settings)
+
+    phases = [PhaseRow(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, survived=p.survived,
+                       pruned=p.tested - p.survived, volume_rad3=p.survived * (2.0 * p.half_side_rad) ** 3,
+                       seconds=p.seconds) for p in cert.stats.phases]
+    kp1, kp2 = project.keypoints[pc.image_id1], project.keypoints[pc.image_id2]
+    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal)
+    ex = PairExplanation(
+        database=os.fspath(database), pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2,
+        name1=pc.name1, name2=pc.name2, config=CONFIG_NAMES.get(pc.config, str(pc.config)),
+        num_input=pc.num_input, num_used=pc.num_used, dropped=dict(pc.dropped), focal_px=float(focal),
+        settings=settings.as_dict(), settings_source=source, status=cert.status.name, verdict="",
+        upper_bound_rad=float(cert.upper_bound_rad), lower_bound_rad=float(cert.lower_bound_rad),
+        initial_upper_bound_rad=float(cert.stats.initial_upper_bound_rad), max_error_rad=tau,
+        region_level_rad=pr.region_level_rad, rotation_extent_deg=pr.rotation_extent_deg,
+        translation_extent_deg=pr.translation_extent_deg, region_pinned=pr.region_pinned,
+        ambiguous=pr.ambiguous, witness_rotation_deg=pr.witness_rotation_deg,
+        witness_baseline_deg=pr.witness_translation_deg, witness_cost_rad=pr.witness_cost_rad,
+        geometry_written_now=bool(written), not_written_reason=reason,
+        rotation_wxyz=_quat_wxyz(pr.rotation), translation=[float(v) for v in pr.translation],
+        cubes=int(cert.stats.cubes_tested), seconds=seconds, phases=phases,
+        errors_rad=np.asarray(cert.errors_rad, float), matches=pc.matches,
+        points1_px=kp1[pc.matches[:, 0].astype(np.int64)], points2_px=kp2[pc.matches[:, 1].astype(np.int64)],
+        rotation=pr.rotation, witness_rotation=pr.witness_rotation, witness_translation=pr.witness_translation,
+        camera1=project.camera_of(pc.image_id1), camera2=project.camera_of(pc.image_id2))
+    ex.verdict = _verdict(ex, settings)
+    if row is not None:
+        keep = ("status", "reason", "upper_bound_rad", "lower_bound_rad", "upper_bound_px", "lower_bound_px",
+                "rotation_extent_deg", "translation_extent_deg", "geometry_written", "num_used", "cubes", "seconds",
+                "certinit_version", "created_at")
+        ex.stored = {k: row.get(k) for k in keep if k in row}
+        ub, lb = row.get("upper_bound_rad"), row.get("lower_bound_rad")
+        gap = max(settings.gap_abs, settings.gap_tol * ex.upper_bound_rad)
+        same = row.get("status") == ex.status
+        if same and ub is not None and lb is not None:
+            same = abs(float(ub) - ex.upper_bound_rad) <= 2 * gap + 1e-12 and \
+                float(lb) <= ex.upper_bound_rad + 1e-12 and ex.lower_bound_rad <= float(ub) + 1e-12
+        ex.agrees_with_stored = bool(same)
+    if region_sample and ex.region_level_rad is not None and math.isfinite(ex.region_level_rad):
+        radius = ex.rotation_extent_deg if ex.rotation_extent_deg is not None else float("nan")
+        if ex.witness_rotation_deg is not None:
+            radius = max(radius if math.isfinite(radius) else 0.0, 1.5 * ex.witness_rotation_deg)
+        if not math.isfinite(radius) or radius <= 0:
+            radius = 2.0 * settings.max_rotation_extent_deg
+        radius = min(math.radians(radius) * 1.05, math.pi / 2)
+        centre = -pr.rotation.T @ pr.translation
+        ex.region = sample_region(pr.rotation, centre, pc.rays1, pc.rays2, ex.region_level_rad, radius)
+    logger.debug("explain %s %s: %s in %.2f s", pc.name1, pc.name2, ex.status, seconds)
+    return ex
+
+
+def write_outputs(ex: PairExplanation, out_dir: str, *, images_dir: Optional[str] = None, plots: bool = True,
+                  worst: int = DEFAULT_WORST) -> List[str]:
+    """Write ``verdict.txt``, ``explain.json`` and (``plots``) the PNGs into ``out_dir``; with ``images_dir`` the
+    worst correspondences and their epipolar curves over both images (``epipolar.png``). Returns the paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    paths: List[str] = []
+    if plots:
+        from . import explain_plots as xp
+        paths.append(xp.plot_phases(ex, os.path.join(out_dir, "phases.png")))
+        paths.append(xp.plot_region(ex, os.path.join(out_dir, "region.png")))
+        paths.append(xp.plot_errors(ex, os.path.join(out_dir, "errors.png")))
+    if images_dir is not None:
+        from . import explain_plots as xp
+        paths.append(xp.draw_epipolar(ex, images_dir, os.path.join(out_dir, "epipolar.png"), worst=worst))
+    txt = os.path.join(out_dir, "verdict.txt")
+    js = os.path.join(out_dir, "explain.json")
+    paths += [txt, js]
+    ex.files = [os.path.basename(p) for p in paths]
+    with open(txt, "w", encoding="utf-8") as fh:
+        fh.write(ex.text(worst))
+    with open(js, "w", encoding="utf-8") as fh:
+        json.dump(ex.to_json(worst), fh, indent=1, allow_nan=True)
+        fh.write("\n")
+    return paths
