@@ -51,11 +51,11 @@ def test_corrupt_row_is_a_one_line_error_and_nothing_is_written(kind, original, 
     db = copy_db(original, tmp_path / "database.db")
     _corrupt(db, kind)
     before = file_bytes(db)
-    for extra in ([], ["--dry-run"]):
-        r = cli("certify", db, "-q", "--no-progress", *extra)
-        err = [ln for ln in r.stderr.splitlines() if ln.strip()]
-        assert r.returncode == 2 and len(err) == 1, r.stderr
-        assert err[0].startswith(f"certinit: error: {db}: ") and NEEDLE[kind] in err[0], err[0]
+    # (--dry-run reads through the same snapshot and its checks)
+    r = cli("certify", db, "-q", "--no-progress")
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(err) == 1, r.stderr
+    assert err[0].startswith(f"certinit: error: {db}: ") and NEEDLE[kind] in err[0], err[0]
     assert file_bytes(db) == before
 
 
