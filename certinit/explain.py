@@ -225,7 +225,11 @@ class PairExplanation:
                      f"starting pose {fpx(self.initial_upper_bound_rad)}")
         if self.max_error_rad is not None:
             lines.append(f"tau (--max-error-px) {fpx(self.max_error_rad)}")
-        if self.region_level_rad is not None:
+        if self.region_level_rad is not None and self.rotation_extent_deg is not None \
+                and self.rotation_extent_deg >= 179.9:
+            lines.append(f"region at L = {fpx(self.region_level_rad)}: not bounded (the search stopped at the "
+                         "witness below instead of bounding it)")
+        elif self.region_level_rad is not None:
             lines.append(f"certified region at L = {fpx(self.region_level_rad)}: rotation within "
                          f"{_deg(self.rotation_extent_deg)}, baseline direction within "
                          f"{_deg(self.translation_extent_deg)} of the certified pose"
@@ -318,7 +322,8 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, rays2: np.ndarray,
                   level_rad: float, max_radius_rad: float, *, directions: int = REGION_DIRECTIONS,
-                  steps: int = 10, seed: int = 0, time_budget_s: float = 10.0) -> RegionSample:
+                  steps: int = 10, seed: int = 0, time_budget_s: float = 10.0,
+                  extra_directions: Optional[np.ndarray] = None) -> RegionSample:
     """Boundary points of {R : min over baselines of the exact L∞ error ≤ ``level_rad``} around ``rotation``.
 
     Along each of ``directions`` random unit directions u (angle-axis), s ∈ [0, ``max_radius_rad``] is bisected
@@ -326,11 +331,14 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
     exact fixed-rotation optimum, :func:`certinit._core.fixed_rotation_optimum`; its upper value is an achieved
     cost, so every returned point is a pose of the region). The region need not be star-shaped: these are
     inner points of it, so the largest offsets are lower bounds on the true extents. ``centre``: the certified
-    unit baseline (camera-2 centre in the camera-1 frame). Angles in radians."""
+    unit baseline (camera-2 centre in the camera-1 frame). ``extra_directions`` (K, 3) are bisected first (the
+    witness's direction). Angles in radians."""
     from . import _core
 
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(directions, 3))
+    if extra_directions is not None and len(extra_directions):
+        u = np.vstack([np.asarray(extra_directions, float).reshape(-1, 3), u])
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     t_end = time.perf_counter() + time_budget_s
     offs, cdirs, costs = [], [], []
@@ -582,7 +590,13 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
             radius = 2.0 * settings.max_rotation_extent_deg
         radius = min(math.radians(radius) * 1.05, math.pi / 2)
         centre = -pr.rotation.T @ pr.translation
-        ex.region = sample_region(pr.rotation, centre, pc.rays1, pc.rays2, ex.region_level_rad, radius)
+        extra = None
+        if pr.witness_rotation is not None:
+            w = rotation_log(pr.witness_rotation @ pr.rotation.T)
+            if np.linalg.norm(w) > 1e-12:
+                extra = np.vstack([w, -w])
+        ex.region = sample_region(pr.rotation, centre, pc.rays1, pc.rays2, ex.region_level_rad, radius,
+                                  extra_directions=extra)
     logger.debug("explain %s %s: %s in %.2f s", pc.name1, pc.name2, ex.status, seconds)
     return ex
 

@@ -93,7 +93,7 @@ def plot_region(ex: PairExplanation, path: str) -> str:
         for ax, (i, j) in zip(axes[:2], ((0, 1), (0, 2))):
             sc = ax.scatter(off[:, i], off[:, j], c=[px(c) for c in reg.costs_rad], s=12, cmap="viridis")
             ax.plot([0], [0], "r+", ms=12, mew=2, label="certified rotation")
-            if math.isfinite(ext):
+            if math.isfinite(ext) and ext < 90:  # an unbounded region (search stopped at a witness) is 180°
                 th = np.linspace(0, 2 * np.pi, 200)
                 ax.plot(ext * np.cos(th), ext * np.sin(th), "k--", lw=1, label=f"proven extent {ext:.3f}°")
             if w_off is not None:
@@ -116,7 +116,7 @@ def plot_region(ex: PairExplanation, path: str) -> str:
         ax.scatter(ang[0], ang[1], s=12, c="C1")
         ax.plot([0], [0], "r+", ms=12, mew=2, label="certified baseline")
         te = ex.translation_extent_deg
-        if te is not None and math.isfinite(te):
+        if te is not None and math.isfinite(te) and te < 90:
             th = np.linspace(0, 2 * np.pi, 200)
             ax.plot(te * np.cos(th), te * np.sin(th), "k--", lw=1, label=f"proven extent {te:.3f}°")
         ax.set_xlabel("baseline offset, tangent axis 1 (deg)")

@@ -86,6 +86,10 @@ def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Opti
             from certinit.explain_plots import _plt
             _plt()  # fail early (exit 2) when matplotlib is missing
         from certinit.explain import explain_pair, write_outputs
+        if images_dir is not None:
+            import os
+            if not os.path.isdir(images_dir):
+                raise CertinitError(f"{images_dir}: not a directory (--images)")
         ex = explain_pair(database, pair[0], pair[1], time_limit_s=time_limit, threads=threads,
                           region_sample=not no_region_sample)
         if images_dir is not None:
