@@ -24,7 +24,7 @@ from .reconstruct import (
     reconstruct,
 )
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 logging.getLogger("certinit").addHandler(logging.NullHandler())
 

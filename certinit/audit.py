@@ -49,12 +49,15 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple, 
 import numpy as np
 
 from . import audit_store
+from ._version import __version__
+from .camera_pose import certify_camera_pose
 from .bounds_view import BoundsInPixels
 from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, ColmapProject, PairSelectionError, ProjectError,
                         check_database, image_ids_from_pair_id, keypoint_bearings, pair_correspondences,
                         pair_id_from_image_ids, read_project)
 from .pairs import read_pairs_file, resolve_image
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
+from .relative_pose import certify_relative_pose
 
 logger = logging.getLogger("certinit")
 
@@ -568,7 +571,6 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
     """Audit one pair: ``pc`` its :class:`~certinit.colmap_io.PairCorrespondences` (stored order), ``model_pose``
     the model's ``cam2_from_cam1`` (pycolmap.Rigid3d, any translation scale). Never raises for per-pair
     problems (they end up in ``status``/``reason``)."""
-    import certinit
     import pycolmap
 
     item = AuditItem(kind=PAIR, item_id=int(pc.pair_id), image_id1=int(pc.image_id1), name1=pc.name1,
@@ -592,7 +594,7 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
     item.model_pose = pycolmap.Rigid3d(pycolmap.Rotation3d(R), t / n)
     try:
         item.model_error_rad = float(np.max(relative_pose_error(R, t, pc.rays1, pc.rays2)))
-        cert = certinit.certify_relative_pose(
+        cert = certify_relative_pose(
             pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
             time_limit_s=settings.time_limit_s, threads=threads, initial_pose=item.model_pose)
     except Exception as e:  # engine failure: reported per item, the run goes on
@@ -638,8 +640,6 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
     """Audit one image's pose ``cam_from_world`` (pycolmap.Rigid3d) on its observations: ``points3D`` (N, 3)
     world coordinates of the model, ``rays`` (N, 3) unit bearings in the camera frame. Never raises for
     per-image problems."""
-    import certinit
-
     item = AuditItem(kind=IMAGE, item_id=int(image_id), image_id1=int(image_id), name1=name,
                      num_used=int(points3D.shape[0]), num_dropped=num_dropped, focal_px=focal_px,
                      model_pose=cam_from_world, ratio_floor_rad=settings.gap_abs)
@@ -653,7 +653,7 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
     t = np.asarray(cam_from_world.translation, float).copy()
     item.model_error_rad = float(np.max(camera_pose_errors(R, t, points3D, rays)))
     try:
-        cert = certinit.certify_camera_pose(
+        cert = certify_camera_pose(
             points3D, rays, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs, time_limit_s=settings.time_limit_s,
             threads=threads, initial_pose=cam_from_world, bound=settings.bound)
     except Exception as e:  # engine failure: reported per item, the run goes on
@@ -700,11 +700,7 @@ def image_observations(rec, image_id: int, keypoints: np.ndarray, camera, *, tol
 # the whole model
 # --------------------------------------------------------------------------------------
 def _version() -> str:
-    try:
-        import certinit
-        return str(getattr(certinit, "__version__", "unknown"))
-    except Exception:  # pragma: no cover
-        return "unknown"
+    return __version__
 
 
 def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = None, images: SelectionSpec = None,

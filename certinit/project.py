@@ -33,6 +33,7 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ._version import __version__
 from .bounds_view import BoundsInPixels
 from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
@@ -56,11 +57,7 @@ WRITE_ALL = "all"
 
 
 def _version() -> str:
-    try:
-        import certinit
-        return str(getattr(certinit, "__version__", "unknown"))
-    except Exception:  # pragma: no cover
-        return "unknown"
+    return __version__
 
 
 @dataclass(frozen=True)
