@@ -80,7 +80,11 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
 
 def offsets_deg(centres: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
     """Angle-axis offsets log(R · R_refᵀ) of cube centres (angle-axis, rad), in degrees."""
-    return np.degrees(np.array([rotation_log(rotation_exp(c) @ R_ref.T) for c in centres]).reshape(-1, 3))
+    from scipy.spatial.transform import Rotation
+    if len(centres) == 0:
+        return np.zeros((0, 3))
+    rel = Rotation.from_rotvec(np.asarray(centres, float)) * Rotation.from_matrix(R_ref).inv()
+    return np.degrees(rel.as_rotvec()).reshape(-1, 3)
 
 
 def dimension_estimate(survived: Sequence[int], last: int = 3) -> Dict[str, Any]:
@@ -186,7 +190,7 @@ def plot_fig06(d: Dict[str, Any], path: str) -> None:
 def run_minimal(quick: bool) -> Dict[str, Any]:
     """3, 4, 5 noise-free 360° correspondences to a resolution: solution sets and their dimension."""
     out: Dict[str, Any] = {}
-    res = {3: 2.5e-2 if quick else 1.5e-3, 4: 1.2e-2 if quick else 7e-4, 5: 1.2e-2 if quick else 7e-4}
+    res = {3: 2.5e-2 if quick else 7e-4, 4: 1.2e-2 if quick else 1.8e-4, 5: 1.2e-2 if quick else 7e-4}
     for n in (3, 4, 5):
         p = make_problem("360", n, seed=1, noise_rad=0.0)
         idx = np.arange(5) % n  # ≥ 5 rows for the API: repeated rows add no new constraint
@@ -207,8 +211,9 @@ def run_minimal(quick: bool) -> Dict[str, Any]:
                        "resolution_rad": res[n], "final_half_side_rad": ph[-1]["half_side_rad"],
                        "final_cubes": int(len(off)), "phases": ph, "seconds": time.perf_counter() - t0,
                        "true_rotation_in_a_kept_cube": inside, "max_alive_cubes": 20_000,
-                       "survivor_offsets_deg": off.tolist() if n != 3 or len(off) <= 60_000 else
-                       off[np.random.default_rng(0).choice(len(off), 60_000, replace=False)].tolist()}
+                       # at most 20000 kept cube centres in the JSON (a random subset; final_cubes counts all)
+                       "survivor_offsets_deg": off.tolist() if len(off) <= 20_000 else
+                       off[np.random.default_rng(0).choice(len(off), 20_000, replace=False)].tolist()}
         log(f"minimal {n}: d ≈ {est['dimension']:.2f} (growth {['%.2f' % g for g in est['growth_per_phase'][-3:]]}),"
             f" {len(off)} cubes, {out[str(n)]['seconds']:.1f} s")
     return out
@@ -277,8 +282,10 @@ def run_notre_dame(quick: bool) -> Dict[str, Any]:
                           ("paper_mode", dict(gap_tol=0.01, region_factor=0, mode="paper")),
                           ("certify_defaults", dict(gap_tol=0.01, gap_abs=1e-6, region_factor=1.5,
                                                     max_error_rad=math.atan2(4.0, 800.0)))):
+            # the paper's bounds on 6572 points take minutes: one seed keeps the default run within ~10 min
+            use = seeds[:1] if label == "paper_mode" and n > 1000 else seeds
             runs = [_timed_certify(make_problem("general", n, seed=s, fov_deg=50.0, noise_px=0.5),
-                                   time_limit_s=1.0 if quick else 120, **kw) for s in seeds]
+                                   time_limit_s=1.0 if quick else 120, **kw) for s in use]
             row[label] = {"seconds_median": float(np.median([r["seconds"] for r in runs])),
                           "seconds_max": float(max(r["seconds"] for r in runs)),
                           "statuses": [r["status"] for r in runs], "runs": runs}
@@ -312,7 +319,7 @@ def run_fig10_11(model: str, quick: bool) -> Dict[str, Any]:
     ids = sorted(rec.reg_image_ids())
     if quick:
         ids = ids[:1]
-    ns = [10] if quick else [10, 20, 50]
+    ns = [10] if quick else [10, 50]
     zeroth_limit = 0.5 if quick else 6.0
     out: Dict[str, Any] = {"model": model, "cameras": len(ids), "N": ns, "zeroth_time_limit_s": zeroth_limit,
                            "first_time_limit_s": 60.0, "per_N": {}}
