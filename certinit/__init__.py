@@ -10,7 +10,8 @@ from .certificate import CertificateStatus, PhaseStats, SearchStats
 from .relative_pose import RelativePoseCertificate, certify_relative_pose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
-from .colmap_io import DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings, read_project
+from .colmap_io import (DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings,
+                        read_project)
 from .database_writer import read_certificates
 from .database_writer import restore as restore_database
 from .pairs import select_pairs

@@ -44,7 +44,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Deque, Dict, Iterable, List, Optional, Sequence, Set, Tuple, Union
 
 import numpy as np
 
@@ -64,6 +64,8 @@ logger = logging.getLogger("certinit")
 PAIR, IMAGE = "pair", "image"
 #: ratio thresholds of the summary buckets (model error / lower bound)
 BUCKETS = (("within_1pct", 1.01), ("within_10pct", 1.10), ("within_2x", 2.0))
+#: every bucket of :func:`bucket_of`, narrowest first
+BUCKET_NAMES = ("within_1pct", "within_10pct", "within_2x", "above_2x", "not_audited")
 ENGINE_STATUSES = ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
 MIN_CAMERA_POSE_OBSERVATIONS = 4
 
@@ -139,9 +141,10 @@ class AuditItem(BoundsInPixels):
 
     @property
     def excess_rad(self) -> Optional[float]:
-        if not self.audited or self.lower_bound_rad is None:
+        err, lb = self.model_error_rad, self.lower_bound_rad
+        if not self.audited or err is None or lb is None:  # audited implies err is not None
             return None
-        return self.model_error_rad - self.lower_bound_rad
+        return err - lb
 
     @property
     def model_error_px(self) -> Optional[float]:
@@ -149,19 +152,21 @@ class AuditItem(BoundsInPixels):
 
     @property
     def excess_px(self) -> Optional[float]:
-        if self.excess_rad is None or self.focal_px is None:
+        err_px, lb_px = self.px(self.model_error_rad), self.px(self.lower_bound_rad)
+        if self.excess_rad is None or err_px is None or lb_px is None:  # both px set iff excess and focal are
             return None
-        return self.px(self.model_error_rad) - self.px(self.lower_bound_rad)
+        return err_px - lb_px
 
     ratio_floor_rad: float = 1e-6
 
     @property
     def ratio(self) -> Optional[float]:
         """model_error / LB with both floored at ``ratio_floor_rad`` (= gap_abs)."""
-        if not self.audited or self.lower_bound_rad is None:
+        err, lb = self.model_error_rad, self.lower_bound_rad
+        if not self.audited or err is None or lb is None:  # audited implies err is not None
             return None
         a = self.ratio_floor_rad
-        return max(self.model_error_rad, a) / max(self.lower_bound_rad, a)
+        return max(err, a) / max(lb, a)
 
     def row(self, model_path: str, settings_key: str, version: str) -> Dict[str, Any]:
         """The ``certinit_audit`` row (also the CSV row)."""
@@ -217,9 +222,6 @@ class AuditProgress:
         return (f"audited {self.done}/{self.total}: <=1% {c['within_1pct']}, <=10% {c['within_10pct']}, "
                 f"<=2x {c['within_2x']}, >2x {c['above_2x']}, not audited {c['not_audited']}; elapsed "
                 f"{self.elapsed:.1f} s" + (f", ETA {eta:.1f} s" if eta is not None else ""))
-
-
-BUCKET_NAMES = ("within_1pct", "within_10pct", "within_2x", "above_2x", "not_audited")
 
 
 def bucket_of(item: AuditItem) -> str:
@@ -403,7 +405,8 @@ def load_model(model_path: str):
     try:
         return pycolmap.Reconstruction(model_path)
     except Exception as e:
-        raise ModelError(f"{model_path}: cannot read the model ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ModelError(f"{model_path}: cannot read the model ({why})") from None
 
 
 def _match_model_to_database(rec, project: ColmapProject, model_path: str) -> List[int]:
@@ -498,7 +501,7 @@ def _select_pairs(project: ColmapProject, registered: Sequence[int], spec, min_i
     if items is None:
         candidates = sorted(project.geometries)
     else:
-        cand = set()
+        cand: Set[int] = set()
         for a, b in items:
             i1 = resolve_image(project, a, where="--pairs")
             if b is None:
@@ -604,7 +607,7 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
     if np.linalg.norm(to) > 1e-12:
         cosang = float(to @ (t / n)) / float(np.linalg.norm(to))
         item.translation_to_optimum_deg = math.degrees(math.acos(max(-1.0, min(1.0, cosang))))
-    tau = item.upper_bound_rad * (1.0 + settings.region_tol)
+    tau = float(cert.upper_bound_rad) * (1.0 + settings.region_tol)  # = item.upper_bound_rad, set above
     item.region_threshold_rad = tau
     try:
         c_opt = -np.asarray(cert.rotation, float).T @ to  # the certified camera-2 centre (camera-1 frame)
@@ -661,7 +664,7 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
     _take_certificate(item, cert, R, cert.cam_from_world)
     c_model = -R.T @ t
     item.centre_to_optimum = float(np.linalg.norm(c_model - np.asarray(cert.centre, float)))
-    tau = item.upper_bound_rad * (1.0 + settings.region_tol)
+    tau = float(cert.upper_bound_rad) * (1.0 + settings.region_tol)  # = item.upper_bound_rad, set above
     item.region_threshold_rad = tau
     try:
         item.rotation_in_region, item.rotation_best_rad = camera_rotation_region_verdict(
@@ -867,9 +870,20 @@ def _region_counts(items: Sequence[AuditItem]) -> Dict[str, int]:
             "undecided": sum(1 for it in items if it.audited and it.rotation_in_region is None)}
 
 
+def worst_first(items: Iterable[AuditItem]) -> List[AuditItem]:
+    """The items that have a ratio, largest ratio first (stable: equal ratios keep their order)."""
+    rated: List[Tuple[float, AuditItem]] = []
+    for it in items:
+        r = it.ratio
+        if r is not None:
+            rated.append((r, it))
+    rated.sort(key=lambda p: -p[0])
+    return [it for _, it in rated]
+
+
 def summarize(result: AuditResult, *, worst: int = 10) -> Dict[str, Any]:
     """JSON-able summary: counts (cumulative buckets), the worst items by ratio, every item."""
-    ranked = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)
+    ranked = worst_first(result.items)
     return {
         "database": result.database,
         "model": result.model,
@@ -930,7 +944,7 @@ def format_table(result: AuditResult, *, worst: int = 10) -> str:
         if items:
             lines.append(f"{kind} rotations in the near-optimal region (tau = UB*(1+{result.settings.region_tol:g})): "
                          f"inside {rr['inside']}, outside {rr['outside']}, undecided {rr['undecided']}")
-    ranked = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)[:worst]
+    ranked = worst_first(result.items)[:worst]
     if ranked:
         lines.append(f"worst {len(ranked)} by ratio (model error / certified lower bound):")
         w = max(len(it.label) for it in ranked)

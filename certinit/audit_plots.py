@@ -18,11 +18,11 @@ from __future__ import annotations
 import math
 import os
 import re
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .audit import PAIR, AuditItem, AuditResult
+from .audit import PAIR, AuditItem, AuditResult, worst_first
 
 #: per-item PNGs written by default (``certinit audit --plots-worst``)
 DEFAULT_PLOTS_WORST = 12
@@ -45,7 +45,7 @@ def _safe(name: str) -> str:
 
 def item_filename(it: AuditItem) -> str:
     if it.kind == PAIR:
-        return f"pair_{it.image_id1}_{it.image_id2}_{_safe(it.name1)}__{_safe(it.name2)}.png"
+        return f"pair_{it.image_id1}_{it.image_id2}_{_safe(it.name1)}__{_safe(it.name2 or '')}.png"
     return f"image_{it.image_id1}_{_safe(it.name1)}.png"
 
 
@@ -174,14 +174,18 @@ def _log_axis(axis, lo: float, hi: float) -> None:
 def plot_summary(result: AuditResult, path: str) -> str:
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    rated: List[Tuple[str, float, float]] = []  # (kind, LB, model error) of the items with a ratio
+    for it in result.items:
+        lb, err = it.lower_bound_rad, it.model_error_rad
+        if it.ratio is not None and lb is not None and err is not None:  # a ratio implies both are set
+            rated.append((it.kind, lb, err))
     for kind, mk, col in (("pair", "o", "tab:blue"), ("image", "s", "tab:orange")):
-        its = [it for it in result.items if it.kind == kind and it.ratio is not None]
+        its = [(lb, err) for k, lb, err in rated if k == kind]
         if its:
-            x = [max(it.lower_bound_rad, 1e-12) * 1e3 for it in its]
-            y = [max(it.model_error_rad, 1e-12) * 1e3 for it in its]
+            x = [max(lb, 1e-12) * 1e3 for lb, _ in its]
+            y = [max(err, 1e-12) * 1e3 for _, err in its]
             a1.scatter(x, y, marker=mk, c=col, s=18, label=f"{kind}s ({len(its)})")
-    lims = [v for it in result.items if it.ratio is not None
-            for v in (max(it.lower_bound_rad, 1e-12) * 1e3, max(it.model_error_rad, 1e-12) * 1e3)]
+    lims = [v for _, lb, err in rated for v in (max(lb, 1e-12) * 1e3, max(err, 1e-12) * 1e3)]
     if lims:
         lo, hi = min(lims) / 1.5, max(lims) * 1.5
         xs = np.array([lo, hi])
@@ -216,7 +220,7 @@ def write_plots(result: AuditResult, directory: str, *, worst: Optional[int] = D
     every item) in ``directory`` (created). Returns the paths."""
     os.makedirs(directory, exist_ok=True)
     out = []
-    items = sorted((it for it in result.items if it.ratio is not None), key=lambda it: -it.ratio)
+    items = worst_first(result.items)
     for it in items if worst is None else items[:worst]:
         out.append(plot_item(it, os.path.join(directory, item_filename(it))))
     out.append(plot_summary(result, os.path.join(directory, "summary.png")))

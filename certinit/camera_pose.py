@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Literal, Optional
 
 import numpy as np
 
@@ -150,6 +150,7 @@ def certify_camera_pose(
 
     if bound not in BOUNDS:
         raise InputError(f"bound must be 'first' or 'zeroth', got {bound!r}")
+    engine_bound: Literal["first", "zeroth"] = "zeroth" if bound == "zeroth" else "first"  # checked above
     check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
     x = _check_points(points3D)
     r = check_rays("rays", rays, normalize)
@@ -174,7 +175,7 @@ def certify_camera_pose(
     t0 = time.perf_counter()
     out = _core.certify_camera_pose(
         x, r, init_r, init_c, float(gap_tol), float(gap_abs), float(time_limit_s),
-        int(max_cubes if max_cubes is not None else 2**62), bound, threads,
+        int(max_cubes if max_cubes is not None else 2**62), engine_bound, threads,
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out["R"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 
 class CertificateStatus(enum.Enum):
@@ -67,7 +68,7 @@ class SearchStats:
     lower_bound_from_bounding_pass: bool
 
     @classmethod
-    def from_engine(cls, out: dict) -> "SearchStats":
+    def from_engine(cls, out: Mapping[str, Any]) -> "SearchStats":
         """From the dict the native engine returns."""
         return cls(
             cubes_tested=int(out["cubes_tested"]), phases=[PhaseStats(**p) for p in out["phases"]],

@@ -23,11 +23,14 @@ import logging
 import os
 import sqlite3
 from dataclasses import dataclass, field
-from typing import Dict, Iterable, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Dict, Iterable, Optional, Tuple
 
 import numpy as np
 
 from .errors import CertinitError
+
+if TYPE_CHECKING:  # pycolmap is imported lazily at run time (see read_project)
+    import pycolmap
 
 logger = logging.getLogger("certinit")
 
@@ -199,8 +202,8 @@ class ColmapProject:
     """Cameras, images, verified geometries and (optionally) keypoints of a database."""
 
     path: str
-    cameras: Dict[int, "object"]  # camera_id -> pycolmap.Camera
-    images: Dict[int, "object"]  # image_id -> pycolmap.Image
+    cameras: Dict[int, pycolmap.Camera]  # camera_id -> camera
+    images: Dict[int, pycolmap.Image]  # image_id -> image
     geometries: Dict[int, TwoViewRecord]  # pair_id -> record
     keypoints: Dict[int, np.ndarray] = field(default_factory=dict)  # image_id -> float64 (N, 2)
     raw_matches: Dict[int, np.ndarray] = field(default_factory=dict)  # pair_id -> uint32 (M, 2)
@@ -209,7 +212,7 @@ class ColmapProject:
     def name_to_id(self) -> Dict[str, int]:
         return {img.name: iid for iid, img in self.images.items()}
 
-    def camera_of(self, image_id: int):
+    def camera_of(self, image_id: int) -> pycolmap.Camera:
         return self.cameras[self.images[image_id].camera_id]
 
 
@@ -314,7 +317,7 @@ def keypoint_bearings(camera, xy: np.ndarray, *, tol_px: float = 1e-2) -> Bearin
     if idx.size:
         sub = xy[idx]
         r = np.asarray(camera.cam_ray_from_img(sub), dtype=np.float64).reshape(-1, 3)
-        good = np.isfinite(r).all(axis=1)
+        good = np.asarray(np.isfinite(r).all(axis=1))  # asarray: numpy types .all(axis) as bool | array
         nrm = np.linalg.norm(np.where(good[:, None], r, 1.0), axis=1)
         good &= np.abs(nrm - 1.0) < 1e-6
         safe = np.where(good[:, None], r, np.array([0.0, 0.0, 1.0]))
@@ -416,7 +419,7 @@ def pair_correspondences(project: ColmapProject, pair_id: int, cache: BearingCac
     i1, i2 = image_ids_from_pair_id(pair_id)
     img1, img2 = project.images.get(i1), project.images.get(i2)
     empty3 = np.zeros((0, 3))
-    base = dict(pair_id=int(pair_id), image_id1=i1, image_id2=i2,
+    base: Dict[str, Any] = dict(pair_id=int(pair_id), image_id1=i1, image_id2=i2,
                 name1=img1.name if img1 else f"<image {i1}>", name2=img2.name if img2 else f"<image {i2}>",
                 camera_id1=img1.camera_id if img1 else -1, camera_id2=img2.camera_id if img2 else -1,
                 config=rec.config if rec else 0)

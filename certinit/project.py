@@ -149,9 +149,9 @@ class PairResult(BoundsInPixels):
                            f"within {_fmt_px(px(self.region_level_rad))} (L = {settings.region_factor:g}×UB)")
         if self.status != "OPTIMAL":
             return False, self.reason
-        if (settings.max_error_px is not None and self.upper_bound_rad is not None
-                and px(self.upper_bound_rad) > settings.max_error_px):
-            return False, f"UB {_fmt_px(px(self.upper_bound_rad))} above τ = {settings.max_error_px:g} px"
+        ub_px = px(self.upper_bound_rad)  # set for every engine result (certify_pair always has a focal length)
+        if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
+            return False, f"UB {_fmt_px(ub_px)} above τ = {settings.max_error_px:g} px"
         if not self.region_pinned:
             return False, (f"region not pinned down: rotation ≤ {_fmt_deg(self.rotation_extent_deg)}, baseline "
                            f"direction ≤ {_fmt_deg(self.translation_extent_deg)} (thresholds "
@@ -363,6 +363,7 @@ def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
     write_geometry, reason = r.geometry_decision(settings)
     rec = project.geometries.get(r.pair_id)
     img1, img2 = project.images.get(r.image_id1), project.images.get(r.image_id2)
+    ub_px, lb_px = r.px(r.upper_bound_rad), r.px(r.lower_bound_rad)
     cert: Dict[str, Any] = dict(
         pair_id=r.pair_id, image_id1=r.image_id1, image_id2=r.image_id2, image_name1=r.name1,
         image_name2=r.name2, camera_id1=img1.camera_id if img1 else None,
@@ -370,8 +371,8 @@ def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
         num_input=r.num_input, num_used=r.num_used, num_dropped=int(sum(r.dropped.values())),
         dropped_json=json.dumps(r.dropped, sort_keys=True), upper_bound_rad=r.upper_bound_rad,
         lower_bound_rad=r.lower_bound_rad, gap_rad=r.gap_rad, focal_px=r.focal_px,
-        upper_bound_px=r.px(r.upper_bound_rad), lower_bound_px=r.px(r.lower_bound_rad),
-        gap_px=(None if r.gap_rad is None else r.px(r.upper_bound_rad) - r.px(r.lower_bound_rad)),
+        upper_bound_px=ub_px, lower_bound_px=lb_px,
+        gap_px=(None if ub_px is None or lb_px is None else ub_px - lb_px),  # None iff gap_rad is (focal set)
         initial_upper_bound_rad=r.initial_upper_bound_rad, cubes=r.cubes, seconds=r.seconds,
         threads=r.threads, previous_config=rec.config if rec else None,
         previous_num_inliers=rec.num_inliers if rec else None, input_sha1=input_sha1,
@@ -382,17 +383,19 @@ def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
         ambiguous=int(r.ambiguous) if r.status in dbw.ENGINE_STATUSES else None,
         witness_cost_rad=r.witness_cost_rad)
     geometry = None
-    if r.status in dbw.ENGINE_STATUSES and r.rotation is not None:
-        q = dbw.quat_wxyz_from_matrix(r.rotation)
-        cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=r.translation[0], ty=r.translation[1],
-                    tz=r.translation[2])
+    R, t = r.rotation, r.translation  # certify_pair sets both or neither
+    if r.status in dbw.ENGINE_STATUSES and R is not None and t is not None:
+        q = dbw.quat_wxyz_from_matrix(R)
+        cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=t[0], ty=t[1], tz=t[2])
         if r.witness_rotation is not None and r.witness_translation is not None:
             wq = dbw.quat_wxyz_from_matrix(r.witness_rotation)
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         if write_geometry:
-            geometry = dbw.encode_geometry(r.matches, r.rotation, r.translation,
-                                           project.camera_of(r.image_id1), project.camera_of(r.image_id2))
+            if r.matches is None:  # certify_pair always keeps them
+                raise ValueError(f"pair {r.name1} {r.name2}: no matches to write with the geometry")
+            geometry = dbw.encode_geometry(r.matches, R, t, project.camera_of(r.image_id1),
+                                           project.camera_of(r.image_id2))
     return dbw.PairWrite(cert=cert, geometry=geometry)
 
 

@@ -188,7 +188,8 @@ class CandidatePair(BoundsInPixels):
         def f(x, fmt):
             return "-" if x is None else format(x, fmt)
         verdict = "ok" if self.rejected is None else f"rejected: {self.rejected}"
-        return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, UB {f(self.upper_bound_px, '.3f')} px,"
+        return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, "
+                f"UB {f(self.upper_bound_px, '.3f')} px,"
                 f" rot extent {f(self.rotation_extent_deg, '.3f')} deg, tri {f(self.tri_angle_deg, '.1f')} deg,"
                 f" |tz| {f(self.forward_motion, '.2f')}, score {f(self.score, '.1f')} ({verdict})")
 
@@ -444,7 +445,8 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
     th = dict(min_inliers=float(min_inliers), min_tri_angle_deg=float(min_tri_angle_deg),
               max_forward_motion=float(max_forward_motion), max_upper_bound_px=float(max_upper_bound_px),
               max_rotation_extent_deg=float(max_rotation_extent_deg),
-              max_translation_extent_deg=float(max_translation_extent_deg), require_optimal=float(bool(require_optimal)))
+              max_translation_extent_deg=float(max_translation_extent_deg),
+              require_optimal=float(bool(require_optimal)))
     relaxations = 0
     schedule = ["min_inliers", "min_tri_angle_deg"] * 2 if relax and pairs is None else []
     while True:
@@ -699,9 +701,10 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         choice = None
         if init == "certified":
             mo = opts.mapper
-            kw = dict(min_inliers=int(mo.init_min_num_inliers), min_tri_angle_deg=float(mo.init_min_tri_angle),
-                      max_forward_motion=float(mo.init_max_forward_motion), certify_missing=certify_missing,
-                      settings=settings)
+            kw: Dict[str, Any] = dict(
+                min_inliers=int(mo.init_min_num_inliers), min_tri_angle_deg=float(mo.init_min_tri_angle),
+                max_forward_motion=float(mo.init_max_forward_motion), certify_missing=certify_missing,
+                settings=settings)
             kw.update(choose_options or {})
             if ids is not None:
                 kw["pairs"] = [ids]

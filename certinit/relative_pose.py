@@ -183,9 +183,9 @@ def certify_relative_pose(
             raise InputError("initial_pose has an invalid rotation")
         init = rot[None]
     else:
-        rot = _ransac_rotation(r1, r2)
-        if rot is not None:
-            init = rot[None]
+        ransac_rot = _ransac_rotation(r1, r2)
+        if ransac_rot is not None:
+            init = ransac_rot[None]
     t0 = time.perf_counter()
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),

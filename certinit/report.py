@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -14,7 +14,8 @@ from .database_writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
 PERCENTILES = (0, 50, 90, 99, 100)
 
 
-def _dist(values: List[float]) -> Optional[Dict[str, float]]:
+def _dist(values: Sequence[Optional[float]]) -> Optional[Dict[str, float]]:
+    """Percentiles, mean and count of the finite values (None and NaN are left out); None when there are none."""
     v = np.array([x for x in values if x is not None and math.isfinite(x)], float)
     if v.size == 0:
         return None

@@ -247,7 +247,7 @@ def perspective_pair(
     # Drawn only when asked for: the default problems keep the random streams they always had.
     lo = rng.uniform(0.0, 1.0 - patch, size=2) * [width, height] if patch < 1.0 else np.zeros(2)
     hi = lo + patch * np.array([width, height])
-    line = _random_line(rng, lo, hi) if line_width_px is not None else None
+    line = None if line_width_px is None else (*_random_line(rng, lo, hi), float(line_width_px))
     pts = np.zeros((0, 3))
     tries = 0
     while len(pts) < n:
@@ -257,9 +257,9 @@ def perspective_pair(
         m = max(4 * (n - len(pts)), 64)
         px1 = rng.uniform(lo, hi, size=(m, 2))
         if line is not None:
-            p0, direction = line
+            p0, direction, half_width_px = line
             along = rng.uniform(-1.0, 1.0, size=m) * np.linalg.norm(hi - lo)
-            across = rng.uniform(-1.0, 1.0, size=m) * float(line_width_px)
+            across = rng.uniform(-1.0, 1.0, size=m) * half_width_px
             px1 = p0 + along[:, None] * direction + across[:, None] * np.array([-direction[1], direction[0]])
             px1 = px1[np.all((px1 >= lo) & (px1 <= hi), axis=1)]
         d1 = backproject_perspective(px1, focal_px, width, height)
@@ -298,7 +298,8 @@ def perspective_pair(
     rays1 = backproject_perspective(px1, focal_px, width, height)
     rays2 = backproject_perspective(px2, focal_px, width, height)
     meta = dict(generator="perspective_pair", n=n, fov_deg=fov_deg, focal_px=focal_px, noise_px=noise_px,
-                motion=motion, patch=patch, line_width_px=line_width_px, outlier_ratio=outlier_ratio, seed=seed, depth_range=tuple(depth_range),
+                motion=motion, patch=patch, line_width_px=line_width_px, outlier_ratio=outlier_ratio, seed=seed,
+                depth_range=tuple(depth_range),
                 baseline=b, width_px=width, height_px=height)
     return TwoViewProblem(rays1=rays1, rays2=rays2, R=R, t=t, c=c, points=pts, inliers=inliers,
                           focal_px=focal_px, fov_deg=fov_deg, noise_px=noise_px, noise_rad=noise_px / focal_px,

@@ -18,14 +18,14 @@ import errno
 import logging
 import sqlite3
 import sys
-from typing import Optional, Tuple
+from typing import Optional, Tuple, Union
 
 import click
 
 try:
     from .progress import BarAwareHandler, ProgressLine
 except ImportError:  # run as a script (python cli/main.py): its directory is on sys.path
-    from progress import BarAwareHandler, ProgressLine  # type: ignore[no-redef]
+    from progress import BarAwareHandler, ProgressLine  # type: ignore[no-redef, import-not-found]
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
@@ -245,12 +245,12 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     res = _run(go, database)
     c = res.counts()
     what = "would write" if dry_run else "wrote"
+    geometries = sum(1 for r in res.results if r.geometry_decision(settings)[0]) if dry_run else res.geometries_written
     click.echo(f"{len(res.results)} pair(s) processed in {res.elapsed_s:.1f} s "
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
-               f"{sum(1 for r in res.results if r.geometry_decision(settings)[0]) if dry_run else res.geometries_written}"
-               f" geometries", err=quiet > 0)
+               f"{geometries} geometries", err=quiet > 0)
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 
@@ -337,6 +337,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
 
     settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})
+    opts: Union[pycolmap.IncrementalPipelineOptions, pycolmap.GlobalPipelineOptions]
     if mapper == "incremental":
         opts = pycolmap.IncrementalPipelineOptions()
         opts.extract_colors = False
@@ -466,7 +467,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
 try:  # certinit explain (issue 15): its own module
     from .explain_cmd import explain as _explain
 except ImportError:  # run as a script (python cli/main.py)
-    from explain_cmd import explain as _explain  # type: ignore[no-redef]
+    from explain_cmd import explain as _explain  # type: ignore[no-redef, import-not-found]
 main.add_command(_explain)
 
 if __name__ == "__main__":  # pragma: no cover

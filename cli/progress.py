@@ -14,9 +14,17 @@ import logging
 import sys
 import threading
 import time
-from typing import Callable, Deque, Optional, TextIO
+from typing import Callable, Deque, Dict, Optional, Protocol, TextIO
 
 from certinit.pool import RATE_WINDOW, eta_seconds, rate_per_second
+
+class ProgressState(Protocol):
+    """What the library's progress objects (certinit.project.Progress, certinit.audit.AuditProgress) offer."""
+
+    total: int
+    done: int
+    counts: Dict[str, int]
+
 
 def format_duration(s: Optional[float]) -> str:
     if s is None:
@@ -42,14 +50,14 @@ class ProgressLine:
         self._unit = unit
         self._stream = sys.stderr if stream is None else stream
         self._lock = threading.RLock()
-        self._p = None
+        self._p: Optional[ProgressState] = None
         self._started = time.perf_counter()
         self._completions: Deque[float] = collections.deque(maxlen=RATE_WINDOW)
         self._drawn = False
         self._closed = False
         self._ticker: Optional[threading.Thread] = None
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: ProgressState) -> None:
         if not self.enabled:
             return
         with self._lock:
@@ -62,6 +70,8 @@ class ProgressLine:
 
     def text(self, now: Optional[float] = None) -> str:
         p = self._p
+        if p is None:  # nothing reported yet (_draw never gets here then)
+            return ""
         now = time.perf_counter() if now is None else now
         width = 20
         filled = int(width * p.done / p.total) if p.total else width
