@@ -100,7 +100,9 @@ fn certify<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = data_of(&rays1, &rays2)?;
     if !(min_half_side > 0.0 && min_half_side.is_finite()) {
-        return Err(PyValueError::new_err("min_half_side must be a positive number of radians"));
+        return Err(PyValueError::new_err(
+            "min_half_side must be a positive number of radians",
+        ));
     }
     let ir = initial_rotations.as_array();
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {

@@ -13,8 +13,8 @@
 //! Pruning needs a Farkas certificate that our own code verified; clarabel's status alone never prunes.
 
 use crate::abspose::socp::{solve, AngleConstraint, SocpAnswer};
-use crate::bnb::queue::{bounding_pass, phase_mut, Batch, CubeQueue};
 use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::search::{search, CubeProblem, LoopSettings, Verdict};
 use crate::bnb::{cmp_f64, max_error, PhaseStats, Status};
 use crate::geometry::*;
 use rayon::prelude::*;
@@ -453,174 +453,137 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
             best = Some((r2, c2, e2));
         }
     }
-    let (mut best_r, mut best_c, mut ub) = best.unwrap();
+    let (best_r, best_c, ub) = best.unwrap();
     let initial_upper = ub;
     let initial_seconds = start.elapsed().as_secs_f64();
-    let mut order = hardest_first(&exact_errors(d, &best_r, best_c));
-
-    let mut queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
-    let mut phases: Vec<PhaseStats> = vec![];
-    let mut cubes_tested = 0u64;
-    let mut eps_min_used = f64::INFINITY;
-    let mut status = Status::Unsolved;
-    let mut upper_improvements = 0u32;
-    let mut undecided = 0u64;
-    let mut socp_constraints = 0u64;
-    let k0 = opts.initial_constraints.max(1);
-
-    loop {
-        if queue.alive() == 0 {
-            break;
-        }
-        if start.elapsed().as_secs_f64() > opts.time_limit_s {
-            status = Status::TimeLimit;
-            break;
-        }
-        if cubes_tested >= opts.max_cubes {
-            status = Status::CubeLimit;
-            break;
-        }
-        let Batch {
-            depth: dd,
-            half,
-            cubes: batch,
-        } = match queue.next_batch(opts.max_alive, opts.batch_size) {
-            Some(b) => b,
-            None => break,
-        };
-        let eps = ub - opts.gap_abs.max(opts.gap_rel * ub);
-        if eps <= 0.0 {
-            // UB is within the gap of 0, and no pose has a negative error: LB = 0 closes the gap.
-            eps_min_used = 0.0;
-            queue.clear();
-            continue;
-        }
-        eps_min_used = eps_min_used.min(eps);
-        let t0 = Instant::now();
-        let limit = opts.time_limit_s;
-        let bound = opts.bound;
-        let ord = &order;
-        let results: Vec<Option<CubeOutcome>> = batch
-            .par_iter()
-            .map(|&c| {
-                if start.elapsed().as_secs_f64() > limit {
-                    return None;
-                }
-                Some(cube_test(d, c, half, eps, bound, ord, k0))
-            })
-            .collect();
-        let ph = phase_mut(&mut phases, dd, queue.half0);
-        let mut survivors: Vec<V3> = vec![];
-        let mut candidates: Vec<(M3, V3)> = vec![];
-        for (c, o) in batch.iter().zip(results) {
-            match o {
-                None => queue.put_back(dd, [*c]),
-                Some(o) => {
-                    cubes_tested += 1;
-                    ph.tested += 1;
-                    match o {
-                        CubeOutcome::Pruned { used } => {
-                            ph.pruned_lp += 1;
-                            ph.examined_pruned += used as u64;
-                            socp_constraints += used as u64;
-                        }
-                        CubeOutcome::Feasible { candidate, used } => {
-                            ph.survived += 1;
-                            ph.examined_feasible += used as u64;
-                            socp_constraints += used as u64;
-                            survivors.push(*c);
-                            if let Some(p) = candidate {
-                                candidates.push(p);
-                            }
-                        }
-                        CubeOutcome::Undecided { used } => {
-                            ph.survived += 1;
-                            ph.examined_feasible += used as u64;
-                            socp_constraints += used as u64;
-                            undecided += 1;
-                            survivors.push(*c);
-                        }
-                    }
-                }
-            }
-        }
-        ph.seconds += t0.elapsed().as_secs_f64();
-
-        // Upper bound: exact costs of the poses read off the relaxations; the best few are refined locally.
-        if !candidates.is_empty() {
-            let mut scored: Vec<(f64, usize)> = candidates
-                .par_iter()
-                .enumerate()
-                .map(|(k, (r, c))| (cost(d, r, *c), k))
-                .collect();
-            scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-            // The best centre for each picked rotation first (cheap); the rotation steps only where that already
-            // beats the UB (measured: same cube counts as refining every pick, at a fraction of the time).
-            let picks: Vec<usize> = scored.iter().take(4).filter(|s| s.0 < ub * 1.5).map(|s| s.1).collect();
-            let refined: Vec<(M3, V3, f64)> = picks
-                .par_iter()
-                .filter_map(|&k| {
-                    let (r, c) = &candidates[k];
-                    let (e, c2) = fixed_rotation_optimum(d, r, *c, ord, 1e-6);
-                    (e < ub).then(|| refine(d, r, c2, ord))
-                })
-                .collect();
-            let mut improved = false;
-            for (r, c, e) in refined {
-                if e < ub {
-                    ub = e;
-                    best_r = r;
-                    best_c = c;
-                    improved = true;
-                }
-            }
-            if improved {
-                upper_improvements += 1;
-                order = hardest_first(&exact_errors(d, &best_r, best_c));
-            }
-        }
-
-        queue.subdivide(dd, &survivors);
-    }
-
-    let (survivors, any_unresolved) = queue.into_survivors();
-    status = status.finish(any_unresolved);
-    if !eps_min_used.is_finite() {
-        eps_min_used = ub - opts.gap_abs.max(opts.gap_rel * ub);
-    }
-    let mut lower = eps_min_used.min(ub);
-    let mut lower_from_bounding_pass = false;
-    if !survivors.is_empty() {
-        lower = bounding_pass(&survivors, lower, (0.1 * opts.time_limit_s).max(0.5), |c, h, level| {
-            matches!(
-                cube_test(d, c, h, level, opts.bound, &order, k0),
-                CubeOutcome::Pruned { .. }
-            )
-        });
-        lower_from_bounding_pass = true;
-    }
+    let order = hardest_first(&exact_errors(d, &best_r, best_c));
+    let mut problem = PoseSearch {
+        d,
+        bound: opts.bound,
+        k0: opts.initial_constraints.max(1),
+        order,
+        best_r,
+        best_c,
+        ub,
+    };
+    let settings = LoopSettings {
+        gap_rel: opts.gap_rel,
+        gap_abs: opts.gap_abs,
+        time_limit_s: opts.time_limit_s,
+        bounding_pass_s: (0.1 * opts.time_limit_s).max(0.5),
+        max_cubes: opts.max_cubes,
+        max_alive: opts.max_alive,
+        batch_size: opts.batch_size,
+        initial_divisions: opts.initial_divisions,
+        min_half_side: opts.min_half_side,
+    };
+    let out = search(&mut problem, &settings, start);
+    let (best_r, best_c) = (problem.best_r, problem.best_c);
     let errors = exact_errors(d, &best_r, best_c);
     let upper = max_error(&errors);
-    if upper.is_nan() {
-        status = Status::NumericalError;
-    }
+    let status = if upper.is_nan() {
+        Status::NumericalError
+    } else {
+        out.status
+    };
     PoseResult {
         r: best_r,
         c: best_c,
         upper,
-        lower: if upper.is_nan() { 0.0 } else { lower.min(upper).max(0.0) },
+        lower: if upper.is_nan() {
+            0.0
+        } else {
+            out.lower.min(upper).max(0.0)
+        },
         status,
         errors,
-        phases,
-        survivors,
+        phases: out.phases,
+        survivors: out.survivors,
         initial_upper,
         initial_seconds,
         search_seconds: start.elapsed().as_secs_f64() - initial_seconds,
-        cubes_tested,
-        upper_improvements,
-        undecided,
-        socp_constraints,
-        lower_from_bounding_pass,
+        cubes_tested: out.cubes_tested,
+        upper_improvements: out.upper_improvements,
+        undecided: out.undecided,
+        socp_constraints: out.constraints_examined,
+        lower_from_bounding_pass: out.lower_from_bounding_pass,
+    }
+}
+
+/// The camera-pose problem for the shared branch-and-bound loop: the SOCP cube test, and an upper bound from the
+/// poses read off the relaxations (the best few refined locally).
+struct PoseSearch<'a> {
+    d: &'a PoseData,
+    bound: BoundOrder,
+    /// Constraints in the first SOCP of a cube test.
+    k0: usize,
+    /// Hardest-first order of the points at the best pose.
+    order: Vec<u32>,
+    best_r: M3,
+    best_c: V3,
+    ub: f64,
+}
+
+impl CubeProblem for PoseSearch<'_> {
+    type Scratch = ();
+    type Candidate = (M3, V3);
+
+    fn scratch(&self) {}
+
+    fn upper(&self) -> f64 {
+        self.ub
+    }
+
+    fn test(&self, c: V3, half: f64, eps: f64, _: &mut ()) -> Verdict<(M3, V3)> {
+        match cube_test(self.d, c, half, eps, self.bound, &self.order, self.k0) {
+            CubeOutcome::Pruned { used } => Verdict::Pruned { used },
+            CubeOutcome::Feasible { candidate, used } => Verdict::Kept { candidate, used },
+            CubeOutcome::Undecided { used } => Verdict::Undecided { used },
+        }
+    }
+
+    fn improve_upper(&mut self, candidates: Vec<(M3, V3)>, _: &[V3], _: f64) -> bool {
+        // Exact costs of the poses read off the relaxations; the best few are refined locally.
+        let d = self.d;
+        let mut scored: Vec<(f64, usize)> = candidates
+            .par_iter()
+            .enumerate()
+            .map(|(k, (r, c))| (cost(d, r, *c), k))
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // The best centre for each picked rotation first (cheap); the rotation steps only where that already beats
+        // the UB (measured: same cube counts as refining every pick, at a fraction of the time).
+        let ub = self.ub;
+        let picks: Vec<usize> = scored.iter().take(4).filter(|s| s.0 < ub * 1.5).map(|s| s.1).collect();
+        let ord = &self.order;
+        let refined: Vec<(M3, V3, f64)> = picks
+            .par_iter()
+            .filter_map(|&k| {
+                let (r, c) = &candidates[k];
+                let (e, c2) = fixed_rotation_optimum(d, r, *c, ord, 1e-6);
+                (e < ub).then(|| refine(d, r, c2, ord))
+            })
+            .collect();
+        let mut improved = false;
+        for (r, c, e) in refined {
+            if e < self.ub {
+                self.ub = e;
+                self.best_r = r;
+                self.best_c = c;
+                improved = true;
+            }
+        }
+        if improved {
+            self.order = hardest_first(&exact_errors(d, &self.best_r, self.best_c));
+        }
+        improved
+    }
+
+    fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
+        matches!(
+            cube_test(self.d, c, half, level, self.bound, &self.order, self.k0),
+            CubeOutcome::Pruned { .. }
+        )
     }
 }
 

@@ -4,6 +4,7 @@
 
 pub mod queue;
 pub mod rotation_bound;
+pub mod search;
 pub mod status;
 
 pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};
