@@ -320,7 +320,7 @@ def run_fig10_11(model: str, quick: bool) -> Dict[str, Any]:
     if quick:
         ids = ids[:1]
     ns = [10] if quick else [10, 50]
-    zeroth_limit = 0.5 if quick else 6.0
+    zeroth_limit = 0.5 if quick else 10.0
     out: Dict[str, Any] = {"model": model, "cameras": len(ids), "N": ns, "zeroth_time_limit_s": zeroth_limit,
                            "first_time_limit_s": 60.0, "per_N": {}}
     for n in ns:
@@ -360,9 +360,15 @@ def run_fig10_11(model: str, quick: bool) -> Dict[str, Any]:
                             "mean_cubes_tested": float(np.mean([r["cubes"] for r in runs])) if runs else float("nan"),
                             "runs": runs}
         z, f = entry["zeroth"]["mean_survived"], entry["first"]["mean_survived"]
-        ratios = [z[k] / f[k] for k in range(min(len(z), len(f))) if f[k] > 0 and k >= 2]
         zv, fv = entry["zeroth"]["mean_volume_rad3"], entry["first"]["mean_volume_rad3"]
-        vratios = [zv[k] / fv[k] for k in range(min(len(zv), len(fv))) if fv[k] > 0 and k >= 2]
+        nz = len(per_bound["zeroth"])
+        # ratios only where every camera's zeroth-order run completed the phase (a mean over the few runs that
+        # got further would be biased towards the easy cameras), from phase 2 on (phases 0-1 are the same grid)
+        full = [k for k in range(min(len(z), len(f))) if k >= 2 and f[k] > 0
+                and entry["zeroth"]["runs_counted"][k] == nz]
+        ratios = [z[k] / f[k] for k in full]
+        vratios = [zv[k] / fv[k] for k in full]
+        entry["ratio_phases"] = full
         entry["survived_ratio_per_phase"] = ratios
         entry["zeroth_over_first_cubes"] = float(np.median(ratios)) if ratios else float("nan")
         entry["zeroth_over_first_volume"] = float(np.median(vratios)) if vratios else float("nan")
@@ -386,9 +392,15 @@ def plot_fig10_11(d: Dict[str, Any], path10: str, path11: str) -> None:
                                    ("mean_volume_rad3", path11, "log10 remaining volume, rad³ (mean)", 11)):
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
         for ax, bound in zip(axes, ("zeroth", "first")):
-            for n in d["N"]:
-                ys = d["per_N"][str(n)][bound][key]
-                ax.plot(range(len(ys)), [math.log10(y) if y > 0 else float("nan") for y in ys], "o-", label=f"N = {n}")
+            for i, n in enumerate(d["N"]):
+                e = d["per_N"][str(n)][bound]
+                ys = [math.log10(y) if y > 0 else float("nan") for y in e[key]]
+                total = max(e["runs_counted"]) if e["runs_counted"] else 0
+                nfull = sum(1 for c in e["runs_counted"] if c == total)
+                ax.plot(range(nfull), ys[:nfull], "o-", color=f"C{i}", label=f"N = {n}")
+                if nfull < len(ys):  # phases only some cameras' runs completed before the time limit
+                    ax.plot(range(nfull - 1, len(ys)), ys[nfull - 1:], "o:", color=f"C{i}", alpha=0.5,
+                            label=f"N = {n}, fewer cameras")
             ax.set_title(f"{bound} order bound")
             ax.set_xlabel("subdivision phase")
             ax.grid(True, alpha=0.3)
