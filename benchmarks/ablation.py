@@ -32,13 +32,15 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--time-limit", type=float, default=30.0)
     a = ap.parse_args()
-    probs = [("60deg N=29", make_problem("sideways", 29, seed=0)), ("60deg N=100", make_problem("sideways", 100, seed=0)),
+    probs = [("60deg N=29", make_problem("sideways", 29, seed=0)),
+             ("60deg N=100", make_problem("sideways", 100, seed=0)),
              ("60deg N=794", make_problem("sideways", 794, seed=0))]
     if not a.quick:
         probs.append(("40deg N=16 s1", make_problem("sideways", 16, seed=1, fov_deg=40)))
     # Warm-up (thread pool, imports, pycolmap) so that the first row is timed like the others.
     certinit.certify_relative_pose(probs[0][1].rays1, probs[0][1].rays2)
-    print(f"{'problem':15s} {'variant':30s} {'cubes':>9s} {'time s':>8s} {'us/cube':>8s} {'rel. cubes':>10s} {'rel. time':>9s}")
+    print(f"{'problem':15s} {'variant':30s} {'cubes':>9s} {'time s':>8s} {'us/cube':>8s} {'rel. cubes':>10s} "
+          f"{'rel. time':>9s}")
     for name, p in probs:
         base = None
         for label, mode, ab in VARIANTS:
@@ -47,7 +49,8 @@ def main() -> None:
             dt = time.perf_counter() - t0
             if base is None:
                 base = (c.stats.cubes_tested, dt)
-            print(f"{name:15s} {label:30s} {c.stats.cubes_tested:9d} {dt:8.3f} {1e6 * c.stats.search_seconds / max(c.stats.cubes_tested, 1):8.2f} "
+            us_per_cube = 1e6 * c.stats.search_seconds / max(c.stats.cubes_tested, 1)
+            print(f"{name:15s} {label:30s} {c.stats.cubes_tested:9d} {dt:8.3f} {us_per_cube:8.2f} "
                   f"{c.stats.cubes_tested / base[0]:10.2f} {dt / base[1]:9.2f}  {c.status.value}", flush=True)
 
 

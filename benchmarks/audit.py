@@ -64,7 +64,8 @@ def main() -> None:
         total = time.perf_counter() - t0
     print(f"audit (gap {100 * args.gap_tol:g} %, 2 workers x 1 thread): {total:.1f} s for "
           f"{len(res.pairs)} pairs and {len(res.images)} images")
-    head = f"{'kind':<6} {'items':>6} {'reached gap':>11} {'s/item mean':>11} {'s/item max':>10} {'used mean':>9} {'ratio median':>12} {'ratio max':>9}"
+    head = (f"{'kind':<6} {'items':>6} {'reached gap':>11} {'s/item mean':>11} {'s/item max':>10} {'used mean':>9} "
+            f"{'ratio median':>12} {'ratio max':>9}")
     print(head)
     print("-" * len(head))
     for kind, items in (("pair", res.pairs), ("image", res.images)):
@@ -73,9 +74,11 @@ def main() -> None:
             continue
         secs = np.array([x.seconds for x in done])
         ratios = np.array([x.ratio for x in done if getattr(x, "ratio", None) is not None])
+        ratio_median = np.median(ratios) if len(ratios) else float("nan")
+        ratio_max = ratios.max() if len(ratios) else float("nan")
         print(f"{kind:<6} {len(done):6d} {sum(x.status == 'OPTIMAL' for x in done):11d} {secs.mean():11.2f} "
               f"{secs.max():10.2f} {np.mean([x.num_used for x in done]):9.0f} "
-              f"{np.median(ratios) if len(ratios) else float('nan'):12.3f} {ratios.max() if len(ratios) else float('nan'):9.3f}")
+              f"{ratio_median:12.3f} {ratio_max:9.3f}")
     s = res.summary()
     print("buckets:", {k: v for k, v in s["counts"].items()})
     n = len(names)

@@ -118,7 +118,8 @@ def main() -> None:
         print(f"{name:<14}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
               f"{st.get('INCONSISTENT', 0):>5}{limits:>5}{st.get('SKIPPED', 0):>5}{r['would_write']:>6}"
               f"{r['wall_s']:>11.2f}{r['colmap_s']:>10.2f}{r['ratio']:>7.1f}  "
-              f"{sl.get('pair', '')} ({sl.get('status', '')}, {sl.get('inliers', 0)} inl., {sl.get('seconds', 0):.2f} s)",
+              f"{sl.get('pair', '')} ({sl.get('status', '')}, {sl.get('inliers', 0)} inl., "
+              f"{sl.get('seconds', 0):.2f} s)",
               flush=True)
         del r["pair_ids"]
         out["projects"].append({"project": name, **r})

@@ -146,9 +146,9 @@ def main(argv=None) -> int:
         for r in sorted(rejected):
             out(f"certified chooser rejected {r}")
         out("reg = images in the largest model; rot/t = relative-pose errors (degrees) vs the generator's truth "
-            "over all pairs of that model's images; init err = rotation error (degrees) of the initial pair's two-view pose "
-            "(COLMAP: find_initial_image_pair's RANSAC pose; certified: the certificate's); choose s = certifying "
-            "candidates + ranking.")
+            "over all pairs of that model's images; init err = rotation error (degrees) of the initial pair's "
+            "two-view pose (COLMAP: find_initial_image_pair's RANSAC pose; certified: the certificate's); "
+            "choose s = certifying candidates + ranking.")
         if a.sweep:
             out()
             out(f"moving-object sweep: 8-image projects, seeds 0..{a.sweep - 1} x 150/200 points, "

@@ -12,6 +12,7 @@ median of --repeats runs (3) for runs under a second, after one warm-up call.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import statistics
@@ -31,14 +32,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def problems(quick: bool):
     out = []
     for n in (29, 100, 794) + (() if quick else (6572,)):
-        out.append((f"60deg sideways N={n}", make_problem("sideways", n, seed=0, fov_deg=60, focal_px=F_PX, noise_px=0.5)))
+        out.append((f"60deg sideways N={n}",
+                    make_problem("sideways", n, seed=0, fov_deg=60, focal_px=F_PX, noise_px=0.5)))
     for n in (100, 1000):
         out.append((f"360deg N={n}", make_problem("360", n, seed=0, noise_rad=0.5 / F_PX)))
     seeds = (0, 1) if quick else (0, 1, 2)
     for s in seeds:
-        out.append((f"weak 40deg N=16 s{s}", make_problem("sideways", 16, seed=s, fov_deg=40, focal_px=F_PX, noise_px=0.5)))
+        out.append((f"weak 40deg N=16 s{s}",
+                    make_problem("sideways", 16, seed=s, fov_deg=40, focal_px=F_PX, noise_px=0.5)))
     for s in seeds:
-        out.append((f"weak 60deg N=20 s{s}", make_problem("sideways", 20, seed=s, fov_deg=60, focal_px=F_PX, noise_px=0.5)))
+        out.append((f"weak 60deg N=20 s{s}",
+                    make_problem("sideways", 20, seed=s, fov_deg=60, focal_px=F_PX, noise_px=0.5)))
     if not quick:
         # A generated-project pair with a large L∞ optimum (~0.0125 rad), tests/data/large_error_pair.txt.
         d = np.loadtxt(os.path.join(ROOT, "tests", "data", "large_error_pair.txt"))
@@ -110,8 +114,9 @@ def main() -> None:
         # without the region stage (region_factor=0); "paper" Hartley & Kahl as published (region off too).
         for mode, kw in (("default", {}), ("no-region", {"region_factor": 0.0}),
                          ("paper", {"mode": "paper", "region_factor": 0.0})):
-            dt, c = timed(lambda: certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap,
-                                                                 time_limit_s=a.time_limit, **kw), a.repeats)
+            run = functools.partial(certinit.certify_relative_pose, p.rays1, p.rays2, gap_tol=a.gap,
+                                    time_limit_s=a.time_limit, **kw)
+            dt, c = timed(run, a.repeats)
             times[mode] = dt
             line = (f"{name:24s} {mode:9s} {dt:8.3f} {c.stats.cubes_tested:9d} {c.upper_bound_rad:10.3e} "
                     f"{c.lower_bound_rad:10.3e} {100 * c.relative_gap:6.2f} {px(c.upper_bound_rad):7.3f} "
@@ -126,7 +131,8 @@ def main() -> None:
         ratios.append((name, times["paper"] / times["default"], times["default"] / times["no-region"],
                        times["default"] / max(dt, 1e-9)))
     lines.append("")
-    lines.append(f"{'problem':24s} {'paper/default time':>20s} {'default/no-region':>18s} {'default/pycolmap time':>22s}")
+    lines.append(f"{'problem':24s} {'paper/default time':>20s} {'default/no-region':>18s} "
+                 f"{'default/pycolmap time':>22s}")
     for name, r, rr, rc in ratios:
         lines.append(f"{name:24s} {r:20.2f} {rr:18.2f} {rc:22.1f}")
     print("\n".join(lines[-len(ratios) - 1:]))
@@ -135,12 +141,12 @@ def main() -> None:
     c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=a.gap, time_limit_s=a.time_limit)
     lines.append("")
     lines.append("per phase, 60deg sideways N=100 (default mode):")
-    lines.append(f"{'depth':>5s} {'half-side':>10s} {'tested':>8s} {'strip':>7s} {'LP':>7s} {'coupled':>7s} {'survived':>8s} "
-                 f"{'us/cube':>8s} {'corr/pruned':>11s} {'corr/surv':>9s}")
+    lines.append(f"{'depth':>5s} {'half-side':>10s} {'tested':>8s} {'strip':>7s} {'LP':>7s} {'coupled':>7s} "
+                 f"{'survived':>8s} {'us/cube':>8s} {'corr/pruned':>11s} {'corr/surv':>9s}")
     for ph in c.stats.phases:
         pruned = ph.tested - ph.survived
-        lines.append(f"{ph.depth:5d} {ph.half_side_rad:10.2e} {ph.tested:8d} {ph.pruned_strip:7d} {ph.pruned_lp:7d} {ph.pruned_coupled:7d} "
-                     f"{ph.survived:8d} {1e6 * ph.seconds / max(ph.tested, 1):8.2f} "
+        lines.append(f"{ph.depth:5d} {ph.half_side_rad:10.2e} {ph.tested:8d} {ph.pruned_strip:7d} {ph.pruned_lp:7d} "
+                     f"{ph.pruned_coupled:7d} {ph.survived:8d} {1e6 * ph.seconds / max(ph.tested, 1):8.2f} "
                      f"{ph.examined_pruned / max(pruned, 1):11.1f} {ph.examined_feasible / max(ph.survived, 1):9.1f}")
     lines.append(f"share of pruned cubes pruned by the strip test alone: {100 * c.stats.pruned_by_strip_share:.1f} %; "
                  f"initial upper bound {1e3 * c.stats.initial_seconds:.1f} ms")

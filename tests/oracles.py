@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, List, Optional, Sequence, Tuple
+from typing import Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -170,7 +170,8 @@ def _ang_and_grad(w: np.ndarray, x: np.ndarray) -> Tuple[float, np.ndarray]:
 
 
 def triangulate_primal(v: np.ndarray, u: np.ndarray, c: np.ndarray, starts: int = 0,
-                       rng: Optional[np.random.Generator] = None, n_best: int = 6, polish: bool = False) -> Tuple[float, Optional[np.ndarray]]:
+                       rng: Optional[np.random.Generator] = None, n_best: int = 6,
+                       polish: bool = False) -> Tuple[float, Optional[np.ndarray]]:
     """Brute-force inf over finite X of max(∠(v,X), ∠(u,X−c)) by SLSQP from many starts.
 
     Returns (value, X); value is the exact max angle at the returned X (an achieved value), X None if no
@@ -251,8 +252,9 @@ def error_primal(R: np.ndarray, c: np.ndarray, rays1: np.ndarray, rays2: np.ndar
                  ) -> Tuple[np.ndarray, List[Optional[np.ndarray]]]:
     """Brute-force per-correspondence errors: min(best finite X found, point-at-infinity ∠(v,u)/2).
 
-    Uses :func:`triangulate_primal` (SLSQP in R³ from many starts, ~0.1 s per correspondence). Returns (errors (N,), points) where points[i] is the finite X attaining
-    errors[i], or None when the point at infinity is at least as good (X at infinity along the bisector of v, u).
+    Uses :func:`triangulate_primal` (SLSQP in R³ from many starts, ~0.1 s per correspondence). Returns
+    (errors (N,), points) where points[i] is the finite X attaining errors[i], or None when the point at
+    infinity is at least as good (X at infinity along the bisector of v, u).
     """
     v = unit(np.atleast_2d(rays1))
     u = unit(np.atleast_2d(rays2) @ np.asarray(R))
@@ -287,33 +289,39 @@ def _socp_feasible(v: np.ndarray, u: np.ndarray, eps: float, k: int, sign: float
     m = len(v)
     nv = 3 + 3 * m
     te = math.tan(eps)
-    rows, cols, vals = [], [], []
-    b: List[float] = []
-    r = 0
+    rows: List[int] = []
+    cols: List[int] = []
+    vals: List[float] = []
+    b: List[float] = []  # right-hand sides: constraint row i of A has b[i]
+
+    def add_row(entries: Iterable[Tuple[int, float]], rhs: float) -> None:
+        """Append the constraint row len(b): A[row, col] = val for each (col, val), right-hand side rhs."""
+        for col, val in entries:
+            rows.append(len(b))
+            cols.append(col)
+            vals.append(val)
+        b.append(rhs)
+
     # zero cone: sign * c_k = 1
-    rows.append(r); cols.append(k); vals.append(sign); b.append(1.0); r += 1
+    add_row([(k, sign)], 1.0)
     # nonnegative cone: 1 - c_j >= 0, 1 + c_j >= 0 (j != k)
     for j in range(3):
         if j == k:
             continue
-        rows.append(r); cols.append(j); vals.append(1.0); b.append(1.0); r += 1
-        rows.append(r); cols.append(j); vals.append(-1.0); b.append(1.0); r += 1
-    n_nonneg = r - 1
+        add_row([(j, 1.0)], 1.0)
+        add_row([(j, -1.0)], 1.0)
+    n_nonneg = len(b) - 1
     # second-order cones
     for i in range(m):
         xi = 3 + 3 * i
         p1, p2 = perp_basis(v[i])
-        for vec, coef in ((te * v[i], 1.0), (p1, 1.0), (p2, 1.0)):
+        for vec in (te * v[i], p1, p2):
             # s = -A z ; s = (tanε v·X, p1·X, p2·X)
-            for d in range(3):
-                rows.append(r); cols.append(xi + d); vals.append(-vec[d])
-            b.append(0.0); r += 1
+            add_row([(xi + d, -vec[d]) for d in range(3)], 0.0)
         q1, q2 = perp_basis(u[i])
         for vec in (te * u[i], q1, q2):
-            for d in range(3):
-                rows.append(r); cols.append(xi + d); vals.append(-vec[d])
-                rows.append(r); cols.append(d); vals.append(vec[d])
-            b.append(0.0); r += 1
+            add_row([e for d in range(3) for e in ((xi + d, -vec[d]), (d, vec[d]))], 0.0)
+    r = len(b)
     A = sp.csc_matrix((vals, (rows, cols)), shape=(r, nv))
     P = sp.csc_matrix((nv, nv))
     q = np.zeros(nv)
@@ -669,9 +677,9 @@ def global_dense_search(rays1: np.ndarray, rays2: np.ndarray, centres: Sequence[
             scored.append((f.value, rv, f.c))
     scored.sort(key=lambda x: x[0])
     for val, rv, c in scored[:polish]:
-        cbox = [c]
+        cbox = [c]  # the best centre so far, updated by obj (minimize calls obj only in this iteration)
 
-        def obj(z, rv=rv):
+        def obj(z, cbox=cbox):
             R = rotmat(z)
             f = fixed_rotation_dense(R, rays1, rays2, n_dirs=60, extra=[cbox[0]], fine=False)
             cbox[0] = f.c

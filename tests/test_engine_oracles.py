@@ -256,7 +256,6 @@ def test_rotation_radius_vs_sampled_rotations(centre, half_side):
         assert bound.shape == (len(pts),)
         assert np.all(bound >= sampled - 1e-12 * max(1.0, half_side)), (pd, np.min(bound - sampled))
     bound_pd = np.asarray(core.rotation_radius(np.asarray(centre, dtype=float), half_side, pts, True))
-    bound_paper = np.asarray(core.rotation_radius(np.asarray(centre, dtype=float), half_side, pts, False))
     # the point-dependent bound is meant to be no worse than the paper's √3·σ (Lemma 3.2)
     assert np.all(bound_pd <= np.sqrt(3) * half_side * (1 + 1e-9) + 1e-15)
 
