@@ -160,3 +160,10 @@ def test_paper_figures_quick(tmp_path):
     assert {row["correspondences"] for row in j["notre_dame"]["rows"]} >= {29}
     pngs = sorted(p.name[:5] for p in out.glob("fig*.png"))
     assert pngs == ["fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig11"]
+
+
+def test_explain_help_lists_the_exit_codes():
+    r = run_cli("explain", "--help")
+    assert r.returncode == 0
+    assert "--pair NAME1 NAME2" in r.stdout and "--images" in r.stdout and "Exit codes" in r.stdout
+    assert "certinit: error: <file>: <problem>" in r.stdout
