@@ -406,7 +406,8 @@ def plot_fig10_11(d: Dict[str, Any], path10: str, path11: str) -> None:
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8)
         axes[0].set_ylabel(ylabel)
-        fig.suptitle(f"Fig. {num}: camera pose, {d['cameras']} cameras of {os.path.basename(os.path.dirname(os.path.dirname(d['model'])))}"
+        project = os.path.basename(os.path.dirname(os.path.dirname(d["model"])))
+        fig.suptitle(f"Fig. {num}: camera pose, {d['cameras']} cameras of {project}"
                      f" (zeroth stopped at {d['zeroth_time_limit_s']:g} s)")
         fig.tight_layout()
         fig.savefig(path, dpi=110)
@@ -467,7 +468,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     plot_minimal(minimal, 3, os.path.join(args.out, "fig07_three_points.png"))
     plot_minimal(minimal, 4, os.path.join(args.out, "fig08_four_points.png"))
     plot_fig09(fig09, os.path.join(args.out, "fig09_time_vs_n.png"))
-    plot_fig10_11(fig1011, os.path.join(args.out, "fig10_pose_cubes.png"), os.path.join(args.out, "fig11_pose_volume.png"))
+    plot_fig10_11(fig1011, os.path.join(args.out, "fig10_pose_cubes.png"),
+                  os.path.join(args.out, "fig11_pose_volume.png"))
     out["total_seconds"] = time.perf_counter() - t0
     with open(os.path.join(args.out, "figures.json"), "w", encoding="utf-8") as fh:
         json.dump(_strip(out), fh, indent=1)

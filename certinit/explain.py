@@ -248,7 +248,8 @@ class PairExplanation:
         lines.append("")
         lines.append("phase  half-side(rad)  tested  survived  volume(rad^3)")
         for p in self.phases:
-            lines.append(f"{p.depth:5d}  {p.half_side_rad:14.3e}  {p.tested:6d}  {p.survived:8d}  {p.volume_rad3:12.3e}")
+            lines.append(f"{p.depth:5d}  {p.half_side_rad:14.3e}  {p.tested:6d}  {p.survived:8d}  "
+                         f"{p.volume_rad3:12.3e}")
         lines.append("")
         lines.append(f"worst {min(worst, self.num_used)} correspondences (error under the certified pose):")
         for w in self.worst(worst):
@@ -283,28 +284,15 @@ def _num(v: Any, unit: str) -> str:
 # rotations
 # ----------------------------------------------------------------------------------------------
 def rotation_exp(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the angle-axis vector ``w`` (radians), Rodrigues' formula."""
-    th = float(np.linalg.norm(w))
-    if th < 1e-15:
-        return np.eye(3)
-    k = np.asarray(w, float) / th
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * kx @ kx
+    """Rotation matrix of the angle-axis vector ``w`` (radians)."""
+    from scipy.spatial.transform import Rotation
+    return np.asarray(Rotation.from_rotvec(np.asarray(w, float)).as_matrix())
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
-    """Angle-axis vector (radians) of the rotation matrix ``R``."""
-    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
-    th = math.acos(c)
-    if th < 1e-12:
-        return np.zeros(3)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if math.pi - th < 1e-6:  # near π: from the symmetric part
-        M = (R + np.eye(3)) / 2.0
-        k = np.sqrt(np.maximum(np.diag(M), 0.0))
-        k = k * np.sign(np.where(v == 0, 1.0, v))
-        return th * k / max(np.linalg.norm(k), 1e-15)
-    return th * v / (2.0 * math.sin(th))
+    """Angle-axis vector (radians, angle in [0, π]) of the rotation matrix ``R``."""
+    from scipy.spatial.transform import Rotation
+    return np.asarray(Rotation.from_matrix(np.asarray(R, float)).as_rotvec())
 
 
 def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
