@@ -306,7 +306,10 @@ def default_model() -> str:
     for cand in ("/tmp/real/kermit/sparse/0",):
         if os.path.isdir(cand):
             return cand
+    import atexit
+    import shutil
     work = tempfile.mkdtemp(prefix="paper_figures_")
+    atexit.register(shutil.rmtree, work, True)  # the unpacked projects go when the script ends
     subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
     return os.path.join(work, "kermit", "sparse", "0")
 
