@@ -14,7 +14,9 @@
 
 use crate::abspose::socp::{solve, AngleConstraint, SocpAnswer};
 use crate::bnb::rotation_bound::CubeRotationBound;
-use crate::bnb::search::{search, CubeProblem, LoopSettings, Verdict};
+use crate::bnb::search::{
+    gap_level, search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict,
+};
 use crate::bnb::{cmp_f64, max_error, PhaseStats, Status};
 use crate::geometry::*;
 use rayon::prelude::*;
@@ -465,15 +467,19 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
         best_r,
         best_c,
         ub,
+        gap_rel: opts.gap_rel,
+        gap_abs: opts.gap_abs,
+        bounding_pass_s: (0.1 * opts.time_limit_s).max(0.5),
+        upper_improvements: 0,
     };
     let settings = LoopSettings {
         gap_rel: opts.gap_rel,
         gap_abs: opts.gap_abs,
         time_limit_s: opts.time_limit_s,
-        bounding_pass_s: (0.1 * opts.time_limit_s).max(0.5),
         max_cubes: opts.max_cubes,
         max_alive: opts.max_alive,
         batch_size: opts.batch_size,
+        min_len: 1,
         initial_divisions: opts.initial_divisions,
         min_half_side: opts.min_half_side,
     };
@@ -503,7 +509,7 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
         initial_seconds,
         search_seconds: start.elapsed().as_secs_f64() - initial_seconds,
         cubes_tested: out.cubes_tested,
-        upper_improvements: out.upper_improvements,
+        upper_improvements: problem.upper_improvements,
         undecided: out.undecided,
         socp_constraints: out.constraints_examined,
         lower_from_bounding_pass: out.lower_from_bounding_pass,
@@ -522,11 +528,15 @@ struct PoseSearch<'a> {
     best_r: M3,
     best_c: V3,
     ub: f64,
+    gap_rel: f64,
+    gap_abs: f64,
+    bounding_pass_s: f64,
+    upper_improvements: u32,
 }
 
 impl CubeProblem for PoseSearch<'_> {
     type Scratch = ();
-    type Candidate = (M3, V3);
+    type Kept = Option<(M3, V3)>;
 
     fn scratch(&self) {}
 
@@ -534,16 +544,52 @@ impl CubeProblem for PoseSearch<'_> {
         self.ub
     }
 
-    fn test(&self, c: V3, half: f64, eps: f64, _: &mut ()) -> Verdict<(M3, V3)> {
-        match cube_test(self.d, c, half, eps, self.bound, &self.order, self.k0) {
-            CubeOutcome::Pruned { used } => Verdict::Pruned { used },
-            CubeOutcome::Feasible { candidate, used } => Verdict::Kept { candidate, used },
-            CubeOutcome::Undecided { used } => Verdict::Undecided { used },
-        }
+    fn level(&self) -> Option<f64> {
+        let eps = gap_level(self.ub, self.gap_rel, self.gap_abs);
+        (eps > 0.0).then_some(eps)
     }
 
-    fn improve_upper(&mut self, candidates: Vec<(M3, V3)>, _: &[V3], _: f64) -> bool {
-        // Exact costs of the poses read off the relaxations; the best few are refined locally.
+    fn test(&self, c: V3, half: f64, eps: f64, _: &mut ()) -> Tested<Option<(M3, V3)>> {
+        let (verdict, used) = match cube_test(self.d, c, half, eps, self.bound, &self.order, self.k0) {
+            CubeOutcome::Pruned { used } => (
+                Verdict::Pruned {
+                    kind: PruneKind::Lp,
+                    killer: None,
+                },
+                used,
+            ),
+            CubeOutcome::Feasible { candidate, used } => (Verdict::Kept(candidate), used),
+            CubeOutcome::Undecided { used } => (Verdict::Undecided, used),
+        };
+        Tested { verdict, used, work: 0 }
+    }
+
+    fn after_batch(&mut self, report: BatchReport<Option<(M3, V3)>>, queue: &mut CubeQueue) -> Control {
+        let mut survivors: Vec<V3> = report.kept.iter().map(|(c, _)| *c).collect();
+        survivors.extend(report.undecided.iter().copied());
+        let candidates: Vec<(M3, V3)> = report.kept.into_iter().filter_map(|(_, k)| k).collect();
+        if !candidates.is_empty() && self.improve_upper(candidates) {
+            self.upper_improvements += 1;
+        }
+        queue.subdivide(report.depth, &survivors);
+        Control::Continue
+    }
+
+    fn bounding_budget(&self, _: Status) -> f64 {
+        self.bounding_pass_s
+    }
+
+    fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
+        matches!(
+            cube_test(self.d, c, half, level, self.bound, &self.order, self.k0),
+            CubeOutcome::Pruned { .. }
+        )
+    }
+}
+
+impl PoseSearch<'_> {
+    /// Exact costs of the poses read off the relaxations; the best few are refined locally. Whether the UB improved.
+    fn improve_upper(&mut self, candidates: Vec<(M3, V3)>) -> bool {
         let d = self.d;
         let mut scored: Vec<(f64, usize)> = candidates
             .par_iter()
@@ -577,13 +623,6 @@ impl CubeProblem for PoseSearch<'_> {
             self.order = hardest_first(&exact_errors(d, &self.best_r, self.best_c));
         }
         improved
-    }
-
-    fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
-        matches!(
-            cube_test(self.d, c, half, level, self.bound, &self.order, self.k0),
-            CubeOutcome::Pruned { .. }
-        )
     }
 }
 

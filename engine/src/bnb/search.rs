@@ -9,38 +9,95 @@
 //! dropped at a level ≥ the smallest level used (the lower bound when nothing is left). An undecided or untested
 //! cube stays alive. The UB changes only between batches, so the result does not depend on the thread count.
 
-use crate::bnb::queue::{bounding_pass, phase_mut, Batch, CubeQueue};
+pub use crate::bnb::queue::CubeQueue;
+use crate::bnb::queue::{bounding_pass, phase_mut, Batch};
 use crate::bnb::{PhaseStats, Status};
 use crate::geometry::V3;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// What one cube test decided.
-#[derive(Clone, Debug)]
-pub enum Verdict<C> {
-    /// Proven: no rotation in the cube reaches the level. `used`: constraints the test examined.
-    Pruned { used: usize },
-    /// The relaxation is satisfiable; a candidate for the upper bound read off it, if any.
-    Kept { candidate: Option<C>, used: usize },
-    /// Not decided (numerical trouble): the cube is kept.
-    Undecided { used: usize },
+/// Which part of a cube test proved the prune (for the per-phase statistics).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PruneKind {
+    Strip,
+    Lp,
+    Lazy,
+    Coupled,
 }
 
-/// A problem the loop can search: a cube test and an upper bound that improves from candidates.
+/// What one cube test decided.
+#[derive(Clone, Debug)]
+pub enum Verdict<K> {
+    /// Proven: no rotation in the cube reaches the level. `killer`: the constraint whose cut closed it, if any.
+    Pruned { kind: PruneKind, killer: Option<u32> },
+    /// The relaxation is satisfiable; what the problem wants to know of a kept cube (e.g. an upper-bound
+    /// candidate).
+    Kept(K),
+    /// Not decided (numerical trouble): the cube is kept.
+    Undecided,
+}
+
+/// A cube test's verdict and its cost: `used` constraints examined, `work` the problem's own unit (1-D solves).
+#[derive(Clone, Debug)]
+pub struct Tested<K> {
+    pub verdict: Verdict<K>,
+    pub used: usize,
+    pub work: u64,
+}
+
+/// What the loop does after a batch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    Continue,
+    /// The problem replaced the queue and will search again from a level above the ones used so far (the smallest
+    /// level used is forgotten: it no longer bounds what is pruned from now on).
+    ResetLevels,
+    /// End the search with this status.
+    Stop(Status),
+}
+
+/// What a batch left for the problem: its depth and half-side, the level it was tested at, the kept cubes with
+/// their information, and the killers of the pruned ones.
+pub struct BatchReport<K> {
+    pub depth: usize,
+    pub half: f64,
+    pub eps: f64,
+    pub kept: Vec<(V3, K)>,
+    pub undecided: Vec<V3>,
+    pub killers: Vec<u32>,
+}
+
+/// A problem the loop can search. The loop owns the queue, the stopping rules, the statistics and the lower
+/// bound; the problem owns its cube test, its upper bound and any stages of its own (levels other than the gap's,
+/// cubes set aside, early stops), through the hooks below.
 pub trait CubeProblem: Sync {
     /// Per-thread working memory of the cube test.
     type Scratch: Send;
-    /// What a kept cube proposes for the upper bound (a pose, a rotation, ...).
-    type Candidate: Send;
+    /// What a kept cube reports (an upper-bound candidate, bounds on a region, ...).
+    type Kept: Send;
 
     fn scratch(&self) -> Self::Scratch;
     /// The current upper bound (the exact cost of the best pose found), radians.
     fn upper(&self) -> f64;
+    /// The level of the next batch (radians); None when the gap is closed without testing (UB within the gap of
+    /// 0): the loop then ends with LB = 0.
+    fn level(&self) -> Option<f64>;
+    /// Called before each batch is tested, with its level and the number of live cubes (the batch included).
+    fn begin_batch(&mut self, _eps: f64, _live: usize) {}
     /// Test the cube (angle-axis centre, half-side) at level `eps` (radians).
-    fn test(&self, centre: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Verdict<Self::Candidate>;
-    /// After each batch: improve the upper bound from the kept cubes' candidates (and their centres, at this
-    /// half-side). Returns whether it improved. Called on the loop's thread; may run its own parallel work.
-    fn improve_upper(&mut self, candidates: Vec<Self::Candidate>, survivors: &[V3], half: f64) -> bool;
+    fn test(&self, centre: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<Self::Kept>;
+    /// After each batch: improve the upper bound, and put the cubes to split back into the queue
+    /// (`queue.subdivide(report.depth, ...)`), or set some aside, or replace the queue.
+    fn after_batch(&mut self, report: BatchReport<Self::Kept>, queue: &mut CubeQueue) -> Control;
+    /// The queue ran empty: the status to end with, if the problem has one (else OPTIMAL / RESOLUTION_LIMIT).
+    fn on_empty(&mut self) -> Option<Status> {
+        None
+    }
+    /// The loop has stopped: last chance to put cubes set aside back into the queue before it becomes the
+    /// survivors (they are what the bounding pass bounds).
+    fn before_finish(&mut self, _status: Status, _queue: &mut CubeQueue) {}
+    /// Seconds the bounding pass may take, given how the loop ended.
+    fn bounding_budget(&self, status: Status) -> f64;
     /// For the bounding pass: is the cube proven unable to reach `level`?
     fn prunes(&self, centre: V3, half: f64, level: f64) -> bool;
 }
@@ -52,12 +109,12 @@ pub struct LoopSettings {
     pub gap_abs: f64,
     /// Wall-clock limit of the loop, measured from the `start` given to [`search`].
     pub time_limit_s: f64,
-    /// Budget of the bounding pass that follows when cubes are left (seconds).
-    pub bounding_pass_s: f64,
     pub max_cubes: u64,
     /// Above this many live cubes the search goes deepest-first (bounded memory).
     pub max_alive: usize,
     pub batch_size: usize,
+    /// Smallest number of cubes per parallel task (scheduling only; results do not depend on it).
+    pub min_len: usize,
     pub initial_divisions: usize,
     /// Cubes whose children would be smaller are set aside, not split (status RESOLUTION_LIMIT).
     pub min_half_side: f64,
@@ -74,10 +131,11 @@ pub struct LoopOutcome {
     /// Cubes not excluded at the end: (angle-axis centre, half-side).
     pub survivors: Vec<(V3, f64)>,
     pub cubes_tested: u64,
-    pub upper_improvements: u32,
     pub undecided: u64,
     /// Constraints examined by the cube tests, summed.
     pub constraints_examined: u64,
+    /// The problem's work units, summed.
+    pub work: u64,
 }
 
 /// The level of a batch: ε = UB − max(gap_abs, gap_rel·UB).
@@ -90,11 +148,13 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
     let mut queue = CubeQueue::new(s.initial_divisions, s.min_half_side);
     let mut phases: Vec<PhaseStats> = vec![];
     let mut status = Status::Unsolved;
-    let (mut cubes_tested, mut undecided, mut examined) = (0u64, 0u64, 0u64);
-    let mut upper_improvements = 0u32;
+    let (mut cubes_tested, mut undecided, mut examined, mut work) = (0u64, 0u64, 0u64, 0u64);
     let mut eps_min_used = f64::INFINITY;
     loop {
         if queue.alive() == 0 {
+            if let Some(st) = problem.on_empty() {
+                status = st;
+            }
             break;
         }
         if start.elapsed().as_secs_f64() > s.time_limit_s {
@@ -113,25 +173,26 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             Some(b) => b,
             None => break,
         };
-        let ub = problem.upper();
-        if ub.is_nan() {
+        if problem.upper().is_nan() {
             // Nothing can be pruned at a NaN level and nothing is certified.
+            queue.put_back(depth, batch);
             status = Status::NumericalError;
             break;
         }
-        let eps = gap_level(ub, s.gap_rel, s.gap_abs);
-        if eps <= 0.0 {
+        let Some(eps) = problem.level() else {
             // UB is within the gap of 0 and no pose has a negative error: LB = 0 closes the gap.
             eps_min_used = 0.0;
             queue.clear();
             continue;
-        }
+        };
         eps_min_used = eps_min_used.min(eps);
+        problem.begin_batch(eps, queue.alive() + batch.len());
         let t0 = Instant::now();
         let limit = s.time_limit_s;
         let shared: &P = problem;
-        let results: Vec<Option<Verdict<P::Candidate>>> = batch
+        let results: Vec<Option<Tested<P::Kept>>> = batch
             .par_iter()
+            .with_min_len(s.min_len.max(1))
             .map_init(
                 || shared.scratch(),
                 |scratch, &c| {
@@ -143,51 +204,74 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
                 },
             )
             .collect();
+        queue.put_back(
+            depth,
+            batch
+                .iter()
+                .zip(results.iter())
+                .filter(|(_, r)| r.is_none())
+                .map(|(c, _)| *c),
+        );
         let ph = phase_mut(&mut phases, depth, queue.half0);
-        let mut survivors: Vec<V3> = vec![];
-        let mut candidates: Vec<P::Candidate> = vec![];
-        for (c, verdict) in batch.iter().zip(results) {
-            let Some(verdict) = verdict else {
-                queue.put_back(depth, [*c]);
+        let mut report = BatchReport {
+            depth,
+            half,
+            eps,
+            kept: vec![],
+            undecided: vec![],
+            killers: vec![],
+        };
+        for (c, tested) in batch.iter().zip(results) {
+            let Some(Tested { verdict, used, work: w }) = tested else {
                 continue;
             };
             cubes_tested += 1;
             ph.tested += 1;
+            examined += used as u64;
+            work += w;
             match verdict {
-                Verdict::Pruned { used } => {
-                    ph.pruned_lp += 1;
+                Verdict::Pruned { kind, killer } => {
                     ph.examined_pruned += used as u64;
-                    examined += used as u64;
+                    match kind {
+                        PruneKind::Strip => ph.pruned_strip += 1,
+                        PruneKind::Lp => ph.pruned_lp += 1,
+                        PruneKind::Lazy => ph.pruned_lazy += 1,
+                        PruneKind::Coupled => ph.pruned_coupled += 1,
+                    }
+                    report.killers.extend(killer);
                 }
-                Verdict::Kept { candidate, used } => {
+                Verdict::Kept(k) => {
                     ph.survived += 1;
                     ph.examined_feasible += used as u64;
-                    examined += used as u64;
-                    survivors.push(*c);
-                    candidates.extend(candidate);
+                    report.kept.push((*c, k));
                 }
-                Verdict::Undecided { used } => {
+                Verdict::Undecided => {
                     ph.survived += 1;
                     ph.examined_feasible += used as u64;
-                    examined += used as u64;
                     undecided += 1;
-                    survivors.push(*c);
+                    report.undecided.push(*c);
                 }
             }
         }
         ph.seconds += t0.elapsed().as_secs_f64();
-        if !candidates.is_empty() && problem.improve_upper(candidates, &survivors, half) {
-            upper_improvements += 1;
+        match problem.after_batch(report, &mut queue) {
+            Control::Continue => {}
+            Control::ResetLevels => eps_min_used = f64::INFINITY,
+            Control::Stop(st) => {
+                status = st;
+                break;
+            }
         }
-        queue.subdivide(depth, &survivors);
     }
 
+    problem.before_finish(status, &mut queue);
     let (survivors, any_unresolved) = queue.into_survivors();
     let status = status.finish(any_unresolved);
     let ub = problem.upper();
     if !eps_min_used.is_finite() {
         eps_min_used = gap_level(ub, s.gap_rel, s.gap_abs);
     }
+    // Every pruned cube was pruned at a level ≥ eps_min_used; live cubes need their own bound.
     let mut lower = if status == Status::NumericalError {
         0.0
     } else {
@@ -196,9 +280,8 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
     let mut lower_from_bounding_pass = false;
     if !survivors.is_empty() && status != Status::NumericalError {
         let shared: &P = problem;
-        lower = bounding_pass(&survivors, lower, s.bounding_pass_s, |c, h, level| {
-            shared.prunes(c, h, level)
-        });
+        let budget = shared.bounding_budget(status);
+        lower = bounding_pass(&survivors, lower, budget, |c, h, level| shared.prunes(c, h, level));
         lower_from_bounding_pass = true;
     }
     LoopOutcome {
@@ -208,9 +291,9 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
         phases,
         survivors,
         cubes_tested,
-        upper_improvements,
         undecided,
         constraints_examined: examined,
+        work,
     }
 }
 
@@ -226,6 +309,8 @@ mod tests {
         target: M3,
         c0: f64,
         best: f64,
+        gap_rel: f64,
+        gap_abs: f64,
     }
     impl Toy {
         fn cost(&self, r: V3) -> f64 {
@@ -234,26 +319,43 @@ mod tests {
     }
     impl CubeProblem for Toy {
         type Scratch = ();
-        type Candidate = V3;
+        type Kept = V3;
         fn scratch(&self) {}
         fn upper(&self) -> f64 {
             self.best
         }
-        fn test(&self, c: V3, half: f64, eps: f64, _: &mut ()) -> Verdict<V3> {
-            if self.prunes(c, half, eps) {
-                Verdict::Pruned { used: 1 }
-            } else {
-                Verdict::Kept {
-                    candidate: Some(c),
-                    used: 1,
+        fn level(&self) -> Option<f64> {
+            let eps = gap_level(self.best, self.gap_rel, self.gap_abs);
+            (eps > 0.0).then_some(eps)
+        }
+        fn test(&self, c: V3, half: f64, eps: f64, _: &mut ()) -> Tested<V3> {
+            let verdict = if self.prunes(c, half, eps) {
+                Verdict::Pruned {
+                    kind: PruneKind::Lp,
+                    killer: None,
                 }
+            } else {
+                Verdict::Kept(c)
+            };
+            Tested {
+                verdict,
+                used: 1,
+                work: 0,
             }
         }
-        fn improve_upper(&mut self, cands: Vec<V3>, _: &[V3], _: f64) -> bool {
-            let best = cands.iter().map(|&c| self.cost(c)).fold(f64::INFINITY, f64::min);
-            let improved = best < self.best;
+        fn after_batch(&mut self, report: BatchReport<V3>, queue: &mut CubeQueue) -> Control {
+            let best = report
+                .kept
+                .iter()
+                .map(|&(c, _)| self.cost(c))
+                .fold(f64::INFINITY, f64::min);
             self.best = self.best.min(best);
-            improved
+            let split: Vec<V3> = report.kept.iter().map(|&(c, _)| c).collect();
+            queue.subdivide(report.depth, &split);
+            Control::Continue
+        }
+        fn bounding_budget(&self, _: Status) -> f64 {
+            1.0
         }
         fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
             let r = CubeRotationBound::new(c, half, false).rotation_distance_bound();
@@ -266,10 +368,10 @@ mod tests {
             gap_rel: 0.01,
             gap_abs: 0.0,
             time_limit_s: 30.0,
-            bounding_pass_s: 1.0,
             max_cubes: u64::MAX,
             max_alive: 1_000_000,
             batch_size: 4096,
+            min_len: 1,
             initial_divisions: 4,
             min_half_side: 1e-12,
         }
@@ -286,6 +388,8 @@ mod tests {
                 target: rotation_from_rotvec(rv),
                 c0,
                 best: 10.0,
+                gap_rel: 0.01,
+                gap_abs: 0.0,
             };
             let out = search(&mut toy, &settings(), Instant::now());
             assert_eq!(out.status, Status::Optimal);
@@ -307,6 +411,8 @@ mod tests {
             target: rotation_from_rotvec([1.0, 0.5, 0.2]),
             c0: 0.1,
             best: 10.0,
+            gap_rel: 1e-9,
+            gap_abs: 0.0,
         };
         let s = LoopSettings {
             max_cubes: 500,
@@ -321,6 +427,8 @@ mod tests {
             target: identity(),
             c0: 0.1,
             best: 10.0,
+            gap_rel: 0.0,
+            gap_abs: 1e-15,
         };
         let s = LoopSettings {
             min_half_side: 0.05,
@@ -340,6 +448,8 @@ mod tests {
             target: identity(),
             c0: 0.1,
             best: f64::NAN,
+            gap_rel: 0.01,
+            gap_abs: 0.0,
         };
         let out = search(&mut toy, &settings(), Instant::now());
         assert_eq!(out.status, Status::NumericalError);

@@ -2,7 +2,8 @@
 //! camera 2, certified by a branch-and-bound over rotations whose per-cube test is an exact 2-variable LP for
 //! the epipole (docs/method.md §2–§8).
 //!
-//! - `search`: the staged search (consistency at τ → certified region at k·UB → optimise to the gap).
+//! - `search`: options, results, the constraint order, `certify` (initial estimate, then the search).
+//! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap).
 //! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
 //! - `coupled`: the coupled first-order cube test (§3.4). `lens`, `lp2d`: its geometric and LP primitives.
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
@@ -17,3 +18,4 @@ pub mod lp2d;
 pub mod region;
 pub mod region_stage;
 pub mod search;
+pub mod staged;

@@ -1,0 +1,669 @@
+//! The staged relative-pose search as a problem of the shared branch-and-bound loop (`bnb::search`): the cube
+//! test (zeroth order, coupled, lazy exact cuts, violated-first re-test), the upper bound from the kept cubes, and
+//! the stages of docs/method.md §7–§8 — consistency at τ, the certified region at L = k·UB (settled cubes,
+//! witnesses of ambiguity), then the gap — through the loop's hooks.
+
+use crate::bnb::queue::CubeQueue;
+use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::search::{BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
+use crate::bnb::{cmp_f64, Status};
+use crate::geometry::*;
+use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
+use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
+use crate::relpose::region::{self, Extents, RegionSpec, Witness};
+use crate::relpose::region_stage::{
+    inherit, live_extents, restore_settled, settled_extents, violated_first, Settled, REGION_MAX_LIVE, SETTLE_RADIUS,
+};
+use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Per-cube result: outcome, LP solves, correspondences examined, an upper-bound candidate rotation (the coupled
+/// LP's most feasible point, a rotation vector) and, in the region stage, the kept cube's bounds.
+type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
+
+/// What a kept cube reports: its upper-bound candidate and (region stage) its bounds.
+pub(crate) type KeptInfo = (Option<V3>, Option<region::CubeBounds>);
+
+/// The batch's settings of the cube test (they depend on the stage and the live-cube count).
+#[derive(Clone, Copy, Default)]
+struct BatchCtx {
+    coupled_half: f64,
+    in_region: bool,
+    fixed_level: bool,
+}
+
+/// The state of a relative-pose search between batches.
+pub(crate) struct StagedSearch<'a> {
+    pub data: &'a Data,
+    pub opts: &'a SearchOptions,
+    pub start: Instant,
+    pub n: usize,
+    pub cfg: TestConfig,
+    pub cfg_fine: TestConfig,
+    pub cfg_lazy: TestConfig,
+    pub cfg_filter: TestConfig,
+    pub ordering: Ordering,
+    pub best_r: M3,
+    pub best_t: V3,
+    pub ub: f64,
+    pub upper_improvements: u32,
+    pub stage: Stage,
+    pub region_on: bool,
+    pub region_result: Option<RegionResult>,
+    /// The best pose at which the translation probes last ran (they run again when it changes).
+    pub probed: Option<f64>,
+    /// The pose the region was bounded around.
+    pub region_ref: Option<(M3, V3)>,
+    /// Region stage: survivors within both thresholds, set aside until the region is decided.
+    pub settled: Vec<Settled>,
+    /// Region stage: per depth, the largest translation bound of an unsettled survivor (relative to `anchor`,
+    /// π when unbounded); every live cube below it inherits that bound (docs/method.md §8).
+    pub inherited: Vec<Option<f64>>,
+    pub anchor: V3,
+    pub scratch: Scratch,
+    batch: BatchCtx,
+}
+
+impl<'a> StagedSearch<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        data: &'a Data,
+        opts: &'a SearchOptions,
+        start: Instant,
+        cfg: TestConfig,
+        cfg_fine: TestConfig,
+        cfg_lazy: TestConfig,
+        cfg_filter: TestConfig,
+        ordering: Ordering,
+        best: (M3, V3, f64),
+        scratch: Scratch,
+    ) -> Self {
+        let (best_r, best_t, ub) = best;
+        let region_on = opts.region_factor >= 1.0;
+        let stage = match opts.consistency_level {
+            Some(tau) if ub > tau => Stage::Consistency,
+            _ if region_on => Stage::Region,
+            _ => Stage::Optimise,
+        };
+        StagedSearch {
+            data,
+            opts,
+            start,
+            n: data.v.len(),
+            cfg,
+            cfg_fine,
+            cfg_lazy,
+            cfg_filter,
+            ordering,
+            best_r,
+            best_t,
+            ub,
+            upper_improvements: 0,
+            stage,
+            region_on,
+            region_result: None,
+            probed: None,
+            region_ref: None,
+            settled: vec![],
+            inherited: vec![],
+            anchor: best_t,
+            scratch,
+            batch: BatchCtx::default(),
+        }
+    }
+
+    pub fn spec_of(&self, ub: f64) -> RegionSpec {
+        RegionSpec {
+            level: self.opts.region_factor * ub,
+            max_rotation: self.opts.max_rotation_extent,
+            max_translation: self.opts.max_translation_extent,
+        }
+    }
+
+    /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
+    fn test_cube(&self, c: V3, half: f64, eps: f64, s: &mut Scratch, cs: &mut CoupledScratch) -> CubeResult {
+        let (data, opts) = (self.data, self.opts);
+        let order = &self.ordering.order;
+        let (cfg, cfg_fine, cfg_lazy) = (self.cfg, self.cfg_fine, self.cfg_lazy);
+        let BatchCtx {
+            coupled_half,
+            in_region,
+            fixed_level,
+        } = self.batch;
+        let (best_r, best_t) = (self.best_r, self.best_t);
+        let rbar = rotation_from_rotvec(c);
+        let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
+        // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
+        // without them at depth ≥ 7, at a third less work per correspondence).
+        let o = if half < 1e-2 {
+            test(data, &rbar, Some(&bound), eps, order, &cfg_fine, s)
+        } else {
+            test(data, &rbar, Some(&bound), eps, order, &cfg, s)
+        };
+        // Counters of the cube test itself (the candidate scoring below reuses the scratch).
+        let (od, ex) = (s.one_d_solves, s.examined);
+        s.one_d_solves = 0;
+        let mut cand = None;
+        let mut bounds = None;
+        let o = match o {
+            Outcome::Feasible { .. } if half <= coupled_half => {
+                // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
+                let outcome = match &s.chart {
+                    Some(ch) if s.lp.cons.len() >= 4 => {
+                        coupled::test_system(data, &rbar, &bound, eps, order, &cfg_fine, ch, &s.lp.cons[4..], cs)
+                    }
+                    _ => CoupledOutcome::Kept { s: None },
+                };
+                match outcome {
+                    CoupledOutcome::Pruned => Outcome::Pruned {
+                        by: PrunedBy::Coupled,
+                        killer: u32::MAX,
+                    },
+                    CoupledOutcome::Kept { s: sv } => {
+                        // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
+                        // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
+                        // remove it. Only for the few cubes everything else keeps.
+                        let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
+                        if let Outcome::Pruned { by, killer } = lazy {
+                            return (
+                                Outcome::Pruned {
+                                    by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by },
+                                    killer,
+                                },
+                                od,
+                                ex,
+                                None,
+                                None,
+                            );
+                        }
+                        // Fixed-level stages reach rotations far from the best pose, where the correspondences
+                        // that matter need not be in the constraint prefix (sorted at the best pose): those
+                        // the LP's epipole violates at the centre go first in a second test.
+                        if fixed_level {
+                            if let Outcome::Feasible { t, .. } = lazy {
+                                let checked = if in_region { 256 } else { usize::MAX };
+                                if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
+                                    if let Outcome::Pruned { killer, .. } =
+                                        test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
+                                    {
+                                        return (
+                                            Outcome::Pruned {
+                                                by: PrunedBy::Lazy,
+                                                killer,
+                                            },
+                                            od,
+                                            ex,
+                                            None,
+                                            None,
+                                        );
+                                    }
+                                }
+                            }
+                        }
+                        if in_region {
+                            bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                        }
+                        // The coupled LP's most feasible rotation is a good upper-bound candidate.
+                        // (Scored after the batch, a bounded number of them: the exact fixed-rotation optimum
+                        // costs ~30 cube tests at N ≈ 1000, and flat valleys keep many cubes.)
+                        cand = sv.map(|sv| add(c, scale(sv, half)));
+                        o
+                    }
+                }
+            }
+            o => {
+                if in_region && matches!(o, Outcome::Feasible { .. }) {
+                    bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                }
+                o
+            }
+        };
+        s.one_d_solves = 0;
+        (o, od, ex, cand, bounds)
+    }
+}
+
+impl CubeProblem for StagedSearch<'_> {
+    type Scratch = (Scratch, CoupledScratch);
+    type Kept = KeptInfo;
+
+    fn scratch(&self) -> Self::Scratch {
+        (Scratch::new(), CoupledScratch::new())
+    }
+
+    fn upper(&self) -> f64 {
+        self.ub
+    }
+
+    fn level(&self) -> Option<f64> {
+        let opts = self.opts;
+        let ub = self.ub;
+        let eps = match self.stage {
+            Stage::Consistency => opts.consistency_level.unwrap_or(ub),
+            Stage::Region => self.spec_of(ub).level,
+            Stage::Optimise => ub - opts.gap_abs.max(opts.gap_rel * ub),
+        };
+        // UB within the gap of 0 (optimise stage): no pose has a negative error, LB = 0 closes the gap.
+        (!(eps <= 0.0 && self.stage == Stage::Optimise)).then_some(eps)
+    }
+
+    fn begin_batch(&mut self, eps: f64, live: usize) {
+        self.batch = BatchCtx {
+            coupled_half: coupled_half_limit(self.opts, eps, live),
+            in_region: self.stage == Stage::Region,
+            fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
+        };
+    }
+
+    fn test(&self, c: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<KeptInfo> {
+        let (s, cs) = scratch;
+        let (o, od, ex, cand, bounds) = self.test_cube(c, half, eps, s, cs);
+        let verdict = match o {
+            Outcome::Pruned { by, killer } => Verdict::Pruned {
+                kind: match by {
+                    PrunedBy::Strip => PruneKind::Strip,
+                    PrunedBy::Lp => PruneKind::Lp,
+                    PrunedBy::Lazy => PruneKind::Lazy,
+                    PrunedBy::Coupled => PruneKind::Coupled,
+                },
+                killer: (killer != u32::MAX).then_some(killer),
+            },
+            Outcome::Feasible { .. } => Verdict::Kept((cand, bounds)),
+        };
+        Tested {
+            verdict,
+            used: ex as usize,
+            work: od,
+        }
+    }
+
+    fn after_batch(&mut self, report: BatchReport<KeptInfo>, queue: &mut CubeQueue) -> Control {
+        let (data, opts, n) = (self.data, self.opts, self.n);
+        let (cfg, cfg_filter) = (self.cfg, self.cfg_filter);
+        let (region_on, anchor) = (self.region_on, self.anchor);
+        let (mut best_r, mut best_t, mut ub) = (self.best_r, self.best_t, self.ub);
+        let (mut stage, mut probed) = (self.stage, self.probed);
+        let (mut region_result, mut region_ref) = (self.region_result, self.region_ref);
+        let mut upper_improvements = self.upper_improvements;
+        let mut ordering = std::mem::replace(&mut self.ordering, Ordering::empty());
+        let mut settled = std::mem::take(&mut self.settled);
+        let mut inherited = std::mem::take(&mut self.inherited);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let spec_of = |ub: f64| RegionSpec {
+            level: opts.region_factor * ub,
+            max_rotation: opts.max_rotation_extent,
+            max_translation: opts.max_translation_extent,
+        };
+        let (d, half, eps) = (report.depth, report.half, report.eps);
+        let mut survivors: Vec<V3> = Vec::with_capacity(report.kept.len());
+        let mut survivor_bounds: Vec<Option<region::CubeBounds>> = Vec::with_capacity(report.kept.len());
+        let mut lp_points: Vec<V3> = vec![];
+        for (c, (cand, cb)) in report.kept {
+            if let Some(rv) = cand {
+                lp_points.push(rv);
+            }
+            survivors.push(c);
+            survivor_bounds.push(cb);
+        }
+        ordering.update(&report.killers);
+        let mut control = Control::Continue;
+
+        // Upper-bound candidates from the coupled LPs: the fixed-rotation test at the UB on the constraint prefix
+        // first (a rotation it proves unable to reach the UB cannot improve it), then the exact fixed-rotation optimum
+        // for a bounded, evenly spread number of the rest.
+        let mut lp_candidate: Option<(V3, V3, f64)> = None;
+        if !lp_points.is_empty() {
+            let order = &ordering.order;
+            let passing: Vec<V3> = lp_points
+                .par_iter()
+                .map_init(Scratch::new, |s, &rv| {
+                    matches!(
+                        test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s),
+                        Outcome::Feasible { .. }
+                    )
+                    .then_some(rv)
+                })
+                .filter_map(|x| x)
+                .collect();
+            let budget = (40_000 / n.max(1)).clamp(8, 256);
+            let stride = (passing.len() / budget).max(1);
+            let picks: Vec<V3> = passing.iter().step_by(stride).take(budget).copied().collect();
+            lp_candidate = picks
+                .par_iter()
+                .map_init(Scratch::new, |s, &rv| {
+                    fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
+                        .filter(|opt| opt.hi < ub)
+                        .map(|opt| (rv, opt.t, opt.hi))
+                })
+                .filter_map(|x| x)
+                .min_by(|a, b| a.2.total_cmp(&b.2));
+        }
+
+        // Upper bound from survivors' centres: a cheap filter (the cube test without rotation uncertainty, on the
+        // hardest correspondences, at a level that would be a real improvement), then the active-set
+        // fixed-rotation optimum, scored by exact errors, for the first few that pass.
+        if !survivors.is_empty() {
+            // Below the UB only: the consistency and region levels can lie above it.
+            let target = if eps < ub { ub - 0.25 * (ub - eps) } else { ub };
+            let stride = (survivors.len() / 2048).max(1);
+            let order = &ordering.order;
+            let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
+            let picks: Vec<usize> = (0..survivors.len()).step_by(stride).collect();
+            let cands: Vec<usize> = picks
+                .par_iter()
+                .map_init(Scratch::new, |s, &k| {
+                    let r = rotation_from_rotvec(survivors[k]);
+                    match test(data, &r, None, target, order, &fcfg, s) {
+                        Outcome::Feasible { .. } => Some(k),
+                        _ => None,
+                    }
+                })
+                .filter_map(|x| x)
+                .collect();
+            // Small problems can afford to score many candidates (cost ∝ N per candidate).
+            let budget = (40_000 / n.max(1)).clamp(8, 2048);
+            let order = &ordering.order;
+            let scored: Vec<(usize, f64, V3)> = cands
+                .iter()
+                .take(budget)
+                .copied()
+                .collect::<Vec<_>>()
+                .par_iter()
+                .map_init(Scratch::new, |s, &k| {
+                    let r = rotation_from_rotvec(survivors[k]);
+                    fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, order, s).map(|o| (k, o.hi, o.t))
+                })
+                .filter_map(|x| x)
+                .collect();
+            let (mut from_lp, mut from_centre) = (false, false);
+            if let Some((rv, t, hi)) = lp_candidate {
+                if hi < ub {
+                    ub = hi;
+                    best_r = rotation_from_rotvec(rv);
+                    best_t = t;
+                    from_lp = true;
+                }
+            }
+            for (k, hi, t) in scored {
+                if hi < ub {
+                    ub = hi;
+                    best_r = rotation_from_rotvec(survivors[k]);
+                    best_t = t;
+                    from_centre = true;
+                }
+            }
+            if from_lp || from_centre {
+                upper_improvements += 1;
+            }
+            // A new best from a survivor's centre is polished locally (on its hardest correspondences); one from
+            // the coupled LP is already the linearised problem's best point in its cube (measured: polishing it
+            // costs ~10 ms and gains nothing). Then the constraint order is re-sorted by the new best pose's errors.
+            if from_centre {
+                let e = exact_errors(data, &best_r, best_t);
+                let mut idx: Vec<usize> = (0..n).collect();
+                idx.sort_by(|&a, &b| cmp_f64(e[b], e[a]));
+                idx.truncate(96);
+                let sub = crate::relpose::fixed_rotation::subset(data, &idx);
+                let (r2, _, _) = crate::relpose::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch);
+                let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
+                if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(ub), 1e-7, &hint, &mut scratch) {
+                    if opt.hi < ub {
+                        ub = opt.hi;
+                        best_r = r2;
+                        best_t = opt.t;
+                    }
+                }
+            }
+            if from_lp || from_centre {
+                let e = exact_errors(data, &best_r, best_t);
+                let kills = std::mem::take(&mut ordering.kills);
+                ordering = Ordering::new(n, opts.seed, opts.paper, Some(&e));
+                ordering.kills = kills;
+            }
+        }
+
+        // Region stage (docs/method.md §8): survivors whose bounds are within both thresholds are settled (set
+        // aside: their inside needs no finer tiling for the decision); the others are subdivided, and witnesses of
+        // ambiguity are looked for among them (and, once per best pose, in translation at the best rotation).
+        let mut witness: Option<Witness> = None;
+        if stage == Stage::Region {
+            let spec = spec_of(ub);
+            let mut unsettled: Vec<V3> = vec![];
+            let mut far: Vec<(f64, V3, V3)> = vec![];
+            for (c, cb) in survivors.iter().zip(survivor_bounds.iter()) {
+                match cb {
+                    Some(b) if b.rotation <= spec.max_rotation => match b.translation {
+                        // Settled only at a resolution that leaves the reported extents informative (a cube's
+                        // radius at most 1/8 of the rotation threshold), not merely within the thresholds.
+                        region::CubeTranslation::Within(a)
+                            if a <= spec.max_translation && b.radius <= SETTLE_RADIUS * spec.max_rotation =>
+                        {
+                            settled.push(Settled {
+                                centre: *c,
+                                depth: d,
+                                half,
+                                translation: a,
+                                t_ref: best_t,
+                            });
+                        }
+                        tr => {
+                            let a = if let region::CubeTranslation::Within(a) = tr {
+                                a
+                            } else {
+                                std::f64::consts::PI
+                            };
+                            // Only a box reaching past the threshold can hold a translation witness.
+                            if let (Some(corner), true) = (b.far_corner, a > spec.max_translation) {
+                                far.push((a, *c, corner));
+                            }
+                            inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
+                            unsettled.push(*c);
+                        }
+                    },
+                    Some(b) => {
+                        let a = if let region::CubeTranslation::Within(a) = b.translation {
+                            a
+                        } else {
+                            std::f64::consts::PI
+                        };
+                        inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
+                        unsettled.push(*c);
+                    }
+                    None => {
+                        inherit(&mut inherited, d, std::f64::consts::PI);
+                        unsettled.push(*c);
+                    }
+                }
+            }
+            if probed != Some(ub) {
+                probed = Some(ub);
+                witness = region::translation_witness(data, &best_r, best_t, &spec)
+                    .or_else(|| region::valley_witness(data, &best_r, best_t, &spec, &ordering.order, &mut scratch));
+            }
+            let budget = (20_000 / n.max(1)).clamp(4, 64);
+            if witness.is_none() && !unsettled.is_empty() {
+                let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
+                witness =
+                    region::centre_witness(data, &unsettled, &best_r, best_t, &spec, &ordering.order, &fcfg, budget);
+            }
+            if witness.is_none() && !far.is_empty() {
+                far.sort_by(|a, b| b.0.total_cmp(&a.0));
+                let order = &ordering.order;
+                let (r_ref, t_ref) = (best_r, best_t);
+                witness = far
+                    .par_iter()
+                    .take(budget / 2 + 1)
+                    .map_init(Scratch::new, |s, &(_, c, corner)| {
+                        region::translation_witness_toward(
+                            data,
+                            &rotation_from_rotvec(c),
+                            corner,
+                            t_ref,
+                            &spec,
+                            order,
+                            s,
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .into_iter()
+                    .flatten()
+                    .find(|w| region::is_far(w, &r_ref, t_ref, &spec));
+            }
+            survivors = unsettled;
+        }
+        queue.subdivide(d, &survivors);
+        if stage == Stage::Region {
+            let spec = spec_of(ub);
+            let decided = if let Some(w) = witness {
+                Some((
+                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
+                    Some(w),
+                ))
+            } else if queue.alive() == 0 {
+                // Every cube pruned or settled: the region is the settled cubes.
+                Some((
+                    Extents {
+                        rotation: 0.0,
+                        translation: 0.0,
+                    },
+                    None,
+                ))
+            } else if queue.alive() > REGION_MAX_LIVE && 3f64.sqrt() * half <= SETTLE_RADIUS * spec.max_rotation {
+                // Too wide to tile at the resolution the thresholds need, and no witness yet: undecided. (At
+                // coarser cubes many live cubes are only the relaxation's slack, as in any search.)
+                Some((
+                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
+                    None,
+                ))
+            } else {
+                None
+            };
+            if let Some((ext, w)) = decided {
+                let se = settled_extents(&settled, &best_r, best_t);
+                let ext = ext.max(se);
+                let pinned =
+                    w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
+                region_result = Some(RegionResult {
+                    level: spec.level,
+                    extents: ext,
+                    pinned,
+                    witness: w,
+                });
+                region_ref = Some((best_r, best_t));
+                restore_settled(queue, &mut settled);
+                if w.is_some() && opts.stop_if_ambiguous {
+                    control = Control::Stop(Status::Ambiguous);
+                }
+                stage = Stage::Optimise;
+            }
+        }
+        if stage == Stage::Consistency {
+            if let Some(tau) = opts.consistency_level {
+                if ub <= tau {
+                    // Consistent. The cubes pruned so far were pruned at τ: still valid at any lower level, but not
+                    // at a region level above τ, where the search starts again.
+                    let next = if region_on {
+                        spec_of(ub).level
+                    } else {
+                        ub - opts.gap_abs.max(opts.gap_rel * ub)
+                    };
+                    if next > tau {
+                        *queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
+                        control = Control::ResetLevels;
+                    }
+                    stage = if region_on { Stage::Region } else { Stage::Optimise };
+                }
+            }
+        }
+
+        self.best_r = best_r;
+        self.best_t = best_t;
+        self.ub = ub;
+        self.stage = stage;
+        self.probed = probed;
+        self.region_result = region_result;
+        self.region_ref = region_ref;
+        self.upper_improvements = upper_improvements;
+        self.ordering = ordering;
+        self.settled = settled;
+        self.inherited = inherited;
+        self.scratch = scratch;
+        control
+    }
+
+    fn on_empty(&mut self) -> Option<Status> {
+        if self.stage == Stage::Consistency {
+            // Every cube pruned at τ: no pose reaches τ.
+            return Some(Status::Inconsistent);
+        }
+        if self.stage == Stage::Region && self.settled.is_empty() {
+            // Nothing reaches L ≥ UB although the best pose does: only rounding can do this; the region is then the
+            // best pose alone, reported as pinned with zero extents.
+            self.region_result = Some(RegionResult {
+                level: self.spec_of(self.ub).level,
+                extents: Extents {
+                    rotation: 0.0,
+                    translation: 0.0,
+                },
+                pinned: true,
+                witness: None,
+            });
+        }
+        None
+    }
+
+    fn before_finish(&mut self, _status: Status, queue: &mut CubeQueue) {
+        if self.region_on && self.region_result.is_none() && self.stage == Stage::Region {
+            // Stopped by a limit before the region was decided: its extents over what is still alive.
+            let live = queue.live_cubes();
+            let spec = self.spec_of(self.ub);
+            let ext = live_extents(
+                &live,
+                queue.half0,
+                &self.inherited,
+                self.anchor,
+                &self.best_r,
+                self.best_t,
+            );
+            let se = settled_extents(&self.settled, &self.best_r, self.best_t);
+            let ext = ext.max(se);
+            self.region_result = Some(RegionResult {
+                level: spec.level,
+                extents: ext,
+                pinned: false,
+                witness: None,
+            });
+            self.region_ref = Some((self.best_r, self.best_t));
+        }
+        // Settled cubes are live: they go back before anything reads the queue (the LB's bounding pass needs them).
+        restore_settled(queue, &mut self.settled);
+    }
+
+    fn bounding_budget(&self, status: Status) -> f64 {
+        let t = self.opts.time_limit_s;
+        // An early stop (ambiguous) keeps the bounding pass short: its LB is not what such a pair is about.
+        // The bounding pass runs inside the time limit: it gets what the search left (at least 0.05 s).
+        let left = (t - self.start.elapsed().as_secs_f64()).max(0.05);
+        if status == Status::Ambiguous {
+            (0.02 * t).clamp(0.2, 2.0).min(left)
+        } else {
+            left.min((0.1 * t).max(0.5))
+        }
+    }
+
+    fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
+        let bound = CubeRotationBound::new(c, half, !self.opts.paper && self.opts.point_dependent);
+        let o = test(
+            self.data,
+            &rotation_from_rotvec(c),
+            Some(&bound),
+            level,
+            &self.ordering.order,
+            &self.cfg,
+            &mut Scratch::new(),
+        );
+        matches!(o, Outcome::Pruned { .. })
+    }
+}
