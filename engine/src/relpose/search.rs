@@ -100,27 +100,24 @@ impl Default for SearchOptions {
 
 /// Largest half-side of the cubes the LP keeps that get the coupled first-order test. Its validity terms are of
 /// second order in the cube's radius (≈ 1.5·half², docs/method.md §3.4), so it can only prune where that is below
-/// the level: the configured limit, raised to √(c·level) for large levels (measured in
-/// benchmarks/hard_geometry.py: a 10 %-outlier pair at UB ≈ 0.17 rad, points clustered in a quarter of the
-/// image), capped where the test costs more than it prunes, and only in searches that keep many cubes alive.
-/// Efficiency only: the test is sound at any size.
+/// the level: the configured limit, raised to √(c·level) (capped) at large levels, where the zeroth-order test's
+/// slack of order ε is far above the gap and the coupled test is what prunes (10 %-outlier pairs: 1.4–2× fewer
+/// cubes). Efficiency only: the test is sound at any size. Measured and dropped (benchmarks/hard_geometry.py,
+/// benchmarks/real_projects.py): raising it in every search with ≥ 50 000 live cubes halves the cubes of
+/// narrow-field and clustered pairs but costs more per cube than it saves — sacre_coeur 22.5 s → 30 s.
 const COUPLED_HALF_CAP: f64 = 0.05;
-/// The limit is raised only while this many cubes are live (a search the LP alone handles well never gets
-/// there: the easy problems of benchmarks/relpose.py keep < 2·10⁴; deterministic, it depends on counts only).
-const COUPLED_RAISE_MIN_LIVE: usize = 50_000;
-/// ... or at levels this large (radians; 8 px at f = 800 px), where the zeroth-order test's slack of order ε is
-/// far above the gap and the coupled test is what prunes (measured: a 10 %-outlier pair at 0.17 rad, 10× faster).
+/// Levels from which the limit is raised (radians; 8 px at f = 800 px).
 const COUPLED_RAISE_MIN_LEVEL: f64 = 1e-2;
 
-pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64, live: usize) -> f64 {
+pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64) -> f64 {
     if opts.paper || opts.coupled_max_half <= 0.0 {
         return 0.0;
     }
-    if opts.coupled_level_scale <= 0.0 || (live < COUPLED_RAISE_MIN_LIVE && level < COUPLED_RAISE_MIN_LEVEL) {
+    if opts.coupled_level_scale <= 0.0 || !(level >= COUPLED_RAISE_MIN_LEVEL) {
         return opts.coupled_max_half;
     }
     opts.coupled_max_half
-        .max((opts.coupled_level_scale * level.max(0.0)).sqrt().min(COUPLED_HALF_CAP))
+        .max((opts.coupled_level_scale * level).sqrt().min(COUPLED_HALF_CAP))
 }
 
 /// The certified pose region of a search (docs/method.md §8).

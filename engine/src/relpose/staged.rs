@@ -249,9 +249,9 @@ impl CubeProblem for StagedSearch<'_> {
         (!(eps <= 0.0 && self.stage == Stage::Optimise)).then_some(eps)
     }
 
-    fn begin_batch(&mut self, eps: f64, live: usize) {
+    fn begin_batch(&mut self, eps: f64, _live: usize) {
         self.batch = BatchCtx {
-            coupled_half: coupled_half_limit(self.opts, eps, live),
+            coupled_half: coupled_half_limit(self.opts, eps),
             in_region: self.stage == Stage::Region,
             fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
         };
