@@ -515,23 +515,12 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     pr = PairResult(
         pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1, name2=pc.name2,
         status=cert.status.name, num_input=pc.num_input, num_used=pc.num_used, focal_px=focal)
-    pr.upper_bound_rad, pr.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
-    pr.rotation = np.asarray(cert.rotation, float)
+    pr.take_certificate(cert)
+    # the pose as take_certificate stored it (rotation, unit translation), typed as set
+    rotation = np.asarray(cert.rotation, float)
     t = np.asarray(cert.translation, float)
     nt = float(np.linalg.norm(t))
-    pr.translation = t / nt if nt > 1e-12 else np.zeros(3)
-    if math.isfinite(cert.region_level_rad):
-        pr.region_level_rad = float(cert.region_level_rad)
-        pr.rotation_extent_deg = float(cert.rotation_extent_deg)
-        pr.translation_extent_deg = float(cert.translation_extent_deg)
-        pr.region_pinned = bool(cert.region_pinned)
-    pr.ambiguous = bool(cert.ambiguous)
-    if cert.witness is not None:
-        pr.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
-        pr.witness_translation = np.asarray(cert.witness.translation, float)
-        pr.witness_cost_rad = float(cert.witness_cost_rad)
-    if not cert.status.is_final:
-        pr.reason = f"gap not reached ({cert.status.value})"
+    translation = t / nt if nt > 1e-12 else np.zeros(3)
     written, reason = pr.geometry_decision(settings)
 
     phases = [PhaseRow(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, survived=p.survived,
@@ -551,11 +540,11 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         ambiguous=pr.ambiguous, witness_rotation_deg=pr.witness_rotation_deg,
         witness_baseline_deg=pr.witness_translation_deg, witness_cost_rad=pr.witness_cost_rad,
         geometry_written_now=bool(written), not_written_reason=reason,
-        rotation_wxyz=_quat_wxyz(pr.rotation), translation=[float(v) for v in pr.translation],
+        rotation_wxyz=_quat_wxyz(rotation), translation=[float(v) for v in translation],
         cubes=int(cert.stats.cubes_tested), seconds=seconds, phases=phases,
         errors_rad=np.asarray(cert.errors_rad, float), matches=pc.matches,
         points1_px=kp1[pc.matches[:, 0].astype(np.int64)], points2_px=kp2[pc.matches[:, 1].astype(np.int64)],
-        rotation=pr.rotation, witness_rotation=pr.witness_rotation, witness_translation=pr.witness_translation,
+        rotation=rotation, witness_rotation=pr.witness_rotation, witness_translation=pr.witness_translation,
         camera1=project.camera_of(pc.image_id1), camera2=project.camera_of(pc.image_id2))
     ex.verdict = _verdict(ex, settings)
     if row is not None:
@@ -577,13 +566,13 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         if not math.isfinite(radius) or radius <= 0:
             radius = 2.0 * settings.max_rotation_extent_deg
         radius = min(math.radians(radius) * 1.05, math.pi / 2)
-        centre = -pr.rotation.T @ pr.translation
+        centre = -rotation.T @ translation
         extra = None
         if pr.witness_rotation is not None:
-            w = rotation_log(pr.witness_rotation @ pr.rotation.T)
+            w = rotation_log(pr.witness_rotation @ rotation.T)
             if np.linalg.norm(w) > 1e-12:
                 extra = np.vstack([w, -w])
-        ex.region = sample_region(pr.rotation, centre, pc.rays1, pc.rays2, ex.region_level_rad, radius,
+        ex.region = sample_region(rotation, centre, pc.rays1, pc.rays2, ex.region_level_rad, radius,
                                   extra_directions=extra)
     logger.debug("explain %s %s: %s in %.2f s", pc.name1, pc.name2, ex.status, seconds)
     return ex

@@ -132,6 +132,31 @@ class PairResult(BoundsInPixels):
             return GAP_NOT_REACHED
         return SKIPPED if self.status == "SKIPPED" else FAILED
 
+    def take_certificate(self, cert: Any) -> None:
+        """Fill the engine's fields from a :class:`certinit.RelativePoseCertificate` (status, reason when not
+        final, bounds in radians, pose with unit translation, region, witness, cubes)."""
+        self.status = cert.status.name
+        if not cert.status.is_final:
+            self.reason = f"gap not reached ({cert.status.value})"
+        if math.isfinite(cert.region_level_rad):
+            self.region_level_rad = float(cert.region_level_rad)
+            self.rotation_extent_deg = float(cert.rotation_extent_deg)
+            self.translation_extent_deg = float(cert.translation_extent_deg)
+            self.region_pinned = bool(cert.region_pinned)
+        self.ambiguous = bool(cert.ambiguous)
+        if cert.witness is not None:
+            self.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
+            self.witness_translation = np.asarray(cert.witness.translation, float)
+            self.witness_cost_rad = float(cert.witness_cost_rad)
+        self.upper_bound_rad = float(cert.upper_bound_rad)
+        self.lower_bound_rad = float(cert.lower_bound_rad)
+        self.initial_upper_bound_rad = float(cert.stats.initial_upper_bound_rad)
+        self.rotation = np.asarray(cert.rotation, float)
+        t = np.asarray(cert.translation, float)
+        n = float(np.linalg.norm(t))
+        self.translation = t / n if n > 1e-12 else np.zeros(3)
+        self.cubes = int(cert.stats.cubes_tested)
+
     def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
         """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
         whose UB is within τ and whose certified region lies inside both thresholds (docs/database.md)."""
@@ -330,27 +355,7 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.status, res.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
         res.seconds = time.perf_counter() - t0
         return res
-    res.status = cert.status.name
-    if not cert.status.is_final:
-        res.reason = f"gap not reached ({cert.status.value})"
-    if math.isfinite(cert.region_level_rad):
-        res.region_level_rad = float(cert.region_level_rad)
-        res.rotation_extent_deg = float(cert.rotation_extent_deg)
-        res.translation_extent_deg = float(cert.translation_extent_deg)
-        res.region_pinned = bool(cert.region_pinned)
-    res.ambiguous = bool(cert.ambiguous)
-    if cert.witness is not None:
-        res.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
-        res.witness_translation = np.asarray(cert.witness.translation, float)
-        res.witness_cost_rad = float(cert.witness_cost_rad)
-    res.upper_bound_rad = float(cert.upper_bound_rad)
-    res.lower_bound_rad = float(cert.lower_bound_rad)
-    res.initial_upper_bound_rad = float(cert.stats.initial_upper_bound_rad)
-    res.rotation = np.asarray(cert.rotation, float)
-    t = np.asarray(cert.translation, float)
-    n = np.linalg.norm(t)
-    res.translation = t / n if n > 1e-12 else np.zeros(3)
-    res.cubes = int(cert.stats.cubes_tested)
+    res.take_certificate(cert)
     res.seconds = time.perf_counter() - t0
     return res
 

@@ -487,20 +487,12 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     let (best_r, best_c) = (problem.best_r, problem.best_c);
     let errors = exact_errors(d, &best_r, best_c);
     let upper = max_error(&errors);
-    let status = if upper.is_nan() {
-        Status::NumericalError
-    } else {
-        out.status
-    };
+    let (status, lower) = out.final_bounds(upper);
     PoseResult {
         r: best_r,
         c: best_c,
         upper,
-        lower: if upper.is_nan() {
-            0.0
-        } else {
-            out.lower.min(upper).max(0.0)
-        },
+        lower,
         status,
         errors,
         phases: out.phases,

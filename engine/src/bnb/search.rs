@@ -138,6 +138,18 @@ pub struct LoopOutcome {
     pub work: u64,
 }
 
+impl LoopOutcome {
+    /// The status and the certified lower bound once the exact error of the returned pose (`upper`, radians) is
+    /// known: a NaN error certifies nothing (NUMERICAL_ERROR, LB 0); otherwise LB ≤ UB.
+    pub fn final_bounds(&self, upper: f64) -> (Status, f64) {
+        if upper.is_nan() {
+            (Status::NumericalError, 0.0)
+        } else {
+            (self.status, self.lower.min(upper).max(0.0))
+        }
+    }
+}
+
 /// The level of a batch: ε = UB − max(gap_abs, gap_rel·UB).
 pub fn gap_level(ub: f64, gap_rel: f64, gap_abs: f64) -> f64 {
     ub - gap_abs.max(gap_rel * ub)

@@ -335,7 +335,6 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let StagedSearch {
         best_r,
         best_t,
-        ub,
         mut region_result,
         region_ref,
         ordering,
@@ -346,11 +345,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let errors = exact_errors(data, &best_r, best_t);
     // A NaN error is never dropped from the maximum.
     let upper = max_error(&errors);
-    let status = if upper.is_nan() {
-        Status::NumericalError
-    } else {
-        out.status
-    };
+    let (status, lower) = out.final_bounds(upper);
     // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
     // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
     if let Some(reg) = region_result.as_mut() {
@@ -377,16 +372,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
         }
     }
-    let _ = ub;
     SearchResult {
         r: best_r,
         t: normalize(best_t),
         upper,
-        lower: if upper.is_nan() {
-            0.0
-        } else {
-            out.lower.min(upper).max(0.0)
-        },
+        lower,
         status,
         errors,
         phases: out.phases,
