@@ -162,6 +162,9 @@ class PairResult(BoundsInPixels):
         whose UB is within τ and whose certified region lies inside both thresholds (docs/database.md)."""
         if self.status not in dbw.ENGINE_STATUSES or self.rotation is None:
             return False, self.reason
+        if self.status == "NUMERICAL_ERROR":
+            # The pose's exact error is not a number: nothing is certified, not even under --write all.
+            return False, "numerical error: the returned pose's exact error is not a number"
         if settings.write == WRITE_ALL:
             return True, self.reason
         px = self.px

@@ -325,3 +325,17 @@ def test_cli_refuses_json_and_csv_both_on_stdout(certified):
     r = cli("report", certified[0], "--json", "-", "--csv", "-")
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().startswith("certinit: error: ") and "stdout" in r.stderr
+
+
+def test_a_numerical_error_is_never_written():
+    """NUMERICAL_ERROR (the pose's exact error is NaN) certifies nothing: no geometry, also under --write all."""
+    import numpy as np
+
+    from certinit.project import CertifySettings, PairResult
+
+    r = PairResult(pair_id=1, image_id1=1, image_id2=2, name1="a", name2="b", status="NUMERICAL_ERROR",
+                   rotation=np.eye(3), translation=np.array([1.0, 0.0, 0.0]), upper_bound_rad=float("nan"),
+                   lower_bound_rad=0.0, focal_px=800.0)
+    for write in ("pinned", "all"):
+        written, reason = r.geometry_decision(CertifySettings(write=write))
+        assert not written and reason is not None and "numerical error" in reason
