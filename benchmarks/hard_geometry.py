@@ -41,7 +41,7 @@ FAMILIES: dict[str, tuple[str, dict[str, Any]]] = {
 MODES: dict[str, dict[str, Any]] = {
     "no-region": dict(region_factor=0.0),
     "default": dict(),
-    # the coupled test only at half-sides ≤ 1e-2, whatever the level (the engine before issue 11)
+    # the coupled test only at half-sides ≤ 1e-2, whatever the level (the engine raises it at levels ≥ 1e-2 rad)
     "coupled-1e-2": dict(region_factor=0.0, _ablation={"coupled_level_scale": 0.0}),
     "paper": dict(mode="paper", region_factor=0.0),
 }

@@ -1,4 +1,5 @@
-//! The cube bookkeeping shared by both searches (relative pose `search.rs`, camera pose `camera_pose.rs`):
+//! The cube bookkeeping shared by both searches (relative pose `relpose/`, camera pose `abspose/`, through the
+//! loop of `bnb::search`):
 //! angle-axis cubes over [−π, π]³ kept when they meet the π-ball, per-depth queues, breadth-first order with a
 //! deepest-first fallback above a live-cube budget, subdivision into 8, and the time-boxed bounding pass that
 //! gives live cubes an honest lower bound.

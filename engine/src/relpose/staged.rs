@@ -5,7 +5,7 @@
 
 use crate::bnb::queue::CubeQueue;
 use crate::bnb::rotation_bound::CubeRotationBound;
-use crate::bnb::search::{BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
+use crate::bnb::search::{gap_level, BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
 use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
@@ -243,13 +243,13 @@ impl CubeProblem for StagedSearch<'_> {
         let eps = match self.stage {
             Stage::Consistency => opts.consistency_level.unwrap_or(ub),
             Stage::Region => self.spec_of(ub).level,
-            Stage::Optimise => ub - opts.gap_abs.max(opts.gap_rel * ub),
+            Stage::Optimise => gap_level(ub, opts.gap_rel, opts.gap_abs),
         };
         // UB within the gap of 0 (optimise stage): no pose has a negative error, LB = 0 closes the gap.
         (!(eps <= 0.0 && self.stage == Stage::Optimise)).then_some(eps)
     }
 
-    fn begin_batch(&mut self, eps: f64, _live: usize) {
+    fn begin_batch(&mut self, eps: f64) {
         self.batch = BatchCtx {
             coupled_half: coupled_half_limit(self.opts, eps),
             in_region: self.stage == Stage::Region,
@@ -567,7 +567,7 @@ impl CubeProblem for StagedSearch<'_> {
                     let next = if region_on {
                         spec_of(ub).level
                     } else {
-                        ub - opts.gap_abs.max(opts.gap_rel * ub)
+                        gap_level(ub, opts.gap_rel, opts.gap_abs)
                     };
                     if next > tau {
                         *queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
