@@ -33,6 +33,7 @@ import numpy as np
 
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
 from .byte_copy import ensure_byte_copy, restore_bytes
+from .rotations import quat_wxyz_from_matrix
 from .db_access import connect_read, sqlite_error
 
 logger = logging.getLogger("certinit")
@@ -139,13 +140,6 @@ def fundamental_from_essential(E: np.ndarray, camera1, camera2) -> Optional[np.n
     K1 = np.asarray(camera1.calibration_matrix(), float)
     K2 = np.asarray(camera2.calibration_matrix(), float)
     return np.linalg.inv(K2).T @ E @ np.linalg.inv(K1)
-
-
-def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
-    q = np.array([w, x, y, z])
-    return -q if q[0] < 0 else q
 
 
 def _blob_f64(a: Optional[np.ndarray]) -> Optional[bytes]:
@@ -270,6 +264,30 @@ def read_state(path: str) -> Tuple[Dict[int, Dict[str, Any]], Dict[int, str]]:
     finally:
         con.close()
     return certs, hashes
+
+
+def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
+    """Stored certificates with an engine result whose pose is still the database's current geometry (pair id ->
+    row): a row that COLMAP (or someone) rewrote since certinit wrote it has a stale certificate."""
+    certs, hashes = read_state(path)
+    out = {}
+    for pid, c in certs.items():
+        if c.get("status") not in ENGINE_STATUSES or c.get("qw") is None:
+            continue
+        if c.get("geometry_written") and hashes.get(pid) != c.get("geometry_sha1"):
+            continue  # COLMAP (or someone) rewrote the row since: the stored certificate is stale
+        out[pid] = c
+    return out
+
+
+def has_certinit_tables(path: str) -> bool:
+    """True if the database has certinit's tables (a backup to restore)."""
+    con = connect(path, readonly=True)
+    try:
+        return bool(con.execute("SELECT count(*) FROM sqlite_master WHERE type='table' AND name IN (?, ?)",
+                                (CERT_TABLE, BACKUP_TABLE)).fetchone()[0])
+    finally:
+        con.close()
 
 
 def read_certificates(path: str) -> List[Dict[str, Any]]:

@@ -28,45 +28,43 @@ Frames and units
   deepest search phase that still had live cubes (see :func:`certificate_rotation_region`).
   Certificates stored in the database do not keep the region, so the criterion is skipped for them.
 
+Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`) and re-exports the hook's
+public names from :mod:`certinit.initial_pair` (candidates, ranking, :func:`choose_initial_pair`) and
+:mod:`certinit.pair_geometry` (triangulation angles, rotation region, pose comparison).
+
 Logging goes to the ``certinit`` logger only; nothing here configures handlers.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
-import numpy as np
-
-from .bounds_view import BoundsInPixels
 from . import database_writer as dbw
-from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError,
-                        check_database, image_ids_from_pair_id, pair_correspondences, pair_id_from_image_ids,
-                        read_project)
-from .pairs import PairSpec, resolve_image, select_pairs
-from .project import CertifySettings, certify_correspondences, certify_project, pair_focal_px
+from .colmap_io import ProjectError, check_database, image_ids_from_pair_id, read_project
+from .initial_pair import (CHOOSER_SETTINGS, CandidatePair, InitialPairChoice, NoInitialPairError,
+                           choose_initial_pair)
+from .pair_geometry import (certificate_rotation_region, pose_difference_deg, relative_pose_in_model,
+                            rotation_region, triangulation_angles)
+from .pairs import resolve_image, select_pairs
+from .project import CertifySettings, certify_project
+
+__all__ = [
+    "CHOOSER_SETTINGS", "MODEL_FILES", "CandidatePair", "InitialPairChoice", "NoInitialPairError",
+    "ReconstructionError", "ReconstructInputError", "PoseSources", "ReconstructionResult", "choose_initial_pair",
+    "reconstruct", "seed_reconstruction", "triangulation_angles", "rotation_region", "certificate_rotation_region",
+    "relative_pose_in_model", "pose_difference_deg",
+]
 
 logger = logging.getLogger("certinit")
 
 #: Files of a binary COLMAP model.
 MODEL_FILES = ("cameras.bin", "images.bin", "points3D.bin", "rigs.bin", "frames.bin")
-
-#: Settings for on-demand certification of candidates (looser gap than ``certinit certify``: the choice
-#: only needs the pose, the upper bound and the rotation region, not a 1 % gap).
-CHOOSER_SETTINGS = CertifySettings(gap_tol=0.05, time_limit_s=30.0)
-
-
-class NoInitialPairError(ProjectError):
-    """No candidate pair passes the initial-pair criteria, even after COLMAP-style relaxation."""
-
-    exit_code = 1
 
 
 class ReconstructionError(ProjectError):
@@ -79,423 +77,6 @@ class ReconstructInputError(ProjectError, ValueError):
     """A bad argument of :func:`reconstruct` (unknown mode, missing image directory, ...)."""
 
     exit_code = 2
-
-
-# --------------------------------------------------------------------------------------
-# geometry of a candidate
-# --------------------------------------------------------------------------------------
-def _rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Rotation angle(s) in radians of (..., 3, 3) matrices."""
-    tr = np.trace(R, axis1=-2, axis2=-1)
-    return np.arccos(np.clip((tr - 1.0) * 0.5, -1.0, 1.0))
-
-
-def triangulation_angles(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
-    """Triangulation angle (radians) of every correspondence under the pose ``x2 = R x1 + t``.
-
-    Midpoint triangulation in camera 1's frame (camera 2's centre is ``c = -Rᵀ t``); the angle is
-    ``∠(X, X - c)``. Near-parallel rays (point at infinity) and points behind either camera give 0.
-    """
-    R = np.asarray(R, float)
-    t = np.asarray(t, float)
-    c = -R.T @ t
-    u = np.asarray(rays1, float)
-    v = np.asarray(rays2, float) @ R  # rows: Rᵀ r2, camera-2 rays in camera 1's frame
-    b = np.einsum("ij,ij->i", u, v)
-    d = -(u @ c)  # u · (0 - c)
-    e = -(v @ c)  # v · (0 - c)
-    den = 1.0 - b * b
-    ok = den > 1e-12
-    den_safe = np.where(ok, den, 1.0)
-    s1 = (b * e - d) / den_safe  # depth along ray 1
-    s2 = (e - b * d) / den_safe  # depth along ray 2 (from c)
-    ok &= (s1 > 0) & (s2 > 0)
-    X = 0.5 * (s1[:, None] * u + c[None, :] + s2[:, None] * v)
-    Y = X - c[None, :]
-    nx, ny = np.linalg.norm(X, axis=1), np.linalg.norm(Y, axis=1)
-    ok &= (nx > 0) & (ny > 0)
-    cosang = np.einsum("ij,ij->i", X, Y) / np.where(ok, nx * ny, 1.0)
-    ang = np.arccos(np.clip(cosang, -1.0, 1.0))
-    return np.where(ok, ang, 0.0)
-
-
-def rotation_region(R: np.ndarray, centres: np.ndarray, half_sides: np.ndarray) -> Tuple[float, float]:
-    """(extent in radians, total volume in rad³) of the surviving rotation cubes around ``R``.
-
-    Extent = max over cubes of ∠(R(centre), R) + √3·half_side: no rotation of a surviving cube is farther
-    than that from ``R``. Empty survivors give (0, 0)."""
-    centres = np.asarray(centres, float).reshape(-1, 3)
-    h = np.asarray(half_sides, float).reshape(-1)
-    if centres.shape[0] == 0:
-        return 0.0, 0.0
-    from scipy.spatial.transform import Rotation
-    Rc = Rotation.from_rotvec(centres).as_matrix()
-    rel = np.einsum("nij,kj->nik", Rc, np.asarray(R, float))  # Rc Rᵀ
-    ext = _rotation_angle(rel) + math.sqrt(3.0) * h
-    return float(ext.max()), float(np.sum((2.0 * h) ** 3))
-
-
-def certificate_rotation_region(cert) -> Tuple[float, float]:
-    """(extent in radians, volume in rad³) of the rotation region a certificate did not exclude.
-
-    With survivors (time/cube/resolution limit) this is :func:`rotation_region` of them. When the gap was
-    reached the search ends with no survivors (every cube is proven to miss ``UB - gap``); the region is
-    then measured at the deepest phase that still had live cubes: its live volume ``V`` and the extent
-    ``(3V / 4π)^(1/3) + √3·h`` (equivalent-ball radius plus the half-diagonal of that phase's cubes)."""
-    if len(cert.survivor_half_sides):
-        return rotation_region(cert.rotation, cert.survivor_centres, cert.survivor_half_sides)
-    live = [p for p in cert.stats.phases if p.survived > 0]
-    if not live:
-        return 0.0, 0.0
-    p = live[-1]
-    vol = p.survived * (2.0 * p.half_side_rad) ** 3
-    return (3.0 * vol / (4.0 * math.pi)) ** (1.0 / 3.0) + math.sqrt(3.0) * p.half_side_rad, vol
-
-
-# --------------------------------------------------------------------------------------
-# results
-# --------------------------------------------------------------------------------------
-@dataclass
-class CandidatePair(BoundsInPixels):
-    """One candidate pair, its certificate values and the verdict of the initial-pair criteria."""
-
-    pair_id: int
-    image_id1: int
-    image_id2: int
-    name1: str
-    name2: str
-    num_inliers: int  #: verified inlier matches stored in the database
-    num_used: int = 0  #: valid, de-duplicated correspondences the certificate covers
-    source: str = "none"  #: "database" (stored certificate), "certified" (in memory now) or "none"
-    status: Optional[str] = None  #: OPTIMAL | AMBIGUOUS | INCONSISTENT | TIME_LIMIT | ... | FAILED | SKIPPED
-    upper_bound_rad: Optional[float] = None
-    lower_bound_rad: Optional[float] = None
-    focal_px: Optional[float] = None
-    cam2_from_cam1: Any = None  #: pycolmap.Rigid3d, unit translation, stored order
-    forward_motion: Optional[float] = None  #: |t_z| of the unit translation
-    tri_angle_deg: Optional[float] = None  #: median triangulation angle, degrees
-    rotation_extent_deg: Optional[float] = None  #: certified region (docs/method.md §8); None: not computed
-    translation_extent_deg: Optional[float] = None  #: certified region, baseline direction; None: not computed
-    ambiguous: bool = False  #: a witness pose far from the certified one fits as well
-    rotation_volume: Optional[float] = None  #: rad³
-    score: Optional[float] = None
-    rejected: Optional[str] = None  #: None: passes every criterion; else the reasons
-    certificate: Any = None  #: RelativePoseCertificate when certified in memory
-    seconds: float = 0.0
-
-
-    def line(self) -> str:
-        def f(x, fmt):
-            return "-" if x is None else format(x, fmt)
-        verdict = "ok" if self.rejected is None else f"rejected: {self.rejected}"
-        return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, "
-                f"UB {f(self.upper_bound_px, '.3f')} px,"
-                f" rot extent {f(self.rotation_extent_deg, '.3f')} deg, tri {f(self.tri_angle_deg, '.1f')} deg,"
-                f" |tz| {f(self.forward_motion, '.2f')}, score {f(self.score, '.1f')} ({verdict})")
-
-
-@dataclass
-class InitialPairChoice:
-    """The chosen initial pair (stored order) with its certificate values and the full ranking."""
-
-    pair: CandidatePair
-    reason: str
-    ranking: List[CandidatePair]  #: every candidate considered: passing ones by score first, then rejected
-    thresholds: Dict[str, float]  #: criteria finally applied (after any relaxation)
-    relaxations: int  #: how many times the thresholds were relaxed (COLMAP-style halving)
-    not_considered: int  #: pairs left out by the ``candidates`` limit or by the config/inlier pre-filter
-    seconds: float
-
-    # convenience accessors -------------------------------------------------------------
-    @property
-    def image_id1(self) -> int:
-        return self.pair.image_id1
-
-    @property
-    def image_id2(self) -> int:
-        return self.pair.image_id2
-
-    @property
-    def name1(self) -> str:
-        return self.pair.name1
-
-    @property
-    def name2(self) -> str:
-        return self.pair.name2
-
-    @property
-    def pair_id(self) -> int:
-        return self.pair.pair_id
-
-    @property
-    def cam2_from_cam1(self):
-        return self.pair.cam2_from_cam1
-
-    @property
-    def upper_bound_rad(self) -> Optional[float]:
-        return self.pair.upper_bound_rad
-
-    @property
-    def lower_bound_rad(self) -> Optional[float]:
-        return self.pair.lower_bound_rad
-
-    @property
-    def gap_rad(self) -> Optional[float]:
-        return self.pair.gap_rad
-
-    @property
-    def status(self) -> Optional[str]:
-        return self.pair.status
-
-    @property
-    def rejected(self) -> List[CandidatePair]:
-        return [c for c in self.ranking if c.rejected is not None]
-
-    def __repr__(self) -> str:
-        # one line: the full ranking (with every candidate's certificate) stays in .ranking
-        c = self.pair
-        ub = "?" if c.upper_bound_px is None else f"{c.upper_bound_px:.2f} px"
-        score = "" if c.score is None else f", score {c.score:.1f}"
-        return (f"InitialPairChoice({c.name1} {c.name2}, {c.status}, UB {ub}{score}, {len(self.ranking)} "
-                f"candidate(s) ({len(self.rejected)} rejected), {self.seconds:.2f} s)")
-
-
-# --------------------------------------------------------------------------------------
-# certificates of candidates
-# --------------------------------------------------------------------------------------
-def _stored_certificates(database: str) -> Dict[int, Dict[str, Any]]:
-    """Stored certificates whose pose is still the database's current geometry (pair id -> row)."""
-    certs, hashes = dbw.read_state(database)
-    out = {}
-    for pid, c in certs.items():
-        if c.get("status") not in dbw.ENGINE_STATUSES or c.get("qw") is None:
-            continue
-        if c.get("geometry_written") and hashes.get(pid) != c.get("geometry_sha1"):
-            continue  # COLMAP (or someone) rewrote the row since: the stored certificate is stale
-        out[pid] = c
-    return out
-
-
-def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal_px: float,
-                       threads: Optional[int]):
-    return certify_correspondences(pc, settings, focal_px=focal_px, threads=threads)
-
-
-def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: np.ndarray) -> None:
-    import pycolmap
-    n = float(np.linalg.norm(t))
-    t = t / n if n > 1e-12 else np.zeros(3)
-    c.cam2_from_cam1 = pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(R, float)), np.asarray(t, float))
-    c.forward_motion = float(abs(t[2]))
-    if pc.num_used:
-        c.tri_angle_deg = float(np.degrees(np.median(triangulation_angles(R, t, pc.rays1, pc.rays2))))
-
-
-def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
-    why = []
-    if c.num_inliers < th["min_inliers"]:
-        why.append(f"too few inliers ({c.num_inliers} < {th['min_inliers']:g})")
-    if c.status in ("AMBIGUOUS", "INCONSISTENT") or c.ambiguous:
-        why.append("ambiguous: a pose far from the certified one fits as well" if c.status != "INCONSISTENT"
-                   else "inconsistent: no calibrated pose fits its inliers within τ")
-    if c.cam2_from_cam1 is None:
-        why.append(f"no certified pose ({c.status or 'not certified'})")
-    else:
-        if c.status != "OPTIMAL" and th["require_optimal"]:
-            why.append(f"gap not reached ({c.status})")
-        ub = c.upper_bound_px
-        if ub is not None and ub > th["max_upper_bound_px"]:
-            why.append(f"upper bound {ub:.2f} px > {th['max_upper_bound_px']:g} px")
-        if c.forward_motion is not None and c.forward_motion > th["max_forward_motion"]:
-            why.append(f"forward motion |t_z| = {c.forward_motion:.3f} > {th['max_forward_motion']:g}")
-        if c.tri_angle_deg is None or c.tri_angle_deg < th["min_tri_angle_deg"]:
-            why.append(f"median triangulation angle {c.tri_angle_deg or 0.0:.2f} deg < "
-                       f"{th['min_tri_angle_deg']:g} deg")
-        if c.rotation_extent_deg is not None and c.rotation_extent_deg > th["max_rotation_extent_deg"]:
-            why.append(f"rotation not pinned down (certified region extends "
-                       f"{c.rotation_extent_deg:.3f} deg > {th['max_rotation_extent_deg']:g} deg)")
-        if (c.translation_extent_deg is not None
-                and c.translation_extent_deg > th["max_translation_extent_deg"]):
-            why.append(f"baseline direction not pinned down (certified region extends "
-                       f"{c.translation_extent_deg:.2f} deg > {th['max_translation_extent_deg']:g} deg)")
-    c.rejected = "; ".join(why) if why else None
-    c.score = None
-    if c.cam2_from_cam1 is not None and c.tri_angle_deg is not None:
-        if c.rotation_extent_deg is not None and c.translation_extent_deg is not None:
-            # Ranked by the certified region: the pair whose pose the inliers pin down tightest (both extents
-            # relative to their thresholds) seeds the map.
-            c.score = 100.0 / (c.rotation_extent_deg / th["max_rotation_extent_deg"]
-                               + c.translation_extent_deg / th["max_translation_extent_deg"] + 1e-3)
-        else:
-            # A stored certificate of an earlier certinit without a region: the old heuristic, scaled below
-            # any certified region's score.
-            ub = c.upper_bound_px or 0.0
-            c.score = 1e-3 * (c.num_used * math.sin(math.radians(min(c.tri_angle_deg, 90.0))) / (1.0 + ub))
-
-
-def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_angle_deg: float = 16.0,
-                        max_forward_motion: float = 0.95, max_upper_bound_px: float = 4.0,
-                        max_rotation_extent_deg: float = 2.0, max_translation_extent_deg: float = 10.0,
-                        certify_missing: bool = True,
-                        use_stored: bool = True, candidates: Optional[int] = 10,
-                        pairs: Optional[Sequence[PairSpec]] = None,
-                        settings: Optional[CertifySettings] = None, workers: int = 2,
-                        relax: bool = True, require_optimal: bool = False) -> InitialPairChoice:
-    """Choose the initial pair of an incremental reconstruction from certificates.
-
-    Args:
-        database_path: COLMAP database (read only; nothing is written).
-        min_inliers: minimum verified inlier matches (COLMAP's ``init_min_num_inliers``).
-        min_tri_angle_deg: minimum median triangulation angle in degrees (``init_min_tri_angle``).
-        max_forward_motion: maximum ``|t_z|`` of the unit translation (``init_max_forward_motion``).
-        max_upper_bound_px: maximum certified L∞ error in pixels (COLMAP's 4 px ``init_max_error``).
-        max_rotation_extent_deg: maximum rotation extent of the certified pose region, degrees.
-        max_translation_extent_deg: maximum baseline-direction extent of the certified region, degrees.
-            AMBIGUOUS and INCONSISTENT pairs are never chosen; passing pairs are ranked by their extents.
-        certify_missing: certify (in memory) candidates without a usable stored certificate.
-        use_stored: use certificates stored by ``certinit certify`` (their survivor region is not stored, so
-            the rotation-region criterion is not applied to them).
-        candidates: consider only the N verified pairs with the most inliers (None: all).
-        pairs: restrict the candidates to these pairs (image names or ids).
-        settings: engine settings for on-demand certification (default :data:`CHOOSER_SETTINGS`).
-        workers: pairs certified at the same time (engine single-threaded per pair).
-        require_optimal: reject pairs whose certification stopped before the gap (time/cube/resolution
-            limit). By default they stay candidates: their pose and upper bound are valid, and their
-            surviving rotation region, which such certificates keep, is checked against
-            ``max_rotation_extent_deg``.
-        relax: if no pair passes, halve ``min_inliers`` then ``min_tri_angle_deg`` (as COLMAP's incremental
-            pipeline does), at most twice each.
-
-    Returns:
-        An :class:`InitialPairChoice`. Raises :class:`NoInitialPairError` if nothing passes.
-    """
-    t0 = time.perf_counter()
-    settings = settings or CHOOSER_SETTINGS
-    database_path = os.fspath(database_path)
-    check_database(database_path, for_writing=False)
-    project = read_project(database_path, check=False)
-    if pairs is not None:
-        wanted = []
-        for a, b in pairs:
-            i1, i2 = resolve_image(project, a, where="pair"), resolve_image(project, b, where="pair")
-            wanted.append(pair_id_from_image_ids(i1, i2))
-        pool_ids = [p for p in sorted(set(wanted)) if p in project.geometries]
-        if not pool_ids:
-            raise NoInitialPairError(f"{database_path}: the requested pair(s) have no two-view geometry")
-    else:
-        pool_ids = [p for p, r in project.geometries.items()
-                    if r.config in CERTIFIABLE_CONFIGS and r.num_inliers >= min(15, min_inliers)]
-    pool_ids.sort(key=lambda p: (-project.geometries[p].num_inliers, p))
-    n_all = len(project.geometries)
-    if candidates is not None and pairs is None:
-        pool_ids = pool_ids[:max(1, int(candidates))]
-    stored = _stored_certificates(database_path) if use_stored else {}
-    cache = BearingCache(project, tol_px=settings.tol_px)
-    cands: List[CandidatePair] = []
-    todo: List[Tuple[CandidatePair, PairCorrespondences]] = []
-    for pid in pool_ids:
-        rec = project.geometries[pid]
-        pc = pair_correspondences(project, pid, cache, source="inliers")
-        c = CandidatePair(pair_id=pid, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
-                          name2=pc.name2, num_inliers=rec.num_inliers, num_used=pc.num_used,
-                          focal_px=pair_focal_px(project, pc.image_id1, pc.image_id2))
-        cands.append(c)
-        if pc.error is not None:
-            c.status = "SKIPPED"
-            continue
-        s = stored.get(pid)
-        if s is not None:
-            c.source, c.status = "database", s["status"]
-            c.upper_bound_rad, c.lower_bound_rad = s["upper_bound_rad"], s["lower_bound_rad"]
-            c.rotation_extent_deg = s.get("rotation_extent_deg")
-            c.translation_extent_deg = s.get("translation_extent_deg")
-            c.ambiguous = bool(s.get("ambiguous"))
-            R = dbw_rotation(s)
-            _fill_geometry(c, pc, R, np.array([s["tx"], s["ty"], s["tz"]], float))
-            continue
-        if certify_missing and pc.num_used >= 5:
-            todo.append((c, pc))
-    if todo:
-        logger.info("certifying %d candidate pair(s) for the initial pair (in memory)", len(todo))
-
-        def run(item):
-            c, pc = item
-            ts = time.perf_counter()
-            try:
-                cert = _certify_in_memory(pc, settings, c.focal_px, 1 if workers > 1 else None)
-            except Exception as e:  # per-pair failure: the candidate is rejected with the reason
-                c.status = "FAILED"
-                logger.warning("pair %s %s: certification failed: %s", c.name1, c.name2, e)
-                return
-            c.seconds = time.perf_counter() - ts
-            c.source, c.status, c.certificate = "certified", cert.status.name, cert
-            c.upper_bound_rad, c.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
-            _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
-            ext, vol = certificate_rotation_region(cert)
-            c.rotation_volume = vol
-            c.ambiguous = bool(cert.ambiguous)
-            if math.isfinite(cert.rotation_extent_deg):
-                c.rotation_extent_deg = float(cert.rotation_extent_deg)
-                c.translation_extent_deg = float(cert.translation_extent_deg)
-            else:
-                c.rotation_extent_deg = math.degrees(ext)
-
-        with ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="certinit-init") as ex:
-            list(ex.map(run, todo))
-    th = dict(min_inliers=float(min_inliers), min_tri_angle_deg=float(min_tri_angle_deg),
-              max_forward_motion=float(max_forward_motion), max_upper_bound_px=float(max_upper_bound_px),
-              max_rotation_extent_deg=float(max_rotation_extent_deg),
-              max_translation_extent_deg=float(max_translation_extent_deg),
-              require_optimal=float(bool(require_optimal)))
-    relaxations = 0
-    schedule = ["min_inliers", "min_tri_angle_deg"] * 2 if relax and pairs is None else []
-    while True:
-        for c in cands:
-            _judge(c, th)
-        ok = [c for c in cands if c.rejected is None]
-        if ok or not schedule:
-            break
-        key = schedule.pop(0)
-        th[key] = th[key] / 2.0
-        relaxations += 1
-        logger.info("no candidate passes; relaxing %s to %g (as COLMAP does)", key, th[key])
-    ok.sort(key=lambda c: (-(c.score or 0.0), c.pair_id))
-    rej = sorted((c for c in cands if c.rejected is not None),
-                 key=lambda c: (-(c.score if c.score is not None else -1.0), c.pair_id))
-    ranking = ok + rej
-    for c in ranking:
-        logger.debug("initial-pair candidate %s", c.line())
-    if not ok:
-        if pairs is not None and cands and cands[0].cam2_from_cam1 is not None:
-            best = cands[0]  # an explicitly requested pair is used even if it fails a criterion
-            reason = f"requested pair (fails: {best.rejected})"
-            logger.warning("initial pair %s %s was requested but %s", best.name1, best.name2, best.rejected)
-        else:
-            detail = "; ".join(f"{c.name1} {c.name2}: {c.rejected}" for c in ranking[:3])
-            raise NoInitialPairError(f"{database_path}: no initial pair among {len(cands)} candidate(s) "
-                                     f"passes the criteria ({detail})")
-    else:
-        best = ok[0]
-        nxt = ok[1] if len(ok) > 1 else None
-        reason = (f"best score {best.score:.1f} of {len(ok)} passing candidate(s) ({len(rej)} rejected): "
-                  f"{best.num_used} correspondences, certified UB {best.upper_bound_px:.2f} px "
-                  f"({best.status}), median triangulation angle {best.tri_angle_deg:.1f} deg, "
-                  f"|t_z| {best.forward_motion:.2f}, certified region "
-                  + ("not stored" if best.rotation_extent_deg is None else
-                     f"{best.rotation_extent_deg:.2f} deg / "
-                     + ("?" if best.translation_extent_deg is None else f"{best.translation_extent_deg:.1f} deg"))
-                  + (f"; next best {nxt.name1} {nxt.name2} scores {nxt.score:.1f}" if nxt else ""))
-    choice = InitialPairChoice(pair=best, reason=reason, ranking=ranking, thresholds=th,
-                               relaxations=relaxations, not_considered=n_all - len(cands),
-                               seconds=time.perf_counter() - t0)
-    logger.info("initial pair %s %s: %s", best.name1, best.name2, reason)
-    return choice
-
-
-def dbw_rotation(row: Dict[str, Any]) -> np.ndarray:
-    """Rotation matrix of a stored certificate row (quaternion w, x, y, z)."""
-    from scipy.spatial.transform import Rotation
-    return Rotation.from_quat([row["qx"], row["qy"], row["qz"], row["qw"]]).as_matrix()
 
 
 # --------------------------------------------------------------------------------------
@@ -571,29 +152,6 @@ class ReconstructionResult:
         return "; ".join(parts)
 
 
-def relative_pose_in_model(rec, image_id1: int, image_id2: int):
-    """cam2_from_cam1 of two registered images of a model (pycolmap.Rigid3d), or None."""
-    try:
-        i1, i2 = rec.images[image_id1], rec.images[image_id2]
-    except (KeyError, IndexError):
-        return None
-    if not (i1.has_pose and i2.has_pose):
-        return None
-    return i2.cam_from_world() * i1.cam_from_world().inverse()
-
-
-def pose_difference_deg(a, b) -> Tuple[float, float]:
-    """(rotation angle between, angle between the translation directions) of two Rigid3d, degrees."""
-    Ra, Rb = np.asarray(a.rotation.matrix()), np.asarray(b.rotation.matrix())
-    rot = math.degrees(float(_rotation_angle(Ra @ Rb.T)))
-    ta, tb = np.asarray(a.translation, float), np.asarray(b.translation, float)
-    na, nb = np.linalg.norm(ta), np.linalg.norm(tb)
-    if na < 1e-12 or nb < 1e-12:
-        return rot, float("nan")
-    tr = math.degrees(math.acos(max(-1.0, min(1.0, float(ta @ tb) / (na * nb)))))
-    return rot, tr
-
-
 def seed_reconstruction(database_path: str, options, image_id1: int, image_id2: int, cam2_from_cam1, *,
                         min_tri_angle_deg: Optional[float] = None):
     """Two-image seed model: register the pair with the given pose, triangulate, bundle-adjust, filter.
@@ -621,7 +179,7 @@ def seed_reconstruction(database_path: str, options, image_id1: int, image_id2: 
 
 def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     import pycolmap
-    stored = _stored_certificates(database)
+    stored = dbw.current_certificates(database)
     n = with_pose = cert = 0
     cert_ids = []
     with pycolmap.Database.open(database) as db:
@@ -770,9 +328,9 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         tmp = tempfile.mkdtemp(prefix="certinit-global-")
         try:
             db = database_path
-            certified_before = _stored_certificates(database_path)
+            certified_before = dbw.current_certificates(database_path)
             if init == "colmap":
-                if certified_before or dbw_tables_present(database_path):
+                if certified_before or dbw.has_certinit_tables(database_path):
                     db = os.path.join(tmp, "database.db")
                     shutil.copyfile(database_path, db)
                     n = dbw.restore(db)
@@ -810,13 +368,3 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
     res.timings["total"] = time.perf_counter() - t_all
     logger.info("%s", res.summary())
     return res
-
-
-def dbw_tables_present(database: str) -> bool:
-    """True if the database has certinit's tables (a backup to restore)."""
-    con = dbw.connect(database, readonly=True)
-    try:
-        return bool(con.execute("SELECT count(*) FROM sqlite_master WHERE type='table' AND name IN (?, ?)",
-                                (dbw.CERT_TABLE, dbw.BACKUP_TABLE)).fetchone()[0])
-    finally:
-        con.close()
