@@ -15,7 +15,9 @@ import numpy as np
 from . import database_writer as dbw
 from .bounds_view import BoundsInPixels
 from .camera_pose import certify_camera_pose
+from .certificate import CertificateStatus
 from .relative_pose import certify_relative_pose
+from .rotations import quat_wxyz_from_matrix
 from .audit_verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
                              camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
 
@@ -26,7 +28,9 @@ PAIR, IMAGE = "pair", "image"
 BUCKETS = (("within_1pct", 1.01), ("within_10pct", 1.10), ("within_2x", 2.0))
 #: every bucket of :func:`bucket_of`, narrowest first
 BUCKET_NAMES = ("within_1pct", "within_10pct", "within_2x", "above_2x", "not_audited")
-ENGINE_STATUSES = ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+#: statuses of an audited item: the certificate reached its gap or a limit ended it (valid bounds to compare the
+#: model with); from :class:`~certinit.certificate.CertificateStatus`
+ENGINE_STATUSES = tuple(s.name for s in CertificateStatus if s.gap_reached or s.is_limit)
 MIN_CAMERA_POSE_OBSERVATIONS = 4
 
 
@@ -126,8 +130,7 @@ class AuditItem(BoundsInPixels):
         """The ``certinit_audit`` row (also the CSV row)."""
         q = t = None
         if self.optimum_pose is not None:
-            x, y, z, w = (float(v) for v in self.optimum_pose.rotation.quat)
-            q = (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
+            q = [float(v) for v in quat_wxyz_from_matrix(self.optimum_pose.rotation.matrix())]
             t = [float(v) for v in self.optimum_pose.translation]
 
         def b(v):

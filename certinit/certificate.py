@@ -36,6 +36,19 @@ class CertificateStatus(enum.Enum):
         """A decision (optimal, inconsistent or ambiguous), not a limit that ended the search."""
         return self in (CertificateStatus.OPTIMAL, CertificateStatus.INCONSISTENT, CertificateStatus.AMBIGUOUS)
 
+    @property
+    def is_limit(self) -> bool:
+        """A limit (time, cubes, resolution) ended the search: the bounds are valid, the gap may be wider."""
+        return self in (CertificateStatus.TIME_LIMIT, CertificateStatus.CUBE_LIMIT, CertificateStatus.RESOLUTION_LIMIT)
+
+
+#: names of the final statuses (decisions), as stored in the database: OPTIMAL, INCONSISTENT, AMBIGUOUS
+FINAL_STATUS_NAMES = tuple(s.name for s in CertificateStatus if s.is_final)
+#: names of every status with an engine result (a pose and bounds), as stored: the decisions, the limits, then
+#: NUMERICAL_ERROR
+ENGINE_STATUS_NAMES = (FINAL_STATUS_NAMES + tuple(s.name for s in CertificateStatus if s.is_limit)
+                       + (CertificateStatus.NUMERICAL_ERROR.name,))
+
 
 @dataclass(frozen=True)
 class PhaseStats:

@@ -33,6 +33,7 @@ import numpy as np
 
 from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
 from .byte_copy import ensure_byte_copy, restore_bytes
+from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
 from .rotations import quat_wxyz_from_matrix
 from .db_access import connect_read, sqlite_error
 
@@ -96,10 +97,9 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
 #: statuses with an engine result (a pose and bounds).
-ENGINE_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT",
-                   "NUMERICAL_ERROR")
+ENGINE_STATUSES = ENGINE_STATUS_NAMES
 #: engine statuses that are decisions (the others are limits that ended a search).
-FINAL_STATUSES = ("OPTIMAL", "INCONSISTENT", "AMBIGUOUS")
+FINAL_STATUSES = FINAL_STATUS_NAMES
 ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")
 
 #: TwoViewGeometryConfiguration.CALIBRATED

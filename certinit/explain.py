@@ -448,7 +448,7 @@ def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
 
 
 def _quat_wxyz(R: np.ndarray) -> List[float]:
-    from .database_writer import quat_wxyz_from_matrix
+    from .rotations import quat_wxyz_from_matrix
     return [float(v) for v in quat_wxyz_from_matrix(R)]
 
 

@@ -40,6 +40,7 @@ from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSe
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
+from .rotations import quat_wxyz_from_matrix
 
 logger = logging.getLogger("certinit")
 
@@ -283,39 +284,13 @@ def pair_focal_px(project: ColmapProject, image_id1: int, image_id2: int) -> flo
     return 0.5 * (f1 + f2)
 
 
-def initial_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: float, *, seed: int = 0):
-    """RANSAC (angular threshold) + non-linear refinement on the rays, or None."""
-    import pycolmap
-    opts = pycolmap.RANSACOptions()
-    opts.max_error = float(max_error_rad)
-    opts.random_seed = int(seed)
-    opts.min_num_trials = 100
-    try:
-        r = pycolmap.estimate_relative_pose(rays1, rays2, opts)
-    except Exception as e:  # pragma: no cover - defensive: a bad estimate only costs time
-        logger.debug("estimate_relative_pose failed: %s", e)
-        return None
-    if not r or r.get("cam2_from_cam1") is None:
-        return None
-    pose = r["cam2_from_cam1"]
-    refine = getattr(pycolmap, "refine_relative_pose", None)
-    if refine is not None:
-        try:
-            rr = refine(pose, rays1, rays2, np.asarray(r["inlier_mask"], bool))
-            if rr and rr.get("cam2_from_cam1") is not None:
-                pose = rr["cam2_from_cam1"]
-        except Exception as e:  # pragma: no cover
-            logger.debug("refine_relative_pose failed: %s", e)
-    return pose
-
-
 def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
                             threads: Optional[int]):
     """The certificate of one pair's correspondences under ``settings``: RANSAC start, τ and the region
     thresholds converted at the pair's focal length (pixels → radians). Raises the API's input errors."""
-    from .relative_pose import certify_relative_pose
+    from .relative_pose import certify_relative_pose, ransac_relative_pose
 
-    init = initial_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
+    init = ransac_relative_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
     tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
     return certify_relative_pose(
         pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
@@ -393,10 +368,10 @@ def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
     if r.status in dbw.ENGINE_STATUSES and R is not None and t is not None:
-        q = dbw.quat_wxyz_from_matrix(R)
+        q = quat_wxyz_from_matrix(R)
         cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=t[0], ty=t[1], tz=t[2])
         if r.witness_rotation is not None and r.witness_translation is not None:
-            wq = dbw.quat_wxyz_from_matrix(r.witness_rotation)
+            wq = quat_wxyz_from_matrix(r.witness_rotation)
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         if write_geometry:

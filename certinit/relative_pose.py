@@ -78,22 +78,39 @@ class RelativePoseCertificate(CertifiedBounds):
                 f"{self.elapsed_s:.2f} s)")
 
 
-def _ransac_rotation(rays1: np.ndarray, rays2: np.ndarray) -> Optional[np.ndarray]:
-    """A starting rotation from pycolmap's 5-point RANSAC on rays (angular threshold, seeded), or None."""
+#: angular inlier threshold (radians) of the RANSAC start when the caller gives no initial pose
+RANSAC_START_MAX_ERROR_RAD = 1e-2
+
+
+def ransac_relative_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: float, *, seed: int = 0,
+                         refine: bool = True) -> Any:
+    """cam2_from_cam1 (``pycolmap.Rigid3d``) from pycolmap's 5-point RANSAC on rays (angular threshold
+    ``max_error_rad``, at least 100 trials, seeded), refined on its inliers when ``refine`` (and pycolmap has
+    ``refine_relative_pose``); None if the estimator fails. The one RANSAC start of certinit: a bad estimate
+    only costs search time, never soundness."""
     import pycolmap
 
     opts = pycolmap.RANSACOptions()
-    opts.max_error = 1e-2  # radians: the ray overload's threshold is angular
+    opts.max_error = float(max_error_rad)  # radians: the ray overload's threshold is angular
+    opts.random_seed = int(seed)
     opts.min_num_trials = 100
-    opts.random_seed = 0
     try:
-        est = pycolmap.estimate_relative_pose(rays1, rays2, opts)
-    except Exception as exc:  # an estimator failure only costs us a starting candidate
-        logger.debug("RANSAC start failed: %s", exc)
+        r = pycolmap.estimate_relative_pose(rays1, rays2, opts)
+    except Exception as e:  # pragma: no cover - defensive: a bad estimate only costs time
+        logger.debug("estimate_relative_pose failed: %s", e)
         return None
-    if not est:
+    if not r or r.get("cam2_from_cam1") is None:
         return None
-    return np.asarray(est["cam2_from_cam1"].rotation.matrix(), dtype=np.float64)
+    pose = r["cam2_from_cam1"]
+    refine_fn = getattr(pycolmap, "refine_relative_pose", None) if refine else None
+    if refine_fn is not None:
+        try:
+            rr = refine_fn(pose, rays1, rays2, np.asarray(r["inlier_mask"], bool))
+            if rr and rr.get("cam2_from_cam1") is not None:
+                pose = rr["cam2_from_cam1"]
+        except Exception as e:  # pragma: no cover
+            logger.debug("refine_relative_pose failed: %s", e)
+    return pose
 
 
 def certify_relative_pose(
@@ -183,9 +200,9 @@ def certify_relative_pose(
             raise InputError("initial_pose has an invalid rotation")
         init = rot[None]
     else:
-        ransac_rot = _ransac_rotation(r1, r2)
-        if ransac_rot is not None:
-            init = ransac_rot[None]
+        start = ransac_relative_pose(r1, r2, RANSAC_START_MAX_ERROR_RAD, refine=False)
+        if start is not None:
+            init = np.asarray(start.rotation.matrix(), dtype=np.float64)[None]
     t0 = time.perf_counter()
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
