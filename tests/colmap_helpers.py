@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "sample_data"))
+from make_sample import make_project  # sample_data/ is on sys.path (tests/conftest.py)
 
-from make_sample import make_project  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 #: settings that keep the tests fast and deterministic (no time limit is hit)
 # Project mechanics (write-back, resume, restore) are tested on every pair: --write all.

@@ -14,7 +14,6 @@ import csv
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +26,7 @@ from certinit.colmap_io import image_ids_from_pair_id
 
 from colmap_helpers import cli, copy_db, db_content, tables
 
-sys.path.insert(0, str(Path(__file__).parent))
-from reconstruct_helpers import synth_project  # noqa: E402
+from reconstruct_helpers import synth_project
 
 pycolmap.logging.minloglevel = 2
 

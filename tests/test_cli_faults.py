@@ -16,8 +16,7 @@ import pytest
 
 from colmap_helpers import cli, copy_db, file_bytes, table_rows, tables
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sample_data"))
-from make_sample import make_project  # noqa: E402
+from make_sample import make_project
 
 FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress"]
 

@@ -21,11 +21,9 @@ import pytest
 from click.testing import CliRunner
 
 from certinit.pool import eta_seconds, rate_per_second
-from colmap_helpers import ROOT, cli, copy_db
+from colmap_helpers import cli, copy_db
 
-sys.path.insert(0, str(ROOT / "cli"))
-sys.path.insert(0, str(ROOT / "sample_data"))
-from make_sample import make_project  # noqa: E402
+from make_sample import make_project
 
 try:
     from certinit_cli.main import main as cli_main

@@ -10,15 +10,12 @@ Rigorous facts used (all values from tests/oracles.py, never from the engine):
 from __future__ import annotations
 
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))
-
-import oracles as O  # noqa: E402
-from certinit.synthetic import make_problem  # noqa: E402
+import oracles as O
+from certinit.synthetic import make_problem
 
 certinit = pytest.importorskip("certinit")
 pytest.importorskip("certinit._core")

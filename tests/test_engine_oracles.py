@@ -7,16 +7,12 @@ clarabel or a closed form derived independently (see the oracles module docstrin
 from __future__ import annotations
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))
-
-import oracles as O  # noqa: E402
-from certinit.synthetic import make_problem  # noqa: E402
+import oracles as O
+from certinit.synthetic import make_problem
 
 core = pytest.importorskip("certinit._core")
 
