@@ -54,16 +54,18 @@ class RegionDict(TypedDict):
     pinned: bool
     witness: Optional[WitnessDict]
 
-class RelativePoseDict(TypedDict):
+class SearchResultDict(TypedDict):
+    """The fields both certifiers return (the shared branch-and-bound result)."""
+
     R: _F64
-    c: _F64
+    """(3, 3) rotation of the returned pose: cam2_from_cam1 (relative pose) or cam_from_world (camera pose)."""
     upper: float
     """UB: the exact L∞ error of the returned pose, radians."""
     lower: float
     """Certified lower bound on the optimum, radians."""
     status: EngineStatus
     errors: _F64
-    """(N,) exact per-correspondence errors of the returned pose, radians."""
+    """(N,) exact per-correspondence (per-point) errors of the returned pose, radians."""
     phases: list[PhaseDict]
     survivors: _F64
     """(K, 4) live cubes at the end: angle-axis centre (rad) and half-side (rad)."""
@@ -72,27 +74,19 @@ class RelativePoseDict(TypedDict):
     search_seconds: float
     cubes_tested: int
     upper_improvements: int
-    one_d_solves: int
     lower_from_bounding_pass: bool
+
+class RelativePoseDict(SearchResultDict):
+    c: _F64
+    """(3,) unit centre of camera 2 in the camera-1 frame."""
+    one_d_solves: int
     region: Optional[RegionDict]
 
-class CameraPoseDict(TypedDict):
-    R: _F64
+class CameraPoseDict(SearchResultDict):
     C: _F64
-    upper: float
-    lower: float
-    status: EngineStatus
-    errors: _F64
-    phases: list[PhaseDict]
-    survivors: _F64
-    initial_upper: float
-    initial_seconds: float
-    search_seconds: float
-    cubes_tested: int
-    upper_improvements: int
+    """(3,) camera centre in world coordinates."""
     undecided: int
     socp_constraints: int
-    lower_from_bounding_pass: bool
 
 def certify(
     rays1: _F64,
