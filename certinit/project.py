@@ -52,6 +52,8 @@ GAP_NOT_REACHED = "gap_not_reached"
 FAILED = "failed"
 SKIPPED = "skipped"
 GROUPS = (CERTIFIED, AMBIGUOUS, INCONSISTENT, GAP_NOT_REACHED, FAILED, SKIPPED)
+#: a pair's cost for sizing Dask tasks: correspondences + this (RANSAC start, setup; in correspondences)
+PAIR_COST_OFFSET = 50
 #: --write choices: only pinned-down optimal poses (default), or every engine result (the old behaviour)
 WRITE_PINNED = "pinned"
 WRITE_ALL = "all"
@@ -391,7 +393,8 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
                     dry_run: bool = False, overwrite: bool = False, batch_size: int = 32,
                     batch_seconds: float = 2.0, lock_timeout_s: float = 5.0,
                     progress: Optional[Callable[[Progress], None]] = None,
-                    log_every_s: float = 5.0) -> ProjectResult:
+                    log_every_s: float = 5.0, client: Any = None,
+                    task_seconds: Optional[float] = None) -> ProjectResult:
     """Certify the selected pairs of a COLMAP database and (unless ``dry_run``) write
     geometries and certificates back.  See the module docstring.
 
@@ -399,6 +402,14 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     ``big_pair`` correspondences, all cores for bigger ones.  ``workers``: pairs in flight.
     Raises :class:`~certinit.colmap_io.ProjectError` subclasses (one-line message) for bad
     input; per-pair problems end up in the results (SKIPPED / FAILED).
+
+    ``client``: a ``distributed.Client``; the pairs are then certified on its Dask cluster
+    (:mod:`certinit.cluster`): this process reads the database, ships the bearings in tasks of
+    about ``task_seconds`` seconds of work (default 2 s) and writes every result back itself;
+    ``workers`` is then the number of tasks in flight per worker thread of the cluster, and
+    ``threads`` defaults to 1 for every pair (the Dask worker threads are the parallelism).
+    A lost scheduler raises :class:`~certinit.cluster.ClusterError` after the finished pairs
+    are committed.
     """
     settings = settings or CertifySettings()
     t_start = time.perf_counter()
@@ -472,15 +483,33 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         interrupted = True
         logger.warning("interrupted: saving the %d finished pair(s) not yet written", len(pending_writes))
 
+    sizes: Dict[int, int] = {}  # pair id -> correspondences, for sizing the Dask tasks
+
     def jobs():
         # Reading a pair's correspondences and bearings happens here, in the main thread; certifying in a worker.
         for pid in todo:
             pc = pair_correspondences(project, pid, cache, source=settings.source)
-            nthreads = threads if threads is not None else (1 if pc.num_used <= big_pair else None)
+            small = pc.num_used <= big_pair or client is not None  # on a cluster: 1 engine thread per pair
+            nthreads = threads if threads is not None else (1 if small else None)
             focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
+            sizes[pid] = pc.num_used
             yield pid, functools.partial(certify_pair, pc, settings, focal_px=focal, threads=nthreads)
 
-    run_jobs(jobs(), workers=workers, handle=lambda _pid, r: handle(r), flush=flush, on_interrupt=on_interrupt)
+    if client is None:
+        run_jobs(jobs(), workers=workers, handle=lambda _pid, r: handle(r), flush=flush, on_interrupt=on_interrupt)
+    else:
+        from .cluster import TASK_SECONDS, run_jobs_on_client
+
+        def killed(pid: int, why: str) -> PairResult:
+            i1, i2 = project.geometries[pid].image_id1, project.geometries[pid].image_id2
+            return PairResult(pair_id=pid, image_id1=i1, image_id2=i2, name1=project.images[i1].name,
+                              name2=project.images[i2].name, status="FAILED", reason=why)
+
+        run_jobs_on_client(client, jobs(), handle=lambda _pid, r: handle(r), flush=flush, on_interrupt=on_interrupt,
+                           cost=lambda pid: PAIR_COST_OFFSET + sizes.pop(pid, 0),
+                           total_cost=sum(PAIR_COST_OFFSET + project.geometries[p].num_inliers for p in todo),
+                           on_killed=killed, in_flight_per_thread=workers,
+                           task_seconds=TASK_SECONDS if task_seconds is None else task_seconds)
     elapsed = time.perf_counter() - t_start
     if todo and math.isfinite(log_every_s) and logged_at[0] != sum(prog.counts.values()):
         logger.info(prog.line())  # the final state, unless the periodic line just showed it

@@ -9,6 +9,7 @@ Exit codes (also in docs/cli.md and in every ``--help``):
      or pairs file, bad option
 * 3  the database is locked by another process (nothing written)
 * 4  a write failed (disk full, I/O error): the transaction was rolled back, earlier batches are kept
+* 5  the Dask scheduler (--scheduler, --scheduler-file) cannot be reached or was lost: earlier batches are kept
 * 130 interrupted (Ctrl-C); everything finished before the interrupt is committed
 """
 
@@ -23,8 +24,11 @@ from typing import Optional, Tuple, Union
 import click
 
 try:
+    from .cluster_opts import EXIT_CLUSTER, EXIT_CLUSTER_LINE, dask_client, with_cluster_options
     from .progress import BarAwareHandler, ProgressLine
 except ImportError:  # run as a script (python cli/main.py): its directory is on sys.path
+    from cluster_opts import (EXIT_CLUSTER, EXIT_CLUSTER_LINE, dask_client,  # type: ignore[no-redef, import-not-found]
+                              with_cluster_options)
     from progress import BarAwareHandler, ProgressLine  # type: ignore[no-redef, import-not-found]
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT, EXIT_LOCKED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
@@ -35,6 +39,7 @@ _EXIT_LINES = {
     2: "bad input: missing, unreadable or read-only file, not a COLMAP database, bad option",
     3: "the database is locked by another process; nothing was written",
     4: "a write failed (disk full, I/O error); the database keeps every earlier commit",
+    EXIT_CLUSTER: EXIT_CLUSTER_LINE,
     130: "interrupted (Ctrl-C); what finished is saved, run the same command to continue",
 }
 
@@ -151,7 +156,7 @@ def _verbosity(f):
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]},
-             epilog=exit_help(0, 1, 2, 3, 4, 130))
+             epilog=exit_help(0, 1, 2, 3, 4, 5, 130))
 @click.version_option(package_name="certinit", prog_name="certinit")
 @click.option("-q", "--quiet", count=True, help="Less output (repeatable; also after the command).")
 @click.option("-v", "--verbose", count=True, help="More output (repeatable; also after the command).")
@@ -166,7 +171,7 @@ GAP_ABS_HELP = ("Absolute gap tolerance in radians, > 0: stop when UB - LB <= ma
 GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_tol * UB)."
 
 
-@main.command(epilog=exit_help(0, 1, 2, 3, 4, 130))
+@main.command(epilog=exit_help(0, 1, 2, 3, 4, 5, 130))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
               help="Only pairs with at least this many verified inlier matches (also the minimum after "
@@ -198,22 +203,25 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Geometries written back: 'pinned' = only OPTIMAL pairs with UB <= tau and a region inside both "
                    "thresholds (every other pair keeps its COLMAP row); 'all' = every engine result.")
 @click.option("--threads", type=click.IntRange(1), default=None,
-              help="Engine threads per pair (default: 1 for small pairs, all cores for big ones).")
+              help="Engine threads per pair (default: 1 for small pairs, all cores for big ones; 1 with a Dask "
+                   "scheduler).")
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
-              help="Pairs certified at the same time.")
+              help="Pairs certified at the same time (with a Dask scheduler: tasks in flight per worker thread).")
 @click.option("--batch-size", type=click.IntRange(1), default=32, show_default=True,
               help="Pairs per database transaction.")
 @click.option("--dry-run", is_flag=True, help="Certify but write nothing.")
 @click.option("--overwrite", is_flag=True,
               help="Re-certify pairs already certified with the same settings.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@with_cluster_options
 @_verbosity
 def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tuple[Tuple[str, str], ...],
             gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
-            no_progress: bool, quiet: int, verbose: int) -> None:
+            no_progress: bool, scheduler: Optional[str], scheduler_file: Optional[str], scheduler_timeout: float,
+            task_seconds: float, quiet: int, verbose: int) -> None:
     """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
 
     Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
@@ -235,10 +243,12 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
 
     def go():
         try:
-            return certify_project(database, settings=settings, pairs=list(pair) if pair else None,
-                                   pairs_file=pairs_file, workers=workers, threads=threads, dry_run=dry_run,
-                                   overwrite=overwrite, batch_size=batch_size, progress=progress,
-                                   log_every_s=float("inf") if progress.enabled else 5.0)
+            with dask_client(scheduler, scheduler_file, scheduler_timeout, verbose) as client:
+                return certify_project(database, settings=settings, pairs=list(pair) if pair else None,
+                                       pairs_file=pairs_file, workers=workers, threads=threads, dry_run=dry_run,
+                                       overwrite=overwrite, batch_size=batch_size, progress=progress,
+                                       log_every_s=float("inf") if progress.enabled else 5.0, client=client,
+                                       task_seconds=task_seconds)
         finally:
             _close_progress(progress)
 
