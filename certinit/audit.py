@@ -43,6 +43,7 @@ Logging goes to the ``certinit`` logger only (nothing here prints).
 from __future__ import annotations
 
 import collections
+import functools
 import logging
 import math
 import os
@@ -113,7 +114,8 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
                          store: bool = True, keep_data: bool = False, batch_size: int = 32,
                          batch_seconds: float = 2.0, lock_timeout_s: float = 5.0,
                          progress: Optional[Callable[[AuditProgress], None]] = None,
-                         log_every_s: float = 5.0) -> AuditResult:
+                         log_every_s: float = 5.0, client: Any = None,
+                         task_seconds: Optional[float] = None) -> AuditResult:
     """Audit a COLMAP model against certified L∞ optima (see the module docstring).
 
     Args:
@@ -128,6 +130,10 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             ``batch_seconds``, one transaction each).
         keep_data: keep certificates and rays on the items (for plots).
         progress: called after every item with an :class:`AuditProgress`.
+        client: a ``distributed.Client``: the items are audited on its Dask cluster (:mod:`certinit.cluster`,
+            tasks of about ``task_seconds`` seconds, default 2); this process still reads everything and writes
+            every row; ``workers`` is then the tasks in flight per worker thread. A lost scheduler raises
+            :class:`~certinit.cluster.ClusterError` after the finished items are stored.
 
     Raises :class:`~certinit.colmap_io.ProjectError` subclasses (one-line messages) for bad input, before
     anything is written.
@@ -160,7 +166,9 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
         return f if math.isfinite(f) and f > 0 else None
 
     # Each job is prepared in the main thread (bearings, poses: pycolmap calls that hold the GIL) and returns
-    # the callable that a worker runs (the engine, which releases the GIL).
+    # the callable that a worker runs (the engine, which releases the GIL): a partial of a top-level function
+    # over numpy arrays, Rigid3d and settings, so it also pickles for a Dask worker.
+    sizes: Dict[Tuple[str, int], int] = {}  # item -> correspondences / observations, for sizing Dask tasks
     jobs: List[Tuple[Tuple[str, int], Callable[[], Callable[[], AuditItem]]]] = []
     for pid in pair_ids:
         def prep(pid=pid):
@@ -169,7 +177,9 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             pc = pair_correspondences(mproj, pid, cache)
             f1, f2 = focal(i1), focal(i2)
             f = None if f1 is None or f2 is None else 0.5 * (f1 + f2)
-            return lambda: audit_pair(pc, pose, settings, focal_px=f, threads=threads, keep_data=keep_data)
+            sizes[(PAIR, pid)] = pc.num_used
+            return functools.partial(audit_pair, pc, pose, settings, focal_px=f, threads=threads,
+                                     keep_data=keep_data)
         jobs.append(((PAIR, pid), prep))
     for iid in image_ids:
         def prep(iid=iid):
@@ -177,8 +187,9 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             X, rays, dropped = image_observations(rec, iid, project.keypoints.get(iid, np.zeros((0, 2))),
                                                   mproj.camera_of(iid), tol_px=settings.tol_px)
             pose, f = img.cam_from_world(), focal(iid)
-            return lambda: audit_image(iid, img.name, pose, X, rays, settings, focal_px=f, num_dropped=dropped,
-                                       threads=threads, keep_data=keep_data)
+            sizes[(IMAGE, iid)] = int(X.shape[0])
+            return functools.partial(audit_image, iid, img.name, pose, X, rays, settings, focal_px=f,
+                                     num_dropped=dropped, threads=threads, keep_data=keep_data)
         jobs.append(((IMAGE, iid), prep))
 
     key = settings.key()
@@ -224,8 +235,13 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
         logger.warning("interrupted: saving the %d finished item(s) not yet written", len(pending))
 
     # prep() runs in the main thread when the job is taken (reads and bearings), its result in a worker.
-    run_jobs(((k, prep()) for k, prep in jobs), workers=workers, handle=handle, flush=flush,
-             on_interrupt=on_interrupt, thread_name="certinit-audit")
+    prepared = ((k, prep()) for k, prep in jobs)
+    if client is None:
+        run_jobs(prepared, workers=workers, handle=handle, flush=flush, on_interrupt=on_interrupt,
+                 thread_name="certinit-audit")
+    else:
+        _audit_on_cluster(client, prepared, rec, project, pair_ids, image_ids, sizes, handle=handle, flush=flush,
+                          on_interrupt=on_interrupt, workers=workers, task_seconds=task_seconds)
     if jobs and math.isfinite(log_every_s) and logged_at != prog.done:
         logger.info(prog.line())
     items_p = [done[(PAIR, p)] for p in pair_ids if (PAIR, p) in done]
@@ -233,3 +249,29 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     return AuditResult(database=database, model=model, settings=settings, pairs=items_p, images=items_i,
                        excluded_pairs=excluded, elapsed_s=time.perf_counter() - t_start, rows_written=written,
                        interrupted=interrupted)
+
+
+def _audit_on_cluster(client: Any, prepared, rec, project: ColmapProject, pair_ids: List[int],
+                      image_ids: List[int], sizes: Dict[Tuple[str, int], int], *, handle, flush, on_interrupt,
+                      workers: int, task_seconds: Optional[float]) -> None:
+    """The audit's jobs on a Dask client (:func:`certinit.cluster.run_jobs_on_client`): costs are correspondences
+    / observations (+ a fixed part per item); an item that kept killing its worker is FAILED."""
+    from .cluster import TASK_SECONDS, run_jobs_on_client
+
+    offset = 50  # per item, in correspondences: the setup and the start
+
+    def killed(k: Tuple[str, int], why: str) -> AuditItem:
+        kind, ident = k
+        if kind == PAIR:
+            i1, i2 = image_ids_from_pair_id(ident)
+            return AuditItem(kind=PAIR, item_id=ident, image_id1=i1, name1=rec.images[i1].name, image_id2=i2,
+                             name2=rec.images[i2].name, status="FAILED", reason=why)
+        return AuditItem(kind=IMAGE, item_id=ident, image_id1=ident, name1=rec.images[ident].name,
+                         status="FAILED", reason=why)
+
+    total = sum(offset + project.geometries[p].num_inliers for p in pair_ids if p in project.geometries)
+    total += sum(offset + int(rec.images[i].num_points3D) for i in image_ids)
+    run_jobs_on_client(client, prepared, handle=handle, flush=flush, on_interrupt=on_interrupt,
+                       cost=lambda k: offset + sizes.pop(k, 0), total_cost=float(total), on_killed=killed,
+                       in_flight_per_thread=workers, unit="item(s)", name="certinit-audit",
+                       task_seconds=TASK_SECONDS if task_seconds is None else task_seconds)

@@ -372,7 +372,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
 
 
 @main.command(epilog=exit_help(
-    0, 1, 2, 3, 4, 130, c0="done: no item above --fail-above, none FAILED",
+    0, 1, 2, 3, 4, 5, 130, c0="done: no item above --fail-above, none FAILED",
     c1="done, but some item's ratio exceeds --fail-above, or some items FAILED"))
 @click.argument("database", required=False, type=click.Path(dir_okay=True, path_type=str))
 @click.option("--database", "database_opt", type=click.Path(dir_okay=True, path_type=str), hidden=True,
@@ -406,19 +406,21 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
 @click.option("--region-tol", type=click.FloatRange(0), default=0.1, show_default=True,
               help="Pairs: the near-optimal rotation region is {R : best error with R <= UB * (1 + region_tol)}.")
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
-              help="Items audited at the same time.")
+              help="Items audited at the same time (with a Dask scheduler: tasks in flight per worker thread).")
 @click.option("--threads", type=click.IntRange(1), default=1, show_default=True,
               help="Engine threads per item.")
 @click.option("--worst", type=click.IntRange(0), default=10, show_default=True,
               help="Number of worst items listed.")
 @click.option("--dry-run", is_flag=True, help="Audit and print, but write nothing into the database.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@with_cluster_options
 @_verbosity
 def audit(database: Optional[str], database_opt: Optional[str], model: str, pairs_spec: str, images_spec: str,
           min_inliers: int, json_out: Optional[str], csv_out: Optional[str], fail_above: Optional[float],
           plots_dir: Optional[str], plots_worst: int, time_limit: float, gap_tol: float, gap_abs: float,
-          region_tol: float, workers: int, threads: int, worst: int, dry_run: bool, no_progress: bool, quiet: int,
-          verbose: int) -> None:
+          region_tol: float, workers: int, threads: int, worst: int, dry_run: bool, no_progress: bool,
+          scheduler: Optional[str], scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float,
+          quiet: int, verbose: int) -> None:
     """Audit the poses of an existing COLMAP model (--model) built from DATABASE against certified
     L-infinity optima."""
     if database is None or database_opt is not None:
@@ -443,10 +445,12 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
             from certinit.audit_plots import _plt
             _plt()  # fail early (exit 2) when matplotlib is missing
         try:
-            return aud.audit_reconstruction(database, model, pairs=pairs_spec, images=images_spec,
-                                            settings=settings, workers=workers, threads=threads,
-                                            store=not dry_run, keep_data=bool(plots_dir), progress=progress,
-                                            log_every_s=float("inf") if progress.enabled else 5.0)
+            with dask_client(scheduler, scheduler_file, scheduler_timeout, verbose) as client:
+                return aud.audit_reconstruction(database, model, pairs=pairs_spec, images=images_spec,
+                                                settings=settings, workers=workers, threads=threads,
+                                                store=not dry_run, keep_data=bool(plots_dir), progress=progress,
+                                                log_every_s=float("inf") if progress.enabled else 5.0,
+                                                client=client, task_seconds=task_seconds)
         finally:
             _close_progress(progress)
 

@@ -36,20 +36,24 @@ N = len(PAIRS)
 TIMINGS = ("seconds", "created_at")
 
 
-def cert_rows(db: Path):
-    """Every certificate row as {column: (SQLite type, value)}, timings left out, by pair id."""
+def typed_rows(db: Path, table: str = CERT_TABLE, keys=("pair_id",)):
+    """Every row of ``table`` as {column: (SQLite type, value)}, timings left out, by its key columns."""
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     try:
-        cols = [r[1] for r in con.execute(f"PRAGMA table_info({CERT_TABLE})") if r[1] not in TIMINGS]
+        cols = [r[1] for r in con.execute(f"PRAGMA table_info({table})") if r[1] not in TIMINGS]
         sel = ", ".join(f'typeof("{c}"), "{c}"' for c in cols)
-        rows = con.execute(f"SELECT {sel} FROM {CERT_TABLE}").fetchall()
+        rows = con.execute(f"SELECT {sel} FROM {table}").fetchall()
     finally:
         con.close()
     out = {}
     for row in rows:
         d = {c: (row[2 * i], row[2 * i + 1]) for i, c in enumerate(cols)}
-        out[d["pair_id"][1]] = d
+        out[tuple(d[k][1] for k in keys)] = d
     return out
+
+
+def cert_rows(db: Path):
+    return typed_rows(db)
 
 
 def assert_same_certificates(db: Path, reference: Path) -> None:
@@ -208,3 +212,22 @@ def test_the_local_path_never_imports_distributed(tmp_path):
     r = subprocess.run([sys.executable, "-c", "import json\n" + code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1]) == []
+
+
+def test_audit_identical_to_the_local_run(client, tmp_path):
+    from certinit.audit import audit_reconstruction
+    from certinit.audit_store import AUDIT_TABLE
+
+    model = ROOT / "sample_data" / "gt"
+    spec = dict(pairs="1 5,2 5,3 5,5 6", images="3,4")  # the fast items of the sample (~0.3 s each)
+    local = copy_db(SAMPLE, tmp_path / "local" / "database.db")
+    remote = copy_db(SAMPLE, tmp_path / "remote" / "database.db")
+    a = audit_reconstruction(str(local), str(model), **spec)
+    b = audit_reconstruction(str(remote), str(model), **spec, client=client, task_seconds=1e-3, keep_data=True)
+    assert len(a.items) == len(b.items) == 6 and all(it.status == "OPTIMAL" for it in b.items)
+    assert all(it.certificate is not None for it in b.items)  # the certificates travel back (plots)
+    ra, rb = (typed_rows(db, AUDIT_TABLE, keys=("kind", "item_id")) for db in (local, remote))
+    assert ra == rb and len(ra) == 6
+    r = cli("audit", remote, "--model", model, "--pairs", "none", "--images", "3",
+            "--scheduler", f"tcp://127.0.0.1:{free_port()}", "--scheduler-timeout", "0.5", "--no-progress")
+    assert r.returncode == 5 and r.stderr.count("\n") == 1 and "cannot reach the Dask scheduler" in r.stderr
