@@ -35,6 +35,8 @@ pub struct CoupledCounters {
     pub unverified: u64,
     /// Correspondences that fell back to their zeroth-order cuts (a corner family failed its check).
     pub fallbacks: u64,
+    /// Pruned by the LP of the first `coupled_prefix` correspondences alone (counted in `pruned` too).
+    pub pruned_by_prefix: u64,
 }
 
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
@@ -233,8 +235,17 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
         sc.poly.iter().map(|p| p[0]).sum::<f64>() / k,
         sc.poly.iter().map(|p| p[1]).sum::<f64>() / k,
     );
-    sc.poly
-        .sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).total_cmp(&(q[1] - cy).atan2(q[0] - cx)));
+    // A pseudo-angle (monotone in the angle, no trigonometry: this sort ran atan2 in every comparison).
+    let pseudo_angle = |p: &[f64; 2]| {
+        let (dx, dy) = (p[0] - cx, p[1] - cy);
+        let r = 1.0 - dx / (dx.abs() + dy.abs() + 1e-300);
+        if dy < 0.0 {
+            -r
+        } else {
+            r
+        }
+    };
+    sc.poly.sort_by(|p, q| pseudo_angle(p).total_cmp(&pseudo_angle(q)));
     for h in cuts.iter() {
         clip(&mut sc.poly, &mut sc.tmp, h);
         if sc.poly.is_empty() {
@@ -369,7 +380,24 @@ pub fn test_system(
     let kappa = dir.kappa + 1e-12 * lm;
     sc.rows.clear();
     let limit = cfg.max_constraints.min(order.len());
-    for &i in order[..limit].iter() {
+    // A subset of the rows is a relaxation of the whole LP (the box and the rows of one correspondence do not
+    // depend on the others), so its verified infeasibility prunes: try the first `coupled_prefix`
+    // correspondences of the order (the hardest ones) before building and solving the whole system.
+    let prefix = if cfg.coupled_prefix > 0 && cfg.coupled_prefix < limit {
+        cfg.coupled_prefix
+    } else {
+        usize::MAX
+    };
+    for (k, &i) in order[..limit].iter().enumerate() {
+        if k == prefix {
+            if let Some(l) = dual_simplex(&sc.rows).lambdas {
+                if verify_box_lp(&sc.rows, &l) {
+                    sc.counters.pruned += 1;
+                    sc.counters.pruned_by_prefix += 1;
+                    return CoupledOutcome::Pruned;
+                }
+            }
+        }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
         let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa, &bchart);

@@ -43,6 +43,9 @@ pub struct TestConfig {
     pub pivot_scan: usize,
     /// The directional tightening is applied to the first `directional_prefix` correspondences of the order only.
     pub directional_prefix: usize,
+    /// The coupled test first solves the LP of the first `coupled_prefix` correspondences of the order alone
+    /// (0 = always the whole system).
+    pub coupled_prefix: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -32,6 +32,7 @@ pub const WITNESS_CFG: TestConfig = TestConfig {
     tips: true,
     pivot_scan: 12,
     directional_prefix: 0,
+    coupled_prefix: 0,
 };
 
 #[derive(Clone, Copy, Debug)]

@@ -288,6 +288,18 @@ pub fn reachable(v: V3, u: V3, t: V3, a: f64, b: f64) -> bool {
 /// value is a level at which membership holds, within 1e-10 (relative) of the infimum.
 pub fn exact_error(v: V3, u: V3, t: V3) -> f64 {
     let t = normalize(t);
+    let e = closed_form_error(v, u, t);
+    let up = e * (1.0 + 1e-10) + 1e-15;
+    let down = e * (1.0 - 1e-10) - 1e-15;
+    if reachable(v, u, t, up, up) && (down <= 0.0 || !reachable(v, u, t, down, down)) {
+        return up;
+    }
+    exact_error_bisection(v, u, t)
+}
+
+/// The closed-form candidate of [`exact_error`] for a unit t, unverified: the error itself except in rare
+/// numerical cases, so good for ranking correspondences, never for a bound.
+pub fn closed_form_error(v: V3, u: V3, t: V3) -> f64 {
     let w = scale(u, -1.0);
     let mut e = 0.5 * angle(v, u);
     e = e.min(angle(t, v)).min(angle(t, w));
@@ -316,12 +328,7 @@ pub fn exact_error(v: V3, u: V3, t: V3) -> f64 {
             e = cand;
         }
     }
-    let up = e * (1.0 + 1e-10) + 1e-15;
-    let down = e * (1.0 - 1e-10) - 1e-15;
-    if reachable(v, u, t, up, up) && (down <= 0.0 || !reachable(v, u, t, down, down)) {
-        return up;
-    }
-    exact_error_bisection(v, u, t)
+    e
 }
 
 /// Reference implementation: bisection on the exact, monotone membership test over [0, ∠(v,u)/2].

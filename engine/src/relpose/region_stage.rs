@@ -65,8 +65,13 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
     let mut viol: Vec<(f64, u32)> = (0..n)
         .step_by(stride)
         .filter_map(|i| {
-            let e = crate::relpose::lens::exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t);
-            (e > level || e.is_nan()).then_some((e, i as u32))
+            let u = mat_t_vec(r, data.vp[i]);
+            // The exact membership test decides; the unverified closed-form error only sorts the violated ones
+            // (the order is efficiency, never soundness; the verified exact error costs two more membership tests).
+            if crate::relpose::lens::reachable(data.v[i], u, t, level, level) {
+                return None;
+            }
+            Some((crate::relpose::lens::closed_form_error(data.v[i], u, t), i as u32))
         })
         .collect();
     if viol.is_empty() {

@@ -49,6 +49,11 @@ pub struct SearchOptions {
     pub pivot_scan: usize,
     /// The directional margin tightens the cuts of the first `directional_prefix` correspondences of the order.
     pub directional_prefix: usize,
+    /// The coupled test tries the LP of the first `coupled_prefix` correspondences of the order first (0 = off).
+    pub coupled_prefix: usize,
+    /// Levels (radians) from which the coupled limit is raised to √(c·level), and the cap of that raise.
+    pub coupled_raise_min_level: f64,
+    pub coupled_half_cap: f64,
     /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
     /// `coupled_max_half` (0 = never).
     pub coupled_max_half: f64,
@@ -87,6 +92,9 @@ impl Default for SearchOptions {
             max_constraints: 64,
             pivot_scan: 1,
             directional_prefix: 8,
+            coupled_prefix: 0,
+            coupled_raise_min_level: COUPLED_RAISE_MIN_LEVEL,
+            coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,
             coupled_level_scale: 1.0 / 0.75,
             consistency_level: None,
@@ -113,11 +121,11 @@ pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64) -> f64 {
     if opts.paper || opts.coupled_max_half <= 0.0 {
         return 0.0;
     }
-    if opts.coupled_level_scale <= 0.0 || !(level >= COUPLED_RAISE_MIN_LEVEL) {
+    if opts.coupled_level_scale <= 0.0 || !(level >= opts.coupled_raise_min_level) {
         return opts.coupled_max_half;
     }
     opts.coupled_max_half
-        .max((opts.coupled_level_scale * level).sqrt().min(COUPLED_HALF_CAP))
+        .max((opts.coupled_level_scale * level).sqrt().min(opts.coupled_half_cap))
 }
 
 /// The certified pose region of a search (docs/method.md §8).
@@ -176,6 +184,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             tips: false,
             pivot_scan: 1,
             directional_prefix: 0,
+            coupled_prefix: 0,
         }
     } else {
         TestConfig {
@@ -190,6 +199,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             // Measured (benchmarks/ablation.py): tightening only the first 8 correspondences of the order keeps
             // most of the cube reduction at a fraction of its cost.
             directional_prefix: opts.directional_prefix,
+            coupled_prefix: opts.coupled_prefix,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
             max_constraints: opts.max_constraints.max(1),
