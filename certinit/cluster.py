@@ -14,9 +14,11 @@ resume and progress are unchanged. The differences:
   the client writes every result itself (SQLite has one writer);
 * at most ``in_flight_per_thread`` × (worker threads of the cluster) tasks are in flight (memory stays bounded);
 * faults: a worker that dies mid-task has its tasks rerun elsewhere by the scheduler (the engine is
-  deterministic: the certificates do not change). A task that killed ``distributed.scheduler.allowed-failures``
-  workers comes back as ``KilledWorker``: it is split into one-job tasks and retried; a single job that still
-  kills its worker is handed to ``on_killed(key)`` (certify: a FAILED pair). A lost scheduler raises
+  deterministic: the certificates do not change). A task that killed more than
+  ``distributed.scheduler.allowed-failures`` workers comes back as ``KilledWorker`` — so does an innocent task
+  that was queued on the same workers. Its jobs are then quarantined: rerun one job per task, each alone on the
+  cluster (nothing else in flight), so a job that still kills its worker is the culprit for certain; it is handed
+  to ``on_killed(key, why)`` (certify: a FAILED pair with the reason). A lost scheduler raises
   :class:`ClusterError` (one line, CLI exit code 5) after the finished results are flushed.
 
 ``distributed`` is imported only here, and only inside the functions that need it: the local path never
@@ -25,13 +27,14 @@ imports it (``pip install "certinit[dask]"`` installs it).
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import os
 import time
 import uuid
 from concurrent.futures import CancelledError
-from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Deque, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 from ._version import __version__
 from .colmap_io import ProjectError
@@ -223,10 +226,11 @@ class TaskSizer:
 # the runner (client side)
 # --------------------------------------------------------------------------------------
 class _Task:
-    __slots__ = ("jobs", "costs", "split")
+    __slots__ = ("jobs", "costs", "alone")
 
-    def __init__(self, jobs: List[Job], costs: List[float], split: bool = False):
-        self.jobs, self.costs, self.split = jobs, costs, split
+    def __init__(self, jobs: List[Job], costs: List[float], alone: bool = False):
+        self.jobs, self.costs = jobs, costs
+        self.alone = alone  # a quarantined job: runs with nothing else in flight
 
 
 def cluster_threads(client: Any) -> int:
@@ -252,7 +256,7 @@ def run_jobs_on_client(client: Any, jobs: Iterable[Job], *, handle: Callable[[An
     address = getattr(getattr(client, "scheduler", None), "address", None) or "the Dask scheduler"
     sizer = TaskSizer(task_seconds, total_cost=total_cost, max_jobs=max_jobs_per_task)
     in_flight: Dict[Any, _Task] = {}
-    retry: List[_Task] = []
+    retry: Deque[_Task] = collections.deque()  # quarantined jobs, in job order
     completed = distributed.as_completed(loop=client.loop)
     it: Iterator[Job] = iter(jobs)
     exhausted = False
@@ -278,8 +282,8 @@ def run_jobs_on_client(client: Any, jobs: Iterable[Job], *, handle: Callable[[An
 
     def next_task() -> Optional[_Task]:
         nonlocal exhausted
-        if retry:
-            return retry.pop()
+        if retry:  # quarantine: one suspect job at a time, alone on the cluster
+            return retry.popleft() if not in_flight else None
         target = sizer.target_cost(max(1, threads))
         task = _Task([], [])
         while not exhausted and len(task.jobs) < sizer.max_jobs:
@@ -296,7 +300,7 @@ def run_jobs_on_client(client: Any, jobs: Iterable[Job], *, handle: Callable[[An
     def submit(task: _Task) -> None:
         key = f"{name}-{len(task.jobs)}-{uuid.uuid4().hex}"
         fut = client.submit(run_batch, [w for _, w in task.jobs], key=key, pure=False)
-        if not task.split:
+        if not task.alone:
             sizer.submitted(sum(task.costs))
         in_flight[fut] = task
         completed.add(fut)
@@ -306,10 +310,10 @@ def run_jobs_on_client(client: Any, jobs: Iterable[Job], *, handle: Callable[[An
         try:
             worker_version, seconds, results = fut.result()
         except KilledWorker as e:
-            if len(task.jobs) > 1:
-                logger.warning("a task of %d %s killed its Dask workers; retrying them one per task",
-                               len(task.jobs), unit)
-                retry.extend(_Task([j], [c], split=True) for j, c in zip(task.jobs, task.costs))
+            if not task.alone:
+                logger.warning("a task of %d %s was on Dask workers that kept dying; rerunning them one at a "
+                               "time, alone on the cluster", len(task.jobs), unit)
+                retry.extend(_Task([j], [c], alone=True) for j, c in zip(task.jobs, task.costs))
                 return None
             why = f"the Dask worker running it died every time ({one_line(e)})"
             if on_killed is None:
@@ -330,7 +334,7 @@ def run_jobs_on_client(client: Any, jobs: Iterable[Job], *, handle: Callable[[An
     try:
         while True:
             limit = max(1, in_flight_per_thread) * max(1, refresh_threads())
-            while len(in_flight) < limit:
+            while len(in_flight) < (1 if retry else limit):
                 task = next_task()
                 if task is None:
                     break

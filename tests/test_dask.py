@@ -231,3 +231,47 @@ def test_audit_identical_to_the_local_run(client, tmp_path):
     r = cli("audit", remote, "--model", model, "--pairs", "none", "--images", "3",
             "--scheduler", f"tcp://127.0.0.1:{free_port()}", "--scheduler-timeout", "0.5", "--no-progress")
     assert r.returncode == 5 and r.stderr.count("\n") == 1 and "cannot reach the Dask scheduler" in r.stderr
+
+
+def test_ctrl_c_saves_the_finished_pairs(local_run, client, tmp_path):
+    db = copy_db(SAMPLE, tmp_path / "database.db")
+
+    def progress(p):
+        if p.done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        certify_project(str(db), settings=SETTINGS, pairs=PAIRS, client=client, progress=progress,
+                        task_seconds=1e-3)
+    assert len(cert_rows(db)) == 2
+    res = certify_project(str(db), settings=SETTINGS, pairs=PAIRS, client=client)  # resume
+    assert len(res.already_done) == 2 and len(res.results) == N - 2
+    assert_same_certificates(db, local_run)
+
+
+def _exit_worker() -> int:
+    os._exit(1)
+
+
+def test_a_job_that_kills_its_workers_is_handed_to_on_killed():
+    """allowed-failures 0: the first death is a KilledWorker. A task of 4 jobs is split into one-job tasks;
+    the job that still kills its worker goes to on_killed, the others' results come back."""
+    import functools
+
+    import dask
+
+    from certinit.cluster import run_jobs_on_client
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cl, \
+            distributed.Client(cl, set_as_default=False) as c:
+        c.wait_for_workers(1, timeout=60)
+        c.submit(int, 0).result()  # one task back: the next task packs every job (target 1e9 s of cost)
+        jobs = [(i, _exit_worker if i == 2 else functools.partial(int, 10 * i)) for i in range(4)]
+        got, flushed = {}, []
+        run_jobs_on_client(c, jobs, handle=got.__setitem__, flush=lambda: flushed.append(1),
+                           on_interrupt=lambda: None, on_killed=lambda k, why: f"killed: {why}",
+                           task_seconds=1e9)
+    assert sorted(got) == [0, 1, 2, 3] and (got[0], got[1], got[3]) == (0, 10, 30)
+    assert got[2].startswith("killed: the Dask worker running it died every time") and flushed
