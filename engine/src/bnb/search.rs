@@ -82,8 +82,8 @@ pub trait CubeProblem: Sync {
     /// The level of the next batch (radians); None when the gap is closed without testing (UB within the gap of
     /// 0): the loop then ends with LB = 0.
     fn level(&self) -> Option<f64>;
-    /// Called before each batch is tested, with its level.
-    fn begin_batch(&mut self, _eps: f64) {}
+    /// Called before each batch is tested, with its level and the depth and half-side of its cubes.
+    fn begin_batch(&mut self, _eps: f64, _depth: usize, _half: f64) {}
     /// Test the cube (angle-axis centre, half-side) at level `eps` (radians).
     fn test(&self, centre: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<Self::Kept>;
     /// After each batch: improve the upper bound, and put the cubes to split back into the queue
@@ -198,7 +198,7 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             continue;
         };
         eps_min_used = eps_min_used.min(eps);
-        problem.begin_batch(eps);
+        problem.begin_batch(eps, depth, half);
         let t0 = Instant::now();
         let limit = s.time_limit_s;
         let shared: &P = problem;

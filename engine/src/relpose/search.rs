@@ -51,7 +51,7 @@ pub struct SearchOptions {
     pub directional_prefix: usize,
     /// The coupled test tries the LP of the first `coupled_prefix` correspondences of the order first (0 = off).
     pub coupled_prefix: usize,
-    /// Levels (radians) from which the coupled limit is raised to √(c·level), and the cap of that raise.
+    /// Levels (radians) from which the raised coupled limit √(c·level) is capped at 0.05, and its cap below.
     pub coupled_raise_min_level: f64,
     pub coupled_half_cap: f64,
     /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
@@ -92,7 +92,7 @@ impl Default for SearchOptions {
             max_constraints: 64,
             pivot_scan: 1,
             directional_prefix: 8,
-            coupled_prefix: 0,
+            coupled_prefix: 8,
             coupled_raise_min_level: COUPLED_RAISE_MIN_LEVEL,
             coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,
@@ -108,24 +108,34 @@ impl Default for SearchOptions {
 
 /// Largest half-side of the cubes the LP keeps that get the coupled first-order test. Its validity terms are of
 /// second order in the cube's radius (≈ 1.5·half², docs/method.md §3.4), so it can only prune where that is below
-/// the level: the configured limit, raised to √(c·level) (capped) at large levels, where the zeroth-order test's
-/// slack of order ε is far above the gap and the coupled test is what prunes (10 %-outlier pairs: 1.4–2× fewer
-/// cubes). Efficiency only: the test is sound at any size. Measured and dropped (benchmarks/hard_geometry.py,
-/// benchmarks/real_projects.py): raising it in every search with ≥ 50 000 live cubes halves the cubes of
-/// narrow-field and clustered pairs but costs more per cube than it saves — sacre_coeur 22.5 s → 30 s.
-const COUPLED_HALF_CAP: f64 = 0.05;
-/// Levels from which the limit is raised (radians; 8 px at f = 800 px).
+/// the level: the configured limit, raised to √(c·level), capped. Efficiency only: the test is sound at any size.
+/// At large levels (≥ 1e-2 rad) the zeroth-order test's slack of order ε is far above the gap and the coupled
+/// test is what prunes (10 %-outlier pairs: 1.4–2× fewer cubes): cap 0.05. Below, cap 0.035 — in practice the
+/// depth of half-side π/128 ≈ 0.0245 at levels ≥ 4.5e-4 rad — where the staged search's own check
+/// (`CoupledUsage`) switches it off at a depth where it prunes too little. Measured (process time, one thread,
+/// the 113 real pairs of ../shared/data and benchmarks/hard_geometry.py's families): sacre_coeur 39.5 → ~30 s,
+/// half the cubes; without the check well-posed synthetic pairs were up to 11 % slower. Measured and dropped
+/// before the prefix and the check: raising it in every search with ≥ 50 000 live cubes (sacre_coeur 22.5 s →
+/// 30 s wall), and the 0.05 cap at all levels (sacre_coeur 46.6 s process time against 31.5 s with 0.035).
+const COUPLED_HALF_CAP: f64 = 0.035;
+/// Levels from which the cap is `COUPLED_HALF_CAP_LARGE_LEVELS` (radians; 8 px at f = 800 px).
 const COUPLED_RAISE_MIN_LEVEL: f64 = 1e-2;
+const COUPLED_HALF_CAP_LARGE_LEVELS: f64 = 0.05;
 
 pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64) -> f64 {
     if opts.paper || opts.coupled_max_half <= 0.0 {
         return 0.0;
     }
-    if opts.coupled_level_scale <= 0.0 || !(level >= opts.coupled_raise_min_level) {
+    if opts.coupled_level_scale <= 0.0 || !(level > 0.0) {
         return opts.coupled_max_half;
     }
+    let cap = if level >= opts.coupled_raise_min_level {
+        COUPLED_HALF_CAP_LARGE_LEVELS
+    } else {
+        opts.coupled_half_cap
+    };
     opts.coupled_max_half
-        .max((opts.coupled_level_scale * level).sqrt().min(opts.coupled_half_cap))
+        .max((opts.coupled_level_scale * level).sqrt().min(cap))
 }
 
 /// The certified pose region of a search (docs/method.md §8).

@@ -17,6 +17,7 @@ use crate::relpose::region_stage::{
 };
 use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use std::time::Instant;
 
 /// Per-cube result: outcome, LP solves, correspondences examined, an upper-bound candidate rotation (the coupled
@@ -32,6 +33,42 @@ struct BatchCtx {
     coupled_half: f64,
     in_region: bool,
     fixed_level: bool,
+}
+
+/// Coupled tests run and pruned, per depth, in the current stage (atomics: cubes are tested in parallel).
+#[derive(Default)]
+struct CoupledUsage {
+    stage: Option<Stage>,
+    per_depth: Vec<(u64, u64)>,
+    tests: AtomicU64,
+    pruned: AtomicU64,
+}
+
+/// Coupled tests at a depth above the base limit before its prune rate decides, and the rate it must reach
+/// (measured on the real projects: at ~45 µs a test against ~5 µs per LP test of each of 8 children, it pays
+/// where it prunes most of the cubes it is run on).
+const COUPLED_TRIAL: u64 = 512;
+const COUPLED_MIN_RATE: f64 = 0.6;
+
+impl CoupledUsage {
+    fn pays(&self, depth: usize) -> bool {
+        match self.per_depth.get(depth) {
+            Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
+            _ => true,
+        }
+    }
+    /// Add the batch's counts to its depth.
+    fn take_batch(&mut self, depth: usize) {
+        let (t, p) = (
+            self.tests.swap(0, AtomicOrdering::Relaxed),
+            self.pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        if self.per_depth.len() <= depth {
+            self.per_depth.resize(depth + 1, (0, 0));
+        }
+        self.per_depth[depth].0 += t;
+        self.per_depth[depth].1 += p;
+    }
 }
 
 /// The state of a relative-pose search between batches.
@@ -64,6 +101,7 @@ pub(crate) struct StagedSearch<'a> {
     pub anchor: V3,
     pub scratch: Scratch,
     batch: BatchCtx,
+    coupled_usage: CoupledUsage,
 }
 
 impl<'a> StagedSearch<'a> {
@@ -111,6 +149,7 @@ impl<'a> StagedSearch<'a> {
             anchor: best_t,
             scratch,
             batch: BatchCtx::default(),
+            coupled_usage: CoupledUsage::default(),
         }
     }
 
@@ -156,6 +195,10 @@ impl<'a> StagedSearch<'a> {
                     }
                     _ => CoupledOutcome::Kept { s: None },
                 };
+                self.coupled_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
+                if matches!(outcome, CoupledOutcome::Pruned) {
+                    self.coupled_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                }
                 match outcome {
                     CoupledOutcome::Pruned => Outcome::Pruned {
                         by: PrunedBy::Coupled,
@@ -249,9 +292,21 @@ impl CubeProblem for StagedSearch<'_> {
         (!(eps <= 0.0 && self.stage == Stage::Optimise)).then_some(eps)
     }
 
-    fn begin_batch(&mut self, eps: f64) {
+    fn begin_batch(&mut self, eps: f64, depth: usize, half: f64) {
+        if self.coupled_usage.stage != Some(self.stage) {
+            self.coupled_usage = CoupledUsage {
+                stage: Some(self.stage),
+                ..CoupledUsage::default()
+            };
+        }
+        let mut coupled_half = coupled_half_limit(self.opts, eps);
+        // Efficiency only: above the base limit the coupled test must earn its cost (tens of µs against a few
+        // for the LP). Off at a depth where it pruned too few of the cubes it was run on in this stage.
+        if half > self.opts.coupled_max_half && half <= coupled_half && !self.coupled_usage.pays(depth) {
+            coupled_half = self.opts.coupled_max_half;
+        }
         self.batch = BatchCtx {
-            coupled_half: coupled_half_limit(self.opts, eps),
+            coupled_half,
             in_region: self.stage == Stage::Region,
             fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
         };
@@ -297,6 +352,7 @@ impl CubeProblem for StagedSearch<'_> {
             max_translation: opts.max_translation_extent,
         };
         let (d, half, eps) = (report.depth, report.half, report.eps);
+        self.coupled_usage.take_batch(d);
         let mut survivors: Vec<V3> = Vec::with_capacity(report.kept.len());
         let mut survivor_bounds: Vec<Option<region::CubeBounds>> = Vec::with_capacity(report.kept.len());
         let mut lp_points: Vec<V3> = vec![];
