@@ -245,16 +245,6 @@ pub(crate) struct Ordering {
 impl Ordering {
     /// `errors`: per-correspondence errors at the initial pose; the hardest correspondences come first (they
     /// are the likeliest to prune), ties and the rest in a fixed random order.
-    /// A placeholder while the search state is borrowed apart.
-    pub(crate) fn empty() -> Self {
-        Ordering {
-            base: vec![],
-            kills: vec![],
-            order: vec![],
-            hot: 0,
-        }
-    }
-
     pub(crate) fn new(n: usize, seed: u64, paper: bool, errors: Option<&[f64]>) -> Self {
         let mut base: Vec<u32> = if paper {
             (0..n as u32).collect()

@@ -11,10 +11,8 @@ use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
-use crate::relpose::region::{self, Extents, RegionSpec, Witness};
-use crate::relpose::region_stage::{
-    inherit, live_extents, restore_settled, settled_extents, violated_first, Settled, REGION_MAX_LIVE, SETTLE_RADIUS,
-};
+use crate::relpose::region::{self, Extents, RegionSpec};
+use crate::relpose::region_stage::{live_extents, restore_settled, settled_extents, violated_first, Settled};
 use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
@@ -268,6 +266,131 @@ impl<'a> StagedSearch<'a> {
     }
 }
 
+impl StagedSearch<'_> {
+    /// The best upper-bound candidate among the coupled LPs' points: the fixed-rotation test at the UB on the
+    /// constraint prefix first (a rotation it proves unable to reach the UB cannot improve it), then the exact
+    /// fixed-rotation optimum for a bounded, evenly spread number of the rest. (rotation vector, centre, cost).
+    fn best_coupled_candidate(&self, lp_points: &[V3]) -> Option<(V3, V3, f64)> {
+        if lp_points.is_empty() {
+            return None;
+        }
+        let (data, n, ub) = (self.data, self.n, self.ub);
+        let (order, cfg_filter) = (&self.ordering.order, self.cfg_filter);
+        let passing: Vec<V3> = lp_points
+            .par_iter()
+            .map_init(Scratch::new, |s, &rv| {
+                matches!(
+                    test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s),
+                    Outcome::Feasible { .. }
+                )
+                .then_some(rv)
+            })
+            .filter_map(|x| x)
+            .collect();
+        let budget = (40_000 / n.max(1)).clamp(8, 256);
+        let stride = (passing.len() / budget).max(1);
+        let picks: Vec<V3> = passing.iter().step_by(stride).take(budget).copied().collect();
+        picks
+            .par_iter()
+            .map_init(Scratch::new, |s, &rv| {
+                fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
+                    .filter(|opt| opt.hi < ub)
+                    .map(|opt| (rv, opt.t, opt.hi))
+            })
+            .filter_map(|x| x)
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+    }
+
+    /// Improve the upper bound from the batch's survivors (non-empty) and the coupled candidate: the survivors'
+    /// centres through a cheap filter (the cube test without rotation uncertainty, on the hardest
+    /// correspondences, at a level that would be a real improvement), then the active-set fixed-rotation optimum,
+    /// scored by exact errors, for the first few that pass.
+    fn improve_upper_bound(&mut self, survivors: &[V3], lp_candidate: Option<(V3, V3, f64)>, eps: f64) {
+        let (data, n) = (self.data, self.n);
+        let ub0 = self.ub;
+        // Below the UB only: the consistency and region levels can lie above it.
+        let target = if eps < ub0 { ub0 - 0.25 * (ub0 - eps) } else { ub0 };
+        let stride = (survivors.len() / 2048).max(1);
+        let order = &self.ordering.order;
+        let fcfg = TestConfig {
+            lazy_rounds: 0,
+            ..self.cfg
+        };
+        let picks: Vec<usize> = (0..survivors.len()).step_by(stride).collect();
+        let cands: Vec<usize> = picks
+            .par_iter()
+            .map_init(Scratch::new, |s, &k| {
+                let r = rotation_from_rotvec(survivors[k]);
+                match test(data, &r, None, target, order, &fcfg, s) {
+                    Outcome::Feasible { .. } => Some(k),
+                    _ => None,
+                }
+            })
+            .filter_map(|x| x)
+            .collect();
+        // Small problems can afford to score many candidates (cost ∝ N per candidate).
+        let budget = (40_000 / n.max(1)).clamp(8, 2048);
+        let scored: Vec<(usize, f64, V3)> = cands
+            .iter()
+            .take(budget)
+            .copied()
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map_init(Scratch::new, |s, &k| {
+                let r = rotation_from_rotvec(survivors[k]);
+                fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, order, s).map(|o| (k, o.hi, o.t))
+            })
+            .filter_map(|x| x)
+            .collect();
+        let (mut from_lp, mut from_centre) = (false, false);
+        if let Some((rv, t, hi)) = lp_candidate {
+            if hi < self.ub {
+                self.ub = hi;
+                self.best_r = rotation_from_rotvec(rv);
+                self.best_t = t;
+                from_lp = true;
+            }
+        }
+        for (k, hi, t) in scored {
+            if hi < self.ub {
+                self.ub = hi;
+                self.best_r = rotation_from_rotvec(survivors[k]);
+                self.best_t = t;
+                from_centre = true;
+            }
+        }
+        if from_lp || from_centre {
+            self.upper_improvements += 1;
+        }
+        // A new best from a survivor's centre is polished locally (on its hardest correspondences); one from the
+        // coupled LP is already the linearised problem's best point in its cube (measured: polishing it costs
+        // ~10 ms and gains nothing). Then the constraint order is re-sorted by the new best pose's errors.
+        if from_centre {
+            let e = exact_errors(data, &self.best_r, self.best_t);
+            let mut idx: Vec<usize> = (0..n).collect();
+            idx.sort_by(|&a, &b| cmp_f64(e[b], e[a]));
+            idx.truncate(96);
+            let sub = crate::relpose::fixed_rotation::subset(data, &idx);
+            let (r2, _, _) =
+                crate::relpose::initial::pattern_search(&sub, self.best_r, self.best_t, self.ub, &mut self.scratch);
+            let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
+            if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(self.ub), 1e-7, &hint, &mut self.scratch) {
+                if opt.hi < self.ub {
+                    self.ub = opt.hi;
+                    self.best_r = r2;
+                    self.best_t = opt.t;
+                }
+            }
+        }
+        if from_lp || from_centre {
+            let e = exact_errors(data, &self.best_r, self.best_t);
+            let kills = std::mem::take(&mut self.ordering.kills);
+            self.ordering = Ordering::new(n, self.opts.seed, self.opts.paper, Some(&e));
+            self.ordering.kills = kills;
+        }
+    }
+}
+
 impl CubeProblem for StagedSearch<'_> {
     type Scratch = (Scratch, CoupledScratch);
     type Kept = KeptInfo;
@@ -335,22 +458,6 @@ impl CubeProblem for StagedSearch<'_> {
     }
 
     fn after_batch(&mut self, report: BatchReport<KeptInfo>, queue: &mut CubeQueue) -> Control {
-        let (data, opts, n) = (self.data, self.opts, self.n);
-        let (cfg, cfg_filter) = (self.cfg, self.cfg_filter);
-        let (region_on, anchor) = (self.region_on, self.anchor);
-        let (mut best_r, mut best_t, mut ub) = (self.best_r, self.best_t, self.ub);
-        let (mut stage, mut probed) = (self.stage, self.probed);
-        let (mut region_result, mut region_ref) = (self.region_result, self.region_ref);
-        let mut upper_improvements = self.upper_improvements;
-        let mut ordering = std::mem::replace(&mut self.ordering, Ordering::empty());
-        let mut settled = std::mem::take(&mut self.settled);
-        let mut inherited = std::mem::take(&mut self.inherited);
-        let mut scratch = std::mem::take(&mut self.scratch);
-        let spec_of = |ub: f64| RegionSpec {
-            level: opts.region_factor * ub,
-            max_rotation: opts.max_rotation_extent,
-            max_translation: opts.max_translation_extent,
-        };
         let (d, half, eps) = (report.depth, report.half, report.eps);
         self.coupled_usage.take_batch(d);
         let mut survivors: Vec<V3> = Vec::with_capacity(report.kept.len());
@@ -363,289 +470,29 @@ impl CubeProblem for StagedSearch<'_> {
             survivors.push(c);
             survivor_bounds.push(cb);
         }
-        ordering.update(&report.killers);
-        let mut control = Control::Continue;
-
-        // Upper-bound candidates from the coupled LPs: the fixed-rotation test at the UB on the constraint prefix
-        // first (a rotation it proves unable to reach the UB cannot improve it), then the exact fixed-rotation optimum
-        // for a bounded, evenly spread number of the rest.
-        let mut lp_candidate: Option<(V3, V3, f64)> = None;
-        if !lp_points.is_empty() {
-            let order = &ordering.order;
-            let passing: Vec<V3> = lp_points
-                .par_iter()
-                .map_init(Scratch::new, |s, &rv| {
-                    matches!(
-                        test(data, &rotation_from_rotvec(rv), None, ub, order, &cfg_filter, s),
-                        Outcome::Feasible { .. }
-                    )
-                    .then_some(rv)
-                })
-                .filter_map(|x| x)
-                .collect();
-            let budget = (40_000 / n.max(1)).clamp(8, 256);
-            let stride = (passing.len() / budget).max(1);
-            let picks: Vec<V3> = passing.iter().step_by(stride).take(budget).copied().collect();
-            lp_candidate = picks
-                .par_iter()
-                .map_init(Scratch::new, |s, &rv| {
-                    fixed_rotation_optimum_active(data, &rotation_from_rotvec(rv), Some(ub), 1e-6, order, s)
-                        .filter(|opt| opt.hi < ub)
-                        .map(|opt| (rv, opt.t, opt.hi))
-                })
-                .filter_map(|x| x)
-                .min_by(|a, b| a.2.total_cmp(&b.2));
-        }
-
-        // Upper bound from survivors' centres: a cheap filter (the cube test without rotation uncertainty, on the
-        // hardest correspondences, at a level that would be a real improvement), then the active-set
-        // fixed-rotation optimum, scored by exact errors, for the first few that pass.
+        self.ordering.update(&report.killers);
         if !survivors.is_empty() {
-            // Below the UB only: the consistency and region levels can lie above it.
-            let target = if eps < ub { ub - 0.25 * (ub - eps) } else { ub };
-            let stride = (survivors.len() / 2048).max(1);
-            let order = &ordering.order;
-            let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
-            let picks: Vec<usize> = (0..survivors.len()).step_by(stride).collect();
-            let cands: Vec<usize> = picks
-                .par_iter()
-                .map_init(Scratch::new, |s, &k| {
-                    let r = rotation_from_rotvec(survivors[k]);
-                    match test(data, &r, None, target, order, &fcfg, s) {
-                        Outcome::Feasible { .. } => Some(k),
-                        _ => None,
-                    }
-                })
-                .filter_map(|x| x)
-                .collect();
-            // Small problems can afford to score many candidates (cost ∝ N per candidate).
-            let budget = (40_000 / n.max(1)).clamp(8, 2048);
-            let order = &ordering.order;
-            let scored: Vec<(usize, f64, V3)> = cands
-                .iter()
-                .take(budget)
-                .copied()
-                .collect::<Vec<_>>()
-                .par_iter()
-                .map_init(Scratch::new, |s, &k| {
-                    let r = rotation_from_rotvec(survivors[k]);
-                    fixed_rotation_optimum_active(data, &r, Some(target), 1e-7, order, s).map(|o| (k, o.hi, o.t))
-                })
-                .filter_map(|x| x)
-                .collect();
-            let (mut from_lp, mut from_centre) = (false, false);
-            if let Some((rv, t, hi)) = lp_candidate {
-                if hi < ub {
-                    ub = hi;
-                    best_r = rotation_from_rotvec(rv);
-                    best_t = t;
-                    from_lp = true;
-                }
-            }
-            for (k, hi, t) in scored {
-                if hi < ub {
-                    ub = hi;
-                    best_r = rotation_from_rotvec(survivors[k]);
-                    best_t = t;
-                    from_centre = true;
-                }
-            }
-            if from_lp || from_centre {
-                upper_improvements += 1;
-            }
-            // A new best from a survivor's centre is polished locally (on its hardest correspondences); one from
-            // the coupled LP is already the linearised problem's best point in its cube (measured: polishing it
-            // costs ~10 ms and gains nothing). Then the constraint order is re-sorted by the new best pose's errors.
-            if from_centre {
-                let e = exact_errors(data, &best_r, best_t);
-                let mut idx: Vec<usize> = (0..n).collect();
-                idx.sort_by(|&a, &b| cmp_f64(e[b], e[a]));
-                idx.truncate(96);
-                let sub = crate::relpose::fixed_rotation::subset(data, &idx);
-                let (r2, _, _) = crate::relpose::initial::pattern_search(&sub, best_r, best_t, ub, &mut scratch);
-                let hint: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
-                if let Some(opt) = fixed_rotation_optimum_active(data, &r2, Some(ub), 1e-7, &hint, &mut scratch) {
-                    if opt.hi < ub {
-                        ub = opt.hi;
-                        best_r = r2;
-                        best_t = opt.t;
-                    }
-                }
-            }
-            if from_lp || from_centre {
-                let e = exact_errors(data, &best_r, best_t);
-                let kills = std::mem::take(&mut ordering.kills);
-                ordering = Ordering::new(n, opts.seed, opts.paper, Some(&e));
-                ordering.kills = kills;
-            }
+            let lp_candidate = self.best_coupled_candidate(&lp_points);
+            self.improve_upper_bound(&survivors, lp_candidate, eps);
         }
-
-        // Region stage (docs/method.md §8): survivors whose bounds are within both thresholds are settled (set
-        // aside: their inside needs no finer tiling for the decision); the others are subdivided, and witnesses of
-        // ambiguity are looked for among them (and, once per best pose, in translation at the best rotation).
-        let mut witness: Option<Witness> = None;
-        if stage == Stage::Region {
-            let spec = spec_of(ub);
-            let mut unsettled: Vec<V3> = vec![];
-            let mut far: Vec<(f64, V3, V3)> = vec![];
-            for (c, cb) in survivors.iter().zip(survivor_bounds.iter()) {
-                match cb {
-                    Some(b) if b.rotation <= spec.max_rotation => match b.translation {
-                        // Settled only at a resolution that leaves the reported extents informative (a cube's
-                        // radius at most 1/8 of the rotation threshold), not merely within the thresholds.
-                        region::CubeTranslation::Within(a)
-                            if a <= spec.max_translation && b.radius <= SETTLE_RADIUS * spec.max_rotation =>
-                        {
-                            settled.push(Settled {
-                                centre: *c,
-                                depth: d,
-                                half,
-                                translation: a,
-                                t_ref: best_t,
-                            });
-                        }
-                        tr => {
-                            let a = if let region::CubeTranslation::Within(a) = tr {
-                                a
-                            } else {
-                                std::f64::consts::PI
-                            };
-                            // Only a box reaching past the threshold can hold a translation witness.
-                            if let (Some(corner), true) = (b.far_corner, a > spec.max_translation) {
-                                far.push((a, *c, corner));
-                            }
-                            inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
-                            unsettled.push(*c);
-                        }
-                    },
-                    Some(b) => {
-                        let a = if let region::CubeTranslation::Within(a) = b.translation {
-                            a
-                        } else {
-                            std::f64::consts::PI
-                        };
-                        inherit(&mut inherited, d, a + angle(normalize(best_t), normalize(anchor)));
-                        unsettled.push(*c);
-                    }
-                    None => {
-                        inherit(&mut inherited, d, std::f64::consts::PI);
-                        unsettled.push(*c);
-                    }
-                }
-            }
-            if probed != Some(ub) {
-                probed = Some(ub);
-                witness = region::translation_witness(data, &best_r, best_t, &spec)
-                    .or_else(|| region::valley_witness(data, &best_r, best_t, &spec, &ordering.order, &mut scratch));
-            }
-            let budget = (20_000 / n.max(1)).clamp(4, 64);
-            if witness.is_none() && !unsettled.is_empty() {
-                let fcfg = TestConfig { lazy_rounds: 0, ..cfg };
-                witness =
-                    region::centre_witness(data, &unsettled, &best_r, best_t, &spec, &ordering.order, &fcfg, budget);
-            }
-            if witness.is_none() && !far.is_empty() {
-                far.sort_by(|a, b| b.0.total_cmp(&a.0));
-                let order = &ordering.order;
-                let (r_ref, t_ref) = (best_r, best_t);
-                witness = far
-                    .par_iter()
-                    .take(budget / 2 + 1)
-                    .map_init(Scratch::new, |s, &(_, c, corner)| {
-                        region::translation_witness_toward(
-                            data,
-                            &rotation_from_rotvec(c),
-                            corner,
-                            t_ref,
-                            &spec,
-                            order,
-                            s,
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .into_iter()
-                    .flatten()
-                    .find(|w| region::is_far(w, &r_ref, t_ref, &spec));
-            }
+        let mut control = Control::Continue;
+        let mut witness = None;
+        if self.stage == Stage::Region {
+            let (unsettled, w) = self.settle_region_survivors(&survivors, &survivor_bounds, d, half);
             survivors = unsettled;
+            witness = w;
         }
         queue.subdivide(d, &survivors);
-        if stage == Stage::Region {
-            let spec = spec_of(ub);
-            let decided = if let Some(w) = witness {
-                Some((
-                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
-                    Some(w),
-                ))
-            } else if queue.alive() == 0 {
-                // Every cube pruned or settled: the region is the settled cubes.
-                Some((
-                    Extents {
-                        rotation: 0.0,
-                        translation: 0.0,
-                    },
-                    None,
-                ))
-            } else if queue.alive() > REGION_MAX_LIVE && 3f64.sqrt() * half <= SETTLE_RADIUS * spec.max_rotation {
-                // Too wide to tile at the resolution the thresholds need, and no witness yet: undecided. (At
-                // coarser cubes many live cubes are only the relaxation's slack, as in any search.)
-                Some((
-                    live_extents(&queue.live_cubes(), queue.half0, &inherited, anchor, &best_r, best_t),
-                    None,
-                ))
-            } else {
-                None
-            };
-            if let Some((ext, w)) = decided {
-                let se = settled_extents(&settled, &best_r, best_t);
-                let ext = ext.max(se);
-                let pinned =
-                    w.is_none() && ext.rotation <= spec.max_rotation && ext.translation <= spec.max_translation;
-                region_result = Some(RegionResult {
-                    level: spec.level,
-                    extents: ext,
-                    pinned,
-                    witness: w,
-                });
-                region_ref = Some((best_r, best_t));
-                restore_settled(queue, &mut settled);
-                if w.is_some() && opts.stop_if_ambiguous {
-                    control = Control::Stop(Status::Ambiguous);
-                }
-                stage = Stage::Optimise;
+        if self.stage == Stage::Region {
+            if let Some(c) = self.decide_region(witness, queue, half) {
+                control = c;
             }
         }
-        if stage == Stage::Consistency {
-            if let Some(tau) = opts.consistency_level {
-                if ub <= tau {
-                    // Consistent. The cubes pruned so far were pruned at τ: still valid at any lower level, but not
-                    // at a region level above τ, where the search starts again.
-                    let next = if region_on {
-                        spec_of(ub).level
-                    } else {
-                        gap_level(ub, opts.gap_rel, opts.gap_abs)
-                    };
-                    if next > tau {
-                        *queue = CubeQueue::new(opts.initial_divisions, opts.min_half_side);
-                        control = Control::ResetLevels;
-                    }
-                    stage = if region_on { Stage::Region } else { Stage::Optimise };
-                }
+        if self.stage == Stage::Consistency {
+            if let Some(c) = self.leave_consistency_if_reached(queue) {
+                control = c;
             }
         }
-
-        self.best_r = best_r;
-        self.best_t = best_t;
-        self.ub = ub;
-        self.stage = stage;
-        self.probed = probed;
-        self.region_result = region_result;
-        self.region_ref = region_ref;
-        self.upper_improvements = upper_improvements;
-        self.ordering = ordering;
-        self.settled = settled;
-        self.inherited = inherited;
-        self.scratch = scratch;
         control
     }
 
