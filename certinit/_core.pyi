@@ -1,9 +1,10 @@
 """Type stubs of the native engine ``certinit._core`` (engine/src/python.rs; the Rust crate is engine/).
 
-The two certifiers return plain dicts, typed here as TypedDicts so that a renamed key fails in mypy, not at run
-time; the typed public API over them is :func:`certinit.certify_relative_pose` and
-:func:`certinit.certify_camera_pose`. Every other function is a building block used by the audit and by the
-tests (the tests use them only as the thing under test, never as an oracle).
+The two certifiers return frozen result objects (engine/src/python/results.rs): get-only attributes, numpy
+arrays for the pose and the per-correspondence data, a one-line ``repr``; Python cannot construct them. The typed
+public API over them is :func:`certinit.certify_relative_pose` and :func:`certinit.certify_camera_pose`. Every
+other function is a building block used by the audit and by the tests (the tests use them only as the thing under
+test, never as an oracle); they return arrays, tuples and scalars.
 
 Units and frames: angles in radians. Relative pose: camera 2 has rotation ``R`` (= cam2_from_cam1.rotation) and
 unit centre ``c`` in the camera-1 frame, v' ∝ R(X − c); cam2_from_cam1.translation = −R c. Camera pose: ``R`` is
@@ -11,7 +12,7 @@ cam_from_world's rotation and ``C`` the camera centre in world coordinates. Ever
 search or cube test releases the GIL.
 """
 
-from typing import Literal, Optional, TypedDict
+from typing import Literal, Optional, final
 
 import numpy as np
 import numpy.typing as npt
@@ -23,70 +24,146 @@ EngineStatus = Literal[
     "numerical_error",
 ]
 
-class PhaseDict(TypedDict):
-    depth: int
-    half_side_rad: float
-    tested: int
-    pruned_strip: int
-    pruned_lp: int
-    pruned_lazy: int
-    pruned_coupled: int
-    survived: int
-    seconds: float
-    examined_pruned: int
-    examined_feasible: int
+@final
+class Phase:
+    """Counts for one subdivision depth (a "phase" of the breadth-first search)."""
 
-class WitnessDict(TypedDict):
-    R: _F64
-    """(3, 3) rotation of the witness pose (cam2_from_cam1)."""
-    c: _F64
-    """(3,) unit centre of camera 2 in the camera-1 frame."""
-    cost: float
-    """Exactly recomputed L∞ error of the witness, radians."""
+    @property
+    def depth(self) -> int:
+        """Subdivision depth (0: the initial cubes)."""
+    @property
+    def half_side_rad(self) -> float:
+        """Half-side of the depth's angle-axis cubes, radians."""
+    @property
+    def tested(self) -> int:
+        """Cubes tested at this depth."""
+    @property
+    def pruned_strip(self) -> int:
+        """Cubes pruned by the paper's early-exit strip test."""
+    @property
+    def pruned_lp(self) -> int:
+        """Cubes pruned by the 2-D LP."""
+    @property
+    def pruned_lazy(self) -> int:
+        """Cubes pruned by the lazy stage of the cube test (engine ``PruneKind::Lazy``)."""
+    @property
+    def pruned_coupled(self) -> int:
+        """Cubes the LP kept and the coupled first-order test pruned (docs/method.md §3.4)."""
+    @property
+    def survived(self) -> int:
+        """Cubes the test did not prune (kept alive)."""
+    @property
+    def seconds(self) -> float:
+        """Wall-clock time of the depth, seconds."""
+    @property
+    def examined_pruned(self) -> int:
+        """Correspondences examined in pruned cubes, summed."""
+    @property
+    def examined_feasible(self) -> int:
+        """Correspondences examined in surviving cubes, summed."""
 
-class RegionDict(TypedDict):
-    level: float
-    """L = k·UB, radians."""
-    rotation_extent: float
-    """Proven bound on the rotation angle to any pose of error ≤ L, radians."""
-    translation_extent: float
-    """Proven bound on the angle between centre directions, radians."""
-    pinned: bool
-    witness: Optional[WitnessDict]
+@final
+class Witness:
+    """A relative pose of exactly recomputed error ≤ the region level beyond a threshold of the returned one."""
 
-class SearchResultDict(TypedDict):
-    """The fields both certifiers return (the shared branch-and-bound result)."""
+    @property
+    def R(self) -> _F64:
+        """(3, 3) rotation of the witness pose (cam2_from_cam1)."""
+    @property
+    def c(self) -> _F64:
+        """(3,) unit centre of camera 2 in the camera-1 frame."""
+    @property
+    def cost(self) -> float:
+        """Exactly recomputed L∞ error of the witness, radians."""
 
-    R: _F64
-    """(3, 3) rotation of the returned pose: cam2_from_cam1 (relative pose) or cam_from_world (camera pose)."""
-    upper: float
-    """UB: the exact L∞ error of the returned pose, radians."""
-    lower: float
-    """Certified lower bound on the optimum, radians."""
-    status: EngineStatus
-    errors: _F64
-    """(N,) exact per-correspondence (per-point) errors of the returned pose, radians."""
-    phases: list[PhaseDict]
-    survivors: _F64
-    """(K, 4) live cubes at the end: angle-axis centre (rad) and half-side (rad)."""
-    initial_upper: float
-    initial_seconds: float
-    search_seconds: float
-    cubes_tested: int
-    upper_improvements: int
-    lower_from_bounding_pass: bool
+@final
+class Region:
+    """The certified pose region of a relative-pose search (docs/method.md §8)."""
 
-class RelativePoseDict(SearchResultDict):
-    c: _F64
-    """(3,) unit centre of camera 2 in the camera-1 frame."""
-    one_d_solves: int
-    region: Optional[RegionDict]
+    @property
+    def level(self) -> float:
+        """L = k·UB, radians."""
+    @property
+    def rotation_extent(self) -> float:
+        """Proven bound on the rotation angle to any pose of error ≤ L, radians."""
+    @property
+    def translation_extent(self) -> float:
+        """Proven bound on the angle between centre directions, radians."""
+    @property
+    def pinned(self) -> bool:
+        """Both extents within the thresholds they were searched against."""
+    @property
+    def witness(self) -> Optional[Witness]:
+        """A pose of error ≤ L beyond a threshold (ambiguity), or None."""
 
-class CameraPoseDict(SearchResultDict):
-    C: _F64
-    """(3,) camera centre in world coordinates."""
-    undecided: int
-    socp_constraints: int
+class SearchResult:
+    """The fields both certifiers return (the shared branch-and-bound result); the base of
+    :class:`RelativePoseResult` and :class:`CameraPoseResult`."""
+
+    @property
+    def R(self) -> _F64:
+        """(3, 3) rotation of the returned pose: cam2_from_cam1 (relative pose) or cam_from_world (camera pose)."""
+    @property
+    def upper(self) -> float:
+        """UB: the exact L∞ error of the returned pose, radians."""
+    @property
+    def lower(self) -> float:
+        """Certified lower bound on the optimum, radians."""
+    @property
+    def status(self) -> EngineStatus: ...
+    @property
+    def errors(self) -> _F64:
+        """(N,) exact per-correspondence (per-point) errors of the returned pose, radians."""
+    @property
+    def phases(self) -> tuple[Phase, ...]:
+        """One entry per subdivision depth reached."""
+    @property
+    def survivors(self) -> _F64:
+        """(K, 4) live cubes at the end: angle-axis centre (rad) and half-side (rad)."""
+    @property
+    def initial_upper(self) -> float:
+        """UB of the best starting candidate, radians."""
+    @property
+    def initial_seconds(self) -> float:
+        """Time to the first upper bound, seconds."""
+    @property
+    def search_seconds(self) -> float:
+        """Time of the branch-and-bound search, seconds."""
+    @property
+    def cubes_tested(self) -> int: ...
+    @property
+    def upper_improvements(self) -> int: ...
+    @property
+    def lower_from_bounding_pass(self) -> bool:
+        """Cubes were left alive at the end and the lower bound is the bounding pass's over them."""
+
+@final
+class RelativePoseResult(SearchResult):
+    """What :func:`certify` returns."""
+
+    @property
+    def c(self) -> _F64:
+        """(3,) unit centre of camera 2 in the camera-1 frame."""
+    @property
+    def one_d_solves(self) -> int:
+        """1-D LP solves in the cube tests (a cost counter)."""
+    @property
+    def region(self) -> Optional[Region]:
+        """None when the region stage was off or the pair was proven inconsistent."""
+
+@final
+class CameraPoseResult(SearchResult):
+    """What :func:`certify_camera_pose` returns."""
+
+    @property
+    def C(self) -> _F64:
+        """(3,) camera centre in world coordinates."""
+    @property
+    def undecided(self) -> int:
+        """Cube tests the SOCP solver could not decide (kept alive)."""
+    @property
+    def socp_constraints(self) -> int:
+        """Constraints the SOCP cube tests examined, summed (a cost counter)."""
 
 def certify(
     rays1: _F64,
@@ -107,7 +184,7 @@ def certify(
     max_translation_extent: float = 0.1745,
     stop_if_ambiguous: bool = False,
     min_half_side: float = 1e-11,
-) -> RelativePoseDict:
+) -> RelativePoseResult:
     """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
 
 def certify_camera_pose(
@@ -121,7 +198,7 @@ def certify_camera_pose(
     max_cubes: int,
     bound: Literal["first", "zeroth"],
     threads: Optional[int] = None,
-) -> CameraPoseDict:
+) -> CameraPoseResult:
     """The camera-pose search. points3d (N, 3) world points; rays (N, 3) bearings in the camera frame."""
 
 def camera_pose_errors(r: _F64, c: _F64, points3d: _F64, rays: _F64) -> _F64:

@@ -178,18 +178,18 @@ def certify_camera_pose(
         int(max_cubes if max_cubes is not None else 2**62), engine_bound, threads,
     )
     elapsed = time.perf_counter() - t0
-    rot = np.asarray(out["R"])
-    centre = np.asarray(out["C"])
+    rot = np.asarray(out.R)
+    centre = np.asarray(out.C)
     translation = -rot @ centre
     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
     stats = SearchStats.from_engine(out)
-    surv = np.asarray(out["survivors"]).reshape(-1, 4)
+    surv = np.asarray(out.survivors).reshape(-1, 4)
     cert = CameraPoseCertificate(
         cam_from_world=pose, rotation=rot, translation=translation, centre=centre,
-        upper_bound_rad=float(out["upper"]), lower_bound_rad=float(out["lower"]),
-        status=CertificateStatus(out["status"]), errors_rad=np.asarray(out["errors"]), stats=stats,
+        upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
+        status=CertificateStatus(out.status), errors_rad=np.asarray(out.errors), stats=stats,
         survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
-        num_correspondences=int(x.shape[0]), bound=bound, undecided_cubes=int(out["undecided"]),
+        num_correspondences=int(x.shape[0]), bound=bound, undecided_cubes=int(out.undecided),
         settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "bound": bound,
                   "max_cubes": max_cubes},
     )

@@ -6,7 +6,8 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+
+from . import _core
 
 
 class CertificateStatus(enum.Enum):
@@ -68,6 +69,14 @@ class PhaseStats:
     pruned_coupled: int = 0
     """Cubes the LP kept and the coupled first-order test pruned (docs/method.md §3.4)."""
 
+    @classmethod
+    def from_engine(cls, p: _core.Phase) -> "PhaseStats":
+        """From one phase of the native engine's result."""
+        return cls(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, pruned_strip=p.pruned_strip,
+                   pruned_lp=p.pruned_lp, pruned_lazy=p.pruned_lazy, survived=p.survived, seconds=p.seconds,
+                   examined_pruned=p.examined_pruned, examined_feasible=p.examined_feasible,
+                   pruned_coupled=p.pruned_coupled)
+
 
 @dataclass(frozen=True)
 class SearchStats:
@@ -81,14 +90,15 @@ class SearchStats:
     lower_bound_from_bounding_pass: bool
 
     @classmethod
-    def from_engine(cls, out: Mapping[str, Any]) -> "SearchStats":
-        """From the dict the native engine returns."""
+    def from_engine(cls, out: _core.SearchResult) -> "SearchStats":
+        """From the result object the native engine returns (relative or camera pose; the camera pose has no
+        1-D solves: 0)."""
         return cls(
-            cubes_tested=int(out["cubes_tested"]), phases=[PhaseStats(**p) for p in out["phases"]],
-            initial_upper_bound_rad=float(out["initial_upper"]), initial_seconds=float(out["initial_seconds"]),
-            search_seconds=float(out["search_seconds"]), upper_bound_improvements=int(out["upper_improvements"]),
-            one_d_solves=int(out.get("one_d_solves", 0)),
-            lower_bound_from_bounding_pass=bool(out["lower_from_bounding_pass"]),
+            cubes_tested=int(out.cubes_tested), phases=[PhaseStats.from_engine(p) for p in out.phases],
+            initial_upper_bound_rad=float(out.initial_upper), initial_seconds=float(out.initial_seconds),
+            search_seconds=float(out.search_seconds), upper_bound_improvements=int(out.upper_improvements),
+            one_d_solves=int(out.one_d_solves) if isinstance(out, _core.RelativePoseResult) else 0,
+            lower_bound_from_bounding_pass=bool(out.lower_from_bounding_pass),
         )
 
     @property

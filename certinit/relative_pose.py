@@ -213,30 +213,30 @@ def certify_relative_pose(
         min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
     )
     elapsed = time.perf_counter() - t0
-    rot = np.asarray(out["R"])
-    centre = np.asarray(out["c"])
+    rot = np.asarray(out.R)
+    centre = np.asarray(out.c)
     translation = -rot @ centre
     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rot), translation)
     stats = SearchStats.from_engine(out)
-    surv = np.asarray(out["survivors"]).reshape(-1, 4)
-    region = out.get("region")
+    surv = np.asarray(out.survivors).reshape(-1, 4)
+    region = out.region
     region_fields: dict = {}
     if region is not None:
-        w = region["witness"]
+        w = region.witness
         witness = None
         if w is not None:
-            wr = np.asarray(w["R"])
-            witness = pycolmap.Rigid3d(pycolmap.Rotation3d(wr), -wr @ np.asarray(w["c"]))
+            wr = np.asarray(w.R)
+            witness = pycolmap.Rigid3d(pycolmap.Rotation3d(wr), -wr @ np.asarray(w.c))
         region_fields = dict(
-            region_level_rad=float(region["level"]), rotation_extent_deg=math.degrees(region["rotation_extent"]),
-            translation_extent_deg=math.degrees(region["translation_extent"]), region_pinned=bool(region["pinned"]),
+            region_level_rad=float(region.level), rotation_extent_deg=math.degrees(region.rotation_extent),
+            translation_extent_deg=math.degrees(region.translation_extent), region_pinned=bool(region.pinned),
             ambiguous=w is not None, witness=witness,
-            witness_cost_rad=float(w["cost"]) if w is not None else math.nan,
+            witness_cost_rad=float(w.cost) if w is not None else math.nan,
         )
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
-        upper_bound_rad=float(out["upper"]), lower_bound_rad=float(out["lower"]),
-        status=CertificateStatus(out["status"]), errors_rad=np.asarray(out["errors"]), stats=stats,
+        upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
+        status=CertificateStatus(out.status), errors_rad=np.asarray(out.errors), stats=stats,
         survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
         num_correspondences=int(r1.shape[0]), mode=mode,
         settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "mode": mode,

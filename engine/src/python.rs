@@ -1,5 +1,8 @@
 //! The only module that knows about Python: PyO3 + rust-numpy wrappers around the engine.
-//! The search runs with the GIL released (`py.detach`).
+//! The search runs with the GIL released (`py.detach`). The two certifiers return the frozen result classes of
+//! `results` (typed in certinit/_core.pyi); the building blocks return numpy arrays, tuples and scalars.
+
+mod results;
 
 use crate::abspose::search::{
     self as abspose, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions,
@@ -10,11 +13,12 @@ use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
 use crate::relpose::lens::{build_lens, LensResult};
 use crate::relpose::lp2d::{HalfPlane, Lp2, NeverSatisfied, Step};
-use crate::relpose::search::{certify as run_certify, PhaseStats, SearchOptions};
+use crate::relpose::search::{certify as run_certify, SearchOptions};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use results::{camera_pose_result, relative_pose_result, CameraPoseResult, RelativePoseResult};
 
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
     let v = a.as_array();
@@ -69,11 +73,7 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
         }
     }
 }
-fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
-    PyArray2::from_vec2(py, &m.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).expect("3x3")
-}
-
-/// Certify the relative pose; returns a dict (see certinit/relative_pose.py for the typed wrapper).
+/// Certify the relative pose; returns a `RelativePoseResult` (certinit/relative_pose.py is the typed wrapper).
 #[pyfunction]
 #[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11))]
 #[allow(clippy::too_many_arguments)]
@@ -97,7 +97,7 @@ fn certify<'py>(
     max_translation_extent: f64,
     stop_if_ambiguous: bool,
     min_half_side: f64,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
     if !(min_half_side > 0.0 && min_half_side.is_finite()) {
         return Err(PyValueError::new_err(
@@ -155,75 +155,7 @@ fn certify<'py>(
         }
     }
     let res = py.detach(|| with_threads(threads, || run_certify(&data, &init, &opts)))?;
-    let d = PyDict::new(py);
-    d.set_item("R", mat_to_py(py, &res.r))?;
-    d.set_item("c", PyArray1::from_vec(py, res.t.to_vec()))?;
-    d.set_item("upper", res.upper)?;
-    d.set_item("lower", res.lower)?;
-    d.set_item("status", res.status.name())?;
-    d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
-    let phases = phases_to_py(py, &res.phases)?;
-    d.set_item("phases", phases)?;
-    d.set_item("survivors", survivors_array(py, &res.survivors))?;
-    d.set_item("initial_upper", res.initial_upper)?;
-    d.set_item("initial_seconds", res.initial_seconds)?;
-    d.set_item("search_seconds", res.search_seconds)?;
-    d.set_item("cubes_tested", res.cubes_tested)?;
-    d.set_item("upper_improvements", res.upper_improvements)?;
-    d.set_item("one_d_solves", res.one_d_solves)?;
-    d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
-    match &res.region {
-        None => d.set_item("region", py.None())?,
-        Some(reg) => {
-            let rd = PyDict::new(py);
-            rd.set_item("level", reg.level)?;
-            rd.set_item("rotation_extent", reg.extents.rotation)?;
-            rd.set_item("translation_extent", reg.extents.translation)?;
-            rd.set_item("pinned", reg.pinned)?;
-            match &reg.witness {
-                None => rd.set_item("witness", py.None())?,
-                Some(w) => {
-                    let wd = PyDict::new(py);
-                    wd.set_item("R", mat_to_py(py, &w.r))?;
-                    wd.set_item("c", PyArray1::from_vec(py, w.t.to_vec()))?;
-                    wd.set_item("cost", w.cost)?;
-                    rd.set_item("witness", wd)?;
-                }
-            }
-            d.set_item("region", rd)?;
-        }
-    }
-    Ok(d)
-}
-
-fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
-    let out = pyo3::types::PyList::empty(py);
-    for p in phases {
-        let pd = PyDict::new(py);
-        pd.set_item("depth", p.depth)?;
-        pd.set_item("half_side_rad", p.half_side)?;
-        pd.set_item("tested", p.tested)?;
-        pd.set_item("pruned_strip", p.pruned_strip)?;
-        pd.set_item("pruned_lp", p.pruned_lp)?;
-        pd.set_item("pruned_lazy", p.pruned_lazy)?;
-        pd.set_item("pruned_coupled", p.pruned_coupled)?;
-        pd.set_item("survived", p.survived)?;
-        pd.set_item("seconds", p.seconds)?;
-        pd.set_item("examined_pruned", p.examined_pruned)?;
-        pd.set_item("examined_feasible", p.examined_feasible)?;
-        out.append(pd)?;
-    }
-    Ok(out)
-}
-
-/// Live cubes as rows (centre x, y, z, half-side).
-fn survivors_array<'py>(py: Python<'py>, survivors: &[(V3, f64)]) -> Bound<'py, PyArray2<f64>> {
-    let rows: Vec<Vec<f64>> = survivors.iter().map(|(c, h)| vec![c[0], c[1], c[2], *h]).collect();
-    if rows.is_empty() {
-        PyArray2::zeros(py, [0, 4], false)
-    } else {
-        PyArray2::from_vec2(py, &rows).expect("rows of 4")
-    }
+    relative_pose_result(py, &res)
 }
 
 fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) -> PyResult<(PoseData, V3, f64)> {
@@ -247,8 +179,8 @@ fn bound_of(name: &str) -> PyResult<BoundOrder> {
     }
 }
 
-/// Certify the camera pose (cam_from_world rotation R, centre C in world coordinates); returns a dict
-/// (see certinit/camera_pose.py for the typed wrapper).
+/// Certify the camera pose (cam_from_world rotation R, centre C in world coordinates); returns a
+/// `CameraPoseResult` (certinit/camera_pose.py is the typed wrapper).
 #[pyfunction]
 #[pyo3(signature = (points3d, rays, initial_rotations, initial_centres, gap_rel, gap_abs, time_limit_s, max_cubes, bound, threads=None))]
 #[allow(clippy::too_many_arguments)]
@@ -264,7 +196,7 @@ fn certify_camera_pose<'py>(
     max_cubes: u64,
     bound: &str,
     threads: Option<usize>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<Bound<'py, CameraPoseResult>> {
     let (data, m, s) = pose_data_of(&points3d, &rays)?;
     let ir = initial_rotations.as_array();
     let ic = rows3(&initial_centres, "initial_centres")?;
@@ -293,24 +225,7 @@ fn certify_camera_pose<'py>(
         ..Default::default()
     };
     let res = py.detach(|| with_threads(threads, || certify_pose(&data, &init, &opts)))?;
-    let d = PyDict::new(py);
-    d.set_item("R", mat_to_py(py, &res.r))?;
-    d.set_item("C", PyArray1::from_vec(py, add(scale(res.c, 1.0 / s), m).to_vec()))?;
-    d.set_item("upper", res.upper)?;
-    d.set_item("lower", res.lower)?;
-    d.set_item("status", res.status.name())?;
-    d.set_item("errors", PyArray1::from_vec(py, res.errors.clone()))?;
-    d.set_item("phases", phases_to_py(py, &res.phases)?)?;
-    d.set_item("survivors", survivors_array(py, &res.survivors))?;
-    d.set_item("initial_upper", res.initial_upper)?;
-    d.set_item("initial_seconds", res.initial_seconds)?;
-    d.set_item("search_seconds", res.search_seconds)?;
-    d.set_item("cubes_tested", res.cubes_tested)?;
-    d.set_item("upper_improvements", res.upper_improvements)?;
-    d.set_item("undecided", res.undecided)?;
-    d.set_item("socp_constraints", res.socp_constraints)?;
-    d.set_item("lower_from_bounding_pass", res.lower_from_bounding_pass)?;
-    Ok(d)
+    camera_pose_result(py, &res, add(scale(res.c, 1.0 / s), m))
 }
 
 /// Exact per-point errors ∠(v_i, R(X_i − C)) (radians) of a camera pose.
@@ -533,6 +448,7 @@ fn cube_feasible(
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    results::register(m)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
     m.add_function(wrap_pyfunction!(py_exact_errors, m)?)?;
     m.add_function(wrap_pyfunction!(py_fixed, m)?)?;

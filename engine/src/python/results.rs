@@ -1,0 +1,329 @@
+//! The certifiers' results as Python classes (typed in certinit/_core.pyi): frozen, get-only attributes, numpy
+//! arrays for the pose and the per-correspondence data, a one-line `__repr__`. Python cannot construct them.
+//!
+//! Units and frames are the engine's: angles in radians; relative pose: `R` = cam2_from_cam1's rotation, `c` the
+//! unit centre of camera 2 in the camera-1 frame; camera pose: `R` = cam_from_world's rotation, `C` the centre in
+//! world coordinates.
+
+use crate::abspose::search::PoseResult;
+use crate::bnb::status::PhaseStats;
+use crate::geometry::*;
+use crate::relpose::region::Witness as EngineWitness;
+use crate::relpose::search::{RegionResult, SearchResult as RelposeResult};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+/// Counts for one subdivision depth (a "phase" of the breadth-first search).
+#[pyclass(frozen, get_all, module = "certinit._core")]
+pub struct Phase {
+    depth: u32,
+    half_side_rad: f64,
+    tested: u64,
+    pruned_strip: u64,
+    pruned_lp: u64,
+    pruned_lazy: u64,
+    pruned_coupled: u64,
+    survived: u64,
+    seconds: f64,
+    examined_pruned: u64,
+    examined_feasible: u64,
+}
+
+#[pymethods]
+impl Phase {
+    fn __repr__(&self) -> String {
+        format!(
+            "Phase(depth={}, half_side_rad={}, tested={}, survived={}, pruned strip/lp/lazy/coupled={}/{}/{}/{}, \
+             {:.3} s)",
+            self.depth,
+            sci(self.half_side_rad),
+            self.tested,
+            self.survived,
+            self.pruned_strip,
+            self.pruned_lp,
+            self.pruned_lazy,
+            self.pruned_coupled,
+            self.seconds
+        )
+    }
+}
+
+/// A pose of error ≤ the region level beyond a threshold of the returned one (relative pose).
+#[pyclass(frozen, get_all, module = "certinit._core")]
+pub struct Witness {
+    #[pyo3(name = "R")]
+    r: Py<PyArray2<f64>>,
+    c: Py<PyArray1<f64>>,
+    cost: f64,
+}
+
+#[pymethods]
+impl Witness {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let c = self.c.bind(py).to_vec().unwrap_or_default();
+        format!("Witness(cost={} rad, c={})", sci(self.cost), fmt_vec(&c))
+    }
+}
+
+/// The certified pose region of a relative-pose search (docs/method.md §8).
+#[pyclass(frozen, get_all, module = "certinit._core")]
+pub struct Region {
+    level: f64,
+    rotation_extent: f64,
+    translation_extent: f64,
+    pinned: bool,
+    witness: Option<Py<Witness>>,
+}
+
+#[pymethods]
+impl Region {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let w = match &self.witness {
+            None => "None".to_string(),
+            Some(w) => w.get().__repr__(py),
+        };
+        format!(
+            "Region(level={} rad, rotation_extent={:.4} rad, translation_extent={:.4} rad, pinned={}, witness={w})",
+            sci(self.level),
+            self.rotation_extent,
+            self.translation_extent,
+            if self.pinned { "True" } else { "False" },
+        )
+    }
+}
+
+/// What both certifiers return: the shared branch-and-bound result (base of the two result classes).
+#[pyclass(frozen, get_all, subclass, module = "certinit._core")]
+pub struct SearchResult {
+    #[pyo3(name = "R")]
+    r: Py<PyArray2<f64>>,
+    upper: f64,
+    lower: f64,
+    status: &'static str,
+    errors: Py<PyArray1<f64>>,
+    phases: Py<PyTuple>,
+    survivors: Py<PyArray2<f64>>,
+    initial_upper: f64,
+    initial_seconds: f64,
+    search_seconds: f64,
+    cubes_tested: u64,
+    upper_improvements: u32,
+    lower_from_bounding_pass: bool,
+}
+
+impl SearchResult {
+    /// The fields in common, for `__repr__`.
+    fn summary(&self, py: Python<'_>) -> String {
+        format!(
+            "status='{}', upper={} rad, lower={} rad, N={}, cubes_tested={}, phases={}, survivors={}",
+            self.status,
+            sci(self.upper),
+            sci(self.lower),
+            self.errors.bind(py).len(),
+            self.cubes_tested,
+            self.phases.bind(py).len(),
+            self.survivors.bind(py).shape()[0],
+        )
+    }
+}
+
+#[pymethods]
+impl SearchResult {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!("SearchResult({})", self.summary(py))
+    }
+}
+
+/// The relative-pose result: the shared fields plus the unit centre, the 1-D solves and the region.
+#[pyclass(frozen, get_all, extends = SearchResult, module = "certinit._core")]
+pub struct RelativePoseResult {
+    c: Py<PyArray1<f64>>,
+    one_d_solves: u64,
+    region: Option<Py<Region>>,
+}
+
+#[pymethods]
+impl RelativePoseResult {
+    fn __repr__(slf: &Bound<'_, Self>) -> String {
+        let py = slf.py();
+        let region = match &slf.get().region {
+            None => "None".to_string(),
+            Some(r) => r.get().__repr__(py),
+        };
+        format!(
+            "RelativePoseResult({}, region={region})",
+            slf.as_super().get().summary(py)
+        )
+    }
+}
+
+/// The camera-pose result: the shared fields plus the centre (world) and the SOCP counts.
+#[pyclass(frozen, get_all, extends = SearchResult, module = "certinit._core")]
+pub struct CameraPoseResult {
+    #[pyo3(name = "C")]
+    c: Py<PyArray1<f64>>,
+    undecided: u64,
+    socp_constraints: u64,
+}
+
+#[pymethods]
+impl CameraPoseResult {
+    fn __repr__(slf: &Bound<'_, Self>) -> String {
+        let py = slf.py();
+        let me = slf.get();
+        format!(
+            "CameraPoseResult({}, undecided={}, socp_constraints={})",
+            slf.as_super().get().summary(py),
+            me.undecided,
+            me.socp_constraints
+        )
+    }
+}
+
+/// `x` as Python's `f"{x:.4e}"` writes it (two-digit signed exponent).
+fn sci(x: f64) -> String {
+    let s = format!("{x:.4e}");
+    match s.split_once('e') {
+        Some((m, e)) => {
+            let (sign, digits) = e.strip_prefix('-').map_or(('+', e), |d| ('-', d));
+            format!("{m}e{sign}{digits:0>2}")
+        }
+        None => s,
+    }
+}
+
+fn fmt_vec(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:.4}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn mat_to_py<'py>(py: Python<'py>, m: &M3) -> Bound<'py, PyArray2<f64>> {
+    PyArray2::from_vec2(py, &m.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).expect("3x3")
+}
+
+fn vec_to_py<'py>(py: Python<'py>, v: &V3) -> Py<PyArray1<f64>> {
+    PyArray1::from_slice(py, v).unbind()
+}
+
+fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Py<PyTuple>> {
+    let items = phases
+        .iter()
+        .map(|p| {
+            Py::new(
+                py,
+                Phase {
+                    depth: p.depth,
+                    half_side_rad: p.half_side,
+                    tested: p.tested,
+                    pruned_strip: p.pruned_strip,
+                    pruned_lp: p.pruned_lp,
+                    pruned_lazy: p.pruned_lazy,
+                    pruned_coupled: p.pruned_coupled,
+                    survived: p.survived,
+                    seconds: p.seconds,
+                    examined_pruned: p.examined_pruned,
+                    examined_feasible: p.examined_feasible,
+                },
+            )
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    Ok(PyTuple::new(py, items)?.unbind())
+}
+
+/// Live cubes as rows (centre x, y, z, half-side); (0, 4) when none is left.
+fn survivors_array<'py>(py: Python<'py>, survivors: &[(V3, f64)]) -> Py<PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = survivors.iter().map(|(c, h)| vec![c[0], c[1], c[2], *h]).collect();
+    if rows.is_empty() {
+        PyArray2::zeros(py, [0, 4], false).unbind()
+    } else {
+        PyArray2::from_vec2(py, &rows).expect("rows of 4").unbind()
+    }
+}
+
+/// The shared fields of an engine result: `relpose::search::SearchResult` and `abspose::search::PoseResult` name
+/// them alike. `$r` is the rotation to report.
+macro_rules! shared {
+    ($py:expr, $res:expr) => {
+        SearchResult {
+            r: mat_to_py($py, &$res.r).unbind(),
+            upper: $res.upper,
+            lower: $res.lower,
+            status: $res.status.name(),
+            errors: PyArray1::from_slice($py, &$res.errors).unbind(),
+            phases: phases_to_py($py, &$res.phases)?,
+            survivors: survivors_array($py, &$res.survivors),
+            initial_upper: $res.initial_upper,
+            initial_seconds: $res.initial_seconds,
+            search_seconds: $res.search_seconds,
+            cubes_tested: $res.cubes_tested,
+            upper_improvements: $res.upper_improvements,
+            lower_from_bounding_pass: $res.lower_from_bounding_pass,
+        }
+    };
+}
+
+fn witness_to_py(py: Python<'_>, w: &EngineWitness) -> PyResult<Py<Witness>> {
+    Py::new(
+        py,
+        Witness {
+            r: mat_to_py(py, &w.r).unbind(),
+            c: vec_to_py(py, &w.t),
+            cost: w.cost,
+        },
+    )
+}
+
+fn region_to_py(py: Python<'_>, reg: &RegionResult) -> PyResult<Py<Region>> {
+    let witness = reg.witness.as_ref().map(|w| witness_to_py(py, w)).transpose()?;
+    Py::new(
+        py,
+        Region {
+            level: reg.level,
+            rotation_extent: reg.extents.rotation,
+            translation_extent: reg.extents.translation,
+            pinned: reg.pinned,
+            witness,
+        },
+    )
+}
+
+/// The relative-pose result object of an engine search.
+pub(super) fn relative_pose_result<'py>(
+    py: Python<'py>,
+    res: &RelposeResult,
+) -> PyResult<Bound<'py, RelativePoseResult>> {
+    let base = shared!(py, res);
+    let sub = RelativePoseResult {
+        c: vec_to_py(py, &res.t),
+        one_d_solves: res.one_d_solves,
+        region: res.region.as_ref().map(|r| region_to_py(py, r)).transpose()?,
+    };
+    Bound::new(py, PyClassInitializer::from(base).add_subclass(sub))
+}
+
+/// The camera-pose result object; `centre` is the camera centre already mapped back to world coordinates.
+pub(super) fn camera_pose_result<'py>(
+    py: Python<'py>,
+    res: &PoseResult,
+    centre: V3,
+) -> PyResult<Bound<'py, CameraPoseResult>> {
+    let base = shared!(py, res);
+    let sub = CameraPoseResult {
+        c: vec_to_py(py, &centre),
+        undecided: res.undecided,
+        socp_constraints: res.socp_constraints,
+    };
+    Bound::new(py, PyClassInitializer::from(base).add_subclass(sub))
+}
+
+/// Registers the result classes on the module (so that `isinstance` and the stubs' names work).
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Phase>()?;
+    m.add_class::<Witness>()?;
+    m.add_class::<Region>()?;
+    m.add_class::<SearchResult>()?;
+    m.add_class::<RelativePoseResult>()?;
+    m.add_class::<CameraPoseResult>()?;
+    Ok(())
+}

@@ -1,0 +1,90 @@
+"""The certifiers' result objects (certinit._core, engine/src/python/results.rs): typed, frozen, get-only, and the
+public certificates built from them carry the same values."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import certinit
+from certinit import _core
+from certinit.inputs import check_rays
+from certinit.relative_pose import ransac_relative_pose
+from certinit.synthetic import camera_pose_problem, perspective_pair
+
+FOCAL = 800.0
+
+
+def _relative(p, init=None, **kw):
+    init = np.zeros((0, 3, 3)) if init is None else np.ascontiguousarray(init)
+    args = dict(region_factor=1.5, max_rotation_extent=math.radians(2.0), max_translation_extent=math.radians(10.0))
+    args.update(kw)
+    # the rays as certify_relative_pose hands them to the engine
+    r1, r2 = check_rays("rays1", p.rays1, True), check_rays("rays2", p.rays2, True)
+    return _core.certify(r1, r2, init, 0.01, 1e-9, 60.0, 2**62, 4_000_000, False, 1,
+                         **args)
+
+
+def _frozen(obj, name):
+    with pytest.raises(AttributeError):
+        setattr(obj, name, getattr(obj, name))
+
+
+def test_relative_pose_result_is_typed_and_frozen():
+    p = perspective_pair(60, motion="pure_rotation", seed=1, focal_px=FOCAL)
+    out = _relative(p, stop_if_ambiguous=True)
+    assert type(out) is _core.RelativePoseResult and isinstance(out, _core.SearchResult)
+    assert out.status == "ambiguous"
+    assert out.R.shape == (3, 3) and out.R.dtype == np.float64 and out.c.shape == (3,)
+    assert out.errors.shape == (60,) and out.errors.max() == out.upper
+    assert out.survivors.ndim == 2 and out.survivors.shape[1] == 4
+    assert isinstance(out.phases, tuple) and all(type(ph) is _core.Phase for ph in out.phases)
+    assert all(ph.tested >= ph.survived for ph in out.phases) and out.phases[0].depth == 0
+    assert isinstance(out.cubes_tested, int) and isinstance(out.lower_from_bounding_pass, bool)
+    region = out.region
+    assert type(region) is _core.Region and region.witness is not None
+    w = region.witness
+    assert type(w) is _core.Witness and w.R.shape == (3, 3) and w.c.shape == (3,) and w.cost <= region.level
+    for obj, name in ((out, "upper"), (out, "R"), (out, "c"), (out, "region"), (out.phases[0], "tested"),
+                      (region, "level"), (w, "cost")):
+        _frozen(obj, name)
+    for cls in (_core.RelativePoseResult, _core.CameraPoseResult, _core.Phase, _core.Region, _core.Witness):
+        with pytest.raises(TypeError):
+            cls()
+    for obj in (out, out.phases[0], region, w):
+        text = repr(obj)
+        assert "\n" not in text and text.startswith(type(obj).__name__ + "(")
+    assert "status='ambiguous'" in repr(out) and "region=Region(" in repr(out)
+
+
+def test_certificate_carries_the_engine_result():
+    p = perspective_pair(40, motion="sideways", seed=9, focal_px=FOCAL)
+    start = ransac_relative_pose(p.rays1, p.rays2, 1e-2, refine=False)
+    out = _relative(p, np.asarray(start.rotation.matrix())[None])
+    cert = certinit.certify_relative_pose(p.rays1, p.rays2, initial_pose=start, threads=1)
+    assert cert.upper_bound_rad == out.upper and cert.lower_bound_rad == out.lower
+    assert cert.status.value == out.status and cert.stats.cubes_tested == out.cubes_tested
+    assert cert.stats.one_d_solves == out.one_d_solves
+    assert [ph.tested for ph in cert.stats.phases] == [ph.tested for ph in out.phases]
+    np.testing.assert_array_equal(cert.rotation, out.R)
+    np.testing.assert_array_equal(cert.errors_rad, out.errors)
+    assert out.region is not None and cert.region_level_rad == out.region.level
+    # no region: None, and the certificate's region fields stay NaN
+    off = _relative(p, region_factor=0.0)
+    assert off.region is None
+
+
+def test_camera_pose_result_is_typed_and_frozen():
+    q = camera_pose_problem(30, seed=5)
+    out = _core.certify_camera_pose(q.points3D, q.rays, np.zeros((0, 3, 3)), np.zeros((0, 3)), 0.01, 1e-9, 60.0,
+                                    2**62, "first", 1)
+    assert type(out) is _core.CameraPoseResult and isinstance(out, _core.SearchResult)
+    assert out.C.shape == (3,) and out.R.shape == (3, 3) and out.errors.shape == (30,)
+    assert not hasattr(out, "one_d_solves") and not hasattr(out, "region")
+    assert isinstance(out.undecided, int) and isinstance(out.socp_constraints, int)
+    _frozen(out, "C")
+    assert "\n" not in repr(out) and repr(out).startswith("CameraPoseResult(status=")
+    cert = certinit.certify_camera_pose(q.points3D, q.rays, threads=1)
+    assert cert.stats.one_d_solves == 0 and cert.undecided_cubes >= 0
