@@ -61,6 +61,9 @@ class Phase:
     @property
     def examined_feasible(self) -> int:
         """Correspondences examined in surviving cubes, summed."""
+    @property
+    def split_untested(self) -> int:
+        """Cubes kept and split without a test (coarse depths where the test pruned nothing; not in ``tested``)."""
 
 @final
 class Witness:

@@ -68,6 +68,8 @@ class PhaseStats:
     examined_feasible: int = 0
     pruned_coupled: int = 0
     """Cubes the LP kept and the coupled first-order test pruned (docs/method.md §3.4)."""
+    split_untested: int = 0
+    """Cubes kept and split without a test (coarse depths where the test pruned nothing; not in ``tested``)."""
 
     @classmethod
     def from_engine(cls, p: _core.Phase) -> "PhaseStats":
@@ -75,7 +77,7 @@ class PhaseStats:
         return cls(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, pruned_strip=p.pruned_strip,
                    pruned_lp=p.pruned_lp, pruned_lazy=p.pruned_lazy, survived=p.survived, seconds=p.seconds,
                    examined_pruned=p.examined_pruned, examined_feasible=p.examined_feasible,
-                   pruned_coupled=p.pruned_coupled)
+                   pruned_coupled=p.pruned_coupled, split_untested=p.split_untested)
 
 
 @dataclass(frozen=True)

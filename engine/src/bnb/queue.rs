@@ -76,14 +76,20 @@ impl CubeQueue {
         self.alive
     }
 
-    /// The next batch (≤ `batch_size` cubes of the shallowest depth, or of the deepest while more than
-    /// `max_alive` cubes are live); None when no cube is left.
-    pub fn next_batch(&mut self, max_alive: usize, batch_size: usize) -> Option<Batch> {
-        let depth = if self.alive > max_alive {
+    /// The depth the next batch comes from: the shallowest with live cubes (breadth first), the deepest while more
+    /// than `max_alive` cubes are alive (to bound memory).
+    pub fn next_depth(&self, max_alive: usize) -> Option<usize> {
+        if self.alive > max_alive {
             self.levels.iter().rposition(|l| !l.is_empty())
         } else {
             self.levels.iter().position(|l| !l.is_empty())
-        }?;
+        }
+    }
+
+    /// The next batch (≤ `batch_size` cubes of the shallowest depth, or of the deepest while more than
+    /// `max_alive` cubes are live); None when no cube is left.
+    pub fn next_batch(&mut self, max_alive: usize, batch_size: usize) -> Option<Batch> {
+        let depth = self.next_depth(max_alive)?;
         let take = self.levels[depth].len().min(batch_size.max(1));
         let from = self.levels[depth].len() - take;
         let cubes = self.levels[depth].split_off(from);

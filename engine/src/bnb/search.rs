@@ -65,6 +65,8 @@ pub struct BatchReport<K> {
     pub kept: Vec<(V3, K)>,
     pub undecided: Vec<V3>,
     pub killers: Vec<u32>,
+    /// Cubes tested in the batch (0 when it was split untested).
+    pub tested: usize,
 }
 
 /// A problem the loop can search. The loop owns the queue, the stopping rules, the statistics and the lower
@@ -74,7 +76,7 @@ pub trait CubeProblem: Sync {
     /// Per-thread working memory of the cube test.
     type Scratch: Send;
     /// What a kept cube reports (an upper-bound candidate, bounds on a region, ...).
-    type Kept: Send;
+    type Kept: Send + Clone;
 
     fn scratch(&self) -> Self::Scratch;
     /// The current upper bound (the exact cost of the best pose found), radians.
@@ -84,6 +86,16 @@ pub trait CubeProblem: Sync {
     fn level(&self) -> Option<f64>;
     /// Called before each batch is tested, with its level and the depth and half-side of its cubes.
     fn begin_batch(&mut self, _eps: f64, _depth: usize, _half: f64) {}
+    /// Keep the whole batch without testing it (what a kept cube reports then): for depths where the test is
+    /// known to prune nothing. Sound whatever it answers — an untested cube stays alive and is split.
+    fn split_untested(&self, _depth: usize, _half: f64) -> Option<Self::Kept> {
+        None
+    }
+    /// At most this many cubes in the next batch of `depth` (e.g. a small first batch at a depth whose cubes the
+    /// problem wants to try before deciding how to treat the rest of them).
+    fn batch_cap(&self, _depth: usize, _half: f64) -> usize {
+        usize::MAX
+    }
     /// Test the cube (angle-axis centre, half-side) at level `eps` (radians).
     fn test(&self, centre: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<Self::Kept>;
     /// After each batch: improve the upper bound, and put the cubes to split back into the queue
@@ -150,6 +162,12 @@ impl LoopOutcome {
     }
 }
 
+fn next_batch_cap<P: CubeProblem>(problem: &P, queue: &CubeQueue, max_alive: usize) -> usize {
+    queue
+        .next_depth(max_alive)
+        .map_or(usize::MAX, |d| problem.batch_cap(d, queue.half(d)))
+}
+
 /// The level of a batch: ε = UB − max(gap_abs, gap_rel·UB).
 pub fn gap_level(ub: f64, gap_rel: f64, gap_abs: f64) -> f64 {
     ub - gap_abs.max(gap_rel * ub)
@@ -181,7 +199,10 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             depth,
             half,
             cubes: batch,
-        } = match queue.next_batch(s.max_alive, s.batch_size) {
+        } = match queue.next_batch(
+            s.max_alive,
+            s.batch_size.min(next_batch_cap(problem, &queue, s.max_alive)),
+        ) {
             Some(b) => b,
             None => break,
         };
@@ -200,6 +221,29 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
         eps_min_used = eps_min_used.min(eps);
         problem.begin_batch(eps, depth, half);
         let t0 = Instant::now();
+        if let Some(k) = problem.split_untested(depth, half) {
+            let ph = phase_mut(&mut phases, depth, queue.half0);
+            ph.split_untested += batch.len() as u64;
+            ph.seconds += t0.elapsed().as_secs_f64();
+            let report = BatchReport {
+                depth,
+                half,
+                eps,
+                kept: batch.iter().map(|c| (*c, k.clone())).collect(),
+                undecided: vec![],
+                killers: vec![],
+                tested: 0,
+            };
+            match problem.after_batch(report, &mut queue) {
+                Control::Continue => {}
+                Control::ResetLevels => eps_min_used = f64::INFINITY,
+                Control::Stop(st) => {
+                    status = st;
+                    break;
+                }
+            }
+            continue;
+        }
         let limit = s.time_limit_s;
         let shared: &P = problem;
         let results: Vec<Option<Tested<P::Kept>>> = batch
@@ -232,6 +276,7 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             kept: vec![],
             undecided: vec![],
             killers: vec![],
+            tested: 0,
         };
         for (c, tested) in batch.iter().zip(results) {
             let Some(Tested { verdict, used, work: w }) = tested else {
@@ -239,6 +284,7 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             };
             cubes_tested += 1;
             ph.tested += 1;
+            report.tested += 1;
             examined += used as u64;
             work += w;
             match verdict {
@@ -323,6 +369,8 @@ mod tests {
         best: f64,
         gap_rel: f64,
         gap_abs: f64,
+        /// Batches of depths below this are split untested (the first 100 cubes of depth 1 are tested).
+        untested_below: usize,
     }
     impl Toy {
         fn cost(&self, r: V3) -> f64 {
@@ -369,6 +417,16 @@ mod tests {
         fn bounding_budget(&self, _: Status) -> f64 {
             1.0
         }
+        fn batch_cap(&self, depth: usize, _half: f64) -> usize {
+            if depth == 1 && self.untested_below > 0 {
+                100
+            } else {
+                usize::MAX
+            }
+        }
+        fn split_untested(&self, depth: usize, _half: f64) -> Option<V3> {
+            (depth < self.untested_below && depth != 1).then_some([0.0; 3])
+        }
         fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
             let r = CubeRotationBound::new(c, half, false).rotation_distance_bound();
             self.cost(c) - r > level
@@ -402,6 +460,7 @@ mod tests {
                 best: 10.0,
                 gap_rel: 0.01,
                 gap_abs: 0.0,
+                untested_below: 0,
             };
             let out = search(&mut toy, &settings(), Instant::now());
             assert_eq!(out.status, Status::Optimal);
@@ -418,6 +477,26 @@ mod tests {
     }
 
     #[test]
+    fn batches_split_untested_keep_the_optimum() {
+        // Depths 0 and 2 split untested, depth 1 tested in batches of 100: same bracket of the optimum.
+        let mut toy = Toy {
+            target: rotation_from_rotvec([0.4, 0.1, -0.3]),
+            c0: 0.07,
+            best: 10.0,
+            gap_rel: 0.01,
+            gap_abs: 0.0,
+            untested_below: 3,
+        };
+        let out = search(&mut toy, &settings(), Instant::now());
+        assert_eq!(out.status, Status::Optimal);
+        assert!(out.lower <= 0.07 + 1e-15 && 0.07 <= toy.best);
+        assert!(toy.best - out.lower <= 0.01 * toy.best + 1e-15);
+        let (p0, p2) = (&out.phases[0], &out.phases[2]);
+        assert!(p0.tested == 0 && p0.split_untested == 64 && p2.tested == 0 && p2.split_untested > 0);
+        assert!(out.phases[1].tested > 100);
+    }
+
+    #[test]
     fn limits_keep_the_bounds_valid() {
         let mut toy = Toy {
             target: rotation_from_rotvec([1.0, 0.5, 0.2]),
@@ -425,6 +504,7 @@ mod tests {
             best: 10.0,
             gap_rel: 1e-9,
             gap_abs: 0.0,
+            untested_below: 0,
         };
         let s = LoopSettings {
             max_cubes: 500,
@@ -441,6 +521,7 @@ mod tests {
             best: 10.0,
             gap_rel: 0.0,
             gap_abs: 1e-15,
+            untested_below: 0,
         };
         let s = LoopSettings {
             min_half_side: 0.05,
@@ -462,6 +543,7 @@ mod tests {
             best: f64::NAN,
             gap_rel: 0.01,
             gap_abs: 0.0,
+            untested_below: 0,
         };
         let out = search(&mut toy, &settings(), Instant::now());
         assert_eq!(out.status, Status::NumericalError);

@@ -93,6 +93,8 @@ pub struct PhaseStats {
     pub examined_pruned: u64,
     pub examined_feasible: u64,
     pub seconds: f64,
+    /// Cubes kept and split without a test (`CubeProblem::split_untested`; not in `tested`).
+    pub split_untested: u64,
 }
 
 #[cfg(test)]

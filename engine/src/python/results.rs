@@ -28,6 +28,7 @@ pub struct Phase {
     seconds: f64,
     examined_pruned: u64,
     examined_feasible: u64,
+    split_untested: u64,
 }
 
 #[pymethods]
@@ -224,6 +225,7 @@ fn phases_to_py<'py>(py: Python<'py>, phases: &[PhaseStats]) -> PyResult<Py<PyTu
                     seconds: p.seconds,
                     examined_pruned: p.examined_pruned,
                     examined_feasible: p.examined_feasible,
+                    split_untested: p.split_untested,
                 },
             )
         })

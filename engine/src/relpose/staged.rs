@@ -33,14 +33,25 @@ struct BatchCtx {
     fixed_level: bool,
 }
 
-/// Coupled tests run and pruned, per depth, in the current stage (atomics: cubes are tested in parallel).
+/// Per depth: coupled tests run and pruned in the current stage (atomics: cubes are tested in parallel), and
+/// cubes tested and pruned by any test in the search.
 #[derive(Default)]
-struct CoupledUsage {
+struct DepthUsage {
     stage: Option<Stage>,
     per_depth: Vec<(u64, u64)>,
+    cubes_per_depth: Vec<(u64, u64)>,
     tests: AtomicU64,
     pruned: AtomicU64,
 }
+
+/// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
+/// `SPLIT_RATE` pruned is split without testing the rest of its cubes (sound: untested cubes stay alive). Measured on
+/// the real projects: at half-sides π/32 and coarser the relaxation holds every rotation (the epipole can take up
+/// what a rotation error of ≥ 5° does to a narrow field), 19 544 cubes kept at π/32 in every slow pair, each having
+/// run all 64 constraints.
+const SPLIT_MIN_HALF: f64 = 0.05;
+const SPLIT_TRIAL: u64 = 2048;
+const SPLIT_RATE: u64 = 200;
 
 /// Coupled tests at a depth above the base limit before its prune rate decides, and the rate it must reach
 /// (measured on the real projects: at ~45 µs a test against ~5 µs per LP test of each of 8 children, it pays
@@ -48,15 +59,24 @@ struct CoupledUsage {
 const COUPLED_TRIAL: u64 = 512;
 const COUPLED_MIN_RATE: f64 = 0.6;
 
-impl CoupledUsage {
+impl DepthUsage {
     fn pays(&self, depth: usize) -> bool {
         match self.per_depth.get(depth) {
             Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
             _ => true,
         }
     }
+    /// Nothing worth a test at this depth: enough cubes tested, (almost) none pruned.
+    fn prunes_nothing(&self, depth: usize) -> bool {
+        matches!(self.cubes_per_depth.get(depth), Some(&(t, p)) if t >= SPLIT_TRIAL && p * SPLIT_RATE < t)
+    }
     /// Add the batch's counts to its depth.
-    fn take_batch(&mut self, depth: usize) {
+    fn take_batch(&mut self, depth: usize, tested: usize, kept: usize) {
+        if self.cubes_per_depth.len() <= depth {
+            self.cubes_per_depth.resize(depth + 1, (0, 0));
+        }
+        self.cubes_per_depth[depth].0 += tested as u64;
+        self.cubes_per_depth[depth].1 += tested.saturating_sub(kept) as u64;
         let (t, p) = (
             self.tests.swap(0, AtomicOrdering::Relaxed),
             self.pruned.swap(0, AtomicOrdering::Relaxed),
@@ -99,7 +119,7 @@ pub(crate) struct StagedSearch<'a> {
     pub anchor: V3,
     pub scratch: Scratch,
     batch: BatchCtx,
-    coupled_usage: CoupledUsage,
+    depth_usage: DepthUsage,
 }
 
 impl<'a> StagedSearch<'a> {
@@ -147,7 +167,7 @@ impl<'a> StagedSearch<'a> {
             anchor: best_t,
             scratch,
             batch: BatchCtx::default(),
-            coupled_usage: CoupledUsage::default(),
+            depth_usage: DepthUsage::default(),
         }
     }
 
@@ -193,9 +213,9 @@ impl<'a> StagedSearch<'a> {
                     }
                     _ => CoupledOutcome::Kept { s: None },
                 };
-                self.coupled_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
+                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
                 if matches!(outcome, CoupledOutcome::Pruned) {
-                    self.coupled_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                    self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
                 }
                 match outcome {
                     CoupledOutcome::Pruned => Outcome::Pruned {
@@ -416,16 +436,19 @@ impl CubeProblem for StagedSearch<'_> {
     }
 
     fn begin_batch(&mut self, eps: f64, depth: usize, half: f64) {
-        if self.coupled_usage.stage != Some(self.stage) {
-            self.coupled_usage = CoupledUsage {
+        if self.depth_usage.stage != Some(self.stage) {
+            // The coupled test's record is per stage (its levels differ by more than its margins); the coarse
+            // depths' is kept: a level change of a few pixels is nothing against their rotation radius (≥ 5°).
+            self.depth_usage = DepthUsage {
                 stage: Some(self.stage),
-                ..CoupledUsage::default()
+                cubes_per_depth: std::mem::take(&mut self.depth_usage.cubes_per_depth),
+                ..DepthUsage::default()
             };
         }
         let mut coupled_half = coupled_half_limit(self.opts, eps);
         // Efficiency only: above the base limit the coupled test must earn its cost (tens of µs against a few
         // for the LP). Off at a depth where it pruned too few of the cubes it was run on in this stage.
-        if half > self.opts.coupled_max_half && half <= coupled_half && !self.coupled_usage.pays(depth) {
+        if half > self.opts.coupled_max_half && half <= coupled_half && !self.depth_usage.pays(depth) {
             coupled_half = self.opts.coupled_max_half;
         }
         self.batch = BatchCtx {
@@ -433,6 +456,20 @@ impl CubeProblem for StagedSearch<'_> {
             in_region: self.stage == Stage::Region,
             fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
         };
+    }
+
+    fn batch_cap(&self, depth: usize, half: f64) -> usize {
+        // The first cubes of a coarse depth come in a small batch: they decide whether the rest get a test.
+        let tried = self.depth_usage.cubes_per_depth.get(depth).map_or(0, |c| c.0);
+        if half >= SPLIT_MIN_HALF && tried < SPLIT_TRIAL {
+            (SPLIT_TRIAL - tried) as usize
+        } else {
+            usize::MAX
+        }
+    }
+
+    fn split_untested(&self, depth: usize, half: f64) -> Option<KeptInfo> {
+        (half >= SPLIT_MIN_HALF && self.depth_usage.prunes_nothing(depth)).then_some((None, None))
     }
 
     fn test(&self, c: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<KeptInfo> {
@@ -459,7 +496,8 @@ impl CubeProblem for StagedSearch<'_> {
 
     fn after_batch(&mut self, report: BatchReport<KeptInfo>, queue: &mut CubeQueue) -> Control {
         let (d, half, eps) = (report.depth, report.half, report.eps);
-        self.coupled_usage.take_batch(d);
+        self.depth_usage
+            .take_batch(d, report.tested, report.kept.len() + report.undecided.len());
         let mut survivors: Vec<V3> = Vec::with_capacity(report.kept.len());
         let mut survivor_bounds: Vec<Option<region::CubeBounds>> = Vec::with_capacity(report.kept.len());
         let mut lp_points: Vec<V3> = vec![];
