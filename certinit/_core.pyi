@@ -175,7 +175,7 @@ def certify(
     gap_rel: float,
     gap_abs: float,
     time_limit_s: float,
-    max_cubes: int,
+    max_cubes: Optional[int],
     max_alive: int,
     paper: bool,
     threads: Optional[int] = None,
@@ -198,7 +198,7 @@ def certify_camera_pose(
     gap_rel: float,
     gap_abs: float,
     time_limit_s: float,
-    max_cubes: int,
+    max_cubes: Optional[int],
     bound: Literal["first", "zeroth"],
     threads: Optional[int] = None,
 ) -> CameraPoseResult:

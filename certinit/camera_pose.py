@@ -175,7 +175,7 @@ def certify_camera_pose(
     t0 = time.perf_counter()
     out = _core.certify_camera_pose(
         x, r, init_r, init_c, float(gap_tol), float(gap_abs), float(time_limit_s),
-        int(max_cubes if max_cubes is not None else 2**62), engine_bound, threads,
+        None if max_cubes is None else int(max_cubes), engine_bound, threads,
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)

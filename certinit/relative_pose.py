@@ -206,7 +206,7 @@ def certify_relative_pose(
     t0 = time.perf_counter()
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
-        int(max_cubes if max_cubes is not None else 2**62), int(max_alive_cubes), mode == "paper", threads,
+        None if max_cubes is None else int(max_cubes), int(max_alive_cubes), mode == "paper", threads,
         ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
         region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
         max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),

@@ -23,7 +23,7 @@ def _relative(p, init=None, **kw):
     args.update(kw)
     # the rays as certify_relative_pose hands them to the engine
     r1, r2 = check_rays("rays1", p.rays1, True), check_rays("rays2", p.rays2, True)
-    return _core.certify(r1, r2, init, 0.01, 1e-9, 60.0, 2**62, 4_000_000, False, 1,
+    return _core.certify(r1, r2, init, 0.01, 1e-9, 60.0, None, 4_000_000, False, 1,
                          **args)
 
 
@@ -79,7 +79,7 @@ def test_certificate_carries_the_engine_result():
 def test_camera_pose_result_is_typed_and_frozen():
     q = camera_pose_problem(30, seed=5)
     out = _core.certify_camera_pose(q.points3D, q.rays, np.zeros((0, 3, 3)), np.zeros((0, 3)), 0.01, 1e-9, 60.0,
-                                    2**62, "first", 1)
+                                    None, "first", 1)
     assert type(out) is _core.CameraPoseResult and isinstance(out, _core.SearchResult)
     assert out.C.shape == (3,) and out.R.shape == (3, 3) and out.errors.shape == (30,)
     assert not hasattr(out, "one_d_solves") and not hasattr(out, "region")

@@ -8,6 +8,7 @@ use crate::abspose::search::{
     self as abspose, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions,
 };
 use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::UNLIMITED;
 use crate::geometry::*;
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
@@ -85,7 +86,7 @@ fn certify<'py>(
     gap_rel: f64,
     gap_abs: f64,
     time_limit_s: f64,
-    max_cubes: u64,
+    max_cubes: Option<u64>,
     max_alive: usize,
     paper: bool,
     threads: Option<usize>,
@@ -123,7 +124,7 @@ fn certify<'py>(
         gap_rel,
         gap_abs,
         time_limit_s,
-        max_cubes,
+        max_cubes: max_cubes.unwrap_or(UNLIMITED),
         max_alive,
         paper,
         seed,
@@ -193,7 +194,7 @@ fn certify_camera_pose<'py>(
     gap_rel: f64,
     gap_abs: f64,
     time_limit_s: f64,
-    max_cubes: u64,
+    max_cubes: Option<u64>,
     bound: &str,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, CameraPoseResult>> {
@@ -220,7 +221,7 @@ fn certify_camera_pose<'py>(
         gap_rel,
         gap_abs,
         time_limit_s,
-        max_cubes,
+        max_cubes: max_cubes.unwrap_or(UNLIMITED),
         bound: bound_of(bound)?,
         ..Default::default()
     };

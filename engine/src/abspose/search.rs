@@ -59,7 +59,7 @@ impl Default for PoseOptions {
             gap_rel: 0.01,
             gap_abs: 0.0,
             time_limit_s: 60.0,
-            max_cubes: 2_000_000_000,
+            max_cubes: crate::bnb::UNLIMITED,
             max_alive: 2_000_000,
             batch_size: 4096,
             bound: BoundOrder::First,

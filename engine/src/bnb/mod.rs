@@ -8,3 +8,6 @@ pub mod search;
 pub mod status;
 
 pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};
+
+/// No cube budget: the one "unlimited" of both searches (`None` from Python).
+pub const UNLIMITED: u64 = u64::MAX;
