@@ -69,18 +69,25 @@ def _match_model_to_database(rec, project: ColmapProject, model_path: str) -> Li
 SelectionSpec = Union[None, str, Sequence[Any]]
 
 
+def _keyword_selection(spec: SelectionSpec) -> Tuple[bool, Optional[list]]:
+    """(True, selection) when ``spec`` is None or ``all`` (everything: None), ``none`` or empty (nothing: []) — the
+    keywords of --pairs and --images alike; (False, None) otherwise."""
+    if spec is None:
+        return True, None
+    if isinstance(spec, str) and spec.strip().lower() in ("all", "none", ""):
+        return True, (None if spec.strip().lower() == "all" else [])
+    return False, None
+
+
 def parse_pairs_spec(spec: SelectionSpec) -> Optional[List[Tuple[str, Optional[str]]]]:
     """``None``/``"all"``: every pair; ``"none"``: no pair; an existing file: a ``name1 name2`` pairs file;
     otherwise comma-separated items, each ``"NAME1 NAME2"`` (one pair) or ``"NAME"`` (every pair with that
     image). Names or ids. A sequence of such items (strings or 2-tuples) is accepted too."""
-    if spec is None:
-        return None
+    is_keyword, selection = _keyword_selection(spec)
+    if spec is None or is_keyword:  # (None is a keyword too; said twice for the type checker)
+        return selection
     if isinstance(spec, str):
         s = spec.strip()
-        if s.lower() == "all":
-            return None
-        if s.lower() == "none" or s == "":
-            return []
         if os.path.isfile(s):
             return [(a, b) for _no, a, b in read_pairs_file(s)]
         parts = [p for p in s.split(",")]
@@ -105,14 +112,11 @@ def parse_pairs_spec(spec: SelectionSpec) -> Optional[List[Tuple[str, Optional[s
 def parse_images_spec(spec: SelectionSpec) -> Optional[List[str]]:
     """``None``/``"all"``: every registered image; ``"none"``: none; an existing file: one name per line
     (``#`` comments); otherwise comma-separated image names or ids. A sequence of names/ids is accepted too."""
-    if spec is None:
-        return None
+    is_keyword, selection = _keyword_selection(spec)
+    if spec is None or is_keyword:  # (None is a keyword too; said twice for the type checker)
+        return selection
     if isinstance(spec, str):
         s = spec.strip()
-        if s.lower() == "all":
-            return None
-        if s.lower() == "none" or s == "":
-            return []
         if os.path.isfile(s):
             with open(s, encoding="utf-8") as fh:
                 return [ln.strip() for ln in fh if ln.strip() and not ln.strip().startswith("#")]

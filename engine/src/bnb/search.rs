@@ -221,45 +221,33 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
         eps_min_used = eps_min_used.min(eps);
         problem.begin_batch(eps, depth, half);
         let t0 = Instant::now();
-        if let Some(k) = problem.split_untested(depth, half) {
-            let ph = phase_mut(&mut phases, depth, queue.half0);
-            ph.split_untested += batch.len() as u64;
-            ph.seconds += t0.elapsed().as_secs_f64();
-            let report = BatchReport {
-                depth,
-                half,
-                eps,
-                kept: batch.iter().map(|c| (*c, k.clone())).collect(),
-                undecided: vec![],
-                killers: vec![],
-                tested: 0,
-            };
-            match problem.after_batch(report, &mut queue) {
-                Control::Continue => {}
-                Control::ResetLevels => eps_min_used = f64::INFINITY,
-                Control::Stop(st) => {
-                    status = st;
-                    break;
-                }
-            }
-            continue;
-        }
+        let untested = problem.split_untested(depth, half);
         let limit = s.time_limit_s;
         let shared: &P = problem;
-        let results: Vec<Option<Tested<P::Kept>>> = batch
-            .par_iter()
-            .with_min_len(s.min_len.max(1))
-            .map_init(
-                || shared.scratch(),
-                |scratch, &c| {
-                    // Past the time limit the rest of the batch is left untested (kept alive, which is safe).
-                    if start.elapsed().as_secs_f64() > limit {
-                        return None;
-                    }
-                    Some(shared.test(c, half, eps, scratch))
-                },
-            )
-            .collect();
+        let results: Vec<Option<Tested<P::Kept>>> = if let Some(k) = &untested {
+            // Kept without a test (the problem's call; an untested cube stays alive, which is safe).
+            let keep = || Tested {
+                verdict: Verdict::Kept(k.clone()),
+                used: 0,
+                work: 0,
+            };
+            batch.iter().map(|_| Some(keep())).collect()
+        } else {
+            batch
+                .par_iter()
+                .with_min_len(s.min_len.max(1))
+                .map_init(
+                    || shared.scratch(),
+                    |scratch, &c| {
+                        // Past the time limit the rest of the batch is left untested (kept alive, which is safe).
+                        if start.elapsed().as_secs_f64() > limit {
+                            return None;
+                        }
+                        Some(shared.test(c, half, eps, scratch))
+                    },
+                )
+                .collect()
+        };
         queue.put_back(
             depth,
             batch
@@ -282,9 +270,13 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
             let Some(Tested { verdict, used, work: w }) = tested else {
                 continue;
             };
-            cubes_tested += 1;
-            ph.tested += 1;
-            report.tested += 1;
+            if untested.is_some() {
+                ph.split_untested += 1;
+            } else {
+                cubes_tested += 1;
+                ph.tested += 1;
+                report.tested += 1;
+            }
             examined += used as u64;
             work += w;
             match verdict {
@@ -447,6 +439,31 @@ mod tests {
         }
     }
 
+    /// The toy with its optimum c0 at rotation vector rv, a 1 % gap, no upper bound yet.
+    fn toy_at(rv: V3, c0: f64) -> Toy {
+        Toy {
+            target: rotation_from_rotvec(rv),
+            c0,
+            best: 10.0,
+            gap_rel: 0.01,
+            gap_abs: 0.0,
+            untested_below: 0,
+        }
+    }
+
+    fn assert_brackets_within_the_gap(out: &LoopOutcome, toy: &Toy) {
+        assert_eq!(out.status, Status::Optimal);
+        let c0 = toy.c0;
+        assert!(
+            out.lower <= c0 + 1e-15 && c0 <= toy.best,
+            "{} {} {}",
+            out.lower,
+            c0,
+            toy.best
+        );
+        assert!(toy.best - out.lower <= 0.01 * toy.best + 1e-15);
+    }
+
     #[test]
     fn the_loop_brackets_a_known_optimum_within_the_gap() {
         for (k, rv) in [[0.3, -0.2, 0.1], [2.9, 0.4, -0.5], [0.0, 0.0, 0.0]]
@@ -454,24 +471,9 @@ mod tests {
             .enumerate()
         {
             let c0 = 0.05 * (k + 1) as f64;
-            let mut toy = Toy {
-                target: rotation_from_rotvec(rv),
-                c0,
-                best: 10.0,
-                gap_rel: 0.01,
-                gap_abs: 0.0,
-                untested_below: 0,
-            };
+            let mut toy = toy_at(rv, c0);
             let out = search(&mut toy, &settings(), Instant::now());
-            assert_eq!(out.status, Status::Optimal);
-            assert!(
-                out.lower <= c0 + 1e-15 && c0 <= toy.best,
-                "{} {} {}",
-                out.lower,
-                c0,
-                toy.best
-            );
-            assert!(toy.best - out.lower <= 0.01 * toy.best + 1e-15);
+            assert_brackets_within_the_gap(&out, &toy);
             assert!(out.survivors.is_empty() && out.cubes_tested > 0);
         }
     }
@@ -480,17 +482,11 @@ mod tests {
     fn batches_split_untested_keep_the_optimum() {
         // Depths 0 and 2 split untested, depth 1 tested in batches of 100: same bracket of the optimum.
         let mut toy = Toy {
-            target: rotation_from_rotvec([0.4, 0.1, -0.3]),
-            c0: 0.07,
-            best: 10.0,
-            gap_rel: 0.01,
-            gap_abs: 0.0,
             untested_below: 3,
+            ..toy_at([0.4, 0.1, -0.3], 0.07)
         };
         let out = search(&mut toy, &settings(), Instant::now());
-        assert_eq!(out.status, Status::Optimal);
-        assert!(out.lower <= 0.07 + 1e-15 && 0.07 <= toy.best);
-        assert!(toy.best - out.lower <= 0.01 * toy.best + 1e-15);
+        assert_brackets_within_the_gap(&out, &toy);
         let (p0, p2) = (&out.phases[0], &out.phases[2]);
         assert!(p0.tested == 0 && p0.split_untested == 64 && p2.tested == 0 && p2.split_untested > 0);
         assert!(out.phases[1].tested > 100);
