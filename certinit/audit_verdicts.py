@@ -38,12 +38,16 @@ def relative_pose_error(rotation: np.ndarray, translation: np.ndarray, rays1: np
 def camera_pose_errors(rotation: np.ndarray, translation: np.ndarray, points3D: np.ndarray,
                        rays: np.ndarray) -> np.ndarray:
     """Per-observation angles (radians) ∠(v_i, R X_i + t) of ``cam_from_world = (R, t)``; a point behind the
-    camera has an angle ≥ π/2 (never better than 90°)."""
-    y = np.asarray(points3D, float) @ np.asarray(rotation, float).T + np.asarray(translation, float)
-    v = np.asarray(rays, float)
-    cr = np.linalg.norm(np.cross(v, y), axis=1)
-    dot = np.einsum("ij,ij->i", v, y)
-    return np.arctan2(cr, dot)
+    camera has an angle ≥ π/2 (never better than 90°). The engine's exact errors (the same function as the public
+    :func:`certinit.camera_pose_errors`, which takes a ``pycolmap.Rigid3d``): one definition, also at a point on
+    the camera centre."""
+    from . import _core
+
+    rot = np.ascontiguousarray(rotation, dtype=np.float64)
+    centre = -rot.T @ np.asarray(translation, dtype=np.float64)
+    return np.asarray(_core.camera_pose_errors(rot, np.ascontiguousarray(centre),
+                                               np.ascontiguousarray(points3D, dtype=np.float64),
+                                               np.ascontiguousarray(rays, dtype=np.float64)))
 
 
 def best_error_with_rotation(rotation: np.ndarray, rays1: np.ndarray, rays2: np.ndarray,
