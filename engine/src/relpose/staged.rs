@@ -461,7 +461,7 @@ impl CubeProblem for StagedSearch<'_> {
     fn batch_cap(&self, depth: usize, half: f64) -> usize {
         // The first cubes of a coarse depth come in a small batch: they decide whether the rest get a test.
         let tried = self.depth_usage.cubes_per_depth.get(depth).map_or(0, |c| c.0);
-        if half >= SPLIT_MIN_HALF && tried < SPLIT_TRIAL {
+        if !self.opts.paper && half >= SPLIT_MIN_HALF && tried < SPLIT_TRIAL {
             (SPLIT_TRIAL - tried) as usize
         } else {
             usize::MAX
@@ -469,7 +469,8 @@ impl CubeProblem for StagedSearch<'_> {
     }
 
     fn split_untested(&self, depth: usize, half: f64) -> Option<KeptInfo> {
-        (half >= SPLIT_MIN_HALF && self.depth_usage.prunes_nothing(depth)).then_some((None, None))
+        // Paper mode tests every cube, as the paper's algorithm does (its cube counts are compared with the paper's).
+        (!self.opts.paper && half >= SPLIT_MIN_HALF && self.depth_usage.prunes_nothing(depth)).then_some((None, None))
     }
 
     fn test(&self, c: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<KeptInfo> {
