@@ -62,6 +62,9 @@ def test_degenerate_family_vs_dense_search(family, coupled):
     cert = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=GAP_TOL, gap_abs=GAP_ABS, time_limit_s=30.0,
                                           region_factor=0.0, _ablation=abl)
     assert cert.status == certinit.CertificateStatus.OPTIMAL, cert
+    if coupled == "engine" and family in ("eighth", "fov20"):
+        # these pairs take the path where coarse depths that prune nothing are split untested: it is checked here
+        assert sum(ph.split_untested for ph in cert.stats.phases) > 0
     _check_against_dense(p, cert)
 
 

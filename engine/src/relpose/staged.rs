@@ -72,21 +72,23 @@ impl DepthUsage {
     }
     /// Add the batch's counts to its depth.
     fn take_batch(&mut self, depth: usize, tested: usize, kept: usize) {
-        if self.cubes_per_depth.len() <= depth {
-            self.cubes_per_depth.resize(depth + 1, (0, 0));
-        }
-        self.cubes_per_depth[depth].0 += tested as u64;
-        self.cubes_per_depth[depth].1 += tested.saturating_sub(kept) as u64;
-        let (t, p) = (
+        let cubes = (tested as u64, tested.saturating_sub(kept) as u64);
+        add_at(&mut self.cubes_per_depth, depth, cubes);
+        let coupled = (
             self.tests.swap(0, AtomicOrdering::Relaxed),
             self.pruned.swap(0, AtomicOrdering::Relaxed),
         );
-        if self.per_depth.len() <= depth {
-            self.per_depth.resize(depth + 1, (0, 0));
-        }
-        self.per_depth[depth].0 += t;
-        self.per_depth[depth].1 += p;
+        add_at(&mut self.per_depth, depth, coupled);
     }
+}
+
+/// Add (tested, pruned) to the counts of `depth`, growing the list as needed.
+fn add_at(counts: &mut Vec<(u64, u64)>, depth: usize, (tested, pruned): (u64, u64)) {
+    if counts.len() <= depth {
+        counts.resize(depth + 1, (0, 0));
+    }
+    counts[depth].0 += tested;
+    counts[depth].1 += pruned;
 }
 
 /// The state of a relative-pose search between batches.
