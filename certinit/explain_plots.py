@@ -38,6 +38,15 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: str, title: str) -> str:
+    """Title, layout, write ``path`` (110 dpi) and close the figure; returns ``path``."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _title(ex: PairExplanation) -> str:
     return f"{ex.name1} – {ex.name2}: {ex.status}"
 
@@ -65,11 +74,7 @@ def plot_phases(ex: PairExplanation, path: str) -> str:
     if any(v == 0 for v in vol):
         b.text(0.98, 0.95, "0 = every cube pruned (drawn at the floor)", transform=b.transAxes, ha="right",
                va="top", fontsize=8)
-    fig.suptitle(_title(ex) + f" — {ex.cubes} cubes, {ex.seconds:.2f} s")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, _title(ex) + f" — {ex.cubes} cubes, {ex.seconds:.2f} s")
 
 
 def plot_region(ex: PairExplanation, path: str) -> str:
@@ -125,11 +130,8 @@ def plot_region(ex: PairExplanation, path: str) -> str:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     lv = ex.px(ex.region_level_rad)
-    fig.suptitle(_title(ex) + (f" — region at L = {lv:.2f} px (sampled boundary poses)" if lv is not None else ""))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    level = f" — region at L = {lv:.2f} px (sampled boundary poses)" if lv is not None else ""
+    return _save(plt, fig, path, _title(ex) + level)
 
 
 def plot_errors(ex: PairExplanation, path: str) -> str:
@@ -155,11 +157,7 @@ def plot_errors(ex: PairExplanation, path: str) -> str:
     b.set_xlabel("error (px)")
     b.set_ylabel("correspondences")
     n_at = int(np.sum(ex.errors_rad >= ex.upper_bound_rad * (1 - 1e-6)))
-    fig.suptitle(_title(ex) + f" — {n_at} correspondence(s) at UB (the L∞ optimum's active set)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, _title(ex) + f" — {n_at} correspondence(s) at UB (the L∞ optimum's active set)")
 
 
 # ----------------------------------------------------------------------------------------------
