@@ -43,10 +43,10 @@ import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Set, Tuple
 
 from . import database_writer as dbw
-from .colmap_io import ProjectError, check_database, image_ids_from_pair_id, read_project
+from .colmap_io import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
 from .initial_pair import (CHOOSER_SETTINGS, CandidatePair, InitialPairChoice, NoInitialPairError,
                            choose_initial_pair)
 from .pair_geometry import (certificate_rotation_region, pose_difference_deg, relative_pose_in_model,
@@ -231,140 +231,278 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
     Returns:
         A :class:`ReconstructionResult`.
     """
-    import pycolmap
+    _check_modes(init, mapper)
+    database_path, image_path, output_path = _checked_paths(database_path, image_path, output_path)
+    t_all = time.perf_counter()
+    project = read_project(database_path, check=False, with_keypoints=False)
+    ids = _forced_pair_ids(project, init_pair)
+    res = ReconstructionResult(mapper=mapper, init=init, reconstructions={}, num_images=len(project.images),
+                               database_used=database_path, output_path=output_path)
+    if mapper == "incremental":
+        _map_incremental(res, database_path, image_path, output_path, options, init=init, ids=ids,
+                         choose_options=choose_options, settings=settings, certify_missing=certify_missing,
+                         strict=strict)
+    else:
+        _map_global(res, project, database_path, image_path, output_path, options, init=init, settings=settings,
+                    certify_missing=certify_missing, write_certificates=write_certificates)
+    res.timings["total"] = time.perf_counter() - t_all
+    logger.info("%s", res.summary())
+    return res
 
+
+# --------------------------------------------------------------------------------------
+# the steps of reconstruct(): arguments
+# --------------------------------------------------------------------------------------
+def _check_modes(init: str, mapper: str) -> None:
     if init not in ("certified", "colmap"):
         raise ReconstructInputError(f"init must be 'certified' or 'colmap', got {init!r}")
     if mapper not in ("incremental", "global"):
         raise ReconstructInputError(f"mapper must be 'incremental' or 'global', got {mapper!r}")
+
+
+def _checked_paths(database_path: Any, image_path: Any, output_path: Any) -> Tuple[str, str, str]:
+    """The three paths as ``str``, once the database is one the mappers can open, the image directory exists and
+    the output directory has been created."""
     database_path, image_path, output_path = map(os.fspath, (database_path, image_path, output_path))
     # COLMAP's mappers open the database read-write (pycolmap), so a read-only file is bad input here
     check_database(database_path, for_writing=True)
     if not os.path.isdir(image_path):
         raise ReconstructInputError(f"{image_path}: image directory does not exist")
     os.makedirs(output_path, exist_ok=True)
-    t_all = time.perf_counter()
-    project = read_project(database_path, check=False, with_keypoints=False)
-    ids = None
-    if init_pair is not None:
-        ids = (resolve_image(project, init_pair[0], where="init pair"),
-               resolve_image(project, init_pair[1], where="init pair"))
-        if ids[0] == ids[1]:
-            raise ReconstructInputError(f"init pair: {init_pair[0]!r} and {init_pair[1]!r} are the same image")
-    res = ReconstructionResult(mapper=mapper, init=init, reconstructions={}, num_images=len(project.images),
-                               database_used=database_path, output_path=output_path)
-    if mapper == "incremental":
-        opts = options if options is not None else pycolmap.IncrementalPipelineOptions()
-        opts = pycolmap.IncrementalPipelineOptions(opts.todict()) if hasattr(opts, "todict") else opts
-        choice = None
-        if init == "certified":
-            mo = opts.mapper
-            kw: Dict[str, Any] = dict(
-                min_inliers=int(mo.init_min_num_inliers), min_tri_angle_deg=float(mo.init_min_tri_angle),
-                max_forward_motion=float(mo.init_max_forward_motion), certify_missing=certify_missing,
-                settings=settings)
-            kw.update(choose_options or {})
-            if ids is not None:
-                kw["pairs"] = [ids]
-            t = time.perf_counter()
-            try:
-                choice = choose_initial_pair(database_path, **kw)
-            except NoInitialPairError as e:
-                if strict:
-                    raise
-                res.fallback_reason = str(e)
-                logger.warning("no certified initial pair (%s); falling back to COLMAP's own initialisation "
-                               "(--strict refuses instead)", e)
-            res.timings["choose"] = time.perf_counter() - t
-        if choice is None:
-            if ids is not None:
-                opts.init_image_id1, opts.init_image_id2 = ids
-            t = time.perf_counter()
-            res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path, opts))
-            res.timings["mapping"] = time.perf_counter() - t
-        else:
-            mo = opts.mapper
-            res.choice = choice
-            c = choice.pair
-            t = time.perf_counter()
-            min_tri = min(float(mo.init_min_tri_angle), choice.thresholds["min_tri_angle_deg"])
-            seed = seed_reconstruction(database_path, opts, c.image_id1, c.image_id2, c.cam2_from_cam1,
-                                       min_tri_angle_deg=min_tri)
-            res.seed_points3D = int(seed.num_points3D())
-            res.timings["seed"] = time.perf_counter() - t
-            logger.info("seed model: %s %s with %d points", c.name1, c.name2, res.seed_points3D)
-            if seed.num_reg_images() < 2 or seed.num_points3D() == 0:
-                raise ReconstructionError(f"{database_path}: the certified seed {c.name1} {c.name2} has "
-                                          f"{seed.num_points3D()} triangulated points after bundle adjustment")
-            seed_dir = tempfile.mkdtemp(prefix="certinit-seed-")
-            before = set(os.listdir(output_path))
-            try:
-                seed.write(seed_dir)
-                t = time.perf_counter()
-                res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path,
-                                                                        opts, input_path=seed_dir))
-                res.timings["mapping"] = time.perf_counter() - t
-            finally:
-                shutil.rmtree(seed_dir, ignore_errors=True)
-            # Continuing from input_path, pycolmap writes the model into output_path itself; put every model
-            # in output_path/<index>, the layout of a fresh run.
-            for name in MODEL_FILES:
-                if name not in before and os.path.isfile(os.path.join(output_path, name)):
-                    os.remove(os.path.join(output_path, name))
-            for idx, r in res.reconstructions.items():
-                d = os.path.join(output_path, str(idx))
-                os.makedirs(d, exist_ok=True)
-                r.write(d)
-            final = None
-            for r in sorted(res.reconstructions.values(), key=lambda r: -r.num_reg_images()):
-                final = relative_pose_in_model(r, c.image_id1, c.image_id2)
-                if final is not None:
-                    break
-            if final is not None:
-                rot, tr = pose_difference_deg(final, c.cam2_from_cam1)
-                res.initial_pair_rotation_change_deg, res.initial_pair_translation_change_deg = rot, tr
+    return database_path, image_path, output_path
+
+
+def _forced_pair_ids(project: ColmapProject, init_pair: Optional[Tuple[Any, Any]]) -> Optional[Tuple[int, int]]:
+    """The image ids of ``init_pair`` (names or ids), or None when no pair is forced."""
+    if init_pair is None:
+        return None
+    ids = (resolve_image(project, init_pair[0], where="init pair"),
+           resolve_image(project, init_pair[1], where="init pair"))
+    if ids[0] == ids[1]:
+        raise ReconstructInputError(f"init pair: {init_pair[0]!r} and {init_pair[1]!r} are the same image")
+    return ids
+
+
+# --------------------------------------------------------------------------------------
+# the steps of reconstruct(): incremental mapping
+# --------------------------------------------------------------------------------------
+def _map_incremental(res: ReconstructionResult, database_path: str, image_path: str, output_path: str,
+                     options: Any, *, init: str, ids: Optional[Tuple[int, int]],
+                     choose_options: Optional[Dict[str, Any]], settings: Optional[CertifySettings],
+                     certify_missing: bool, strict: bool) -> None:
+    """pycolmap's incremental mapping from the certified initial pair (init "certified", when one passes) or from
+    COLMAP's own initialisation."""
+    opts = _incremental_options(options)
+    choice = None
+    if init == "certified":
+        kw = _chooser_kwargs(opts, ids, choose_options, settings=settings, certify_missing=certify_missing)
+        choice = _choose_or_fall_back(res, database_path, kw, strict=strict)
+    if choice is None:
+        _map_with_colmap_init(res, database_path, image_path, output_path, opts, ids)
     else:
-        gopts = options if options is not None else pycolmap.GlobalPipelineOptions()
-        tmp = tempfile.mkdtemp(prefix="certinit-global-")
-        try:
-            db = database_path
-            certified_before = dbw.current_certificates(database_path)
-            if init == "colmap":
-                if certified_before or dbw.has_certinit_tables(database_path):
-                    db = os.path.join(tmp, "database.db")
-                    shutil.copyfile(database_path, db)
-                    n = dbw.restore(db)
-                    logger.info("global mapping on a temporary copy with COLMAP's own geometries "
-                                "(%d certinit geometr%s put back)", n, "y" if n == 1 else "ies")
-            elif certify_missing:
-                cs = settings or CertifySettings()
-                missing = [pid for pid in select_pairs(project, min_inliers=cs.min_inliers).pair_ids
-                           if pid not in certified_before]
-                if missing:
-                    if not write_certificates:
-                        db = os.path.join(tmp, "database.db")
-                        shutil.copyfile(database_path, db)
-                    t = time.perf_counter()
-                    pr = certify_project(db, settings=cs, workers=2, log_every_s=float("inf"),
-                                         pairs=[image_ids_from_pair_id(pid) for pid in missing])
-                    res.timings["certify"] = time.perf_counter() - t
-                    logger.info("certified %d pair(s) without a certificate %s", len(pr.results),
-                                "in place" if db == database_path else "on a temporary copy")
-            res.database_used = db
-            res.pose_sources = _global_pose_sources(db, int(getattr(gopts, "min_num_matches", 15)))
-            p = res.pose_sources
-            logger.info("global mapping: %d/%d pairs have a stored pose (%d certified by certinit); COLMAP "
-                        "decomposes the %d without one", p.with_stored_pose, p.pairs, p.certified, p.without_pose)
-            if init == "certified" and p.certified < p.pairs:
-                logger.warning("%d of %d pairs are not certified; global mapping uses COLMAP's pose for them",
-                               p.pairs - p.certified, p.pairs)
-            t = time.perf_counter()
-            res.reconstructions = dict(pycolmap.global_mapping(db, image_path, output_path, gopts))
-            res.timings["mapping"] = time.perf_counter() - t
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        if res.database_used != database_path:
-            res.database_used = "<temporary copy>"
-    res.timings["total"] = time.perf_counter() - t_all
-    logger.info("%s", res.summary())
-    return res
+        _map_from_certified_seed(res, database_path, image_path, output_path, opts, choice)
+
+
+def _incremental_options(options: Any) -> Any:
+    """A copy of ``options`` (default ``IncrementalPipelineOptions`` if None), so the caller's are not modified."""
+    import pycolmap
+    opts = options if options is not None else pycolmap.IncrementalPipelineOptions()
+    return pycolmap.IncrementalPipelineOptions(opts.todict()) if hasattr(opts, "todict") else opts
+
+
+def _chooser_kwargs(opts: Any, ids: Optional[Tuple[int, int]], choose_options: Optional[Dict[str, Any]], *,
+                    settings: Optional[CertifySettings], certify_missing: bool) -> Dict[str, Any]:
+    """Keyword arguments of :func:`choose_initial_pair`: the mapper's init thresholds, then ``choose_options``;
+    a forced pair is the only candidate."""
+    mo = opts.mapper
+    kw: Dict[str, Any] = dict(
+        min_inliers=int(mo.init_min_num_inliers), min_tri_angle_deg=float(mo.init_min_tri_angle),
+        max_forward_motion=float(mo.init_max_forward_motion), certify_missing=certify_missing,
+        settings=settings)
+    kw.update(choose_options or {})
+    if ids is not None:
+        kw["pairs"] = [ids]
+    return kw
+
+
+def _choose_or_fall_back(res: ReconstructionResult, database_path: str, kw: Dict[str, Any], *,
+                         strict: bool) -> Optional[InitialPairChoice]:
+    """The certified initial pair, or None (``res.fallback_reason`` says why) unless ``strict``."""
+    choice = None
+    t = time.perf_counter()
+    try:
+        choice = choose_initial_pair(database_path, **kw)
+    except NoInitialPairError as e:
+        if strict:
+            raise
+        res.fallback_reason = str(e)
+        logger.warning("no certified initial pair (%s); falling back to COLMAP's own initialisation "
+                       "(--strict refuses instead)", e)
+    res.timings["choose"] = time.perf_counter() - t
+    return choice
+
+
+def _map_with_colmap_init(res: ReconstructionResult, database_path: str, image_path: str, output_path: str,
+                          opts: Any, ids: Optional[Tuple[int, int]]) -> None:
+    """pycolmap's incremental mapping from COLMAP's own initialisation (of the forced pair, if any)."""
+    import pycolmap
+    if ids is not None:
+        opts.init_image_id1, opts.init_image_id2 = ids
+    t = time.perf_counter()
+    res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path, opts))
+    res.timings["mapping"] = time.perf_counter() - t
+
+
+def _map_from_certified_seed(res: ReconstructionResult, database_path: str, image_path: str, output_path: str,
+                             opts: Any, choice: InitialPairChoice) -> None:
+    """Seed with the chosen pair and its certified pose, map incrementally from the seed, and record how far BA
+    moved the pair's pose."""
+    res.choice = choice
+    seed = _certified_seed(res, database_path, opts, choice)
+    _map_from_seed(res, seed, database_path, image_path, output_path, opts)
+    c = choice.pair
+    final = _final_relative_pose(res.reconstructions, c.image_id1, c.image_id2)
+    if final is not None:
+        rot, tr = pose_difference_deg(final, c.cam2_from_cam1)
+        res.initial_pair_rotation_change_deg, res.initial_pair_translation_change_deg = rot, tr
+
+
+def _certified_seed(res: ReconstructionResult, database_path: str, opts: Any, choice: InitialPairChoice) -> Any:
+    """The two-image seed model of the chosen pair (:func:`seed_reconstruction`); raises
+    :class:`ReconstructionError` when it has nothing triangulated."""
+    mo = opts.mapper
+    c = choice.pair
+    t = time.perf_counter()
+    min_tri = min(float(mo.init_min_tri_angle), choice.thresholds["min_tri_angle_deg"])
+    seed = seed_reconstruction(database_path, opts, c.image_id1, c.image_id2, c.cam2_from_cam1,
+                               min_tri_angle_deg=min_tri)
+    res.seed_points3D = int(seed.num_points3D())
+    res.timings["seed"] = time.perf_counter() - t
+    logger.info("seed model: %s %s with %d points", c.name1, c.name2, res.seed_points3D)
+    if seed.num_reg_images() < 2 or seed.num_points3D() == 0:
+        raise ReconstructionError(f"{database_path}: the certified seed {c.name1} {c.name2} has "
+                                  f"{seed.num_points3D()} triangulated points after bundle adjustment")
+    return seed
+
+
+def _map_from_seed(res: ReconstructionResult, seed: Any, database_path: str, image_path: str, output_path: str,
+                   opts: Any) -> None:
+    """pycolmap's incremental mapping continued from ``seed`` (written to a temporary directory), every model in
+    ``output_path/<index>``."""
+    import pycolmap
+    seed_dir = tempfile.mkdtemp(prefix="certinit-seed-")
+    before = set(os.listdir(output_path))
+    try:
+        seed.write(seed_dir)
+        t = time.perf_counter()
+        res.reconstructions = dict(pycolmap.incremental_mapping(database_path, image_path, output_path,
+                                                                opts, input_path=seed_dir))
+        res.timings["mapping"] = time.perf_counter() - t
+    finally:
+        shutil.rmtree(seed_dir, ignore_errors=True)
+    _write_models_by_index(output_path, before, res.reconstructions)
+
+
+def _write_models_by_index(output_path: str, before: Set[str], reconstructions: Dict[int, Any]) -> None:
+    """Continuing from input_path, pycolmap writes the model into output_path itself (files not in ``before``);
+    put every model in output_path/<index>, the layout of a fresh run."""
+    for name in MODEL_FILES:
+        if name not in before and os.path.isfile(os.path.join(output_path, name)):
+            os.remove(os.path.join(output_path, name))
+    for idx, r in reconstructions.items():
+        d = os.path.join(output_path, str(idx))
+        os.makedirs(d, exist_ok=True)
+        r.write(d)
+
+
+def _final_relative_pose(reconstructions: Dict[int, Any], image_id1: int, image_id2: int) -> Any:
+    """cam2_from_cam1 of the pair in the largest model that registered both images, or None."""
+    for r in sorted(reconstructions.values(), key=lambda r: -r.num_reg_images()):
+        final = relative_pose_in_model(r, image_id1, image_id2)
+        if final is not None:
+            return final
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# the steps of reconstruct(): global mapping
+# --------------------------------------------------------------------------------------
+def _map_global(res: ReconstructionResult, project: ColmapProject, database_path: str, image_path: str,
+                output_path: str, options: Any, *, init: str, settings: Optional[CertifySettings],
+                certify_missing: bool, write_certificates: bool) -> None:
+    """pycolmap's global mapping on the database whose geometries ``init`` asks for (a temporary copy when the
+    user's file must not change)."""
+    import pycolmap
+    gopts = options if options is not None else pycolmap.GlobalPipelineOptions()
+    tmp = tempfile.mkdtemp(prefix="certinit-global-")
+    try:
+        db = _global_database(res, project, database_path, tmp, init=init, settings=settings,
+                              certify_missing=certify_missing, write_certificates=write_certificates)
+        res.database_used = db
+        res.pose_sources = _global_pose_sources(db, int(getattr(gopts, "min_num_matches", 15)))
+        _log_pose_sources(res.pose_sources, init)
+        t = time.perf_counter()
+        res.reconstructions = dict(pycolmap.global_mapping(db, image_path, output_path, gopts))
+        res.timings["mapping"] = time.perf_counter() - t
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if res.database_used != database_path:
+        res.database_used = "<temporary copy>"
+
+
+def _global_database(res: ReconstructionResult, project: ColmapProject, database_path: str, tmp: str, *, init: str,
+                     settings: Optional[CertifySettings], certify_missing: bool, write_certificates: bool) -> str:
+    """The database global mapping runs on: ``database_path`` itself, or a copy in ``tmp`` with COLMAP's own
+    geometries put back (init "colmap") or with the missing pairs certified (init "certified")."""
+    certified_before = dbw.current_certificates(database_path)
+    if init == "colmap":
+        return _colmap_geometries_database(database_path, tmp, certified_before)
+    if certify_missing:
+        return _certify_missing_pairs(res, project, database_path, tmp, certified_before, settings,
+                                      write_certificates=write_certificates)
+    return database_path
+
+
+def _temporary_copy(database_path: str, tmp: str) -> str:
+    db = os.path.join(tmp, "database.db")
+    shutil.copyfile(database_path, db)
+    return db
+
+
+def _colmap_geometries_database(database_path: str, tmp: str, certified_before: Dict[int, Any]) -> str:
+    """``database_path`` when certinit never touched it, else a temporary copy with COLMAP's geometries restored."""
+    if not (certified_before or dbw.has_certinit_tables(database_path)):
+        return database_path
+    db = _temporary_copy(database_path, tmp)
+    n = dbw.restore(db)
+    logger.info("global mapping on a temporary copy with COLMAP's own geometries "
+                "(%d certinit geometr%s put back)", n, "y" if n == 1 else "ies")
+    return db
+
+
+def _certify_missing_pairs(res: ReconstructionResult, project: ColmapProject, database_path: str, tmp: str,
+                           certified_before: Dict[int, Any], settings: Optional[CertifySettings], *,
+                           write_certificates: bool) -> str:
+    """Certify the selected pairs without a certificate, in place (``write_certificates``) or on a temporary copy;
+    returns the database that holds them."""
+    cs = settings or CertifySettings()
+    missing = [pid for pid in select_pairs(project, min_inliers=cs.min_inliers).pair_ids
+               if pid not in certified_before]
+    if not missing:
+        return database_path
+    db = database_path if write_certificates else _temporary_copy(database_path, tmp)
+    t = time.perf_counter()
+    pr = certify_project(db, settings=cs, workers=2, log_every_s=float("inf"),
+                         pairs=[image_ids_from_pair_id(pid) for pid in missing])
+    res.timings["certify"] = time.perf_counter() - t
+    logger.info("certified %d pair(s) without a certificate %s", len(pr.results),
+                "in place" if db == database_path else "on a temporary copy")
+    return db
+
+
+def _log_pose_sources(p: PoseSources, init: str) -> None:
+    logger.info("global mapping: %d/%d pairs have a stored pose (%d certified by certinit); COLMAP "
+                "decomposes the %d without one", p.with_stored_pose, p.pairs, p.certified, p.without_pose)
+    if init == "certified" and p.certified < p.pairs:
+        logger.warning("%d of %d pairs are not certified; global mapping uses COLMAP's pose for them",
+                       p.pairs - p.certified, p.pairs)
