@@ -7,15 +7,15 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Dict, Optional
 
 import numpy as np
 
-from . import database_writer as dbw
 from .bounds_view import BoundsInPixels
 from .camera_pose import certify_camera_pose
 from .certificate import CertificateStatus
+from .project import SearchSettings
 from .relative_pose import certify_relative_pose
 from .rotations import quat_wxyz_from_matrix
 from .audit_verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
@@ -35,22 +35,15 @@ MIN_CAMERA_POSE_OBSERVATIONS = 4
 
 
 @dataclass(frozen=True)
-class AuditSettings:
-    """Settings that change an audit's numbers (stored as JSON in every audit row)."""
+class AuditSettings(SearchSettings):
+    """Settings that change an audit's numbers (stored as JSON in every audit row). The search's ``gap_tol``,
+    ``gap_abs`` (rad; also the floor of the ratio) and ``time_limit_s`` (per item) come first, from
+    :class:`~certinit.project.SearchSettings`."""
 
-    gap_tol: float = 0.01  #: relative gap of the certificates
-    gap_abs: float = 1e-6  #: absolute gap (rad); also the floor of the ratio
-    time_limit_s: float = 60.0  #: per item
     min_inliers: int = 15  #: pairs: minimum verified inlier matches (and valid correspondences)
     region_tol: float = 0.1  #: rotation region threshold τ = UB·(1 + region_tol)
     tol_px: float = 1e-2  #: keypoint round-trip tolerance of the bearings
     bound: str = "first"  #: camera pose: "first" or "zeroth" order bound
-
-    def as_dict(self) -> Dict[str, Any]:
-        return asdict(self)
-
-    def key(self) -> str:
-        return dbw.settings_json(self.as_dict())
 
 
 # --------------------------------------------------------------------------------------

@@ -64,13 +64,28 @@ def _version() -> str:
 
 
 @dataclass(frozen=True)
-class CertifySettings:
+class SearchSettings:
+    """The search settings that certify (:class:`CertifySettings`) and audit (:class:`~certinit.audit.AuditSettings`)
+    share, the first fields of both, and the JSON key stored with every row (``key``: sorted, compact).
+    ``min_inliers`` and ``tol_px`` are in both too, but each class declares them: they stand at different places
+    in the two field orders, which ``as_dict`` and so the JSON outputs keep."""
+
+    gap_tol: float = 0.01  #: relative gap of the certificates
+    gap_abs: float = 1e-6  #: absolute gap (rad); ~float32 keypoint precision, avoids chasing 1% of ~0
+    time_limit_s: float = 60.0  #: per pair (audit: per item)
+
+    def as_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+    def key(self) -> str:
+        return dbw.settings_json(self.as_dict())
+
+
+@dataclass(frozen=True)
+class CertifySettings(SearchSettings):
     """Everything that changes a pair's result.  Two runs with equal settings give
     the same certificate, so a pair certified with equal settings is not redone."""
 
-    gap_tol: float = 0.01
-    gap_abs: float = 1e-6  # rad; ~float32 keypoint precision, avoids chasing 1% of ~0
-    time_limit_s: float = 60.0
     mode: str = "default"
     max_cubes: Optional[int] = None
     min_inliers: int = 15
@@ -83,12 +98,6 @@ class CertifySettings:
     max_translation_extent_deg: float = 10.0
     stop_if_ambiguous: bool = True
     write: str = WRITE_PINNED
-
-    def as_dict(self) -> Dict[str, Any]:
-        return asdict(self)
-
-    def key(self) -> str:
-        return dbw.settings_json(self.as_dict())
 
 
 @dataclass
