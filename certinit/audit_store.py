@@ -16,7 +16,8 @@ from typing import Any, Dict, List, Sequence, Tuple
 
 from . import database_writer as dbw
 from .byte_copy import ensure_byte_copy
-from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, check_database
+from .colmap_io import DatabaseError, DatabaseLockedError, check_database
+from .db_access import is_locked_error
 
 AUDIT_TABLE = dbw.AUDIT_TABLE
 
@@ -100,7 +101,7 @@ def read_audit(path: str) -> List[Dict[str, Any]]:
         return [dict(r) for r in con.execute(
             f"SELECT * FROM {AUDIT_TABLE} ORDER BY CASE kind WHEN 'pair' THEN 0 ELSE 1 END, item_id")]
     except sqlite3.OperationalError as e:
-        if _is_locked(e):
+        if is_locked_error(e):
             raise DatabaseLockedError(f"{path}: database is locked by another process") from None
         raise DatabaseError(f"{path}: {e}") from None
     finally:

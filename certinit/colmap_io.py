@@ -27,7 +27,9 @@ from typing import TYPE_CHECKING, Any, Dict, Iterable, Optional, Tuple
 
 import numpy as np
 
-from .errors import CertinitError
+from .db_access import connect_read, is_locked_error, is_writable, pycolmap_snapshot
+from .errors import DatabaseError, DatabaseLockedError, ProjectError
+from .errors import DatabaseWriteError as DatabaseWriteError  # re-exported: certinit.colmap_io.DatabaseWriteError
 
 if TYPE_CHECKING:  # pycolmap is imported lazily at run time (see read_project)
     import pycolmap
@@ -60,30 +62,6 @@ REQUIRED_TABLES = {
 MAX_IMAGE_ID = 2147483647
 
 
-class ProjectError(CertinitError):
-    """Base of the COLMAP-project errors the CLI reports as one line (``exit_code``)."""
-
-    exit_code = 2
-
-
-class DatabaseError(ProjectError, ValueError):
-    """The file is missing, not SQLite, not a COLMAP database, or unreadable."""
-
-    exit_code = 2
-
-
-class DatabaseLockedError(ProjectError):
-    """Another process holds a lock on the database."""
-
-    exit_code = 3
-
-
-class DatabaseWriteError(ProjectError):
-    """Writing failed in the storage (disk full, I/O error); the transaction was rolled back."""
-
-    exit_code = 4
-
-
 class PairSelectionError(ProjectError, ValueError):
     """A requested pair or a pairs-file line is invalid."""
 
@@ -113,8 +91,6 @@ def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float
     """Raise a one-line :class:`DatabaseError` / :class:`DatabaseLockedError` unless ``path`` is an existing,
     unlocked COLMAP database (``for_writing``: one this process may write). Writes nothing, and leaves no
     ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`)."""
-    from .db_access import connect_read, is_locked_error, is_writable
-
     path = os.fspath(path)
     if not os.path.exists(path):
         raise DatabaseError(f"{path}: no such file")
@@ -163,16 +139,6 @@ def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float
                 raise DatabaseError(f"{path}: cannot lock database for writing ({e})") from None
     finally:
         con.close()
-
-
-def _uri_path(path: str) -> str:
-    from urllib.parse import quote
-    return quote(os.path.abspath(path))
-
-
-def _is_locked(e: BaseException) -> bool:
-    s = str(e).lower()
-    return "locked" in s or "busy" in s
 
 
 # --------------------------------------------------------------------------------------
@@ -227,8 +193,6 @@ def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
     file (:func:`certinit.db_access.pycolmap_snapshot`), removed on return.
     """
     import pycolmap
-
-    from .db_access import pycolmap_snapshot
 
     path = os.fspath(path)
     if check:

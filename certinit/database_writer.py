@@ -31,11 +31,11 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .colmap_io import DatabaseError, DatabaseLockedError, _is_locked, _uri_path, check_database
+from .colmap_io import DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import ensure_byte_copy, restore_bytes
 from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
 from .rotations import quat_wxyz_from_matrix
-from .db_access import connect_read, sqlite_error
+from .db_access import _uri_path, connect_read, is_locked_error, sqlite_error
 
 logger = logging.getLogger("certinit")
 
@@ -258,7 +258,7 @@ def read_state(path: str) -> Tuple[Dict[int, Dict[str, Any]], Dict[int, str]]:
         hashes = {int(r[0]): row_sha1(r[1:]) for r in
                   con.execute(f"SELECT {qcols} FROM two_view_geometries")}
     except sqlite3.OperationalError as e:
-        if _is_locked(e):
+        if is_locked_error(e):
             raise DatabaseLockedError(f"{path}: database is locked by another process") from None
         raise DatabaseError(f"{path}: {e}") from None
     finally:
@@ -320,7 +320,7 @@ def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlit
         try:
             con.execute("BEGIN IMMEDIATE")
         except sqlite3.OperationalError as e:
-            if _is_locked(e):
+            if is_locked_error(e):
                 raise DatabaseLockedError(f"{path}: database is locked by another process") from None
             raise DatabaseError(f"{path}: cannot start a write transaction ({e})") from None
         try:

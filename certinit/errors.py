@@ -1,4 +1,7 @@
-"""Exceptions raised by certinit's public API. Messages are one line and name the offending input."""
+"""Exceptions raised by certinit's public API. Messages are one line and name the offending input.
+
+The COLMAP-project errors (:class:`ProjectError` and the database's) are also importable from
+:mod:`certinit.colmap_io`, where they were defined first."""
 
 
 class CertinitError(Exception):
@@ -11,3 +14,27 @@ class InputError(CertinitError, ValueError):
 
 class TooFewCorrespondencesError(InputError):
     """Fewer correspondences than the relative pose needs (5)."""
+
+
+class ProjectError(CertinitError):
+    """Base of the COLMAP-project errors the CLI reports as one line (``exit_code``)."""
+
+    exit_code = 2
+
+
+class DatabaseError(ProjectError, ValueError):
+    """The file is missing, not SQLite, not a COLMAP database, or unreadable."""
+
+    exit_code = 2
+
+
+class DatabaseLockedError(ProjectError):
+    """Another process holds a lock on the database."""
+
+    exit_code = 3
+
+
+class DatabaseWriteError(ProjectError):
+    """Writing failed in the storage (disk full, I/O error); the transaction was rolled back."""
+
+    exit_code = 4
