@@ -1,6 +1,6 @@
-"""Plots of ``certinit explain`` (:mod:`certinit.explain`). matplotlib is imported only inside the plotting
-functions (the ``plot`` extra), OpenCV (``opencv-python-headless``) only inside :func:`draw_epipolar`, which runs
-only when the user gives the images.
+"""Plots of ``certinit explain`` (:mod:`certinit.explain`; they draw :mod:`certinit.explain_report`'s record).
+matplotlib is imported only inside the plotting functions (the ``plot`` extra), OpenCV (``opencv-python-headless``)
+only inside :func:`draw_epipolar`, which runs only when the user gives the images.
 
 * ``phases.png``: cubes tested and surviving per subdivision phase, and the rotation volume left (cubic radians
   of angle-axis space), log scale — the paper's Fig. 5 for this pair;
@@ -24,7 +24,8 @@ from typing import Any, List, Tuple
 import numpy as np
 
 from .errors import CertinitError
-from .explain import DEFAULT_WORST, PairExplanation
+from .explain_report import DEFAULT_WORST, PairExplanation
+from .rotations import rotation_log
 
 
 def _plt():
@@ -85,7 +86,6 @@ def plot_region(ex: PairExplanation, path: str) -> str:
     ext = ex.rotation_extent_deg if ex.rotation_extent_deg is not None else float("nan")
     w_off = None
     if ex.witness_rotation is not None:
-        from .explain import rotation_log
         w_off = np.degrees(rotation_log(ex.witness_rotation @ ex.rotation.T))
     if reg is None or len(reg.costs_rad) == 0:
         for ax in axes:
