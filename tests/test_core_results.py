@@ -1,9 +1,11 @@
 """The certifiers' result objects (certinit._core, engine/src/python/results.rs): typed, frozen, get-only, and the
-public certificates built from them carry the same values."""
+public certificates built from them carry the same values (and, unlike the engine's objects, pickle)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -88,3 +90,33 @@ def test_camera_pose_result_is_typed_and_frozen():
     assert "\n" not in repr(out) and repr(out).startswith("CameraPoseResult(status=")
     cert = certinit.certify_camera_pose(q.points3D, q.rays, threads=1)
     assert cert.stats.one_d_solves == 0 and cert.undecided_cubes >= 0
+
+
+def _assert_same_certificate(a, b):
+    """Field by field: arrays equal, poses equal as matrices, everything else ==."""
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y)
+        elif hasattr(x, "matrix"):  # pycolmap.Rigid3d
+            np.testing.assert_array_equal(x.matrix(), y.matrix())
+        elif isinstance(x, float) and math.isnan(x):
+            assert math.isnan(y), f.name
+        else:
+            assert x == y, f.name
+
+
+def test_certificates_pickle_round_trip():
+    # the public certificates hold only numpy arrays, pycolmap poses and plain values, never a _core result object
+    # (those are not picklable), so they cross process boundaries (multiprocessing, Dask) as they are
+    p = perspective_pair(60, motion="pure_rotation", seed=1, focal_px=FOCAL)
+    cert = certinit.certify_relative_pose(p.rays1, p.rays2, threads=1, max_error_rad=4 / FOCAL,
+                                          stop_if_ambiguous=True)
+    assert cert.status is certinit.CertificateStatus.AMBIGUOUS and cert.witness is not None
+    back = pickle.loads(pickle.dumps(cert))
+    _assert_same_certificate(cert, back)
+    assert back.gap_rad == cert.gap_rad and back.upper_bound_px(FOCAL) == cert.upper_bound_px(FOCAL)
+    q = camera_pose_problem(30, seed=5)
+    cam = certinit.certify_camera_pose(q.points3D, q.rays, threads=1)
+    _assert_same_certificate(cam, pickle.loads(pickle.dumps(cam)))
