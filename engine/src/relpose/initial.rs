@@ -83,11 +83,14 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
     let (mut r, mut t, mut level) = (r0, t0, level0);
     let mut step = 2e-2;
     let mut local = 0;
-    // Steps end at 1e-6 rad: the search refines the upper bound further (its coupled-LP candidates); 1e-8 was
-    // measured to cost ~15 % more initial-estimate time for the same certificates.
-    while step > 1e-6 && local < 3000 {
+    // Steps end at 1e-5 rad and after 600 evaluations: the search refines the upper bound further (its
+    // coupled-LP candidates). Measured on the kermit and bundler_et pairs (74, CLI settings): 1e-6 rad and 3,000
+    // evaluations cost 2× the initial-estimate time (0.5 s of kermit's 3.2 s) for upper bounds 0.2 % lower in
+    // sum and the same statuses.
+    while step > 1e-5 && local < 600 {
         let mut improved = false;
-        for d in &dirs {
+        for k in 0..dirs.len() {
+            let d = &dirs[k];
             local += 1;
             let r2 = mat_mul(&rotation_from_rotvec(scale(*d, step)), &r);
             // The bisection only needs the precision of the current step (an accepted level is the exact cost of
@@ -108,6 +111,9 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
                     t = opt.t;
                     level = opt.hi;
                     improved = true;
+                    // The direction that succeeded is polled first next time (valleys are followed for many
+                    // steps; measured ~20 % fewer evaluations).
+                    dirs[..=k].rotate_right(1);
                     break;
                 }
             }
