@@ -9,25 +9,31 @@ from typing import Sequence
 import numpy as np
 
 
+# The conversions on the certify path go through pycolmap (loaded there anyway): importing
+# scipy.spatial.transform costs ~0.6 s, a quarter of a small project's wall time (measured on kermit).
+
+
 def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     """The unit quaternion ``(w, x, y, z)``, ``w ≥ 0``, of a rotation matrix (``x' = R x``)."""
-    from scipy.spatial.transform import Rotation
-    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
-    q = np.array([w, x, y, z])
+    import pycolmap
+    x, y, z, w = pycolmap.Rotation3d(np.asarray(R, float)).quat
+    q = np.array([w, x, y, z], float)
+    q /= np.linalg.norm(q)
     return -q if q[0] < 0 else q
 
 
 def matrix_from_quat_wxyz(q: Sequence[float]) -> np.ndarray:
     """The rotation matrix of a quaternion ``(w, x, y, z)`` (normalised first; either sign)."""
-    from scipy.spatial.transform import Rotation
+    import pycolmap
     w, x, y, z = (float(v) for v in q)
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
+    xyzw = np.array([x, y, z, w], float)
+    return np.asarray(pycolmap.Rotation3d(xyzw / np.linalg.norm(xyzw)).matrix())
 
 
 def rotation_exp(w: np.ndarray) -> np.ndarray:
     """Rotation matrix of the angle-axis vector ``w`` (radians)."""
-    from scipy.spatial.transform import Rotation
-    return np.asarray(Rotation.from_rotvec(np.asarray(w, float)).as_matrix())
+    import pycolmap
+    return np.asarray(pycolmap.Rotation3d(np.asarray(w, float).reshape(3)).matrix())
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
