@@ -74,12 +74,15 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
         .step_by(stride)
         .filter_map(|i| {
             let u = mat_t_vec(r, data.vp[i]);
-            // The exact membership test decides; the unverified closed-form error only sorts the violated ones
-            // (the order is efficiency, never soundness; the verified exact error costs two more membership tests).
+            // The exact membership test decides; the violated ones are sorted by how far t is from their
+            // epipolar plane (sine of the angle to the plane of v and u): the order is efficiency, never
+            // soundness. Measured against the closed-form error (8 atan2 per correspondence) on the 113 real
+            // pairs: 3 % less CPU, 0.16 % more cubes.
             if crate::relpose::lens::reachable(data.v[i], u, t, level, level) {
                 return None;
             }
-            Some((crate::relpose::lens::closed_form_error(data.v[i], u, t), i as u32))
+            let c = cross(data.v[i], u);
+            Some((dot(t, c).abs() / norm(c).max(1e-300), i as u32))
         })
         .collect();
     if viol.is_empty() {
