@@ -86,11 +86,12 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
     // Steps end at 1e-5 rad and after 600 evaluations: the search refines the upper bound further (its
     // coupled-LP candidates). Measured on the kermit and bundler_et pairs (74, CLI settings): 1e-6 rad and 3,000
     // evaluations cost 2× the initial-estimate time (0.5 s of kermit's 3.2 s) for upper bounds 0.2 % lower in
-    // sum and the same statuses.
+    // sum and the same statuses. Polling the last successful direction first was measured and dropped: 20 % fewer
+    // evaluations, but it walks into other local optima (10 %-outlier pairs at N = 200 / 1000: 2 of 4 no longer
+    // reach the 1 % gap in 10 s).
     while step > 1e-5 && local < 600 {
         let mut improved = false;
-        for k in 0..dirs.len() {
-            let d = &dirs[k];
+        for d in &dirs {
             local += 1;
             let r2 = mat_mul(&rotation_from_rotvec(scale(*d, step)), &r);
             // The bisection only needs the precision of the current step (an accepted level is the exact cost of
@@ -111,9 +112,6 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
                     t = opt.t;
                     level = opt.hi;
                     improved = true;
-                    // The direction that succeeded is polled first next time (valleys are followed for many
-                    // steps; measured ~20 % fewer evaluations).
-                    dirs[..=k].rotate_right(1);
                     break;
                 }
             }
