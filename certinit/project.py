@@ -446,6 +446,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     if already:
         logger.info("%d pair(s) already certified with the same settings: not redone (use --overwrite)",
                     len(already))
+    # Largest pairs first (stable, by verified inliers): a long pair started last leaves the other workers idle
+    # (bundler_et: its 509-inlier pair, 1.2 s of a 2 s run, started 8th from last).
+    todo.sort(key=lambda p: -project.geometries[p].num_inliers)
     cache = BearingCache(project, tol_px=settings.tol_px)
     prog = Progress(total=len(todo))
     results: List[PairResult] = []
