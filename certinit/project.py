@@ -184,9 +184,11 @@ class PairResult(BoundsInPixels):
             return False, (f"inconsistent: no pose fits all {self.num_used} correspondences within "
                            f"{settings.max_error_px:g} px (LB {_fmt_px(px(self.lower_bound_rad))})")
         if self.status == "AMBIGUOUS" or self.ambiguous:
+            wc = px(self.witness_cost_rad) if self.witness_cost_rad is not None else None
+            fits = f"{_fmt_px(wc)} ≤ L = " if wc is not None and math.isfinite(wc) else "within L = "
             return False, (f"ambiguous: a pose {_fmt_deg(self.witness_rotation_deg)} / "
                            f"{_fmt_deg(self.witness_translation_deg)} away (rotation / baseline direction) fits "
-                           f"within {_fmt_px(px(self.region_level_rad))} (L = {settings.region_factor:g}×UB)")
+                           f"at {fits}{_fmt_px(px(self.region_level_rad))} ({settings.region_factor:g}×UB)")
         if self.status != "OPTIMAL":
             return False, self.reason
         ub_px = px(self.upper_bound_rad)  # set for every engine result (certify_pair always has a focal length)

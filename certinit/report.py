@@ -50,11 +50,18 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
             "geometry_written", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
-    # The worst pairs of each status, by what makes a pair of that status bad.
+    # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
+    # best against the returned pose (witness cost / UB, smallest first; the CLI stops at the first witness, so
+    # the extents are mostly 180° and say nothing). INCONSISTENT: the best pose found farthest above τ (the lower
+    # bound of an INCONSISTENT pair is τ itself).
+    def witness_ratio(r: Dict[str, Any]) -> float:
+        w, ub = r.get("witness_cost_rad"), r.get("upper_bound_rad")
+        return w / ub if w is not None and ub and math.isfinite(w) else math.inf
+
     badness = {
         "OPTIMAL": lambda r: -max(r.get("rotation_extent_deg") or 0.0, (r.get("translation_extent_deg") or 0.0) / 5),
-        "AMBIGUOUS": lambda r: -(r.get("rotation_extent_deg") or 0.0),
-        "INCONSISTENT": lambda r: -(r.get("lower_bound_px") or 0.0),
+        "AMBIGUOUS": witness_ratio,
+        "INCONSISTENT": lambda r: -(r.get("upper_bound_px") or 0.0),
     }
     worst_by_status: Dict[str, List[Dict[str, Any]]] = {}
     for st in sorted({r["status"] for r in rows}):
