@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
-from certinit.rotations import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from certinit.rotations import matrix_from_quat_wxyz, quat_wxyz_from_matrix, rotation_exp
 
 
 def test_round_trip_and_sign():
@@ -25,10 +24,19 @@ def test_known_values():
     assert np.allclose(matrix_from_quat_wxyz([0, 1, 0, 0]), np.diag([1.0, -1.0, -1.0]))  # 180° about x
 
 
-def test_agrees_with_pycolmap():
-    pycolmap = pytest.importorskip("pycolmap")
-    for R in Rotation.random(20, random_state=1).as_matrix():
-        x, y, z, w = np.asarray(pycolmap.Rotation3d(R).quat, float)  # pycolmap: (x, y, z, w)
+def test_agrees_with_scipy():
+    # The conversions go through pycolmap; scipy's Rotation is the independent implementation they must match,
+    # on random rotations and on the hard cases (identity, angles near and at 180°, non-unit quaternions).
+    rng = np.random.default_rng(3)
+    rotvecs = [rng.normal(size=3) * rng.uniform(0, np.pi) for _ in range(500)]
+    rotvecs += [np.zeros(3), np.array([1e-12, 0, 0]), np.array([np.pi, 0, 0]), np.array([0, 0, -np.pi]),
+                np.array([0.0, np.pi - 1e-9, 0.0]), np.pi / np.sqrt(3) * np.ones(3)]
+    for v in rotvecs:
+        R = Rotation.from_rotvec(v).as_matrix()
+        assert np.allclose(rotation_exp(v), R, atol=1e-12)
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
         q = np.array([w, x, y, z])
-        assert np.allclose(quat_wxyz_from_matrix(R), q if w >= 0 else -q, atol=1e-12)
-        assert np.allclose(np.asarray(pycolmap.Rotation3d(R).matrix()), matrix_from_quat_wxyz(q), atol=1e-12)
+        q_ours = quat_wxyz_from_matrix(R)
+        # the same rotation (at 180° the sign of w = 0 is a convention): equal up to sign, w ≥ 0
+        assert q_ours[0] >= 0 and min(np.abs(q_ours - q).max(), np.abs(q_ours + q).max()) < 1e-12
+        assert np.allclose(matrix_from_quat_wxyz(2.5 * q), R, atol=1e-12)
