@@ -95,6 +95,14 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
     Some(first)
 }
 
+/// A cube's bound on the translation angle, π when it has none.
+fn translation_bound(t: region::CubeTranslation) -> f64 {
+    match t {
+        region::CubeTranslation::Within(a) => a,
+        _ => std::f64::consts::PI,
+    }
+}
+
 /// Raise the inherited translation bound of depth `d` (None: no survivor of that depth was bounded).
 pub fn inherit(inherited: &mut Vec<Option<f64>>, d: usize, a: f64) {
     if inherited.len() <= d {
@@ -162,11 +170,7 @@ impl StagedSearch<'_> {
                         });
                     }
                     tr => {
-                        let a = if let region::CubeTranslation::Within(a) = tr {
-                            a
-                        } else {
-                            std::f64::consts::PI
-                        };
+                        let a = translation_bound(tr);
                         // Only a box reaching past the threshold can hold a translation witness.
                         if let (Some(corner), true) = (b.far_corner, a > spec.max_translation) {
                             far.push((a, *c, corner));
@@ -176,11 +180,7 @@ impl StagedSearch<'_> {
                     }
                 },
                 Some(b) => {
-                    let a = if let region::CubeTranslation::Within(a) = b.translation {
-                        a
-                    } else {
-                        std::f64::consts::PI
-                    };
+                    let a = translation_bound(b.translation);
                     inherit(&mut self.inherited, d, a + offset);
                     unsettled.push(*c);
                 }

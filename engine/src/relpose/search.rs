@@ -112,7 +112,7 @@ impl Default for SearchOptions {
 /// At large levels (≥ 1e-2 rad) the zeroth-order test's slack of order ε is far above the gap and the coupled
 /// test is what prunes (10 %-outlier pairs: 1.4–2× fewer cubes): cap 0.05. Below, cap 0.035 — in practice the
 /// depth of half-side π/128 ≈ 0.0245 at levels ≥ 4.5e-4 rad — where the staged search's own check
-/// (`CoupledUsage`) switches it off at a depth where it prunes too little. Measured (process time, one thread,
+/// (`DepthUsage` in relpose/staged.rs) switches it off at a depth where it prunes too little. Measured (process time, one thread,
 /// the 113 real pairs of ../shared/data and benchmarks/hard_geometry.py's families): sacre_coeur 39.5 → ~30 s,
 /// half the cubes; without the check well-posed synthetic pairs were up to 11 % slower. Measured and dropped
 /// before the prefix and the check: raising it in every search with ≥ 50 000 live cubes (sacre_coeur 22.5 s →

@@ -38,7 +38,7 @@ struct BatchCtx {
 #[derive(Default)]
 struct DepthUsage {
     stage: Option<Stage>,
-    per_depth: Vec<(u64, u64)>,
+    coupled_per_depth: Vec<(u64, u64)>,
     cubes_per_depth: Vec<(u64, u64)>,
     tests: AtomicU64,
     pruned: AtomicU64,
@@ -61,7 +61,7 @@ const COUPLED_MIN_RATE: f64 = 0.6;
 
 impl DepthUsage {
     fn pays(&self, depth: usize) -> bool {
-        match self.per_depth.get(depth) {
+        match self.coupled_per_depth.get(depth) {
             Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
             _ => true,
         }
@@ -78,7 +78,7 @@ impl DepthUsage {
             self.tests.swap(0, AtomicOrdering::Relaxed),
             self.pruned.swap(0, AtomicOrdering::Relaxed),
         );
-        add_at(&mut self.per_depth, depth, coupled);
+        add_at(&mut self.coupled_per_depth, depth, coupled);
     }
 }
 
