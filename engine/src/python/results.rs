@@ -244,7 +244,7 @@ fn survivors_array<'py>(py: Python<'py>, survivors: &[(V3, f64)]) -> Py<PyArray2
 }
 
 /// The shared fields of an engine result: `relpose::search::SearchResult` and `abspose::search::PoseResult` name
-/// them alike. `$r` is the rotation to report.
+/// them alike.
 macro_rules! shared {
     ($py:expr, $res:expr) => {
         SearchResult {
