@@ -35,7 +35,7 @@ from .colmap_io import DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import ensure_byte_copy, restore_bytes
 from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
 from .rotations import quat_wxyz_from_matrix
-from .db_access import _uri_path, connect_read, is_locked_error, sqlite_error
+from .db_access import connect_read, file_uri, is_locked_error, sqlite_error
 
 logger = logging.getLogger("certinit")
 
@@ -208,7 +208,7 @@ def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sql
     Never call this while a ``pycolmap.Database`` is open on the same file."""
     if readonly:
         return connect_read(path, timeout_s=timeout_s)
-    uri = "file:" + _uri_path(path) + ("?mode=ro" if readonly else "?mode=rw")
+    uri = file_uri(path, "mode=rw")
     try:
         con = sqlite3.connect(uri, uri=True, timeout=timeout_s, isolation_level=None)
     except sqlite3.Error as e:

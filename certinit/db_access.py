@@ -31,8 +31,9 @@ SNAPSHOT_TABLES = ("cameras", "images", "rigs", "rig_sensors", "frames", "frame_
                    "two_view_geometries")
 
 
-def _uri_path(path: str) -> str:
-    return quote(os.path.abspath(path))
+def file_uri(path: str, query: str) -> str:
+    """The SQLite URI of a file with its query (``mode=rw``, ``mode=ro``, ``immutable=1``)."""
+    return "file:" + quote(os.path.abspath(path)) + "?" + query
 
 
 def is_writable(path: str) -> bool:
@@ -56,10 +57,10 @@ def _has_live_journal(path: str) -> bool:
 def read_uri(path: str) -> str:
     """The SQLite URI :func:`connect_read` opens (see the module docstring)."""
     if is_writable(path):
-        return "file:" + _uri_path(path) + "?mode=rw"
+        return file_uri(path, "mode=rw")
     if _has_live_journal(path):
-        return "file:" + _uri_path(path) + "?mode=ro"
-    return "file:" + _uri_path(path) + "?immutable=1"
+        return file_uri(path, "mode=ro")
+    return file_uri(path, "immutable=1")
 
 
 def connect_read(path: str, *, timeout_s: float = 5.0) -> sqlite3.Connection:
