@@ -31,6 +31,8 @@ pub struct CoupledCounters {
     pub pruned: u64,
     /// The chart box could not be proven to hold the zeroth-order feasible set.
     pub box_unproven: u64,
+    /// Box sides that the clipping cuts alone could not prove empty (proven, or not, with every cut).
+    pub box_fallbacks: u64,
     /// The dual simplex found multipliers but the certificate did not verify.
     pub unverified: u64,
     /// Correspondences that fell back to their zeroth-order cuts (a corner family failed its check).
@@ -188,14 +190,18 @@ struct BoxChart {
 
 /// Clip a convex polygon by a half-plane h(p) ≥ 0 (Sutherland–Hodgman; approximate: only used to choose the
 /// box, which is then proven).
-fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) {
+/// Clip the polygon by one half-plane; true when the half-plane cut something off (a vertex strictly outside).
+fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) -> bool {
     tmp.clear();
     let n = poly.len();
+    let mut cut = false;
     for k in 0..n {
         let (p, q) = (poly[k], poly[(k + 1) % n]);
         let (fp, fq) = (h.eval(p), h.eval(q));
         if fp >= 0.0 {
             tmp.push(p);
+        } else {
+            cut = true;
         }
         if (fp >= 0.0) != (fq >= 0.0) {
             let t = fp / (fp - fq);
@@ -203,6 +209,7 @@ fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) {
         }
     }
     std::mem::swap(poly, tmp);
+    cut
 }
 
 /// Is {pivot cuts, `cuts`, extra} empty? Proven by the incremental LP (an undecided case answers false).
@@ -246,8 +253,11 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
         }
     };
     sc.poly.sort_by(|p, q| pseudo_angle(p).total_cmp(&pseudo_angle(q)));
+    sc.clipping.clear();
     for h in cuts.iter() {
-        clip(&mut sc.poly, &mut sc.tmp, h);
+        if clip(&mut sc.poly, &mut sc.tmp, h) {
+            sc.clipping.push(*h);
+        }
         if sc.poly.is_empty() {
             return None;
         }
@@ -273,14 +283,24 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
         ([0.0, -1.0], ybar - hy),
         ([0.0, 1.0], -(ybar + hy)),
     ];
-    // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc.
+    // Outside the box: x ≤ x̄ − X  ⟺ −x + (x̄ − X) ≥ 0, etc. A subset of the cuts that is empty with a side
+    // proves the whole system empty there; the cuts that clipped the polygon bound it (the others were redundant
+    // when they came), so they are tried first and all cuts only when they do not suffice (a quarter of the
+    // coupled test's time went to four LPs over every cut; measured: the fallback is rare).
+    let clipping = std::mem::take(&mut sc.clipping);
     for (a, b) in sides {
         let extra = HalfPlane { a, b, src: u32::MAX };
+        if proven_empty(&mut sc.lp, p0, &ch.pivot_hs, &clipping, extra) {
+            continue;
+        }
+        sc.counters.box_fallbacks += 1;
         if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, cuts, extra) {
+            sc.clipping = clipping;
             sc.counters.box_unproven += 1;
             return None;
         }
     }
+    sc.clipping = clipping;
     Some((xbar, ybar, hx, hy))
 }
 
@@ -289,6 +309,8 @@ pub struct CoupledScratch {
     cuts: Vec<HalfPlane>,
     poly: Vec<[f64; 2]>,
     tmp: Vec<[f64; 2]>,
+    /// The cuts that clipped the polygon in `proven_box`.
+    clipping: Vec<HalfPlane>,
     rows: Vec<Row>,
     lp: Lp2,
     pub counters: CoupledCounters,
@@ -299,6 +321,7 @@ impl CoupledScratch {
             cuts: vec![],
             poly: vec![],
             tmp: vec![],
+            clipping: vec![],
             rows: vec![],
             lp: Lp2::new(),
             counters: CoupledCounters::default(),

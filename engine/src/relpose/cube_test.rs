@@ -4,7 +4,7 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::relpose::lens::{build_lens_sc, Lens, LensResult};
+use crate::relpose::lens::{angle_ge, build_lens_sc, Lens, LensResult};
 use crate::relpose::lp2d::{bounded_polygon_into, HalfPlane, Lp2, NeverSatisfied, Step};
 
 /// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
@@ -505,15 +505,17 @@ pub fn test(
 
     // 3. Lazy exact cuts: separate the LP point from any exact relaxed hull it is outside of.
     let mut verified = false;
+    // π/2 − LAZY_SLACK as (sin, cos).
+    let (inside_s, inside_c) = (LAZY_SLACK.cos(), LAZY_SLACK.sin());
     for _round in 0..cfg.lazy_rounds {
         let mut t = frame.lift(lp.p);
         let mut violated = false;
         for (i, l) in scratch.lenses.iter() {
-            let (n, d) = l.nearest(scale(t, -1.0));
+            let (n, sin_d, cos_d) = l.nearest_sc(scale(t, -1.0));
             // Within LAZY_SLACK of the hull counts as inside: a cut for a rounding-level violation is nearly
             // parallel to the previous one and only feeds the LP degenerate input (the witness is scored by its
             // exact cost anyway).
-            if d >= std::f64::consts::FRAC_PI_2 - LAZY_SLACK {
+            if angle_ge(sin_d, cos_d, inside_s, inside_c) {
                 continue;
             }
             violated = true;

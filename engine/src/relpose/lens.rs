@@ -216,37 +216,50 @@ impl Lens {
 
     /// Nearest point of the lens to the unit vector q, and its spherical distance.
     pub fn nearest(&self, q: V3) -> (V3, f64) {
-        let (big_a, big_b) = (self.big_a(), self.big_b());
-        let dv = angle(q, self.v);
-        let dw = angle(q, self.w);
-        if dv <= big_a && dw <= big_b {
-            return (q, 0.0);
+        let (p, s, c) = self.nearest_sc(q);
+        (p, s.atan2(c))
+    }
+
+    /// [`Lens::nearest`] with the distance d as (sin d, cos d), both scaled by one positive factor (compare with
+    /// [`angle_ge`]): no trigonometric call. It runs once per correspondence in every lazy round of every kept
+    /// cube, where the five atan2 of the angle form were a tenth of the search's time (perf, real pairs).
+    pub fn nearest_sc(&self, q: V3) -> (V3, f64, f64) {
+        // The dual cap radii A = π/2 − a and B = π/2 − b as (sin, cos).
+        let (sa_big, ca_big) = (self.cos_a, self.sin_a);
+        let (sb_big, cb_big) = (self.cos_b, self.sin_b);
+        let (sv, cv) = (norm(cross(q, self.v)), dot(q, self.v));
+        let (sw, cw) = (norm(cross(q, self.w)), dot(q, self.w));
+        let in_a = angle_ge(sa_big, ca_big, sv, cv);
+        let in_b = angle_ge(sb_big, cb_big, sw, cw);
+        if in_a && in_b {
+            return (q, 0.0, 1.0);
         }
-        // Projection onto cap(v, A): if it lies in cap(w, B) it is the nearest point of the lens.
-        if dv > big_a {
-            let p = project_to_cap(q, self.v, big_a);
-            if angle(p, self.w) <= big_b {
-                return (p, dv - big_a);
+        // Projection onto cap(v, A): if it lies in cap(w, B) it is the nearest point of the lens, at d = dv − A.
+        if !in_a {
+            let p = project_to_cap_sc(q, self.v, sa_big, ca_big);
+            if angle_ge(sb_big, cb_big, norm(cross(p, self.w)), dot(p, self.w)) {
+                return (p, sv * ca_big - cv * sa_big, cv * ca_big + sv * sa_big);
             }
         }
-        if dw > big_b {
-            let p = project_to_cap(q, self.w, big_b);
-            if angle(p, self.v) <= big_a {
-                return (p, dw - big_b);
+        if !in_b {
+            let p = project_to_cap_sc(q, self.w, sb_big, cb_big);
+            if angle_ge(sa_big, ca_big, norm(cross(p, self.v)), dot(p, self.v)) {
+                return (p, sw * cb_big - cw * sb_big, cw * cb_big + sw * sb_big);
             }
         }
         match self.corners {
             Some([c1, c2]) => {
-                let (d1, d2) = (angle(q, c1), angle(q, c2));
-                if d1 <= d2 {
-                    (c1, d1)
+                let (s1, k1) = (norm(cross(q, c1)), dot(q, c1));
+                let (s2, k2) = (norm(cross(q, c2)), dot(q, c2));
+                if angle_ge(s2, k2, s1, k1) {
+                    (c1, s1, k1)
                 } else {
-                    (c2, d2)
+                    (c2, s2, k2)
                 }
             }
             // Not reachable for a non-empty lens: without corners one dual cap contains the other and one of
             // the projections above lands in the lens. Return the centre with distance 0 (never prunes).
-            None => (self.centre(), 0.0),
+            None => (self.centre(), 0.0, 1.0),
         }
     }
 
@@ -254,11 +267,13 @@ impl Lens {
     #[inline]
     pub fn hull_contains(&self, t: V3) -> bool {
         let q = scale(normalize(t), -1.0);
-        self.nearest(q).1 >= FRAC_PI_2
+        // d ≥ π/2 ⟺ cos d ≤ 0 (d ∈ [0, π]).
+        self.nearest_sc(q).2 <= 0.0
     }
 }
 
-fn project_to_cap(q: V3, c: V3, r: f64) -> V3 {
+/// The point of the boundary of cap(c, r) nearest to q (outside the cap), r given as (sin r, cos r).
+fn project_to_cap_sc(q: V3, c: V3, sr: f64, cr: f64) -> V3 {
     let along = dot(q, c);
     let perp = axpy(-along, c, q);
     let pn = norm(perp);
@@ -267,7 +282,6 @@ fn project_to_cap(q: V3, c: V3, r: f64) -> V3 {
     } else {
         any_perpendicular(c)
     };
-    let (sr, cr) = r.sin_cos();
     axpy(sr, s, scale(c, cr))
 }
 
@@ -454,6 +468,49 @@ mod tests {
             }
         }
         assert!(agree_in > 1000);
+    }
+
+    /// The trigonometry-free nearest point against dense samples of the lens itself: the returned point lies in
+    /// the lens at the returned distance, and no sampled lens point is nearer.
+    #[test]
+    fn nearest_point_matches_dense_lens_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        let mut tested = 0;
+        for _ in 0..300 {
+            let v = rand_unit(&mut rng);
+            let w = rand_unit(&mut rng);
+            let a = rng.gen_range(0.0..0.7f64).powi(2);
+            let b = rng.gen_range(0.0..0.7f64).powi(2);
+            let LensResult::Lens(l) = build_lens(v, w, a, b, a.sin_cos()) else {
+                continue;
+            };
+            let (big_a, big_b) = (FRAC_PI_2 - a, FRAC_PI_2 - b);
+            let samples: Vec<V3> = (0..4000)
+                .map(|_| cap_sample(&mut rng, v, big_a))
+                .filter(|n| angle(*n, w) <= big_b)
+                .collect();
+            if samples.len() < 50 {
+                continue;
+            }
+            for _ in 0..20 {
+                let q = rand_unit(&mut rng);
+                let (p, d) = l.nearest(q);
+                assert!(
+                    angle(p, v) <= big_a + 1e-9 && angle(p, w) <= big_b + 1e-9,
+                    "nearest point outside the lens"
+                );
+                assert!(
+                    (angle(p, q) - d).abs() <= 1e-9,
+                    "distance {} vs angle to the point {}",
+                    d,
+                    angle(p, q)
+                );
+                let sampled = samples.iter().map(|n| angle(*n, q)).fold(f64::INFINITY, f64::min);
+                assert!(d <= sampled + 1e-9, "a lens sample is nearer: {} < {}", sampled, d);
+                tested += 1;
+            }
+        }
+        assert!(tested > 2000, "{tested}");
     }
 
     /// The verified closed form agrees with bisection on many random cases (and rarely needs the fallback).
