@@ -10,6 +10,8 @@ from __future__ import annotations
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any, Callable, Deque, Dict, Hashable, Iterable, Optional, Tuple
 
+from threadpoolctl import threadpool_limits
+
 #: completions the rate is measured over (recent ones: the mix of pair sizes changes during a run)
 RATE_WINDOW = 20
 
@@ -50,6 +52,17 @@ def run_jobs(jobs: Iterable[Tuple[Hashable, Callable[[], Any]]], *, workers: int
     the jobs still running.
     """
     workers = max(1, int(workers))
+    # One BLAS thread while jobs run: numpy's products here are tiny (bearings × 3×3), and OpenBLAS's idle
+    # threads spin after each of them on the cores the engine's own threads need (measured on sacre_coeur,
+    # 2 cores: 6 % of the wall time; docs/benchmarks.md).
+    with threadpool_limits(limits=1, user_api="blas"):
+        _run_jobs(jobs, workers=workers, handle=handle, flush=flush, on_interrupt=on_interrupt,
+                  thread_name=thread_name)
+
+
+def _run_jobs(jobs: Iterable[Tuple[Hashable, Callable[[], Any]]], *, workers: int,
+              handle: Callable[[Any, Any], None], flush: Callable[[], None],
+              on_interrupt: Callable[[], None], thread_name: str) -> None:
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=thread_name)
     in_flight: Dict[Future, Any] = {}
     interrupted = False
