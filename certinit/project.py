@@ -439,7 +439,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     already: List[int] = []
     for pid in selection.pair_ids:
         c = certs.get(pid)
-        if c is not None and not overwrite and c.get("settings") == key:
+        # A FAILED pair is always retried: its failure may not come back (a killed worker, memory, an error fixed
+        # since); SKIPPED ones are decided by the input alone.
+        if c is not None and not overwrite and c.get("settings") == key and c.get("status") != "FAILED":
             expect = c.get("geometry_sha1") if c.get("geometry_written") else c.get("input_sha1")
             if expect is not None and hashes.get(pid) == expect:
                 already.append(pid)

@@ -126,6 +126,19 @@ def test_restore_is_byte_identical(original, certified, tmp_path):
     assert r.returncode == 0 and table_rows(db) == table_rows(original)
 
 
+def test_resume_retries_failed_pairs(certified, tmp_path):
+    db = copy_db(certified[0], tmp_path / "failed.db")
+    pid = certified[1].results[0].pair_id
+    con = sqlite3.connect(str(db))  # no pycolmap connection is open on this file
+    with con:
+        con.execute("UPDATE certinit_certificates SET status = 'FAILED', reason = 'killed' WHERE pair_id = ?", (pid,))
+    con.close()
+    res = certify_project(str(db), settings=CertifySettings(**FAST))
+    assert [r.pair_id for r in res.results] == [pid]
+    assert len(res.already_done) == len(certified[1].results) - 1
+    assert res.results[0].status != "FAILED"
+
+
 def test_resume_skips_same_settings_and_overwrite_redoes(original, certified, tmp_path):
     db = copy_db(certified[0], tmp_path / "again.db")
     before = table_rows(db)
