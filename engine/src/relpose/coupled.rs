@@ -485,35 +485,79 @@ pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
     }
 }
 
-/// Solve a 6×6 system B x = r by Gaussian elimination with partial pivoting (None when singular).
-fn solve6(b: &[[f64; 6]; 6], r: [f64; 6]) -> Option<[f64; 6]> {
-    let mut a = *b;
-    let mut x = r;
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| crate::bnb::cmp_f64(a[i][col].abs(), a[j][col].abs()))?;
-        if !(a[piv][col].abs() > 1e-14) {
-            return None;
-        }
-        a.swap(col, piv);
-        x.swap(col, piv);
-        for i in col + 1..6 {
-            let f = a[i][col] / a[col][col];
-            if f != 0.0 {
-                for k in col..6 {
-                    a[i][k] -= f * a[col][k];
+/// LU factorisation with partial pivoting of a 6×6 basis matrix, PB = LU (L unit lower, stored below the
+/// diagonal; U on and above it): one factorisation serves the three solves of a simplex iteration (the basic
+/// solution, the duals and the entering column), which had each eliminated from scratch (a sixth of the search
+/// time on small synthetic pairs, perf).
+struct Lu6 {
+    a: [[f64; 6]; 6],
+    perm: [usize; 6],
+}
+
+impl Lu6 {
+    /// None when a pivot is at most 1e-14 in magnitude (numerically singular).
+    fn factor(b: &[[f64; 6]; 6]) -> Option<Lu6> {
+        let mut a = *b;
+        let mut perm = [0, 1, 2, 3, 4, 5];
+        for col in 0..6 {
+            let piv = (col..6).max_by(|&i, &j| crate::bnb::cmp_f64(a[i][col].abs(), a[j][col].abs()))?;
+            if !(a[piv][col].abs() > 1e-14) {
+                return None;
+            }
+            a.swap(col, piv);
+            perm.swap(col, piv);
+            for i in col + 1..6 {
+                let f = a[i][col] / a[col][col];
+                a[i][col] = f;
+                if f != 0.0 {
+                    for k in col + 1..6 {
+                        a[i][k] -= f * a[col][k];
+                    }
                 }
-                x[i] -= f * x[col];
             }
         }
+        Some(Lu6 { a, perm })
     }
-    for col in (0..6).rev() {
-        let mut v = x[col];
-        for k in col + 1..6 {
-            v -= a[col][k] * x[k];
+
+    /// x with B x = r.
+    fn solve(&self, r: [f64; 6]) -> [f64; 6] {
+        let a = &self.a;
+        let mut x = self.perm.map(|p| r[p]);
+        for i in 1..6 {
+            for k in 0..i {
+                x[i] -= a[i][k] * x[k];
+            }
         }
-        x[col] = v / a[col][col];
+        for i in (0..6).rev() {
+            for k in i + 1..6 {
+                x[i] -= a[i][k] * x[k];
+            }
+            x[i] /= a[i][i];
+        }
+        x
     }
-    Some(x)
+
+    /// y with Bᵀ y = c (Bᵀ = Uᵀ Lᵀ P).
+    fn solve_transposed(&self, c: [f64; 6]) -> [f64; 6] {
+        let a = &self.a;
+        let mut w = c;
+        for i in 0..6 {
+            for k in 0..i {
+                w[i] -= a[k][i] * w[k];
+            }
+            w[i] /= a[i][i];
+        }
+        for i in (0..6).rev() {
+            for k in i + 1..6 {
+                w[i] -= a[k][i] * w[k];
+            }
+        }
+        let mut y = [0.0; 6];
+        for (i, &p) in self.perm.iter().enumerate() {
+            y[p] = w[i];
+        }
+        y
+    }
 }
 
 /// Multipliers λ ≥ 0 that make max over the box of Σλ_j(c_j·z − β_j) as negative as possible, if some make it
@@ -584,7 +628,8 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
                 bm[i][q] = a[i];
             }
         }
-        let Some(xb) = solve6(&bm, rhs) else { return none };
+        let Some(lu) = Lu6::factor(&bm) else { return none };
+        let xb = lu.solve(rhs);
         let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
         if best.as_ref().is_none_or(|(o, _, _)| obj < *o) {
             best = Some((obj, basis, xb));
@@ -602,12 +647,6 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
             }
         }
         // Duals y: Bᵀ y = c_B.
-        let mut bt = [[0.0; 6]; 6];
-        for i in 0..6 {
-            for q in 0..6 {
-                bt[i][q] = bm[q][i];
-            }
-        }
         let cb = [
             cost(basis[0]),
             cost(basis[1]),
@@ -616,7 +655,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
             cost(basis[4]),
             cost(basis[5]),
         ];
-        let Some(y) = solve6(&bt, cb) else { return none };
+        let y = lu.solve_transposed(cb);
         // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
         let bland = iter > 100;
         let mut enter: Option<(usize, f64)> = None;
@@ -638,7 +677,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
             point = Some([0, 1, 2, 3, 4].map(|k| (-y[k]).clamp(-1.0, 1.0)));
             break;
         };
-        let Some(d) = solve6(&bm, column(je)) else { return none };
+        let d = lu.solve(column(je));
         let mut leave: Option<(usize, f64)> = None;
         for i in 0..6 {
             if d[i] > 1e-12 {
@@ -699,6 +738,50 @@ mod tests {
     use crate::relpose::cube_test::TestConfig;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The basis factorisation against nalgebra's LU: both solves, on random and badly scaled matrices (and a
+    /// singular one refused).
+    #[test]
+    fn lu6_solves_match_nalgebra() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for k in 0..2000 {
+            let mut b = [[0.0; 6]; 6];
+            for row in b.iter_mut() {
+                for x in row.iter_mut() {
+                    // Simplex bases mix unit columns (the box multipliers) with dense ones.
+                    *x = if k % 3 == 0 && rng.gen_bool(0.5) {
+                        0.0
+                    } else {
+                        rng.gen_range(-1.0..1.0)
+                    };
+                }
+            }
+            if k % 3 == 0 {
+                for i in 0..6 {
+                    b[i][i] = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+                }
+            }
+            let r: [f64; 6] = std::array::from_fn(|_| rng.gen_range(-1.0..1.0));
+            let m = nalgebra::Matrix6::from_fn(|i, j| b[i][j]);
+            let rv = nalgebra::Vector6::from_column_slice(&r);
+            let (Some(x_ref), Some(y_ref)) = (m.lu().solve(&rv), m.transpose().lu().solve(&rv)) else {
+                continue;
+            };
+            let Some(lu) = Lu6::factor(&b) else {
+                assert!(m.determinant().abs() < 1e-10, "a regular matrix refused");
+                continue;
+            };
+            let (x, y) = (lu.solve(r), lu.solve_transposed(r));
+            let tol = 1e-9 * (1.0 + x_ref.amax().max(y_ref.amax()));
+            for i in 0..6 {
+                assert!((x[i] - x_ref[i]).abs() <= tol, "B x = r: {} vs {}", x[i], x_ref[i]);
+                assert!((y[i] - y_ref[i]).abs() <= tol, "Bᵀ y = r: {} vs {}", y[i], y_ref[i]);
+            }
+        }
+        let mut singular = [[1.0; 6]; 6];
+        singular[0][0] = 2.0;
+        assert!(Lu6::factor(&singular).is_none());
+    }
 
     /// The Farkas check never accepts a certificate for a box LP that has a feasible point (random rows built
     /// around a known point, random multipliers and the dual simplex's own).
