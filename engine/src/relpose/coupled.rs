@@ -411,15 +411,18 @@ pub fn test_system(
     } else {
         usize::MAX
     };
+    let mut warm = None;
     for (k, &i) in order[..limit].iter().enumerate() {
         if k == prefix {
-            if let Some(l) = dual_simplex(&sc.rows).lambdas {
-                if verify_box_lp(&sc.rows, &l) {
+            let ans = dual_simplex(&sc.rows);
+            if let Some(l) = &ans.lambdas {
+                if verify_box_lp(&sc.rows, l) {
                     sc.counters.pruned += 1;
                     sc.counters.pruned_by_prefix += 1;
                     return CoupledOutcome::Pruned;
                 }
             }
+            warm = ans.basis;
         }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
@@ -440,7 +443,7 @@ pub fn test_system(
         }
     }
     // 3. The LP.
-    let dual = dual_simplex(&sc.rows);
+    let dual = dual_simplex_from(&sc.rows, warm.as_ref());
     match dual.lambdas {
         Some(l) if verify_box_lp(&sc.rows, &l) => {
             sc.counters.pruned += 1;
@@ -567,9 +570,17 @@ impl Lu6 {
 /// system is (numerically) feasible and the dual of this LP, max_z min_j (c_j·z − β_j) over the box, has its
 /// maximiser at z = −y[0..5] (y the simplex multipliers): returned as `point`.
 pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
+    dual_simplex_from(rows, None)
+}
+
+/// [`dual_simplex`] started from the final basis of an earlier solve on a prefix of `rows` (the coupled test's
+/// prefix LP): its columns are columns of this LP too, so the basis stays primal feasible and the solve goes on
+/// where the prefix ended instead of from {λ_0, μ}.
+pub fn dual_simplex_from(rows: &[Row], warm: Option<&WarmBasis>) -> DualAnswer {
     let none = DualAnswer {
         lambdas: None,
         point: None,
+        basis: None,
     };
     let m = rows.len();
     if m == 0 {
@@ -611,12 +622,19 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         }
         l
     };
-    // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k.
-    let a0 = column(0);
+    // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k; or the prefix's, its box columns renumbered after this LP's rows.
     let mut basis = [0usize; 6];
-    basis[5] = 0;
-    for k in 0..5 {
-        basis[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
+    match warm {
+        Some(w) if w.rows <= m => {
+            basis = w.basis.map(|j| if j < w.rows { j } else { j - w.rows + m });
+        }
+        _ => {
+            let a0 = column(0);
+            basis[5] = 0;
+            for k in 0..5 {
+                basis[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
+            }
+        }
     }
     let mut best: Option<(f64, [usize; 6], [f64; 6])> = None;
     let mut point = None;
@@ -642,6 +660,7 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
                     return DualAnswer {
                         lambdas: Some(l),
                         point: None,
+                        basis: None,
                     };
                 }
             }
@@ -690,19 +709,34 @@ pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
         let Some((il, _)) = leave else { break };
         basis[il] = je;
     }
+    let last = WarmBasis { basis, rows: m };
     match best {
         Some((o, b, x)) if o < 0.0 => DualAnswer {
             lambdas: Some(multipliers(&b, &x)),
             point: None,
+            basis: Some(last),
         },
-        _ => DualAnswer { lambdas: None, point },
+        _ => DualAnswer {
+            lambdas: None,
+            point,
+            basis: Some(last),
+        },
     }
+}
+
+/// The basis a solve ended with, over an LP of `rows` rows (indices ≥ `rows` are the box multipliers).
+#[derive(Clone, Copy, Debug)]
+pub struct WarmBasis {
+    basis: [usize; 6],
+    rows: usize,
 }
 
 /// Result of [`dual_simplex`]: multipliers with a negative value (to be verified), or the LP's most feasible point.
 pub struct DualAnswer {
     pub lambdas: Option<Vec<f64>>,
     pub point: Option<[f64; 5]>,
+    /// The final basis, to warm-start a solve of a larger LP (None after a verified certificate).
+    pub basis: Option<WarmBasis>,
 }
 
 const U: f64 = f64::EPSILON; // unit roundoff ×2, deliberately generous
