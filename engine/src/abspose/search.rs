@@ -17,7 +17,7 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::{
     gap_level, search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict,
 };
-use crate::bnb::{cmp_f64, max_error, PhaseStats, Status};
+use crate::bnb::{cmp_f64, max_error, SearchSummary, Status};
 use crate::geometry::*;
 use rayon::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -409,22 +409,13 @@ pub fn dlt(d: &PoseData) -> Option<(M3, V3)> {
 
 #[derive(Clone, Debug)]
 pub struct PoseResult {
+    /// Rotation (camera from world) and camera centre of the best pose found, in the normalised frame.
     pub r: M3,
     pub c: V3,
-    pub upper: f64,
-    pub lower: f64,
-    pub status: Status,
-    pub errors: Vec<f64>,
-    pub phases: Vec<PhaseStats>,
-    pub survivors: Vec<(V3, f64)>,
-    pub initial_upper: f64,
-    pub initial_seconds: f64,
-    pub search_seconds: f64,
-    pub cubes_tested: u64,
-    pub upper_improvements: u32,
+    /// Bounds (of the cost of (r, c)), status, errors and work: as for the relative pose.
+    pub summary: SearchSummary,
     pub undecided: u64,
     pub socp_constraints: u64,
-    pub lower_from_bounding_pass: bool,
 }
 
 fn hardest_first(errs: &[f64]) -> Vec<u32> {
@@ -485,26 +476,20 @@ pub fn certify_pose(d: &PoseData, initial: &[(M3, V3)], opts: &PoseOptions) -> P
     };
     let out = search(&mut problem, &settings, start);
     let (best_r, best_c) = (problem.best_r, problem.best_c);
-    let errors = exact_errors(d, &best_r, best_c);
-    let upper = max_error(&errors);
-    let (status, lower) = out.final_bounds(upper);
+    let (undecided, socp_constraints) = (out.undecided, out.constraints_examined);
+    let summary = SearchSummary::new(
+        out,
+        exact_errors(d, &best_r, best_c),
+        (initial_upper, initial_seconds),
+        problem.upper_improvements,
+        start,
+    );
     PoseResult {
         r: best_r,
         c: best_c,
-        upper,
-        lower,
-        status,
-        errors,
-        phases: out.phases,
-        survivors: out.survivors,
-        initial_upper,
-        initial_seconds,
-        search_seconds: start.elapsed().as_secs_f64() - initial_seconds,
-        cubes_tested: out.cubes_tested,
-        upper_improvements: problem.upper_improvements,
-        undecided: out.undecided,
-        socp_constraints: out.constraints_examined,
-        lower_from_bounding_pass: out.lower_from_bounding_pass,
+        summary,
+        undecided,
+        socp_constraints,
     }
 }
 
@@ -770,7 +755,7 @@ mod tests {
                     ..Default::default()
                 },
             );
-            assert!(res.upper < 1e-6, "upper {}", res.upper);
+            assert!(res.summary.upper < 1e-6, "upper {}", res.summary.upper);
             assert!(rotation_distance(&res.r, &r) < 1e-5);
             let c_world = add(scale(res.c, 1.0 / s), m);
             assert!(norm(sub(c_world, c)) < 1e-4);

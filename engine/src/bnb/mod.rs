@@ -6,8 +6,10 @@ pub mod queue;
 pub mod rotation_bound;
 pub mod search;
 pub mod status;
+pub mod summary;
 
 pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};
+pub use summary::SearchSummary;
 
 /// No cube budget: the one "unlimited" of both searches (`None` from Python).
 pub const UNLIMITED: u64 = u64::MAX;

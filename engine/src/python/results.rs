@@ -6,7 +6,7 @@
 //! world coordinates.
 
 use crate::abspose::search::PoseResult;
-use crate::bnb::status::PhaseStats;
+use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::region::Witness as EngineWitness;
 use crate::relpose::search::{RegionResult, SearchResult as RelposeResult};
@@ -245,24 +245,23 @@ fn survivors_array<'py>(py: Python<'py>, survivors: &[(V3, f64)]) -> Py<PyArray2
 
 /// The shared fields of an engine result: `relpose::search::SearchResult` and `abspose::search::PoseResult` name
 /// them alike.
-macro_rules! shared {
-    ($py:expr, $res:expr) => {
-        SearchResult {
-            r: mat_to_py($py, &$res.r).unbind(),
-            upper: $res.upper,
-            lower: $res.lower,
-            status: $res.status.name(),
-            errors: PyArray1::from_slice($py, &$res.errors).unbind(),
-            phases: phases_to_py($py, &$res.phases)?,
-            survivors: survivors_array($py, &$res.survivors),
-            initial_upper: $res.initial_upper,
-            initial_seconds: $res.initial_seconds,
-            search_seconds: $res.search_seconds,
-            cubes_tested: $res.cubes_tested,
-            upper_improvements: $res.upper_improvements,
-            lower_from_bounding_pass: $res.lower_from_bounding_pass,
-        }
-    };
+/// The base object both result classes extend: the pose's rotation and the search's summary.
+fn shared(py: Python<'_>, r: &M3, s: &SearchSummary) -> PyResult<SearchResult> {
+    Ok(SearchResult {
+        r: mat_to_py(py, r).unbind(),
+        upper: s.upper,
+        lower: s.lower,
+        status: s.status.name(),
+        errors: PyArray1::from_slice(py, &s.errors).unbind(),
+        phases: phases_to_py(py, &s.phases)?,
+        survivors: survivors_array(py, &s.survivors),
+        initial_upper: s.initial_upper,
+        initial_seconds: s.initial_seconds,
+        search_seconds: s.search_seconds,
+        cubes_tested: s.cubes_tested,
+        upper_improvements: s.upper_improvements,
+        lower_from_bounding_pass: s.lower_from_bounding_pass,
+    })
 }
 
 fn witness_to_py(py: Python<'_>, w: &EngineWitness) -> PyResult<Py<Witness>> {
@@ -295,7 +294,7 @@ pub(super) fn relative_pose_result<'py>(
     py: Python<'py>,
     res: &RelposeResult,
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
-    let base = shared!(py, res);
+    let base = shared(py, &res.r, &res.summary)?;
     let sub = RelativePoseResult {
         c: vec_to_py(py, &res.t),
         one_d_solves: res.one_d_solves,
@@ -310,7 +309,7 @@ pub(super) fn camera_pose_result<'py>(
     res: &PoseResult,
     centre: V3,
 ) -> PyResult<Bound<'py, CameraPoseResult>> {
-    let base = shared!(py, res);
+    let base = shared(py, &res.r, &res.summary)?;
     let sub = CameraPoseResult {
         c: vec_to_py(py, &centre),
         undecided: res.undecided,

@@ -7,7 +7,7 @@
 //! `max_alive` (bounded memory for weakly constrained data).
 
 use crate::bnb::search::{search, LoopSettings};
-use crate::bnb::{cmp_f64, max_error};
+use crate::bnb::{cmp_f64, SearchSummary};
 pub use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
 use crate::relpose::cube_test::{Cuts, Data, Scratch, TestConfig};
@@ -155,22 +155,9 @@ pub struct SearchResult {
     /// Camera-2 rotation R (v' ∝ R(X − t)) and unit centre t of the best pose found.
     pub r: M3,
     pub t: V3,
-    /// Exact L∞ cost of (r, t), radians.
-    pub upper: f64,
-    /// Certified: no pose has cost below this, radians.
-    pub lower: f64,
-    pub status: Status,
-    pub errors: Vec<f64>,
-    pub phases: Vec<PhaseStats>,
-    /// Live cubes at the end (centre, half-side) — the rotation region not yet excluded.
-    pub survivors: Vec<(V3, f64)>,
-    pub initial_upper: f64,
-    pub initial_seconds: f64,
-    pub search_seconds: f64,
-    pub cubes_tested: u64,
-    pub upper_improvements: u32,
+    /// Bounds (of the cost of (r, t)), status, errors and work: as for the camera pose.
+    pub summary: SearchSummary,
     pub one_d_solves: u64,
-    pub lower_from_bounding_pass: bool,
     /// The region (None when the region stage was off or the pair was proven inconsistent).
     pub region: Option<RegionResult>,
 }
@@ -352,10 +339,15 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         upper_improvements,
         ..
     } = problem;
-    let errors = exact_errors(data, &best_r, best_t);
-    // A NaN error is never dropped from the maximum.
-    let upper = max_error(&errors);
-    let (status, lower) = out.final_bounds(upper);
+    let one_d_solves = out.work;
+    // A NaN error is never dropped from the maximum (the summary's upper bound).
+    let summary = SearchSummary::new(
+        out,
+        exact_errors(data, &best_r, best_t),
+        (initial_upper, initial_seconds),
+        upper_improvements,
+        start,
+    );
     // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
     // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
     if let Some(reg) = region_result.as_mut() {
@@ -385,19 +377,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     SearchResult {
         r: best_r,
         t: normalize(best_t),
-        upper,
-        lower,
-        status,
-        errors,
-        phases: out.phases,
-        survivors: out.survivors,
-        initial_upper,
-        initial_seconds,
-        search_seconds: start.elapsed().as_secs_f64() - initial_seconds,
-        cubes_tested: out.cubes_tested,
-        upper_improvements,
-        one_d_solves: out.work,
-        lower_from_bounding_pass: out.lower_from_bounding_pass,
+        summary,
+        one_d_solves,
         region: region_result,
     }
 }
