@@ -339,15 +339,6 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         upper_improvements,
         ..
     } = problem;
-    let one_d_solves = out.work;
-    // A NaN error is never dropped from the maximum (the summary's upper bound).
-    let summary = SearchSummary::new(
-        out,
-        exact_errors(data, &best_r, best_t),
-        (initial_upper, initial_seconds),
-        upper_improvements,
-        start,
-    );
     // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
     // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
     if let Some(reg) = region_result.as_mut() {
@@ -374,6 +365,16 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
         }
     }
+    // Last, so that search_seconds includes the probes above.
+    let one_d_solves = out.work;
+    // A NaN error is never dropped from the maximum (the summary's upper bound).
+    let summary = SearchSummary::new(
+        out,
+        exact_errors(data, &best_r, best_t),
+        (initial_upper, initial_seconds),
+        upper_improvements,
+        start,
+    );
     SearchResult {
         r: best_r,
         t: normalize(best_t),
