@@ -51,6 +51,9 @@ pub struct SearchOptions {
     pub directional_prefix: usize,
     /// The coupled test tries the LP of the first `coupled_prefix` correspondences of the order first (0 = off).
     pub coupled_prefix: usize,
+    /// At coupled depths, the zeroth-order LP and the coupled test first run on the first `coupled_early`
+    /// correspondences of the order (0 = off).
+    pub coupled_early: usize,
     /// Levels (radians) from which the raised coupled limit √(c·level) is capped at 0.05, and its cap below.
     pub coupled_raise_min_level: f64,
     pub coupled_half_cap: f64,
@@ -93,6 +96,7 @@ impl Default for SearchOptions {
             pivot_scan: 1,
             directional_prefix: 8,
             coupled_prefix: 8,
+            coupled_early: 24,
             coupled_raise_min_level: COUPLED_RAISE_MIN_LEVEL,
             coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,

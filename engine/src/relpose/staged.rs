@@ -196,13 +196,57 @@ impl<'a> StagedSearch<'a> {
         let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
         // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
         // without them at depth ≥ 7, at a third less work per correspondence).
-        let o = if half < 1e-2 {
-            test(data, &rbar, Some(&bound), eps, order, &cfg_fine, s)
-        } else {
-            test(data, &rbar, Some(&bound), eps, order, &cfg, s)
-        };
+        let base = if half < 1e-2 { &cfg_fine } else { &cfg };
+        let early = opts.coupled_early;
+        let mut early_ex = 0;
+        if early > 0 && half <= coupled_half && early < base.max_constraints.min(order.len()) {
+            let short = TestConfig {
+                max_constraints: early,
+                ..*base
+            };
+            let o = test(data, &rbar, Some(&bound), eps, order, &short, s);
+            early_ex = s.examined;
+            match o {
+                Outcome::Pruned { .. } => {
+                    let od = s.one_d_solves;
+                    s.one_d_solves = 0;
+                    return (o, od, early_ex, None, None);
+                }
+                Outcome::Feasible { .. } => {
+                    let fine_short = TestConfig {
+                        max_constraints: early,
+                        ..cfg_fine
+                    };
+                    let pruned = match &s.chart {
+                        Some(ch) if s.lp.cons.len() >= 4 => matches!(
+                            coupled::test_system(data, &rbar, &bound, eps, order, &fine_short, ch, &s.lp.cons[4..], cs),
+                            CoupledOutcome::Pruned
+                        ),
+                        _ => false,
+                    };
+                    // Counted once per cube: here when it prunes, else by the whole system's coupled test below.
+                    if pruned {
+                        self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
+                        self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                        let od = s.one_d_solves;
+                        s.one_d_solves = 0;
+                        return (
+                            Outcome::Pruned {
+                                by: PrunedBy::Coupled,
+                                killer: u32::MAX,
+                            },
+                            od,
+                            early_ex,
+                            None,
+                            None,
+                        );
+                    }
+                }
+            }
+        }
+        let o = test(data, &rbar, Some(&bound), eps, order, base, s);
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
-        let (od, ex) = (s.one_d_solves, s.examined);
+        let (od, ex) = (s.one_d_solves, s.examined + early_ex);
         s.one_d_solves = 0;
         let mut cand = None;
         let mut bounds = None;
