@@ -181,6 +181,60 @@ impl<'a> StagedSearch<'a> {
         }
     }
 
+    /// At coupled depths: the cube test and the coupled test on the first `coupled_early` correspondences of the
+    /// order (docs/method.md §3.4, "A shorter system first"). The cube's result when either prunes; None when
+    /// the cube must get the whole tests (`s.examined` then counts the correspondences this one examined).
+    fn shorter_system_first(
+        &self,
+        rbar: &M3,
+        bound: &CubeRotationBound,
+        eps: f64,
+        base: &TestConfig,
+        s: &mut Scratch,
+        cs: &mut CoupledScratch,
+    ) -> Option<CubeResult> {
+        let (data, order) = (self.data, &self.ordering.order);
+        let early = self.opts.coupled_early;
+        if early == 0 || early >= base.max_constraints.min(order.len()) {
+            s.examined = 0;
+            return None;
+        }
+        let short = TestConfig {
+            max_constraints: early,
+            ..*base
+        };
+        let o = test(data, rbar, Some(bound), eps, order, &short, s);
+        let pruned = match o {
+            Outcome::Pruned { .. } => o,
+            Outcome::Feasible { .. } => {
+                let fine_short = TestConfig {
+                    max_constraints: early,
+                    ..self.cfg_fine
+                };
+                let coupled_prunes = match &s.chart {
+                    Some(ch) if s.lp.cons.len() >= 4 => matches!(
+                        coupled::test_system(data, rbar, bound, eps, order, &fine_short, ch, &s.lp.cons[4..], cs),
+                        CoupledOutcome::Pruned
+                    ),
+                    _ => false,
+                };
+                if !coupled_prunes {
+                    return None;
+                }
+                // Counted once per cube: here when it prunes, else by the whole system's coupled test.
+                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
+                self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                Outcome::Pruned {
+                    by: PrunedBy::Coupled,
+                    killer: u32::MAX,
+                }
+            }
+        };
+        let od = s.one_d_solves;
+        s.one_d_solves = 0;
+        Some((pruned, od, s.examined, None, None))
+    }
+
     /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
     fn test_cube(&self, c: V3, half: f64, eps: f64, s: &mut Scratch, cs: &mut CoupledScratch) -> CubeResult {
         let (data, opts) = (self.data, self.opts);
@@ -197,52 +251,12 @@ impl<'a> StagedSearch<'a> {
         // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
         // without them at depth ≥ 7, at a third less work per correspondence).
         let base = if half < 1e-2 { &cfg_fine } else { &cfg };
-        let early = opts.coupled_early;
         let mut early_ex = 0;
-        if early > 0 && half <= coupled_half && early < base.max_constraints.min(order.len()) {
-            let short = TestConfig {
-                max_constraints: early,
-                ..*base
-            };
-            let o = test(data, &rbar, Some(&bound), eps, order, &short, s);
-            early_ex = s.examined;
-            match o {
-                Outcome::Pruned { .. } => {
-                    let od = s.one_d_solves;
-                    s.one_d_solves = 0;
-                    return (o, od, early_ex, None, None);
-                }
-                Outcome::Feasible { .. } => {
-                    let fine_short = TestConfig {
-                        max_constraints: early,
-                        ..cfg_fine
-                    };
-                    let pruned = match &s.chart {
-                        Some(ch) if s.lp.cons.len() >= 4 => matches!(
-                            coupled::test_system(data, &rbar, &bound, eps, order, &fine_short, ch, &s.lp.cons[4..], cs),
-                            CoupledOutcome::Pruned
-                        ),
-                        _ => false,
-                    };
-                    // Counted once per cube: here when it prunes, else by the whole system's coupled test below.
-                    if pruned {
-                        self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
-                        self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
-                        let od = s.one_d_solves;
-                        s.one_d_solves = 0;
-                        return (
-                            Outcome::Pruned {
-                                by: PrunedBy::Coupled,
-                                killer: u32::MAX,
-                            },
-                            od,
-                            early_ex,
-                            None,
-                            None,
-                        );
-                    }
-                }
+        if half <= coupled_half {
+            if let Some(pruned) = self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
+                return pruned;
             }
+            early_ex = s.examined;
         }
         let o = test(data, &rbar, Some(&bound), eps, order, base, s);
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
