@@ -3,7 +3,8 @@
 //! the epipole (docs/method.md §2–§8).
 //!
 //! - `search`: options, results, the constraint order, `certify` (initial estimate, then the search).
-//! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap).
+//! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap);
+//!   `staged_cube`: its per-cube tests.
 //! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
 //! - `coupled`: the coupled first-order cube test (§3.4). `lens`, `lp2d`: its geometric and LP primitives.
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
@@ -19,3 +20,4 @@ pub mod region;
 pub mod region_stage;
 pub mod search;
 pub mod staged;
+pub mod staged_cube;

@@ -8,11 +8,11 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::{gap_level, BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
 use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
-use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
+use crate::relpose::coupled::CoupledScratch;
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, Extents, RegionSpec};
-use crate::relpose::region_stage::{live_extents, restore_settled, settled_extents, violated_first, Settled};
+use crate::relpose::region_stage::{live_extents, restore_settled, settled_extents, Settled};
 use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
@@ -20,28 +20,28 @@ use std::time::Instant;
 
 /// Per-cube result: outcome, LP solves, correspondences examined, an upper-bound candidate rotation (the coupled
 /// LP's most feasible point, a rotation vector) and, in the region stage, the kept cube's bounds.
-type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
+pub(crate) type CubeResult = (Outcome, u64, u64, Option<V3>, Option<region::CubeBounds>);
 
 /// What a kept cube reports: its upper-bound candidate and (region stage) its bounds.
 pub(crate) type KeptInfo = (Option<V3>, Option<region::CubeBounds>);
 
 /// The batch's settings of the cube test (they depend on the stage and the live-cube count).
 #[derive(Clone, Copy, Default)]
-struct BatchCtx {
-    coupled_half: f64,
-    in_region: bool,
-    fixed_level: bool,
+pub(crate) struct BatchCtx {
+    pub(crate) coupled_half: f64,
+    pub(crate) in_region: bool,
+    pub(crate) fixed_level: bool,
 }
 
 /// Per depth: coupled tests run and pruned in the current stage (atomics: cubes are tested in parallel), and
 /// cubes tested and pruned by any test in the search.
 #[derive(Default)]
-struct DepthUsage {
+pub(crate) struct DepthUsage {
     stage: Option<Stage>,
     coupled_per_depth: Vec<(u64, u64)>,
     cubes_per_depth: Vec<(u64, u64)>,
-    tests: AtomicU64,
-    pruned: AtomicU64,
+    pub(crate) tests: AtomicU64,
+    pub(crate) pruned: AtomicU64,
 }
 
 /// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
@@ -120,8 +120,8 @@ pub(crate) struct StagedSearch<'a> {
     pub inherited: Vec<Option<f64>>,
     pub anchor: V3,
     pub scratch: Scratch,
-    batch: BatchCtx,
-    depth_usage: DepthUsage,
+    pub(crate) batch: BatchCtx,
+    pub(crate) depth_usage: DepthUsage,
 }
 
 impl<'a> StagedSearch<'a> {
@@ -179,170 +179,6 @@ impl<'a> StagedSearch<'a> {
             max_rotation: self.opts.max_rotation_extent,
             max_translation: self.opts.max_translation_extent,
         }
-    }
-
-    /// At coupled depths: the cube test and the coupled test on the first `coupled_early` correspondences of the
-    /// order (docs/method.md §3.4, "A shorter system first"). The cube's result when either prunes; None when
-    /// the cube must get the whole tests (`s.examined` then counts the correspondences this one examined).
-    fn shorter_system_first(
-        &self,
-        rbar: &M3,
-        bound: &CubeRotationBound,
-        eps: f64,
-        base: &TestConfig,
-        s: &mut Scratch,
-        cs: &mut CoupledScratch,
-    ) -> Option<CubeResult> {
-        let (data, order) = (self.data, &self.ordering.order);
-        let early = self.opts.coupled_early;
-        if early == 0 || early >= base.max_constraints.min(order.len()) {
-            s.examined = 0;
-            return None;
-        }
-        let short = TestConfig {
-            max_constraints: early,
-            ..*base
-        };
-        let o = test(data, rbar, Some(bound), eps, order, &short, s);
-        let pruned = match o {
-            Outcome::Pruned { .. } => o,
-            Outcome::Feasible { .. } => {
-                let fine_short = TestConfig {
-                    max_constraints: early,
-                    ..self.cfg_fine
-                };
-                let coupled_prunes = match &s.chart {
-                    Some(ch) if s.lp.cons.len() >= 4 => matches!(
-                        coupled::test_system(data, rbar, bound, eps, order, &fine_short, ch, &s.lp.cons[4..], cs),
-                        CoupledOutcome::Pruned
-                    ),
-                    _ => false,
-                };
-                if !coupled_prunes {
-                    return None;
-                }
-                // Counted once per cube: here when it prunes, else by the whole system's coupled test.
-                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
-                self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
-                Outcome::Pruned {
-                    by: PrunedBy::Coupled,
-                    killer: u32::MAX,
-                }
-            }
-        };
-        let od = s.one_d_solves;
-        s.one_d_solves = 0;
-        Some((pruned, od, s.examined, None, None))
-    }
-
-    /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
-    fn test_cube(&self, c: V3, half: f64, eps: f64, s: &mut Scratch, cs: &mut CoupledScratch) -> CubeResult {
-        let (data, opts) = (self.data, self.opts);
-        let order = &self.ordering.order;
-        let (cfg, cfg_fine, cfg_lazy) = (self.cfg, self.cfg_fine, self.cfg_lazy);
-        let BatchCtx {
-            coupled_half,
-            in_region,
-            fixed_level,
-        } = self.batch;
-        let (best_r, best_t) = (self.best_r, self.best_t);
-        let rbar = rotation_from_rotvec(c);
-        let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
-        // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
-        // without them at depth ≥ 7, at a third less work per correspondence).
-        let base = if half < 1e-2 { &cfg_fine } else { &cfg };
-        let mut early_ex = 0;
-        if half <= coupled_half {
-            if let Some(pruned) = self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
-                return pruned;
-            }
-            early_ex = s.examined;
-        }
-        let o = test(data, &rbar, Some(&bound), eps, order, base, s);
-        // Counters of the cube test itself (the candidate scoring below reuses the scratch).
-        let (od, ex) = (s.one_d_solves, s.examined + early_ex);
-        s.one_d_solves = 0;
-        let mut cand = None;
-        let mut bounds = None;
-        let o = match o {
-            Outcome::Feasible { .. } if half <= coupled_half => {
-                // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
-                let outcome = match &s.chart {
-                    Some(ch) if s.lp.cons.len() >= 4 => {
-                        coupled::test_system(data, &rbar, &bound, eps, order, &cfg_fine, ch, &s.lp.cons[4..], cs)
-                    }
-                    _ => CoupledOutcome::Kept { s: None },
-                };
-                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
-                if matches!(outcome, CoupledOutcome::Pruned) {
-                    self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
-                }
-                match outcome {
-                    CoupledOutcome::Pruned => Outcome::Pruned {
-                        by: PrunedBy::Coupled,
-                        killer: u32::MAX,
-                    },
-                    CoupledOutcome::Kept { s: sv } => {
-                        // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
-                        // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
-                        // remove it. Only for the few cubes everything else keeps.
-                        let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
-                        if let Outcome::Pruned { by, killer } = lazy {
-                            return (
-                                Outcome::Pruned {
-                                    by: if by == PrunedBy::Lp { PrunedBy::Lazy } else { by },
-                                    killer,
-                                },
-                                od,
-                                ex,
-                                None,
-                                None,
-                            );
-                        }
-                        // Fixed-level stages reach rotations far from the best pose, where the correspondences
-                        // that matter need not be in the constraint prefix (sorted at the best pose): those
-                        // the LP's epipole violates at the centre go first in a second test.
-                        if fixed_level {
-                            if let Outcome::Feasible { t, .. } = lazy {
-                                let checked = if in_region { 256 } else { usize::MAX };
-                                if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
-                                    if let Outcome::Pruned { killer, .. } =
-                                        test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
-                                    {
-                                        return (
-                                            Outcome::Pruned {
-                                                by: PrunedBy::Lazy,
-                                                killer,
-                                            },
-                                            od,
-                                            ex,
-                                            None,
-                                            None,
-                                        );
-                                    }
-                                }
-                            }
-                        }
-                        if in_region {
-                            bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
-                        }
-                        // The coupled LP's most feasible rotation is a good upper-bound candidate.
-                        // (Scored after the batch, a bounded number of them: the exact fixed-rotation optimum
-                        // costs ~30 cube tests at N ≈ 1000, and flat valleys keep many cubes.)
-                        cand = sv.map(|sv| add(c, scale(sv, half)));
-                        o
-                    }
-                }
-            }
-            o => {
-                if in_region && matches!(o, Outcome::Feasible { .. }) {
-                    bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
-                }
-                o
-            }
-        };
-        s.one_d_solves = 0;
-        (o, od, ex, cand, bounds)
     }
 }
 
