@@ -10,11 +10,12 @@ use crate::abspose::search::{
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::UNLIMITED;
 use crate::geometry::*;
+use crate::relpose::certify::certify as run_certify;
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
 use crate::relpose::lens::{build_lens, LensResult};
 use crate::relpose::lp2d::{HalfPlane, Lp2, NeverSatisfied, Step};
-use crate::relpose::search::{certify as run_certify, SearchOptions};
+use crate::relpose::search::SearchOptions;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;

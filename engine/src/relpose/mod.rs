@@ -2,7 +2,8 @@
 //! camera 2, certified by a branch-and-bound over rotations whose per-cube test is an exact 2-variable LP for
 //! the epipole (docs/method.md §2–§8).
 //!
-//! - `search`: options, results, the constraint order, `certify` (initial estimate, then the search).
+//! - `search`: options, results, the constraint order; `certify`: the whole certification (initial estimate,
+//!   then the search).
 //! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap);
 //!   `staged_cube`: its per-cube tests.
 //! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
@@ -10,6 +11,7 @@
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
 //! - `initial`: the first upper bound. `region`, `region_stage`: the certified pose region (§8).
 
+pub mod certify;
 pub mod coupled;
 pub mod cube_test;
 pub mod fixed_rotation;
