@@ -13,8 +13,8 @@ use std::sync::atomic::Ordering as AtomicOrdering;
 
 impl StagedSearch<'_> {
     /// At coupled depths: the cube test and the coupled test on the first `coupled_early` correspondences of the
-    /// order (docs/method.md §3.4, "A shorter system first"). The cube's result when either prunes; None when
-    /// the cube must get the whole tests (`s.examined` then counts the correspondences this one examined).
+    /// order (docs/method.md §3.4, "A shorter system first"). The cube's result when either prunes; else the
+    /// cube must get the whole tests, and the correspondences examined here are returned for its counters.
     fn shorter_system_first(
         &self,
         rbar: &M3,
@@ -23,12 +23,11 @@ impl StagedSearch<'_> {
         base: &TestConfig,
         s: &mut Scratch,
         cs: &mut CoupledScratch,
-    ) -> Option<CubeResult> {
+    ) -> Result<CubeResult, u64> {
         let (data, order) = (self.data, &self.ordering.order);
         let early = self.opts.coupled_early;
         if early == 0 || early >= base.max_constraints.min(order.len()) {
-            s.examined = 0;
-            return None;
+            return Err(0);
         }
         let short = TestConfig {
             max_constraints: early,
@@ -50,7 +49,7 @@ impl StagedSearch<'_> {
                     _ => false,
                 };
                 if !coupled_prunes {
-                    return None;
+                    return Err(s.examined);
                 }
                 // Counted once per cube: here when it prunes, else by the whole system's coupled test.
                 self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
@@ -63,7 +62,7 @@ impl StagedSearch<'_> {
         };
         let od = s.one_d_solves;
         s.one_d_solves = 0;
-        Some((pruned, od, s.examined, None, None))
+        Ok((pruned, od, s.examined, None, None))
     }
 
     /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
@@ -84,10 +83,10 @@ impl StagedSearch<'_> {
         let base = if half < 1e-2 { &cfg_fine } else { &cfg };
         let mut early_ex = 0;
         if half <= coupled_half {
-            if let Some(pruned) = self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
-                return pruned;
+            match self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
+                Ok(pruned) => return pruned,
+                Err(examined) => early_ex = examined,
             }
-            early_ex = s.examined;
         }
         let o = test(data, &rbar, Some(&bound), eps, order, base, s);
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
