@@ -44,8 +44,16 @@ pub struct CoupledCounters {
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
 /// little with the corner; the exact check decides).
 const HEADROOM: f64 = 1.5;
-/// Relative growth of the chart box beyond the clipped polygon's bounding box (only a proven box is used).
-const BOX_GROWTH: f64 = 0.25;
+/// Relative growth of the chart box beyond the clipped polygon's bounding box, for the coupled test (only a
+/// proven box is used). The clipping by every cut is exact up to rounding, so a small growth is enough for the
+/// proof, and the remainder η of every row is proportional to the box (Lemma 8). Measured against 25 %, one
+/// thread: 1–11 % fewer cubes on the hard families (collinear N = 15: 3.1 → 2.5 s), 0.7 % on the 113 real
+/// pairs, statuses identical.
+const COUPLED_BOX_GROWTH: f64 = 0.01;
+/// The same for the region stage's translation bounds (`region::kept_cube_bounds`). Kept at 25 %: a tighter box
+/// there changes the region's path, and on one sacre_coeur pair no witness was found any more (AMBIGUOUS → an
+/// unpinned OPTIMAL at 3.9× the cost).
+pub const REGION_BOX_GROWTH: f64 = 0.25;
 
 /// Frame of the centre lens of one correspondence: e1 = v, e3 ∥ v × w̄, cos γ = v·w̄, sin γ = |v × w̄|.
 struct CentreFrame {
@@ -229,10 +237,15 @@ fn proven_empty(lp: &mut Lp2, p0: [f64; 2], pivot: &[HalfPlane; 4], cuts: &[Half
 }
 
 /// A box [x̄ ± X] × [ȳ ± Y] of the chart that provably holds every point of the system {pivot cuts, `cuts`}
-/// (docs/method.md §3.4, Lemma 7): chosen from an approximate clipping of the pivot polygon, grown by 25 %, then
-/// each of its four outsides proven empty by the incremental LP. None when a side could not be proven (or the
+/// (docs/method.md §3.4, Lemma 7): chosen from an approximate clipping of the pivot polygon, grown by the relative
+/// `growth`, then each of its four outsides proven empty by the incremental LP. None when a side could not be proven (or the
 /// clipping found nothing to bound). Returns (x̄, ȳ, X, Y).
-pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Option<(f64, f64, f64, f64)> {
+pub fn proven_box(
+    ch: &Chart,
+    cuts: &[HalfPlane],
+    growth: f64,
+    sc: &mut CoupledScratch,
+) -> Option<(f64, f64, f64, f64)> {
     sc.poly.clear();
     sc.poly.extend_from_slice(ch.polygon());
     // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
@@ -273,8 +286,8 @@ pub fn proven_box(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Op
     }
     let (xbar, ybar) = (0.5 * (xlo + xhi), 0.5 * (ylo + yhi));
     let pad = 1e-9 * (1.0 + xbar.abs() + ybar.abs());
-    let hx = 0.5 * (xhi - xlo) * (1.0 + BOX_GROWTH) + pad;
-    let hy = 0.5 * (yhi - ylo) * (1.0 + BOX_GROWTH) + pad;
+    let hx = 0.5 * (xhi - xlo) * (1.0 + growth) + pad;
+    let hy = 0.5 * (yhi - ylo) * (1.0 + growth) + pad;
     let p0 = ch.lowest_vertex();
     let sides = [
         ([-1.0, 0.0], xbar - hx),
@@ -386,7 +399,7 @@ pub fn test_system(
 ) -> CoupledOutcome {
     sc.counters.tests += 1;
     // 1. A box of the chart holding the zeroth-order feasible set (Lemma 7).
-    let (xbar, ybar, hx, hy) = match proven_box(ch, cuts, sc) {
+    let (xbar, ybar, hx, hy) = match proven_box(ch, cuts, COUPLED_BOX_GROWTH, sc) {
         Some(b) => b,
         None => return CoupledOutcome::Kept { s: None },
     };

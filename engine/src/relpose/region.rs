@@ -6,7 +6,7 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::relpose::coupled::{proven_box, CoupledScratch};
+use crate::relpose::coupled::{proven_box, CoupledScratch, REGION_BOX_GROWTH};
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
 use rayon::prelude::*;
@@ -135,7 +135,7 @@ fn kept_cube_translation(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> (Cu
         Some(ch) if s.lp.cons.len() >= 4 => ch,
         _ => return (CubeTranslation::Unbounded, None),
     };
-    let (xb, yb, hx, hy) = match proven_box(ch, &s.lp.cons[4..], cs) {
+    let (xb, yb, hx, hy) = match proven_box(ch, &s.lp.cons[4..], REGION_BOX_GROWTH, cs) {
         Some(b) => b,
         None => return (CubeTranslation::Unbounded, None),
     };
