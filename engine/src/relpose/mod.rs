@@ -7,10 +7,12 @@
 //! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap);
 //!   `staged_cube`: its per-cube tests.
 //! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
-//! - `coupled`: the coupled first-order cube test (§3.4). `lens`, `lp2d`: its geometric and LP primitives.
+//! - `coupled`: the coupled first-order cube test (§3.4), `box_lp` its LP over a box. `lens`, `lp2d`: the geometric
+//!   and LP primitives.
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
 //! - `initial`: the first upper bound. `region`, `region_stage`: the certified pose region (§8).
 
+pub mod box_lp;
 pub mod certify;
 pub mod coupled;
 pub mod cube_test;

@@ -1,0 +1,412 @@
+//! The coupled test's LP over a box (docs/method.md §3.4): rows c·z ≥ β in z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵,
+//! multipliers from our own revised simplex on the dual, and the Farkas check with rounding allowances that alone
+//! decides infeasibility.
+
+/// One row c·z ≥ β of the coupled LP, z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵.
+#[derive(Clone, Copy, Debug)]
+pub struct Row {
+    pub c: [f64; 5],
+    pub beta: f64,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+pub enum LpAnswer {
+    VerifiedInfeasible,
+    /// The dual simplex found multipliers, the certificate did not verify.
+    Unverified,
+    /// Feasible or unsolved.
+    Other,
+}
+
+/// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_multipliers`], infeasibility only when
+/// [`verify_box_lp`] accepts them.
+pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
+    match dual_simplex(rows).lambdas {
+        Some(l) if verify_box_lp(rows, &l) => LpAnswer::VerifiedInfeasible,
+        Some(_) => LpAnswer::Unverified,
+        None => LpAnswer::Other,
+    }
+}
+
+/// LU factorisation with partial pivoting of a 6×6 basis matrix, PB = LU (L unit lower, stored below the
+/// diagonal; U on and above it): one factorisation serves the three solves of a simplex iteration (the basic
+/// solution, the duals and the entering column), which had each eliminated from scratch (a sixth of the search
+/// time on small synthetic pairs, perf).
+struct Lu6 {
+    a: [[f64; 6]; 6],
+    perm: [usize; 6],
+}
+
+impl Lu6 {
+    /// None when a pivot is at most 1e-14 in magnitude (numerically singular).
+    fn factor(b: &[[f64; 6]; 6]) -> Option<Lu6> {
+        let mut a = *b;
+        let mut perm = [0, 1, 2, 3, 4, 5];
+        for col in 0..6 {
+            let piv = (col..6).max_by(|&i, &j| crate::bnb::cmp_f64(a[i][col].abs(), a[j][col].abs()))?;
+            if !(a[piv][col].abs() > 1e-14) {
+                return None;
+            }
+            a.swap(col, piv);
+            perm.swap(col, piv);
+            for i in col + 1..6 {
+                let f = a[i][col] / a[col][col];
+                a[i][col] = f;
+                if f != 0.0 {
+                    for k in col + 1..6 {
+                        a[i][k] -= f * a[col][k];
+                    }
+                }
+            }
+        }
+        Some(Lu6 { a, perm })
+    }
+
+    /// x with B x = r.
+    fn solve(&self, r: [f64; 6]) -> [f64; 6] {
+        let a = &self.a;
+        let mut x = self.perm.map(|p| r[p]);
+        for i in 1..6 {
+            for k in 0..i {
+                x[i] -= a[i][k] * x[k];
+            }
+        }
+        for i in (0..6).rev() {
+            for k in i + 1..6 {
+                x[i] -= a[i][k] * x[k];
+            }
+            x[i] /= a[i][i];
+        }
+        x
+    }
+
+    /// y with Bᵀ y = c (Bᵀ = Uᵀ Lᵀ P).
+    fn solve_transposed(&self, c: [f64; 6]) -> [f64; 6] {
+        let a = &self.a;
+        let mut w = c;
+        for i in 0..6 {
+            for k in 0..i {
+                w[i] -= a[k][i] * w[k];
+            }
+            w[i] /= a[i][i];
+        }
+        for i in (0..6).rev() {
+            for k in i + 1..6 {
+                w[i] -= a[k][i] * w[k];
+            }
+        }
+        let mut y = [0.0; 6];
+        for (i, &p) in self.perm.iter().enumerate() {
+            y[p] = w[i];
+        }
+        y
+    }
+}
+
+/// Multipliers λ ≥ 0 that make max over the box of Σλ_j(c_j·z − β_j) as negative as possible, if some make it
+/// negative: the dual LP  min Σ_k(μ⁺_k + μ⁻_k) − Σ_j λ_j β_j  s.t.  Σ_j λ_j c_j + μ⁺ − μ⁻ = 0, Σ_j λ_j = 1,
+/// λ, μ ≥ 0 (6 equality rows), by the revised simplex method from the basis {λ_0, the five μ cancelling c_0}.
+/// A heuristic: its answer is only trusted after [`verify_box_lp`]. At an optimum with a non-negative value the
+/// system is (numerically) feasible and the dual of this LP, max_z min_j (c_j·z − β_j) over the box, has its
+/// maximiser at z = −y[0..5] (y the simplex multipliers): returned as `point`.
+pub fn dual_simplex(rows: &[Row]) -> DualAnswer {
+    dual_simplex_from(rows, None)
+}
+
+/// [`dual_simplex`] started from the final basis of an earlier solve on a prefix of `rows` (the coupled test's
+/// prefix LP): its columns are columns of this LP too, so the basis stays primal feasible and the solve goes on
+/// where the prefix ended instead of from {λ_0, μ}.
+pub fn dual_simplex_from(rows: &[Row], warm: Option<&WarmBasis>) -> DualAnswer {
+    let none = DualAnswer {
+        lambdas: None,
+        point: None,
+        basis: None,
+    };
+    let m = rows.len();
+    if m == 0 {
+        return none;
+    }
+    // Rows scaled to unit ∞-norm (a positive scaling of a row scales its multiplier back).
+    let scale_of: Vec<f64> = rows
+        .iter()
+        .map(|r| 1.0 / r.c.iter().fold(r.beta.abs(), |acc, x| acc.max(x.abs())).max(1e-300))
+        .collect();
+    let ncol = m + 10;
+    let column = |j: usize| -> [f64; 6] {
+        if j < m {
+            let s = scale_of[j];
+            let c = rows[j].c;
+            [c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, 1.0]
+        } else {
+            let k = (j - m) / 2;
+            let mut a = [0.0; 6];
+            a[k] = if (j - m).is_multiple_of(2) { 1.0 } else { -1.0 };
+            a
+        }
+    };
+    let cost = |j: usize| -> f64 {
+        if j < m {
+            -rows[j].beta * scale_of[j]
+        } else {
+            1.0
+        }
+    };
+    let rhs = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    // The multipliers λ of a basis (unscaled; box multipliers dropped).
+    let multipliers = |basis: &[usize; 6], xb: &[f64; 6]| -> Vec<f64> {
+        let mut l = vec![0.0; m];
+        for (&j, &x) in basis.iter().zip(xb.iter()) {
+            if j < m {
+                l[j] = x.max(0.0) * scale_of[j];
+            }
+        }
+        l
+    };
+    // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k; or the prefix's, its box columns renumbered after this LP's rows
+    // (given up for the first one if it cannot be factored).
+    let cold = || {
+        let a0 = column(0);
+        let mut b = [0usize; 6];
+        for k in 0..5 {
+            b[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
+        }
+        b
+    };
+    let mut warm_start = matches!(warm, Some(w) if w.rows <= m);
+    let mut basis = match warm {
+        Some(w) if warm_start => w.basis.map(|j| if j < w.rows { j } else { j - w.rows + m }),
+        _ => cold(),
+    };
+    let mut best: Option<(f64, [usize; 6], [f64; 6])> = None;
+    let mut point = None;
+    for iter in 0..200 {
+        let mut bm = [[0.0; 6]; 6];
+        for (q, &j) in basis.iter().enumerate() {
+            let a = column(j);
+            for i in 0..6 {
+                bm[i][q] = a[i];
+            }
+        }
+        let Some(lu) = Lu6::factor(&bm) else {
+            if warm_start {
+                warm_start = false;
+                basis = cold();
+                continue;
+            }
+            return none;
+        };
+        warm_start = false;
+        let xb = lu.solve(rhs);
+        let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
+        if best.as_ref().is_none_or(|(o, _, _)| obj < *o) {
+            best = Some((obj, basis, xb));
+            // Any basis of negative objective is a Farkas certificate: stop at the first one that verifies
+            // (measured on real pairs: found at iteration ~5 of ~8 on average); one that does not verify is
+            // improved on as before.
+            if obj < 0.0 {
+                let l = multipliers(&basis, &xb);
+                if verify_box_lp(rows, &l) {
+                    return DualAnswer {
+                        lambdas: Some(l),
+                        point: None,
+                        basis: None,
+                    };
+                }
+            }
+        }
+        // Duals y: Bᵀ y = c_B.
+        let cb = [
+            cost(basis[0]),
+            cost(basis[1]),
+            cost(basis[2]),
+            cost(basis[3]),
+            cost(basis[4]),
+            cost(basis[5]),
+        ];
+        let y = lu.solve_transposed(cb);
+        // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
+        let bland = iter > 100;
+        let mut enter: Option<(usize, f64)> = None;
+        for j in 0..ncol {
+            if basis.contains(&j) {
+                continue;
+            }
+            let a = column(j);
+            let r = cost(j) - (0..6).map(|i| y[i] * a[i]).sum::<f64>();
+            if r < -1e-12 && (enter.is_none_or(|(_, rb)| r < rb) || (bland && enter.is_none())) {
+                enter = Some((j, r));
+                if bland {
+                    break;
+                }
+            }
+        }
+        let Some((je, _)) = enter else {
+            // Optimal: the dual of this LP is max y5 subject to c_j·(−y[0..5]) − β_j ≥ y5, |y_k| ≤ 1.
+            point = Some([0, 1, 2, 3, 4].map(|k| (-y[k]).clamp(-1.0, 1.0)));
+            break;
+        };
+        let d = lu.solve(column(je));
+        let mut leave: Option<(usize, f64)> = None;
+        for i in 0..6 {
+            if d[i] > 1e-12 {
+                let ratio = xb[i].max(0.0) / d[i];
+                if leave.is_none_or(|(_, rb)| ratio < rb) {
+                    leave = Some((i, ratio));
+                }
+            }
+        }
+        let Some((il, _)) = leave else { break };
+        basis[il] = je;
+    }
+    let last = WarmBasis { basis, rows: m };
+    match best {
+        Some((o, b, x)) if o < 0.0 => DualAnswer {
+            lambdas: Some(multipliers(&b, &x)),
+            point: None,
+            basis: Some(last),
+        },
+        _ => DualAnswer {
+            lambdas: None,
+            point,
+            basis: Some(last),
+        },
+    }
+}
+
+/// The basis a solve ended with, over an LP of `rows` rows (indices ≥ `rows` are the box multipliers).
+#[derive(Clone, Copy, Debug)]
+pub struct WarmBasis {
+    basis: [usize; 6],
+    rows: usize,
+}
+
+/// Result of [`dual_simplex`]: multipliers with a negative value (to be verified), or the LP's most feasible point.
+pub struct DualAnswer {
+    pub lambdas: Option<Vec<f64>>,
+    pub point: Option<[f64; 5]>,
+    /// The final basis, to warm-start a solve of a larger LP (None after a verified certificate).
+    pub basis: Option<WarmBasis>,
+}
+
+const U: f64 = f64::EPSILON; // unit roundoff ×2, deliberately generous
+
+/// Farkas check (docs/method.md §3.4): with λ ≥ 0, every feasible z has Σλ_j(c_j·z − β_j) ≥ 0; the maximum of
+/// that sum over the box is ‖Σλ_j c_j‖₁ − Σλ_j β_j, so a negative maximum (beyond the rounding of its
+/// evaluation) proves that no z of the box satisfies every row.
+pub fn verify_box_lp(rows: &[Row], lambdas: &[f64]) -> bool {
+    if rows.len() != lambdas.len() || lambdas.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
+        return false;
+    }
+    let mut c = [0.0f64; 5];
+    let (mut d, mut mag) = (0.0f64, 0.0f64);
+    for (r, &l) in rows.iter().zip(lambdas) {
+        if l == 0.0 {
+            continue;
+        }
+        for q in 0..5 {
+            c[q] += l * r.c[q];
+            mag += (l * r.c[q]).abs();
+        }
+        d += l * r.beta;
+        mag += (l * r.beta).abs();
+    }
+    let value = c.iter().map(|x| x.abs()).sum::<f64>() - d;
+    let err = 4.0 * (rows.len() as f64 + 8.0) * U * mag + 1e-300;
+    value.is_finite() && value + err < 0.0 && mag > 0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The basis factorisation against nalgebra's LU: both solves, on random and badly scaled matrices (and a
+    /// singular one refused).
+    #[test]
+    fn lu6_solves_match_nalgebra() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for k in 0..2000 {
+            let mut b = [[0.0; 6]; 6];
+            for row in b.iter_mut() {
+                for x in row.iter_mut() {
+                    // Simplex bases mix unit columns (the box multipliers) with dense ones.
+                    *x = if k % 3 == 0 && rng.gen_bool(0.5) {
+                        0.0
+                    } else {
+                        rng.gen_range(-1.0..1.0)
+                    };
+                }
+            }
+            if k % 3 == 0 {
+                for i in 0..6 {
+                    b[i][i] = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+                }
+            }
+            let r: [f64; 6] = std::array::from_fn(|_| rng.gen_range(-1.0..1.0));
+            let m = nalgebra::Matrix6::from_fn(|i, j| b[i][j]);
+            let rv = nalgebra::Vector6::from_column_slice(&r);
+            let (Some(x_ref), Some(y_ref)) = (m.lu().solve(&rv), m.transpose().lu().solve(&rv)) else {
+                continue;
+            };
+            let Some(lu) = Lu6::factor(&b) else {
+                assert!(m.determinant().abs() < 1e-10, "a regular matrix refused");
+                continue;
+            };
+            let (x, y) = (lu.solve(r), lu.solve_transposed(r));
+            let tol = 1e-9 * (1.0 + x_ref.amax().max(y_ref.amax()));
+            for i in 0..6 {
+                assert!((x[i] - x_ref[i]).abs() <= tol, "B x = r: {} vs {}", x[i], x_ref[i]);
+                assert!((y[i] - y_ref[i]).abs() <= tol, "Bᵀ y = r: {} vs {}", y[i], y_ref[i]);
+            }
+        }
+        let mut singular = [[1.0; 6]; 6];
+        singular[0][0] = 2.0;
+        assert!(Lu6::factor(&singular).is_none());
+    }
+
+    /// The Farkas check never accepts a certificate for a box LP that has a feasible point (random rows built
+    /// around a known point, random multipliers and the dual simplex's own).
+    #[test]
+    fn verifier_never_accepts_a_feasible_system() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let z0: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let m = rng.gen_range(3..30);
+            let rows: Vec<Row> = (0..m)
+                .map(|_| {
+                    let c = [0; 5].map(|_| rng.gen_range(-1.0..1.0));
+                    let v: f64 = (0..5).map(|q| c[q] * z0[q]).sum();
+                    Row {
+                        c,
+                        beta: v - rng.gen_range(0.0..1e-3),
+                    }
+                })
+                .collect();
+            let l: Vec<f64> = (0..m).map(|_| rng.gen_range(0.0..1.0)).collect();
+            assert!(!verify_box_lp(&rows, &l));
+            assert_ne!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+        }
+    }
+
+    /// An infeasible system (two opposite rows) is proven infeasible.
+    #[test]
+    fn infeasible_box_lp_is_proven() {
+        let rows = [
+            Row {
+                c: [1.0, 0.5, 0.0, 0.0, 0.2],
+                beta: 0.3,
+            },
+            Row {
+                c: [-1.0, -0.5, 0.0, 0.0, -0.2],
+                beta: 0.1,
+            },
+        ];
+        assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+        let rows = [Row {
+            c: [1.0, 0.0, 0.0, 0.0, 0.0],
+            beta: 1.5,
+        }];
+        assert_eq!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+    }
+}
