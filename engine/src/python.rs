@@ -148,6 +148,7 @@ fn certify<'py>(
                 "pivot_scan" => opts.pivot_scan = v.extract()?,
                 "directional_prefix" => opts.directional_prefix = v.extract()?,
                 "coupled_prefix" => opts.coupled_prefix = v.extract()?,
+                "coupled_shrink" => opts.coupled_shrink = v.extract()?,
                 "coupled_early" => opts.coupled_early = v.extract()?,
                 "coupled_raise_min_level" => opts.coupled_raise_min_level = v.extract()?,
                 "coupled_half_cap" => opts.coupled_half_cap = v.extract()?,

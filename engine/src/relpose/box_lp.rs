@@ -103,6 +103,179 @@ impl Lu6 {
     }
 }
 
+/// A standard-form LP  min Σ cost(j)·x_j  s.t.  Σ column(j)·x_j = rhs, x ≥ 0  with six equality rows, by
+/// columns: the dual problems of the box LP.
+trait Columns {
+    fn count(&self) -> usize;
+    fn column(&self, j: usize) -> [f64; 6];
+    fn cost(&self, j: usize) -> f64;
+}
+
+/// Where a run of [`revised_simplex`] ended.
+struct SimplexEnd {
+    /// The basis of lowest objective met (objective, basis, basic solution), if any factored.
+    best: Option<(f64, [usize; 6], [f64; 6])>,
+    /// The last basis (to warm-start a larger LP).
+    last: [usize; 6],
+    /// The simplex multipliers y at an optimum (None when the run stopped before one).
+    optimal_y: Option<[f64; 6]>,
+    /// `accept` stopped the run at `best`.
+    accepted: bool,
+}
+
+/// The revised simplex method (Dantzig's rule, Bland's after 100 iterations, at most 200), from a primal feasible
+/// `basis`; `cold` replaces it once if it cannot be factored. `accept` sees every basis that lowers the objective
+/// and may stop the run there. None when no basis could be factored.
+fn revised_simplex(
+    p: &impl Columns,
+    rhs: [f64; 6],
+    mut basis: [usize; 6],
+    cold: Option<[usize; 6]>,
+    mut accept: impl FnMut(&[usize; 6], &[f64; 6], f64) -> bool,
+) -> Option<SimplexEnd> {
+    let ncol = p.count();
+    let mut cold = cold;
+    let mut best: Option<(f64, [usize; 6], [f64; 6])> = None;
+    let mut optimal_y = None;
+    for iter in 0..200 {
+        let mut bm = [[0.0; 6]; 6];
+        for (q, &j) in basis.iter().enumerate() {
+            let a = p.column(j);
+            for i in 0..6 {
+                bm[i][q] = a[i];
+            }
+        }
+        let Some(lu) = Lu6::factor(&bm) else {
+            if let Some(c) = cold.take() {
+                basis = c;
+                continue;
+            }
+            return None;
+        };
+        cold = None;
+        let xb = lu.solve(rhs);
+        let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| p.cost(j) * x).sum();
+        if best.as_ref().is_none_or(|(o, _, _)| obj < *o) {
+            best = Some((obj, basis, xb));
+            if accept(&basis, &xb, obj) {
+                return Some(SimplexEnd {
+                    best,
+                    last: basis,
+                    optimal_y: None,
+                    accepted: true,
+                });
+            }
+        }
+        // Duals y: Bᵀ y = c_B.
+        let y = lu.solve_transposed(basis.map(|j| p.cost(j)));
+        // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
+        let bland = iter > 100;
+        let mut enter: Option<(usize, f64)> = None;
+        for j in 0..ncol {
+            if basis.contains(&j) {
+                continue;
+            }
+            let a = p.column(j);
+            let r = p.cost(j) - (0..6).map(|i| y[i] * a[i]).sum::<f64>();
+            if r < -1e-12 && (enter.is_none_or(|(_, rb)| r < rb) || (bland && enter.is_none())) {
+                enter = Some((j, r));
+                if bland {
+                    break;
+                }
+            }
+        }
+        let Some((je, _)) = enter else {
+            optimal_y = Some(y);
+            break;
+        };
+        let d = lu.solve(p.column(je));
+        let mut leave: Option<(usize, f64)> = None;
+        for i in 0..6 {
+            if d[i] > 1e-12 {
+                let ratio = xb[i].max(0.0) / d[i];
+                if leave.is_none_or(|(_, rb)| ratio < rb) {
+                    leave = Some((i, ratio));
+                }
+            }
+        }
+        let Some((il, _)) = leave else { break };
+        basis[il] = je;
+    }
+    Some(SimplexEnd {
+        best,
+        last: basis,
+        optimal_y,
+        accepted: false,
+    })
+}
+
+/// The box LP's rows as dual columns: λ_j (row j scaled to unit ∞-norm: a positive scaling of a row scales its
+/// multiplier back), then μ⁺_k, μ⁻_k (columns ±e_k, k < 5, cost 1), then the bound problem's θ when `objective`
+/// is given. The sixth row is Σλ = 1 for the feasibility dual, θ = 1 for the bound dual.
+struct DualColumns<'a> {
+    rows: &'a [Row],
+    scale_of: Vec<f64>,
+    objective: Option<[f64; 5]>,
+}
+
+impl<'a> DualColumns<'a> {
+    fn new(rows: &'a [Row], objective: Option<[f64; 5]>) -> Self {
+        let scale_of = rows
+            .iter()
+            .map(|r| 1.0 / r.c.iter().fold(r.beta.abs(), |acc, x| acc.max(x.abs())).max(1e-300))
+            .collect();
+        DualColumns {
+            rows,
+            scale_of,
+            objective,
+        }
+    }
+    /// The multipliers λ of a basis (unscaled; box and θ multipliers dropped).
+    fn multipliers(&self, basis: &[usize; 6], xb: &[f64; 6]) -> Vec<f64> {
+        let m = self.rows.len();
+        let mut l = vec![0.0; m];
+        for (&j, &x) in basis.iter().zip(xb.iter()) {
+            if j < m {
+                l[j] = x.max(0.0) * self.scale_of[j];
+            }
+        }
+        l
+    }
+}
+
+impl Columns for DualColumns<'_> {
+    fn count(&self) -> usize {
+        self.rows.len() + 10 + usize::from(self.objective.is_some())
+    }
+    fn column(&self, j: usize) -> [f64; 6] {
+        let m = self.rows.len();
+        if j < m {
+            let s = self.scale_of[j];
+            let c = self.rows[j].c;
+            let last = if self.objective.is_some() { 0.0 } else { 1.0 };
+            [c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, last]
+        } else if j < m + 10 {
+            let k = (j - m) / 2;
+            let mut a = [0.0; 6];
+            a[k] = if (j - m).is_multiple_of(2) { 1.0 } else { -1.0 };
+            a
+        } else {
+            let e = self.objective.unwrap_or([0.0; 5]);
+            [e[0], e[1], e[2], e[3], e[4], 1.0]
+        }
+    }
+    fn cost(&self, j: usize) -> f64 {
+        let m = self.rows.len();
+        if j < m {
+            -self.rows[j].beta * self.scale_of[j]
+        } else if j < m + 10 {
+            1.0
+        } else {
+            0.0
+        }
+    }
+}
+
 /// Multipliers λ ≥ 0 that make max over the box of Σλ_j(c_j·z − β_j) as negative as possible, if some make it
 /// negative: the dual LP  min Σ_k(μ⁺_k + μ⁻_k) − Σ_j λ_j β_j  s.t.  Σ_j λ_j c_j + μ⁺ − μ⁻ = 0, Σ_j λ_j = 1,
 /// λ, μ ≥ 0 (6 equality rows), by the revised simplex method from the basis {λ_0, the five μ cancelling c_0}.
@@ -126,150 +299,100 @@ pub fn dual_simplex_from(rows: &[Row], warm: Option<&WarmBasis>) -> DualAnswer {
     if m == 0 {
         return none;
     }
-    // Rows scaled to unit ∞-norm (a positive scaling of a row scales its multiplier back).
-    let scale_of: Vec<f64> = rows
-        .iter()
-        .map(|r| 1.0 / r.c.iter().fold(r.beta.abs(), |acc, x| acc.max(x.abs())).max(1e-300))
-        .collect();
-    let ncol = m + 10;
-    let column = |j: usize| -> [f64; 6] {
-        if j < m {
-            let s = scale_of[j];
-            let c = rows[j].c;
-            [c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, 1.0]
-        } else {
-            let k = (j - m) / 2;
-            let mut a = [0.0; 6];
-            a[k] = if (j - m).is_multiple_of(2) { 1.0 } else { -1.0 };
-            a
-        }
-    };
-    let cost = |j: usize| -> f64 {
-        if j < m {
-            -rows[j].beta * scale_of[j]
-        } else {
-            1.0
-        }
-    };
-    let rhs = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-    // The multipliers λ of a basis (unscaled; box multipliers dropped).
-    let multipliers = |basis: &[usize; 6], xb: &[f64; 6]| -> Vec<f64> {
-        let mut l = vec![0.0; m];
-        for (&j, &x) in basis.iter().zip(xb.iter()) {
-            if j < m {
-                l[j] = x.max(0.0) * scale_of[j];
-            }
-        }
-        l
-    };
+    let cols = DualColumns::new(rows, None);
     // Initial basis: λ_0 = 1 and μ∓_k = ±c_0k; or the prefix's, its box columns renumbered after this LP's rows
     // (given up for the first one if it cannot be factored).
-    let cold = || {
-        let a0 = column(0);
-        let mut b = [0usize; 6];
-        for k in 0..5 {
-            b[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
-        }
-        b
-    };
-    let mut warm_start = matches!(warm, Some(w) if w.rows <= m);
-    let mut basis = match warm {
-        Some(w) if warm_start => w.basis.map(|j| if j < w.rows { j } else { j - w.rows + m }),
-        _ => cold(),
-    };
-    let mut best: Option<(f64, [usize; 6], [f64; 6])> = None;
-    let mut point = None;
-    for iter in 0..200 {
-        let mut bm = [[0.0; 6]; 6];
-        for (q, &j) in basis.iter().enumerate() {
-            let a = column(j);
-            for i in 0..6 {
-                bm[i][q] = a[i];
-            }
-        }
-        let Some(lu) = Lu6::factor(&bm) else {
-            if warm_start {
-                warm_start = false;
-                basis = cold();
-                continue;
-            }
-            return none;
-        };
-        warm_start = false;
-        let xb = lu.solve(rhs);
-        let obj: f64 = basis.iter().zip(xb.iter()).map(|(&j, &x)| cost(j) * x).sum();
-        if best.as_ref().is_none_or(|(o, _, _)| obj < *o) {
-            best = Some((obj, basis, xb));
-            // Any basis of negative objective is a Farkas certificate: stop at the first one that verifies
-            // (measured on real pairs: found at iteration ~5 of ~8 on average); one that does not verify is
-            // improved on as before.
-            if obj < 0.0 {
-                let l = multipliers(&basis, &xb);
-                if verify_box_lp(rows, &l) {
-                    return DualAnswer {
-                        lambdas: Some(l),
-                        point: None,
-                        basis: None,
-                    };
-                }
-            }
-        }
-        // Duals y: Bᵀ y = c_B.
-        let cb = [
-            cost(basis[0]),
-            cost(basis[1]),
-            cost(basis[2]),
-            cost(basis[3]),
-            cost(basis[4]),
-            cost(basis[5]),
-        ];
-        let y = lu.solve_transposed(cb);
-        // Entering column: most negative reduced cost (Bland's smallest index after many iterations).
-        let bland = iter > 100;
-        let mut enter: Option<(usize, f64)> = None;
-        for j in 0..ncol {
-            if basis.contains(&j) {
-                continue;
-            }
-            let a = column(j);
-            let r = cost(j) - (0..6).map(|i| y[i] * a[i]).sum::<f64>();
-            if r < -1e-12 && (enter.is_none_or(|(_, rb)| r < rb) || (bland && enter.is_none())) {
-                enter = Some((j, r));
-                if bland {
-                    break;
-                }
-            }
-        }
-        let Some((je, _)) = enter else {
-            // Optimal: the dual of this LP is max y5 subject to c_j·(−y[0..5]) − β_j ≥ y5, |y_k| ≤ 1.
-            point = Some([0, 1, 2, 3, 4].map(|k| (-y[k]).clamp(-1.0, 1.0)));
-            break;
-        };
-        let d = lu.solve(column(je));
-        let mut leave: Option<(usize, f64)> = None;
-        for i in 0..6 {
-            if d[i] > 1e-12 {
-                let ratio = xb[i].max(0.0) / d[i];
-                if leave.is_none_or(|(_, rb)| ratio < rb) {
-                    leave = Some((i, ratio));
-                }
-            }
-        }
-        let Some((il, _)) = leave else { break };
-        basis[il] = je;
+    let a0 = cols.column(0);
+    let mut cold = [0usize; 6];
+    for k in 0..5 {
+        cold[k] = m + 2 * k + if a0[k] > 0.0 { 1 } else { 0 };
     }
-    let last = WarmBasis { basis, rows: m };
-    match best {
+    let (start, fallback) = match warm {
+        Some(w) if w.rows <= m => (w.basis.map(|j| if j < w.rows { j } else { j - w.rows + m }), Some(cold)),
+        _ => (cold, None),
+    };
+    // Any basis of negative objective is a Farkas certificate: stop at the first one that verifies (measured on
+    // real pairs: found at iteration ~5 of ~8 on average); one that does not verify is improved on as before.
+    let mut found = None;
+    let end = revised_simplex(&cols, [0.0, 0.0, 0.0, 0.0, 0.0, 1.0], start, fallback, |b, xb, obj| {
+        if obj < 0.0 {
+            let l = cols.multipliers(b, xb);
+            if verify_box_lp(rows, &l) {
+                found = Some(l);
+                return true;
+            }
+        }
+        false
+    });
+    let Some(end) = end else { return none };
+    if end.accepted {
+        return DualAnswer {
+            lambdas: found,
+            point: None,
+            basis: None,
+        };
+    }
+    let last = WarmBasis {
+        basis: end.last,
+        rows: m,
+    };
+    match end.best {
         Some((o, b, x)) if o < 0.0 => DualAnswer {
-            lambdas: Some(multipliers(&b, &x)),
+            lambdas: Some(cols.multipliers(&b, &x)),
             point: None,
             basis: Some(last),
         },
         _ => DualAnswer {
             lambdas: None,
-            point,
+            // Optimal: the dual of this LP is max y5 subject to c_j·(−y[0..5]) − β_j ≥ y5, |y_k| ≤ 1.
+            point: end.optimal_y.map(|y| [0, 1, 2, 3, 4].map(|k| (-y[k]).clamp(-1.0, 1.0))),
             basis: Some(last),
         },
+    }
+}
+
+/// A proven upper bound on e·z over the box LP's feasible set {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}, at most 1 for a unit
+/// coordinate vector e (docs/method.md §3.4, "A smaller box"). For any λ ≥ 0 and feasible z,
+/// e·z ≤ e·z + Σλ_j(c_j·z − β_j) ≤ ‖e + Σλ_j c_j‖₁ − Σλ_jβ_j; the multipliers come from the simplex method on the
+/// LP's dual (min Σ(μ⁺ + μ⁻) − Σλ_jβ_j s.t. Σλ_j c_j + μ⁺ − μ⁻ + θe = 0, θ = 1, started from θ and the μ that
+/// cancel e: the bound 1), and the bound is evaluated with an allowance for its rounding, like
+/// [`verify_box_lp`]. Any multipliers give a valid bound; the simplex only makes it tight.
+pub fn upper_bound_of(rows: &[Row], e: [f64; 5]) -> f64 {
+    let m = rows.len();
+    let cols = DualColumns::new(rows, Some(e));
+    let mut start = [0usize; 6];
+    for k in 0..5 {
+        start[k] = m + 2 * k + if e[k] > 0.0 { 1 } else { 0 };
+    }
+    start[5] = m + 10;
+    let trivial = e.iter().map(|x| x.abs()).sum::<f64>();
+    let end = revised_simplex(&cols, [0.0, 0.0, 0.0, 0.0, 0.0, 1.0], start, None, |_, _, _| false);
+    let Some(end) = end else {
+        return trivial;
+    };
+    let Some((_, b, xb)) = end.best else {
+        return trivial;
+    };
+    let lambdas = cols.multipliers(&b, &xb);
+    let mut c = e;
+    let (mut d, mut mag) = (0.0f64, trivial);
+    for (r, &l) in rows.iter().zip(&lambdas) {
+        if l == 0.0 {
+            continue;
+        }
+        for q in 0..5 {
+            c[q] += l * r.c[q];
+            mag += (l * r.c[q]).abs();
+        }
+        d += l * r.beta;
+        mag += (l * r.beta).abs();
+    }
+    let value = c.iter().map(|x| x.abs()).sum::<f64>() - d;
+    let err = 4.0 * (m as f64 + 8.0) * U * mag;
+    if value.is_finite() {
+        (value + err).min(trivial)
+    } else {
+        trivial
     }
 }
 
@@ -386,6 +509,88 @@ mod tests {
             let l: Vec<f64> = (0..m).map(|_| rng.gen_range(0.0..1.0)).collect();
             assert!(!verify_box_lp(&rows, &l));
             assert_ne!(solve_box_lp(&rows), LpAnswer::VerifiedInfeasible);
+        }
+    }
+
+    /// The bound on e·z never cuts off a feasible point (random systems around known points of the box), and it
+    /// is the LP's maximum on two-variable systems, against an independent vertex enumeration.
+    #[test]
+    fn upper_bound_holds_and_is_tight() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for case in 0..3000 {
+            let two_d = case % 2 == 0;
+            let active = if two_d { 2 } else { 5 };
+            let pts: Vec<[f64; 5]> = (0..4)
+                .map(|_| {
+                    let mut z = [0.0; 5];
+                    for q in 0..active {
+                        z[q] = rng.gen_range(-1.0..1.0);
+                    }
+                    z
+                })
+                .collect();
+            let m = rng.gen_range(1..25);
+            let rows: Vec<Row> = (0..m)
+                .map(|_| {
+                    let mut c = [0.0; 5];
+                    for q in 0..active {
+                        c[q] = rng.gen_range(-1.0..1.0) * 10f64.powi(rng.gen_range(-3..3));
+                    }
+                    let lowest = pts
+                        .iter()
+                        .map(|z| (0..5).map(|q| c[q] * z[q]).sum::<f64>())
+                        .fold(f64::INFINITY, f64::min);
+                    Row {
+                        c,
+                        beta: lowest - rng.gen_range(0.0..1e-2) * c.iter().map(|x| x.abs()).sum::<f64>(),
+                    }
+                })
+                .collect();
+            let q = rng.gen_range(0..active);
+            let sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let mut e = [0.0; 5];
+            e[q] = sign;
+            let ub = upper_bound_of(&rows, e);
+            let best_point = pts.iter().map(|z| sign * z[q]).fold(f64::NEG_INFINITY, f64::max);
+            assert!(
+                ub >= best_point,
+                "case {case}: bound {ub} below the feasible {best_point}"
+            );
+            assert!(ub <= 1.0);
+            if two_d {
+                // Vertices of {rows, box} in (z0, z1): pairwise intersections of the boundary lines.
+                let mut lines: Vec<([f64; 2], f64)> = rows.iter().map(|r| ([r.c[0], r.c[1]], r.beta)).collect();
+                for (a, b) in [
+                    ([1.0, 0.0], -1.0),
+                    ([-1.0, 0.0], -1.0),
+                    ([0.0, 1.0], -1.0),
+                    ([0.0, -1.0], -1.0),
+                ] {
+                    lines.push((a, b));
+                }
+                let mut exact = f64::NEG_INFINITY;
+                for i in 0..lines.len() {
+                    for j in i + 1..lines.len() {
+                        let ((a, b), (c, d)) = (lines[i], lines[j]);
+                        let det = a[0] * c[1] - a[1] * c[0];
+                        if det.abs() < 1e-12 {
+                            continue;
+                        }
+                        let x = (b * c[1] - a[1] * d) / det;
+                        let y = (a[0] * d - b * c[0]) / det;
+                        let ok = lines
+                            .iter()
+                            .all(|(g, h)| g[0] * x + g[1] * y >= h - 1e-9 * (1.0 + h.abs()));
+                        if ok {
+                            exact = exact.max(sign * if q == 0 { x } else { y });
+                        }
+                    }
+                }
+                assert!(
+                    (ub - exact).abs() <= 1e-7,
+                    "case {case}: bound {ub}, LP maximum {exact}"
+                );
+            }
         }
     }
 

@@ -14,7 +14,7 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::relpose::box_lp::{dual_simplex, dual_simplex_from, verify_box_lp, Row};
+use crate::relpose::box_lp::{dual_simplex, dual_simplex_from, upper_bound_of, verify_box_lp, Row};
 use crate::relpose::cube_test::{inflate, relaxed_system, Chart, Data, Directional, Frame, TestConfig};
 use crate::relpose::lp2d::{HalfPlane, Lp2, Step};
 
@@ -33,6 +33,8 @@ pub struct CoupledCounters {
     pub fallbacks: u64,
     /// Pruned by the LP of the first `coupled_prefix` correspondences alone (counted in `pruned` too).
     pub pruned_by_prefix: u64,
+    /// Tests whose box was shrunk by the LP's own bounds and the LP solved again.
+    pub shrunk: u64,
 }
 
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
@@ -92,6 +94,7 @@ impl CentreFrame {
 }
 
 /// The linear family of one corner: g = v × n, ℓ (λ(s) = s·ℓ) and the bounds the validity check needs.
+#[derive(Clone, Copy)]
 struct Family {
     g: V3,
     ell: V3,
@@ -137,15 +140,7 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
 
 /// The coupled cuts of both corners of correspondence (v, v') as LP rows; a corner whose family cannot be built
 /// or verified gives None (the correspondence then contributes its zeroth-order cuts).
-fn coupled_rows(
-    v: V3,
-    ubar: V3,
-    sin_a: f64,
-    dir: &Directional,
-    lm: f64,
-    kappa: f64,
-    chart: &BoxChart,
-) -> [Option<Row>; 2] {
+fn coupled_rows(v: V3, ubar: V3, sin_a: f64, dir: &Directional, lm: f64, kappa: f64) -> [Option<(V3, Family)>; 2] {
     let Some(f) = CentreFrame::new(v, scale(ubar, -1.0)) else {
         return [None, None];
     };
@@ -162,8 +157,13 @@ fn coupled_rows(
         let n = f.corner(sa, sb, side)?;
         let fam = family(&f, n, dir)?;
         family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
-        Some(row_of(n, &fam, chart))
+        Some((n, fam))
     })
+}
+
+/// η = λ_m (X|g·f1| + Y|g·f2|) ≥ |λ(s)(g·dt)| over the box (Lemma 8).
+fn family_eta(fam: &Family, chart: &BoxChart) -> f64 {
+    fam.lam_max * (chart.hx * dot(fam.g, chart.frame.f1).abs() + chart.hy * dot(fam.g, chart.frame.f2).abs())
 }
 
 /// N(δ)·t = n·t̄ + X(n·f1)x' + Y(n·f2)y' + λ(s)(g·t̄) + λ(s)(g·dt) with |λ(s)(g·dt)| ≤ η (Lemma 8).
@@ -174,7 +174,7 @@ fn row_of(n: V3, fam: &Family, chart: &BoxChart) -> Row {
     let gt = dot(fam.g, tb);
     let cs = scale(fam.ell, gt);
     let constant = dot(n, tb);
-    let eta = fam.lam_max * (chart.hx * dot(fam.g, fr.f1).abs() + chart.hy * dot(fam.g, fr.f2).abs());
+    let eta = family_eta(fam, chart);
     let round = 1e-12 * (constant.abs() + cx.abs() + cy.abs() + cs[0].abs() + cs[1].abs() + cs[2].abs() + eta) + 1e-300;
     Row {
         c: [cx, cy, cs[0], cs[1], cs[2]],
@@ -183,8 +183,11 @@ fn row_of(n: V3, fam: &Family, chart: &BoxChart) -> Row {
 }
 
 /// The proven chart box: every epipole of the zeroth-order system has x ∈ [x̄ ± X], y ∈ [ȳ ± Y].
+#[derive(Clone, Copy)]
 struct BoxChart {
     frame: Frame,
+    xbar: f64,
+    ybar: f64,
     hx: f64,
     hy: f64,
     t_bar: V3,
@@ -319,6 +322,7 @@ pub struct CoupledScratch {
     /// The cuts that clipped the polygon in `proven_box`.
     clipping: Vec<HalfPlane>,
     rows: Vec<Row>,
+    sources: Vec<RowSource>,
     lp: Lp2,
     pub counters: CoupledCounters,
 }
@@ -330,6 +334,7 @@ impl CoupledScratch {
             tmp: vec![],
             clipping: vec![],
             rows: vec![],
+            sources: vec![],
             lp: Lp2::new(),
             counters: CoupledCounters::default(),
         }
@@ -377,6 +382,51 @@ pub fn test(
     out
 }
 
+/// Where a row of the coupled LP comes from: a verified corner family (its normal n̄), or a zeroth-order cut of a
+/// correspondence whose families did not both verify. Rows are rebuilt from these over a smaller box.
+#[derive(Clone, Copy)]
+enum RowSource {
+    Family(V3, Family),
+    Cut(HalfPlane),
+}
+
+impl RowSource {
+    /// The remainder η its row carries over `chart` (0 for a cut).
+    fn eta(&self, chart: &BoxChart) -> f64 {
+        match self {
+            RowSource::Family(_, fam) => family_eta(fam, chart),
+            RowSource::Cut(_) => 0.0,
+        }
+    }
+    fn row(&self, chart: &BoxChart) -> Row {
+        match self {
+            RowSource::Family(n, fam) => row_of(*n, fam, chart),
+            // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
+            RowSource::Cut(h) => Row {
+                c: [h.a[0] * chart.hx, h.a[1] * chart.hy, 0.0, 0.0, 0.0],
+                beta: -(h.b + h.a[0] * chart.xbar + h.a[1] * chart.ybar)
+                    - 1e-12 * (1.0 + h.b.abs() + (h.a[0] * chart.xbar).abs() + (h.a[1] * chart.ybar).abs()),
+            },
+        }
+    }
+}
+
+/// The chart box (x̄ ± X, ȳ ± Y) as the rows see it.
+fn box_chart(frame: Frame, xbar: f64, ybar: f64, hx: f64, hy: f64) -> BoxChart {
+    let t_bar = axpy(ybar, frame.f2, axpy(xbar, frame.f1, frame.n0));
+    BoxChart {
+        frame,
+        xbar,
+        ybar,
+        hx,
+        hy,
+        t_bar,
+    }
+}
+
+/// A round is only worth its re-solve when the box's y-side shrinks at least this much (relative).
+const SHRINK_MIN: f64 = 0.8;
+
 /// The coupled test given the cube's zeroth-order system: its chart and every non-pivot cut (as the cube test
 /// just built them: `feasibility::Scratch::chart` and `lp.cons[4..]` after a feasible test).
 #[allow(clippy::too_many_arguments)]
@@ -397,9 +447,7 @@ pub fn test_system(
         Some(b) => b,
         None => return CoupledOutcome::Kept { s: None },
     };
-    let frame = ch.frame;
-    let t_bar = axpy(ybar, frame.f2, axpy(xbar, frame.f1, frame.n0));
-    let bchart = BoxChart { frame, hx, hy, t_bar };
+    let mut bchart = box_chart(ch.frame, xbar, ybar, hx, hy);
 
     // 2. Rows: two coupled corners per correspondence, else its zeroth-order cuts as constant rows.
     let a = inflate(eps);
@@ -409,6 +457,7 @@ pub fn test_system(
     let lm = dir.sigma * (0..3).map(|r| norm(dir.k[r])).sum::<f64>() * (1.0 + 1e-12);
     let kappa = dir.kappa + 1e-12 * lm;
     sc.rows.clear();
+    sc.sources.clear();
     let limit = cfg.max_constraints.min(order.len());
     // A subset of the rows is a relaxation of the whole LP (the box and the rows of one correspondence do not
     // depend on the others), so its verified infeasibility prunes: try the first `coupled_prefix`
@@ -433,24 +482,64 @@ pub fn test_system(
         }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
-        let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa, &bchart);
-        for r in [r1, r2].into_iter().flatten() {
-            sc.rows.push(r);
+        let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa);
+        for (n, fam) in [r1, r2].into_iter().flatten() {
+            let src = RowSource::Family(n, fam);
+            sc.rows.push(src.row(&bchart));
+            sc.sources.push(src);
         }
         if r1.is_none() || r2.is_none() {
             sc.counters.fallbacks += 1;
             for h in cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
-                // h: a·(x, y) + b ≥ 0 with x = x̄ + X x', y = ȳ + Y y'.
-                sc.rows.push(Row {
-                    c: [h.a[0] * hx, h.a[1] * hy, 0.0, 0.0, 0.0],
-                    beta: -(h.b + h.a[0] * xbar + h.a[1] * ybar)
-                        - 1e-12 * (1.0 + h.b.abs() + (h.a[0] * xbar).abs() + (h.a[1] * ybar).abs()),
-                });
+                let src = RowSource::Cut(*h);
+                sc.rows.push(src.row(&bchart));
+                sc.sources.push(src);
             }
         }
     }
     // 3. The LP.
-    let dual = dual_simplex_from(&sc.rows, warm.as_ref());
+    let mut dual = dual_simplex_from(&sc.rows, warm.as_ref());
+    for _ in 0..cfg.coupled_shrink {
+        if dual.lambdas.is_some() {
+            break;
+        }
+        // Worth it only when the LP's most feasible point needs the remainders η: if it satisfies every row even
+        // without them, no smaller box is likely to make the LP infeasible (efficiency only).
+        let needs_eta = match dual.point {
+            Some(z) => sc.rows.iter().zip(sc.sources.iter()).any(|(r, src)| {
+                let slack: f64 = (0..5).map(|q| r.c[q] * z[q]).sum::<f64>() - r.beta;
+                slack < src.eta(&bchart)
+            }),
+            None => true,
+        };
+        if !needs_eta {
+            break;
+        }
+        // 4. A smaller box (Lemma 8'): the LP's own bounds on y' hold every epipole, and η shrinks with the box;
+        //    rebuild the rows over it and solve again. Only y: x is the coordinate across the pivot's epipolar
+        //    plane (the chart's f1 is the normal of the pivot's (v, w̄) plane), which the pivot's own cuts already
+        //    bound tightly; y runs along it, where the zeroth-order cuts of the other correspondences meet at
+        //    shallow angles and the box is long (measured: the coupled LP's y-range is 4–25 % of the box at the
+        //    deep depths of a quarter-patch pair, its x-range 25–100 %; bounding x too found no further cubes).
+        let hi = upper_bound_of(&sc.rows, [0.0, 1.0, 0.0, 0.0, 0.0]);
+        let lo = -upper_bound_of(&sc.rows, [0.0, -1.0, 0.0, 0.0, 0.0]);
+        let w = 0.5 * (hi - lo);
+        // lo > hi: empty in exact terms too, but left to the check of a solve's certificate (rare).
+        if !(lo <= hi && w < SHRINK_MIN) {
+            break;
+        }
+        sc.counters.shrunk += 1;
+        let b = bchart;
+        // y = ȳ + Y y' with y' ∈ [lo, hi]: the new centre and half-width, padded for their rounding.
+        let yb2 = b.ybar + b.hy * 0.5 * (hi + lo);
+        let hy2 = b.hy * w + 1e-12 * (yb2.abs() + b.hy) + 1e-300;
+        bchart = box_chart(b.frame, b.xbar, yb2, b.hx, hy2);
+        sc.rows.clear();
+        for src in sc.sources.iter() {
+            sc.rows.push(src.row(&bchart));
+        }
+        dual = dual_simplex(&sc.rows);
+    }
     match dual.lambdas {
         Some(l) if verify_box_lp(&sc.rows, &l) => {
             sc.counters.pruned += 1;

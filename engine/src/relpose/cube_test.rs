@@ -46,6 +46,9 @@ pub struct TestConfig {
     /// The coupled test first solves the LP of the first `coupled_prefix` correspondences of the order alone
     /// (0 = always the whole system).
     pub coupled_prefix: usize,
+    /// Rounds of the coupled test's box shrinking by its own LP bounds when the whole system is feasible
+    /// (docs/method.md §3.4, "A smaller box"; 0 = none).
+    pub coupled_shrink: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -33,6 +33,7 @@ pub const WITNESS_CFG: TestConfig = TestConfig {
     pivot_scan: 12,
     directional_prefix: 0,
     coupled_prefix: 0,
+    coupled_shrink: 0,
 };
 
 #[derive(Clone, Copy, Debug)]

@@ -47,6 +47,8 @@ pub struct SearchOptions {
     pub directional_prefix: usize,
     /// The coupled test tries the LP of the first `coupled_prefix` correspondences of the order first (0 = off).
     pub coupled_prefix: usize,
+    /// Rounds of the coupled test's box shrinking (docs/method.md §3.4, "A smaller box"; 0 = off).
+    pub coupled_shrink: usize,
     /// At coupled depths, the zeroth-order LP and the coupled test first run on the first `coupled_early`
     /// correspondences of the order (0 = off).
     pub coupled_early: usize,
@@ -92,6 +94,7 @@ impl Default for SearchOptions {
             pivot_scan: 1,
             directional_prefix: 8,
             coupled_prefix: 8,
+            coupled_shrink: 2,
             coupled_early: 24,
             coupled_raise_min_level: COUPLED_RAISE_MIN_LEVEL,
             coupled_half_cap: COUPLED_HALF_CAP,
@@ -182,6 +185,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             pivot_scan: 1,
             directional_prefix: 0,
             coupled_prefix: 0,
+            coupled_shrink: 0,
         }
     } else {
         TestConfig {
@@ -197,6 +201,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             // most of the cube reduction at a fraction of its cost.
             directional_prefix: opts.directional_prefix,
             coupled_prefix: opts.coupled_prefix,
+            coupled_shrink: opts.coupled_shrink,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
             max_constraints: opts.max_constraints.max(1),

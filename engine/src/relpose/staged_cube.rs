@@ -39,6 +39,7 @@ impl StagedSearch<'_> {
             Outcome::Feasible { .. } => {
                 let fine_short = TestConfig {
                     max_constraints: early,
+                    coupled_shrink: 0,
                     ..self.cfg_fine
                 };
                 let coupled_prunes = match &s.chart {
