@@ -33,8 +33,11 @@ pub struct CoupledCounters {
     pub fallbacks: u64,
     /// Pruned by the LP of the first `coupled_prefix` correspondences alone (counted in `pruned` too).
     pub pruned_by_prefix: u64,
-    /// Tests whose box was shrunk by the LP's own bounds and the LP solved again.
+    /// Rounds in which the box was shrunk by the LP's own bounds and the LP solved again.
     pub shrunk: u64,
+    /// Tests with at least one such round, and those of them that then pruned.
+    pub shrink_tests: u64,
+    pub shrink_pruned: u64,
 }
 
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
@@ -499,6 +502,7 @@ pub fn test_system(
     }
     // 3. The LP.
     let mut dual = dual_simplex_from(&sc.rows, warm.as_ref());
+    let shrunk_before = sc.counters.shrunk;
     for _ in 0..cfg.coupled_shrink {
         if dual.lambdas.is_some() {
             break;
@@ -540,9 +544,12 @@ pub fn test_system(
         }
         dual = dual_simplex(&sc.rows);
     }
+    let shrunk = sc.counters.shrunk > shrunk_before;
+    sc.counters.shrink_tests += u64::from(shrunk);
     match dual.lambdas {
         Some(l) if verify_box_lp(&sc.rows, &l) => {
             sc.counters.pruned += 1;
+            sc.counters.shrink_pruned += u64::from(shrunk);
             CoupledOutcome::Pruned
         }
         Some(_) => {

@@ -10,7 +10,8 @@
 //! - `coupled`: the coupled first-order cube test (§3.4), `box_lp` its LP over a box. `lens`, `lp2d`: the geometric
 //!   and LP primitives.
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
-//! - `initial`: the first upper bound. `region`, `region_stage`: the certified pose region (§8).
+//! - `initial`: the first upper bound. `region`, `region_cubes`, `region_stage`: the certified pose region (§8): its
+//!   bounds and witnesses, its cube bookkeeping, its stage of the search.
 
 pub mod box_lp;
 pub mod certify;
@@ -21,6 +22,7 @@ pub mod initial;
 pub mod lens;
 pub mod lp2d;
 pub mod region;
+pub mod region_cubes;
 pub mod region_stage;
 pub mod search;
 pub mod staged;

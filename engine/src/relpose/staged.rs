@@ -12,7 +12,7 @@ use crate::relpose::coupled::CoupledScratch;
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, Extents, RegionSpec};
-use crate::relpose::region_stage::{live_extents, restore_settled, settled_extents, Settled};
+use crate::relpose::region_cubes::{live_extents, restore_settled, settled_extents, Settled};
 use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
@@ -29,6 +29,8 @@ pub(crate) type KeptInfo = (Option<V3>, Option<region::CubeBounds>);
 #[derive(Clone, Copy, Default)]
 pub(crate) struct BatchCtx {
     pub(crate) coupled_half: f64,
+    /// The coupled test may shrink its box (docs/method.md §3.4, Lemma 8′): on unless it has not paid at the depth.
+    pub(crate) shrink: bool,
     pub(crate) in_region: bool,
     pub(crate) fixed_level: bool,
 }
@@ -42,6 +44,10 @@ pub(crate) struct DepthUsage {
     cubes_per_depth: Vec<(u64, u64)>,
     pub(crate) tests: AtomicU64,
     pub(crate) pruned: AtomicU64,
+    /// Coupled tests that shrank their box, and those of them that then pruned (per depth, in the current stage).
+    shrink_per_depth: Vec<(u64, u64)>,
+    pub(crate) shrink_tests: AtomicU64,
+    pub(crate) shrink_pruned: AtomicU64,
 }
 
 /// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
@@ -59,10 +65,22 @@ const SPLIT_RATE: u64 = 200;
 const COUPLED_TRIAL: u64 = 512;
 const COUPLED_MIN_RATE: f64 = 0.6;
 
+/// Shrinking tests at a depth before their success decides, and the share of them that must then prune: a shrink
+/// costs about two more solves of the coupled LP, a success saves the tests of eight children. A safety valve
+/// (measured: 35–95 % of the shrinking tests prune on the hard families and sacre_coeur pairs, so it rarely acts).
+const SHRINK_TRIAL: u64 = 256;
+const SHRINK_MIN_RATE: f64 = 0.2;
+
 impl DepthUsage {
     fn pays(&self, depth: usize) -> bool {
         match self.coupled_per_depth.get(depth) {
             Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
+            _ => true,
+        }
+    }
+    fn shrink_pays(&self, depth: usize) -> bool {
+        match self.shrink_per_depth.get(depth) {
+            Some(&(t, p)) if t >= SHRINK_TRIAL => p as f64 >= SHRINK_MIN_RATE * t as f64,
             _ => true,
         }
     }
@@ -79,6 +97,11 @@ impl DepthUsage {
             self.pruned.swap(0, AtomicOrdering::Relaxed),
         );
         add_at(&mut self.coupled_per_depth, depth, coupled);
+        let shrink = (
+            self.shrink_tests.swap(0, AtomicOrdering::Relaxed),
+            self.shrink_pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.shrink_per_depth, depth, shrink);
     }
 }
 
@@ -349,6 +372,7 @@ impl CubeProblem for StagedSearch<'_> {
         }
         self.batch = BatchCtx {
             coupled_half,
+            shrink: self.depth_usage.shrink_pays(depth),
             in_region: self.stage == Stage::Region,
             fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
         };

@@ -7,7 +7,7 @@ use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
 use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::region;
-use crate::relpose::region_stage::violated_first;
+use crate::relpose::region_cubes::violated_first;
 use crate::relpose::staged::{BatchCtx, CubeResult, StagedSearch};
 use std::sync::atomic::Ordering as AtomicOrdering;
 
@@ -73,6 +73,7 @@ impl StagedSearch<'_> {
         let (cfg, cfg_fine, cfg_lazy) = (self.cfg, self.cfg_fine, self.cfg_lazy);
         let BatchCtx {
             coupled_half,
+            shrink,
             in_region,
             fixed_level,
         } = self.batch;
@@ -98,12 +99,24 @@ impl StagedSearch<'_> {
         let o = match o {
             Outcome::Feasible { .. } if half <= coupled_half => {
                 // The cube test just built the zeroth-order system (its chart and cuts): reuse it.
+                let cfg_coupled = TestConfig {
+                    coupled_shrink: if shrink { cfg_fine.coupled_shrink } else { 0 },
+                    ..cfg_fine
+                };
+                let (shrink_tests, shrink_pruned) = (cs.counters.shrink_tests, cs.counters.shrink_pruned);
                 let outcome = match &s.chart {
                     Some(ch) if s.lp.cons.len() >= 4 => {
-                        coupled::test_system(data, &rbar, &bound, eps, order, &cfg_fine, ch, &s.lp.cons[4..], cs)
+                        coupled::test_system(data, &rbar, &bound, eps, order, &cfg_coupled, ch, &s.lp.cons[4..], cs)
                     }
                     _ => CoupledOutcome::Kept { s: None },
                 };
+                let usage = &self.depth_usage;
+                usage
+                    .shrink_tests
+                    .fetch_add(cs.counters.shrink_tests - shrink_tests, AtomicOrdering::Relaxed);
+                usage
+                    .shrink_pruned
+                    .fetch_add(cs.counters.shrink_pruned - shrink_pruned, AtomicOrdering::Relaxed);
                 self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
                 if matches!(outcome, CoupledOutcome::Pruned) {
                     self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);

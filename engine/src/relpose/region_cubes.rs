@@ -1,0 +1,127 @@
+//! The certified region's cube bookkeeping (docs/method.md §8.1–§8.4), shared by the staged search and its
+//! region stage: cubes settled inside both thresholds, the translation bounds live cubes inherit from their
+//! parents, the extents over settled and live cubes; and the constraint order for cubes far from the best pose.
+
+use crate::bnb::queue::CubeQueue;
+use crate::geometry::*;
+use crate::relpose::cube_test::Data;
+use crate::relpose::region::{self, Extents};
+
+/// A region-stage survivor within both thresholds settles once its own rotation radius is at most this fraction
+/// of the rotation threshold.
+pub const SETTLE_RADIUS: f64 = 0.125;
+/// Unsettled live cubes above which the region stage ends undecided (no witness, not pinned down).
+pub const REGION_MAX_LIVE: usize = 60_000;
+
+/// A survivor of the region stage whose bounds are within both thresholds (its translation bound relative to
+/// `t_ref`, the best centre of its time).
+pub struct Settled {
+    pub centre: V3,
+    pub depth: usize,
+    pub half: f64,
+    pub translation: f64,
+    pub t_ref: V3,
+}
+
+/// Extents of the settled cubes relative to the pose (r, t): rotation recomputed, translation moved by the
+/// triangle inequality from the reference it was bounded against.
+pub fn settled_extents(settled: &[Settled], r: &M3, t: V3) -> Extents {
+    let (mut rot, mut tra): (f64, f64) = (0.0, 0.0);
+    for st in settled {
+        rot = rot.max(region::rotation_extent(r, &[(st.centre, st.half)]));
+        tra = tra.max(st.translation + angle(normalize(st.t_ref), normalize(t)));
+    }
+    Extents {
+        rotation: rot.min(std::f64::consts::PI),
+        translation: tra.min(std::f64::consts::PI),
+    }
+}
+
+/// Settled cubes back into the queue, as the survivors they are (subdivided at their depth).
+pub fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
+    settled.sort_by_key(|s| s.depth);
+    let mut k = 0;
+    while k < settled.len() {
+        let d = settled[k].depth;
+        let group: Vec<V3> = settled[k..]
+            .iter()
+            .take_while(|s| s.depth == d)
+            .map(|s| s.centre)
+            .collect();
+        k += group.len();
+        queue.subdivide(d, &group);
+    }
+    settled.clear();
+}
+
+/// The constraint order with correspondences that epipole `t` violates at rotation `r` (exact error above
+/// `level`; at most 32, the worst first) in front; None when it violates none. Checked on every correspondence, or
+/// on an even spread of at most `max_checked` of them (it runs for every kept cube; a proof of inconsistency can
+/// hinge on a few correspondences, a region's edge rarely does).
+pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max_checked: usize) -> Option<Vec<u32>> {
+    let t = normalize(t);
+    let n = data.v.len();
+    let stride = n.div_ceil(max_checked.max(1)).max(1);
+    let mut viol: Vec<(f64, u32)> = (0..n)
+        .step_by(stride)
+        .filter_map(|i| {
+            let u = mat_t_vec(r, data.vp[i]);
+            // The exact membership test decides; the violated ones are sorted by how far t is from their
+            // epipolar plane (sine of the angle to the plane of v and u): the order is efficiency, never
+            // soundness. Measured against the closed-form error (8 atan2 per correspondence) on the 113 real
+            // pairs: 3 % less CPU, 0.16 % more cubes.
+            if crate::relpose::lens::reachable(data.v[i], u, t, level, level) {
+                return None;
+            }
+            let c = cross(data.v[i], u);
+            Some((dot(t, c).abs() / norm(c).max(1e-300), i as u32))
+        })
+        .collect();
+    if viol.is_empty() {
+        return None;
+    }
+    viol.sort_by(|a, b| b.0.total_cmp(&a.0));
+    viol.truncate(32);
+    let mut first: Vec<u32> = viol.iter().map(|&(_, i)| i).collect();
+    first.extend(order.iter().copied().filter(|i| !viol.iter().any(|&(_, j)| j == *i)));
+    Some(first)
+}
+
+/// A cube's bound on the translation angle, π when it has none.
+pub fn translation_bound(t: region::CubeTranslation) -> f64 {
+    match t {
+        region::CubeTranslation::Within(a) => a,
+        _ => std::f64::consts::PI,
+    }
+}
+
+/// Raise the inherited translation bound of depth `d` (None: no survivor of that depth was bounded).
+pub fn inherit(inherited: &mut Vec<Option<f64>>, d: usize, a: f64) {
+    if inherited.len() <= d {
+        inherited.resize(d + 1, None);
+    }
+    // A NaN bound is unbounded, never dropped.
+    let a = if a.is_nan() { std::f64::consts::PI } else { a };
+    inherited[d] = Some(inherited[d].map_or(a, |b| b.max(a)));
+}
+
+/// Extents over the live cubes of the region stage: rotation from the cubes themselves; translation from the
+/// bound each live cube inherits from its parent, an unsettled survivor of the depth above (a survivor's bound
+/// holds for every sub-cube at every lower level), moved from `anchor` to the current best centre by the triangle
+/// inequality. A cube whose parent depth has no bound (depth 0, or a parent tested before the region stage): π.
+pub fn live_extents(live: &[(V3, f64)], half0: f64, inherited: &[Option<f64>], anchor: V3, r: &M3, t: V3) -> Extents {
+    let shift = angle(normalize(anchor), normalize(t));
+    let mut tra: f64 = 0.0;
+    for &(_, h) in live {
+        let depth = (half0 / h).log2().round().max(0.0) as usize;
+        let bound = depth
+            .checked_sub(1)
+            .and_then(|k| inherited.get(k).copied().flatten())
+            .unwrap_or(std::f64::consts::PI);
+        tra = tra.max(bound + shift);
+    }
+    Extents {
+        rotation: region::rotation_extent(r, live),
+        translation: tra.min(std::f64::consts::PI),
+    }
+}
