@@ -373,22 +373,7 @@ pub fn upper_bound_of(rows: &[Row], e: [f64; 5]) -> f64 {
     let Some((_, b, xb)) = end.best else {
         return trivial;
     };
-    let lambdas = cols.multipliers(&b, &xb);
-    let mut c = e;
-    let (mut d, mut mag) = (0.0f64, trivial);
-    for (r, &l) in rows.iter().zip(&lambdas) {
-        if l == 0.0 {
-            continue;
-        }
-        for q in 0..5 {
-            c[q] += l * r.c[q];
-            mag += (l * r.c[q]).abs();
-        }
-        d += l * r.beta;
-        mag += (l * r.beta).abs();
-    }
-    let value = c.iter().map(|x| x.abs()).sum::<f64>() - d;
-    let err = 4.0 * (m as f64 + 8.0) * U * mag;
+    let (value, err, _) = box_maximum(rows, &cols.multipliers(&b, &xb), e);
     if value.is_finite() {
         (value + err).min(trivial)
     } else {
@@ -420,8 +405,15 @@ pub fn verify_box_lp(rows: &[Row], lambdas: &[f64]) -> bool {
     if rows.len() != lambdas.len() || lambdas.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
         return false;
     }
-    let mut c = [0.0f64; 5];
-    let (mut d, mut mag) = (0.0f64, 0.0f64);
+    let (value, err, mag) = box_maximum(rows, lambdas, [0.0; 5]);
+    value.is_finite() && value + err + 1e-300 < 0.0 && mag > 0.0
+}
+
+/// The maximum over the box of e·z + Σλ_j(c_j·z − β_j), i.e. ‖e + Σλ_j c_j‖₁ − Σλ_jβ_j, as evaluated; a bound on
+/// the rounding of that evaluation (4(m + 8)·u times the sum of the magnitudes it adds); and that sum.
+fn box_maximum(rows: &[Row], lambdas: &[f64], e: [f64; 5]) -> (f64, f64, f64) {
+    let mut c = e;
+    let (mut d, mut mag) = (0.0f64, e.iter().map(|x| x.abs()).sum::<f64>());
     for (r, &l) in rows.iter().zip(lambdas) {
         if l == 0.0 {
             continue;
@@ -434,8 +426,7 @@ pub fn verify_box_lp(rows: &[Row], lambdas: &[f64]) -> bool {
         mag += (l * r.beta).abs();
     }
     let value = c.iter().map(|x| x.abs()).sum::<f64>() - d;
-    let err = 4.0 * (rows.len() as f64 + 8.0) * U * mag + 1e-300;
-    value.is_finite() && value + err < 0.0 && mag > 0.0
+    (value, 4.0 * (rows.len() as f64 + 8.0) * U * mag, mag)
 }
 
 #[cfg(test)]
