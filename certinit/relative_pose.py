@@ -164,8 +164,8 @@ def certify_relative_pose(
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
-            coupled_max_half}); every setting is sound, only
-            speed changes.
+            coupled_max_half; "coupled_shrink": int, rounds of the coupled test's box shrinking, 0 = off, and the
+            other coupled_* switches of the engine's SearchOptions}); every setting is sound, only speed changes.
 
     Returns:
         A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
