@@ -18,7 +18,7 @@ pub enum LpAnswer {
     Other,
 }
 
-/// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_multipliers`], infeasibility only when
+/// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_simplex`], infeasibility only when
 /// [`verify_box_lp`] accepts them.
 pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
     match dual_simplex(rows).lambdas {

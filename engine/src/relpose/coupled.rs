@@ -33,9 +33,8 @@ pub struct CoupledCounters {
     pub fallbacks: u64,
     /// Pruned by the LP of the first `coupled_prefix` correspondences alone (counted in `pruned` too).
     pub pruned_by_prefix: u64,
-    /// Rounds in which the box was shrunk by the LP's own bounds and the LP solved again.
-    pub shrunk: u64,
-    /// Tests with at least one such round, and those of them that then pruned.
+    /// Tests in which the box was shrunk by the LP's own bounds and the LP solved again, and those of them that
+    /// then pruned (read by the search's per-depth switch).
     pub shrink_tests: u64,
     pub shrink_pruned: u64,
 }
@@ -502,7 +501,7 @@ pub fn test_system(
     }
     // 3. The LP.
     let mut dual = dual_simplex_from(&sc.rows, warm.as_ref());
-    let shrunk_before = sc.counters.shrunk;
+    let mut shrunk = false;
     for _ in 0..cfg.coupled_shrink {
         if dual.lambdas.is_some() {
             break;
@@ -523,8 +522,8 @@ pub fn test_system(
         //    rebuild the rows over it and solve again. Only y: x is the coordinate across the pivot's epipolar
         //    plane (the chart's f1 is the normal of the pivot's (v, w̄) plane), which the pivot's own cuts already
         //    bound tightly; y runs along it, where the zeroth-order cuts of the other correspondences meet at
-        //    shallow angles and the box is long (measured: the coupled LP's y-range is 4–25 % of the box at the
-        //    deep depths of a quarter-patch pair, its x-range 25–100 %; bounding x too found no further cubes).
+        //    shallow angles and the box is long (measured on a quarter-patch pair: the coupled LP's y-range is
+        //    4–35 % of the box, its x-range 25–100 %; bounding x too pruned 0.2 % more cubes for twice the bounds).
         let hi = upper_bound_of(&sc.rows, [0.0, 1.0, 0.0, 0.0, 0.0]);
         let lo = -upper_bound_of(&sc.rows, [0.0, -1.0, 0.0, 0.0, 0.0]);
         let w = 0.5 * (hi - lo);
@@ -532,7 +531,7 @@ pub fn test_system(
         if !(lo <= hi && w < SHRINK_MIN) {
             break;
         }
-        sc.counters.shrunk += 1;
+        shrunk = true;
         let b = bchart;
         // y = ȳ + Y y' with y' ∈ [lo, hi]: the new centre and half-width, padded for their rounding.
         let yb2 = b.ybar + b.hy * 0.5 * (hi + lo);
@@ -544,7 +543,6 @@ pub fn test_system(
         }
         dual = dual_simplex(&sc.rows);
     }
-    let shrunk = sc.counters.shrunk > shrunk_before;
     sc.counters.shrink_tests += u64::from(shrunk);
     match dual.lambdas {
         Some(l) if verify_box_lp(&sc.rows, &l) => {

@@ -39,6 +39,8 @@ impl StagedSearch<'_> {
             Outcome::Feasible { .. } => {
                 let fine_short = TestConfig {
                     max_constraints: early,
+                    // No box shrinking here: a cube this keeps gets the whole test, which shrinks (measured: the
+                    // same cubes with and without it here, on the collinear and quarter families).
                     coupled_shrink: 0,
                     ..self.cfg_fine
                 };
@@ -110,13 +112,15 @@ impl StagedSearch<'_> {
                     }
                     _ => CoupledOutcome::Kept { s: None },
                 };
-                let usage = &self.depth_usage;
-                usage
-                    .shrink_tests
-                    .fetch_add(cs.counters.shrink_tests - shrink_tests, AtomicOrdering::Relaxed);
-                usage
-                    .shrink_pruned
-                    .fetch_add(cs.counters.shrink_pruned - shrink_pruned, AtomicOrdering::Relaxed);
+                // Shrinks are a small share of the coupled tests: touch the shared counters only for them.
+                let tried = cs.counters.shrink_tests - shrink_tests;
+                if tried > 0 {
+                    let usage = &self.depth_usage;
+                    usage.shrink_tests.fetch_add(tried, AtomicOrdering::Relaxed);
+                    usage
+                        .shrink_pruned
+                        .fetch_add(cs.counters.shrink_pruned - shrink_pruned, AtomicOrdering::Relaxed);
+                }
                 self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
                 if matches!(outcome, CoupledOutcome::Pruned) {
                     self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
