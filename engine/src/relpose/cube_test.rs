@@ -4,7 +4,7 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::relpose::lens::{angle_ge, build_lens_sc, Lens, LensResult};
+use crate::relpose::lens::{angle_ge, build_lens_into, Lens, LensResult};
 use crate::relpose::lp2d::{bounded_polygon_into, HalfPlane, Lp2, NeverSatisfied, Step};
 
 /// Extra angle (radians) added to every cap radius before cuts are built: a further relaxation that
@@ -76,7 +76,7 @@ pub enum Outcome {
 /// Scratch memory reused across tests on one worker thread.
 pub struct Scratch {
     pub lp: Lp2,
-    pub lenses: Vec<(u32, Lens)>,
+    pub lenses: LensList,
     pub one_d_solves: u64,
     /// Correspondences examined by the last test (its cost driver).
     pub examined: u64,
@@ -94,11 +94,41 @@ impl Scratch {
     pub fn new() -> Self {
         Scratch {
             lp: Lp2::new(),
-            lenses: Vec::new(),
+            lenses: LensList::default(),
             one_d_solves: 0,
             examined: 0,
             chart: None,
         }
+    }
+}
+
+/// The lenses of one test, for its lazy rounds. Slots are reused from test to test so that each lens is built
+/// in place (`build_lens_into`) rather than moved into the list.
+#[derive(Default)]
+pub struct LensList {
+    slots: Vec<(u32, Lens)>,
+    len: usize,
+}
+impl LensList {
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+    /// The slot after the last kept lens; what is written there counts only after `commit`.
+    pub fn next_slot(&mut self) -> &mut (u32, Lens) {
+        if self.slots.len() == self.len {
+            self.slots.push((0, Lens::default()));
+        }
+        &mut self.slots[self.len]
+    }
+    pub fn commit(&mut self) {
+        self.len += 1;
+    }
+    pub fn push(&mut self, i: u32, l: Lens) {
+        *self.next_slot() = (i, l);
+        self.commit();
+    }
+    pub fn iter(&self) -> std::slice::Iter<'_, (u32, Lens)> {
+        self.slots[..self.len].iter()
     }
 }
 
@@ -203,17 +233,34 @@ pub const LAZY_SLACK: f64 = 1e-10;
 /// `bound`), or (a, a) for a fixed rotation.
 #[inline]
 fn relaxed_lens(data: &Data, rbar: &M3, bound: Option<&CubeRotationBound>, sca: (f64, f64), i: u32) -> LensResult {
+    let mut l = Lens::default();
+    if relaxed_lens_into(&mut l, data, rbar, bound, sca, i) {
+        LensResult::Lens(l)
+    } else {
+        LensResult::Free
+    }
+}
+
+/// `relaxed_lens` writing into `out`; false when the correspondence constrains nothing at this level.
+fn relaxed_lens_into(
+    out: &mut Lens,
+    data: &Data,
+    rbar: &M3,
+    bound: Option<&CubeRotationBound>,
+    sca: (f64, f64),
+    i: u32,
+) -> bool {
     let i = i as usize;
     let u = mat_t_vec(rbar, data.vp[i]);
     let scb = match bound {
         None => sca,
         Some(bd) => match bd.sin_cos_radius(data.vp[i]) {
-            None => return LensResult::Free,
+            None => return false,
             // b = a + ρ by angle addition.
             Some((sr, cr)) => (sca.0 * cr + sca.1 * sr, sca.1 * cr - sca.0 * sr),
         },
     };
-    build_lens_sc(data.v[i], scale(u, -1.0), sca, scb)
+    build_lens_into(out, data.v[i], scale(u, -1.0), sca, scb)
 }
 
 /// The normalisation chart of one test (docs/method.md §4): t = n0 + x·f1 + y·f2, from the pivot's lens, with
@@ -442,7 +489,7 @@ pub fn test(
         lp.cons.push(h);
     }
     if cfg.lazy_rounds > 0 {
-        scratch.lenses.push((pivot_idx, pl));
+        scratch.lenses.push(pivot_idx, pl);
     }
     let (mut ylo, mut yhi) = (f64::NEG_INFINITY, f64::INFINITY);
     let strip_margin = 1e-10;
@@ -473,16 +520,26 @@ pub fn test(
         }
     };
     let limit = cfg.max_constraints.min(order.len());
+    let mut local_lens = Lens::default();
     for (k, &i) in order[..limit].iter().enumerate() {
         scratch.examined = k as u64 + 1;
         if k == pivot_pos {
             continue;
         }
-        let l = match relaxed_lens(data, rbar, bound, sca, i) {
-            LensResult::Free => continue,
-            LensResult::Lens(l) => l,
+        let l: &Lens = if cfg.lazy_rounds > 0 {
+            let slot = scratch.lenses.next_slot();
+            if !relaxed_lens_into(&mut slot.1, data, rbar, bound, sca, i) {
+                continue;
+            }
+            slot.0 = i;
+            &slot.1
+        } else {
+            if !relaxed_lens_into(&mut local_lens, data, rbar, bound, sca, i) {
+                continue;
+            }
+            &local_lens
         };
-        let hs = cut_normals(&l, k, cfg, directional.as_ref());
+        let hs = cut_normals(l, k, cfg, directional.as_ref());
         for n in hs.iter().flatten() {
             match frame.half_plane(*n, i) {
                 Err(NeverSatisfied) => {
@@ -502,7 +559,7 @@ pub fn test(
             }
         }
         if cfg.lazy_rounds > 0 {
-            scratch.lenses.push((i, l));
+            scratch.lenses.commit();
         }
     }
 

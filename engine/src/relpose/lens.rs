@@ -12,7 +12,7 @@ use crate::geometry::*;
 use std::f64::consts::FRAC_PI_2;
 
 /// The lens of one correspondence at one level, in the frame e1 = v, e2 ⟂ v in the (v, w) plane, e3 = e1×e2.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct Lens {
     pub v: V3,
     pub w: V3,
@@ -61,9 +61,21 @@ pub fn build_lens(v: V3, w: V3, a: f64, b: f64, sin_cos_a: (f64, f64)) -> LensRe
 /// Build the lens from sin/cos of the cap radii (a, b ∈ [0, π/2) ⟺ cos > 0), without trigonometric calls:
 /// the per-cube hot path. All comparisons of angles in [0, π] are made on their cosines.
 #[inline]
-pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (f64, f64)) -> LensResult {
+pub fn build_lens_sc(v: V3, w: V3, sin_cos_a: (f64, f64), sin_cos_b: (f64, f64)) -> LensResult {
+    let mut l = Lens::default();
+    if build_lens_into(&mut l, v, w, sin_cos_a, sin_cos_b) {
+        LensResult::Lens(l)
+    } else {
+        LensResult::Free
+    }
+}
+
+/// `build_lens_sc` writing into `out` (left unspecified when the correspondence constrains nothing: false).
+/// The per-cube loop builds each lens in its slot of the lazy list: a `Lens` is ~280 bytes, and moving it out
+/// of a returned value and into the list cost ~5 % of the cube test (perf, sacre_coeur pairs).
+pub fn build_lens_into(out: &mut Lens, v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (f64, f64)) -> bool {
     if cos_a <= 0.0 || cos_b <= 0.0 {
-        return LensResult::Free;
+        return false;
     }
     let vxw = cross(v, w);
     let s_raw = norm(vxw);
@@ -75,7 +87,7 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     let (s_apb, c_apb) = (sin_a * cos_b + cos_a * sin_b, cos_a * cos_b - sin_a * sin_b); // a + b
                                                                                          // Lens non-empty ⟺ γ < π − a − b: the caps around v and u = −w do not overlap.
     if angle_ge(sin_g, cos_g, s_apb, -c_apb) {
-        return LensResult::Free;
+        return false;
     }
     let e1 = v;
     let (e2, e3) = if s_raw > 1e-12 {
@@ -119,7 +131,7 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
     } else {
         None
     };
-    LensResult::Lens(Lens {
+    *out = Lens {
         v,
         w,
         e1,
@@ -136,7 +148,8 @@ pub fn build_lens_sc(v: V3, w: V3, (sin_a, cos_a): (f64, f64), (sin_b, cos_b): (
         hi_on_v,
         lo_on_v,
         corners,
-    })
+    };
+    true
 }
 
 /// x ≥ y for angles x, y ∈ [0, π] given as (sin, cos) with sin ≥ 0.
