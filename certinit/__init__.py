@@ -6,7 +6,7 @@ Logging goes through the ``certinit`` logger; only the command line configures h
 import logging
 
 from .errors import CertinitError, InputError, TooFewCorrespondencesError
-from .certificate import CertificateStatus, PhaseStats, SearchStats
+from .certificate import CertificateStatus, CoupledTestStats, PhaseStats, SearchStats
 from .relative_pose import RelativePoseCertificate, certify_relative_pose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
@@ -37,6 +37,7 @@ __all__ = [
     "PhaseStats",
     "RelativePoseCertificate",
     "SearchStats",
+    "CoupledTestStats",
     "certify_relative_pose",
     "CameraPoseCertificate",
     "certify_camera_pose",

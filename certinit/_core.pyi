@@ -66,6 +66,39 @@ class Phase:
         """Cubes kept and split without a test (coarse depths where the test pruned nothing; not in ``tested``)."""
 
 @final
+class CoupledStats:
+    """The coupled first-order test's work in a relative-pose search's cube tests (docs/method.md §3.4), and its
+    rare fallbacks. A fallback only keeps a cube the test could not decide; none is a soundness event."""
+
+    @property
+    def tests(self) -> int:
+        """Coupled tests run (on cubes the zeroth-order LP kept)."""
+    @property
+    def pruned(self) -> int:
+        """Cubes they pruned."""
+    @property
+    def pruned_by_prefix(self) -> int:
+        """Of those, cubes pruned by the LP of the first correspondences alone (counted in ``pruned`` too)."""
+    @property
+    def shrink_tests(self) -> int:
+        """Tests whose chart box was shrunk by the LP's own bound and solved again (Lemma 8′)."""
+    @property
+    def shrink_pruned(self) -> int:
+        """Of those, tests that then pruned."""
+    @property
+    def box_unproven(self) -> int:
+        """Tests that kept the cube because no chart box could be proven to hold the feasible set."""
+    @property
+    def box_fallbacks(self) -> int:
+        """Box sides the clipping cuts alone could not prove; every cut was then used."""
+    @property
+    def unverified_certificates(self) -> int:
+        """Infeasibility certificates the exact check rejected (the cube was kept)."""
+    @property
+    def zeroth_order_fallbacks(self) -> int:
+        """Correspondences whose first-order rows failed their check and used their zeroth-order cuts."""
+
+@final
 class Witness:
     """A relative pose of exactly recomputed error ≤ the region level beyond a threshold of the returned one."""
 
@@ -150,6 +183,9 @@ class RelativePoseResult(SearchResult):
     @property
     def one_d_solves(self) -> int:
         """1-D LP solves in the cube tests (a cost counter)."""
+    @property
+    def coupled(self) -> CoupledStats:
+        """The coupled test's work and fallbacks in the cube tests."""
     @property
     def region(self) -> Optional[Region]:
         """None when the region stage was off or the pair was proven inconsistent."""

@@ -81,6 +81,36 @@ class PhaseStats:
 
 
 @dataclass(frozen=True)
+class CoupledTestStats:
+    """The coupled first-order test's work in a relative-pose search (docs/method.md §3.4) and its rare
+    fallbacks; a fallback only keeps a cube the test could not decide."""
+
+    tests: int
+    pruned: int
+    pruned_by_prefix: int
+    """Pruned by the LP of the first correspondences alone (counted in ``pruned`` too)."""
+    shrink_tests: int
+    """Tests whose chart box was shrunk by the LP's own bound and solved again (Lemma 8′)."""
+    shrink_pruned: int
+    box_unproven: int
+    """Tests that kept the cube because no chart box could be proven to hold the feasible set."""
+    box_fallbacks: int
+    """Box sides the clipping cuts alone could not prove (every cut was used)."""
+    unverified_certificates: int
+    """Infeasibility certificates the exact check rejected (the cube was kept)."""
+    zeroth_order_fallbacks: int
+    """Correspondences whose first-order rows failed their check (their zeroth-order cuts were used)."""
+
+    @classmethod
+    def from_engine(cls, c: _core.CoupledStats) -> "CoupledTestStats":
+        """From the native engine's counters."""
+        return cls(tests=c.tests, pruned=c.pruned, pruned_by_prefix=c.pruned_by_prefix,
+                   shrink_tests=c.shrink_tests, shrink_pruned=c.shrink_pruned, box_unproven=c.box_unproven,
+                   box_fallbacks=c.box_fallbacks, unverified_certificates=c.unverified_certificates,
+                   zeroth_order_fallbacks=c.zeroth_order_fallbacks)
+
+
+@dataclass(frozen=True)
 class SearchStats:
     cubes_tested: int
     phases: list[PhaseStats]
@@ -90,6 +120,8 @@ class SearchStats:
     upper_bound_improvements: int
     one_d_solves: int
     lower_bound_from_bounding_pass: bool
+    coupled: CoupledTestStats | None = None
+    """The relative pose's coupled test (None for the camera pose, which has none)."""
 
     @classmethod
     def from_engine(cls, out: _core.SearchResult) -> "SearchStats":
@@ -101,6 +133,8 @@ class SearchStats:
             search_seconds=float(out.search_seconds), upper_bound_improvements=int(out.upper_improvements),
             one_d_solves=int(out.one_d_solves) if isinstance(out, _core.RelativePoseResult) else 0,
             lower_bound_from_bounding_pass=bool(out.lower_from_bounding_pass),
+            coupled=(CoupledTestStats.from_engine(out.coupled) if isinstance(out, _core.RelativePoseResult)
+                     else None),
         )
 
     @property

@@ -52,10 +52,13 @@ def test_relative_pose_result_is_typed_and_frozen():
     for obj, name in ((out, "upper"), (out, "R"), (out, "c"), (out, "region"), (out.phases[0], "tested"),
                       (region, "level"), (w, "cost")):
         _frozen(obj, name)
-    for cls in (_core.RelativePoseResult, _core.CameraPoseResult, _core.Phase, _core.Region, _core.Witness):
+    assert type(out.coupled) is _core.CoupledStats
+    _frozen(out.coupled, "tests")
+    for cls in (_core.RelativePoseResult, _core.CameraPoseResult, _core.Phase, _core.Region, _core.Witness,
+                _core.CoupledStats):
         with pytest.raises(TypeError):
             cls()
-    for obj in (out, out.phases[0], region, w):
+    for obj in (out, out.phases[0], region, w, out.coupled):
         text = repr(obj)
         assert "\n" not in text and text.startswith(type(obj).__name__ + "(")
     assert "status='ambiguous'" in repr(out) and "region=Region(" in repr(out)
@@ -70,6 +73,12 @@ def test_certificate_carries_the_engine_result():
     assert cert.status.value == out.status and cert.stats.cubes_tested == out.cubes_tested
     assert cert.stats.one_d_solves == out.one_d_solves
     assert [ph.tested for ph in cert.stats.phases] == [ph.tested for ph in out.phases]
+    assert cert.stats.coupled == certinit.CoupledTestStats.from_engine(out.coupled)
+    # the coupled test ran on the cubes the LP kept at the fine depths, and its counts nest
+    co = cert.stats.coupled
+    assert co is not None and co.tests > 0
+    assert sum(ph.pruned_coupled for ph in cert.stats.phases) <= co.pruned <= co.tests
+    assert co.pruned_by_prefix <= co.pruned and co.shrink_pruned <= co.shrink_tests <= co.tests
     np.testing.assert_array_equal(cert.rotation, out.R)
     np.testing.assert_array_equal(cert.errors_rad, out.errors)
     assert out.region is not None and cert.region_level_rad == out.region.level
@@ -89,7 +98,7 @@ def test_camera_pose_result_is_typed_and_frozen():
     _frozen(out, "C")
     assert "\n" not in repr(out) and repr(out).startswith("CameraPoseResult(status=")
     cert = certinit.certify_camera_pose(q.points3D, q.rays, threads=1)
-    assert cert.stats.one_d_solves == 0 and cert.undecided_cubes >= 0
+    assert cert.stats.one_d_solves == 0 and cert.undecided_cubes >= 0 and cert.stats.coupled is None
 
 
 def _assert_same_certificate(a, b):

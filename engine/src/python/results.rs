@@ -8,6 +8,7 @@
 use crate::abspose::search::PoseResult;
 use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
+use crate::relpose::coupled::CoupledCounters;
 use crate::relpose::region::Witness as EngineWitness;
 use crate::relpose::search::{RegionResult, SearchResult as RelposeResult};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -46,6 +47,40 @@ impl Phase {
             self.pruned_lazy,
             self.pruned_coupled,
             self.seconds
+        )
+    }
+}
+
+/// The coupled first-order test's work in the cube tests of a relative-pose search, and its rare fallbacks (each
+/// fallback only keeps a cube the test could not decide; none is a soundness event).
+#[pyclass(frozen, get_all, module = "certinit._core")]
+pub struct CoupledStats {
+    tests: u64,
+    pruned: u64,
+    pruned_by_prefix: u64,
+    shrink_tests: u64,
+    shrink_pruned: u64,
+    box_unproven: u64,
+    box_fallbacks: u64,
+    unverified_certificates: u64,
+    zeroth_order_fallbacks: u64,
+}
+
+#[pymethods]
+impl CoupledStats {
+    fn __repr__(&self) -> String {
+        format!(
+            "CoupledStats(tests={}, pruned={}, pruned_by_prefix={}, shrink_tests={}, shrink_pruned={}, \
+             box_unproven={}, box_fallbacks={}, unverified_certificates={}, zeroth_order_fallbacks={})",
+            self.tests,
+            self.pruned,
+            self.pruned_by_prefix,
+            self.shrink_tests,
+            self.shrink_pruned,
+            self.box_unproven,
+            self.box_fallbacks,
+            self.unverified_certificates,
+            self.zeroth_order_fallbacks
         )
     }
 }
@@ -141,6 +176,7 @@ impl SearchResult {
 pub struct RelativePoseResult {
     c: Py<PyArray1<f64>>,
     one_d_solves: u64,
+    coupled: Py<CoupledStats>,
     region: Option<Py<Region>>,
 }
 
@@ -289,6 +325,23 @@ fn region_to_py(py: Python<'_>, reg: &RegionResult) -> PyResult<Py<Region>> {
     )
 }
 
+fn coupled_to_py(py: Python<'_>, c: &CoupledCounters) -> PyResult<Py<CoupledStats>> {
+    Py::new(
+        py,
+        CoupledStats {
+            tests: c.tests,
+            pruned: c.pruned,
+            pruned_by_prefix: c.pruned_by_prefix,
+            shrink_tests: c.shrink_tests,
+            shrink_pruned: c.shrink_pruned,
+            box_unproven: c.box_unproven,
+            box_fallbacks: c.box_fallbacks,
+            unverified_certificates: c.unverified,
+            zeroth_order_fallbacks: c.fallbacks,
+        },
+    )
+}
+
 /// The relative-pose result object of an engine search.
 pub(super) fn relative_pose_result<'py>(
     py: Python<'py>,
@@ -298,6 +351,7 @@ pub(super) fn relative_pose_result<'py>(
     let sub = RelativePoseResult {
         c: vec_to_py(py, &res.t),
         one_d_solves: res.one_d_solves,
+        coupled: coupled_to_py(py, &res.coupled)?,
         region: res.region.as_ref().map(|r| region_to_py(py, r)).transpose()?,
     };
     Bound::new(py, PyClassInitializer::from(base).add_subclass(sub))
@@ -321,6 +375,7 @@ pub(super) fn camera_pose_result<'py>(
 /// Registers the result classes on the module (so that `isinstance` and the stubs' names work).
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Phase>()?;
+    m.add_class::<CoupledStats>()?;
     m.add_class::<Witness>()?;
     m.add_class::<Region>()?;
     m.add_class::<SearchResult>()?;

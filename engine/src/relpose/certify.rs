@@ -76,8 +76,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         ordering,
         mut scratch,
         upper_improvements,
+        coupled_totals,
         ..
     } = problem;
+    // Every worker scratch is dropped with the search loop's batches: the totals are complete here.
+    let coupled = coupled_totals.lock().map(|t| *t).unwrap_or_default();
     // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
     // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
     if let Some(reg) = region_result.as_mut() {
@@ -119,6 +122,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         t: normalize(best_t),
         summary,
         one_d_solves,
+        coupled,
         region: region_result,
     }
 }

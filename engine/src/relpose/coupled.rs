@@ -38,6 +38,19 @@ pub struct CoupledCounters {
     pub shrink_tests: u64,
     pub shrink_pruned: u64,
 }
+impl CoupledCounters {
+    pub fn add(&mut self, o: &CoupledCounters) {
+        self.tests += o.tests;
+        self.pruned += o.pruned;
+        self.box_unproven += o.box_unproven;
+        self.box_fallbacks += o.box_fallbacks;
+        self.unverified += o.unverified;
+        self.fallbacks += o.fallbacks;
+        self.pruned_by_prefix += o.pruned_by_prefix;
+        self.shrink_tests += o.shrink_tests;
+        self.shrink_pruned += o.shrink_pruned;
+    }
+}
 
 /// Head-room factor on the second-order terms when the centre corner is recomputed (the terms change a
 /// little with the corner; the exact check decides).

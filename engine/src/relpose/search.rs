@@ -10,6 +10,7 @@
 use crate::bnb::{cmp_f64, SearchSummary};
 pub use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
+use crate::relpose::coupled::CoupledCounters;
 use crate::relpose::cube_test::{Cuts, TestConfig};
 use crate::relpose::region::{Extents, Witness};
 
@@ -161,6 +162,8 @@ pub struct SearchResult {
     /// Bounds (of the cost of (r, t)), status, errors and work: as for the camera pose.
     pub summary: SearchSummary,
     pub one_d_solves: u64,
+    /// The coupled first-order test's work and its rare fallbacks, summed over the search.
+    pub coupled: CoupledCounters,
     /// The region (None when the region stage was off or the pair was proven inconsistent).
     pub region: Option<RegionResult>,
 }

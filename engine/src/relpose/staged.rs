@@ -8,7 +8,7 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::{gap_level, BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
 use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
-use crate::relpose::coupled::CoupledScratch;
+use crate::relpose::coupled::{CoupledCounters, CoupledScratch};
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, Extents, RegionSpec};
@@ -16,6 +16,7 @@ use crate::relpose::region_cubes::{live_extents, restore_settled, settled_extent
 use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Per-cube result: outcome, LP solves, correspondences examined, an upper-bound candidate rotation (the coupled
@@ -145,6 +146,8 @@ pub(crate) struct StagedSearch<'a> {
     pub scratch: Scratch,
     pub(crate) batch: BatchCtx,
     pub(crate) depth_usage: DepthUsage,
+    /// The coupled test's counters over the whole search (the workers' scratches add theirs when dropped).
+    pub coupled_totals: Arc<Mutex<CoupledCounters>>,
 }
 
 impl<'a> StagedSearch<'a> {
@@ -193,6 +196,7 @@ impl<'a> StagedSearch<'a> {
             scratch,
             batch: BatchCtx::default(),
             depth_usage: DepthUsage::default(),
+            coupled_totals: Arc::default(),
         }
     }
 
@@ -330,12 +334,32 @@ impl StagedSearch<'_> {
     }
 }
 
+/// One worker's scratch memory for a batch. Its coupled-test counters are added to the search's totals when rayon
+/// drops it (once per split of a batch, not once per cube).
+pub(crate) struct WorkerScratch {
+    s: Scratch,
+    cs: CoupledScratch,
+    totals: Arc<Mutex<CoupledCounters>>,
+}
+impl Drop for WorkerScratch {
+    fn drop(&mut self) {
+        // A poisoned lock only loses statistics.
+        if let Ok(mut t) = self.totals.lock() {
+            t.add(&self.cs.counters);
+        }
+    }
+}
+
 impl CubeProblem for StagedSearch<'_> {
-    type Scratch = (Scratch, CoupledScratch);
+    type Scratch = WorkerScratch;
     type Kept = KeptInfo;
 
     fn scratch(&self) -> Self::Scratch {
-        (Scratch::new(), CoupledScratch::new())
+        WorkerScratch {
+            s: Scratch::new(),
+            cs: CoupledScratch::new(),
+            totals: Arc::clone(&self.coupled_totals),
+        }
     }
 
     fn upper(&self) -> f64 {
@@ -394,8 +418,7 @@ impl CubeProblem for StagedSearch<'_> {
     }
 
     fn test(&self, c: V3, half: f64, eps: f64, scratch: &mut Self::Scratch) -> Tested<KeptInfo> {
-        let (s, cs) = scratch;
-        let (o, od, ex, cand, bounds) = self.test_cube(c, half, eps, s, cs);
+        let (o, od, ex, cand, bounds) = self.test_cube(c, half, eps, &mut scratch.s, &mut scratch.cs);
         let verdict = match o {
             Outcome::Pruned { by, killer } => Verdict::Pruned {
                 kind: match by {
