@@ -52,11 +52,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", default="", help="families whose name contains this")
     ap.add_argument("--modes", default="no-region", help="comma-separated, of: " + ", ".join(MODES))
+    ap.add_argument("--sizes", default="", help="comma-separated N (default: 15,50,200,1000; 15,100 with --quick)")
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--gap", type=float, default=0.01)
     ap.add_argument("--seeds", type=int, default=0, help="seeds per (family, N); 0: 1 with --quick, else 2")
     a = ap.parse_args()
-    sizes = (15, 100) if a.quick else (15, 50, 200, 1000)
+    sizes = tuple(int(x) for x in a.sizes.split(",")) if a.sizes else (15, 100) if a.quick else (15, 50, 200, 1000)
     seeds = range(a.seeds or (1 if a.quick else 2))
     modes = [m.strip() for m in a.modes.split(",") if m.strip()]
     w = make_problem("sideways", 29, seed=1, fov_deg=60, focal_px=F_PX, noise_px=0.5)

@@ -32,11 +32,11 @@ FAMILIES = {
 }
 
 
-def _check_against_dense(p, cert):
+def _check_against_dense(p, cert, n_samples=16, polish_iters=60):
     rv_truth = O.Rotation.from_matrix(p.R).as_rotvec()
     rv_eng = O.Rotation.from_matrix(cert.rotation).as_rotvec()
-    dense = O.global_dense_search(p.rays1, p.rays2, [rv_truth, rv_eng], radius=0.05, n_samples=16, n_dirs=200,
-                                  polish=1, polish_iters=60)
+    dense = O.global_dense_search(p.rays1, p.rays2, [rv_truth, rv_eng], radius=0.05, n_samples=n_samples,
+                                  n_dirs=200, polish=1, polish_iters=polish_iters)
     assert cert.lower_bound_rad <= dense.value * (1 + 1e-12) + 1e-15, (cert.lower_bound_rad, dense.value)
     R, c = O.pose_to_rc(cert.rotation, cert.translation)
     assert abs(cert.upper_bound_rad - O.cost_dual(R, c, p.rays1, p.rays2)) <= 1e-9
@@ -81,3 +81,16 @@ def test_raised_coupled_limit_changes_work_not_bounds():
         _check_against_dense(p, cert)
     a, b = runs
     assert a.lower_bound_rad <= b.upper_bound_rad and b.lower_bound_rad <= a.upper_bound_rad
+
+
+def test_outliers_far_from_the_optimum_are_pruned_in_the_gap_stage():
+    """10 % outliers, N = 200 (more than the cube test's 64-correspondence prefix): far from the optimum other
+    outliers are violated than those the prefix, sorted at the best pose, holds. Without the gap stage's
+    violated-first retest this pair kept cubes of exact centre cost 0.37 rad against a level of 0.208 rad and ran
+    into every limit (docs/method.md §7). A cube limit, not a clock, bounds the run."""
+    p = make_problem("sideways", 200, seed=0, focal_px=800.0, noise_px=0.5, fov_deg=60.0, outlier_ratio=0.1)
+    cert = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, gap_abs=GAP_ABS, region_factor=0.0,
+                                          max_cubes=400_000, time_limit_s=300.0, threads=2)
+    assert cert.status == certinit.CertificateStatus.OPTIMAL, (cert.status, cert.stats.cubes_tested)
+    # a lighter dense search than the families' (N = 200): fewer samples around the truth and the engine's pose
+    _check_against_dense(p, cert, n_samples=4, polish_iters=20)

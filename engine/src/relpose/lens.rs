@@ -298,6 +298,13 @@ fn project_to_cap_sc(q: V3, c: V3, sr: f64, cr: f64) -> V3 {
     axpy(sr, s, scale(c, cr))
 }
 
+/// [`reachable`] with both radii given as (sin, cos) in [0, π/2) (no trigonometric call: for loops over every
+/// correspondence at one level).
+pub fn reachable_sc(v: V3, u: V3, t: V3, sc_a: (f64, f64), sc_b: (f64, f64)) -> bool {
+    let mut l = Lens::default();
+    !build_lens_into(&mut l, v, scale(u, -1.0), sc_a, sc_b) || l.hull_contains(t)
+}
+
 /// Exact hull membership at level (a around v, b around w = −u) including the point-at-infinity case.
 pub fn reachable(v: V3, u: V3, t: V3, a: f64, b: f64) -> bool {
     match build_lens(v, scale(u, -1.0), a, b, a.sin_cos()) {

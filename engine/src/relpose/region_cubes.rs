@@ -59,9 +59,13 @@ pub fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
 /// on an even spread of at most `max_checked` of them (it runs for every kept cube; a proof of inconsistency can
 /// hinge on a few correspondences, a region's edge rarely does).
 pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max_checked: usize) -> Option<Vec<u32>> {
+    if !(level < std::f64::consts::FRAC_PI_2) {
+        return None;
+    }
     let t = normalize(t);
     let n = data.v.len();
     let stride = n.div_ceil(max_checked.max(1)).max(1);
+    let sc = level.sin_cos();
     let mut viol: Vec<(f64, u32)> = (0..n)
         .step_by(stride)
         .filter_map(|i| {
@@ -70,7 +74,7 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
             // epipolar plane (sine of the angle to the plane of v and u): the order is efficiency, never
             // soundness. Measured against the closed-form error (8 atan2 per correspondence) on the 113 real
             // pairs: 3 % less CPU, 0.16 % more cubes.
-            if crate::relpose::lens::reachable(data.v[i], u, t, level, level) {
+            if crate::relpose::lens::reachable_sc(data.v[i], u, t, sc, sc) {
                 return None;
             }
             let c = cross(data.v[i], u);
@@ -82,8 +86,13 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
     }
     viol.sort_by(|a, b| b.0.total_cmp(&a.0));
     viol.truncate(32);
-    let mut first: Vec<u32> = viol.iter().map(|&(_, i)| i).collect();
-    first.extend(order.iter().copied().filter(|i| !viol.iter().any(|&(_, j)| j == *i)));
+    let mut is_first = vec![false; n];
+    let mut first: Vec<u32> = Vec::with_capacity(order.len() + viol.len());
+    for &(_, i) in &viol {
+        is_first[i as usize] = true;
+        first.push(i);
+    }
+    first.extend(order.iter().copied().filter(|&i| !is_first[i as usize]));
     Some(first)
 }
 

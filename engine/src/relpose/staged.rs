@@ -33,7 +33,11 @@ pub(crate) struct BatchCtx {
     /// The coupled test may shrink its box (docs/method.md §3.4, Lemma 8′): on unless it has not paid at the depth.
     pub(crate) shrink: bool,
     pub(crate) in_region: bool,
-    pub(crate) fixed_level: bool,
+    /// Kept cubes are tested again with the correspondences their LP epipole violates first (docs/method.md §7,
+    /// "Cubes far from the best pose"): the test uses a prefix of the order, and this is a larger system.
+    pub(crate) retest: bool,
+    /// The retest checks at most this many correspondences (an even spread) for violations at the centre.
+    pub(crate) retest_checked: usize,
 }
 
 /// Per depth: coupled tests run and pruned in the current stage (atomics: cubes are tested in parallel), and
@@ -49,6 +53,10 @@ pub(crate) struct DepthUsage {
     shrink_per_depth: Vec<(u64, u64)>,
     pub(crate) shrink_tests: AtomicU64,
     pub(crate) shrink_pruned: AtomicU64,
+    /// Violated-first retests of kept cubes, and those that pruned (per depth, in the current stage).
+    retest_per_depth: Vec<(u64, u64)>,
+    pub(crate) retest_tests: AtomicU64,
+    pub(crate) retest_pruned: AtomicU64,
 }
 
 /// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
@@ -72,12 +80,35 @@ const COUPLED_MIN_RATE: f64 = 0.6;
 const SHRINK_TRIAL: u64 = 256;
 const SHRINK_MIN_RATE: f64 = 0.2;
 
+/// The gap stage's violated-first retests (at a depth, else in the whole stage while the depth has had fewer)
+/// before their success decides, and the share that must prune; and the largest N for which the gap stage retests.
+/// A retest checks every correspondence at the cube's centre (O(N)) and solves one more LP; a prune saves the tests
+/// of eight children and their descendants. Measured on benchmarks/hard_geometry.py (N = 200 and 1000, one thread):
+/// with 10 % outliers the prefix sorted at the best pose misses the outliers that far cubes violate, 54–82 % of
+/// the retests prune, and the N = 200 pair went from the 10 s limit to 0.2 s; on the well-posed families 12–16 %
+/// prune, and the retest always on made N = 1000 pairs up to 1.7× slower. At N = 1000 it does not pay even with 10 %
+/// outliers (one pair 6.4 s → the 10 s limit, its cubes 3× dearer), nor when it checks a spread of 256.
+const RETEST_TRIAL: u64 = 64;
+const RETEST_MIN_RATE: f64 = 0.4;
+const RETEST_MAX_N: usize = 256;
+
 impl DepthUsage {
     fn pays(&self, depth: usize) -> bool {
         match self.coupled_per_depth.get(depth) {
             Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
             _ => true,
         }
+    }
+    fn retest_pays(&self, depth: usize) -> bool {
+        let at_depth = self.retest_per_depth.get(depth).copied().unwrap_or((0, 0));
+        let (t, p) = if at_depth.0 >= RETEST_TRIAL {
+            at_depth
+        } else {
+            self.retest_per_depth
+                .iter()
+                .fold((0, 0), |(t, p), &(a, b)| (t + a, p + b))
+        };
+        t < RETEST_TRIAL || p as f64 >= RETEST_MIN_RATE * t as f64
     }
     fn shrink_pays(&self, depth: usize) -> bool {
         match self.shrink_per_depth.get(depth) {
@@ -103,6 +134,11 @@ impl DepthUsage {
             self.shrink_pruned.swap(0, AtomicOrdering::Relaxed),
         );
         add_at(&mut self.shrink_per_depth, depth, shrink);
+        let retest = (
+            self.retest_tests.swap(0, AtomicOrdering::Relaxed),
+            self.retest_pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.retest_per_depth, depth, retest);
     }
 }
 
@@ -398,7 +434,13 @@ impl CubeProblem for StagedSearch<'_> {
             coupled_half,
             shrink: self.depth_usage.shrink_pays(depth),
             in_region: self.stage == Stage::Region,
-            fixed_level: self.stage != Stage::Optimise && self.n > self.cfg.max_constraints,
+            // Every stage: a prefix misses what far cubes violate (fixed levels reach far rotations; in the gap
+            // stage, outliers). The gap stage's retests must earn their cost (the fixed levels' were measured to).
+            retest: self.n > self.cfg.max_constraints
+                && (self.stage != Stage::Optimise || (self.n <= RETEST_MAX_N && self.depth_usage.retest_pays(depth))),
+            // A proof of inconsistency, or a far cube of a set with outliers, can hinge on a few correspondences; a
+            // region's edge rarely does.
+            retest_checked: if self.stage == Stage::Region { 256 } else { usize::MAX },
         };
     }
 

@@ -77,7 +77,8 @@ impl StagedSearch<'_> {
             coupled_half,
             shrink,
             in_region,
-            fixed_level,
+            retest,
+            retest_checked,
         } = self.batch;
         let (best_r, best_t) = (self.best_r, self.best_t);
         let rbar = rotation_from_rotvec(c);
@@ -147,16 +148,19 @@ impl StagedSearch<'_> {
                                 None,
                             );
                         }
-                        // Fixed-level stages reach rotations far from the best pose, where the correspondences
-                        // that matter need not be in the constraint prefix (sorted at the best pose): those
-                        // the LP's epipole violates at the centre go first in a second test.
-                        if fixed_level {
+                        // Fixed-level stages reach rotations far from the best pose, and outliers make the gap
+                        // stage's cubes far from it too: the correspondences that matter there need not be in the
+                        // constraint prefix (sorted at the best pose). Those the LP's epipole violates at the centre
+                        // go first in a second test.
+                        if retest {
                             if let Outcome::Feasible { t, .. } = lazy {
-                                let checked = if in_region { 256 } else { usize::MAX };
-                                if let Some(first) = violated_first(data, &rbar, t, eps, order, checked) {
+                                let usage = &self.depth_usage;
+                                usage.retest_tests.fetch_add(1, AtomicOrdering::Relaxed);
+                                if let Some(first) = violated_first(data, &rbar, t, eps, order, retest_checked) {
                                     if let Outcome::Pruned { killer, .. } =
                                         test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
                                     {
+                                        usage.retest_pruned.fetch_add(1, AtomicOrdering::Relaxed);
                                         return (
                                             Outcome::Pruned {
                                                 by: PrunedBy::Lazy,
