@@ -70,6 +70,9 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
         .step_by(stride)
         .filter_map(|i| {
             let u = mat_t_vec(r, data.vp[i]);
+            if near_the_arc(data.v[i], scale(u, -1.0), t, sc) {
+                return None;
+            }
             // The exact membership test decides; the violated ones are sorted by how far t is from their
             // epipolar plane (sine of the angle to the plane of v and u): the order is efficiency, never
             // soundness. Measured against the closed-form error (8 atan2 per correspondence) on the 113 real
@@ -94,6 +97,19 @@ pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max
     }
     first.extend(order.iter().copied().filter(|&i| !is_first[i as usize]));
     Some(first)
+}
+
+/// t (unit) lies within angle ε (`sc` = (sin ε, cos ε)) of the shorter great-circle arc from v to w: then it is in
+/// the hull of cap(v, ε) and cap(w, ε) (every supporting plane of that cone has a unit normal m with m·v ≥ sin ε and
+/// m·w ≥ sin ε, so m·p ≥ sin ε for every p of the arc), i.e. the correspondence is met. A cheap sufficient test in
+/// front of the exact one; false decides nothing.
+fn near_the_arc(v: V3, w: V3, t: V3, (sin_e, cos_e): (f64, f64)) -> bool {
+    if dot(t, v) >= cos_e || dot(t, w) >= cos_e {
+        return true;
+    }
+    let n = cross(v, w);
+    let nn = norm(n);
+    nn > 1e-12 && dot(t, n).abs() < sin_e * nn && dot(cross(v, t), n) >= 0.0 && dot(cross(t, w), n) >= 0.0
 }
 
 /// A cube's bound on the translation angle, π when it has none.
@@ -132,5 +148,58 @@ pub fn live_extents(live: &[(V3, f64)], half0: f64, inherited: &[Option<f64>], a
     Extents {
         rotation: region::rotation_extent(r, live),
         translation: tra.min(std::f64::consts::PI),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::relpose::lens::reachable;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_unit(rng: &mut ChaCha8Rng) -> V3 {
+        loop {
+            let p: V3 = [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ];
+            let n = norm(p);
+            if n > 0.1 && n <= 1.0 {
+                return scale(p, 1.0 / n);
+            }
+        }
+    }
+
+    /// The cheap test in front of the exact membership test never claims a violated correspondence is met (the
+    /// exact test, `lens::reachable`, decides), and it does claim most of those met near their arc.
+    #[test]
+    fn near_the_arc_implies_reachable() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (mut claimed, mut near) = (0, 0);
+        for _ in 0..200_000 {
+            let v = random_unit(&mut rng);
+            // w at any angle from v, t near the arc from v to w or anywhere
+            let w = random_unit(&mut rng);
+            let e: f64 = 10f64.powf(rng.gen_range(-4.0..-0.3));
+            let s: f64 = rng.gen_range(0.0..1.0);
+            let p = normalize(add(scale(v, 1.0 - s), scale(w, s)));
+            let t = if rng.gen_bool(0.5) {
+                normalize(add(p, scale(random_unit(&mut rng), e * rng.gen_range(0.0..1.5))))
+            } else {
+                random_unit(&mut rng)
+            };
+            // reachable takes u = −w
+            let exact = reachable(v, scale(w, -1.0), t, e, e);
+            if near_the_arc(v, w, t, e.sin_cos()) {
+                claimed += 1;
+                assert!(exact, "v {v:?} w {w:?} t {t:?} e {e}");
+            }
+            if exact {
+                near += 1;
+            }
+        }
+        assert!(claimed > near / 3, "claimed {claimed} of {near} met");
     }
 }
