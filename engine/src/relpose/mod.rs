@@ -17,6 +17,7 @@ pub mod box_lp;
 pub mod certify;
 pub mod coupled;
 pub mod cube_test;
+pub mod depth_usage;
 pub mod fixed_rotation;
 pub mod initial;
 pub mod lens;

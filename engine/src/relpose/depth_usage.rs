@@ -1,0 +1,133 @@
+//! The staged search's per-depth record of what its optional tests earned (relpose/staged.rs): the coupled
+//! test above its base size, the coupled test's box shrinking, the gap stage's violated-first retest and the
+//! coarse depths' tests at all. Each switch is efficiency only: a cube kept untested or tested less stays alive.
+
+use crate::relpose::search::Stage;
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
+
+/// Per depth: coupled tests run and pruned in the current stage (atomics: cubes are tested in parallel), and
+/// cubes tested and pruned by any test in the search.
+#[derive(Default)]
+pub(crate) struct DepthUsage {
+    stage: Option<Stage>,
+    coupled_per_depth: Vec<(u64, u64)>,
+    cubes_per_depth: Vec<(u64, u64)>,
+    pub(crate) tests: AtomicU64,
+    pub(crate) pruned: AtomicU64,
+    /// Coupled tests that shrank their box, and those of them that then pruned (per depth, in the current stage).
+    shrink_per_depth: Vec<(u64, u64)>,
+    pub(crate) shrink_tests: AtomicU64,
+    pub(crate) shrink_pruned: AtomicU64,
+    /// Violated-first retests of kept cubes, and those that pruned (per depth, in the current stage).
+    retest_per_depth: Vec<(u64, u64)>,
+    pub(crate) retest_tests: AtomicU64,
+    pub(crate) retest_pruned: AtomicU64,
+}
+
+/// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
+/// `SPLIT_RATE` pruned is split without testing the rest of its cubes (sound: untested cubes stay alive). Measured on
+/// the real projects: at half-sides π/32 and coarser the relaxation holds every rotation (the epipole can take up
+/// what a rotation error of ≥ 5° does to a narrow field), 19 544 cubes kept at π/32 in every slow pair, each having
+/// run all 64 constraints.
+pub(crate) const SPLIT_MIN_HALF: f64 = 0.05;
+pub(crate) const SPLIT_TRIAL: u64 = 2048;
+pub(crate) const SPLIT_RATE: u64 = 200;
+
+/// Coupled tests at a depth above the base limit before its prune rate decides, and the rate it must reach
+/// (measured on the real projects: at ~45 µs a test against ~5 µs per LP test of each of 8 children, it pays
+/// where it prunes most of the cubes it is run on).
+const COUPLED_TRIAL: u64 = 512;
+const COUPLED_MIN_RATE: f64 = 0.6;
+
+/// Shrinking tests at a depth before their success decides, and the share of them that must then prune: a shrink
+/// costs about two more solves of the coupled LP, a success saves the tests of eight children. A safety valve
+/// (measured: 35–95 % of the shrinking tests prune on the hard families and sacre_coeur pairs, so it rarely acts).
+const SHRINK_TRIAL: u64 = 256;
+const SHRINK_MIN_RATE: f64 = 0.2;
+
+/// The gap stage's violated-first retests (at a depth, else in the whole stage while the depth has had fewer)
+/// before their success decides, and the share that must prune; and the largest N for which the gap stage retests.
+/// A retest checks every correspondence at the cube's centre (O(N)) and solves one more LP; a prune saves the tests
+/// of eight children and their descendants. Measured on benchmarks/hard_geometry.py (N = 200 and 1000, one thread):
+/// with 10 % outliers the prefix sorted at the best pose misses the outliers that far cubes violate, 54–82 % of
+/// the retests prune, and the N = 200 pair went from the 10 s limit to 0.2 s; on the well-posed families 12–16 %
+/// prune, and the retest always on made N = 1000 pairs up to 1.7× slower. At N = 1000 it does not pay even with 10 %
+/// outliers (one pair 6.4 s → the 10 s limit, its cubes 3× dearer), nor when it checks a spread of 256.
+const RETEST_TRIAL: u64 = 64;
+const RETEST_MIN_RATE: f64 = 0.4;
+pub(crate) const RETEST_MAX_N: usize = 256;
+
+impl DepthUsage {
+    /// The record for a batch of `stage`: the optional tests' record is per stage (its levels differ by more than
+    /// their margins); the coarse depths' is kept: a level change of a few pixels is nothing against their rotation
+    /// radius (≥ 5°).
+    pub(crate) fn enter(&mut self, stage: Stage) {
+        if self.stage != Some(stage) {
+            *self = DepthUsage {
+                stage: Some(stage),
+                cubes_per_depth: std::mem::take(&mut self.cubes_per_depth),
+                ..DepthUsage::default()
+            };
+        }
+    }
+    /// Cubes tested at `depth` so far in the search.
+    pub(crate) fn tried(&self, depth: usize) -> u64 {
+        self.cubes_per_depth.get(depth).map_or(0, |c| c.0)
+    }
+    pub(crate) fn pays(&self, depth: usize) -> bool {
+        match self.coupled_per_depth.get(depth) {
+            Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
+            _ => true,
+        }
+    }
+    pub(crate) fn retest_pays(&self, depth: usize) -> bool {
+        let at_depth = self.retest_per_depth.get(depth).copied().unwrap_or((0, 0));
+        let (t, p) = if at_depth.0 >= RETEST_TRIAL {
+            at_depth
+        } else {
+            self.retest_per_depth
+                .iter()
+                .fold((0, 0), |(t, p), &(a, b)| (t + a, p + b))
+        };
+        t < RETEST_TRIAL || p as f64 >= RETEST_MIN_RATE * t as f64
+    }
+    pub(crate) fn shrink_pays(&self, depth: usize) -> bool {
+        match self.shrink_per_depth.get(depth) {
+            Some(&(t, p)) if t >= SHRINK_TRIAL => p as f64 >= SHRINK_MIN_RATE * t as f64,
+            _ => true,
+        }
+    }
+    /// Nothing worth a test at this depth: enough cubes tested, (almost) none pruned.
+    pub(crate) fn prunes_nothing(&self, depth: usize) -> bool {
+        matches!(self.cubes_per_depth.get(depth), Some(&(t, p)) if t >= SPLIT_TRIAL && p * SPLIT_RATE < t)
+    }
+    /// Add the batch's counts to its depth.
+    pub(crate) fn take_batch(&mut self, depth: usize, tested: usize, kept: usize) {
+        let cubes = (tested as u64, tested.saturating_sub(kept) as u64);
+        add_at(&mut self.cubes_per_depth, depth, cubes);
+        let coupled = (
+            self.tests.swap(0, AtomicOrdering::Relaxed),
+            self.pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.coupled_per_depth, depth, coupled);
+        let shrink = (
+            self.shrink_tests.swap(0, AtomicOrdering::Relaxed),
+            self.shrink_pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.shrink_per_depth, depth, shrink);
+        let retest = (
+            self.retest_tests.swap(0, AtomicOrdering::Relaxed),
+            self.retest_pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.retest_per_depth, depth, retest);
+    }
+}
+
+/// Add (tested, pruned) to the counts of `depth`, growing the list as needed.
+fn add_at(counts: &mut Vec<(u64, u64)>, depth: usize, (tested, pruned): (u64, u64)) {
+    if counts.len() <= depth {
+        counts.resize(depth + 1, (0, 0));
+    }
+    counts[depth].0 += tested;
+    counts[depth].1 += pruned;
+}
