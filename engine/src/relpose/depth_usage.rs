@@ -5,23 +5,57 @@
 use crate::relpose::search::Stage;
 use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 
-/// Per depth: coupled tests run and pruned in the current stage (atomics: cubes are tested in parallel), and
-/// cubes tested and pruned by any test in the search.
+/// Runs of one optional test and those that pruned: per depth in the current stage, and the batch under test
+/// (atomics: cubes are tested in parallel; added to its depth after the batch).
+#[derive(Default)]
+pub(crate) struct Tally {
+    per_depth: Vec<(u64, u64)>,
+    tests: AtomicU64,
+    pruned: AtomicU64,
+}
+
+impl Tally {
+    /// Count `tests` runs of the batch under test, `pruned` of them pruning.
+    pub(crate) fn record(&self, tests: u64, pruned: u64) {
+        if tests > 0 {
+            self.tests.fetch_add(tests, AtomicOrdering::Relaxed);
+        }
+        if pruned > 0 {
+            self.pruned.fetch_add(pruned, AtomicOrdering::Relaxed);
+        }
+    }
+    fn take_batch(&mut self, depth: usize) {
+        let batch = (
+            self.tests.swap(0, AtomicOrdering::Relaxed),
+            self.pruned.swap(0, AtomicOrdering::Relaxed),
+        );
+        add_at(&mut self.per_depth, depth, batch);
+    }
+    fn at(&self, depth: usize) -> (u64, u64) {
+        self.per_depth.get(depth).copied().unwrap_or((0, 0))
+    }
+    fn total(&self) -> (u64, u64) {
+        self.per_depth.iter().fold((0, 0), |(t, p), &(a, b)| (t + a, p + b))
+    }
+}
+
+/// Too few runs to tell, or enough of them pruned.
+fn pays((tests, pruned): (u64, u64), trial: u64, min_rate: f64) -> bool {
+    tests < trial || pruned as f64 >= min_rate * tests as f64
+}
+
+/// The per-depth record: the optional tests' tallies in the current stage, and cubes tested and pruned by any
+/// test in the search.
 #[derive(Default)]
 pub(crate) struct DepthUsage {
     stage: Option<Stage>,
-    coupled_per_depth: Vec<(u64, u64)>,
     cubes_per_depth: Vec<(u64, u64)>,
-    pub(crate) tests: AtomicU64,
-    pub(crate) pruned: AtomicU64,
-    /// Coupled tests that shrank their box, and those of them that then pruned (per depth, in the current stage).
-    shrink_per_depth: Vec<(u64, u64)>,
-    pub(crate) shrink_tests: AtomicU64,
-    pub(crate) shrink_pruned: AtomicU64,
-    /// Violated-first retests of kept cubes, and those that pruned (per depth, in the current stage).
-    retest_per_depth: Vec<(u64, u64)>,
-    pub(crate) retest_tests: AtomicU64,
-    pub(crate) retest_pruned: AtomicU64,
+    /// Coupled tests (counted once per cube), and those that pruned.
+    pub(crate) coupled: Tally,
+    /// Coupled tests that shrank their box, and those of them that then pruned.
+    pub(crate) shrink: Tally,
+    /// Violated-first retests of kept cubes, and those that pruned.
+    pub(crate) retest: Tally,
 }
 
 /// A coarse depth (half-side ≥ this, radians) whose first `SPLIT_TRIAL` cubes in the search had fewer than one in
@@ -74,28 +108,20 @@ impl DepthUsage {
     pub(crate) fn tried(&self, depth: usize) -> u64 {
         self.cubes_per_depth.get(depth).map_or(0, |c| c.0)
     }
-    pub(crate) fn pays(&self, depth: usize) -> bool {
-        match self.coupled_per_depth.get(depth) {
-            Some(&(t, p)) if t >= COUPLED_TRIAL => p as f64 >= COUPLED_MIN_RATE * t as f64,
-            _ => true,
-        }
+    pub(crate) fn coupled_pays(&self, depth: usize) -> bool {
+        pays(self.coupled.at(depth), COUPLED_TRIAL, COUPLED_MIN_RATE)
     }
     pub(crate) fn retest_pays(&self, depth: usize) -> bool {
-        let at_depth = self.retest_per_depth.get(depth).copied().unwrap_or((0, 0));
-        let (t, p) = if at_depth.0 >= RETEST_TRIAL {
+        let at_depth = self.retest.at(depth);
+        let counts = if at_depth.0 >= RETEST_TRIAL {
             at_depth
         } else {
-            self.retest_per_depth
-                .iter()
-                .fold((0, 0), |(t, p), &(a, b)| (t + a, p + b))
+            self.retest.total()
         };
-        t < RETEST_TRIAL || p as f64 >= RETEST_MIN_RATE * t as f64
+        pays(counts, RETEST_TRIAL, RETEST_MIN_RATE)
     }
     pub(crate) fn shrink_pays(&self, depth: usize) -> bool {
-        match self.shrink_per_depth.get(depth) {
-            Some(&(t, p)) if t >= SHRINK_TRIAL => p as f64 >= SHRINK_MIN_RATE * t as f64,
-            _ => true,
-        }
+        pays(self.shrink.at(depth), SHRINK_TRIAL, SHRINK_MIN_RATE)
     }
     /// Nothing worth a test at this depth: enough cubes tested, (almost) none pruned.
     pub(crate) fn prunes_nothing(&self, depth: usize) -> bool {
@@ -105,21 +131,9 @@ impl DepthUsage {
     pub(crate) fn take_batch(&mut self, depth: usize, tested: usize, kept: usize) {
         let cubes = (tested as u64, tested.saturating_sub(kept) as u64);
         add_at(&mut self.cubes_per_depth, depth, cubes);
-        let coupled = (
-            self.tests.swap(0, AtomicOrdering::Relaxed),
-            self.pruned.swap(0, AtomicOrdering::Relaxed),
-        );
-        add_at(&mut self.coupled_per_depth, depth, coupled);
-        let shrink = (
-            self.shrink_tests.swap(0, AtomicOrdering::Relaxed),
-            self.shrink_pruned.swap(0, AtomicOrdering::Relaxed),
-        );
-        add_at(&mut self.shrink_per_depth, depth, shrink);
-        let retest = (
-            self.retest_tests.swap(0, AtomicOrdering::Relaxed),
-            self.retest_pruned.swap(0, AtomicOrdering::Relaxed),
-        );
-        add_at(&mut self.retest_per_depth, depth, retest);
+        for tally in [&mut self.coupled, &mut self.shrink, &mut self.retest] {
+            tally.take_batch(depth);
+        }
     }
 }
 

@@ -307,10 +307,8 @@ pub fn reachable_sc(v: V3, u: V3, t: V3, sc_a: (f64, f64), sc_b: (f64, f64)) -> 
 
 /// Exact hull membership at level (a around v, b around w = −u) including the point-at-infinity case.
 pub fn reachable(v: V3, u: V3, t: V3, a: f64, b: f64) -> bool {
-    match build_lens(v, scale(u, -1.0), a, b, a.sin_cos()) {
-        LensResult::Free => true,
-        LensResult::Lens(l) => l.hull_contains(t),
-    }
+    // A cap radius ≥ π/2 covers a hemisphere: the caps overlap (as `build_lens` decides).
+    a >= FRAC_PI_2 || b >= FRAC_PI_2 || reachable_sc(v, u, t, a.sin_cos(), b.sin_cos())
 }
 
 /// Exact per-correspondence error e(R, t) = inf over X in front of both cameras (points at infinity allowed)

@@ -308,7 +308,7 @@ impl CubeProblem for StagedSearch<'_> {
         let mut coupled_half = coupled_half_limit(self.opts, eps);
         // Efficiency only: above the base limit the coupled test must earn its cost (tens of µs against a few
         // for the LP). Off at a depth where it pruned too few of the cubes it was run on in this stage.
-        if half > self.opts.coupled_max_half && half <= coupled_half && !self.depth_usage.pays(depth) {
+        if half > self.opts.coupled_max_half && half <= coupled_half && !self.depth_usage.coupled_pays(depth) {
             coupled_half = self.opts.coupled_max_half;
         }
         self.batch = BatchCtx {

@@ -9,7 +9,6 @@ use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::region;
 use crate::relpose::region_cubes::violated_first;
 use crate::relpose::staged::{BatchCtx, CubeResult, StagedSearch};
-use std::sync::atomic::Ordering as AtomicOrdering;
 
 impl StagedSearch<'_> {
     /// At coupled depths: the cube test and the coupled test on the first `coupled_early` correspondences of the
@@ -55,8 +54,7 @@ impl StagedSearch<'_> {
                     return Err(s.examined);
                 }
                 // Counted once per cube: here when it prunes, else by the whole system's coupled test.
-                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
-                self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                self.depth_usage.coupled.record(1, 1);
                 Outcome::Pruned {
                     by: PrunedBy::Coupled,
                     killer: u32::MAX,
@@ -113,19 +111,15 @@ impl StagedSearch<'_> {
                     }
                     _ => CoupledOutcome::Kept { s: None },
                 };
-                // Shrinks are a small share of the coupled tests: touch the shared counters only for them.
-                let tried = cs.counters.shrink_tests - shrink_tests;
-                if tried > 0 {
-                    let usage = &self.depth_usage;
-                    usage.shrink_tests.fetch_add(tried, AtomicOrdering::Relaxed);
-                    usage
-                        .shrink_pruned
-                        .fetch_add(cs.counters.shrink_pruned - shrink_pruned, AtomicOrdering::Relaxed);
-                }
-                self.depth_usage.tests.fetch_add(1, AtomicOrdering::Relaxed);
-                if matches!(outcome, CoupledOutcome::Pruned) {
-                    self.depth_usage.pruned.fetch_add(1, AtomicOrdering::Relaxed);
-                }
+                // Shrinks are a small share of the coupled tests: `record` touches the shared counters only for them.
+                let usage = &self.depth_usage;
+                usage.shrink.record(
+                    cs.counters.shrink_tests - shrink_tests,
+                    cs.counters.shrink_pruned - shrink_pruned,
+                );
+                usage
+                    .coupled
+                    .record(1, u64::from(matches!(outcome, CoupledOutcome::Pruned)));
                 match outcome {
                     CoupledOutcome::Pruned => Outcome::Pruned {
                         by: PrunedBy::Coupled,
@@ -154,13 +148,12 @@ impl StagedSearch<'_> {
                         // go first in a second test.
                         if retest {
                             if let Outcome::Feasible { t, .. } = lazy {
-                                let usage = &self.depth_usage;
-                                usage.retest_tests.fetch_add(1, AtomicOrdering::Relaxed);
+                                usage.retest.record(1, 0);
                                 if let Some(first) = violated_first(data, &rbar, t, eps, order, retest_checked) {
                                     if let Outcome::Pruned { killer, .. } =
                                         test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
                                     {
-                                        usage.retest_pruned.fetch_add(1, AtomicOrdering::Relaxed);
+                                        usage.retest.record(0, 1);
                                         return (
                                             Outcome::Pruned {
                                                 by: PrunedBy::Lazy,
