@@ -10,7 +10,7 @@ use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
 use crate::relpose::coupled::{CoupledCounters, CoupledScratch};
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
-use crate::relpose::depth_usage::{DepthUsage, RETEST_MAX_N, SPLIT_MIN_HALF, SPLIT_TRIAL};
+use crate::relpose::depth_usage::{DepthUsage, RETEST_LARGE_LEVEL, RETEST_MAX_N, SPLIT_MIN_HALF, SPLIT_TRIAL};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, Extents, RegionSpec};
 use crate::relpose::region_cubes::{live_extents, restore_settled, settled_extents, Settled};
@@ -318,7 +318,9 @@ impl CubeProblem for StagedSearch<'_> {
             // Every stage: a prefix misses what far cubes violate (fixed levels reach far rotations; in the gap
             // stage, outliers). The gap stage's retests must earn their cost (the fixed levels' were measured to).
             retest: self.n > self.cfg.max_constraints
-                && (self.stage != Stage::Optimise || (self.n <= RETEST_MAX_N && self.depth_usage.retest_pays(depth))),
+                && (self.stage != Stage::Optimise
+                    || (self.n <= RETEST_MAX_N && self.depth_usage.retest_pays(depth))
+                    || (self.n > RETEST_MAX_N && eps >= RETEST_LARGE_LEVEL)),
             // A proof of inconsistency, or a far cube of a set with outliers, can hinge on a few correspondences; a
             // region's edge rarely does.
             retest_checked: if self.stage == Stage::Region { 256 } else { usize::MAX },
