@@ -94,3 +94,15 @@ def test_outliers_far_from_the_optimum_are_pruned_in_the_gap_stage():
     assert cert.status == certinit.CertificateStatus.OPTIMAL, (cert.status, cert.stats.cubes_tested)
     # a lighter dense search than the families' (N = 200): fewer samples around the truth and the engine's pose
     _check_against_dense(p, cert, n_samples=4, polish_iters=20)
+
+
+def test_outliers_above_the_retest_size_are_pruned_at_large_levels():
+    """10 % outliers, N = 300 (above RETEST_MAX_N = 256, where the per-depth switch governs the retest): at levels of
+    outliers (≥ 1e-2 rad; this pair's optimum is ~0.23 rad) the gap stage retests far cubes at every depth. Without
+    it this pair ran into a 2 M cube limit (34 s); a cube limit of 400 000, not a clock, bounds the run."""
+    p = make_problem("sideways", 300, seed=2, focal_px=800.0, noise_px=0.5, fov_deg=60.0, outlier_ratio=0.1)
+    cert = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, gap_abs=GAP_ABS, region_factor=0.0,
+                                          max_cubes=400_000, time_limit_s=300.0, threads=2)
+    assert cert.status == certinit.CertificateStatus.OPTIMAL, (cert.status, cert.stats.cubes_tested)
+    assert cert.upper_bound_rad >= 1e-2
+    _check_against_dense(p, cert, n_samples=4, polish_iters=20)
