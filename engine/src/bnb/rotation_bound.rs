@@ -5,10 +5,21 @@
 //! - paper bound: ≤ d∠(R, R̄) ≤ |r − r̄| ≤ √3·σ (Lemma 3.2);
 //! - point-dependent bound: ∠ = 2·asin(|p × vec(q_R ⊗ q̄*)|); the quaternion map is expanded to first order
 //!   (vec(q_R ⊗ q̄*) = J_l(r̄)δ/2 + E, δ = r − r̄) with the rigorous remainder
-//!   |E| ≤ (|δ|²/8)·exp((|r̄| + |δ|)/2), and the first-order term is a convex function of δ, so its maximum
-//!   over the cube is at a vertex. The result is min(point bound, √3·σ).
+//!   |E| ≤ (|δ|²/8)·C((|r̄| + |δ|)/2) ([`exp_second_derivative_bound`]), and the first-order term is a convex
+//!   function of δ, so its maximum over the cube is at a vertex. The result is min(point bound, √3·σ).
 
 use crate::geometry::*;
+
+/// C(m) ≥ |D²exp[x](d, d)| for every pure quaternion x with |x| ≤ m and unit d, exp(x) = (cos|x|, sinc|x|·x)
+/// (docs/method.md §3.2): the scalar part's second derivative is a convex combination of −cos|x| and
+/// −sinc|x| (≤ 1); the vector part's is 2s'(n·d)d + [|x|s''(n·d)² + s'(1 − (n·d)²)]n with s = sinc, and
+/// s' = −∫₀¹ t sin(|x|t) dt, s'' = −∫₀¹ t² cos(|x|t) dt give |s'| ≤ min(|x|/3, 1/2), ||x|s''| ≤ |x|/3, so it is
+/// at most min(2m/3, 1) + m/3. Never above the power series' termwise bound e^m (1 + m² ≤ e^{2m}), and ~2.7×
+/// below it at m = π/2, the far side of the rotation ball.
+pub fn exp_second_derivative_bound(m: f64) -> f64 {
+    let v = (2.0 * m / 3.0).min(1.0) + m / 3.0;
+    (1.0 + v * v).sqrt()
+}
 
 /// Per-cube precomputation for the point-dependent bound.
 #[derive(Clone, Copy, Debug)]
@@ -38,7 +49,8 @@ impl CubeRotationBound {
             h[k] = scale(mat_vec(&j, scale(dirs[k], half_side)), 0.5);
         }
         let dmax = s3;
-        let remainder = dmax * dmax / 8.0 * ((norm(centre) + dmax) / 2.0).exp();
+        // Taylor's theorem along s ↦ exp((r̄ + sδ)/2): |E| ≤ ½·¼|δ|²·sup|D²exp| over the segment (|x| ≤ m).
+        let remainder = dmax * dmax / 8.0 * exp_second_derivative_bound((norm(centre) + dmax) / 2.0);
         // Rounding allowance: the bound is used as an outer radius, so round it up generously.
         CubeRotationBound {
             sqrt3_sigma: s3,
@@ -149,6 +161,84 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The remainder E = vec(q(r̄ + δ) ⊗ q̄*) − J_l(r̄)δ/2, computed from exact quaternions, never exceeds the bound,
+    /// up to |r̄| = π and half-sides of 0.5; and C(m) bounds finite-difference second derivatives of exp.
+    #[test]
+    fn quaternion_remainder_holds_on_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let quat = |r: V3| -> [f64; 4] {
+            let a = norm(r) / 2.0;
+            let s = if a > 0.0 { a.sin() / (2.0 * a) } else { 0.5 };
+            [a.cos(), r[0] * s, r[1] * s, r[2] * s]
+        };
+        let mut worst = 0.0f64;
+        for it in 0..4000 {
+            let dir = normalize([
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ]);
+            let rn = if it % 4 == 0 {
+                3.0 + 0.14 * rng.gen::<f64>()
+            } else {
+                rng.gen_range(0.0..3.14)
+            };
+            let c = scale(dir, rn);
+            let sigma = 10f64.powf(rng.gen_range(-4.0..-0.3));
+            let b = CubeRotationBound::new(c, sigma, true);
+            let qb = quat(c);
+            let conj = [qb[0], -qb[1], -qb[2], -qb[3]];
+            for k in 0..16 {
+                let d = cube_offset(&mut rng, sigma, k);
+                let q = quat(add(c, d));
+                // vector part of q ⊗ conj
+                let v = [
+                    q[0] * conj[1] + q[1] * conj[0] + q[2] * conj[3] - q[3] * conj[2],
+                    q[0] * conj[2] - q[1] * conj[3] + q[2] * conj[0] + q[3] * conj[1],
+                    q[0] * conj[3] + q[1] * conj[2] - q[2] * conj[1] + q[3] * conj[0],
+                ];
+                let lin = scale(mat_vec(&b.jl, d), 0.5);
+                let e = norm(sub(v, lin));
+                assert!(e <= b.remainder, "|E| {e} > {} at |r̄| {rn}, σ {sigma}", b.remainder);
+                worst = worst.max(e / b.remainder);
+            }
+        }
+        // Not vacuous: some samples come within a factor of 4 of the bound.
+        assert!(worst > 0.25, "{worst}");
+        // C(m) against central second differences of exp along random lines (|x| ≤ m).
+        for _ in 0..20000 {
+            let m = rng.gen_range(0.0..1.7);
+            let x = scale(
+                normalize([
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                ]),
+                m * rng.gen::<f64>().sqrt().min(0.999),
+            );
+            let d = normalize([
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ]);
+            let h = 1e-4;
+            // exp(x) = q(2x) in the helper's convention
+            let (a, z, bq) = (
+                quat(scale(sub(x, scale(d, h)), 2.0)),
+                quat(scale(x, 2.0)),
+                quat(scale(add(x, scale(d, h)), 2.0)),
+            );
+            let dd: f64 = (0..4)
+                .map(|i| ((a[i] - 2.0 * z[i] + bq[i]) / (h * h)).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(
+                dd <= exp_second_derivative_bound(m) * (1.0 + 1e-4) + 1e-5,
+                "{dd} > C({m})"
+            );
+        }
+    }
 
     /// Sampled rotations in the cube (vertices, edges and interior) never move p by more than the bound.
     #[test]
