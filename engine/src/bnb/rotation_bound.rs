@@ -182,7 +182,7 @@ mod tests {
             let rn = if it % 4 == 0 {
                 3.0 + 0.14 * rng.gen::<f64>()
             } else {
-                rng.gen_range(0.0..3.14)
+                rng.gen_range(0.0..std::f64::consts::PI)
             };
             let c = scale(dir, rn);
             let sigma = 10f64.powf(rng.gen_range(-4.0..-0.3));
