@@ -1,0 +1,128 @@
+"""Two builds of certinit side by side: cubes, statuses and CPU time per pair, runs alternated.
+
+This machine's speed drifts by 15–20 % within an hour, so a change is measured against a base build in one run,
+the two builds taking turns (base, new, base, new, ...), each in its own process on one thread. The base is any
+folder holding a `certinit/` package with its `_core` (e.g. a `git worktree` of the base commit, built with
+`cargo build --release --features python` and its `lib_core.so` copied to `certinit/_core.abi3.so`).
+
+Sets:
+  real  every pair of the three shared real projects (../shared/data) with at least 15 correspondences, certified
+        with the CLI's settings (`certinit certify`: τ = 4 px, region, stop when ambiguous; 60 s);
+  hard  benchmarks/hard_geometry.py's families at N = 15, 50, 200, seeds 0 and 1, forced 1 % gap, region off, 10 s.
+
+Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard] [--rounds 2] [--only FAMILY]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+
+def _real_cases(work: str):
+    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
+    from certinit.project import pair_focal_px
+
+    for name in ("kermit", "bundler_et", "sacre_coeur"):
+        p = read_project(os.path.join(work, name, "database.db"))
+        cache = BearingCache(p)
+        for pid in sorted(p.geometries):
+            pc = pair_correspondences(p, pid, cache)
+            if pc.error is None and pc.num_used >= 15:
+                yield f"{name}/{pid}", pc, pair_focal_px(p, pc.image_id1, pc.image_id2)
+
+
+def _worker(args) -> None:
+    """Certify every case of the set with the build on sys.path; one JSON line per case."""
+    import certinit
+
+    if args.set == "real":
+        from certinit.project import CertifySettings, certify_correspondences
+
+        settings = CertifySettings(time_limit_s=60.0)
+        for key, pc, f in _real_cases(args.work):
+            t0 = time.process_time()
+            c = certify_correspondences(pc, settings, focal_px=f, threads=1)
+            print(json.dumps({"case": key, "cpu": time.process_time() - t0, "cubes": c.stats.cubes_tested,
+                              "status": c.status.name}), flush=True)
+    else:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from hard_geometry import F_PX, FAMILIES
+        from certinit.synthetic import make_problem
+
+        for fam, (kind, kw) in FAMILIES.items():
+            if args.only and args.only not in fam:
+                continue
+            for n in (15, 50, 200):
+                for seed in (0, 1):
+                    p = make_problem(kind, n, seed=seed, focal_px=F_PX, noise_px=0.5, **kw)
+                    t0 = time.process_time()
+                    c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=10.0,
+                                                       region_factor=0.0, threads=1)
+                    print(json.dumps({"case": f"{fam}/{n}/{seed}", "cpu": time.process_time() - t0,
+                                      "cubes": c.stats.cubes_tested, "status": c.status.name}), flush=True)
+
+
+def _run(build: str, args, work: str) -> dict:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    env["PYTHONPATH"] = os.pathsep.join([build] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
+    if args.only:
+        cmd += ["--only", args.only]
+    # Run outside the repository so that `build` (not the checkout) provides certinit.
+    out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True).stdout
+    return {r["case"]: r for r in map(json.loads, out.splitlines())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", help="folder holding the base build's certinit/ package")
+    ap.add_argument("--new", default=str(ROOT), help="folder holding the new build's certinit/ (default: this checkout)")
+    ap.add_argument("--set", choices=("real", "hard"), default="real")
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--only", help="hard set: families whose name contains this")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--work", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        _worker(args)
+        return
+    if not args.base:
+        ap.error("--base is required")
+    work = tempfile.mkdtemp(prefix="certinit-paired-")
+    if args.set == "real":
+        subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
+    runs: dict = {"base": [], "new": []}
+    for k in range(args.rounds):
+        for name in ("base", "new"):
+            r = _run(getattr(args, name), args, work)
+            runs[name].append(r)
+            print(f"round {k + 1} {name}: {sum(c['cpu'] for c in r.values()):.2f} s CPU, "
+                  f"{sum(c['cubes'] for c in r.values())} cubes", flush=True)
+    cases = list(runs["base"][0])
+    groups: dict = {}
+    for case in cases:
+        groups.setdefault(case.rsplit("/", 2 if args.set == "hard" else 1)[0], []).append(case)
+    print(f"\n{'group':<16}{'cases':>6}{'base cubes':>12}{'new cubes':>12}{'ratio':>7}"
+          f"{'base CPU s':>12}{'new CPU s':>11}{'ratio':>7}  status changes")
+    for g, cs in list(groups.items()) + [("all", cases)]:
+        cubes = [sum(runs[b][0][c]["cubes"] for c in cs) for b in ("base", "new")]
+        cpu = [min(sum(r[c]["cpu"] for c in cs) for r in runs[b]) for b in ("base", "new")]
+        changed = [f"{c}: {runs['base'][0][c]['status']} → {runs['new'][0][c]['status']}" for c in cs
+                   if runs["base"][0][c]["status"] != runs["new"][0][c]["status"]]
+        print(f"{g:<16}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
+              f"{cpu[0]:>12.2f}{cpu[1]:>11.2f}{cpu[1] / max(cpu[0], 1e-9):>7.3f}  {'; '.join(changed) or '-'}")
+    print("\nCPU: the smaller of the rounds' sums per build (one thread); cubes from the first round.")
+
+
+if __name__ == "__main__":
+    main()
