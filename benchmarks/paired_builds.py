@@ -86,7 +86,7 @@ def _run(build: str, args, work: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", help="folder holding the base build's certinit/ package")
-    ap.add_argument("--new", default=str(ROOT), help="folder holding the new build's certinit/ (default: this checkout)")
+    ap.add_argument("--new", default=str(ROOT), help="folder holding the new build's certinit/ (default: this repo)")
     ap.add_argument("--set", choices=("real", "hard"), default="real")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", help="hard set: families whose name contains this")
