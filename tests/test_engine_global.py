@@ -188,8 +188,15 @@ def test_input_checks():
         certinit.certify_relative_pose(r1 * s, r2, normalize=False, time_limit_s=5)
     a = certinit.certify_relative_pose(r1 * s, r2 * 2.0, normalize=True, time_limit_s=10, threads=1)
     b = certinit.certify_relative_pose(r1, r2, time_limit_s=10, threads=1)
-    assert a.upper_bound_rad == pytest.approx(b.upper_bound_rad, rel=1e-9, abs=1e-15)
-    assert a.lower_bound_rad == pytest.approx(b.lower_bound_rad, rel=1e-9, abs=1e-15)
+    # The normalised scaled rays differ from the unit ones in the last bit (1.1e-16 here), and the search is
+    # path-dependent: such a perturbation may change which cube centre gives the best pose, so the two upper bounds
+    # agree within the certified gap, not bit for bit (measured: 4.69047e-4 against 4.69044e-4 rad). What holds is
+    # that both are certificates of the same optimum: each one's bracket contains the other's upper bound.
+    assert a.status == b.status == certinit.CertificateStatus.OPTIMAL
+    assert a.lower_bound_rad <= b.upper_bound_rad * (1 + 1e-12) and b.lower_bound_rad <= a.upper_bound_rad * (1 + 1e-12)
+    for cert in (a, b):
+        R, c = O.pose_to_rc(cert.rotation, cert.translation)
+        assert abs(cert.upper_bound_rad - O.cost_dual(R, c, r1, r2)) <= 1e-9
     # exactly 5 correspondences are accepted and give a sound certificate (whatever its status)
     c5 = certinit.certify_relative_pose(r1[:5], r2[:5], time_limit_s=3, threads=1)
     assert c5.num_correspondences == 5
