@@ -171,3 +171,24 @@ def test_consistency_level_decides_both_ways():
     assert cert.status.name == "INCONSISTENT" and cert.lower_bound_rad >= math.atan2(0.2, FOCAL)
     ok = _certify(p, max_error_rad=math.atan2(20.0, FOCAL))
     assert ok.status.name in ("OPTIMAL", "AMBIGUOUS") and ok.upper_bound_rad <= math.atan2(20.0, FOCAL)
+
+
+def test_region_is_bounded_again_at_the_final_upper_bound():
+    """sample_data's pair 4294967300 (133 inliers): its consistency stage ends at a UB of 1.06 px, the gap stage then
+    finds 1.0206 px and moves the best pose. The region bounded at 1.5 × 1.06 px and rebased to the final pose by the
+    triangle inequality is 2.29° wide (not pinned down against 2°); bounded again around the final pose at
+    1.5 × the final UB it is pinned (docs/method.md §8.4). Checked against the independent dense search."""
+    import os
+
+    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
+    from certinit.project import CertifySettings, certify_correspondences, pair_focal_px
+
+    proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
+    pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
+    cert = certify_correspondences(pc, CertifySettings(), focal_px=pair_focal_px(proj, pc.image_id1, pc.image_id2),
+                                   threads=1)
+    assert cert.status.name == "OPTIMAL" and cert.region_pinned and not cert.ambiguous
+    assert cert.region_level_rad == pytest.approx(1.5 * cert.upper_bound_rad, rel=1e-12)
+    assert cert.rotation_extent_deg <= 2.0 and cert.translation_extent_deg <= 10.0
+    p = type("Pair", (), {"rays1": pc.rays1, "rays2": pc.rays2})
+    assert _check_region(p, cert, 8, 0, min(2.0 * cert.rotation_extent_deg, 12.0)) > 0

@@ -2,14 +2,14 @@
 //! search of `relpose::staged` on the shared loop `bnb::search`, then the final bounds and the region moved to the
 //! final pose.
 
-use crate::bnb::search::{search, LoopSettings};
-use crate::bnb::SearchSummary;
+use crate::bnb::search::{search, LoopOutcome, LoopSettings};
+use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::cube_test::{Data, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::exact_errors;
 use crate::relpose::initial::initial_estimate;
 use crate::relpose::region::{self, RegionSpec};
-use crate::relpose::search::{test_config_for, Ordering, SearchOptions, SearchResult, LAZY_ROUNDS};
+use crate::relpose::search::{test_config_for, Ordering, RegionResult, SearchOptions, SearchResult, LAZY_ROUNDS};
 use crate::relpose::staged::StagedSearch;
 use std::time::Instant;
 
@@ -67,33 +67,86 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         initial_divisions: opts.initial_divisions,
         min_half_side: opts.min_half_side,
     };
-    let out = search(&mut problem, &settings, start);
+    let mut out = search(&mut problem, &settings, start);
     let StagedSearch {
-        best_r,
-        best_t,
+        mut best_r,
+        mut best_t,
         mut region_result,
         region_ref,
-        ordering,
+        mut ordering,
         mut scratch,
-        upper_improvements,
+        mut upper_improvements,
         coupled_totals,
         ..
     } = problem;
     // Every worker scratch is dropped with the search loop's batches: the totals are complete here.
-    let coupled = coupled_totals.lock().map(|t| *t).unwrap_or_default();
-    // The region was bounded around the best pose of its time; the gap search may have moved the best pose since:
-    // the triangle inequality moves the extents with it, and a witness counts only while it is still far.
+    let mut coupled = coupled_totals.lock().map(|t| *t).unwrap_or_default();
     if let Some(reg) = region_result.as_mut() {
-        if let Some((r_ref, t_ref)) = region_ref {
-            let dr = rotation_distance(&r_ref, &best_r);
-            let dt = angle(normalize(t_ref), normalize(best_t));
-            if dr > 0.0 || dt > 0.0 {
-                reg.extents.rotation = (reg.extents.rotation + dr).min(std::f64::consts::PI);
-                reg.extents.translation = (reg.extents.translation + dt).min(std::f64::consts::PI);
-                reg.pinned = reg.extents.rotation <= opts.max_rotation_extent
-                    && reg.extents.translation <= opts.max_translation_extent;
-            }
+        rebase_region(reg, region_ref, &best_r, best_t, opts);
+    }
+    // A region that is not pinned down, bounded at the level and around the pose of its time, while the gap stage
+    // has since lowered the UB or moved the best pose: bound it again around the final pose, at k × the final UB
+    // (docs/method.md §8.4). The first search's bounds stand; only the region (and a better pose, if found) change.
+    let redo = match &region_result {
+        Some(reg) => {
+            let ub = crate::bnb::max_error(&exact_errors(data, &best_r, best_t));
+            let moved = region_ref.is_some_and(|(r, t)| r != best_r || t != best_t);
+            out.status == crate::bnb::Status::Optimal
+                && !opts.paper
+                && !reg.pinned
+                && reg.witness.is_none()
+                && (moved || opts.region_factor * ub < reg.level)
+                && start.elapsed().as_secs_f64() < 0.5 * opts.time_limit_s
+                && out.cubes_tested < opts.max_cubes
         }
+        None => false,
+    };
+    if redo {
+        let ub = crate::bnb::max_error(&exact_errors(data, &best_r, best_t));
+        let opts2 = SearchOptions {
+            consistency_level: None,
+            stop_after_region: true,
+            ..opts.clone()
+        };
+        let errors = exact_errors(data, &best_r, best_t);
+        let mut second = StagedSearch::new(
+            data,
+            &opts2,
+            start,
+            cfg,
+            cfg_fine,
+            cfg_lazy,
+            cfg_filter,
+            Ordering::new(n, opts.seed, opts.paper, Some(&errors)),
+            (best_r, best_t, ub),
+            scratch,
+        );
+        let settings2 = LoopSettings {
+            max_cubes: opts.max_cubes - out.cubes_tested,
+            ..settings
+        };
+        let out2 = search(&mut second, &settings2, start);
+        add_work(&mut out, &out2);
+        if let Ok(t) = second.coupled_totals.lock() {
+            coupled.add(&t);
+        }
+        upper_improvements += second.upper_improvements;
+        let decided = matches!(out2.status, crate::bnb::Status::Optimal | crate::bnb::Status::Ambiguous);
+        if let (true, Some(mut reg2)) = (decided, second.region_result.take()) {
+            if second.ub < ub {
+                best_r = second.best_r;
+                best_t = second.best_t;
+            }
+            rebase_region(&mut reg2, second.region_ref, &best_r, best_t, opts);
+            if reg2.witness.is_some() && opts.stop_if_ambiguous {
+                out.status = crate::bnb::Status::Ambiguous;
+            }
+            region_result = Some(reg2);
+        }
+        ordering = second.ordering;
+        scratch = second.scratch;
+    }
+    if let Some(reg) = region_result.as_mut() {
         let spec = RegionSpec {
             level: reg.level,
             max_rotation: opts.max_rotation_extent,
@@ -124,5 +177,52 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         one_d_solves,
         coupled,
         region: region_result,
+    }
+}
+
+/// The region was bounded around the best pose of its time (`region_ref`); the search may have moved the best pose
+/// since: the triangle inequality moves the extents with it, and pinned-ness is decided again.
+fn rebase_region(reg: &mut RegionResult, region_ref: Option<(M3, V3)>, best_r: &M3, best_t: V3, opts: &SearchOptions) {
+    if let Some((r_ref, t_ref)) = region_ref {
+        let dr = rotation_distance(&r_ref, best_r);
+        let dt = angle(normalize(t_ref), normalize(best_t));
+        if dr > 0.0 || dt > 0.0 {
+            reg.extents.rotation = (reg.extents.rotation + dr).min(std::f64::consts::PI);
+            reg.extents.translation = (reg.extents.translation + dt).min(std::f64::consts::PI);
+            reg.pinned = reg.witness.is_none()
+                && reg.extents.rotation <= opts.max_rotation_extent
+                && reg.extents.translation <= opts.max_translation_extent;
+        }
+    }
+}
+
+/// The second search's work added to the first's statistics (cubes, phases per depth).
+fn add_work(out: &mut LoopOutcome, more: &LoopOutcome) {
+    out.cubes_tested += more.cubes_tested;
+    out.undecided += more.undecided;
+    out.constraints_examined += more.constraints_examined;
+    out.work += more.work;
+    for ph in &more.phases {
+        let d = ph.depth as usize;
+        while out.phases.len() <= d {
+            let k = out.phases.len();
+            // `more` has a row for every depth up to its deepest (bnb::queue::phase_mut).
+            out.phases.push(PhaseStats {
+                depth: k as u32,
+                half_side: more.phases[k].half_side,
+                ..Default::default()
+            });
+        }
+        let o = &mut out.phases[d];
+        o.tested += ph.tested;
+        o.pruned_strip += ph.pruned_strip;
+        o.pruned_lp += ph.pruned_lp;
+        o.pruned_lazy += ph.pruned_lazy;
+        o.pruned_coupled += ph.pruned_coupled;
+        o.survived += ph.survived;
+        o.examined_pruned += ph.examined_pruned;
+        o.examined_feasible += ph.examined_feasible;
+        o.seconds += ph.seconds;
+        o.split_untested += ph.split_untested;
     }
 }

@@ -153,6 +153,13 @@ impl StagedSearch<'_> {
         self.region_ref = Some((best_r, best_t));
         restore_settled(queue, &mut self.settled);
         self.stage = Stage::Optimise;
+        if self.opts.stop_after_region {
+            return Some(Control::Stop(if w.is_some() {
+                Status::Ambiguous
+            } else {
+                Status::Optimal
+            }));
+        }
         (w.is_some() && self.opts.stop_if_ambiguous).then_some(Control::Stop(Status::Ambiguous))
     }
 

@@ -73,6 +73,9 @@ pub struct SearchOptions {
     pub max_translation_extent: f64,
     /// End with `Status::Ambiguous` as soon as a witness is found (else optimise to the gap regardless).
     pub stop_if_ambiguous: bool,
+    /// End as soon as the region is decided (`Status::Optimal`, or `Status::Ambiguous` with a witness), with no
+    /// bounding pass: the second region stage of `relpose::certify` around the final pose (docs/method.md §8.4).
+    pub stop_after_region: bool,
 }
 
 impl Default for SearchOptions {
@@ -106,6 +109,7 @@ impl Default for SearchOptions {
             max_rotation_extent: 2f64.to_radians(),
             max_translation_extent: 10f64.to_radians(),
             stop_if_ambiguous: false,
+            stop_after_region: false,
         }
     }
 }

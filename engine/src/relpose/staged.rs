@@ -452,6 +452,10 @@ impl CubeProblem for StagedSearch<'_> {
     }
 
     fn bounding_budget(&self, status: Status) -> f64 {
+        if self.opts.stop_after_region {
+            // Only the region is wanted: the first search's lower bound stands.
+            return 0.0;
+        }
         let t = self.opts.time_limit_s;
         // An early stop (ambiguous) keeps the bounding pass short: its LB is not what such a pair is about.
         // The bounding pass runs inside the time limit: it gets what the search left (at least 0.05 s).
