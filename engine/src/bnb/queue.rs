@@ -68,6 +68,27 @@ impl CubeQueue {
         }
     }
 
+    /// A queue holding `cubes` (centre, half-side, each half-side half0 / 2^d of some depth d), e.g. the live
+    /// cubes of an earlier search (`live_cubes`).
+    pub fn from_cubes(divisions: usize, min_half_side: f64, cubes: &[(V3, f64)]) -> Self {
+        let half0 = PI / divisions.max(1) as f64;
+        let mut levels: Vec<Vec<V3>> = vec![vec![]];
+        for &(c, h) in cubes {
+            let d = (half0 / h).log2().round().max(0.0) as usize;
+            if levels.len() <= d {
+                levels.resize(d + 1, vec![]);
+            }
+            levels[d].push(c);
+        }
+        CubeQueue {
+            levels,
+            half0,
+            alive: cubes.len(),
+            unresolved: vec![],
+            min_half_side,
+        }
+    }
+
     pub fn half(&self, depth: usize) -> f64 {
         self.half0 / (1u64 << depth) as f64
     }

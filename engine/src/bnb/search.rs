@@ -86,6 +86,11 @@ pub trait CubeProblem: Sync {
     fn level(&self) -> Option<f64>;
     /// Called before each batch is tested, with its level and the depth and half-side of its cubes.
     fn begin_batch(&mut self, _eps: f64, _depth: usize, _half: f64) {}
+    /// The cubes the search starts from, (centre, half-side), when not the whole ball (the problem's call: it
+    /// must have excluded everything else at every level the search will use).
+    fn initial_cubes(&mut self) -> Option<Vec<(V3, f64)>> {
+        None
+    }
     /// Keep the whole batch without testing it (what a kept cube reports then): for depths where the test is
     /// known to prune nothing. Sound whatever it answers — an untested cube stays alive and is split.
     fn split_untested(&self, _depth: usize, _half: f64) -> Option<Self::Kept> {
@@ -175,7 +180,10 @@ pub fn gap_level(ub: f64, gap_rel: f64, gap_abs: f64) -> f64 {
 
 /// Run the branch-and-bound on `problem` from the whole π-ball.
 pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant) -> LoopOutcome {
-    let mut queue = CubeQueue::new(s.initial_divisions, s.min_half_side);
+    let mut queue = match problem.initial_cubes() {
+        Some(cubes) => CubeQueue::from_cubes(s.initial_divisions, s.min_half_side, &cubes),
+        None => CubeQueue::new(s.initial_divisions, s.min_half_side),
+    };
     let mut phases: Vec<PhaseStats> = vec![];
     let mut status = Status::Unsolved;
     let (mut cubes_tested, mut undecided, mut examined, mut work) = (0u64, 0u64, 0u64, 0u64);

@@ -77,6 +77,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         mut scratch,
         mut upper_improvements,
         coupled_totals,
+        region_frontier,
         ..
     } = problem;
     // Every worker scratch is dropped with the search loop's batches: the totals are complete here.
@@ -125,6 +126,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             max_cubes: opts.max_cubes - out.cubes_tested,
             ..settings
         };
+        // It starts from the first region stage's live cubes: everything else was pruned at a level ≥ the first
+        // region's, which is ≥ k × the final UB.
+        second.start_cubes = region_frontier;
         let out2 = search(&mut second, &settings2, start);
         add_work(&mut out, &out2);
         if let Ok(t) = second.coupled_totals.lock() {

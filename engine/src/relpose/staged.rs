@@ -73,6 +73,11 @@ pub(crate) struct StagedSearch<'a> {
     pub(crate) depth_usage: DepthUsage,
     /// The coupled test's counters over the whole search (the workers' scratches add theirs when dropped).
     pub coupled_totals: Arc<Mutex<CoupledCounters>>,
+    /// The live cubes (settled ones included) when the region was decided without a witness: what a second region
+    /// stage at a lower level starts from (`relpose::certify`).
+    pub region_frontier: Option<Vec<(V3, f64)>>,
+    /// The cubes this search starts from (None: the whole ball).
+    pub start_cubes: Option<Vec<(V3, f64)>>,
 }
 
 impl<'a> StagedSearch<'a> {
@@ -122,6 +127,8 @@ impl<'a> StagedSearch<'a> {
             batch: BatchCtx::default(),
             depth_usage: DepthUsage::default(),
             coupled_totals: Arc::default(),
+            region_frontier: None,
+            start_cubes: None,
         }
     }
 
@@ -303,6 +310,10 @@ impl CubeProblem for StagedSearch<'_> {
         (!(eps <= 0.0 && self.stage == Stage::Optimise)).then_some(eps)
     }
 
+    fn initial_cubes(&mut self) -> Option<Vec<(V3, f64)>> {
+        self.start_cubes.take()
+    }
+
     fn begin_batch(&mut self, eps: f64, depth: usize, half: f64) {
         self.depth_usage.enter(self.stage);
         let mut coupled_half = coupled_half_limit(self.opts, eps);
@@ -378,7 +389,8 @@ impl CubeProblem for StagedSearch<'_> {
             survivor_bounds.push(cb);
         }
         self.ordering.update(&report.killers);
-        if !survivors.is_empty() {
+        // A second region stage starts from a UB within the gap of the optimum: improving it is not worth its cost.
+        if !survivors.is_empty() && !self.opts.stop_after_region {
             let lp_candidate = self.best_coupled_candidate(&lp_points);
             self.improve_upper_bound(&survivors, lp_candidate, eps);
         }
