@@ -8,9 +8,11 @@ folder holding a `certinit/` package with its `_core` (e.g. a `git worktree` of 
 Sets:
   real  every pair of the three shared real projects (../shared/data) with at least 15 correspondences, certified
         with the CLI's settings (`certinit certify`: τ = 4 px, region, stop when ambiguous; 60 s);
-  hard  benchmarks/hard_geometry.py's families at N = 15, 50, 200, seeds 0 and 1, forced 1 % gap, region off, 10 s.
+  hard  benchmarks/hard_geometry.py's families at N = 15, 50, 200, seeds 0 and 1, forced 1 % gap, region off, 10 s;
+  table benchmarks/relpose.py's problems (its full table), default mode, 1 % gap, 30 s, each run three times (the
+        smallest CPU kept: most take well under a second).
 
-Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard] [--rounds 2] [--only FAMILY]
+Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard|table] [--rounds 2] [--only FAMILY]
 """
 
 from __future__ import annotations
@@ -54,6 +56,18 @@ def _worker(args) -> None:
             c = certify_correspondences(pc, settings, focal_px=f, threads=1)
             print(json.dumps({"case": key, "cpu": time.process_time() - t0, "cubes": c.stats.cubes_tested,
                               "status": c.status.name}), flush=True)
+    elif args.set == "table":
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from relpose import problems
+
+        for name, p in problems(quick=False):
+            best, c = float("inf"), None
+            for _ in range(3):
+                t0 = time.process_time()
+                c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=30.0, threads=1)
+                best = min(best, time.process_time() - t0)
+            print(json.dumps({"case": f"table/{name}", "cpu": best, "cubes": c.stats.cubes_tested,
+                              "status": c.status.name}), flush=True)
     else:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from hard_geometry import F_PX, FAMILIES
@@ -87,7 +101,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", help="folder holding the base build's certinit/ package")
     ap.add_argument("--new", default=str(ROOT), help="folder holding the new build's certinit/ (default: this repo)")
-    ap.add_argument("--set", choices=("real", "hard"), default="real")
+    ap.add_argument("--set", choices=("real", "hard", "table"), default="real")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", help="hard set: families whose name contains this")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -111,15 +125,17 @@ def main() -> None:
     cases = list(runs["base"][0])
     groups: dict = {}
     for case in cases:
-        groups.setdefault(case.rsplit("/", 2 if args.set == "hard" else 1)[0], []).append(case)
-    print(f"\n{'group':<16}{'cases':>6}{'base cubes':>12}{'new cubes':>12}{'ratio':>7}"
+        groups.setdefault(case if args.set == "table" else case.rsplit("/", 2 if args.set == "hard" else 1)[0],
+                          []).append(case)
+    w = max(16, max(len(g) for g in groups) + 2)
+    print(f"\n{'group':<{w}}{'cases':>6}{'base cubes':>12}{'new cubes':>12}{'ratio':>7}"
           f"{'base CPU s':>12}{'new CPU s':>11}{'ratio':>7}  status changes")
     for g, cs in list(groups.items()) + [("all", cases)]:
         cubes = [sum(runs[b][0][c]["cubes"] for c in cs) for b in ("base", "new")]
         cpu = [min(sum(r[c]["cpu"] for c in cs) for r in runs[b]) for b in ("base", "new")]
         changed = [f"{c}: {runs['base'][0][c]['status']} → {runs['new'][0][c]['status']}" for c in cs
                    if runs["base"][0][c]["status"] != runs["new"][0][c]["status"]]
-        print(f"{g:<16}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
+        print(f"{g:<{w}}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
               f"{cpu[0]:>12.2f}{cpu[1]:>11.2f}{cpu[1] / max(cpu[0], 1e-9):>7.3f}  {'; '.join(changed) or '-'}")
     print("\nCPU: the smaller of the rounds' sums per build (one thread); cubes from the first round.")
 
