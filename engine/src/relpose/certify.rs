@@ -69,13 +69,13 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     };
     let mut out = search(&mut problem, &settings, start);
     let StagedSearch {
-        mut best_r,
-        mut best_t,
+        best_r,
+        best_t,
         mut region_result,
         region_ref,
         mut ordering,
         mut scratch,
-        mut upper_improvements,
+        upper_improvements,
         coupled_totals,
         region_frontier,
         ..
@@ -87,10 +87,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     }
     // A region that is not pinned down, bounded at the level and around the pose of its time, while the gap stage
     // has since lowered the UB or moved the best pose: bound it again around the final pose, at k × the final UB
-    // (docs/method.md §8.4). The first search's bounds stand; only the region (and a better pose, if found) change.
+    // (docs/method.md §8.4). The first search's bounds and pose stand; only the region changes.
+    let errors = exact_errors(data, &best_r, best_t);
+    let ub = crate::bnb::max_error(&errors);
     let redo = match &region_result {
         Some(reg) => {
-            let ub = crate::bnb::max_error(&exact_errors(data, &best_r, best_t));
             let moved = region_ref.is_some_and(|(r, t)| r != best_r || t != best_t);
             out.status == crate::bnb::Status::Optimal
                 && !opts.paper
@@ -103,13 +104,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         None => false,
     };
     if redo {
-        let ub = crate::bnb::max_error(&exact_errors(data, &best_r, best_t));
         let opts2 = SearchOptions {
             consistency_level: None,
             stop_after_region: true,
             ..opts.clone()
         };
-        let errors = exact_errors(data, &best_r, best_t);
         let mut second = StagedSearch::new(
             data,
             &opts2,
@@ -134,14 +133,11 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         if let Ok(t) = second.coupled_totals.lock() {
             coupled.add(&t);
         }
-        upper_improvements += second.upper_improvements;
+        // It scores no upper-bound candidates (`stop_after_region`), so its best pose is the final one: its region
+        // is bounded around it and needs no rebasing.
         let decided = matches!(out2.status, crate::bnb::Status::Optimal | crate::bnb::Status::Ambiguous);
-        if let (true, Some(mut reg2)) = (decided, second.region_result.take()) {
-            if second.ub < ub {
-                best_r = second.best_r;
-                best_t = second.best_t;
-            }
-            rebase_region(&mut reg2, second.region_ref, &best_r, best_t, opts);
+        if let (true, Some(reg2)) = (decided, second.region_result.take()) {
+            debug_assert!(second.ub == ub && second.best_r == best_r);
             if reg2.witness.is_some() && opts.stop_if_ambiguous {
                 out.status = crate::bnb::Status::Ambiguous;
             }
@@ -167,13 +163,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     // Last, so that search_seconds includes the probes above.
     let one_d_solves = out.work;
     // A NaN error is never dropped from the maximum (the summary's upper bound).
-    let summary = SearchSummary::new(
-        out,
-        exact_errors(data, &best_r, best_t),
-        (initial_upper, initial_seconds),
-        upper_improvements,
-        start,
-    );
+    let summary = SearchSummary::new(out, errors, (initial_upper, initial_seconds), upper_improvements, start);
     SearchResult {
         r: best_r,
         t: normalize(best_t),

@@ -87,14 +87,13 @@ const SHRINK_MIN_RATE: f64 = 0.2;
 /// the retests prune, and the N = 200 pair went from the 10 s limit to 0.2 s; on the well-posed families 12–16 %
 /// prune, and the retest always on made N = 1000 pairs up to 1.7× slower. Above `RETEST_MAX_N` the per-depth switch
 /// turns it off at depths where a pair with outliers still needs it, so there it runs at every depth, but only at
-/// levels of at least `RETEST_LARGE_LEVEL` (the errors of outliers and mismatches; the same threshold as the
-/// coupled test's larger cap, relpose/search.rs): measured (one thread, 10 %-outlier pairs, N = 1000, L∞ optima of
+/// levels of at least `LARGE_ERROR_LEVEL` (relpose/search.rs: the errors of outliers and mismatches, where the
+/// coupled test's larger cap starts too): measured (one thread, 10 %-outlier pairs, N = 1000, L∞ optima of
 /// 170–255 px) seed 0 from the 20 s limit to 8.1 s, seed 1 6.1 → 5.9 s. Well-posed pairs never reach that level in
 /// the gap stage: none of the 27 real pairs with N > 256 does under the API's defaults (their optima ≤ 9.2e-3 rad).
 const RETEST_TRIAL: u64 = 64;
 const RETEST_MIN_RATE: f64 = 0.4;
 pub(crate) const RETEST_MAX_N: usize = 256;
-pub(crate) const RETEST_LARGE_LEVEL: f64 = 1e-2;
 
 impl DepthUsage {
     /// The record for a batch of `stage`: the optional tests' record is per stage (its levels differ by more than

@@ -100,7 +100,7 @@ impl Default for SearchOptions {
             coupled_prefix: 8,
             coupled_shrink: 2,
             coupled_early: 24,
-            coupled_raise_min_level: COUPLED_RAISE_MIN_LEVEL,
+            coupled_raise_min_level: LARGE_ERROR_LEVEL,
             coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,
             coupled_level_scale: 1.0 / 0.75,
@@ -126,8 +126,10 @@ impl Default for SearchOptions {
 /// before the prefix and the check: raising it in every search with ≥ 50 000 live cubes (sacre_coeur 22.5 s →
 /// 30 s wall), and the 0.05 cap at all levels (sacre_coeur 46.6 s process time against 31.5 s with 0.035).
 const COUPLED_HALF_CAP: f64 = 0.035;
-/// Levels from which the cap is `COUPLED_HALF_CAP_LARGE_LEVELS` (radians; 8 px at f = 800 px).
-const COUPLED_RAISE_MIN_LEVEL: f64 = 1e-2;
+/// Levels (radians; 8 px at f = 800 px) of the errors of outliers and mismatches, which well-posed pairs do not
+/// reach in the gap stage: from here the coupled cap is `COUPLED_HALF_CAP_LARGE_LEVELS`, and above `RETEST_MAX_N`
+/// the gap stage retests far cubes (relpose/depth_usage.rs).
+pub(crate) const LARGE_ERROR_LEVEL: f64 = 1e-2;
 const COUPLED_HALF_CAP_LARGE_LEVELS: f64 = 0.05;
 
 pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64) -> f64 {

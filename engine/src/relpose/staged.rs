@@ -10,11 +10,11 @@ use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
 use crate::relpose::coupled::{CoupledCounters, CoupledScratch};
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
-use crate::relpose::depth_usage::{DepthUsage, RETEST_LARGE_LEVEL, RETEST_MAX_N, SPLIT_MIN_HALF, SPLIT_TRIAL};
+use crate::relpose::depth_usage::{DepthUsage, RETEST_MAX_N, SPLIT_MIN_HALF, SPLIT_TRIAL};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, Extents, RegionSpec};
 use crate::relpose::region_cubes::{live_extents, restore_settled, settled_extents, Settled};
-use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage};
+use crate::relpose::search::{coupled_half_limit, Ordering, RegionResult, SearchOptions, Stage, LARGE_ERROR_LEVEL};
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -331,7 +331,7 @@ impl CubeProblem for StagedSearch<'_> {
             retest: self.n > self.cfg.max_constraints
                 && (self.stage != Stage::Optimise
                     || (self.n <= RETEST_MAX_N && self.depth_usage.retest_pays(depth))
-                    || (self.n > RETEST_MAX_N && eps >= RETEST_LARGE_LEVEL)),
+                    || (self.n > RETEST_MAX_N && eps >= LARGE_ERROR_LEVEL)),
             // A proof of inconsistency, or a far cube of a set with outliers, can hinge on a few correspondences; a
             // region's edge rarely does.
             retest_checked: if self.stage == Stage::Region { 256 } else { usize::MAX },
