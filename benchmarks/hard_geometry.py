@@ -87,6 +87,15 @@ def main() -> None:
         ok = sum(r[2] for r in rows)
         print(f"{fam:14s} {mode:9s} {ok:>3d}/{len(rows):<4d} {statistics.median(r[0] for r in rows):9.2f} "
               f"{max(r[0] for r in rows):7.2f} {int(statistics.median(r[1] for r in rows)):13d}")
+    # Issue 11's targets read over all the families together (≥ 90 % reached, median ≤ 1 s), beside the families.
+    for mode in modes:
+        rows = [r for (_, m), rs in summary.items() if m == mode for r in rs]
+        if rows:
+            ok = sum(r[2] for r in rows)
+            med = statistics.median(r[0] for r in rows)
+            print(f"{'all families':14s} {mode:9s} {ok:>3d}/{len(rows):<4d} {med:9.2f} "
+                  f"{max(r[0] for r in rows):7.2f} {int(statistics.median(r[1] for r in rows)):13d}"
+                  f"   ({100 * ok / len(rows):.1f} % reached)")
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {rss_mb:.0f} MB")
 

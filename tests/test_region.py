@@ -192,3 +192,30 @@ def test_region_is_bounded_again_at_the_final_upper_bound():
     assert cert.rotation_extent_deg <= 2.0 and cert.translation_extent_deg <= 10.0
     p = type("Pair", (), {"rays1": pc.rays1, "rays2": pc.rays2})
     assert _check_region(p, cert, 8, 0, min(2.0 * cert.rotation_extent_deg, 12.0)) > 0
+
+
+def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
+    """The same pair under a cube budget that the first search fits in (~11 750 cubes here) but the second region
+    stage does not (it needs ~2 200 more): the second stage stops at the limit, so the first search's bounds stand
+    and its region, rebased to the final pose by the triangle inequality (level 1.5 × the UB of its time, 2.29°),
+    is what the certificate reports — not pinned, checked against the independent dense search
+    (docs/method.md §8.4: "at a limit, the first region is kept")."""
+    import os
+
+    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
+    from certinit.project import CertifySettings, certify_correspondences, pair_focal_px
+
+    proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
+    pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
+    focal = pair_focal_px(proj, pc.image_id1, pc.image_id2)
+    full = certify_correspondences(pc, CertifySettings(), focal_px=focal, threads=1)
+    cut = certify_correspondences(pc, CertifySettings(max_cubes=12_500), focal_px=focal, threads=1)
+    assert full.stats.cubes_tested > 12_500
+    # The first search completed: same status and bounds as without the budget.
+    assert cut.status.name == "OPTIMAL" and not cut.ambiguous
+    assert cut.upper_bound_rad == full.upper_bound_rad and cut.lower_bound_rad == full.lower_bound_rad
+    # The first region: bounded at 1.5 × an earlier, larger UB, wider than the second stage's.
+    assert cut.region_level_rad > 1.5 * cut.upper_bound_rad * (1 + 1e-9)
+    assert cut.rotation_extent_deg > full.rotation_extent_deg and not cut.region_pinned
+    p = type("Pair", (), {"rays1": pc.rays1, "rays2": pc.rays2})
+    assert _check_region(p, cut, 8, 1, min(2.0 * cut.rotation_extent_deg, 12.0)) > 0
