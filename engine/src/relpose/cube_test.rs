@@ -49,6 +49,9 @@ pub struct TestConfig {
     /// Rounds of the coupled test's box shrinking by its own LP bounds when the whole system is feasible
     /// (docs/method.md §3.4, "A smaller box"; 0 = none).
     pub coupled_shrink: usize,
+    /// Keep every lens of the test in the scratch even without lazy rounds, so that a later `resume` with lazy
+    /// rounds can use them.
+    pub keep_lenses: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,6 +86,8 @@ pub struct Scratch {
     /// After a test that ended feasible with a chart: that chart; `lp.cons` then holds the pivot's four cuts
     /// followed by every other cut of the relaxed system (the coupled test reuses them).
     pub chart: Option<Chart>,
+    /// Where the last test, if it ended feasible without lazy rounds, can be continued (`resume`).
+    resume: Option<ResumePoint>,
 }
 impl Default for Scratch {
     fn default() -> Self {
@@ -91,6 +96,14 @@ impl Default for Scratch {
 }
 
 impl Scratch {
+    /// The next `resume` starts afresh (a new cube's chain of tests begins).
+    pub fn forget_resume(&mut self) {
+        self.resume = None;
+    }
+    /// `resume` with these arguments would continue the last test rather than start again.
+    pub fn can_resume(&self, eps: f64, rbar: &M3, cfg: &TestConfig) -> bool {
+        self.chart.is_some() && self.resume.as_ref().is_some_and(|r| r.continues(eps, rbar, cfg))
+    }
     pub fn new() -> Self {
         Scratch {
             lp: Lp2::new(),
@@ -98,6 +111,7 @@ impl Scratch {
             one_d_solves: 0,
             examined: 0,
             chart: None,
+            resume: None,
         }
     }
 }
@@ -436,7 +450,75 @@ pub fn relaxed_system(
     Some(ch)
 }
 
+/// The state of a test that ended feasible (no lazy rounds), for `resume`: the test it belongs to, the next position
+/// of the order and the strip bounds; the chart is `Scratch::chart` and the LP `Scratch::lp`.
+struct ResumePoint {
+    eps: f64,
+    rbar: M3,
+    cfg: TestConfig,
+    next: usize,
+    /// Every lens of the test is in `Scratch::lenses` (each test of the chain kept them).
+    lenses: bool,
+    xlo: f64,
+    xhi: f64,
+    ylo: f64,
+    yhi: f64,
+}
+impl ResumePoint {
+    /// `cfg` continues this test: the same cube, level and cuts, at least as many correspondences, and the lenses
+    /// kept if it has lazy rounds.
+    fn continues(&self, eps: f64, rbar: &M3, cfg: &TestConfig) -> bool {
+        let a = &self.cfg;
+        self.eps == eps
+            && self.rbar == *rbar
+            && a.cuts == cfg.cuts
+            && a.strip_test == cfg.strip_test
+            && a.smart_pivot == cfg.smart_pivot
+            && a.directional == cfg.directional
+            && a.tips == cfg.tips
+            && a.pivot_scan == cfg.pivot_scan
+            && a.directional_prefix == cfg.directional_prefix
+            && a.max_constraints <= cfg.max_constraints
+            && (self.lenses || cfg.lazy_rounds == 0)
+    }
+}
+
+/// The cube test (see the module's doc): Pruned only when no epipole satisfies the relaxed system of the first
+/// `cfg.max_constraints` correspondences of `order`.
 pub fn test(
+    data: &Data,
+    rbar: &M3,
+    bound: Option<&CubeRotationBound>,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    scratch: &mut Scratch,
+) -> Outcome {
+    scratch.resume = None;
+    run(data, rbar, bound, eps, order, cfg, scratch)
+}
+
+/// `test` with `cfg`, continued from where the last test on `scratch` ended feasible when that test was the same
+/// cube (`rbar`, `bound`), level and `order` with the same cuts and at most as many correspondences (and kept its
+/// lenses, if `cfg` has lazy rounds): its LP holds exactly the cuts this test would add first, in the same order,
+/// so the outcome is that of `test` (the incremental LP is deterministic) without building them again. Otherwise
+/// the test runs from the start. The caller guarantees `bound` and `order` are the last test's.
+pub fn resume(
+    data: &Data,
+    rbar: &M3,
+    bound: Option<&CubeRotationBound>,
+    eps: f64,
+    order: &[u32],
+    cfg: &TestConfig,
+    scratch: &mut Scratch,
+) -> Outcome {
+    if !scratch.can_resume(eps, rbar, cfg) {
+        scratch.resume = None;
+    }
+    run(data, rbar, bound, eps, order, cfg, scratch)
+}
+
+fn run(
     data: &Data,
     rbar: &M3,
     bound: Option<&CubeRotationBound>,
@@ -447,51 +529,54 @@ pub fn test(
 ) -> Outcome {
     let a = inflate(eps);
     let sca = a.sin_cos();
-    scratch.lenses.clear();
-    scratch.chart = None;
-    if a >= std::f64::consts::FRAC_PI_2 {
-        return Outcome::Feasible {
-            t: [0.0, 0.0, 1.0],
-            verified: true,
-        };
-    }
+    let keep = cfg.lazy_rounds > 0 || cfg.keep_lenses;
     let directional = match (cfg.directional, bound) {
         (true, Some(bd)) => Some(Directional::new(bd, rbar)),
         _ => None,
     };
-
-    // 1. Pivot and chart.
-    let ch = match chart(data, rbar, bound, sca, order, cfg) {
-        ChartResult::Free => {
-            return Outcome::Feasible {
-                t: [0.0, 0.0, 1.0],
-                verified: true,
+    let (ch, from, lenses, (xlo, xhi), (mut ylo, mut yhi)) = match (scratch.resume.take(), scratch.chart.take()) {
+        (Some(r), Some(ch)) => (ch, r.next, r.lenses && keep, (r.xlo, r.xhi), (r.ylo, r.yhi)),
+        _ => {
+            scratch.lenses.clear();
+            if a >= std::f64::consts::FRAC_PI_2 {
+                return Outcome::Feasible {
+                    t: [0.0, 0.0, 1.0],
+                    verified: true,
+                };
             }
+            // 1. Pivot and chart.
+            let ch = match chart(data, rbar, bound, sca, order, cfg) {
+                ChartResult::Free => {
+                    return Outcome::Feasible {
+                        t: [0.0, 0.0, 1.0],
+                        verified: true,
+                    }
+                }
+                ChartResult::Undecided(n0) => return Outcome::Feasible { t: n0, verified: false },
+                ChartResult::Chart(c) => c,
+            };
+            let c = [0.0, 1.0];
+            let p0 = ch.lowest_vertex();
+            let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for q in ch.polygon() {
+                xlo = xlo.min(q[0]);
+                xhi = xhi.max(q[0]);
+            }
+            // Widen the strip by a rounding allowance: the strip test must only use a superset of the pivot polygon.
+            let pad = 1e-9 * (1.0 + xlo.abs().max(xhi.abs()));
+            let lp = &mut scratch.lp;
+            lp.reset(p0, c);
+            for h in ch.pivot_hs {
+                lp.cons.push(h);
+            }
+            if keep {
+                scratch.lenses.push(ch.pivot_idx, ch.pivot_lens);
+            }
+            (ch, 0, keep, (xlo - pad, xhi + pad), (f64::NEG_INFINITY, f64::INFINITY))
         }
-        ChartResult::Undecided(n0) => return Outcome::Feasible { t: n0, verified: false },
-        ChartResult::Chart(c) => c,
     };
-    let (pivot_pos, pivot_idx, pl, frame, pivot_hs) =
-        (ch.pivot_pos, ch.pivot_idx, ch.pivot_lens, &ch.frame, ch.pivot_hs);
-    let c = [0.0, 1.0];
-    let p0 = ch.lowest_vertex();
-    let (mut xlo, mut xhi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for q in ch.polygon() {
-        xlo = xlo.min(q[0]);
-        xhi = xhi.max(q[0]);
-    }
-    // Widen the strip by a rounding allowance: the strip test must only use a superset of the pivot polygon.
-    let pad = 1e-9 * (1.0 + xlo.abs().max(xhi.abs()));
-    let (xlo, xhi) = (xlo - pad, xhi + pad);
+    let (pivot_pos, frame) = (ch.pivot_pos, &ch.frame);
     let lp = &mut scratch.lp;
-    lp.reset(p0, c);
-    for h in pivot_hs {
-        lp.cons.push(h);
-    }
-    if cfg.lazy_rounds > 0 {
-        scratch.lenses.push(pivot_idx, pl);
-    }
-    let (mut ylo, mut yhi) = (f64::NEG_INFINITY, f64::INFINITY);
     let strip_margin = 1e-10;
 
     // 2. The other correspondences, in order.
@@ -521,12 +606,12 @@ pub fn test(
     };
     let limit = cfg.max_constraints.min(order.len());
     let mut local_lens = Lens::default();
-    for (k, &i) in order[..limit].iter().enumerate() {
+    for (k, &i) in order[..limit].iter().enumerate().skip(from) {
         scratch.examined = k as u64 + 1;
         if k == pivot_pos {
             continue;
         }
-        let l: &Lens = if cfg.lazy_rounds > 0 {
+        let l: &Lens = if keep {
             let slot = scratch.lenses.next_slot();
             if !relaxed_lens_into(&mut slot.1, data, rbar, bound, sca, i) {
                 continue;
@@ -558,7 +643,7 @@ pub fn test(
                 }
             }
         }
-        if cfg.lazy_rounds > 0 {
+        if keep {
             scratch.lenses.commit();
         }
     }
@@ -608,6 +693,19 @@ pub fn test(
     scratch.one_d_solves += lp.one_d_solves;
     lp.one_d_solves = 0;
     let t = frame.lift(lp.p);
+    if cfg.lazy_rounds == 0 {
+        scratch.resume = Some(ResumePoint {
+            eps,
+            rbar: *rbar,
+            cfg: *cfg,
+            next: limit,
+            lenses,
+            xlo,
+            xhi,
+            ylo,
+            yhi,
+        });
+    }
     scratch.chart = Some(ch);
     Outcome::Feasible { t, verified }
 }
@@ -793,5 +891,81 @@ pub(crate) mod soundness {
         assert!(checked > 40_000);
         assert!(coupled_checked > 15_000);
         eprintln!("coupled: {:?}", cs.counters);
+    }
+
+    /// A test continued by `resume` (a shorter system kept feasible, then the whole one, then lazy rounds: the chain
+    /// of the staged search's cube test) has the outcome of the same test run from the start — bit for bit, pruned
+    /// or feasible — and a mismatched configuration or level falls back to a fresh test.
+    #[test]
+    fn resumed_tests_match_fresh_tests() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4242);
+        let base = TestConfig {
+            max_constraints: 64,
+            keep_lenses: true,
+            ..test_config_for(&SearchOptions::default())
+        };
+        let lazy = TestConfig {
+            lazy_rounds: 4,
+            keep_lenses: false,
+            ..base
+        };
+        let short = TestConfig {
+            max_constraints: 24,
+            ..base
+        };
+        let same = |a: Outcome, b: Outcome| match (a, b) {
+            (Outcome::Pruned { by: b1, killer: k1 }, Outcome::Pruned { by: b2, killer: k2 }) => b1 == b2 && k1 == k2,
+            (Outcome::Feasible { t: t1, verified: v1 }, Outcome::Feasible { t: t2, verified: v2 }) => {
+                t1 == t2 && v1 == v2
+            }
+            _ => false,
+        };
+        let (mut fresh, mut chain) = (Scratch::new(), Scratch::new());
+        let (mut resumed, mut pruned_late) = (0, 0);
+        for case in 0..3000 {
+            let (data, r_true) = scene(&mut rng, [30, 80, 150][case % 3], [0.5, 1.0, 2.0][case % 3], 2e-3);
+            let off = 10f64.powf(rng.gen_range(-3.5..-1.0));
+            let c = add(
+                rotvec_from_rotation(&r_true),
+                [
+                    rng.gen_range(-off..off),
+                    rng.gen_range(-off..off),
+                    rng.gen_range(-off..off),
+                ],
+            );
+            let half = 10f64.powf(rng.gen_range(-4.0..-1.5));
+            let bound = CubeRotationBound::new(c, half, true);
+            let rbar = rotation_from_rotvec(c);
+            let eps = 10f64.powf(rng.gen_range(-3.5..-1.5));
+            let order: Vec<u32> = (0..data.v.len() as u32).collect();
+            let s1 = test(&data, &rbar, Some(&bound), eps, &order, &short, &mut chain);
+            if !matches!(s1, Outcome::Feasible { .. }) {
+                continue;
+            }
+            let continues = chain.can_resume(eps, &rbar, &base);
+            let whole = resume(&data, &rbar, Some(&bound), eps, &order, &base, &mut chain);
+            let whole_fresh = test(&data, &rbar, Some(&bound), eps, &order, &base, &mut fresh);
+            assert!(
+                same(whole, whole_fresh),
+                "case {case}: whole system {whole:?} vs {whole_fresh:?}"
+            );
+            resumed += usize::from(continues);
+            if matches!(whole, Outcome::Pruned { .. }) {
+                pruned_late += 1;
+                continue;
+            }
+            let l = resume(&data, &rbar, Some(&bound), eps, &order, &lazy, &mut chain);
+            let l_fresh = test(&data, &rbar, Some(&bound), eps, &order, &lazy, &mut fresh);
+            assert!(same(l, l_fresh), "case {case}: lazy {l:?} vs {l_fresh:?}");
+            assert_eq!(chain.lp.cons.len(), fresh.lp.cons.len());
+            // A lazy test cannot be continued, nor a test at another level.
+            assert!(!chain.can_resume(eps, &rbar, &lazy));
+            let _ = test(&data, &rbar, Some(&bound), eps, &order, &short, &mut chain);
+            assert!(!chain.can_resume(eps * 1.5, &rbar, &base));
+        }
+        assert!(
+            resumed > 500 && pruned_late > 20,
+            "resumed {resumed}, pruned after 24: {pruned_late}"
+        );
     }
 }

@@ -34,6 +34,7 @@ pub const WITNESS_CFG: TestConfig = TestConfig {
     directional_prefix: 0,
     coupled_prefix: 0,
     coupled_shrink: 0,
+    keep_lenses: false,
 };
 
 #[derive(Clone, Copy, Debug)]

@@ -5,7 +5,7 @@
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
-use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::relpose::cube_test::{resume, test, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::region;
 use crate::relpose::region_cubes::violated_first;
 use crate::relpose::staged::{BatchCtx, CubeResult, StagedSearch};
@@ -83,15 +83,33 @@ impl StagedSearch<'_> {
         let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
         // Cheirality tips of non-pivot correspondences only prune at coarse levels (measured: +1–3 % cubes
         // without them at depth ≥ 7, at a third less work per correspondence).
-        let base = if half < 1e-2 { &cfg_fine } else { &cfg };
+        let coupled_depth = half <= coupled_half;
+        // At coupled depths a kept cube gets the test again with more correspondences, then with lazy rounds: each
+        // continues the last (`resume`: the same cuts in the same order, so the same outcome, none built twice).
+        // The lazy test's cuts are `cfg_fine`'s, so below 1e-2 the first tests keep their lenses for its rounds.
+        let fine_kept = TestConfig {
+            keep_lenses: true,
+            ..cfg_fine
+        };
+        let base = match (half < 1e-2, coupled_depth) {
+            (true, true) => &fine_kept,
+            (true, false) => &cfg_fine,
+            (false, _) => &cfg,
+        };
+        // Only this cube's own tests are continued.
+        s.forget_resume();
         let mut early_ex = 0;
-        if half <= coupled_half {
+        if coupled_depth {
             match self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
                 Ok(pruned) => return pruned,
                 Err(examined) => early_ex = examined,
             }
         }
-        let o = test(data, &rbar, Some(&bound), eps, order, base, s);
+        // A continued test's `examined` already counts the shorter system's correspondences.
+        if s.can_resume(eps, &rbar, base) {
+            early_ex = 0;
+        }
+        let o = resume(data, &rbar, Some(&bound), eps, order, base, s);
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
         let (od, ex) = (s.one_d_solves, s.examined + early_ex);
         s.one_d_solves = 0;
@@ -129,7 +147,7 @@ impl StagedSearch<'_> {
                         // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
                         // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
                         // remove it. Only for the few cubes everything else keeps.
-                        let lazy = test(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
+                        let lazy = resume(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
                         if let Outcome::Pruned { by, killer } = lazy {
                             return (
                                 Outcome::Pruned {
