@@ -49,9 +49,11 @@ pub struct TestConfig {
     /// Rounds of the coupled test's box shrinking by its own LP bounds when the whole system is feasible
     /// (docs/method.md §3.4, "A smaller box"; 0 = none).
     pub coupled_shrink: usize,
-    /// Keep every lens of the test in the scratch even without lazy rounds, so that a later `resume` with lazy
+    /// Keep every lens of the test in the scratch even without lazy rounds, so that a continued test with lazy
     /// rounds can use them.
     pub keep_lenses: bool,
+    /// Continue the last test on the scratch where it matches (`test`; docs/method.md §4, "A test continued").
+    pub resume: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -96,11 +98,11 @@ impl Default for Scratch {
 }
 
 impl Scratch {
-    /// The next `resume` starts afresh (a new cube's chain of tests begins).
+    /// The next test starts afresh, even with `TestConfig::resume` (a new cube's chain of tests begins).
     pub fn forget_resume(&mut self) {
         self.resume = None;
     }
-    /// `resume` with these arguments would continue the last test rather than start again.
+    /// A test with these arguments and `cfg.resume` would continue the last test rather than start again.
     pub fn can_resume(&self, eps: f64, rbar: &M3, cfg: &TestConfig) -> bool {
         self.chart.is_some() && self.resume.as_ref().is_some_and(|r| r.continues(eps, rbar, cfg))
     }
@@ -450,7 +452,7 @@ pub fn relaxed_system(
     Some(ch)
 }
 
-/// The state of a test that ended feasible (no lazy rounds), for `resume`: the test it belongs to, the next position
+/// The state of a test that ended feasible (no lazy rounds), for a test that continues it (`TestConfig::resume`): the test it belongs to, the next position
 /// of the order and the strip bounds; the chart is `Scratch::chart` and the LP `Scratch::lp`.
 struct ResumePoint {
     eps: f64,
@@ -484,7 +486,11 @@ impl ResumePoint {
 }
 
 /// The cube test (see the module's doc): Pruned only when no epipole satisfies the relaxed system of the first
-/// `cfg.max_constraints` correspondences of `order`.
+/// `cfg.max_constraints` correspondences of `order`. With `cfg.resume` it continues the last test on `scratch` when
+/// that test ended feasible on the same cube (`rbar`, `bound`), level and `order`, with the same cuts and at most as
+/// many correspondences (and kept its lenses, if `cfg` has lazy rounds): its LP then holds exactly the cuts this test
+/// would add first, in the same order, so the outcome is that of a fresh test (the incremental LP is deterministic)
+/// without building them again. The caller guarantees `bound` and `order` are the last test's.
 pub fn test(
     data: &Data,
     rbar: &M3,
@@ -494,39 +500,9 @@ pub fn test(
     cfg: &TestConfig,
     scratch: &mut Scratch,
 ) -> Outcome {
-    scratch.resume = None;
-    run(data, rbar, bound, eps, order, cfg, scratch)
-}
-
-/// `test` with `cfg`, continued from where the last test on `scratch` ended feasible when that test was the same
-/// cube (`rbar`, `bound`), level and `order` with the same cuts and at most as many correspondences (and kept its
-/// lenses, if `cfg` has lazy rounds): its LP holds exactly the cuts this test would add first, in the same order,
-/// so the outcome is that of `test` (the incremental LP is deterministic) without building them again. Otherwise
-/// the test runs from the start. The caller guarantees `bound` and `order` are the last test's.
-pub fn resume(
-    data: &Data,
-    rbar: &M3,
-    bound: Option<&CubeRotationBound>,
-    eps: f64,
-    order: &[u32],
-    cfg: &TestConfig,
-    scratch: &mut Scratch,
-) -> Outcome {
-    if !scratch.can_resume(eps, rbar, cfg) {
+    if !(cfg.resume && scratch.can_resume(eps, rbar, cfg)) {
         scratch.resume = None;
     }
-    run(data, rbar, bound, eps, order, cfg, scratch)
-}
-
-fn run(
-    data: &Data,
-    rbar: &M3,
-    bound: Option<&CubeRotationBound>,
-    eps: f64,
-    order: &[u32],
-    cfg: &TestConfig,
-    scratch: &mut Scratch,
-) -> Outcome {
     let a = inflate(eps);
     let sca = a.sin_cos();
     let keep = cfg.lazy_rounds > 0 || cfg.keep_lenses;
@@ -893,7 +869,7 @@ pub(crate) mod soundness {
         eprintln!("coupled: {:?}", cs.counters);
     }
 
-    /// A test continued by `resume` (a shorter system kept feasible, then the whole one, then lazy rounds: the chain
+    /// A continued test (`TestConfig::resume`: a shorter system kept feasible, then the whole one, then lazy rounds: the chain
     /// of the staged search's cube test) has the outcome of the same test run from the start — bit for bit, pruned
     /// or feasible — and a mismatched configuration or level falls back to a fresh test.
     #[test]
@@ -913,6 +889,8 @@ pub(crate) mod soundness {
             max_constraints: 24,
             ..base
         };
+        let base_continued = TestConfig { resume: true, ..base };
+        let lazy_continued = TestConfig { resume: true, ..lazy };
         let same = |a: Outcome, b: Outcome| match (a, b) {
             (Outcome::Pruned { by: b1, killer: k1 }, Outcome::Pruned { by: b2, killer: k2 }) => b1 == b2 && k1 == k2,
             (Outcome::Feasible { t: t1, verified: v1 }, Outcome::Feasible { t: t2, verified: v2 }) => {
@@ -943,7 +921,7 @@ pub(crate) mod soundness {
                 continue;
             }
             let continues = chain.can_resume(eps, &rbar, &base);
-            let whole = resume(&data, &rbar, Some(&bound), eps, &order, &base, &mut chain);
+            let whole = test(&data, &rbar, Some(&bound), eps, &order, &base_continued, &mut chain);
             let whole_fresh = test(&data, &rbar, Some(&bound), eps, &order, &base, &mut fresh);
             assert!(
                 same(whole, whole_fresh),
@@ -954,7 +932,7 @@ pub(crate) mod soundness {
                 pruned_late += 1;
                 continue;
             }
-            let l = resume(&data, &rbar, Some(&bound), eps, &order, &lazy, &mut chain);
+            let l = test(&data, &rbar, Some(&bound), eps, &order, &lazy_continued, &mut chain);
             let l_fresh = test(&data, &rbar, Some(&bound), eps, &order, &lazy, &mut fresh);
             assert!(same(l, l_fresh), "case {case}: lazy {l:?} vs {l_fresh:?}");
             assert_eq!(chain.lp.cons.len(), fresh.lp.cons.len());

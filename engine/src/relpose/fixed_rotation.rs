@@ -35,6 +35,7 @@ pub const WITNESS_CFG: TestConfig = TestConfig {
     coupled_prefix: 0,
     coupled_shrink: 0,
     keep_lenses: false,
+    resume: false,
 };
 
 #[derive(Clone, Copy, Debug)]

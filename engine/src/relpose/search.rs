@@ -196,6 +196,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             coupled_prefix: 0,
             coupled_shrink: 0,
             keep_lenses: false,
+            resume: false,
         }
     } else {
         TestConfig {
@@ -213,6 +214,7 @@ pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
             coupled_prefix: opts.coupled_prefix,
             coupled_shrink: opts.coupled_shrink,
             keep_lenses: false,
+            resume: false,
             // Only the hardest correspondences (error-sorted order, plus the ones that pruned most recently) are
             // used per cube: a subset of the constraints is still a valid relaxation (docs/method.md §4).
             max_constraints: opts.max_constraints.max(1),

@@ -5,7 +5,7 @@
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
-use crate::relpose::cube_test::{resume, test, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::region;
 use crate::relpose::region_cubes::violated_first;
 use crate::relpose::staged::{BatchCtx, CubeResult, StagedSearch};
@@ -85,7 +85,7 @@ impl StagedSearch<'_> {
         // without them at depth ≥ 7, at a third less work per correspondence).
         let coupled_depth = half <= coupled_half;
         // At coupled depths a kept cube gets the test again with more correspondences, then with lazy rounds: each
-        // continues the last (`resume`: the same cuts in the same order, so the same outcome, none built twice).
+        // continues the last (`TestConfig::resume`: the same cuts in the same order, so the same outcome, none built twice).
         // The lazy test's cuts are `cfg_fine`'s, so below 1e-2 the first tests keep their lenses for its rounds.
         let fine_kept = TestConfig {
             keep_lenses: true,
@@ -109,7 +109,15 @@ impl StagedSearch<'_> {
         if s.can_resume(eps, &rbar, base) {
             early_ex = 0;
         }
-        let o = resume(data, &rbar, Some(&bound), eps, order, base, s);
+        let o = test(
+            data,
+            &rbar,
+            Some(&bound),
+            eps,
+            order,
+            &TestConfig { resume: true, ..*base },
+            s,
+        );
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
         let (od, ex) = (s.one_d_solves, s.examined + early_ex);
         s.one_d_solves = 0;
@@ -147,7 +155,18 @@ impl StagedSearch<'_> {
                         // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
                         // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
                         // remove it. Only for the few cubes everything else keeps.
-                        let lazy = resume(data, &rbar, Some(&bound), eps, order, &cfg_lazy, s);
+                        let lazy = test(
+                            data,
+                            &rbar,
+                            Some(&bound),
+                            eps,
+                            order,
+                            &TestConfig {
+                                resume: true,
+                                ..cfg_lazy
+                            },
+                            s,
+                        );
                         if let Outcome::Pruned { by, killer } = lazy {
                             return (
                                 Outcome::Pruned {
