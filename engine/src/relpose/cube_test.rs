@@ -103,8 +103,19 @@ impl Scratch {
         self.resume = None;
     }
     /// A test with these arguments and `cfg.resume` would continue the last test rather than start again.
-    pub fn can_resume(&self, eps: f64, rbar: &M3, cfg: &TestConfig) -> bool {
-        self.chart.is_some() && self.resume.as_ref().is_some_and(|r| r.continues(eps, rbar, cfg))
+    pub fn can_resume(
+        &self,
+        eps: f64,
+        rbar: &M3,
+        bound: Option<&CubeRotationBound>,
+        order: &[u32],
+        cfg: &TestConfig,
+    ) -> bool {
+        self.chart.is_some()
+            && self
+                .resume
+                .as_ref()
+                .is_some_and(|r| r.continues(eps, rbar, bound, order, cfg))
     }
     pub fn new() -> Self {
         Scratch {
@@ -457,6 +468,10 @@ pub fn relaxed_system(
 struct ResumePoint {
     eps: f64,
     rbar: M3,
+    /// The cube's √3σ (None: a fixed rotation) and the order (its address and length): cheap checks that the
+    /// caller continues the same test; `Scratch::forget_resume` at each cube is what guarantees it.
+    sqrt3_sigma: Option<f64>,
+    order: (usize, usize),
     cfg: TestConfig,
     next: usize,
     /// Every lens of the test is in `Scratch::lenses` (each test of the chain kept them).
@@ -469,10 +484,19 @@ struct ResumePoint {
 impl ResumePoint {
     /// `cfg` continues this test: the same cube, level and cuts, at least as many correspondences, and the lenses
     /// kept if it has lazy rounds.
-    fn continues(&self, eps: f64, rbar: &M3, cfg: &TestConfig) -> bool {
+    fn continues(
+        &self,
+        eps: f64,
+        rbar: &M3,
+        bound: Option<&CubeRotationBound>,
+        order: &[u32],
+        cfg: &TestConfig,
+    ) -> bool {
         let a = &self.cfg;
         self.eps == eps
             && self.rbar == *rbar
+            && self.sqrt3_sigma == bound.map(|b| b.sqrt3_sigma)
+            && self.order == (order.as_ptr() as usize, order.len())
             && a.cuts == cfg.cuts
             && a.strip_test == cfg.strip_test
             && a.smart_pivot == cfg.smart_pivot
@@ -490,7 +514,8 @@ impl ResumePoint {
 /// that test ended feasible on the same cube (`rbar`, `bound`), level and `order`, with the same cuts and at most as
 /// many correspondences (and kept its lenses, if `cfg` has lazy rounds): its LP then holds exactly the cuts this test
 /// would add first, in the same order, so the outcome is that of a fresh test (the incremental LP is deterministic)
-/// without building them again. The caller guarantees `bound` and `order` are the last test's.
+/// without building them again (the cube's size and the order's address are checked too; a new cube's tests start
+/// with `Scratch::forget_resume`).
 pub fn test(
     data: &Data,
     rbar: &M3,
@@ -500,7 +525,7 @@ pub fn test(
     cfg: &TestConfig,
     scratch: &mut Scratch,
 ) -> Outcome {
-    if !(cfg.resume && scratch.can_resume(eps, rbar, cfg)) {
+    if !(cfg.resume && scratch.can_resume(eps, rbar, bound, order, cfg)) {
         scratch.resume = None;
     }
     let a = inflate(eps);
@@ -673,6 +698,8 @@ pub fn test(
         scratch.resume = Some(ResumePoint {
             eps,
             rbar: *rbar,
+            sqrt3_sigma: bound.map(|b| b.sqrt3_sigma),
+            order: (order.as_ptr() as usize, order.len()),
             cfg: *cfg,
             next: limit,
             lenses,

@@ -106,7 +106,7 @@ impl StagedSearch<'_> {
             }
         }
         // A continued test's `examined` already counts the shorter system's correspondences.
-        if s.can_resume(eps, &rbar, base) {
+        if s.can_resume(eps, &rbar, Some(&bound), order, base) {
             early_ex = 0;
         }
         let o = test(

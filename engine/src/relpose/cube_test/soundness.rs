@@ -185,7 +185,7 @@ fn resumed_tests_match_fresh_tests() {
         if !matches!(s1, Outcome::Feasible { .. }) {
             continue;
         }
-        let continues = chain.can_resume(eps, &rbar, &base);
+        let continues = chain.can_resume(eps, &rbar, Some(&bound), &order, &base);
         let whole = test(&data, &rbar, Some(&bound), eps, &order, &base_continued, &mut chain);
         let whole_fresh = test(&data, &rbar, Some(&bound), eps, &order, &base, &mut fresh);
         assert!(
@@ -201,10 +201,16 @@ fn resumed_tests_match_fresh_tests() {
         let l_fresh = test(&data, &rbar, Some(&bound), eps, &order, &lazy, &mut fresh);
         assert!(same(l, l_fresh), "case {case}: lazy {l:?} vs {l_fresh:?}");
         assert_eq!(chain.lp.cons.len(), fresh.lp.cons.len());
-        // A lazy test cannot be continued, nor a test at another level.
-        assert!(!chain.can_resume(eps, &rbar, &lazy));
-        let _ = test(&data, &rbar, Some(&bound), eps, &order, &short, &mut chain);
-        assert!(!chain.can_resume(eps * 1.5, &rbar, &base));
+        // A lazy test cannot be continued, nor a test at another level, cube size or order.
+        assert!(!chain.can_resume(eps, &rbar, Some(&bound), &order, &lazy));
+        let again = test(&data, &rbar, Some(&bound), eps, &order, &short, &mut chain);
+        // The same short test is feasible again, so it can be continued — but not by another cube size or order.
+        assert!(matches!(again, Outcome::Feasible { .. }) && chain.can_resume(eps, &rbar, Some(&bound), &order, &base));
+        assert!(!chain.can_resume(eps * 1.5, &rbar, Some(&bound), &order, &base));
+        let other_size = CubeRotationBound::new(c, 0.5 * half, true);
+        assert!(!chain.can_resume(eps, &rbar, Some(&other_size), &order, &base));
+        let reversed: Vec<u32> = order.iter().rev().copied().collect();
+        assert!(!chain.can_resume(eps, &rbar, Some(&bound), &reversed, &base));
     }
     assert!(
         resumed > 500 && pruned_late > 20,
