@@ -463,8 +463,9 @@ pub fn relaxed_system(
     Some(ch)
 }
 
-/// The state of a test that ended feasible (no lazy rounds), for a test that continues it (`TestConfig::resume`): the test it belongs to, the next position
-/// of the order and the strip bounds; the chart is `Scratch::chart` and the LP `Scratch::lp`.
+/// The state of a test that ended feasible (no lazy rounds), for a test that continues it (`TestConfig::resume`):
+/// the test it belongs to, the next position of the order and the strip bounds; the chart is `Scratch::chart` and the
+/// LP `Scratch::lp`. The lens list is only read (by lazy rounds) when `lenses` says it is complete.
 struct ResumePoint {
     eps: f64,
     rbar: M3,

@@ -85,8 +85,9 @@ impl StagedSearch<'_> {
         // without them at depth ≥ 7, at a third less work per correspondence).
         let coupled_depth = half <= coupled_half;
         // At coupled depths a kept cube gets the test again with more correspondences, then with lazy rounds: each
-        // continues the last (`TestConfig::resume`: the same cuts in the same order, so the same outcome, none built twice).
-        // The lazy test's cuts are `cfg_fine`'s, so below 1e-2 the first tests keep their lenses for its rounds.
+        // continues the last (`TestConfig::resume`: the same cuts in the same order, so the same outcome, none
+        // built twice). The lazy test's cuts are `cfg_fine`'s, so below 1e-2 the first tests keep their lenses
+        // for its rounds.
         let fine_kept = TestConfig {
             keep_lenses: true,
             ..cfg_fine
