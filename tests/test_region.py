@@ -219,3 +219,17 @@ def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
     assert cut.rotation_extent_deg > full.rotation_extent_deg and not cut.region_pinned
     p = type("Pair", (), {"rays1": pc.rays1, "rays2": pc.rays2})
     assert _check_region(p, cut, 8, 1, min(2.0 * cut.rotation_extent_deg, 12.0)) > 0
+
+
+def test_a_witness_found_when_the_region_is_bounded_again_is_confirmed():
+    """A planar scene (15 points): the first region, bounded at 1.5 × the UB of its time, is not pinned down and has
+    no witness; the gap stage then lowers the UB, and the region bounded again around the final pose at 1.5 × the
+    final UB (docs/method.md §8.4) finds a witness, so with `stop_if_ambiguous` the pair is AMBIGUOUS. The witness
+    is checked by the independent error function, at a level of exactly 1.5 × the final UB."""
+    from certinit.synthetic import make_problem
+
+    p = make_problem("planar", 15, seed=0, focal_px=FOCAL, noise_px=0.5, fov_deg=60.0)
+    cert = _certify(p, stop_if_ambiguous=True)
+    assert cert.status.name == "AMBIGUOUS"
+    assert cert.region_level_rad == pytest.approx(1.5 * cert.upper_bound_rad, rel=1e-12)
+    _check_witness(p, cert)
