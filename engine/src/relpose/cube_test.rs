@@ -102,7 +102,8 @@ impl Scratch {
     pub fn forget_resume(&mut self) {
         self.resume = None;
     }
-    /// A test with these arguments and `cfg.resume` would continue the last test rather than start again.
+    /// A test with these arguments and `cfg.resume` would continue the last test rather than start again: the same
+    /// cube, level, order and cuts, at least as many correspondences, and the lenses kept if it has lazy rounds.
     pub fn can_resume(
         &self,
         eps: f64,
@@ -111,11 +112,23 @@ impl Scratch {
         order: &[u32],
         cfg: &TestConfig,
     ) -> bool {
-        self.chart.is_some()
-            && self
-                .resume
-                .as_ref()
-                .is_some_and(|r| r.continues(eps, rbar, bound, order, cfg))
+        let (Some(r), true) = (&self.resume, self.chart.is_some()) else {
+            return false;
+        };
+        let a = &r.cfg;
+        r.eps == eps
+            && r.rbar == *rbar
+            && r.sqrt3_sigma == bound.map(|b| b.sqrt3_sigma)
+            && r.order == (order.as_ptr() as usize, order.len())
+            && a.cuts == cfg.cuts
+            && a.strip_test == cfg.strip_test
+            && a.smart_pivot == cfg.smart_pivot
+            && a.directional == cfg.directional
+            && a.tips == cfg.tips
+            && a.pivot_scan == cfg.pivot_scan
+            && a.directional_prefix == cfg.directional_prefix
+            && a.max_constraints <= cfg.max_constraints
+            && (r.lenses || cfg.lazy_rounds == 0)
     }
     pub fn new() -> Self {
         Scratch {
@@ -482,34 +495,6 @@ struct ResumePoint {
     ylo: f64,
     yhi: f64,
 }
-impl ResumePoint {
-    /// `cfg` continues this test: the same cube, level and cuts, at least as many correspondences, and the lenses
-    /// kept if it has lazy rounds.
-    fn continues(
-        &self,
-        eps: f64,
-        rbar: &M3,
-        bound: Option<&CubeRotationBound>,
-        order: &[u32],
-        cfg: &TestConfig,
-    ) -> bool {
-        let a = &self.cfg;
-        self.eps == eps
-            && self.rbar == *rbar
-            && self.sqrt3_sigma == bound.map(|b| b.sqrt3_sigma)
-            && self.order == (order.as_ptr() as usize, order.len())
-            && a.cuts == cfg.cuts
-            && a.strip_test == cfg.strip_test
-            && a.smart_pivot == cfg.smart_pivot
-            && a.directional == cfg.directional
-            && a.tips == cfg.tips
-            && a.pivot_scan == cfg.pivot_scan
-            && a.directional_prefix == cfg.directional_prefix
-            && a.max_constraints <= cfg.max_constraints
-            && (self.lenses || cfg.lazy_rounds == 0)
-    }
-}
-
 /// The cube test (see the module's doc): Pruned only when no epipole satisfies the relaxed system of the first
 /// `cfg.max_constraints` correspondences of `order`. With `cfg.resume` it continues the last test on `scratch` when
 /// that test ended feasible on the same cube (`rbar`, `bound`), level and `order`, with the same cuts and at most as

@@ -79,15 +79,10 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
                     };
                     let cfg = test_config_for(&opts);
                     let bd = CubeRotationBound::new(centre, half, !paper);
-                    let o = test(
-                        &data,
-                        &rotation_from_rotvec(centre),
-                        Some(&bd),
-                        level,
-                        &order,
-                        &cfg,
-                        &mut s,
-                    );
+                    let rbar = rotation_from_rotvec(centre);
+                    let cube_test =
+                        |cfg: &TestConfig, s: &mut Scratch| test(&data, &rbar, Some(&bd), level, &order, cfg, s);
+                    let o = cube_test(&cfg, &mut s);
                     assert!(
                         matches!(o, Outcome::Feasible { .. }),
                         "case {case}: pruned a cube (half {half}, paper {paper}) containing a rotation of cost {level}"
@@ -100,30 +95,14 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
                             tips: false,
                             ..cfg
                         };
-                        let o = test(
-                            &data,
-                            &rotation_from_rotvec(centre),
-                            Some(&bd),
-                            level,
-                            &order,
-                            &lazy,
-                            &mut s,
-                        );
+                        let o = cube_test(&lazy, &mut s);
                         assert!(
                             matches!(o, Outcome::Feasible { .. }),
                             "case {case}: lazy cuts pruned a cube (half {half}) containing a rotation of cost {level}"
                         );
                     }
                     if !paper && half > 0.0 {
-                        let pr = crate::relpose::coupled::prunes(
-                            &data,
-                            &rotation_from_rotvec(centre),
-                            &bd,
-                            level,
-                            &order,
-                            &cfg,
-                            &mut cs,
-                        );
+                        let pr = crate::relpose::coupled::prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs);
                         assert!(!pr, "case {case}: the coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
                         coupled_checked += 1;
                     }
