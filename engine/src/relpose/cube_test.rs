@@ -90,6 +90,8 @@ pub struct Scratch {
     pub chart: Option<Chart>,
     /// Where the last test, if it ended feasible without lazy rounds, can be continued (`resume`).
     resume: Option<ResumePoint>,
+    /// The last test continued the one before it (`TestConfig::resume`): `examined` then counts both.
+    pub continued: bool,
 }
 impl Default for Scratch {
     fn default() -> Self {
@@ -138,6 +140,7 @@ impl Scratch {
             examined: 0,
             chart: None,
             resume: None,
+            continued: false,
         }
     }
 }
@@ -514,6 +517,7 @@ pub fn test(
     if !(cfg.resume && scratch.can_resume(eps, rbar, bound, order, cfg)) {
         scratch.resume = None;
     }
+    scratch.continued = scratch.resume.is_some();
     let a = inflate(eps);
     let sca = a.sin_cos();
     let keep = cfg.lazy_rounds > 0 || cfg.keep_lenses;

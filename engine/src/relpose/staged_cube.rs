@@ -106,10 +106,6 @@ impl StagedSearch<'_> {
                 Err(examined) => early_ex = examined,
             }
         }
-        // A continued test's `examined` already counts the shorter system's correspondences.
-        if s.can_resume(eps, &rbar, Some(&bound), order, base) {
-            early_ex = 0;
-        }
         let o = test(
             data,
             &rbar,
@@ -119,6 +115,10 @@ impl StagedSearch<'_> {
             &TestConfig { resume: true, ..*base },
             s,
         );
+        // A continued test's `examined` already counts the shorter system's correspondences.
+        if s.continued {
+            early_ex = 0;
+        }
         // Counters of the cube test itself (the candidate scoring below reuses the scratch).
         let (od, ex) = (s.one_d_solves, s.examined + early_ex);
         s.one_d_solves = 0;

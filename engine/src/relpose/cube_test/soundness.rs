@@ -166,6 +166,7 @@ fn resumed_tests_match_fresh_tests() {
         }
         let continues = chain.can_resume(eps, &rbar, Some(&bound), &order, &base);
         let whole = test(&data, &rbar, Some(&bound), eps, &order, &base_continued, &mut chain);
+        assert_eq!(chain.continued, continues);
         let whole_fresh = test(&data, &rbar, Some(&bound), eps, &order, &base, &mut fresh);
         assert!(
             same(whole, whole_fresh),
