@@ -212,27 +212,37 @@ fn revised_simplex(
 /// The box LP's rows as dual columns: λ_j (row j scaled to unit ∞-norm: a positive scaling of a row scales its
 /// multiplier back), then μ⁺_k, μ⁻_k (columns ±e_k, k < 5, cost 1), then the bound problem's θ when `objective`
 /// is given. The sixth row is Σλ = 1 for the feasibility dual, θ = 1 for the bound dual.
-struct DualColumns<'a> {
-    rows: &'a [Row],
+struct DualColumns {
+    /// Row j's column and cost, scaled (computed once: the pricing of every simplex iteration reads them all).
+    columns: Vec<([f64; 6], f64)>,
     scale_of: Vec<f64>,
     objective: Option<[f64; 5]>,
 }
 
-impl<'a> DualColumns<'a> {
-    fn new(rows: &'a [Row], objective: Option<[f64; 5]>) -> Self {
-        let scale_of = rows
+impl DualColumns {
+    fn new(rows: &[Row], objective: Option<[f64; 5]>) -> Self {
+        let scale_of: Vec<f64> = rows
             .iter()
             .map(|r| 1.0 / r.c.iter().fold(r.beta.abs(), |acc, x| acc.max(x.abs())).max(1e-300))
             .collect();
+        let last = if objective.is_some() { 0.0 } else { 1.0 };
+        let columns = rows
+            .iter()
+            .zip(&scale_of)
+            .map(|(r, &s)| {
+                let c = r.c;
+                ([c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, last], -r.beta * s)
+            })
+            .collect();
         DualColumns {
-            rows,
+            columns,
             scale_of,
             objective,
         }
     }
     /// The multipliers λ of a basis (unscaled; box and θ multipliers dropped).
     fn multipliers(&self, basis: &[usize; 6], xb: &[f64; 6]) -> Vec<f64> {
-        let m = self.rows.len();
+        let m = self.columns.len();
         let mut l = vec![0.0; m];
         for (&j, &x) in basis.iter().zip(xb.iter()) {
             if j < m {
@@ -243,17 +253,15 @@ impl<'a> DualColumns<'a> {
     }
 }
 
-impl Columns for DualColumns<'_> {
+impl Columns for DualColumns {
     fn count(&self) -> usize {
-        self.rows.len() + 10 + usize::from(self.objective.is_some())
+        self.columns.len() + 10 + usize::from(self.objective.is_some())
     }
+    #[inline]
     fn column(&self, j: usize) -> [f64; 6] {
-        let m = self.rows.len();
+        let m = self.columns.len();
         if j < m {
-            let s = self.scale_of[j];
-            let c = self.rows[j].c;
-            let last = if self.objective.is_some() { 0.0 } else { 1.0 };
-            [c[0] * s, c[1] * s, c[2] * s, c[3] * s, c[4] * s, last]
+            self.columns[j].0
         } else if j < m + 10 {
             let k = (j - m) / 2;
             let mut a = [0.0; 6];
@@ -264,10 +272,11 @@ impl Columns for DualColumns<'_> {
             [e[0], e[1], e[2], e[3], e[4], 1.0]
         }
     }
+    #[inline]
     fn cost(&self, j: usize) -> f64 {
-        let m = self.rows.len();
+        let m = self.columns.len();
         if j < m {
-            -self.rows[j].beta * self.scale_of[j]
+            self.columns[j].1
         } else if j < m + 10 {
             1.0
         } else {

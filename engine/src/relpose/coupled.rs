@@ -211,6 +211,11 @@ struct BoxChart {
 /// Clip a convex polygon by a half-plane h(p) ≥ 0 (Sutherland–Hodgman; approximate: only used to choose the
 /// box, which is then proven). True when the half-plane cut something off (a vertex strictly outside).
 fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) -> bool {
+    // Most cuts leave every vertex inside: then the polygon is unchanged (the rebuild below would copy it
+    // vertex by vertex), so look first.
+    if poly.iter().all(|p| h.eval(*p) >= 0.0) {
+        return false;
+    }
     tmp.clear();
     let n = poly.len();
     let mut cut = false;
@@ -483,6 +488,10 @@ pub fn test_system(
         usize::MAX
     };
     let mut warm = None;
+    // The cube test added each correspondence's cuts together, in the order: `next_cut` walks them along, so a
+    // correspondence's cuts are found without a scan of all (were they not together, some would be missed: fewer
+    // rows, a weaker LP, never an unsound one).
+    let mut next_cut = 0;
     for (k, &i) in order[..limit].iter().enumerate() {
         if k == prefix {
             let ans = dual_simplex(&sc.rows);
@@ -495,6 +504,10 @@ pub fn test_system(
             }
             warm = ans.basis;
         }
+        let first_cut = next_cut;
+        while next_cut < cuts.len() && cuts[next_cut].src == i {
+            next_cut += 1;
+        }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
         let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa);
@@ -505,7 +518,12 @@ pub fn test_system(
         }
         if r1.is_none() || r2.is_none() {
             sc.counters.fallbacks += 1;
-            for h in cuts.iter().chain(ch.pivot_hs.iter()).filter(|h| h.src == i) {
+            let own: &[HalfPlane] = if i == ch.pivot_idx {
+                &ch.pivot_hs
+            } else {
+                &cuts[first_cut..next_cut]
+            };
+            for h in own {
                 let src = RowSource::Cut(*h);
                 sc.rows.push(src.row(&bchart));
                 sc.sources.push(src);
