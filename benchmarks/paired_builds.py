@@ -12,6 +12,9 @@ Sets:
   table benchmarks/relpose.py's problems (its full table), default mode, 1 % gap, 30 s, each run three times (the
         smallest CPU kept: most take well under a second).
 
+CPU is summed over the cases, each case's smallest of the rounds (a slow spell of the machine then spoils one case
+of a round, not the round's sum).
+
 Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard|table] [--rounds 2] [--only FAMILY]
 """
 
@@ -86,15 +89,27 @@ def _worker(args) -> None:
                                       "cubes": c.stats.cubes_tested, "status": c.status.name}), flush=True)
 
 
-def _run(build: str, args, work: str) -> dict:
+def _start(build: str, args, work: str) -> subprocess.Popen:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     env["PYTHONPATH"] = os.pathsep.join([build] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
     if args.only:
         cmd += ["--only", args.only]
     # Run outside the repository so that `build` (not the checkout) provides certinit.
-    out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True).stdout
+    return subprocess.Popen(cmd, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.PIPE, text=True)
+
+
+def _collect(proc: subprocess.Popen) -> dict:
+    out, _ = proc.communicate()
+    if proc.returncode != 0:
+        raise SystemExit(f"a worker failed (exit code {proc.returncode})")
     return {r["case"]: r for r in map(json.loads, out.splitlines())}
+
+
+def _round(args, work: str) -> dict:
+    """One run of each build, one after the other (measured: running both at once, one core each, made two copies
+    of one build differ by 12 %: the two cores are not alike)."""
+    return {name: _collect(_start(getattr(args, name), args, work)) for name in ("base", "new")}
 
 
 def main() -> None:
@@ -117,8 +132,7 @@ def main() -> None:
         subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
     runs: dict = {"base": [], "new": []}
     for k in range(args.rounds):
-        for name in ("base", "new"):
-            r = _run(getattr(args, name), args, work)
+        for name, r in _round(args, work).items():
             runs[name].append(r)
             print(f"round {k + 1} {name}: {sum(c['cpu'] for c in r.values()):.2f} s CPU, "
                   f"{sum(c['cubes'] for c in r.values())} cubes", flush=True)
@@ -132,12 +146,12 @@ def main() -> None:
           f"{'base CPU s':>12}{'new CPU s':>11}{'ratio':>7}  status changes")
     for g, cs in list(groups.items()) + [("all", cases)]:
         cubes = [sum(runs[b][0][c]["cubes"] for c in cs) for b in ("base", "new")]
-        cpu = [min(sum(r[c]["cpu"] for c in cs) for r in runs[b]) for b in ("base", "new")]
+        cpu = [sum(min(r[c]["cpu"] for r in runs[b]) for c in cs) for b in ("base", "new")]
         changed = [f"{c}: {runs['base'][0][c]['status']} → {runs['new'][0][c]['status']}" for c in cs
                    if runs["base"][0][c]["status"] != runs["new"][0][c]["status"]]
         print(f"{g:<{w}}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
               f"{cpu[0]:>12.2f}{cpu[1]:>11.2f}{cpu[1] / max(cpu[0], 1e-9):>7.3f}  {'; '.join(changed) or '-'}")
-    print("\nCPU: the smaller of the rounds' sums per build (one thread); cubes from the first round.")
+    print("\nCPU: per case the smallest of the rounds, summed (one thread); cubes from the first round.")
 
 
 if __name__ == "__main__":

@@ -154,9 +154,6 @@ fn certify<'py>(
                 "coupled_half_cap" => opts.coupled_half_cap = v.extract()?,
                 "coupled_max_half" => opts.coupled_max_half = v.extract()?,
                 "coupled_level_scale" => opts.coupled_level_scale = v.extract()?,
-                "lazy_max_half" => opts.lazy_max_half = v.extract()?,
-                "fine_below_half" => opts.fine_below_half = v.extract()?,
-                "short_only_above" => opts.short_only_above = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

@@ -236,6 +236,18 @@ fn clip(poly: &mut Vec<[f64; 2]>, tmp: &mut Vec<[f64; 2]>, h: &HalfPlane) -> boo
     cut
 }
 
+/// (x_lo, x_hi, y_lo, y_hi) of a polygon's vertices (infinite when it has none).
+fn bounding_box(poly: &[[f64; 2]]) -> (f64, f64, f64, f64) {
+    let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in poly {
+        xlo = xlo.min(p[0]);
+        xhi = xhi.max(p[0]);
+        ylo = ylo.min(p[1]);
+        yhi = yhi.max(p[1]);
+    }
+    (xlo, xhi, ylo, yhi)
+}
+
 /// Is {pivot cuts, `cuts`, extra} empty? Proven by the incremental LP (an undecided case answers false).
 fn proven_empty(lp: &mut Lp2, p0: [f64; 2], pivot: &[HalfPlane; 4], cuts: &[HalfPlane], extra: HalfPlane) -> bool {
     lp.reset(p0, [0.0, 1.0]);
@@ -283,21 +295,28 @@ pub fn proven_box(
     };
     sc.poly.sort_by(|p, q| pseudo_angle(p).total_cmp(&pseudo_angle(q)));
     sc.clipping.clear();
+    let mut bbox = bounding_box(&sc.poly);
     for h in cuts.iter() {
+        // A cut whose lowest point of the polygon's bounding box is clearly inside cannot cut the polygon (its
+        // vertices' values are larger by far more than their rounding): one evaluation instead of one per vertex.
+        let (xlo, xhi, ylo, yhi) = bbox;
+        let corner = [
+            if h.a[0] >= 0.0 { xlo } else { xhi },
+            if h.a[1] >= 0.0 { ylo } else { yhi },
+        ];
+        let scale = h.a[0].abs() * xlo.abs().max(xhi.abs()) + h.a[1].abs() * ylo.abs().max(yhi.abs()) + h.b.abs();
+        if h.eval(corner) > 1e-12 * scale {
+            continue;
+        }
         if clip(&mut sc.poly, &mut sc.tmp, h) {
             sc.clipping.push(*h);
+            bbox = bounding_box(&sc.poly);
         }
         if sc.poly.is_empty() {
             return None;
         }
     }
-    let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for p in sc.poly.iter() {
-        xlo = xlo.min(p[0]);
-        xhi = xhi.max(p[0]);
-        ylo = ylo.min(p[1]);
-        yhi = yhi.max(p[1]);
-    }
+    let (xlo, xhi, ylo, yhi) = bbox;
     if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
         return None;
     }

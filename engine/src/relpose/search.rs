@@ -61,13 +61,6 @@ pub struct SearchOptions {
     pub coupled_max_half: f64,
     /// c: the coupled test also runs on kept cubes of half-side ≤ √(c·level) (capped; 0 = only `coupled_max_half`).
     pub coupled_level_scale: f64,
-    /// Kept cubes of half-side above this skip the lazy exact-hull test and the gap stage's retest (efficiency
-    /// only: a test not run keeps the cube).
-    pub lazy_max_half: f64,
-    /// Cubes of half-side below this are tested without the tips of non-pivot correspondences.
-    pub fine_below_half: f64,
-    /// At coupled depths above this half-side, a cube the shorter system keeps is kept (no whole tests).
-    pub short_only_above: f64,
     /// τ (radians): decide first whether any pose fits every correspondence within τ; a search that prunes
     /// every cube at level τ ends with `Status::Inconsistent` (LB ≥ τ). None: no such decision.
     pub consistency_level: Option<f64>,
@@ -111,9 +104,6 @@ impl Default for SearchOptions {
             coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,
             coupled_level_scale: 1.0 / 0.75,
-            lazy_max_half: f64::INFINITY,
-            fine_below_half: 1e-2,
-            short_only_above: f64::INFINITY,
             consistency_level: None,
             region_factor: 0.0,
             max_rotation_extent: 2f64.to_radians(),

@@ -92,7 +92,7 @@ impl StagedSearch<'_> {
             keep_lenses: true,
             ..cfg_fine
         };
-        let base = match (half < opts.fine_below_half, coupled_depth) {
+        let base = match (half < 1e-2, coupled_depth) {
             (true, true) => &fine_kept,
             (true, false) => &cfg_fine,
             (false, _) => &cfg,
@@ -103,18 +103,6 @@ impl StagedSearch<'_> {
         if coupled_depth {
             match self.shorter_system_first(&rbar, &bound, eps, base, s, cs) {
                 Ok(pruned) => return pruned,
-                Err(examined) if half > opts.short_only_above && !in_region => {
-                    return (
-                        Outcome::Feasible {
-                            t: [0.0, 0.0, 1.0],
-                            verified: false,
-                        },
-                        s.one_d_solves,
-                        examined,
-                        None,
-                        None,
-                    );
-                }
                 Err(examined) => early_ex = examined,
             }
         }
@@ -164,13 +152,6 @@ impl StagedSearch<'_> {
                         by: PrunedBy::Coupled,
                         killer: u32::MAX,
                     },
-                    CoupledOutcome::Kept { s: sv } if half > opts.lazy_max_half => {
-                        if in_region {
-                            bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
-                        }
-                        cand = sv.map(|sv| add(c, scale(sv, half)));
-                        o
-                    }
                     CoupledOutcome::Kept { s: sv } => {
                         // The polyhedral cuts leave a slack of order ε² per correspondence (relative: ε),
                         // which exceeds the gap tolerance for large errors; the lazy exact-hull cuts
