@@ -75,6 +75,28 @@ def test_real_project_ends_with_final_statuses_and_writes_only_pinned_poses(real
     assert table_rows(db) == before
 
 
+def test_a_start_just_above_tau_tries_the_other_candidates_basins(real):
+    """sacre_coeur pair 4294967300 (338 inliers): its best-scored candidate refines to 4.45 px, above τ = 4 px, but the
+    RANSAC candidate's basin, 41° away, holds a pose of ~3 px. Started there, the pair needs no consistency search:
+    AMBIGUOUS within the first cubes (157 829 before). Its upper bound is the independent closed-form error of the
+    returned pose, and below τ."""
+    from certinit.project import certify_correspondences, pair_focal_px
+
+    proj = read_project(str(real / "sacre_coeur" / "database.db"))
+    pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
+    focal = pair_focal_px(proj, pc.image_id1, pc.image_id2)
+    cert = certify_correspondences(pc, CertifySettings(), focal_px=focal, threads=1)
+    assert cert.status.name == "AMBIGUOUS"
+    assert cert.stats.cubes_tested <= 1000
+    tau = math.atan2(4.0, focal)
+    R = cert.rotation
+    c = -R.T @ np.asarray(cert.translation)
+    independent = O.cost_dual(R, c, pc.rays1, pc.rays2)
+    assert independent == pytest.approx(cert.upper_bound_rad, rel=1e-6)
+    assert cert.upper_bound_rad <= tau
+    assert cert.stats.initial_upper_bound_rad <= tau
+
+
 def test_default_policy_writes_only_pinned_pairs_and_unwrites_earlier_geometries(tmp_path):
     db = tiny_project(tmp_path / "p")
     original = table_rows(db)

@@ -23,6 +23,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         data,
         initial,
         &Ordering::new(n, opts.seed, opts.paper, None).order,
+        opts.consistency_level,
         &mut scratch,
     );
     let init_errors = exact_errors(data, &st.r, st.t);

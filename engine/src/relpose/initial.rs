@@ -122,24 +122,57 @@ pub fn pattern_search(data: &Data, r0: M3, t0: V3, level0: f64, scratch: &mut Sc
 }
 
 /// Best candidate rotation, locally refined on an active set of the hardest correspondences (the L∞ optimum
-/// depends on few of them); the active set grows until the full data set agrees with it.
-pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], scratch: &mut Scratch) -> Start {
+/// depends on few of them); the active set grows until the full data set agrees with it. When the refined best is
+/// a little above `target` (the consistency level τ: a search at τ is dear, and real pairs have several basins of
+/// near-optimal rotations far apart), the other candidates are refined too, and the first that reaches τ is the
+/// start.
+pub fn initial_estimate(data: &Data, extra: &[M3], order: &[u32], target: Option<f64>, scratch: &mut Scratch) -> Start {
     let mut cands: Vec<M3> = extra.to_vec();
     cands.extend(eight_point_rotations(data));
     // The identity is only a fallback: scoring it costs a full fixed-rotation optimum, usually far from optimal.
     if cands.is_empty() {
         cands.push(identity());
     }
-    let mut best: Option<(M3, V3, f64)> = None;
-    for r in &cands {
+    let mut best: Option<(usize, V3, f64)> = None;
+    for (k, r) in cands.iter().enumerate() {
         let upper = best.as_ref().map(|b| b.2);
         if let Some(opt) = fixed_rotation_optimum_active(data, r, upper, 1e-6, order, scratch) {
             if best.as_ref().is_none_or(|b| opt.hi < b.2) {
-                best = Some((*r, opt.t, opt.hi));
+                best = Some((k, opt.t, opt.hi));
             }
         }
     }
-    let (mut r, mut t, mut cost) = best.expect("the identity candidate always has a finite optimum");
+    let (k_best, t, cost) = best.expect("the identity candidate always has a finite optimum");
+    let start = refine(data, cands[k_best], t, cost, scratch);
+    let Some(tau) = target else { return start };
+    if !(start.cost > tau && start.cost <= OTHER_BASINS_WITHIN * tau) {
+        return start;
+    }
+    for (k, r) in cands.iter().enumerate() {
+        if k == k_best {
+            continue;
+        }
+        if let Some(opt) = fixed_rotation_optimum_active(data, r, None, 1e-6, order, scratch) {
+            let other = refine(data, *r, opt.t, opt.hi, scratch);
+            if other.cost <= tau {
+                return other;
+            }
+        }
+    }
+    start
+}
+
+/// The other candidates are refined only when the best one's refined cost is above τ by at most this factor, and
+/// one of them is taken only when it reaches τ (then the search need not decide consistency at all). Measured on
+/// sacre_coeur (39 pairs, CLI settings): a pair whose start was 4.45 px against τ = 4 px had a pose of 3.0 px in
+/// the RANSAC candidate's basin, 41° away; its consistency stage cost 1.2 s, now 0.09 s in all. Taking any better
+/// start instead changed the correspondence order of INCONSISTENT pairs (sorted by the start's errors), up to 48 %
+/// more cubes; refining the others at every start above τ doubled the initial estimate's time (0.8 → 1.5 s).
+const OTHER_BASINS_WITHIN: f64 = 2.0;
+
+/// The local refinement of one start (r, t) of exact cost `cost`: pattern searches on a growing active set.
+fn refine(data: &Data, r: M3, t: V3, cost: f64, scratch: &mut Scratch) -> Start {
+    let (mut r, mut t, mut cost) = (r, t, cost);
     let n = data.v.len();
     let mut errors = exact_errors(data, &r, t);
     let mut by_error: Vec<usize> = (0..n).collect();
