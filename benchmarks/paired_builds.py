@@ -13,7 +13,8 @@ Sets:
         smallest CPU kept: most take well under a second).
 
 CPU is summed over the cases, each case's smallest of the rounds (a slow spell of the machine then spoils one case
-of a round, not the round's sum).
+of a round, not the round's sum). The builds run in turn: running both at once, one core each, made two copies of
+one build differ by 12 % (the two cores are not alike).
 
 Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard|table] [--rounds 2] [--only FAMILY]
 """
@@ -89,27 +90,15 @@ def _worker(args) -> None:
                                       "cubes": c.stats.cubes_tested, "status": c.status.name}), flush=True)
 
 
-def _start(build: str, args, work: str) -> subprocess.Popen:
+def _run(build: str, args, work: str) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     env["PYTHONPATH"] = os.pathsep.join([build] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
     if args.only:
         cmd += ["--only", args.only]
     # Run outside the repository so that `build` (not the checkout) provides certinit.
-    return subprocess.Popen(cmd, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.PIPE, text=True)
-
-
-def _collect(proc: subprocess.Popen) -> dict:
-    out, _ = proc.communicate()
-    if proc.returncode != 0:
-        raise SystemExit(f"a worker failed (exit code {proc.returncode})")
+    out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True).stdout
     return {r["case"]: r for r in map(json.loads, out.splitlines())}
-
-
-def _round(args, work: str) -> dict:
-    """One run of each build, one after the other (measured: running both at once, one core each, made two copies
-    of one build differ by 12 %: the two cores are not alike)."""
-    return {name: _collect(_start(getattr(args, name), args, work)) for name in ("base", "new")}
 
 
 def main() -> None:
@@ -132,7 +121,8 @@ def main() -> None:
         subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
     runs: dict = {"base": [], "new": []}
     for k in range(args.rounds):
-        for name, r in _round(args, work).items():
+        for name in ("base", "new"):
+            r = _run(getattr(args, name), args, work)
             runs[name].append(r)
             print(f"round {k + 1} {name}: {sum(c['cpu'] for c in r.values()):.2f} s CPU, "
                   f"{sum(c['cubes'] for c in r.values())} cubes", flush=True)
