@@ -4,8 +4,8 @@
 Every verified pair (≥ 15 correspondences) of a project is certified with the CLI's settings (τ = 4 px, region
 factor 1.5, stop at a witness; ``certify_correspondences``), one engine thread. Printed: per status, the pairs, their
 CPU time and cubes; then, for the pairs of the chosen statuses, per depth (half-side of the angle-axis cubes): cubes
-tested, pruned by the LP, the lazy rounds and the coupled test, survivors, wall time, and the correspondences a
-pruned and a surviving cube examined on average.
+tested, pruned by the LP, the lazy rounds and the coupled test, survivors (with the cubes kept untested), wall time,
+and the correspondences a pruned and a tested surviving cube examined on average.
 
 ``--ablation JSON`` passes engine switches (``certify_relative_pose(_ablation=...)``; each is sound, only the work
 changes), e.g. ``'{"coupled_half_cap": 0.06}'``, to see what a change does per depth before building it in.
@@ -66,8 +66,9 @@ def main() -> None:
     cache = BearingCache(project)
     settings = CertifySettings(time_limit_s=60.0)
     per_status: dict = defaultdict(lambda: [0, 0.0, 0])
-    # half-side → tested, pruned by LP / lazy / coupled, survived, seconds, examined (pruned), examined (kept)
-    per_depth: dict = defaultdict(lambda: [0, 0, 0, 0, 0, 0.0, 0, 0])
+    # half-side → tested, pruned by LP / lazy / coupled, survived, seconds, examined (pruned), examined (kept),
+    # kept without a test (coarse depths split untested: in `survived`, not in `tested`)
+    per_depth: dict = defaultdict(lambda: [0, 0, 0, 0, 0, 0.0, 0, 0, 0])
     for pid in sorted(project.geometries):
         pc = pair_correspondences(project, pid, cache)
         if pc.error is not None or pc.num_used < 15:
@@ -85,7 +86,7 @@ def main() -> None:
         for ph in cert.stats.phases:
             d = per_depth[round(ph.half_side_rad, 9)]
             for k, v in enumerate((ph.tested, ph.pruned_lp, ph.pruned_lazy, ph.pruned_coupled, ph.survived,
-                                   ph.seconds, ph.examined_pruned, ph.examined_feasible)):
+                                   ph.seconds, ph.examined_pruned, ph.examined_feasible, ph.split_untested)):
                 d[k] += v
     print(f"{'status':<14}{'pairs':>6}{'CPU s':>9}{'cubes':>11}")
     for status, (n, cpu, cubes) in sorted(per_status.items()):
@@ -94,10 +95,10 @@ def main() -> None:
     print(f"{'half-side':>10}{'tested':>10}{'LP':>9}{'lazy':>7}{'coupled':>9}{'survived':>10}{'s':>8}"
           f"{'ex/pruned':>11}{'ex/kept':>9}")
     for half in sorted(per_depth, reverse=True):
-        tested, lp, lazy, coupled, survived, secs, ex_p, ex_k = per_depth[half]
+        tested, lp, lazy, coupled, survived, secs, ex_p, ex_k, untested = per_depth[half]
         pruned = lp + lazy + coupled
         print(f"{half:>10.6f}{tested:>10}{lp:>9}{lazy:>7}{coupled:>9}{survived:>10}{secs:>8.2f}"
-              f"{ex_p / max(pruned, 1):>11.1f}{ex_k / max(survived, 1):>9.1f}")
+              f"{ex_p / max(pruned, 1):>11.1f}{ex_k / max(survived - untested, 1):>9.1f}")
 
 
 if __name__ == "__main__":
