@@ -154,6 +154,8 @@ fn certify<'py>(
                 "coupled_half_cap" => opts.coupled_half_cap = v.extract()?,
                 "coupled_max_half" => opts.coupled_max_half = v.extract()?,
                 "coupled_level_scale" => opts.coupled_level_scale = v.extract()?,
+                "prefix_coupled_max_half" => opts.prefix_coupled_max_half = v.extract()?,
+                "prefix_coupled_n" => opts.prefix_coupled_n = v.extract()?,
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

@@ -688,4 +688,72 @@ mod tests {
         );
         assert!(pruned_below * 4 > cases, "the test is not challenging the bound");
     }
+
+    /// The same on cubes of the sizes where the search runs the prefix's rows alone (half-sides 0.02–0.05, above
+    /// the coupled depths: `prefix_coupled_max_half`): 8 correspondences, no prefix split, no box shrinking; cubes
+    /// up to 8 half-sides from the true rotation, 125 sampled rotations each.
+    #[test]
+    fn prefix_rows_alone_never_prune_at_the_sampled_minimum_of_a_large_cube() {
+        use crate::relpose::cube_test::soundness::scene;
+        use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
+        use crate::relpose::search::{test_config_for, SearchOptions};
+        let mut rng = ChaCha8Rng::seed_from_u64(78);
+        let cfg = TestConfig {
+            tips: false,
+            max_constraints: 8,
+            coupled_prefix: 0,
+            coupled_shrink: 0,
+            ..test_config_for(&SearchOptions::default())
+        };
+        let mut cs = CoupledScratch::new();
+        let mut s = crate::relpose::cube_test::Scratch::new();
+        let (mut cases, mut pruned_below) = (0, 0);
+        for case in 0..180 {
+            let fov = [0.7, 1.05, 2.0][case % 3];
+            let (data, r_true) = scene(&mut rng, [8, 20, 60][(case / 3) % 3], fov, 3e-3);
+            let order: Vec<u32> = (0..data.v.len() as u32).collect();
+            let half = [0.02, 0.035, 0.05][(case / 9) % 3];
+            let r0 = rotvec_from_rotation(&r_true);
+            let centre = add(r0, crate::bnb::rotation_bound::cube_offset(&mut rng, 8.0 * half, 20));
+            let mut level = f64::INFINITY;
+            for k in 0..125 {
+                let off = if k == 124 {
+                    [0.0; 3]
+                } else {
+                    crate::bnb::rotation_bound::cube_offset(&mut rng, half, k)
+                };
+                let r = rotation_from_rotvec(add(centre, off));
+                if let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-10, &order, &mut s) {
+                    level = level.min(exact_cost(&data, &r, o.t));
+                }
+            }
+            let bd = CubeRotationBound::new(centre, half, true);
+            let rbar = rotation_from_rotvec(centre);
+            assert!(
+                !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs),
+                "case {case}: pruned at a sampled cost {level}"
+            );
+            // Below the sampled minimum, count the cubes the zeroth-order LP keeps and those the rows then prune.
+            for f in [0.9, 0.7, 0.5] {
+                let kept = matches!(
+                    crate::relpose::cube_test::test(&data, &rbar, Some(&bd), f * level, &order, &cfg, &mut s),
+                    crate::relpose::cube_test::Outcome::Feasible { .. }
+                );
+                if kept {
+                    cases += 1;
+                    if prunes(&data, &rbar, &bd, f * level, &order, &cfg, &mut cs) {
+                        pruned_below += 1;
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "prefix rows: {cases} (cube, level) kept by the LP below the sampled minimum, {pruned_below} of them pruned; {:?}",
+            cs.counters
+        );
+        // Measured: 11 of 475. These synthetic cubes are mostly pruned by the LP or out of the rows' reach (their
+        // validity terms, ~1.5·half², fail at a small level); on sacre_coeur's pairs at π/64 the rows prune 66 % of
+        // what the LP keeps. Not vacuous is what is checked here.
+        assert!(pruned_below > 0, "the test is not challenging the bound");
+    }
 }

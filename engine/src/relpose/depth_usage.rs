@@ -52,6 +52,8 @@ pub(crate) struct DepthUsage {
     cubes_per_depth: Vec<(u64, u64)>,
     /// Coupled tests (counted once per cube), and those that pruned.
     pub(crate) coupled: Tally,
+    /// The prefix's coupled tests above the coupled depths, and those that pruned.
+    pub(crate) prefix_coupled: Tally,
     /// Coupled tests that shrank their box, and those of them that then pruned.
     pub(crate) shrink: Tally,
     /// Violated-first retests of kept cubes, and those that pruned.
@@ -72,6 +74,13 @@ pub(crate) const SPLIT_RATE: u64 = 200;
 /// where it prunes most of the cubes it is run on).
 const COUPLED_TRIAL: u64 = 512;
 const COUPLED_MIN_RATE: f64 = 0.6;
+
+/// The prefix's coupled tests above the coupled depths (relpose/staged_cube.rs) at a depth before their prune
+/// rate decides, and the rate they must reach. A test costs ~8–10 µs; a prune saves the LP tests of eight children,
+/// mostly the cheap ones (~3 µs: the children it spares are those the LP would have pruned early). Measured at π/64:
+/// 54 % pruned on kermit's pairs (a wash), 66 % on sacre_coeur's (sacre_coeur −11 % CPU).
+const PREFIX_COUPLED_TRIAL: u64 = 512;
+const PREFIX_COUPLED_MIN_RATE: f64 = 0.5;
 
 /// Shrinking tests at a depth before their success decides, and the share of them that must then prune: a shrink
 /// costs about two more solves of the coupled LP, a success saves the tests of eight children. A safety valve
@@ -115,6 +124,13 @@ impl DepthUsage {
     pub(crate) fn coupled_pays(&self, depth: usize) -> bool {
         pays(self.coupled.at(depth), COUPLED_TRIAL, COUPLED_MIN_RATE)
     }
+    pub(crate) fn prefix_coupled_pays(&self, depth: usize) -> bool {
+        pays(
+            self.prefix_coupled.at(depth),
+            PREFIX_COUPLED_TRIAL,
+            PREFIX_COUPLED_MIN_RATE,
+        )
+    }
     pub(crate) fn retest_pays(&self, depth: usize) -> bool {
         let at_depth = self.retest.at(depth);
         let counts = if at_depth.0 >= RETEST_TRIAL {
@@ -135,7 +151,12 @@ impl DepthUsage {
     pub(crate) fn take_batch(&mut self, depth: usize, tested: usize, kept: usize) {
         let cubes = (tested as u64, tested.saturating_sub(kept) as u64);
         add_at(&mut self.cubes_per_depth, depth, cubes);
-        for tally in [&mut self.coupled, &mut self.shrink, &mut self.retest] {
+        for tally in [
+            &mut self.coupled,
+            &mut self.prefix_coupled,
+            &mut self.shrink,
+            &mut self.retest,
+        ] {
             tally.take_batch(depth);
         }
     }

@@ -61,6 +61,11 @@ pub struct SearchOptions {
     pub coupled_max_half: f64,
     /// c: the coupled test also runs on kept cubes of half-side ≤ √(c·level) (capped; 0 = only `coupled_max_half`).
     pub coupled_level_scale: f64,
+    /// Above the coupled depths, cubes the LP keeps of half-side ≤ `prefix_coupled_max_half` get the coupled test
+    /// of the first `prefix_coupled_n` correspondences of the order alone (docs/method.md §3.4, "The prefix's
+    /// coupled test above the coupled depths"; 0 = off, the default).
+    pub prefix_coupled_max_half: f64,
+    pub prefix_coupled_n: usize,
     /// τ (radians): decide first whether any pose fits every correspondence within τ; a search that prunes
     /// every cube at level τ ends with `Status::Inconsistent` (LB ≥ τ). None: no such decision.
     pub consistency_level: Option<f64>,
@@ -104,6 +109,8 @@ impl Default for SearchOptions {
             coupled_half_cap: COUPLED_HALF_CAP,
             coupled_max_half: 1e-2,
             coupled_level_scale: 1.0 / 0.75,
+            prefix_coupled_max_half: PREFIX_COUPLED_MAX_HALF,
+            prefix_coupled_n: 8,
             consistency_level: None,
             region_factor: 0.0,
             max_rotation_extent: 2f64.to_radians(),
@@ -131,6 +138,14 @@ const COUPLED_HALF_CAP: f64 = 0.035;
 /// the gap stage retests far cubes (relpose/depth_usage.rs).
 pub(crate) const LARGE_ERROR_LEVEL: f64 = 1e-2;
 const COUPLED_HALF_CAP_LARGE_LEVELS: f64 = 0.05;
+
+/// Default of `SearchOptions::prefix_coupled_max_half`: off. At 0.06 (the depth π/64 ≈ 0.049, where the LP keeps ~11 %
+/// of a narrow-field pair's cubes) it prunes 54–66 % of the cubes the LP keeps there and cubes fall by 23 % on the
+/// real projects and the hard families, statuses identical, but CPU is a wash (real 0.98–1.05×, hard families
+/// 0.86–1.15× per family, 1.025× in all): at ~8–10 µs a test it spares children the LP would mostly have pruned in
+/// ~3 µs each (docs/benchmarks.md, "The prefix's coupled test at π/64"). The switch to turn on once the coupled
+/// test costs less.
+const PREFIX_COUPLED_MAX_HALF: f64 = 0.0;
 
 pub(crate) fn coupled_half_limit(opts: &SearchOptions, level: f64) -> f64 {
     if opts.paper || opts.coupled_max_half <= 0.0 {

@@ -38,6 +38,8 @@ pub(crate) struct BatchCtx {
     pub(crate) retest: bool,
     /// The retest checks at most this many correspondences (an even spread) for violations at the centre.
     pub(crate) retest_checked: usize,
+    /// Kept cubes above `coupled_half` and at most this half-side get the prefix's coupled test alone (0 = none).
+    pub(crate) prefix_coupled_half: f64,
 }
 
 /// The state of a relative-pose search between batches.
@@ -335,6 +337,11 @@ impl CubeProblem for StagedSearch<'_> {
             // A proof of inconsistency, or a far cube of a set with outliers, can hinge on a few correspondences; a
             // region's edge rarely does.
             retest_checked: if self.stage == Stage::Region { 256 } else { usize::MAX },
+            prefix_coupled_half: if !self.opts.paper && self.depth_usage.prefix_coupled_pays(depth) {
+                self.opts.prefix_coupled_max_half
+            } else {
+                0.0
+            },
         };
     }
 

@@ -66,6 +66,46 @@ impl StagedSearch<'_> {
         Ok((pruned, od, s.examined, None, None))
     }
 
+    /// Above the coupled depths: the coupled test of the first `prefix_coupled_n` correspondences of the order on
+    /// the zeroth-order system the cube test just built and kept (docs/method.md §3.4, "The prefix's coupled test
+    /// above the coupled depths"): its box holds that system's epipoles, and the rows of a prefix relax the whole
+    /// coupled LP. No box shrinking, no lazy rounds, no retest: at these depths a kept cube is split anyway, and
+    /// the prefix's rows are what prunes there (the whole chain cost 40–80 µs a cube at π/64).
+    fn prefix_coupled_prunes(
+        &self,
+        rbar: &M3,
+        bound: &CubeRotationBound,
+        eps: f64,
+        s: &Scratch,
+        cs: &mut CoupledScratch,
+    ) -> bool {
+        let cfg = TestConfig {
+            max_constraints: self.opts.prefix_coupled_n,
+            coupled_prefix: 0,
+            coupled_shrink: 0,
+            ..self.cfg_fine
+        };
+        let pruned = match &s.chart {
+            Some(ch) if s.lp.cons.len() >= 4 => matches!(
+                coupled::test_system(
+                    self.data,
+                    rbar,
+                    bound,
+                    eps,
+                    &self.ordering.order,
+                    &cfg,
+                    ch,
+                    &s.lp.cons[4..],
+                    cs
+                ),
+                CoupledOutcome::Pruned
+            ),
+            _ => false,
+        };
+        self.depth_usage.prefix_coupled.record(1, u64::from(pruned));
+        pruned
+    }
+
     /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
     pub(crate) fn test_cube(&self, c: V3, half: f64, eps: f64, s: &mut Scratch, cs: &mut CoupledScratch) -> CubeResult {
         let (data, opts) = (self.data, self.opts);
@@ -77,6 +117,7 @@ impl StagedSearch<'_> {
             in_region,
             retest,
             retest_checked,
+            prefix_coupled_half,
         } = self.batch;
         let (best_r, best_t) = (self.best_r, self.best_t);
         let rbar = rotation_from_rotvec(c);
@@ -215,6 +256,19 @@ impl StagedSearch<'_> {
                         cand = sv.map(|sv| add(c, scale(sv, half)));
                         o
                     }
+                }
+            }
+            Outcome::Feasible { .. } if half <= prefix_coupled_half => {
+                if self.prefix_coupled_prunes(&rbar, &bound, eps, s, cs) {
+                    Outcome::Pruned {
+                        by: PrunedBy::Coupled,
+                        killer: u32::MAX,
+                    }
+                } else {
+                    if in_region {
+                        bounds = Some(region::kept_cube_bounds(c, half, s, cs, &best_r, best_t));
+                    }
+                    o
                 }
             }
             o => {
