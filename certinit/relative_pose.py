@@ -165,7 +165,9 @@ def certify_relative_pose(
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
             coupled_max_half; "coupled_shrink": int, rounds of the coupled test's box shrinking, 0 = off, and the
-            other coupled_* switches of the engine's SearchOptions}); every setting is sound, only speed changes.
+            other coupled_* switches of the engine's SearchOptions; "prefix_coupled_max_half": float in radians,
+            the prefix's coupled test on kept cubes above the coupled depths up to this half-side, 0 = off (the
+            default), with "prefix_coupled_n": int correspondences}); every setting is sound, only speed changes.
 
     Returns:
         A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
