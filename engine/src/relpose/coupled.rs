@@ -627,12 +627,38 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// The lowest exact cost among `samples` rotations of the cube (its eight vertices first, then random ones,
+    /// the centre last), each scored at its fixed-rotation optimum: a real pose's cost.
+    fn sampled_minimum(
+        data: &Data,
+        centre: V3,
+        half: f64,
+        samples: usize,
+        rng: &mut ChaCha8Rng,
+        s: &mut crate::relpose::cube_test::Scratch,
+    ) -> f64 {
+        use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
+        let order: Vec<u32> = (0..data.v.len() as u32).collect();
+        let mut level = f64::INFINITY;
+        for k in 0..samples {
+            let off = if k + 1 == samples {
+                [0.0; 3]
+            } else {
+                crate::bnb::rotation_bound::cube_offset(rng, half, k)
+            };
+            let r = rotation_from_rotvec(add(centre, off));
+            if let Some(o) = fixed_rotation_optimum(data, &r, None, 1e-10, &order, s) {
+                level = level.min(exact_cost(data, &r, o.t));
+            }
+        }
+        level
+    }
+
     /// Never prunes a cube at the lowest cost found by dense sampling of its rotations (each sample scored by the
     /// exact cost of its fixed-rotation optimum: a real pose), while it does prune most of them a little below.
     #[test]
     fn never_prunes_at_the_sampled_minimum_of_a_cube() {
         use crate::relpose::cube_test::soundness::scene;
-        use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
         use crate::relpose::search::{test_config_for, SearchOptions};
         let mut rng = ChaCha8Rng::seed_from_u64(77);
         let cfg = TestConfig {
@@ -649,18 +675,7 @@ mod tests {
             let half = [1e-4, 1e-3, 5e-3][(case / 9) % 3];
             let r0 = rotvec_from_rotation(&r_true);
             let centre = add(r0, crate::bnb::rotation_bound::cube_offset(&mut rng, 2.0 * half, 20));
-            let mut level = f64::INFINITY;
-            for k in 0..49 {
-                let off = if k == 48 {
-                    [0.0; 3]
-                } else {
-                    crate::bnb::rotation_bound::cube_offset(&mut rng, half, k)
-                };
-                let r = rotation_from_rotvec(add(centre, off));
-                if let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-10, &order, &mut s) {
-                    level = level.min(exact_cost(&data, &r, o.t));
-                }
-            }
+            let level = sampled_minimum(&data, centre, half, 49, &mut rng, &mut s);
             let bd = CubeRotationBound::new(centre, half, true);
             let rbar = rotation_from_rotvec(centre);
             assert!(
@@ -695,7 +710,6 @@ mod tests {
     #[test]
     fn prefix_rows_alone_never_prune_at_the_sampled_minimum_of_a_large_cube() {
         use crate::relpose::cube_test::soundness::scene;
-        use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
         use crate::relpose::search::{test_config_for, SearchOptions};
         let mut rng = ChaCha8Rng::seed_from_u64(78);
         let cfg = TestConfig {
@@ -715,18 +729,7 @@ mod tests {
             let half = [0.02, 0.035, 0.05][(case / 9) % 3];
             let r0 = rotvec_from_rotation(&r_true);
             let centre = add(r0, crate::bnb::rotation_bound::cube_offset(&mut rng, 8.0 * half, 20));
-            let mut level = f64::INFINITY;
-            for k in 0..125 {
-                let off = if k == 124 {
-                    [0.0; 3]
-                } else {
-                    crate::bnb::rotation_bound::cube_offset(&mut rng, half, k)
-                };
-                let r = rotation_from_rotvec(add(centre, off));
-                if let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-10, &order, &mut s) {
-                    level = level.min(exact_cost(&data, &r, o.t));
-                }
-            }
+            let level = sampled_minimum(&data, centre, half, 125, &mut rng, &mut s);
             let bd = CubeRotationBound::new(centre, half, true);
             let rbar = rotation_from_rotvec(centre);
             assert!(
