@@ -78,7 +78,7 @@ const COUPLED_MIN_RATE: f64 = 0.6;
 /// The prefix's coupled tests above the coupled depths (relpose/staged_cube.rs) at a depth before their prune
 /// rate decides, and the rate they must reach. A test costs ~8–10 µs; a prune saves the LP tests of eight children,
 /// mostly the cheap ones (~3 µs: the children it spares are those the LP would have pruned early). Measured at π/64:
-/// 54 % pruned on kermit's pairs (a wash), 66 % on sacre_coeur's (sacre_coeur −11 % CPU).
+/// 54 % pruned on kermit's pairs, 66 % on sacre_coeur's, CPU a wash on both (the test is off by default).
 const PREFIX_COUPLED_TRIAL: u64 = 512;
 const PREFIX_COUPLED_MIN_RATE: f64 = 0.5;
 
