@@ -43,13 +43,10 @@ impl StagedSearch<'_> {
                     coupled_shrink: 0,
                     ..self.cfg_fine
                 };
-                let coupled_prunes = match &s.chart {
-                    Some(ch) if s.lp.cons.len() >= 4 => matches!(
-                        coupled::test_system(data, rbar, bound, eps, order, &fine_short, ch, &s.lp.cons[4..], cs),
-                        CoupledOutcome::Pruned
-                    ),
-                    _ => false,
-                };
+                let coupled_prunes = matches!(
+                    self.coupled_on_system(rbar, bound, eps, &fine_short, s, cs),
+                    CoupledOutcome::Pruned
+                );
                 if !coupled_prunes {
                     return Err(s.examined);
                 }
@@ -85,25 +82,39 @@ impl StagedSearch<'_> {
             coupled_shrink: 0,
             ..self.cfg_fine
         };
-        let pruned = match &s.chart {
-            Some(ch) if s.lp.cons.len() >= 4 => matches!(
-                coupled::test_system(
-                    self.data,
-                    rbar,
-                    bound,
-                    eps,
-                    &self.ordering.order,
-                    &cfg,
-                    ch,
-                    &s.lp.cons[4..],
-                    cs
-                ),
-                CoupledOutcome::Pruned
-            ),
-            _ => false,
-        };
+        let pruned = matches!(
+            self.coupled_on_system(rbar, bound, eps, &cfg, s, cs),
+            CoupledOutcome::Pruned
+        );
         self.depth_usage.prefix_coupled.record(1, u64::from(pruned));
         pruned
+    }
+
+    /// The coupled test on the zeroth-order system the cube test just built and kept (its chart and every
+    /// non-pivot cut: `Scratch::chart` and `lp.cons[4..]`); kept, with no candidate, when there is none.
+    fn coupled_on_system(
+        &self,
+        rbar: &M3,
+        bound: &CubeRotationBound,
+        eps: f64,
+        cfg: &TestConfig,
+        s: &Scratch,
+        cs: &mut CoupledScratch,
+    ) -> CoupledOutcome {
+        match &s.chart {
+            Some(ch) if s.lp.cons.len() >= 4 => coupled::test_system(
+                self.data,
+                rbar,
+                bound,
+                eps,
+                &self.ordering.order,
+                cfg,
+                ch,
+                &s.lp.cons[4..],
+                cs,
+            ),
+            _ => CoupledOutcome::Kept { s: None },
+        }
     }
 
     /// The cube test of one cube at level `eps` (docs/method.md §3–§4, §8).
@@ -173,12 +184,7 @@ impl StagedSearch<'_> {
                     ..cfg_fine
                 };
                 let (shrink_tests, shrink_pruned) = (cs.counters.shrink_tests, cs.counters.shrink_pruned);
-                let outcome = match &s.chart {
-                    Some(ch) if s.lp.cons.len() >= 4 => {
-                        coupled::test_system(data, &rbar, &bound, eps, order, &cfg_coupled, ch, &s.lp.cons[4..], cs)
-                    }
-                    _ => CoupledOutcome::Kept { s: None },
-                };
+                let outcome = self.coupled_on_system(&rbar, &bound, eps, &cfg_coupled, s, cs);
                 // Shrinks are a small share of the coupled tests: `record` touches the shared counters only for them.
                 let usage = &self.depth_usage;
                 usage.shrink.record(
