@@ -52,16 +52,25 @@ def _check_against_dense(p, cert, n_samples=16, polish_iters=60):
 
 
 @pytest.mark.parametrize("family,coupled", [(f, "engine") for f in sorted(FAMILIES)]
-                         + [(f, "stress") for f in ("eighth", "collinear", "outliers")])
+                         + [(f, "stress") for f in ("eighth", "collinear", "outliers")]
+                         + [(f, "prefix") for f in ("eighth", "collinear", "outliers")])
 def test_degenerate_family_vs_dense_search(family, coupled):
     """'engine': the coupled test where the engine puts it (raised for large levels / many live cubes);
-    'stress': on every kept cube of half-side ≤ 0.2 rad, where its second-order terms are large."""
+    'stress': on every kept cube of half-side ≤ 0.2 rad, where its second-order terms are large;
+    'prefix': the prefix's coupled test alone on kept cubes above the coupled depths up to 0.2 rad (off by
+    default: `prefix_coupled_max_half`)."""
     kind, kw = FAMILIES[family]
     p = make_problem(kind, 10, seed=3, focal_px=800.0, noise_px=1.0, **kw)
-    abl = {"coupled_max_half": 0.2} if coupled == "stress" else None
+    abl = {"stress": {"coupled_max_half": 0.2}, "prefix": {"prefix_coupled_max_half": 0.2}}.get(coupled)
     cert = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=GAP_TOL, gap_abs=GAP_ABS, time_limit_s=30.0,
                                           region_factor=0.0, _ablation=abl)
     assert cert.status == certinit.CertificateStatus.OPTIMAL, cert
+    if coupled == "prefix":
+        # it ran, and pruned, above the coupled depths: the coupled test's cap is 0.035 rad at levels below 1e-2 rad
+        # (eighth, collinear: ~1e-3) and 0.05 above (outliers: 0.016); with the default settings no cube above the
+        # cap is pruned by a coupled test
+        cap = 0.05 if cert.upper_bound_rad >= 1e-2 else 0.035
+        assert sum(ph.pruned_coupled for ph in cert.stats.phases if ph.half_side_rad > cap) > 0
     if coupled == "engine" and family in ("eighth", "fov20"):
         # these pairs take the path where coarse depths that prune nothing are split untested: it is checked here
         assert sum(ph.split_untested for ph in cert.stats.phases) > 0
