@@ -28,9 +28,17 @@ import scipy.sparse as sp
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 N = 13  # e (9, row-major), t (3), 1
-E = lambda j, k: 3 * j + k  # noqa: E731
-T = lambda j: 9 + j  # noqa: E731
 ONE = 12
+
+
+def E(j: int, k: int) -> int:
+    """Index of E[j, k] in the lifted vector."""
+    return 3 * j + k
+
+
+def T(j: int) -> int:
+    """Index of t[j] in the lifted vector."""
+    return 9 + j
 
 
 def _svec_index(i: int, j: int) -> int:
