@@ -153,6 +153,8 @@ class TwoViewRecord:
     image_id2: int
     config: int
     inlier_matches: np.ndarray  # uint32 (M, 2)
+    #: the stored cam2_from_cam1 (R, t) of the row (qvec/tvec), or None when it has none
+    stored_pose: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @property
     def num_inliers(self) -> int:
@@ -182,6 +184,17 @@ class ColmapProject:
         return self.cameras[self.images[image_id].camera_id]
 
 
+def _stored_pose(pose: Any) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(R, t) of a stored ``cam2_from_cam1`` when it is a usable pose (finite, t ≠ 0), else None."""
+    if pose is None:
+        return None
+    R = np.asarray(pose.rotation.matrix(), float)
+    t = np.asarray(pose.translation, float)
+    if not (np.isfinite(R).all() and np.isfinite(t).all()) or float(np.linalg.norm(t)) == 0.0:
+        return None
+    return R, t
+
+
 def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
                  with_keypoints: bool = True, raw_matches: bool = False,
                  check: bool = True) -> ColmapProject:
@@ -209,7 +222,8 @@ def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
             i1, i2 = image_ids_from_pair_id(pid)
             geometries[int(pid)] = TwoViewRecord(
                 pair_id=int(pid), image_id1=i1, image_id2=i2, config=int(g.config),
-                inlier_matches=np.ascontiguousarray(g.inlier_matches, dtype=np.uint32).reshape(-1, 2))
+                inlier_matches=np.ascontiguousarray(g.inlier_matches, dtype=np.uint32).reshape(-1, 2),
+                stored_pose=_stored_pose(g.cam2_from_cam1))
         keypoints: Dict[int, np.ndarray] = {}
         if with_keypoints:
             if keypoints_for is None:
@@ -316,6 +330,8 @@ class PairCorrespondences:
     rays2: np.ndarray  # float64 (K, 3)
     dropped: Dict[str, int]  # reason -> count
     error: Optional[str] = None  # per-pair error (e.g. matches index past keypoints); no rays then
+    #: the pose the database row holds now (COLMAP's, or COLMAP's from certinit's backup), cam2_from_cam1 (R, t)
+    stored_pose: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @property
     def num_used(self) -> int:
@@ -386,7 +402,7 @@ def pair_correspondences(project: ColmapProject, pair_id: int, cache: BearingCac
     base: Dict[str, Any] = dict(pair_id=int(pair_id), image_id1=i1, image_id2=i2,
                 name1=img1.name if img1 else f"<image {i1}>", name2=img2.name if img2 else f"<image {i2}>",
                 camera_id1=img1.camera_id if img1 else -1, camera_id2=img2.camera_id if img2 else -1,
-                config=rec.config if rec else 0)
+                config=rec.config if rec else 0, stored_pose=rec.stored_pose if rec else None)
     if source == "inliers":
         m = rec.inlier_matches if rec is not None else np.zeros((0, 2), np.uint32)
     elif source == "matches":

@@ -93,6 +93,24 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("witness_cost_rad", "REAL"),
     ("wqw", "REAL"), ("wqx", "REAL"), ("wqy", "REAL"), ("wqz", "REAL"),
     ("wtx", "REAL"), ("wty", "REAL"), ("wtz", "REAL"),
+    # The pose the row holds after certinit (docs/database.md, "The written pose"; certinit/written_pose.py).
+    ("written_pose", "TEXT"),
+    ("geometry_certified", "INTEGER"),
+    ("written_max_error_rad", "REAL"),
+    ("written_cost", "REAL"),
+    ("written_rms_residual_rad", "REAL"),
+    ("lsq_residual", "TEXT"),
+    ("lsq_scale_rad", "REAL"),
+    ("rqw", "REAL"), ("rqx", "REAL"), ("rqy", "REAL"), ("rqz", "REAL"),
+    ("rtx", "REAL"), ("rty", "REAL"), ("rtz", "REAL"),
+    ("refined_max_error_rad", "REAL"),
+    ("refined_cost", "REAL"),
+    ("refined_rms_residual_rad", "REAL"),
+    ("colmap_max_error_rad", "REAL"),
+    ("colmap_cost", "REAL"),
+    ("colmap_rms_residual_rad", "REAL"),
+    ("colmap_rotation_from_linf_deg", "REAL"),
+    ("colmap_translation_from_linf_deg", "REAL"),
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
@@ -274,9 +292,34 @@ def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
     for pid, c in certs.items():
         if c.get("status") not in ENGINE_STATUSES or c.get("qw") is None:
             continue
-        if c.get("geometry_written") and hashes.get(pid) != c.get("geometry_sha1"):
+        if (c.get("geometry_written") or c.get("geometry_certified")) and hashes.get(pid) != c.get("geometry_sha1"):
             continue  # COLMAP (or someone) rewrote the row since: the stored certificate is stale
         out[pid] = c
+    return out
+
+
+def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]]:
+    """COLMAP's own stored pose of every pair whose current row certinit wrote (pair id -> cam2_from_cam1 (R, t),
+    or None when COLMAP's row had none): read from ``certinit_backup``, the row the written one replaced."""
+    from .rotations import matrix_from_quat_wxyz
+
+    con = connect(path, readonly=True)
+    out: Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
+    try:
+        if not (_table_exists(con, BACKUP_TABLE) and _table_exists(con, CERT_TABLE)):
+            return out
+        rows = con.execute(f"SELECT b.pair_id, b.qvec, b.tvec FROM {BACKUP_TABLE} b JOIN {CERT_TABLE} c "
+                           "ON b.pair_id = c.pair_id WHERE c.geometry_written = 1").fetchall()
+    finally:
+        con.close()
+    for pid, qb, tb in rows:
+        pose = None
+        if isinstance(qb, bytes) and isinstance(tb, bytes) and len(qb) == 32 and len(tb) == 24:
+            q = np.frombuffer(qb, "<f8")
+            t = np.frombuffer(tb, "<f8").copy()
+            if np.isfinite(q).all() and np.isfinite(t).all() and np.linalg.norm(q) > 0 and np.linalg.norm(t) > 0:
+                pose = (matrix_from_quat_wxyz([float(v) for v in q]), t)
+        out[int(pid)] = pose
     return out
 
 
@@ -410,6 +453,10 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
             else:
                 cert.setdefault("geometry_written", 0)
                 _unwrite_geometry(con, pid, data_cols, qdata)
+                if cert.get("geometry_certified"):
+                    # the row kept as stored is what the certificate vouches for: its hash tells it stale later
+                    kept = con.execute(f"SELECT {qdata} FROM two_view_geometries WHERE pair_id=?", (pid,)).fetchone()
+                    cert["geometry_sha1"] = None if kept is None else row_sha1(kept)
             names = [c for c in CERT_COLUMN_NAMES if c in cert]
             con.execute(f"INSERT OR REPLACE INTO {CERT_TABLE} ({', '.join(names)}) VALUES "
                         f"({', '.join('?' * len(names))})", [cert[c] for c in names])

@@ -40,7 +40,10 @@ from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSe
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
+from .refined_pose import PoseCost, RefinedPose
 from .rotations import quat_wxyz_from_matrix
+from .written_pose import COLMAP, COLMAP_OUTSIDE, LINF, REFINED, StoredPoseCheck, check_stored
+from .written_pose import choose as choose_written_pose
 
 logger = logging.getLogger("certinit")
 
@@ -98,6 +101,7 @@ class CertifySettings(SearchSettings):
     max_translation_extent_deg: float = 10.0
     stop_if_ambiguous: bool = True
     write: str = WRITE_PINNED
+    refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
 
 
 @dataclass
@@ -131,6 +135,8 @@ class PairResult(BoundsInPixels):
     witness_rotation: Optional[np.ndarray] = None
     witness_translation: Optional[np.ndarray] = None
     witness_cost_rad: Optional[float] = None
+    refined: Optional[RefinedPose] = None  # the robust least-squares pose inside the region (None: none)
+    stored_check: Optional[StoredPoseCheck] = None  # the row's stored pose measured the same way
 
     @property
     def group(self) -> str:
@@ -168,6 +174,7 @@ class PairResult(BoundsInPixels):
         n = float(np.linalg.norm(t))
         self.translation = t / n if n > 1e-12 else np.zeros(3)
         self.cubes = int(cert.stats.cubes_tested)
+        self.refined = cert.refined
 
     def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
         """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
@@ -303,14 +310,19 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
     thresholds converted at the pair's focal length (pixels → radians). Raises the API's input errors."""
     from .relative_pose import certify_relative_pose, ransac_relative_pose
 
+    import pycolmap
+
     init = ransac_relative_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
     tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
+    stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
+                                                                 pc.stored_pose[1])]
     return certify_relative_pose(
         pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
         time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
         max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
         max_rotation_extent_deg=settings.max_rotation_extent_deg,
-        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous)
+        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
+        refine=settings.refine, refine_from=stored)
 
 
 def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
@@ -347,6 +359,9 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.seconds = time.perf_counter() - t0
         return res
     res.take_certificate(cert)
+    if res.refined is not None and pc.stored_pose is not None:
+        res.stored_check = check_stored(pc.stored_pose, pc.rays1, pc.rays2, res.refined, cert.rotation,
+                                        np.asarray(cert.translation, float))
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -387,12 +402,52 @@ def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
             wq = quat_wxyz_from_matrix(r.witness_rotation)
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
+        cert.update(_pose_columns(r))
         if write_geometry:
-            if r.matches is None:  # certify_pair always keeps them
-                raise ValueError(f"pair {r.name1} {r.name2}: no matches to write with the geometry")
-            geometry = dbw.encode_geometry(r.matches, R, t, project.camera_of(r.image_id1),
-                                           project.camera_of(r.image_id2))
+            choice = choose_written_pose(
+                r.refined, r.stored_check, level_rad=math.inf if r.region_level_rad is None else r.region_level_rad,
+                rotation_extent_deg=math.inf if r.rotation_extent_deg is None else r.rotation_extent_deg,
+                translation_extent_deg=math.inf if r.translation_extent_deg is None else r.translation_extent_deg,
+                focal_px=r.focal_px or 1.0)
+            cert.update(written_pose=choice.pose, geometry_certified=int(choice.certified),
+                        reason=choice.reason or cert["reason"])
+            written = r.refined if choice.pose == REFINED else None
+            if choice.pose in (COLMAP, COLMAP_OUTSIDE) and r.stored_check is not None:
+                cert.update(_cost_columns("written", r.stored_check.cost))
+            elif written is not None:
+                cert.update(_cost_columns("written", written.cost))
+            elif choice.pose == LINF:
+                cert.update(written_max_error_rad=r.upper_bound_rad)
+            if choice.writes_row:
+                if r.matches is None:  # certify_pair always keeps them
+                    raise ValueError(f"pair {r.name1} {r.name2}: no matches to write with the geometry")
+                Rw, tw = (R, t) if written is None else (written.rotation, written.translation)
+                geometry = dbw.encode_geometry(r.matches, Rw, tw, project.camera_of(r.image_id1),
+                                               project.camera_of(r.image_id2))
+        else:
+            cert.update(geometry_certified=0)
     return dbw.PairWrite(cert=cert, geometry=geometry)
+
+
+def _cost_columns(prefix: str, cost: PoseCost) -> Dict[str, Any]:
+    return {f"{prefix}_max_error_rad": cost.max_error_rad, f"{prefix}_cost": cost.robust_cost,
+            f"{prefix}_rms_residual_rad": cost.rms_residual_rad}
+
+
+def _pose_columns(r: PairResult) -> Dict[str, Any]:
+    """The refined pose and the stored pose's costs (certificate-table columns; docs/database.md)."""
+    out: Dict[str, Any] = {}
+    if r.refined is not None:
+        q = quat_wxyz_from_matrix(r.refined.rotation)
+        tr = r.refined.translation
+        out.update(rqw=q[0], rqx=q[1], rqy=q[2], rqz=q[3], rtx=tr[0], rty=tr[1], rtz=tr[2],
+                   lsq_residual=r.refined.cost.residual, lsq_scale_rad=r.refined.cost.scale_rad)
+        out.update(_cost_columns("refined", r.refined.cost))
+    if r.stored_check is not None:
+        out.update(_cost_columns("colmap", r.stored_check.cost))
+        out.update(colmap_rotation_from_linf_deg=r.stored_check.rotation_from_linf_deg,
+                   colmap_translation_from_linf_deg=r.stored_check.translation_from_linf_deg)
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -442,7 +497,8 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         # A FAILED pair is always retried: its failure may not come back (a killed worker, memory, an error fixed
         # since); SKIPPED ones are decided by the input alone.
         if c is not None and not overwrite and c.get("settings") == key and c.get("status") != "FAILED":
-            expect = c.get("geometry_sha1") if c.get("geometry_written") else c.get("input_sha1")
+            kept_sha = c.get("geometry_written") or c.get("geometry_certified")
+            expect = c.get("geometry_sha1") if kept_sha else c.get("input_sha1")
             if expect is not None and hashes.get(pid) == expect:
                 already.append(pid)
                 continue

@@ -10,7 +10,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from . import _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError
 from .inputs import check_rays, check_search_settings
+from .refined_pose import RefinedPose, refine_in_region
 
 logger = logging.getLogger("certinit")
 
@@ -66,6 +67,21 @@ class RelativePoseCertificate(CertifiedBounds):
     witness_cost_rad: float = math.nan
     consistency_level_rad: Optional[float] = None
     """τ (radians) the pair was tested against, or None."""
+    refined: Optional[RefinedPose] = None
+    """The most accurate pose the certificate vouches for (:mod:`certinit.refined_pose`): a robust least-squares
+    refinement on all correspondences, its exact L∞ error at most ``region_level_rad`` and so inside the certified
+    region. None where there is no region (INCONSISTENT, region off) or ``refine=False``."""
+
+    @property
+    def refined_cam2_from_cam1(self) -> Any:
+        """``pycolmap.Rigid3d`` (unit translation) of :attr:`refined`, or None: the pose to use as an estimate;
+        ``cam2_from_cam1`` is the L∞ optimum that the bounds are about."""
+        return None if self.refined is None else self.refined.cam2_from_cam1
+
+    @property
+    def refined_error_rad(self) -> float:
+        """Exact L∞ error (radians) of :attr:`refined_cam2_from_cam1` (≤ ``region_level_rad``); NaN if none."""
+        return math.nan if self.refined is None else self.refined.max_error_rad
 
     def __repr__(self) -> str:
         mrad = 1e3
@@ -73,6 +89,8 @@ class RelativePoseCertificate(CertifiedBounds):
         extra = ""
         if math.isfinite(self.rotation_extent_deg):
             extra = f", region {self.rotation_extent_deg:.2f}°/{self.translation_extent_deg:.1f}°"
+        if self.refined is not None:
+            extra += f", refined L∞ {self.refined.max_error_rad * mrad:.3f} mrad"
         return (f"RelativePoseCertificate({self.status.name}, UB {self.upper_bound_rad * mrad:.3f} mrad, "
                 f"LB {self.lower_bound_rad * mrad:.3f} mrad, gap {gap}{extra}, {self.num_correspondences} corr., "
                 f"{self.elapsed_s:.2f} s)")
@@ -113,6 +131,15 @@ def ransac_relative_pose(rays1: np.ndarray, rays2: np.ndarray, max_error_rad: fl
     return pose
 
 
+def _pose_arrays(pose: Any) -> Optional[tuple]:
+    """(R, t) of a ``pycolmap.Rigid3d`` if finite with t ≠ 0, else None (a start that cannot be used)."""
+    R = np.asarray(pose.rotation.matrix(), float)
+    t = np.asarray(pose.translation, float)
+    if R.shape != (3, 3) or not (np.isfinite(R).all() and np.isfinite(t).all()) or np.linalg.norm(t) == 0:
+        return None
+    return R, t
+
+
 def certify_relative_pose(
     rays1: Any,
     rays2: Any,
@@ -132,6 +159,8 @@ def certify_relative_pose(
     max_translation_extent_deg: float = 10.0,
     stop_if_ambiguous: bool = False,
     resolution_rad: Optional[float] = None,
+    refine: bool = True,
+    refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
 ) -> RelativePoseCertificate:
     """Globally optimal L∞ relative pose of two calibrated views, with a certified lower bound.
@@ -161,6 +190,10 @@ def certify_relative_pose(
             not split further but kept, and reported in ``survivor_centres`` / ``survivor_half_sides`` (status
             RESOLUTION_LIMIT): with ``gap_tol=0`` and a tiny ``gap_abs`` (say 1e-15) that is the set of rotations
             not excluded at the optimum, at this resolution (e.g. the solution sets of minimal cases).
+        refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
+            :mod:`certinit.refined_pose`) when there is a region.
+        refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
+            COLMAP's stored pose); ``initial_pose`` is one too.
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
@@ -235,6 +268,13 @@ def certify_relative_pose(
             ambiguous=w is not None, witness=witness,
             witness_cost_rad=float(w.cost) if w is not None else math.nan,
         )
+    refined = None
+    if refine and region is not None and math.isfinite(float(region.level)) and np.all(np.isfinite(out.errors)):
+        starts = [_pose_arrays(p) for p in list(refine_from) + ([initial_pose] if initial_pose is not None else [])]
+        refined = refine_in_region(
+            r1, r2, rot, translation, float(region.level), starts=[s for s in starts if s is not None],
+            rotation_extent_deg=math.degrees(region.rotation_extent),
+            translation_extent_deg=math.degrees(region.translation_extent))
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
         upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
@@ -246,7 +286,7 @@ def certify_relative_pose(
                   "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
                   "resolution_rad": resolution_rad},
-        consistency_level_rad=max_error_rad, **region_fields,
+        consistency_level_rad=max_error_rad, refined=refined, **region_fields,
     )
     logger.debug(
         "certified %d correspondences: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",

@@ -47,7 +47,7 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
     }
     keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
             "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
-            "geometry_written", "num_used", "num_dropped", "seconds", "reason")
+            "geometry_written", "written_pose", "geometry_certified", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
     # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
@@ -79,8 +79,31 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "not_optimal": [{k: r.get(k) for k in keys} for r in not_ok[:max(worst, 0)]],
         "worst_by_status": worst_by_status,
         "not_written": sum(1 for r in rows if not r.get("geometry_written")),
+        "written_pose": written_pose_summary(rows),
         "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
         "settings": sorted({r.get("settings") for r in rows}),
+    }
+
+
+def written_pose_summary(rows: List[Dict[str, Any]]) -> Dict[str, Any]:
+    """What the rows of the pairs that passed the write policy hold now (docs/database.md, "The written pose"):
+    counts by ``written_pose``, the pairs kept as COLMAP stored them although not certified, and the written
+    poses' exact L∞ errors against the L∞ optimum's (px)."""
+    passed = [r for r in rows if r.get("written_pose") is not None]
+    counts = {k: sum(1 for r in passed if r.get("written_pose") == k)
+              for k in ("refined", "colmap", "linf", "colmap_outside_region")}
+    kept_uncertified = [r for r in passed if r.get("written_pose") == "colmap_outside_region"]
+
+    def px(r: Dict[str, Any], col: str) -> Optional[float]:
+        v, f = r.get(col), r.get("focal_px")
+        return None if v is None or f is None else math.tan(v) * f
+
+    return {
+        "counts": counts,
+        "written_max_error_px": _dist([px(r, "written_max_error_rad") for r in passed if r.get("geometry_certified")]),
+        "upper_bound_px": _dist([r.get("upper_bound_px") for r in passed if r.get("geometry_certified")]),
+        "kept_not_certified": [{k: r.get(k) for k in ("image_name1", "image_name2", "reason")}
+                               for r in kept_uncertified],
     }
 
 
@@ -115,6 +138,19 @@ def format_text(s: Dict[str, Any]) -> str:
         for r in members:
             lines.append(f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])} LB "
                          f"{_px(r['lower_bound_px'])}; {r['reason']}")
+    wp = s.get("written_pose")
+    if wp and sum(wp["counts"].values()):
+        c = wp["counts"]
+        lines.append(f"written poses: {c['refined']} refined (robust least squares inside the certified region), "
+                     f"{c['colmap']} COLMAP's kept as stored (inside the region, fits as well), {c['linf']} L∞ "
+                     f"optimum; {c['colmap_outside_region']} kept as stored, not certified (COLMAP's fits better but "
+                     "lies outside the region)")
+        e, u = wp.get("written_max_error_px"), wp.get("upper_bound_px")
+        if e and u:
+            lines.append(f"  L∞ error of the written poses: median {e['p50']:.2f} px (the L∞ optimum's: median "
+                         f"{u['p50']:.2f} px; every written pose is within its certified level L)")
+        for r in wp["kept_not_certified"][:max(len(s.get("worst_upper_bound") or []), 1)]:
+            lines.append(f"  kept: {r['image_name1']} {r['image_name2']}: {r['reason']}")
     if s["worst_upper_bound"]:
         lines.append(f"worst {len(s['worst_upper_bound'])} pair(s) by upper bound:")
         for r in s["worst_upper_bound"]:

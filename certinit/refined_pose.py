@@ -1,0 +1,295 @@
+"""The pose certinit writes: a robust least-squares refinement on all used inliers, kept inside the certified region.
+
+The L∞-optimal pose is the centre of what the worst few inliers allow; it proves the bounds, it is not the most
+likely pose. On real pairs with ground truth it is ~5× further from the truth than COLMAP's own estimate
+(docs/benchmarks.md, "The written pose"). What is written back is therefore this refinement:
+
+* the cost is Σ ρ(e_i / s) with e_i the exact per-correspondence angular error (radians, the same error whose
+  maximum the certificate bounds: ``_core.exact_errors``, points in front of both cameras, points at infinity
+  allowed), ρ the Cauchy loss ρ(z²) = log(1 + z²), and s a robust noise scale estimated from the data
+  (2.3849 × 1.4826 × the median error after a plain least-squares pass: 95 % of least squares' efficiency on
+  Gaussian noise). SIFT inliers have heavy tails: a plain sum of
+  squares lets the worst few inliers pull the pose, which is the L∞ pose's own weakness in a milder form;
+* it starts from the L∞ pose and from every other pose given (COLMAP's stored one, the RANSAC start) and keeps the
+  lowest cost;
+* it is constrained to the certified region at level L: its exact L∞ error is at most L. A start whose optimum lies
+  above L is pulled back along the geodesic towards the L∞ pose (error UB ≤ L) to the last point at level L.
+  Every pose of error ≤ L lies within the proven extents (docs/method.md §8); :func:`refine_in_region` checks
+  that too, after the fact, and falls back to the L∞ pose if anything fails.
+
+Frames as pycolmap: ``x2 = R x1 + t``, ``cam2_from_cam1``, unit ``t``; the engine's pose is (R, c) with the unit
+camera-2 centre ``c = −Rᵀt`` in camera 1's frame. Angles are radians unless a name says ``_deg``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import _core
+
+logger = logging.getLogger("certinit")
+
+#: 1 / Φ⁻¹(3/4): the median of |N(0, σ²)| is σ / 1.4826.
+MAD_TO_SIGMA = 1.4826
+#: bearings further than this from the optical axis (fisheye, 360° cameras) have no image-plane residual
+MAX_PLANE_ANGLE_DEG = 75.0
+#: the Cauchy loss's textbook tuning constant: at scale 2.3849 σ it keeps 95 % of least squares' efficiency on
+#: Gaussian noise (Holland & Welsch 1977) while bounding the pull of the heavy tail
+CAUCHY_TUNING = 2.3849
+#: iterations of the pull-back bisection along the geodesic (2⁻⁴⁰ of the way: far below any keypoint precision)
+PULL_BACK_STEPS = 40
+#: ``RefinedPose.start`` when no refinement beat the L∞ pose itself
+UNREFINED = "none"
+
+
+@dataclass(frozen=True)
+class PoseCost:
+    """What a pose costs on one pair's correspondences.
+
+    ``max_error_rad``: its exact L∞ angular error (the certificate's error, radians); ``residual``: the
+    refinement's residual, ``"sampson"`` (image plane, :func:`sampson_residuals`) or ``"angular"`` (the exact
+    errors); ``rms_residual_rad``: that residual's root mean square (radians: focal lengths on the image plane);
+    ``robust_cost``: its mean Cauchy loss log(1 + (r/s)²) at scale ``scale_rad`` (dimensionless), the least-squares
+    cost that ranks poses."""
+
+    max_error_rad: float
+    rms_residual_rad: float
+    robust_cost: float
+    scale_rad: float
+    residual: str
+
+    @property
+    def rms_error_rad(self) -> float:
+        return self.rms_residual_rad
+
+
+@dataclass(frozen=True)
+class RefinedPose:
+    """The refined pose (``cam2_from_cam1``: ``rotation``, unit ``translation``) with its exact costs.
+
+    ``source``: ``"refined"`` (the refinement moved it) or ``"linf"`` (no start did better than the L∞ pose);
+    ``pulled_back``: the refinement's optimum lay above the level L and was pulled back to it; ``start``: the start
+    the kept optimum came from (``"L∞ pose"``, ``"plain least squares"``, ``"start 0"`` for the first given start, …;
+    ``"none"`` when ``source == "linf"``)."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    cost: PoseCost
+    source: str
+    start: str
+    pulled_back: bool
+    level_rad: float
+    rotation_from_linf_deg: float
+    translation_from_linf_deg: float
+
+    @property
+    def max_error_rad(self) -> float:
+        return self.cost.max_error_rad
+
+    @property
+    def cam2_from_cam1(self) -> Any:
+        import pycolmap
+        return pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(self.rotation, float)),
+                                np.asarray(self.translation, float))
+
+
+def centre_of(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Unit camera-2 centre in camera 1's frame, ``−Rᵀt/|t|`` (the engine's ``c``)."""
+    c = -np.asarray(R, float).T @ np.asarray(t, float)
+    n = float(np.linalg.norm(c))
+    return c / n if n > 0 else c
+
+
+def exact_errors(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
+    """Exact per-correspondence angular errors (radians) of ``x2 = R x1 + t`` (the engine's definition)."""
+    return np.asarray(_core.exact_errors(np.ascontiguousarray(R, dtype=np.float64),
+                                         np.ascontiguousarray(centre_of(R, t)), rays1, rays2))
+
+
+def sampson_residuals(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
+    """Signed Sampson residuals of ``E = [t]× R`` on the normalised image plane (z = 1) of both cameras:
+    x₂ᵀEx₁ / ‖(Ex₁)₁,₂, (Eᵀx₂)₁,₂‖, the first-order distance (in focal lengths: radians at the image centre) of the
+    correspondence from the epipolar constraint. Keypoint noise lives on the image plane, so this is the
+    maximum-likelihood residual of perspective cameras (COLMAP refines on it too)."""
+    x1 = rays1 / rays1[:, 2:3]
+    x2 = rays2 / rays2[:, 2:3]
+    t = np.asarray(t, float)
+    E = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ np.asarray(R, float)
+    Ex1 = x1 @ E.T
+    Etx2 = x2 @ E
+    num = np.einsum("ij,ij->i", x2, Ex1)
+    den = np.sqrt(Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2)
+    return num / np.maximum(den, 1e-300)
+
+
+def uses_image_plane(rays1: np.ndarray, rays2: np.ndarray) -> bool:
+    """True when every bearing of both cameras is within ``MAX_PLANE_ANGLE_DEG`` of its optical axis: the
+    residual is then the image-plane Sampson error; otherwise (fisheye, 360°) the exact angular error."""
+    zmin = math.cos(math.radians(MAX_PLANE_ANGLE_DEG))
+    return bool(np.all(rays1[:, 2] > zmin) and np.all(rays2[:, 2] > zmin))
+
+
+def residuals(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, plane: bool) -> np.ndarray:
+    """The refinement's residuals: Sampson on the image plane (``plane``) or exact angular errors (radians)."""
+    return sampson_residuals(R, t, rays1, rays2) if plane else exact_errors(R, t, rays1, rays2)
+
+
+def cauchy_mean(errors: np.ndarray, scale_rad: float) -> float:
+    """Mean Cauchy loss log(1 + (e/s)²) of the errors (the cost the refinement minimises, up to the factor N)."""
+    z = np.asarray(errors, float) / scale_rad
+    return float(np.mean(np.log1p(z * z)))
+
+
+def pose_cost(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, scale_rad: float,
+              plane: bool) -> PoseCost:
+    """:class:`PoseCost` of one pose (exact errors and residuals recomputed)."""
+    e = exact_errors(R, t, rays1, rays2)
+    r = residuals(R, t, rays1, rays2, plane)
+    kind = "sampson" if plane else "angular"
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(r))):
+        return PoseCost(math.inf, math.inf, math.inf, scale_rad, kind)
+    return PoseCost(float(np.max(e)), float(np.sqrt(np.mean(r * r))), cauchy_mean(r, scale_rad), scale_rad, kind)
+
+
+def angle_between_rotations_deg(A: np.ndarray, B: np.ndarray) -> float:
+    c = (np.trace(np.asarray(A, float).T @ np.asarray(B, float)) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def angle_between_baselines_deg(Ra: np.ndarray, ta: np.ndarray, Rb: np.ndarray, tb: np.ndarray) -> float:
+    """Angle between the baseline directions (camera-2 centres seen from camera 1) of two poses, degrees."""
+    a, b = centre_of(Ra, ta), centre_of(Rb, tb)
+    return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
+
+
+class _Chart:
+    """Local coordinates around a pose: x[:3] an angle-axis left perturbation of R, x[3:] a tangent step of the unit
+    centre (renormalised)."""
+
+    def __init__(self, R: np.ndarray, t: np.ndarray):
+        from .rotations import rotation_exp
+        self._exp = rotation_exp
+        self.R = np.asarray(R, float)
+        self.c = centre_of(R, t)
+        a = np.eye(3)[int(np.argmin(np.abs(self.c)))]
+        b1 = np.cross(self.c, a)
+        self.b1 = b1 / np.linalg.norm(b1)
+        self.b2 = np.cross(self.c, self.b1)
+
+    def pose(self, x: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        R = self._exp(x[:3]) @ self.R
+        c = self.c + x[3] * self.b1 + x[4] * self.b2
+        c = c / np.linalg.norm(c)
+        return R, -R @ c
+
+
+def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
+                   scale_rad: Optional[float], plane: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """Local minimum of Σ r_i² (``scale_rad`` None) or of Σ log(1 + (r_i/s)²) from (R, t), r the
+    :func:`residuals`, by scipy's trust-region least squares (its Cauchy loss) over :class:`_Chart` coordinates."""
+    from scipy.optimize import least_squares
+
+    chart = _Chart(R, t)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        return residuals(*chart.pose(x), rays1, rays2, plane)
+
+    kw: dict = {"loss": "linear"} if scale_rad is None else {"loss": "cauchy", "f_scale": float(scale_rad)}
+    res = least_squares(fun, np.zeros(5), method="trf", x_scale=1.0, **kw)
+    return chart.pose(res.x)
+
+
+def _geodesic(R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
+              s: float) -> Tuple[np.ndarray, np.ndarray]:
+    """The pose a fraction s of the way from (R0, t0) to (R1, t1): rotation along the geodesic, unit centre slerped."""
+    from .rotations import rotation_exp, rotation_log
+    R = rotation_exp(s * rotation_log(R1 @ R0.T)) @ R0
+    c0, c1 = centre_of(R0, t0), centre_of(R1, t1)
+    om = math.atan2(float(np.linalg.norm(np.cross(c0, c1))), float(c0 @ c1))
+    if om < 1e-12:
+        c = c0
+    else:
+        c = (math.sin((1 - s) * om) * c0 + math.sin(s * om) * c1) / math.sin(om)
+    c = c / np.linalg.norm(c)
+    return R, -R @ c
+
+
+def _pull_back(rays1: np.ndarray, rays2: np.ndarray, R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
+               level_rad: float) -> Tuple[np.ndarray, np.ndarray]:
+    """The furthest pose along the geodesic from the feasible (R0, t0) towards (R1, t1) found at exact error ≤ L
+    (bisection; the error need not be monotone along the path, so only poses checked feasible are returned)."""
+    lo, hi = 0.0, 1.0
+    best = (R0, t0)
+    for _ in range(PULL_BACK_STEPS):
+        mid = 0.5 * (lo + hi)
+        P = _geodesic(R0, t0, R1, t1, mid)
+        if float(np.max(exact_errors(*P, rays1, rays2))) <= level_rad:
+            lo, best = mid, P
+        else:
+            hi = mid
+    return best
+
+
+def robust_scale(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
+                 plane: bool) -> Tuple[float, Tuple[np.ndarray, np.ndarray]]:
+    """(Cauchy scale s in radians, the plain least-squares pose it was measured at): 2.3849 × σ̂ with σ̂ = 1.4826 ×
+    the median |residual| after a plain least-squares pass from (R, t); floored at 1e-9 rad (exact data)."""
+    P = _least_squares(rays1, rays2, R, t, None, plane)
+    r = residuals(*P, rays1, rays2, plane)
+    if not np.all(np.isfinite(r)):
+        P, r = (R, t), residuals(R, t, rays1, rays2, plane)
+    return max(CAUCHY_TUNING * MAD_TO_SIGMA * float(np.median(np.abs(r))), 1e-9), P
+
+
+def refine_in_region(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray, level_rad: float, *,
+                     starts: Sequence[Tuple[np.ndarray, np.ndarray]] = (),
+                     rotation_extent_deg: float = math.inf,
+                     translation_extent_deg: float = math.inf) -> RefinedPose:
+    """The robust least-squares pose within the certified region at ``level_rad`` (module docstring).
+
+    ``(R, t)``: the L∞-optimal pose (cam2_from_cam1, its exact error ≤ ``level_rad``); ``starts``: other poses to
+    start from (COLMAP's stored one, RANSAC's); ``rotation_extent_deg`` / ``translation_extent_deg``: the proven
+    extents of the region around (R, t), checked after the fact (inf: not bounded). Never raises for a bad start:
+    a start whose refinement fails is skipped, and the L∞ pose itself is the fallback (``source == "linf"``).
+    ``rays1``/``rays2``: (N, 3) unit bearings of the used correspondences."""
+    R = np.asarray(R, float)
+    t = np.asarray(t, float) / max(float(np.linalg.norm(t)), 1e-300)
+    r1 = np.ascontiguousarray(rays1, dtype=np.float64)
+    r2 = np.ascontiguousarray(rays2, dtype=np.float64)
+    plane = uses_image_plane(r1, r2)
+    scale, plain = robust_scale(r1, r2, R, t, plane)
+    linf_cost = pose_cost(R, t, r1, r2, scale, plane)
+    best: Tuple[PoseCost, np.ndarray, np.ndarray, str, bool] = (linf_cost, R, t, UNREFINED, False)
+    cands = [("L∞ pose", R, t), ("plain least squares", plain[0], plain[1])]
+    cands += [(f"start {k}", np.asarray(a, float), np.asarray(b, float)) for k, (a, b) in enumerate(starts)]
+    for name, R0, t0 in cands:
+        try:
+            Ro, to = _least_squares(r1, r2, R0, t0, scale, plane)
+            pulled = False
+            if not float(np.max(exact_errors(Ro, to, r1, r2))) <= level_rad:
+                Ro, to = _pull_back(r1, r2, R, t, Ro, to, level_rad)
+                pulled = True
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:  # a degenerate start: skip it
+            logger.debug("refinement from %s failed: %s", name, e)
+            continue
+        cost = pose_cost(Ro, to, r1, r2, scale, plane)
+        if cost.max_error_rad <= level_rad and cost.robust_cost < best[0].robust_cost:
+            best = (cost, Ro, to / np.linalg.norm(to), name, pulled)
+    cost, Rb, tb, start, pulled = best
+    drot = angle_between_rotations_deg(R, Rb)
+    dtra = angle_between_baselines_deg(R, t, Rb, tb)
+    if start != UNREFINED and not (cost.max_error_rad <= level_rad and drot <= rotation_extent_deg
+                                and dtra <= translation_extent_deg):
+        # Cannot happen unless the region proof fails: every pose of error ≤ L lies within the extents.
+        logger.error("refined pose outside the certified region (error %.3g rad vs L %.3g, %.3f° / %.3f° vs "
+                     "%.3f° / %.3f°): the L∞ pose is kept", cost.max_error_rad, level_rad, drot, dtra,
+                     rotation_extent_deg, translation_extent_deg)
+        cost, Rb, tb, start, pulled, drot, dtra = linf_cost, R, t, UNREFINED, False, 0.0, 0.0
+    return RefinedPose(rotation=Rb, translation=tb, cost=cost, source="linf" if start == UNREFINED else "refined",
+                       start=start, pulled_back=pulled, level_rad=float(level_rad), rotation_from_linf_deg=drot,
+                       translation_from_linf_deg=dtra)
