@@ -68,7 +68,7 @@ def run(name: str, db: str, args) -> dict:
                median_pair_s=float(np.median([r.seconds for r in res.results])) if n else 0.0)
     print(f"{name}: {n} pairs; certinit {t_cert:.2f} s ({out['certinit_pairs_per_s']:.3f} pairs/s, "
           f"{args.workers} workers, median {out['median_pair_s']:.2f} s/pair; certified {c['certified']}, "
-          f"gap not reached {c['gap_not_reached']}, failed {c['failed']}, skipped {c['skipped']}) | "
+          f"at a limit {c['gap_not_reached']}, failed {c['failed']}, skipped {c['skipped']}) | "
           f"COLMAP estimate_calibrated_two_view_geometry {t_col:.3f} s ({out['colmap_pairs_per_s']:.1f} pairs/s, "
           f"1 thread) | ratio certinit/COLMAP time = {out['ratio']:.0f}x", flush=True)
     return out

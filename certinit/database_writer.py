@@ -24,6 +24,7 @@ import datetime as _dt
 import hashlib
 import json
 import logging
+import os
 import sqlite3
 import struct
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .colmap_io import DatabaseError, DatabaseLockedError, check_database
-from .byte_copy import ensure_byte_copy, restore_bytes
+from .byte_copy import copy_path, ensure_byte_copy, restore_bytes
 from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
 from .rotations import quat_wxyz_from_matrix
 from .db_access import connect_read, file_uri, is_locked_error, sqlite_error
@@ -416,13 +417,29 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     return n_geo
 
 
-def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> int:
+@dataclass
+class RestoreResult:
+    """What :func:`restore` did."""
+
+    rows: int  #: two_view_geometries rows put back from ``certinit_backup``
+    tables_dropped: Tuple[str, ...]  #: certinit tables dropped
+    audit_kept: bool  #: ``keep_audit`` and the database has a ``certinit_audit`` table (kept)
+    bytes_restored: bool  #: the byte copy replaced the file: byte for byte as before certinit's first write
+    byte_copy: Optional[str] = None  #: the byte copy left beside the database (not put back), if any
+
+    @property
+    def nothing_done(self) -> bool:
+        return not (self.rows or self.tables_dropped or self.bytes_restored)
+
+
+def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> RestoreResult:
     """Put every backed-up two_view_geometries row back byte for byte and drop the
     certinit tables (``certinit_backup``, ``certinit_certificates`` and, unless ``keep_audit``,
     ``certinit_audit``), in one transaction.  Then, if nothing but certinit changed the database, the byte
     copy taken before the first write replaces the file (:mod:`certinit.byte_copy`): byte-identical.
-    Returns the number of rows restored."""
+    Returns a :class:`RestoreResult` (rows restored, tables dropped, whether the bytes came back)."""
     check_database(path, for_writing=True)
+    dropped: List[str] = []
     with _write_transaction(path, timeout_s, "restore") as con:
         n = 0
         if _table_exists(con, BACKUP_TABLE):
@@ -445,14 +462,20 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> i
                                 f"(?, {', '.join('?' * len(data_cols))})", (pid, *vals))
                 n += 1
             con.execute(f"DROP TABLE {BACKUP_TABLE}")
+            dropped.append(BACKUP_TABLE)
         if _table_exists(con, CERT_TABLE):
             con.execute(f"DROP TABLE {CERT_TABLE}")
+            dropped.append(CERT_TABLE)
         if not keep_audit and _table_exists(con, AUDIT_TABLE):
             con.execute(f"DROP TABLE {AUDIT_TABLE}")
-        dropped_all = not _table_exists(con, AUDIT_TABLE)
-    if dropped_all and restore_bytes(path):
+            dropped.append(AUDIT_TABLE)
+        audit_kept = _table_exists(con, AUDIT_TABLE)
+    restored_bytes = not audit_kept and restore_bytes(path)
+    if restored_bytes:
         logger.debug("%s: byte copy put back, the file is as before certinit's first write", path)
-    return n
+    left = copy_path(path)
+    return RestoreResult(rows=n, tables_dropped=tuple(dropped), audit_kept=audit_kept, bytes_restored=restored_bytes,
+                         byte_copy=left if os.path.exists(left) else None)
 
 
 def settings_json(settings: Dict[str, Any]) -> str:

@@ -250,7 +250,7 @@ class Progress:
         eta = self.eta_s
         c = self.counts
         return (f"pairs {self.done}/{self.total}: optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
-                f"inconsistent {c[INCONSISTENT]}, gap not reached {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
+                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                 f"skipped {c[SKIPPED]}; "
                 f"elapsed {self.elapsed:.1f} s" + (f", ETA {eta:.1f} s" if eta is not None else ""))
 
@@ -280,7 +280,8 @@ class ProjectResult:
     def __repr__(self) -> str:
         # one line: every pair's result stays in .results
         c = self.counts()
-        wrote = "dry run" if self.dry_run else f"{self.geometries_written} geometries written"
+        n = self.geometries_written
+        wrote = "dry run" if self.dry_run else f"{n} geometr{'y' if n == 1 else 'ies'} written"
         return (f"ProjectResult({os.path.basename(self.database)}, {len(self.results)} pair(s): optimal "
                 f"{c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, inconsistent {c[INCONSISTENT]}, at a limit "
                 f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; {len(self.already_done)} already "

@@ -88,9 +88,26 @@ class PoseSources:
 
     pairs: int  #: two-view geometries with at least ``min_num_matches`` inliers
     with_stored_pose: int  #: of these, pairs whose geometry stores cam2_from_cam1 (used as is)
-    certified: int  #: of these, pairs whose stored pose is certinit's (certificate matches the row)
+    certified: int  #: of these, pairs whose stored geometry is the one certinit certified and wrote (still as written)
     without_pose: int  #: pairs global mapping decomposes itself (``decompose_relative_pose``)
     certified_pair_ids: List[int] = field(default_factory=list)
+    #: pairs not certified by certinit, by the status of their certificate ("no certificate" when there is none)
+    not_certified_by_status: Dict[str, int] = field(default_factory=dict)
+
+    @property
+    def colmap_own(self) -> int:
+        """Pairs with a stored pose that is COLMAP's own (not one certinit wrote)."""
+        return self.with_stored_pose - self.certified
+
+    def describe(self) -> str:
+        """``43 pairs: 0 certified by certinit, 43 COLMAP's own, 0 decomposed by COLMAP``."""
+        return (f"{_count(self.pairs, 'pair')}: {self.certified} certified by certinit, {self.colmap_own} "
+                f"COLMAP's own, {self.without_pose} decomposed by COLMAP")
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 pair``, ``2 pairs``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 @dataclass
@@ -131,8 +148,25 @@ class ReconstructionResult:
     def __repr__(self) -> str:
         return f"ReconstructionResult({self.summary()})"
 
+    @property
+    def initialisation(self) -> str:
+        """The initialisation actually used, in words: the certified initial pair, COLMAP's own initialisation
+        (also after a fallback), or, for global mapping, whose relative poses were mapped."""
+        if self.mapper == "incremental":
+            if self.choice is not None:
+                return "certified initial pair"
+            if self.fallback_reason is not None:
+                return "COLMAP's own initialisation: no certified initial pair passed"
+            return "COLMAP's own initialisation"
+        p = self.pose_sources
+        if self.init == "colmap" or p is None:
+            return "COLMAP's own two-view geometries"
+        if p.certified == 0:
+            return "COLMAP's own two-view geometries: certinit certified none of them"
+        return f"certified poses for {p.certified} of {_count(p.pairs, 'pair')}"
+
     def summary(self) -> str:
-        parts = [f"{self.mapper} mapping ({self.init} init): {self.num_registered}/{self.num_images} images "
+        parts = [f"{self.mapper} mapping ({self.initialisation}): {self.num_registered}/{self.num_images} images "
                  f"registered in {len(self.reconstructions)} model(s)"]
         b = self.best
         if b is not None:
@@ -145,9 +179,7 @@ class ReconstructionResult:
             parts.append(f"its pose moved {self.initial_pair_rotation_change_deg:.3f} deg (rotation), "
                          f"{self.initial_pair_translation_change_deg:.3f} deg (translation) in BA")
         if self.pose_sources is not None:
-            p = self.pose_sources
-            parts.append(f"{p.with_stored_pose}/{p.pairs} pairs with a stored pose ({p.certified} certified), "
-                         f"{p.without_pose} decomposed by COLMAP")
+            parts.append(f"relative poses of {self.pose_sources.describe()}")
         parts.append(f"{self.timings.get('total', 0.0):.1f} s")
         return "; ".join(parts)
 
@@ -178,10 +210,16 @@ def seed_reconstruction(database_path: str, options, image_id1: int, image_id2: 
 
 
 def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
+    """Count the pairs global mapping uses by whose pose they store. A pair counts as certified only when its
+    ``two_view_geometries`` row is the geometry certinit wrote, still as written (its sha1): a certificate whose
+    pair kept COLMAP's row (AMBIGUOUS, INCONSISTENT, not pinned down) leaves COLMAP's pose in the database."""
     import pycolmap
-    stored = dbw.current_certificates(database)
-    n = with_pose = cert = 0
+    certs, hashes = dbw.read_state(database)  # sqlite3, closed before pycolmap opens the file
+    written = {pid for pid, c in certs.items() if c.get("geometry_written") and c.get("geometry_sha1")
+               and hashes.get(pid) == c.get("geometry_sha1") and c.get("status") in dbw.ENGINE_STATUSES}
+    n = with_pose = 0
     cert_ids = []
+    others: Dict[str, int] = {}
     with pycolmap.Database.open(database) as db:
         ids, tvgs = db.read_two_view_geometries()
         for pid, g in zip(ids, tvgs):
@@ -190,11 +228,14 @@ def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
             n += 1
             if g.cam2_from_cam1 is not None:
                 with_pose += 1
-                if int(pid) in stored:
-                    cert += 1
-                    cert_ids.append(int(pid))
-    return PoseSources(pairs=n, with_stored_pose=with_pose, certified=cert, without_pose=n - with_pose,
-                       certified_pair_ids=sorted(cert_ids))
+            if int(pid) in written and g.cam2_from_cam1 is not None:
+                cert_ids.append(int(pid))
+            else:
+                st = certs[int(pid)].get("status") if int(pid) in certs else None
+                key = str(st) if st else "no certificate"
+                others[key] = others.get(key, 0) + 1
+    return PoseSources(pairs=n, with_stored_pose=with_pose, certified=len(cert_ids), without_pose=n - with_pose,
+                       certified_pair_ids=sorted(cert_ids), not_certified_by_status=others)
 
 
 def reconstruct(database_path: str, image_path: str, output_path: str, *, options: Any = None,
@@ -246,7 +287,7 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         _map_global(res, project, database_path, image_path, output_path, options, init=init, settings=settings,
                     certify_missing=certify_missing, write_certificates=write_certificates)
     res.timings["total"] = time.perf_counter() - t_all
-    logger.info("%s", res.summary())
+    # the summary is the caller's to print (res.summary(); the command line prints it once, on stdout)
     return res
 
 
@@ -474,7 +515,7 @@ def _colmap_geometries_database(database_path: str, tmp: str, certified_before: 
     if not (certified_before or dbw.has_certinit_tables(database_path)):
         return database_path
     db = _temporary_copy(database_path, tmp)
-    n = dbw.restore(db)
+    n = dbw.restore(db).rows
     logger.info("global mapping on a temporary copy with COLMAP's own geometries "
                 "(%d certinit geometr%s put back)", n, "y" if n == 1 else "ies")
     return db
@@ -501,8 +542,8 @@ def _certify_missing_pairs(res: ReconstructionResult, project: ColmapProject, da
 
 
 def _log_pose_sources(p: PoseSources, init: str) -> None:
-    logger.info("global mapping: %d/%d pairs have a stored pose (%d certified by certinit); COLMAP "
-                "decomposes the %d without one", p.with_stored_pose, p.pairs, p.certified, p.without_pose)
+    logger.debug("global mapping: relative poses of %s", p.describe())
     if init == "certified" and p.certified < p.pairs:
-        logger.warning("%d of %d pairs are not certified; global mapping uses COLMAP's pose for them",
-                       p.pairs - p.certified, p.pairs)
+        why = ", ".join(f"{v} {k}" for k, v in sorted(p.not_certified_by_status.items()))
+        logger.warning("%d of %d pairs are not certified (%s): certinit wrote no geometry for them; global mapping "
+                       "uses COLMAP's own pose for them (stored, or decomposed)", p.pairs - p.certified, p.pairs, why)

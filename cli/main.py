@@ -238,7 +238,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
-        f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} lim {c[GAP_NOT_REACHED]} "
+        f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")
 
     def go():
@@ -256,11 +256,11 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     geometries = sum(1 for r in res.results if r.geometry_decision(settings)[0]) if dry_run else res.geometries_written
-    click.echo(f"{len(res.results)} pair(s) processed in {res.elapsed_s:.1f} s "
+    click.echo(f"{plural(len(res.results), 'pair')} processed in {res.elapsed_s:.1f} s "
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
-               f"{geometries} geometries", err=quiet > 0)
+               f"{plural(geometries, 'geometry', 'geometries')}", err=quiet > 0)
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 
@@ -303,9 +303,35 @@ def restore(database: str, keep_audit: bool, quiet: int, verbose: int) -> None:
     _setup_logging(quiet, verbose)
     from certinit.database_writer import restore as do_restore
 
-    n = _run(lambda: do_restore(database, keep_audit=keep_audit), database)
+    res = _run(lambda: do_restore(database, keep_audit=keep_audit), database)
     if quiet == 0:
-        click.echo(f"restored {n} two-view geometr{'y' if n == 1 else 'ies'}; certinit tables removed")
+        click.echo(restore_line(database, res))
+
+
+def plural(n: int, noun: str, many: Optional[str] = None) -> str:
+    """``1 geometry``, ``2 geometries``: ``many`` is the plural when it is not ``noun + 's'``."""
+    return f"{n} {noun if n == 1 else (many or noun + 's')}"
+
+
+def restore_line(database: str, res) -> str:
+    """What ``restore`` did, in one line, every part of it true (a :class:`certinit.database_writer.RestoreResult`)."""
+    if res.nothing_done:
+        if res.audit_kept:
+            return (f"{database}: nothing to restore: no certinit_backup or certinit_certificates table (never "
+                    "certified, or restored already); certinit_audit kept (--keep-audit)")
+        return f"{database}: nothing to restore: no certinit tables (never certified, or restored already)"
+    parts = [f"restored {plural(res.rows, 'two-view geometry', 'two-view geometries')}",
+             "dropped " + ", ".join(res.tables_dropped) if res.tables_dropped else "no certinit table to drop"]
+    if res.audit_kept:
+        parts.append("certinit_audit kept (--keep-audit), so the file is not byte for byte as before")
+    if res.bytes_restored:
+        parts.append("the file is byte for byte as before certinit's first write")
+    elif res.byte_copy is not None and not res.audit_kept:
+        parts.append(f"the database changed since certinit's first write, so the rows are back but not the bytes "
+                     f"(the byte copy {res.byte_copy} is left as it was)")
+    elif res.byte_copy is None:
+        parts.append("no byte copy to put back: the rows are as before, the file's bytes are not")
+    return "; ".join(parts)
 
 
 @main.command(epilog=exit_help(
@@ -362,11 +388,9 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
                                       init_pair=init_pair, choose_options={"candidates": candidates},
                                       settings=settings, strict=strict), database)
-    if res.fallback_reason is not None:
-        click.echo(f"certinit: no certified initial pair, used COLMAP's own initialisation: {res.fallback_reason}",
-                   err=True)
     if quiet == 0:
-        # with -v the ranking of the candidates is in the log (once, as the chooser judges them)
+        # The result, once, on stdout; diagnostics (a fallback and why, pairs not certified) were logged once on
+        # stderr. With -v the ranking of the candidates is in the log (once, as the chooser judges them).
         click.echo(res.summary())
     sys.exit(EXIT_OK if res.num_registered == res.num_images else EXIT_INCOMPLETE)
 
@@ -438,7 +462,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
                                  min_inliers=min_inliers, region_tol=region_tol)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"<=1% {c['within_1pct']} <=10% {c['within_10pct']} <=2x {c['within_2x']} "
-        f">2x {c['above_2x']} n/a {c['not_audited']}"), unit="items")
+        f">2x {c['above_2x']} not audited {c['not_audited']}"), unit="items")
 
     def go():
         if plots_dir:

@@ -176,3 +176,115 @@ def test_audit_plots_through_the_cli_are_complete_pngs(project, tmp_path):
         with PIL.open(p) as im:
             im.load()  # decodes every row: a truncated file raises
             assert im.size[0] > 400
+
+
+# --------------------------------------------------------------------------------------
+# Issue 29: every printed line true, and printed once
+# --------------------------------------------------------------------------------------
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
+    if not SHARED.exists():
+        pytest.skip(f"{SHARED} not found (the shared data lives beside the repository)")
+    d = tmp_path_factory.mktemp("real29")
+    subprocess.run(["tar", "xJf", str(SHARED), "-C", str(d)], check=True)
+    return d
+
+
+def _no_line_twice(r: subprocess.CompletedProcess) -> None:
+    """No line on both stdout and stderr, none twice on one of them."""
+    out, err = r.stdout.splitlines(), r.stderr.splitlines()
+    both = [ln for ln in out if ln and any(ln in e for e in err)]
+    assert not both, both
+    for lines in (out, err):
+        dup = [ln for ln, n in collections.Counter(lines).items() if ln and n > 1]
+        assert not dup, dup
+
+
+def test_global_summary_counts_as_certified_only_the_geometries_certinit_wrote(real, tmp_path):
+    """bundler_et: certify writes 1 of its 31 pairs (the others AMBIGUOUS or INCONSISTENT keep COLMAP's row); the
+    global summary says 1 certified by certinit, 30 COLMAP's own, and warns about the 30."""
+    db = copy_db(real / "bundler_et" / "database.db", tmp_path / "database.db")
+    c = cli("certify", db, "--no-progress")
+    assert c.returncode == 0, c.stderr
+    assert "wrote 1 geometry" in c.stdout and "geometries" not in c.stdout, c.stdout
+    con = sqlite3.connect(db)
+    written = con.execute("SELECT count(*) FROM certinit_certificates WHERE geometry_written = 1").fetchone()[0]
+    pairs = con.execute("SELECT count(*) FROM certinit_certificates").fetchone()[0]
+    con.close()
+    assert written == 1 and pairs == 31
+    (tmp_path / "images").mkdir()
+    r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out", "--mapper", "global")
+    assert r.returncode == 0, r.stderr
+    assert f"relative poses of 31 pairs: {written} certified by certinit, {31 - written} COLMAP's own" in r.stdout
+    assert f"(certified poses for {written} of 31 pairs)" in r.stdout, r.stdout
+    assert f"{31 - written} of 31 pairs are not certified (28 AMBIGUOUS, 2 INCONSISTENT)" in r.stderr, r.stderr
+    assert "certified init)" not in r.stdout + r.stderr
+    _no_line_twice(r)
+
+
+def test_global_mapping_on_colmap_poses_is_not_called_certified(real, tmp_path):
+    """kermit: every pair is AMBIGUOUS or INCONSISTENT, certinit writes none; the model is COLMAP's (issue 29: the
+    summary said "43 certified ... (certified init)")."""
+    db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
+    (tmp_path / "images").mkdir()
+    r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out", "--mapper", "global")
+    assert r.returncode == 0, r.stderr
+    assert "global mapping (COLMAP's own two-view geometries: certinit certified none of them)" in r.stdout
+    assert "relative poses of 43 pairs: 0 certified by certinit, 43 COLMAP's own" in r.stdout, r.stdout
+    assert "43 of 43 pairs are not certified (40 AMBIGUOUS, 3 INCONSISTENT)" in r.stderr, r.stderr
+    assert "certified init)" not in r.stdout + r.stderr
+    _no_line_twice(r)
+
+
+def test_a_fallback_to_colmaps_initialisation_is_named_and_its_reason_printed_once(real, tmp_path):
+    db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
+    (tmp_path / "images").mkdir()
+    r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    summary = [ln for ln in r.stdout.splitlines() if ln.startswith("incremental mapping")]
+    assert len(summary) == 1 and r.stdout.strip() == summary[0], r.stdout
+    assert summary[0].startswith("incremental mapping (COLMAP's own initialisation: no certified initial pair "
+                                 "passed): 11/11 images"), summary
+    assert "certified init)" not in r.stdout + r.stderr and "initial pair kermit" not in r.stdout
+    # the long rejection text (every candidate and why), once in all
+    assert (r.stdout + r.stderr).count("no initial pair among 10 candidate(s) passes") == 1, r.stderr
+    assert "images registered" not in r.stderr  # the summary: on stdout only
+    _no_line_twice(r)
+
+
+def test_restore_says_what_it_did(tmp_path):
+    """Never certified: nothing to restore; certified and audited, --keep-audit: rows back, the audit kept, not
+    byte-identical; then restore: the audit dropped and the file byte for byte as before."""
+    orig = SAMPLE / "database.db"
+    db = copy_db(orig, tmp_path / "database.db")
+    r = cli("restore", db)
+    assert r.returncode == 0 and r.stdout.strip() == (
+        f"{db}: nothing to restore: no certinit tables (never certified, or restored already)"), r.stdout
+    assert cli("certify", db, "--pair", "1", "2", "--no-progress", "-q").returncode == 0
+    assert cli("audit", db, "--model", SAMPLE / "gt", "--pairs", "1 2", "--images", "none", "--no-progress",
+               "-q").returncode == 0
+    r = cli("restore", db, "--keep-audit")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ("restored 1 two-view geometry; dropped certinit_backup, certinit_certificates; "
+                                "certinit_audit kept (--keep-audit), so the file is not byte for byte as before")
+    r = cli("restore", db, "--keep-audit")
+    assert "nothing to restore" in r.stdout and "certinit_audit kept (--keep-audit)" in r.stdout, r.stdout
+    r = cli("restore", db)
+    assert r.stdout.strip() == ("restored 0 two-view geometries; dropped certinit_audit; the file is byte for byte "
+                                "as before certinit's first write"), r.stdout
+    assert db.read_bytes() == orig.read_bytes()
+    r = cli("restore", db)
+    assert "nothing to restore" in r.stdout and "byte for byte" not in r.stdout
+
+
+def test_restore_without_the_byte_copy_does_not_claim_the_bytes(tmp_path):
+    db = copy_db(SAMPLE / "database.db", tmp_path / "database.db")
+    assert cli("certify", db, "--pair", "1", "2", "--no-progress", "-q").returncode == 0
+    os.unlink(str(db) + ".certinit-before")
+    r = cli("restore", db)
+    assert r.stdout.strip() == ("restored 1 two-view geometry; dropped certinit_backup, certinit_certificates; no "
+                                "byte copy to put back: the rows are as before, the file's bytes are not"), r.stdout

@@ -118,8 +118,11 @@ def test_fundamental_only_for_pinhole_like(certified):
 def test_restore_is_byte_identical(original, certified, tmp_path):
     db = copy_db(certified[0], tmp_path / "r.db")
     assert table_rows(db) != table_rows(original)
-    n = restore(str(db))
-    assert n == len(certified[1].results)
+    res = restore(str(db))
+    assert res.rows == len(certified[1].results) and not res.audit_kept
+    # a copy without its byte copy (<database>.certinit-before): the rows come back, restore does not claim the bytes
+    assert not res.bytes_restored and res.byte_copy is None
+    assert res.tables_dropped == ("certinit_backup", "certinit_certificates")
     assert table_rows(db) == table_rows(original)
     assert tables(db) == tables(original)
     r = cli("restore", db)  # idempotent
