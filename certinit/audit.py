@@ -143,6 +143,7 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     database = os.fspath(database)
     model = os.fspath(model)
     check_database(database, for_writing=store)
+    verdicts = certify_verdicts(database)  # sqlite3, closed before pycolmap reads the file
     rec = load_model(model)
     registered_all = sorted(int(i) for i in rec.reg_image_ids())
     project = read_project(database, check=False, keypoints_for=registered_all)
@@ -210,6 +211,8 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
 
     def handle(k: Tuple[str, int], it: AuditItem) -> None:
         nonlocal last_log, logged_at
+        if it.kind == PAIR and it.item_id in verdicts:
+            it.certificate_status, it.certify_max_error_px = verdicts[it.item_id]
         done[k] = it
         pending.append(it.row(os.path.abspath(model), key, version))
         prog.done += 1
@@ -249,6 +252,20 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     return AuditResult(database=database, model=model, settings=settings, pairs=items_p, images=items_i,
                        excluded_pairs=excluded, elapsed_s=time.perf_counter() - t_start, rows_written=written,
                        interrupted=interrupted)
+
+
+def certify_verdicts(database: str) -> Dict[int, Tuple[str, Optional[float]]]:
+    """pair id -> (status, τ in px) of every ``certinit_certificates`` row still current for its pair: the pair's
+    ``two_view_geometries`` row is the one certify saw (not written) or wrote (its sha1). Empty without the table."""
+    from . import database_writer as dbw
+    certs, hashes = dbw.read_state(database)
+    out: Dict[int, Tuple[str, Optional[float]]] = {}
+    for pid, c in certs.items():
+        expect = c.get("geometry_sha1") if c.get("geometry_written") else c.get("input_sha1")
+        if c.get("status") and expect is not None and hashes.get(pid) == expect:
+            tau = c.get("max_error_px")
+            out[pid] = (str(c["status"]), None if tau is None else float(tau))
+    return out
 
 
 def _audit_on_cluster(client: Any, prepared, rec, project: ColmapProject, pair_ids: List[int],

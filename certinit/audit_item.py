@@ -68,7 +68,7 @@ class AuditItem(BoundsInPixels):
     upper_bound_rad: Optional[float] = None  #: achieved by the certificate's pose
     focal_px: Optional[float] = None
     rotation_best_rad: Optional[float] = None  #: best known error with the model's rotation
-    region_threshold_rad: Optional[float] = None  #: τ
+    region_threshold_rad: Optional[float] = None  #: the region level UB·(1 + region_tol) (not certify's τ)
     rotation_in_region: Optional[bool] = None  #: see the module docstring; None = undecided
     rotation_to_optimum_deg: Optional[float] = None  #: angle between the model's and the certified rotation
     translation_to_optimum_deg: Optional[float] = None  #: pairs: angle between the translation directions
@@ -79,6 +79,18 @@ class AuditItem(BoundsInPixels):
     model_pose: Any = None  #: pycolmap.Rigid3d: the model's cam2_from_cam1 (unit t) or cam_from_world
     cubes: Optional[int] = None
     seconds: float = 0.0
+    #: pairs: the worst of the pair's used matches under the model's pose: its index (the pair's used matches, in
+    #: order, as ``certinit explain`` numbers them), its two keypoint indices, its error, and the largest error of
+    #: all the other matches (one mismatch that sets the model's error shows as a large gap between the two)
+    worst_match_index: Optional[int] = None
+    worst_keypoint1: Optional[int] = None
+    worst_keypoint2: Optional[int] = None
+    worst_error_rad: Optional[float] = None
+    next_worst_error_rad: Optional[float] = None
+    #: pairs: certify's verdict on the pair from ``certinit_certificates`` (a certificate still current for the
+    #: pair's row), and the τ (``--max-error-px``) it was decided with; None when the pair has none
+    certificate_status: Optional[str] = None
+    certify_max_error_px: Optional[float] = None
     certificate: Any = None  #: the engine certificate (not stored; used by plots)
     rays: Any = None  #: (rays1, rays2) or (points3D, rays), kept only for plots
 
@@ -100,6 +112,14 @@ class AuditItem(BoundsInPixels):
     @property
     def model_error_px(self) -> Optional[float]:
         return self.px(self.model_error_rad)
+
+    @property
+    def worst_error_px(self) -> Optional[float]:
+        return self.px(self.worst_error_rad)
+
+    @property
+    def next_worst_error_px(self) -> Optional[float]:
+        return self.px(self.next_worst_error_rad)
 
     @property
     def excess_px(self) -> Optional[float]:
@@ -144,7 +164,11 @@ class AuditItem(BoundsInPixels):
             opt_qw=q[0] if q else None, opt_qx=q[1] if q else None, opt_qy=q[2] if q else None,
             opt_qz=q[3] if q else None, opt_tx=t[0] if t else None, opt_ty=t[1] if t else None,
             opt_tz=t[2] if t else None, cubes=self.cubes, seconds=self.seconds, settings=settings_key,
-            certinit_version=version)
+            certinit_version=version, certificate_status=self.certificate_status,
+            certify_max_error_px=self.certify_max_error_px, worst_match_index=self.worst_match_index,
+            worst_keypoint1=self.worst_keypoint1, worst_keypoint2=self.worst_keypoint2,
+            worst_error_rad=self.worst_error_rad, next_worst_error_rad=self.next_worst_error_rad,
+            worst_error_px=self.worst_error_px, next_worst_error_px=self.next_worst_error_px)
 
 
 def bucket_of(item: AuditItem) -> str:
@@ -211,7 +235,9 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
         return item
     item.model_pose = pycolmap.Rigid3d(pycolmap.Rotation3d(R), t / n)
     try:
-        item.model_error_rad = float(np.max(relative_pose_error(R, t, pc.rays1, pc.rays2)))
+        errors = relative_pose_error(R, t, pc.rays1, pc.rays2)
+        item.model_error_rad = float(np.max(errors))
+        _take_worst_match(item, errors, pc.matches)
         cert = certify_relative_pose(
             pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
             time_limit_s=settings.time_limit_s, threads=threads, initial_pose=item.model_pose)
@@ -236,6 +262,20 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
         item.rays = (pc.rays1, pc.rays2)
     item.seconds = time.perf_counter() - t0
     return item
+
+
+def _take_worst_match(item: AuditItem, errors: np.ndarray, matches: np.ndarray) -> None:
+    """The match with the largest error under the model's pose (the first of equal ones) and the largest error of
+    the others."""
+    e = np.asarray(errors, float)
+    if e.size == 0:
+        return
+    k = int(np.argmax(e))
+    item.worst_match_index = k
+    item.worst_keypoint1, item.worst_keypoint2 = int(matches[k, 0]), int(matches[k, 1])
+    item.worst_error_rad = float(e[k])
+    if e.size > 1:
+        item.next_worst_error_rad = float(np.max(np.delete(e, k)))
 
 
 def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum_pose) -> None:

@@ -8,7 +8,7 @@
     marked (a certificate that reached its gap has no survivors; the panel says so), and
   - the best known error along the geodesic from the certified rotation (s = 0) to the model's rotation
     (s = 1): at each rotation the smaller of the engine's fixed-rotation witness cost (exact, achieved) and,
-    at s = 1, the model's own error, with τ and LB marked;
+    at s = 1, the model's own error, with the region level UB·(1 + region_tol) and LB marked;
 * ``summary.png``: model error against LB for every item (log-log, lines for ratios 1, 1.1 and 2) and the
   histogram of ratios.
 """
@@ -89,11 +89,11 @@ def plot_item(it: AuditItem, path: str) -> str:
     ax = axes[0, 0]
     lb, ub, me = (conv(v) if v is not None else None for v in (it.lower_bound_rad, it.upper_bound_rad,
                                                                it.model_error_rad))
-    tau = conv(it.region_threshold_rad) if it.region_threshold_rad is not None else None
+    level = conv(it.region_threshold_rad) if it.region_threshold_rad is not None else None
     # labelled bars, one per quantity, value written beside each: readable at a glance (a number line with
     # three markers a few percent apart was not)
     bars = [(n, v, c) for n, v, c in (("certified LB", lb, "tab:green"), ("certified UB", ub, "tab:olive"),
-                                      ("tau (region)", tau, "tab:gray"), ("model", me, "tab:red"))
+                                      ("region level UB(1+tol)", level, "tab:gray"), ("model", me, "tab:red"))
             if v is not None]
     if bars:
         ys = np.arange(len(bars))[::-1]
@@ -146,7 +146,7 @@ def plot_item(it: AuditItem, path: str) -> str:
         if lb is not None:
             ax3.axhline(lb, color="tab:green", ls=":", label="LB")
         if it.region_threshold_rad is not None:
-            ax3.axhline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="tau")
+            ax3.axhline(conv(it.region_threshold_rad), color="tab:gray", ls="--", label="region level")
         ax3.set_xlabel("s (0 = certified rotation, 1 = model rotation)")
         ax3.set_ylabel(f"error [{unit}]")
         ys3 = [v for ln in ax3.get_lines() for v in np.asarray(ln.get_ydata(), float) if np.isfinite(v) and v > 0]

@@ -4,6 +4,7 @@ table, JSON and CSV."""
 from __future__ import annotations
 
 import csv
+import datetime as _dt
 import json
 import math
 import os
@@ -52,7 +53,10 @@ def _item_summary(it: AuditItem) -> Dict[str, Any]:
             "upper_bound_px": it.upper_bound_px, "excess_px": it.excess_px,
             "rotation_in_region": it.rotation_in_region, "rotation_best_rad": it.rotation_best_rad,
             "region_threshold_rad": it.region_threshold_rad, "rotation_to_optimum_deg": it.rotation_to_optimum_deg,
-            "reason": it.reason}
+            "reason": it.reason, "certificate_status": it.certificate_status,
+            "certify_max_error_px": it.certify_max_error_px, "worst_match_index": it.worst_match_index,
+            "worst_keypoint1": it.worst_keypoint1, "worst_keypoint2": it.worst_keypoint2,
+            "worst_error_px": it.worst_error_px, "next_worst_error_px": it.next_worst_error_px}
 
 
 def _counts(items: Sequence[AuditItem]) -> Dict[str, int]:
@@ -126,8 +130,10 @@ def write_csv(result: AuditResult, fh) -> None:
     w = csv.writer(fh)
     w.writerow(audit_store.AUDIT_COLUMN_NAMES)
     key, version = result.settings.key(), __version__
+    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     for it in result.items:
         r = it.row(os.path.abspath(result.model), key, version)
+        r.setdefault("created_at", now)  # the stored rows get theirs when written
         w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_store.AUDIT_COLUMN_NAMES])
 
 
@@ -150,21 +156,27 @@ def format_table(result: AuditResult, *, worst: int = 10) -> str:
     for kind, items, rr in (("pair", result.pairs, s["rotation_in_region"]),
                             ("image", result.images, s["image_rotation_in_region"])):
         if items:
-            lines.append(f"{kind} rotations in the near-optimal region (tau = UB*(1+{result.settings.region_tol:g})): "
-                         f"inside {rr['inside']}, outside {rr['outside']}, undecided {rr['undecided']}")
+            lines.append(f"{kind} rotations in the near-optimal region (a pose with the rotation has error <= the "
+                         f"region level UB*(1+{result.settings.region_tol:g}), the audit's own threshold, not "
+                         f"certify's tau): inside {rr['inside']}, outside {rr['outside']}, "
+                         f"undecided {rr['undecided']}")
     ranked = worst_first(result.items)[:worst]
     if ranked:
-        lines.append(f"worst {len(ranked)} by ratio (model error / certified lower bound):")
+        lines.append(f"worst {len(ranked)} by ratio (model error / certified lower bound; 'audit': the status of "
+                     "the audit's L-infinity certificate, 'certify': certify's verdict in certinit_certificates):")
         w = max(len(it.label) for it in ranked)
         lines.append(f"  {'kind':<5} {'item':<{w}} {'ratio':>8} {'model px':>9} {'LB px':>8} {'UB px':>8} "
-                     f"{'model mrad':>10} {'rot deg':>8} {'region':>7} status")
+                     f"{'model mrad':>10} {'rot deg':>8} {'region':>7} {'audit':<8} certify")
         for it in ranked:
             reg = {True: "in", False: "out", None: "-"}[it.rotation_in_region]
             lines.append(f"  {it.kind:<5} {it.label:<{w}} {_fmt(it.ratio, '8.3f'):>8} "
                          f"{_fmt(it.model_error_px, '9.3f'):>9} {_fmt(it.lower_bound_px, '8.3f'):>8} "
                          f"{_fmt(it.upper_bound_px, '8.3f'):>8} "
                          f"{_fmt(None if it.model_error_rad is None else it.model_error_rad * 1e3, '10.4f'):>10} "
-                         f"{_fmt(it.rotation_to_optimum_deg, '8.3f'):>8} {reg:>7} {it.status}")
+                         f"{_fmt(it.rotation_to_optimum_deg, '8.3f'):>8} {reg:>7} {it.status:<8} "
+                         f"{it.certificate_status or '-'}")
+        lines.extend(_worst_match_lines([it for it in ranked if it.worst_match_index is not None]))
+    lines.extend(_inconsistent_lines(result.pairs))
     bad = [it for it in result.items if it.ratio is None]
     if bad:
         lines.append(f"not audited ({len(bad)}):")
@@ -173,3 +185,39 @@ def format_table(result: AuditResult, *, worst: int = 10) -> str:
     if result.excluded_pairs:
         lines.append("pairs not selected: " + ", ".join(f"{v} {k}" for k, v in sorted(result.excluded_pairs.items())))
     return "\n".join(lines)
+
+
+def _worst_match_lines(pairs: Sequence[AuditItem]) -> List[str]:
+    """The match that sets each listed pair's model error, beside the largest error of the pair's other matches."""
+    if not pairs:
+        return []
+    out = ["the worst match of each pair above under the model's pose (its index among the pair's used matches, as "
+           "'certinit explain' numbers them, and keypoints), and the largest error of the pair's other matches:"]
+    w = max(len(it.label) for it in pairs)
+    for it in pairs:
+        rest = (f"the other {it.num_used - 1} <= {_fmt(it.next_worst_error_px, '.3f', '?')} px"
+                if it.next_worst_error_rad is not None else "no other match")
+        out.append(f"  {it.label:<{w}} match #{it.worst_match_index} (keypoints {it.worst_keypoint1} <-> "
+                   f"{it.worst_keypoint2}): {_fmt(it.worst_error_px, '.3f', '?')} px; {rest}")
+    return out
+
+
+def _inconsistent_lines(pairs: Sequence[AuditItem]) -> List[str]:
+    """The audited pairs certify proved INCONSISTENT: the audit's certificate is the L-infinity optimum of the same
+    inliers (status OPTIMAL when it reached its gap), whose lower bound is then at or above certify's τ."""
+    inc = [it for it in pairs if it.certificate_status == "INCONSISTENT"]
+    if not inc:
+        return []
+    out = [f"{len(inc)} audited pair{'' if len(inc) == 1 else 's'} certify proved INCONSISTENT (no pose fits all "
+           "their inliers within certify's tau; the audit's OPTIMAL only says its own L-infinity optimum is "
+           "certified):"]
+    w = max(len(it.label) for it in inc)
+    for it in inc:
+        tau = it.certify_max_error_px
+        lb = it.lower_bound_px
+        note = ""
+        if tau is not None and lb is not None and lb < tau:
+            note = " (below tau with the model's refined cameras)"
+        out.append(f"  {it.label:<{w}} certify tau {_fmt(tau, 'g', '?')} px; audit LB {_fmt(lb, '.3f', '?')} px"
+                   f"{note}, model error {_fmt(it.model_error_px, '.3f', '?')} px")
+    return out

@@ -60,6 +60,16 @@ AUDIT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("settings", "TEXT NOT NULL"),
     ("certinit_version", "TEXT"),
     ("created_at", "TEXT"),
+    # issue 29: certify's verdict beside the audit's, and the match that sets a pair's model error
+    ("certificate_status", "TEXT"),
+    ("certify_max_error_px", "REAL"),
+    ("worst_match_index", "INTEGER"),
+    ("worst_keypoint1", "INTEGER"),
+    ("worst_keypoint2", "INTEGER"),
+    ("worst_error_rad", "REAL"),
+    ("next_worst_error_rad", "REAL"),
+    ("worst_error_px", "REAL"),
+    ("next_worst_error_px", "REAL"),
 )
 AUDIT_COLUMN_NAMES = tuple(c for c, _ in AUDIT_COLUMNS)
 
@@ -67,6 +77,11 @@ AUDIT_COLUMN_NAMES = tuple(c for c, _ in AUDIT_COLUMNS)
 def _create_table(con: sqlite3.Connection) -> None:
     cols = ", ".join(f"{n} {t}" for n, t in AUDIT_COLUMNS)
     con.execute(f"CREATE TABLE IF NOT EXISTS {AUDIT_TABLE} ({cols}, PRIMARY KEY (kind, item_id))")
+    # A table made by an earlier certinit gains the columns added since (NULL for its old rows).
+    have = {r[1] for r in con.execute(f"PRAGMA table_info({AUDIT_TABLE})")}
+    for name, sql_type in AUDIT_COLUMNS:
+        if name not in have:
+            con.execute(f"ALTER TABLE {AUDIT_TABLE} ADD COLUMN {name} {sql_type.replace('NOT NULL', '')}")
 
 
 def write_audit_rows(path: str, rows: Sequence[Dict[str, Any]], *, timeout_s: float = 5.0) -> int:

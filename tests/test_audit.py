@@ -389,3 +389,87 @@ def test_ratio_definition():
     assert it.ratio == 1.0 and aud.bucket_of(it) == "within_1pct"
     it.status = "FAILED"
     assert it.ratio is None and aud.bucket_of(it) == "not_audited"
+
+
+# --------------------------------------------------------------------------------------
+# issue 29: certify's verdict beside the audit's, one name per threshold, the match that sets a pair's error
+# --------------------------------------------------------------------------------------
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
+
+
+@pytest.fixture(scope="module")
+def kermit(tmp_path_factory):
+    if not SHARED.exists():
+        pytest.skip(f"{SHARED} not found (the shared data lives beside the repository)")
+    import subprocess
+    d = tmp_path_factory.mktemp("real29")
+    subprocess.run(["tar", "xJf", str(SHARED), "-C", str(d), "kermit"], check=True)
+    return d / "kermit"
+
+
+def test_audit_shows_certifys_verdict_and_the_worst_match(kermit, tmp_path):
+    """kermit004/005 and kermit000/006: certify proves them INCONSISTENT at τ = 4 px; the audit certifies their L∞
+    optimum (OPTIMAL, LB above 4 px) and must say certify's verdict beside its own. kermit000/006's model error
+    (57.9 px) is one match's: every other match is within 2 px."""
+    import sqlite3
+
+    db = copy_db(kermit / "database.db", tmp_path / "database.db")
+    pairs = [("kermit004.jpg", "kermit005.jpg"), ("kermit000.jpg", "kermit006.jpg"), ("kermit002.jpg", "kermit004.jpg")]
+    c = cli("certify", db, *[a for p in pairs for a in ("--pair", *p)], "--no-progress", "-q")
+    assert c.returncode == 0, c.stderr
+    con = sqlite3.connect(db)
+    status = {(r[0], r[1]): r[2] for r in con.execute(
+        "SELECT image_name1, image_name2, status FROM certinit_certificates")}
+    con.close()
+    assert status[pairs[0]] == status[pairs[1]] == "INCONSISTENT" and status[pairs[2]] == "AMBIGUOUS", status
+    r = cli("audit", db, "--model", kermit / "sparse" / "0", "--images", "none", "--no-progress",
+            "--pairs", ", ".join(" ".join(p) for p in pairs), "--csv", tmp_path / "a.csv",
+            "--json", tmp_path / "a.json")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    rows = {(ln.split()[1], ln.split()[2]): ln.split() for ln in out.splitlines() if ln.startswith("  pair ")}
+    for p in pairs:
+        assert rows[p][-2:] == ["OPTIMAL", status[p]], rows[p]  # 'audit' and 'certify' columns
+    assert "2 audited pairs certify proved INCONSISTENT" in out, out
+    assert "kermit004.jpg kermit005.jpg certify tau 4 px; audit LB 11.5" in out, out
+    # one name per threshold: the audit's UB*(1+region_tol) is the region level, certify's tau is certify's
+    assert "tau = UB" not in out and "the region level UB*(1+0.1)" in out
+    # the worst match of a pair, by its index among the used matches (explain's numbering) and keypoints
+    s = json.loads((tmp_path / "a.json").read_text())
+    items = {(x["image_name1"], x["image_name2"]): x for x in s["items"]}
+    w = items[pairs[1]]
+    assert w["worst_error_px"] == pytest.approx(w["model_error_px"]) and w["next_worst_error_px"] < 2.0
+    assert (f"kermit000.jpg kermit006.jpg match #{w['worst_match_index']} (keypoints {w['worst_keypoint1']} <-> "
+            f"{w['worst_keypoint2']}): {w['worst_error_px']:.3f} px; the other 14 <= ") in out, out
+    from certinit.colmap_io import read_project
+    proj = read_project(str(db))
+    geo = next(g for g in proj.geometries.values()
+               if {proj.images[g.image_id1].name, proj.images[g.image_id2].name} == set(pairs[1]))
+    assert [w["worst_keypoint1"], w["worst_keypoint2"]] in geo.inlier_matches.tolist()
+    # the CSV: certify's status per pair, and created_at filled in
+    with open(tmp_path / "a.csv", newline="") as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert {(x["image_name1"], x["image_name2"]): x["certificate_status"] for x in csv_rows} == status
+    assert all(x["created_at"] for x in csv_rows)
+    stored = {(x["image_name1"], x["image_name2"]): x for x in read_audit(str(db))}
+    assert {k: v["certificate_status"] for k, v in stored.items()} == status
+    assert stored[pairs[1]]["worst_match_index"] == w["worst_match_index"]
+
+
+def test_an_audit_table_of_an_earlier_certinit_gains_the_new_columns(tmp_path):
+    import sqlite3
+
+    from certinit.audit_store import write_audit_rows
+
+    db = copy_db(Path(__file__).resolve().parents[1] / "sample_data" / "database.db", tmp_path / "database.db")
+    con = sqlite3.connect(db)
+    con.execute(f"CREATE TABLE {AUDIT_TABLE} (kind TEXT NOT NULL, item_id INTEGER NOT NULL, status TEXT NOT NULL, "
+                "settings TEXT NOT NULL, created_at TEXT, PRIMARY KEY (kind, item_id))")
+    con.execute(f"INSERT INTO {AUDIT_TABLE} VALUES ('pair', 1, 'OPTIMAL', '{{}}', 'then')")
+    con.commit()
+    con.close()
+    write_audit_rows(str(db), [dict(kind="pair", item_id=2, status="OPTIMAL", settings="{}",
+                                    certificate_status="INCONSISTENT", worst_match_index=7)])
+    rows = {r["item_id"]: r for r in read_audit(str(db))}
+    assert rows[1]["certificate_status"] is None and rows[1]["created_at"] == "then"
+    assert rows[2]["certificate_status"] == "INCONSISTENT" and rows[2]["worst_match_index"] == 7
