@@ -344,8 +344,9 @@ def restore_line(database: str, res) -> str:
 @click.option("--mapper", type=click.Choice(["incremental", "global"]), default="incremental", show_default=True,
               help="pycolmap incremental mapping, or global mapping (GLOMAP).")
 @click.option("--init", "init", type=click.Choice(["certified", "colmap"]), default="certified", show_default=True,
-              help="certified: seed with the certified initial pair (incremental) / map certified poses (global); "
-                   "colmap: COLMAP's own initialisation / geometries.")
+              help="certified: seed with the certified initial pair (incremental; COLMAP's own initialisation "
+                   "when none passes, unless --strict) / map the poses certinit certified and wrote, COLMAP's own "
+                   "for every other pair (global); colmap: COLMAP's own initialisation / geometries.")
 @click.option("--init-pair", type=(str, str), default=None, metavar="NAME1 NAME2",
               help="Force the initial pair (image names or ids).")
 @click.option("--candidates", type=click.IntRange(1), default=10, show_default=True,

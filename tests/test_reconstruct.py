@@ -267,3 +267,32 @@ def test_no_passing_pair_falls_back_to_colmap_unless_strict(tmp_path, images):
         reconstruct(db, images, tmp_path / "strict", options=inc_options(), settings=tight, strict=True,
                     choose_options=dict(candidates=4, max_rotation_extent_deg=0.01,
                                         max_translation_extent_deg=0.05))
+
+
+def test_global_pose_sources_count_only_the_geometries_certinit_wrote(tmp_path, images, caplog):
+    """Issue 29: bundler_et with certify's defaults writes 1 of 31 geometries (the others keep COLMAP's row); global
+    mapping's pose sources say 1 certified, 30 COLMAP's own, warn once about the 30, and reconstruct() logs no
+    summary of its own (the caller prints res.summary())."""
+    import logging
+    import subprocess
+    from pathlib import Path
+
+    from certinit.database_writer import read_certificates
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
+    if not shared.exists():
+        pytest.skip(f"{shared} not found")
+    subprocess.run(["tar", "xJf", str(shared), "-C", str(tmp_path), "bundler_et"], check=True)
+    db = str(tmp_path / "bundler_et" / "database.db")
+    pr = certify_project(db)
+    written = sorted(r["pair_id"] for r in read_certificates(db) if r["geometry_written"])
+    assert pr.geometries_written == len(written) == 1
+    with caplog.at_level(logging.INFO, logger="certinit"):
+        res = reconstruct(db, images, tmp_path / "glob", mapper="global", certify_missing=False)
+    ps = res.pose_sources
+    assert ps.certified == 1 and ps.certified_pair_ids == written and ps.colmap_own == ps.pairs - 1 == 30
+    assert ps.not_certified_by_status == {"AMBIGUOUS": 28, "INCONSISTENT": 2}
+    assert res.initialisation == "certified poses for 1 of 31 pairs" and "(certified init)" not in res.summary()
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warned) == 1 and warned[0].startswith("30 of 31 pairs are not certified"), warned
+    assert not any("images registered" in r.getMessage() for r in caplog.records)
