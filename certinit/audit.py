@@ -22,10 +22,11 @@ the true optimum by at most the gap, so the ratio never flatters the model), and
 sides counts as optimal instead of dividing by a vanishing bound.
 
 **Rotation region (pairs).** The near-optimal rotation region is ``{R : min over translations of the L∞ error
-with rotation R ≤ τ}``, ``τ = UB · (1 + region_tol)`` (default ``region_tol`` 0.1). The model's rotation is
-*inside* when a pose with that rotation reaching τ is known: the model's own pose, or the witness of the engine's
+with rotation R ≤ L_R}``, the region level ``L_R = UB · (1 + region_tol)`` (default ``region_tol`` 0.1; not
+certify's τ, ``--max-error-px``). The model's rotation is
+*inside* when a pose with that rotation reaching L_R is known: the model's own pose, or the witness of the engine's
 fixed-rotation optimum (an exact, achieved cost, reported as ``rotation_best_rad``). It is *outside* when the
-engine's relaxed cube test (Lemma 5 of docs/method.md, at half-side 0) proves that no translation reaches τ with
+engine's relaxed cube test (Lemma 5 of docs/method.md, at half-side 0) proves that no translation reaches L_R with
 that rotation. Otherwise the verdict is ``None`` (undecided). The certificate's surviving cubes are reported
 too (``in_survivor_cube``), but a certificate that reached its gap has none: it excluded every rotation at level
 ``UB − gap`` and so does not localise the near-optimal rotations; this is why the verdict does not rely on them.

@@ -41,7 +41,7 @@ class AuditSettings(SearchSettings):
     :class:`~certinit.project.SearchSettings`."""
 
     min_inliers: int = 15  #: pairs: minimum verified inlier matches (and valid correspondences)
-    region_tol: float = 0.1  #: rotation region threshold τ = UB·(1 + region_tol)
+    region_tol: float = 0.1  #: the rotation region's level UB·(1 + region_tol) (not certify's τ)
     tol_px: float = 1e-2  #: keypoint round-trip tolerance of the bearings
     bound: str = "first"  #: camera pose: "first" or "zeroth" order bound
 

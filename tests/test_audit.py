@@ -275,9 +275,9 @@ def test_perturbed_image_flagged_by_name(perturbed_cli):
     images = {x["name"]: x for x in s["items"] if x["kind"] == "image"}
     assert images[name]["ratio"] > 5.0
     assert all(x["ratio"] < 2.0 for n, x in images.items() if n != name)
-    # The perturbed rotation is proven outside its near-optimal region (τ = UB·1.1). The others are decided too:
-    # inside exactly when an exactly scored centre reaches τ with the model's rotation (a bundle-adjusted, L2
-    # rotation may well be outside the 10 % region of the L∞ optimum).
+    # The perturbed rotation is proven outside its near-optimal region (region level UB·1.1). The others are
+    # decided too: inside exactly when an exactly scored centre reaches that level with the model's rotation (a
+    # bundle-adjusted, L2 rotation may well be outside the 10 % region of the L∞ optimum).
     assert images[name]["rotation_in_region"] is False
     for x in images.values():
         assert x["rotation_in_region"] is not None
