@@ -38,7 +38,10 @@ WORSE_REL = 0.5
 
 
 def rot_err_deg(A: np.ndarray, B: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(A.T @ B)) - 1.0) / 2.0))))
+    """Angle of AᵀB, degrees; through scipy's nearest rotation (the ground truth's matrices are orthonormal only to
+    ~1e-6, which the trace formula's arccos turns into errors of ~0.1° at small angles)."""
+    from scipy.spatial.transform import Rotation
+    return math.degrees(float(np.linalg.norm(Rotation.from_matrix(A.T @ B).as_rotvec())))
 
 
 def dir_err_deg(Ra: np.ndarray, ta: np.ndarray, Rb: np.ndarray, tb: np.ndarray) -> float:

@@ -281,12 +281,14 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1, name2=pc.name2,
         status=cert.status.name, num_input=pc.num_input, num_used=pc.num_used, focal_px=focal)
     pr.take_certificate(cert)
+    pr.measure_stored_pose(pc)
     # the pose as take_certificate stored it (rotation, unit translation), typed as set
     rotation = np.asarray(cert.rotation, float)
     t = np.asarray(cert.translation, float)
     nt = float(np.linalg.norm(t))
     translation = t / nt if nt > 1e-12 else np.zeros(3)
     written, reason = pr.geometry_decision(settings)
+    choice = pr.written_pose_choice() if written else None
 
     phases = [PhaseRow(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, survived=p.survived,
                        pruned=p.tested - p.survived, volume_rad3=p.survived * (2.0 * p.half_side_rad) ** 3,
@@ -304,7 +306,13 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         translation_extent_deg=pr.translation_extent_deg, region_pinned=pr.region_pinned,
         ambiguous=pr.ambiguous, witness_rotation_deg=pr.witness_rotation_deg,
         witness_baseline_deg=pr.witness_translation_deg, witness_cost_rad=pr.witness_cost_rad,
-        geometry_written_now=bool(written), not_written_reason=reason,
+        geometry_written_now=bool(written and choice is not None and choice.writes_row),
+        not_written_reason=reason if choice is None else choice.reason,
+        written_pose=None if choice is None else choice.pose,
+        refined_error_rad=None if pr.refined is None else pr.refined.max_error_rad,
+        refined_rms_rad=None if pr.refined is None else pr.refined.cost.rms_residual_rad,
+        stored_error_rad=None if pr.stored_check is None else pr.stored_check.cost.max_error_rad,
+        stored_rms_rad=None if pr.stored_check is None else pr.stored_check.cost.rms_residual_rad,
         rotation_wxyz=_quat_wxyz(rotation), translation=[float(v) for v in translation],
         cubes=int(cert.stats.cubes_tested), seconds=seconds, phases=phases,
         errors_rad=np.asarray(cert.errors_rad, float), matches=pc.matches,
@@ -314,7 +322,8 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     ex.verdict = _verdict(ex, settings)
     if row is not None:
         keep = ("status", "reason", "upper_bound_rad", "lower_bound_rad", "upper_bound_px", "lower_bound_px",
-                "rotation_extent_deg", "translation_extent_deg", "geometry_written", "num_used", "cubes", "seconds",
+                "rotation_extent_deg", "translation_extent_deg", "geometry_written", "written_pose",
+                "geometry_certified", "num_used", "cubes", "seconds",
                 "certinit_version", "created_at")
         ex.stored = {k: row.get(k) for k in keep if k in row}
         ub, lb = row.get("upper_bound_rad"), row.get("lower_bound_rad")

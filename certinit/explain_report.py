@@ -98,6 +98,14 @@ class PairExplanation:
     points2_px: np.ndarray
     stored: Optional[Dict[str, Any]] = None
     """The pair's certificate row as stored (a subset of columns), or None."""
+    written_pose: Optional[str] = None
+    """What certify's row would hold (certinit/written_pose.py): refined, colmap, colmap_outside_region, linf."""
+    refined_error_rad: Optional[float] = None
+    """Exact L∞ error of the refined pose (radians), ≤ L; None: no refinement."""
+    refined_rms_rad: Optional[float] = None
+    stored_error_rad: Optional[float] = None
+    """Exact L∞ error of the row's stored pose (COLMAP's), radians; None: the row has none."""
+    stored_rms_rad: Optional[float] = None
     agrees_with_stored: Optional[bool] = None
     region: Optional[RegionSample] = None
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -149,6 +157,9 @@ class PairExplanation:
             "ambiguous": self.ambiguous, "witness_rotation_deg": self.witness_rotation_deg,
             "witness_baseline_deg": self.witness_baseline_deg, "witness_cost_rad": self.witness_cost_rad,
             "geometry_written_now": self.geometry_written_now, "not_written_reason": self.not_written_reason,
+            "written_pose": self.written_pose, "refined_error_rad": self.refined_error_rad,
+            "refined_rms_residual_rad": self.refined_rms_rad, "stored_error_rad": self.stored_error_rad,
+            "stored_rms_residual_rad": self.stored_rms_rad,
             "cam2_from_cam1": {"qw_qx_qy_qz": self.rotation_wxyz, "t": self.translation},
             "cubes": self.cubes, "seconds": self.seconds,
             "phases": [dataclasses.asdict(p) for p in self.phases],
@@ -204,6 +215,14 @@ class PairExplanation:
                          f"{fpx(self.witness_cost_rad)}")
         lines.append(f"written by certify with these settings: {'yes' if self.geometry_written_now else 'no'}"
                      + (f" ({self.not_written_reason})" if self.not_written_reason else ""))
+        if self.written_pose is not None:
+            lines.append(f"the row would hold: {WRITTEN_POSE_WORDS.get(self.written_pose, self.written_pose)}")
+        if self.refined_error_rad is not None:
+            lines.append(f"refined pose (robust least squares inside the region): L∞ error "
+                         f"{fpx(self.refined_error_rad)} ≤ L, RMS residual {fpx(self.refined_rms_rad)}"
+                         + ("" if self.stored_error_rad is None else
+                            f"; the row's stored pose (COLMAP's): L∞ error {fpx(self.stored_error_rad)}, RMS "
+                            f"residual {fpx(self.stored_rms_rad)}"))
         lines.append(f"search: {self.cubes} cubes in {len(self.phases)} phases, {self.seconds:.2f} s")
         lines.append("")
         lines.append("phase  half-side(rad)  tested  survived  volume(rad^3)")
@@ -230,6 +249,15 @@ class PairExplanation:
             lines.append("no stored certificate for this pair: certified now, in memory, with certify's defaults")
         lines.append("(explain never writes to the database)")
         return "\n".join(lines) + "\n"
+
+
+WRITTEN_POSE_WORDS = {
+    "refined": "the refined pose (it fits the inliers better in least squares than the stored one)",
+    "colmap": "COLMAP's stored pose, kept byte for byte and recorded as certified (inside the region, fits as well)",
+    "colmap_outside_region": "COLMAP's stored pose, kept as it was and not certified (it fits better but lies "
+                             "outside the certified region)",
+    "linf": "the L∞-optimal pose (no refinement)",
+}
 
 
 def _deg(v: Optional[float]) -> str:

@@ -56,7 +56,7 @@ class CandidatePair(BoundsInPixels):
     upper_bound_rad: Optional[float] = None
     lower_bound_rad: Optional[float] = None
     focal_px: Optional[float] = None
-    cam2_from_cam1: Any = None  #: pycolmap.Rigid3d, unit translation, stored order
+    cam2_from_cam1: Any = None  #: pycolmap.Rigid3d, unit translation, stored order: the refined pose where there is one
     forward_motion: Optional[float] = None  #: |t_z| of the unit translation
     tri_angle_deg: Optional[float] = None  #: median triangulation angle, degrees
     rotation_extent_deg: Optional[float] = None  #: certified region (docs/method.md §8); None: not computed
@@ -281,8 +281,10 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             c.rotation_extent_deg = s.get("rotation_extent_deg")
             c.translation_extent_deg = s.get("translation_extent_deg")
             c.ambiguous = bool(s.get("ambiguous"))
-            R = matrix_from_quat_wxyz((s["qw"], s["qx"], s["qy"], s["qz"]))
-            _fill_geometry(c, pc, R, np.array([s["tx"], s["ty"], s["tz"]], float))
+            # the refined pose (the most accurate one the certificate vouches for) where the row has one
+            q, t = ("rq", "rt") if s.get("rqw") is not None else ("q", "t")
+            R = matrix_from_quat_wxyz([s[q + k] for k in "wxyz"])
+            _fill_geometry(c, pc, R, np.array([s[t + k] for k in "xyz"], float))
             continue
         if certify_missing and pc.num_used >= 5:
             todo.append((c, pc))
@@ -301,7 +303,10 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             c.seconds = time.perf_counter() - ts
             c.source, c.status, c.certificate = "certified", cert.status.name, cert
             c.upper_bound_rad, c.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
-            _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
+            if cert.refined is not None:  # the most accurate pose the certificate vouches for
+                _fill_geometry(c, pc, cert.refined.rotation, np.asarray(cert.refined.translation, float))
+            else:
+                _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
             ext, vol = certificate_rotation_region(cert)
             c.rotation_volume = vol
             c.ambiguous = bool(cert.ambiguous)

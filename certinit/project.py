@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import collections
 import functools
-import json
 import logging
 import math
 import os
@@ -40,9 +39,9 @@ from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSe
                         pair_correspondences, read_project)
 from .pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
-from .refined_pose import PoseCost, RefinedPose
-from .rotations import quat_wxyz_from_matrix
-from .written_pose import COLMAP, COLMAP_OUTSIDE, LINF, REFINED, StoredPoseCheck, check_stored
+from .certificate_row import to_write as to_write  # re-exported: certinit.project.to_write (benchmarks/dask.py)
+from .refined_pose import RefinedPose
+from .written_pose import StoredPoseCheck, WriteChoice, check_stored
 from .written_pose import choose as choose_written_pose
 
 logger = logging.getLogger("certinit")
@@ -207,6 +206,22 @@ class PairResult(BoundsInPixels):
                            f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°)")
         return True, None
 
+    def measure_stored_pose(self, pc: PairCorrespondences) -> None:
+        """Measure the row's stored pose as the refinement measured its own (``stored_check``), when both exist."""
+        if (self.refined is not None and pc.stored_pose is not None and self.rotation is not None
+                and self.translation is not None):
+            self.stored_check = check_stored(pc.stored_pose, pc.rays1, pc.rays2, self.refined, self.rotation,
+                                             self.translation)
+
+    def written_pose_choice(self) -> WriteChoice:
+        """Which pose the row holds if the write policy passes this pair (:func:`certinit.written_pose.choose`)."""
+        inf = math.inf
+        return choose_written_pose(
+            self.refined, self.stored_check, level_rad=inf if self.region_level_rad is None else self.region_level_rad,
+            rotation_extent_deg=inf if self.rotation_extent_deg is None else self.rotation_extent_deg,
+            translation_extent_deg=inf if self.translation_extent_deg is None else self.translation_extent_deg,
+            focal_px=self.focal_px or 1.0)
+
     @property
     def witness_rotation_deg(self) -> Optional[float]:
         if self.witness_rotation is None or self.rotation is None:
@@ -360,95 +375,9 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.seconds = time.perf_counter() - t0
         return res
     res.take_certificate(cert)
-    if res.refined is not None and pc.stored_pose is not None:
-        res.stored_check = check_stored(pc.stored_pose, pc.rays1, pc.rays2, res.refined, cert.rotation,
-                                        np.asarray(cert.translation, float))
+    res.measure_stored_pose(pc)
     res.seconds = time.perf_counter() - t0
     return res
-
-
-def to_write(project: ColmapProject, r: PairResult, settings: CertifySettings,
-             input_sha1: Optional[str]) -> dbw.PairWrite:
-    """Certificate row for one pair result, and the geometry when the write policy passes it
-    (:meth:`PairResult.geometry_decision`)."""
-    settings_key = settings.key()
-    write_geometry, reason = r.geometry_decision(settings)
-    rec = project.geometries.get(r.pair_id)
-    img1, img2 = project.images.get(r.image_id1), project.images.get(r.image_id2)
-    ub_px, lb_px = r.px(r.upper_bound_rad), r.px(r.lower_bound_rad)
-    cert: Dict[str, Any] = dict(
-        pair_id=r.pair_id, image_id1=r.image_id1, image_id2=r.image_id2, image_name1=r.name1,
-        image_name2=r.name2, camera_id1=img1.camera_id if img1 else None,
-        camera_id2=img2.camera_id if img2 else None, status=r.status, reason=reason,
-        num_input=r.num_input, num_used=r.num_used, num_dropped=int(sum(r.dropped.values())),
-        dropped_json=json.dumps(r.dropped, sort_keys=True), upper_bound_rad=r.upper_bound_rad,
-        lower_bound_rad=r.lower_bound_rad, gap_rad=r.gap_rad, focal_px=r.focal_px,
-        upper_bound_px=ub_px, lower_bound_px=lb_px,
-        gap_px=(None if ub_px is None or lb_px is None else ub_px - lb_px),  # None iff gap_rad is (focal set)
-        initial_upper_bound_rad=r.initial_upper_bound_rad, cubes=r.cubes, seconds=r.seconds,
-        threads=r.threads, previous_config=rec.config if rec else None,
-        previous_num_inliers=rec.num_inliers if rec else None, input_sha1=input_sha1,
-        settings=settings_key, certinit_version=_version(), geometry_written=0,
-        max_error_px=r.max_error_px, region_level_rad=r.region_level_rad,
-        rotation_extent_deg=r.rotation_extent_deg, translation_extent_deg=r.translation_extent_deg,
-        region_pinned=int(r.region_pinned) if r.region_level_rad is not None else None,
-        ambiguous=int(r.ambiguous) if r.status in dbw.ENGINE_STATUSES else None,
-        witness_cost_rad=r.witness_cost_rad)
-    geometry = None
-    R, t = r.rotation, r.translation  # certify_pair sets both or neither
-    if r.status in dbw.ENGINE_STATUSES and R is not None and t is not None:
-        q = quat_wxyz_from_matrix(R)
-        cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=t[0], ty=t[1], tz=t[2])
-        if r.witness_rotation is not None and r.witness_translation is not None:
-            wq = quat_wxyz_from_matrix(r.witness_rotation)
-            wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
-            cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
-        cert.update(_pose_columns(r))
-        if write_geometry:
-            choice = choose_written_pose(
-                r.refined, r.stored_check, level_rad=math.inf if r.region_level_rad is None else r.region_level_rad,
-                rotation_extent_deg=math.inf if r.rotation_extent_deg is None else r.rotation_extent_deg,
-                translation_extent_deg=math.inf if r.translation_extent_deg is None else r.translation_extent_deg,
-                focal_px=r.focal_px or 1.0)
-            cert.update(written_pose=choice.pose, geometry_certified=int(choice.certified),
-                        reason=choice.reason or cert["reason"])
-            written = r.refined if choice.pose == REFINED else None
-            if choice.pose in (COLMAP, COLMAP_OUTSIDE) and r.stored_check is not None:
-                cert.update(_cost_columns("written", r.stored_check.cost))
-            elif written is not None:
-                cert.update(_cost_columns("written", written.cost))
-            elif choice.pose == LINF:
-                cert.update(written_max_error_rad=r.upper_bound_rad)
-            if choice.writes_row:
-                if r.matches is None:  # certify_pair always keeps them
-                    raise ValueError(f"pair {r.name1} {r.name2}: no matches to write with the geometry")
-                Rw, tw = (R, t) if written is None else (written.rotation, written.translation)
-                geometry = dbw.encode_geometry(r.matches, Rw, tw, project.camera_of(r.image_id1),
-                                               project.camera_of(r.image_id2))
-        else:
-            cert.update(geometry_certified=0)
-    return dbw.PairWrite(cert=cert, geometry=geometry)
-
-
-def _cost_columns(prefix: str, cost: PoseCost) -> Dict[str, Any]:
-    return {f"{prefix}_max_error_rad": cost.max_error_rad, f"{prefix}_cost": cost.robust_cost,
-            f"{prefix}_rms_residual_rad": cost.rms_residual_rad}
-
-
-def _pose_columns(r: PairResult) -> Dict[str, Any]:
-    """The refined pose and the stored pose's costs (certificate-table columns; docs/database.md)."""
-    out: Dict[str, Any] = {}
-    if r.refined is not None:
-        q = quat_wxyz_from_matrix(r.refined.rotation)
-        tr = r.refined.translation
-        out.update(rqw=q[0], rqx=q[1], rqy=q[2], rqz=q[3], rtx=tr[0], rty=tr[1], rtz=tr[2],
-                   lsq_residual=r.refined.cost.residual, lsq_scale_rad=r.refined.cost.scale_rad)
-        out.update(_cost_columns("refined", r.refined.cost))
-    if r.stored_check is not None:
-        out.update(_cost_columns("colmap", r.stored_check.cost))
-        out.update(colmap_rotation_from_linf_deg=r.stored_check.rotation_from_linf_deg,
-                   colmap_translation_from_linf_deg=r.stored_check.translation_from_linf_deg)
-    return out
 
 
 # --------------------------------------------------------------------------------------

@@ -211,11 +211,14 @@ def seed_reconstruction(database_path: str, options, image_id1: int, image_id2: 
 
 def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     """Count the pairs global mapping uses by whose pose they store. A pair counts as certified only when its
-    ``two_view_geometries`` row is the geometry certinit wrote, still as written (its sha1): a certificate whose
-    pair kept COLMAP's row (AMBIGUOUS, INCONSISTENT, not pinned down) leaves COLMAP's pose in the database."""
+    ``two_view_geometries`` row is one the certificate vouches for, still as it was then (its sha1): the geometry
+    certinit wrote, or COLMAP's row kept as certified (``geometry_certified``, docs/database.md). A certificate whose
+    pair kept COLMAP's row uncertified (AMBIGUOUS, INCONSISTENT, not pinned down, COLMAP's pose outside the region)
+    leaves COLMAP's pose in the database."""
     import pycolmap
     certs, hashes = dbw.read_state(database)  # sqlite3, closed before pycolmap opens the file
-    written = {pid for pid, c in certs.items() if c.get("geometry_written") and c.get("geometry_sha1")
+    written = {pid for pid, c in certs.items() if (c.get("geometry_written") or c.get("geometry_certified"))
+               and c.get("geometry_sha1")
                and hashes.get(pid) == c.get("geometry_sha1") and c.get("status") in dbw.ENGINE_STATUSES}
     n = with_pose = 0
     cert_ids = []

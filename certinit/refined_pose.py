@@ -4,16 +4,19 @@ The L∞-optimal pose is the centre of what the worst few inliers allow; it prov
 likely pose. On real pairs with ground truth it is ~5× further from the truth than COLMAP's own estimate
 (docs/benchmarks.md, "The written pose"). What is written back is therefore this refinement:
 
-* the cost is Σ ρ(e_i / s) with e_i the exact per-correspondence angular error (radians, the same error whose
-  maximum the certificate bounds: ``_core.exact_errors``, points in front of both cameras, points at infinity
-  allowed), ρ the Cauchy loss ρ(z²) = log(1 + z²), and s a robust noise scale estimated from the data
-  (2.3849 × 1.4826 × the median error after a plain least-squares pass: 95 % of least squares' efficiency on
-  Gaussian noise). SIFT inliers have heavy tails: a plain sum of
-  squares lets the worst few inliers pull the pose, which is the L∞ pose's own weakness in a milder form;
+* the residual r_i is the Sampson error on the normalised image plane of perspective cameras (keypoint noise lives
+  on the image plane; COLMAP refines on it too), or, for bearings far off the optical axis (fisheye, 360°), the exact
+  per-correspondence angular error (``_core.exact_errors``, the error whose maximum the certificate bounds);
+* the cost is the negative log-likelihood of a Student-t noise model fitted to the residuals by maximum likelihood
+  after a plain least-squares pass (scipy.stats.t.fit, zero mean): Σ ν log(1 + r_i²/(ν s²)). SIFT inliers within a
+  4 px threshold have heavy tails on real images (fitted ν ≈ 2–6), where a plain sum of squares lets the worst few
+  inliers pull the pose, the L∞ pose's own weakness in a milder form; on Gaussian noise the fit gives a large ν and
+  the cost is least squares itself, with its efficiency. The noise model is data, not a tuning constant;
 * it starts from the L∞ pose and from every other pose given (COLMAP's stored one, the RANSAC start) and keeps the
   lowest cost;
 * it is constrained to the certified region at level L: its exact L∞ error is at most L. A start whose optimum lies
-  above L is pulled back along the geodesic towards the L∞ pose (error UB ≤ L) to the last point at level L.
+  above L is pulled back along the geodesic towards the L∞ pose (error UB ≤ L) to the last point at level L, then
+  polished on the boundary (SLSQP, the errors near L as constraints) to the constrained minimum.
   Every pose of error ≤ L lies within the proven extents (docs/method.md §8); :func:`refine_in_region` checks
   that too, after the fact, and falls back to the L∞ pose if anything fails.
 
@@ -36,15 +39,38 @@ logger = logging.getLogger("certinit")
 
 #: 1 / Φ⁻¹(3/4): the median of |N(0, σ²)| is σ / 1.4826.
 MAD_TO_SIGMA = 1.4826
+#: correspondences within this share of L at a pulled-back pose are the boundary polish's constraints
+ACTIVE_SHARE = 0.5
 #: bearings further than this from the optical axis (fisheye, 360° cameras) have no image-plane residual
 MAX_PLANE_ANGLE_DEG = 75.0
-#: the Cauchy loss's textbook tuning constant: at scale 2.3849 σ it keeps 95 % of least squares' efficiency on
-#: Gaussian noise (Holland & Welsch 1977) while bounding the pull of the heavy tail
-CAUCHY_TUNING = 2.3849
+#: degrees of freedom of the fitted noise model are kept in [1, MAX_DOF]: 1 is the Cauchy law; above ~100 the t law
+#: is Gaussian to within the precision any pair's residuals can tell
+MIN_DOF, MAX_DOF = 1.0, 1000.0
 #: iterations of the pull-back bisection along the geodesic (2⁻⁴⁰ of the way: far below any keypoint precision)
 PULL_BACK_STEPS = 40
 #: ``RefinedPose.start`` when no refinement beat the L∞ pose itself
 UNREFINED = "none"
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """A zero-mean Student-t law of the residuals: ``dof`` ν, ``scale_rad`` s (radians: focal lengths on the image
+    plane, or angle)."""
+
+    dof: float
+    scale_rad: float
+
+    def mean_loss(self, r: np.ndarray) -> float:
+        """Mean of ν log(1 + (r/s)²/ν), the negative log-likelihood up to constants (dimensionless, ≈ (r/s)² for
+        small r)."""
+        z = (np.asarray(r, float) / self.scale_rad) ** 2
+        return float(np.mean(self.dof * np.log1p(z / self.dof)))
+
+    def scipy_loss(self, z: np.ndarray) -> np.ndarray:
+        """The loss as scipy's ``least_squares`` takes it (ρ, ρ′, ρ″ of z = (r/s)²)."""
+        d = self.dof
+        w = 1.0 / (1.0 + z / d)
+        return np.vstack([d * np.log1p(z / d), w, -w * w / d])
 
 
 @dataclass(frozen=True)
@@ -54,14 +80,19 @@ class PoseCost:
     ``max_error_rad``: its exact L∞ angular error (the certificate's error, radians); ``residual``: the
     refinement's residual, ``"sampson"`` (image plane, :func:`sampson_residuals`) or ``"angular"`` (the exact
     errors); ``rms_residual_rad``: that residual's root mean square (radians: focal lengths on the image plane);
-    ``robust_cost``: its mean Cauchy loss log(1 + (r/s)²) at scale ``scale_rad`` (dimensionless), the least-squares
-    cost that ranks poses."""
+    ``robust_cost``: its mean loss under the fitted noise model (:class:`NoiseModel`, dimensionless), the
+    least-squares cost that ranks poses; ``scale_rad``, ``dof``: that model."""
 
     max_error_rad: float
     rms_residual_rad: float
     robust_cost: float
     scale_rad: float
     residual: str
+    dof: float = math.inf
+
+    @property
+    def noise(self) -> NoiseModel:
+        return NoiseModel(self.dof, self.scale_rad)
 
     @property
     def rms_error_rad(self) -> float:
@@ -139,21 +170,16 @@ def residuals(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray
     return sampson_residuals(R, t, rays1, rays2) if plane else exact_errors(R, t, rays1, rays2)
 
 
-def cauchy_mean(errors: np.ndarray, scale_rad: float) -> float:
-    """Mean Cauchy loss log(1 + (e/s)²) of the errors (the cost the refinement minimises, up to the factor N)."""
-    z = np.asarray(errors, float) / scale_rad
-    return float(np.mean(np.log1p(z * z)))
-
-
-def pose_cost(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, scale_rad: float,
+def pose_cost(R: np.ndarray, t: np.ndarray, rays1: np.ndarray, rays2: np.ndarray, noise: NoiseModel,
               plane: bool) -> PoseCost:
     """:class:`PoseCost` of one pose (exact errors and residuals recomputed)."""
     e = exact_errors(R, t, rays1, rays2)
     r = residuals(R, t, rays1, rays2, plane)
     kind = "sampson" if plane else "angular"
     if not (np.all(np.isfinite(e)) and np.all(np.isfinite(r))):
-        return PoseCost(math.inf, math.inf, math.inf, scale_rad, kind)
-    return PoseCost(float(np.max(e)), float(np.sqrt(np.mean(r * r))), cauchy_mean(r, scale_rad), scale_rad, kind)
+        return PoseCost(math.inf, math.inf, math.inf, noise.scale_rad, kind, noise.dof)
+    return PoseCost(float(np.max(e)), float(np.sqrt(np.mean(r * r))), noise.mean_loss(r), noise.scale_rad, kind,
+                    noise.dof)
 
 
 def angle_between_rotations_deg(A: np.ndarray, B: np.ndarray) -> float:
@@ -189,9 +215,9 @@ class _Chart:
 
 
 def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
-                   scale_rad: Optional[float], plane: bool) -> Tuple[np.ndarray, np.ndarray]:
-    """Local minimum of Σ r_i² (``scale_rad`` None) or of Σ log(1 + (r_i/s)²) from (R, t), r the
-    :func:`residuals`, by scipy's trust-region least squares (its Cauchy loss) over :class:`_Chart` coordinates."""
+                   noise: Optional[NoiseModel], plane: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """Local minimum of Σ r_i² (``noise`` None) or of the noise model's loss from (R, t), r the :func:`residuals`,
+    by scipy's trust-region least squares over :class:`_Chart` coordinates."""
     from scipy.optimize import least_squares
 
     chart = _Chart(R, t)
@@ -199,7 +225,7 @@ def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.nd
     def fun(x: np.ndarray) -> np.ndarray:
         return residuals(*chart.pose(x), rays1, rays2, plane)
 
-    kw: dict = {"loss": "linear"} if scale_rad is None else {"loss": "cauchy", "f_scale": float(scale_rad)}
+    kw: dict = {"loss": "linear"} if noise is None else {"loss": noise.scipy_loss, "f_scale": noise.scale_rad}
     res = least_squares(fun, np.zeros(5), method="trf", x_scale=1.0, **kw)
     return chart.pose(res.x)
 
@@ -235,15 +261,63 @@ def _pull_back(rays1: np.ndarray, rays2: np.ndarray, R0: np.ndarray, t0: np.ndar
     return best
 
 
-def robust_scale(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
-                 plane: bool) -> Tuple[float, Tuple[np.ndarray, np.ndarray]]:
-    """(Cauchy scale s in radians, the plain least-squares pose it was measured at): 2.3849 × σ̂ with σ̂ = 1.4826 ×
-    the median |residual| after a plain least-squares pass from (R, t); floored at 1e-9 rad (exact data)."""
+def _polish_on_boundary(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray, level_rad: float,
+                        noise: NoiseModel, plane: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """A pulled-back pose lies on the level set's boundary but is not the constrained minimum: minimise the robust
+    cost subject to e_i ≤ L by SLSQP from it, over the correspondences whose error is within a factor
+    ``ACTIVE_SHARE`` of L there (the others cannot reach L within the small steps this takes; the result is checked
+    against every one). Returns the start itself unless a pose checked feasible and cheaper is found."""
+    from scipy.optimize import minimize
+
+    chart = _Chart(R, t)
+    e0 = exact_errors(R, t, rays1, rays2)
+    active = np.flatnonzero(e0 >= ACTIVE_SHARE * level_rad)
+    if active.size == 0:
+        return R, t
+    r1a, r2a = rays1[active], rays2[active]
+
+    def cost(x: np.ndarray) -> float:
+        return noise.mean_loss(residuals(*chart.pose(x), rays1, rays2, plane))
+
+    def slack(x: np.ndarray) -> np.ndarray:
+        return (level_rad - exact_errors(*chart.pose(x), r1a, r2a)) / level_rad
+
+    res = minimize(cost, np.zeros(5), method="SLSQP", constraints=[{"type": "ineq", "fun": slack}],
+                   options={"maxiter": 100, "ftol": 1e-12})
+    Rp, tp = chart.pose(res.x)
+    if not float(np.max(exact_errors(Rp, tp, rays1, rays2))) <= level_rad:
+        Rp, tp = _pull_back(rays1, rays2, R, t, Rp, tp, level_rad)  # SLSQP may end a hair outside
+    if noise.mean_loss(residuals(Rp, tp, rays1, rays2, plane)) < cost(np.zeros(5)):
+        return Rp, tp
+    return R, t
+
+
+def fit_noise(r: np.ndarray) -> NoiseModel:
+    """The zero-mean Student-t law of the residuals by maximum likelihood (scipy.stats.t.fit), ν kept in
+    [MIN_DOF, MAX_DOF], s floored at 1e-9 rad (exact data); a Cauchy law at the MAD scale if the fit fails."""
+    from scipy import stats
+
+    r = np.asarray(r, float)
+    mad = max(MAD_TO_SIGMA * float(np.median(np.abs(r))), 1e-9)
+    try:
+        with np.errstate(all="ignore"):
+            dof, _, scale = stats.t.fit(r / mad, floc=0.0)
+        dof, scale = float(dof), float(scale) * mad
+        if not (math.isfinite(dof) and math.isfinite(scale) and scale > 0):
+            raise ValueError("no finite t fit")
+    except (ValueError, RuntimeError, FloatingPointError):
+        return NoiseModel(MIN_DOF, mad)
+    return NoiseModel(min(max(dof, MIN_DOF), MAX_DOF), max(scale, 1e-9))
+
+
+def noise_model(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
+                plane: bool) -> Tuple[NoiseModel, Tuple[np.ndarray, np.ndarray]]:
+    """(the fitted noise model, the plain least-squares pose its residuals were taken at, from (R, t))."""
     P = _least_squares(rays1, rays2, R, t, None, plane)
     r = residuals(*P, rays1, rays2, plane)
     if not np.all(np.isfinite(r)):
         P, r = (R, t), residuals(R, t, rays1, rays2, plane)
-    return max(CAUCHY_TUNING * MAD_TO_SIGMA * float(np.median(np.abs(r))), 1e-9), P
+    return fit_noise(r), P
 
 
 def refine_in_region(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray, level_rad: float, *,
@@ -262,22 +336,23 @@ def refine_in_region(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.
     r1 = np.ascontiguousarray(rays1, dtype=np.float64)
     r2 = np.ascontiguousarray(rays2, dtype=np.float64)
     plane = uses_image_plane(r1, r2)
-    scale, plain = robust_scale(r1, r2, R, t, plane)
-    linf_cost = pose_cost(R, t, r1, r2, scale, plane)
+    noise, plain = noise_model(r1, r2, R, t, plane)
+    linf_cost = pose_cost(R, t, r1, r2, noise, plane)
     best: Tuple[PoseCost, np.ndarray, np.ndarray, str, bool] = (linf_cost, R, t, UNREFINED, False)
     cands = [("L∞ pose", R, t), ("plain least squares", plain[0], plain[1])]
     cands += [(f"start {k}", np.asarray(a, float), np.asarray(b, float)) for k, (a, b) in enumerate(starts)]
     for name, R0, t0 in cands:
         try:
-            Ro, to = _least_squares(r1, r2, R0, t0, scale, plane)
+            Ro, to = _least_squares(r1, r2, R0, t0, noise, plane)
             pulled = False
             if not float(np.max(exact_errors(Ro, to, r1, r2))) <= level_rad:
                 Ro, to = _pull_back(r1, r2, R, t, Ro, to, level_rad)
+                Ro, to = _polish_on_boundary(r1, r2, Ro, to, level_rad, noise, plane)
                 pulled = True
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:  # a degenerate start: skip it
             logger.debug("refinement from %s failed: %s", name, e)
             continue
-        cost = pose_cost(Ro, to, r1, r2, scale, plane)
+        cost = pose_cost(Ro, to, r1, r2, noise, plane)
         if cost.max_error_rad <= level_rad and cost.robust_cost < best[0].robust_cost:
             best = (cost, Ro, to / np.linalg.norm(to), name, pulled)
     cost, Rb, tb, start, pulled = best

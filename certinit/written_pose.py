@@ -26,6 +26,10 @@ import numpy as np
 from .refined_pose import (PoseCost, RefinedPose, angle_between_baselines_deg, angle_between_rotations_deg,
                            pose_cost)
 
+#: costs within this relative difference are a tie (the refinement's own convergence tolerance is ~1e-8): a tie
+#: keeps the stored row, byte for byte
+COST_TIE_REL = 1e-6
+
 REFINED = "refined"
 COLMAP = "colmap"
 LINF = "linf"
@@ -53,7 +57,7 @@ def check_stored(pose: tuple, rays1: np.ndarray, rays2: np.ndarray, refined: Ref
     """Measure the row's stored pose ``(R, t)`` as the refinement measured its own (same residual and scale)."""
     R, t = np.asarray(pose[0], float), np.asarray(pose[1], float)
     cost = pose_cost(R, t, np.ascontiguousarray(rays1, np.float64), np.ascontiguousarray(rays2, np.float64),
-                     refined.cost.scale_rad, refined.cost.residual == "sampson")
+                     refined.cost.noise, refined.cost.residual == "sampson")
     return StoredPoseCheck(cost=cost, rotation_from_linf_deg=angle_between_rotations_deg(linf_rotation, R),
                            translation_from_linf_deg=angle_between_baselines_deg(linf_rotation, linf_translation,
                                                                                  R, t))
@@ -89,7 +93,7 @@ def choose(refined: Optional[RefinedPose], stored: Optional[StoredPoseCheck], *,
     if stored is None:
         return WriteChoice(REFINED, None)
     c_s, c_r = stored.cost.robust_cost, refined.cost.robust_cost
-    if not c_s <= c_r:
+    if not c_s <= c_r * (1.0 + COST_TIE_REL):
         return WriteChoice(REFINED, None)
     if stored.in_region(level_rad, rotation_extent_deg, translation_extent_deg):
         return WriteChoice(COLMAP, f"COLMAP's stored pose is inside the certified region (L∞ "
