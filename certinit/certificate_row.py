@@ -91,7 +91,8 @@ def _pose_columns(r: "PairResult") -> Dict[str, Any]:
         q = quat_wxyz_from_matrix(r.refined.rotation)
         tr = r.refined.translation
         out.update(rqw=q[0], rqx=q[1], rqy=q[2], rqz=q[3], rtx=tr[0], rty=tr[1], rtz=tr[2],
-                   lsq_residual=r.refined.cost.residual, lsq_scale_rad=r.refined.cost.scale_rad)
+                   lsq_residual=r.refined.cost.residual, lsq_scale_rad=r.refined.cost.scale_rad,
+                   lsq_dof=r.refined.cost.dof)
         out.update(_cost_columns("refined", r.refined.cost))
     if r.stored_check is not None:
         out.update(_cost_columns("colmap", r.stored_check.cost))

@@ -102,6 +102,7 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("written_rms_residual_rad", "REAL"),
     ("lsq_residual", "TEXT"),
     ("lsq_scale_rad", "REAL"),
+    ("lsq_dof", "REAL"),
     ("rqw", "REAL"), ("rqx", "REAL"), ("rqy", "REAL"), ("rqz", "REAL"),
     ("rtx", "REAL"), ("rty", "REAL"), ("rtz", "REAL"),
     ("refined_max_error_rad", "REAL"),

@@ -170,11 +170,13 @@ PAGE_LIMITED_CLI = textwrap.dedent("""
     import certinit.database_writer as dbw
     LIMIT = int(sys.argv.pop(1))
     _connect = dbw.connect
+    CAP = []
     def connect(path, **kw):
         con = _connect(path, **kw)
         if not kw.get("readonly"):
-            n = con.execute("PRAGMA page_count").fetchone()[0]
-            con.execute(f"PRAGMA max_page_count = {n + LIMIT}")
+            if not CAP:  # a disk that fills: the file may grow by LIMIT pages in all, from its size at the first write
+                CAP.append(con.execute("PRAGMA page_count").fetchone()[0] + LIMIT)
+            con.execute(f"PRAGMA max_page_count = {CAP[0]}")
         return con
     dbw.connect = connect
     from certinit_cli.main import main
@@ -186,7 +188,7 @@ def test_write_fault_page_limit_exit_4_loses_nothing(project, tmp_path):
     db = copy_db(project[0], tmp_path / "database.db")
     original = table_rows(db)
     # limit 3: the certinit tables and the first batches fit, a later batch does not
-    r = subprocess.run([sys.executable, "-c", PAGE_LIMITED_CLI, "3", "certify", str(db), *FAST, "-q",
+    r = subprocess.run([sys.executable, "-c", PAGE_LIMITED_CLI, "2", "certify", str(db), *FAST, "-q",
                         "--batch-size", "1", "--workers", "1"], capture_output=True, text=True, timeout=300)
     _one_error_line(r, 4, str(db), "full", "run the same command")
     assert 0 < _check_nothing_lost(db, original) < 6

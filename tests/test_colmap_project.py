@@ -74,12 +74,17 @@ def test_stored_pose_equals_certificate_both_orders(certified):
             g = d.read_two_view_geometry(i1, i2)
             assert g.config == int(pycolmap.TwoViewGeometryConfiguration.CALIBRATED)
             T = g.cam2_from_cam1
-            assert np.allclose(T.rotation.matrix(), r.rotation, atol=1e-12)
-            assert np.allclose(T.translation, r.translation, atol=1e-12)
-            assert abs(np.linalg.norm(T.translation) - 1) < 1e-12
             q = rows[pid]
-            assert np.allclose(T.rotation.quat, [q["qx"], q["qy"], q["qz"], q["qw"]], atol=1e-12) or \
-                np.allclose(T.rotation.quat, -np.array([q["qx"], q["qy"], q["qz"], q["qw"]]), atol=1e-12)
+            # the row holds the written pose (docs/database.md, "The written pose"): the refined one here (the tiny
+            # project's rows have no stored pose to compare with), its quaternion in the rq* columns
+            assert q["written_pose"] == "refined" and q["geometry_certified"] == 1
+            written = r.refined
+            assert written is not None
+            assert np.allclose(T.rotation.matrix(), written.rotation, atol=1e-12)
+            assert np.allclose(T.translation, written.translation, atol=1e-12)
+            assert abs(np.linalg.norm(T.translation) - 1) < 1e-12
+            assert np.allclose(T.rotation.quat, [q["rqx"], q["rqy"], q["rqz"], q["rqw"]], atol=1e-12) or \
+                np.allclose(T.rotation.quat, -np.array([q["rqx"], q["rqy"], q["rqz"], q["rqw"]]), atol=1e-12)
             # E = [t]x R, as pycolmap computes it
             assert np.allclose(g.E, pycolmap.essential_matrix_from_pose(T), atol=1e-12)
             assert np.array_equal(g.inlier_matches, r.matches)
@@ -87,11 +92,16 @@ def test_stored_pose_equals_certificate_both_orders(certified):
             gr = d.read_two_view_geometry(i2, i1)
             assert np.allclose(gr.cam2_from_cam1.matrix(), T.inverse().matrix(), atol=1e-12)
             assert np.array_equal(gr.inlier_matches, r.matches[:, ::-1])
-            # the pose really is the certified optimum: max angular error of the pair = UB
-            import certinit._core as core
+            # the L∞ pose really is the certified optimum (max angular error of the pair = UB), and the written one
+            # lies in the certified region (error ≤ L), both recomputed by the closed-form dual of the oracles
+            from oracles import error_dual
             pc_rays = _rays(d, i1, i2, r.matches)
-            err = core.exact_errors(r.rotation, -r.rotation.T @ r.translation, *pc_rays)
+            err = error_dual(r.rotation, -r.rotation.T @ r.translation, *pc_rays)
             assert err.max() == pytest.approx(r.upper_bound_rad, rel=1e-9, abs=1e-12)
+            Tw = np.asarray(T.rotation.matrix())
+            ew = error_dual(Tw, -Tw.T @ np.asarray(T.translation), *pc_rays)
+            assert ew.max() <= r.region_level_rad * (1 + 1e-12)
+            assert ew.max() == pytest.approx(q["written_max_error_rad"], rel=1e-9, abs=1e-12)
 
 
 def _rays(d, i1, i2, m):

@@ -54,14 +54,18 @@ def test_certified_seed_reconstructs_all_images_and_keeps_the_certified_pose(tmp
     assert res.seed_points3D > 50
     assert len(res.reconstructions) == 1 and res.num_registered == 8 == res.num_images
     rec = res.best
-    # the initial pair's pose in the final model equals the certificate's up to bundle adjustment
+    # the seed is the certificate's refined pose (the most accurate one it vouches for: docs/database.md, "The
+    # written pose"), and the initial pair's pose in the final model equals it up to bundle adjustment
+    seed = c.certificate.refined_cam2_from_cam1
+    assert np.allclose(c.cam2_from_cam1.matrix(), seed.matrix(), atol=1e-12)
     final = relative_pose_in_model(rec, c.image_id1, c.image_id2)
-    rot, tr = pose_difference_deg(final, c.certificate.cam2_from_cam1)
+    rot, tr = pose_difference_deg(final, seed)
     assert rot < 0.5 and tr < 1.0, (rot, tr)
     assert res.initial_pair_rotation_change_deg == pytest.approx(rot)
-    # ... and both are close to the generator's truth
+    # ... and both the L∞ pose and the seed are close to the generator's truth
     truth = gt_relative_pose(gt, c.image_id1, c.image_id2)
     assert pose_difference_deg(c.certificate.cam2_from_cam1, truth)[0] < 0.5
+    assert pose_difference_deg(seed, truth)[0] < 0.5
     max_rot, med_tr, n = pose_errors_deg(rec, gt)
     assert n == 28 and max_rot < 0.5 and med_tr < 1.0, (max_rot, med_tr)
     assert rec.compute_mean_reprojection_error() < 1.0
@@ -146,7 +150,8 @@ def test_global_mapping_runs_on_certified_poses(tmp_path, images):
                              max_rotation_extent_deg=5.0, max_translation_extent_deg=20.0)
     assert all(c.source == "database" and c.certificate is None for c in ch.ranking)
     stored = next(r for r in pr.results if r.pair_id == ch.pair_id)
-    assert np.allclose(ch.cam2_from_cam1.rotation.matrix(), stored.rotation, atol=1e-9)
+    assert stored.refined is not None  # the chooser reads the refined pose back from the rq* columns
+    assert np.allclose(ch.cam2_from_cam1.rotation.matrix(), stored.refined.rotation, atol=1e-9)
     assert ch.upper_bound_rad == stored.upper_bound_rad
     # the certified region is stored with the certificate and read back with it
     assert ch.pair.rotation_extent_deg == stored.rotation_extent_deg
