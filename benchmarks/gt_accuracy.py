@@ -109,7 +109,12 @@ def evaluate(folder: str, workers: int = 2) -> Dict[str, Any]:
         cr, dr = r["colmap"], r["database"]
         r["worse"] = bool(dr is not None and any(dr[i] - cr[i] > max(WORSE_ABS_DEG, WORSE_REL * cr[i]) for i in (0, 1)))
         rows.append(r)
-    out = {"project": Path(folder).name, "pairs": len(res.results), "passed": len(rows),
+    secs = [r.seconds for r in res.results]
+    ref = [r.refine_seconds for r in res.results if r.refined is not None]
+    out = {"project": Path(folder).name, "pairs": len(res.results), "passed": len(rows), "wall_s": res.elapsed_s,
+           "pair_seconds": float(sum(secs)), "refine_seconds": float(sum(ref)),
+           "refine_ms_median": 1e3 * float(np.median(ref)) if ref else math.nan,
+           "refine_ms_max": 1e3 * float(max(ref)) if ref else math.nan,
            "written": sum(1 for r in rows if r["written_pose"] in ("refined", "linf")),
            "kept_certified": sum(1 for r in rows if r["written_pose"] == "colmap"),
            "kept_not_certified": sum(1 for r in rows if r["written_pose"] == "colmap_outside_region"),
@@ -177,6 +182,9 @@ def main() -> None:
         print(f"{r['project']:<24}{r['passed']:>7}{r['written']:>6}{r['kept_certified']:>5}"
               f"{r['kept_not_certified']:>6}{two(r['linf']):>15}{two(r['refined']):>15}{two(r['colmap']):>15}"
               f"{two(r['database']):>15}{r['worse']:>6}", flush=True)
+        print(f"  time: {r['wall_s']:.1f} s wall, {r['pair_seconds']:.1f} s in pairs, of which the refinement "
+              f"{r['refine_seconds']:.1f} s (median {r['refine_ms_median']:.0f} ms, max {r['refine_ms_max']:.0f} ms "
+              "a pair)")
         for row in r["rows"]:
             if row["worse"]:
                 print(f"  worse: {row['pair']} ({row['written_pose']}): database {row['database']}, "

@@ -59,6 +59,7 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         cert.update(_pose_columns(r))
         if write_geometry:
             choice = r.written_pose_choice()
+            r.written_pose = choice.pose
             cert.update(written_pose=choice.pose, geometry_certified=int(choice.certified),
                         reason=choice.reason or cert["reason"])
             written = r.refined if choice.pose == REFINED else None

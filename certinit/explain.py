@@ -203,6 +203,8 @@ def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
         raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
                            f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
     project = read_project(database, keypoints_for=[a, b], check=False)
+    from .project import use_colmaps_own_poses
+    use_colmaps_own_poses(project, database)  # compared with COLMAP's own pose, as certify compares
     pc = pair_correspondences(project, pid, BearingCache(project))
     if pc.error is not None:
         raise ExplainError(f"{database}: pair {label}: {pc.error}")

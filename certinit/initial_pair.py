@@ -21,7 +21,7 @@ from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, 
                         pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
 from .pairs import PairSpec, resolve_image
-from .project import CertifySettings, certify_correspondences, pair_focal_px
+from .project import CertifySettings, certify_correspondences, pair_focal_px, use_colmaps_own_poses
 from .rotations import matrix_from_quat_wxyz
 
 logger = logging.getLogger("certinit")
@@ -245,6 +245,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
     database_path = os.fspath(database_path)
     check_database(database_path, for_writing=False)
     project = read_project(database_path, check=False)
+    use_colmaps_own_poses(project, database_path)
     if pairs is not None:
         wanted = []
         for a, b in pairs:

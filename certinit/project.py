@@ -136,6 +136,8 @@ class PairResult(BoundsInPixels):
     witness_cost_rad: Optional[float] = None
     refined: Optional[RefinedPose] = None  # the robust least-squares pose inside the region (None: none)
     stored_check: Optional[StoredPoseCheck] = None  # the row's stored pose measured the same way
+    written_pose: Optional[str] = None  # set when the certificate row is made: what the row holds (written_pose.py)
+    refine_seconds: float = 0.0  # of ``seconds``: the refinement's part
 
     @property
     def group(self) -> str:
@@ -174,6 +176,7 @@ class PairResult(BoundsInPixels):
         self.translation = t / n if n > 1e-12 else np.zeros(3)
         self.cubes = int(cert.stats.cubes_tested)
         self.refined = cert.refined
+        self.refine_seconds = float(cert.refine_seconds)
 
     def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
         """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
@@ -289,6 +292,15 @@ class ProjectResult:
     dry_run: bool
     interrupted: bool = False
 
+    def written_pose_counts(self) -> Dict[str, int]:
+        """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
+        ``linf`` (rows written), ``colmap`` (kept, certified), ``colmap_outside_region`` (kept, not certified)."""
+        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region")}
+        for r in self.results:
+            if r.written_pose in out:
+                out[r.written_pose] += 1
+        return out
+
     def counts(self) -> Dict[str, int]:
         c = {g: 0 for g in GROUPS}
         for r in self.results:
@@ -313,6 +325,15 @@ class ProjectResult:
 # --------------------------------------------------------------------------------------
 # one pair
 # --------------------------------------------------------------------------------------
+def use_colmaps_own_poses(project: ColmapProject, database: str) -> None:
+    """The stored pose a certificate is compared with is COLMAP's own: for a row certinit wrote earlier, the pose of
+    the row it replaced (``certinit_backup``), not certinit's. Sets ``TwoViewRecord.stored_pose`` in place."""
+    for pid, pose in dbw.backed_up_poses(database).items():
+        rec = project.geometries.get(pid)
+        if rec is not None:
+            rec.stored_pose = pose
+
+
 def pair_focal_px(project: ColmapProject, image_id1: int, image_id2: int) -> float:
     """Focal length used for pixel conversions: mean of both cameras' mean focal lengths."""
     f1 = float(project.camera_of(image_id1).mean_focal_length())
@@ -415,6 +436,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     if not project.geometries:
         raise PairSelectionError(f"{database}: no verified image pairs (two_view_geometries is empty); run COLMAP's "
                                  "feature matching with geometric verification first (e.g. pycolmap.match_exhaustive)")
+    use_colmaps_own_poses(project, database)
     selection = select_pairs(project, min_inliers=settings.min_inliers, pairs=pairs, pairs_file=pairs_file)
     logger.info("%s: %d images, %d two-view geometries; %s", database, len(project.images),
                 len(project.geometries), selection.summary())

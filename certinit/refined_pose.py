@@ -16,7 +16,7 @@ likely pose. On real pairs with ground truth it is ~5× further from the truth t
   lowest cost;
 * it is constrained to the certified region at level L: its exact L∞ error is at most L. A start whose optimum lies
   above L is pulled back along the geodesic towards the L∞ pose (error UB ≤ L) to the last point at level L, then
-  polished on the boundary (SLSQP, the errors near L as constraints) to the constrained minimum.
+  polished on the boundary (a penalty on errors above L, then pulled back to L) towards the constrained minimum.
   Every pose of error ≤ L lies within the proven extents (docs/method.md §8); :func:`refine_in_region` checks
   that too, after the fact, and falls back to the L∞ pose if anything fails.
 
@@ -41,6 +41,8 @@ logger = logging.getLogger("certinit")
 MAD_TO_SIGMA = 1.4826
 #: correspondences within this share of L at a pulled-back pose are the boundary polish's constraints
 ACTIVE_SHARE = 0.5
+#: weights of the boundary polish's penalty on errors above L, one least-squares run each
+PENALTY_WEIGHTS = (1e2, 1e4, 1e6)
 #: bearings further than this from the optical axis (fisheye, 360° cameras) have no image-plane residual
 MAX_PLANE_ANGLE_DEG = 75.0
 #: degrees of freedom of the fitted noise model are kept in [1, MAX_DOF]: 1 is the Cauchy law; above ~100 the t law
@@ -263,32 +265,41 @@ def _pull_back(rays1: np.ndarray, rays2: np.ndarray, R0: np.ndarray, t0: np.ndar
 
 def _polish_on_boundary(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray, level_rad: float,
                         noise: NoiseModel, plane: bool) -> Tuple[np.ndarray, np.ndarray]:
-    """A pulled-back pose lies on the level set's boundary but is not the constrained minimum: minimise the robust
-    cost subject to e_i ≤ L by SLSQP from it, over the correspondences whose error is within a factor
-    ``ACTIVE_SHARE`` of L there (the others cannot reach L within the small steps this takes; the result is checked
-    against every one). Returns the start itself unless a pose checked feasible and cheaper is found."""
-    from scipy.optimize import minimize
+    """A pulled-back pose lies on the level set's boundary but is not the constrained minimum. Minimise the robust
+    cost plus a quadratic penalty on every error above L (``PENALTY_WEIGHTS``, increasing) by the same trust-region
+    least squares, over the correspondences within ``ACTIVE_SHARE`` of L at the start (the others cannot reach L in
+    the small moves this makes; the result is checked against every one), then pull back to exact feasibility.
+    Returns the start itself unless a pose checked feasible and cheaper is found. (SLSQP was tried first: on the same
+    inputs its result changed from call to call within one process, and the written pose must be reproducible.)"""
+    from scipy.optimize import least_squares
 
-    chart = _Chart(R, t)
     e0 = exact_errors(R, t, rays1, rays2)
     active = np.flatnonzero(e0 >= ACTIVE_SHARE * level_rad)
     if active.size == 0:
         return R, t
     r1a, r2a = rays1[active], rays2[active]
+    n = rays1.shape[0]
+    start_cost = noise.mean_loss(residuals(R, t, rays1, rays2, plane))
+    Rc, tc = R, t
+    for w in PENALTY_WEIGHTS:
+        chart = _Chart(Rc, tc)
 
-    def cost(x: np.ndarray) -> float:
-        return noise.mean_loss(residuals(*chart.pose(x), rays1, rays2, plane))
+        def fun(x: np.ndarray, chart: _Chart = chart, w: float = w) -> np.ndarray:
+            Rx, tx = chart.pose(x)
+            over = np.maximum(exact_errors(Rx, tx, r1a, r2a) - level_rad, 0.0)
+            return np.concatenate([residuals(Rx, tx, rays1, rays2, plane), math.sqrt(w) * over])
 
-    def slack(x: np.ndarray) -> np.ndarray:
-        return (level_rad - exact_errors(*chart.pose(x), r1a, r2a)) / level_rad
+        def loss(z: np.ndarray) -> np.ndarray:
+            out = np.vstack([z, np.ones_like(z), np.zeros_like(z)])  # the penalty rows: plain squares
+            out[:, :n] = noise.scipy_loss(z[:n])
+            return out
 
-    res = minimize(cost, np.zeros(5), method="SLSQP", constraints=[{"type": "ineq", "fun": slack}],
-                   options={"maxiter": 100, "ftol": 1e-12})
-    Rp, tp = chart.pose(res.x)
-    if not float(np.max(exact_errors(Rp, tp, rays1, rays2))) <= level_rad:
-        Rp, tp = _pull_back(rays1, rays2, R, t, Rp, tp, level_rad)  # SLSQP may end a hair outside
-    if noise.mean_loss(residuals(Rp, tp, rays1, rays2, plane)) < cost(np.zeros(5)):
-        return Rp, tp
+        res = least_squares(fun, np.zeros(5), method="trf", loss=loss, f_scale=noise.scale_rad)
+        Rc, tc = chart.pose(res.x)
+    if not float(np.max(exact_errors(Rc, tc, rays1, rays2))) <= level_rad:
+        Rc, tc = _pull_back(rays1, rays2, R, t, Rc, tc, level_rad)
+    if noise.mean_loss(residuals(Rc, tc, rays1, rays2, plane)) < start_cost:
+        return Rc, tc
     return R, t
 
 

@@ -67,6 +67,8 @@ class RelativePoseCertificate(CertifiedBounds):
     witness_cost_rad: float = math.nan
     consistency_level_rad: Optional[float] = None
     """τ (radians) the pair was tested against, or None."""
+    refine_seconds: float = 0.0
+    """Wall time of the refinement (seconds; not in ``elapsed_s``, the engine's)."""
     refined: Optional[RefinedPose] = None
     """The most accurate pose the certificate vouches for (:mod:`certinit.refined_pose`): a robust least-squares
     refinement on all correspondences, its exact L∞ error at most ``region_level_rad`` and so inside the certified
@@ -193,7 +195,7 @@ def certify_relative_pose(
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
         refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
-            COLMAP's stored pose); ``initial_pose`` is one too.
+            COLMAP's stored pose); it always starts from the L∞ pose and the plain least-squares pose.
         _ablation: benchmark-only switches of default mode ({"point_dependent", "directional", "strip_test":
             bool, "max_constraints", "pivot_scan", "directional_prefix": int, "coupled_max_half": float in radians,
             0 = no coupled test; "coupled_level_scale": float, 0 = the coupled test only below
@@ -269,8 +271,10 @@ def certify_relative_pose(
             witness_cost_rad=float(w.cost) if w is not None else math.nan,
         )
     refined = None
+    t_refine = time.perf_counter()
     if refine and region is not None and math.isfinite(float(region.level)) and np.all(np.isfinite(out.errors)):
-        starts = [_pose_arrays(p) for p in list(refine_from) + ([initial_pose] if initial_pose is not None else [])]
+        # not initial_pose: a RANSAC start is not reproducible across concurrent runs, and the written pose must be
+        starts = [_pose_arrays(p) for p in refine_from]
         refined = refine_in_region(
             r1, r2, rot, translation, float(region.level), starts=[s for s in starts if s is not None],
             rotation_extent_deg=math.degrees(region.rotation_extent),
@@ -286,7 +290,8 @@ def certify_relative_pose(
                   "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
                   "resolution_rad": resolution_rad},
-        consistency_level_rad=max_error_rad, refined=refined, **region_fields,
+        consistency_level_rad=max_error_rad, refined=refined, refine_seconds=time.perf_counter() - t_refine,
+        **region_fields,
     )
     logger.debug(
         "certified %d correspondences: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",

@@ -255,12 +255,19 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     res = _run(go, database)
     c = res.counts()
     what = "would write" if dry_run else "wrote"
-    geometries = sum(1 for r in res.results if r.geometry_decision(settings)[0]) if dry_run else res.geometries_written
+    wp = res.written_pose_counts()
+    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written
+    kept = []
+    if wp["colmap"]:
+        kept.append(f"{wp['colmap']} kept as stored (certified: COLMAP's pose is inside the region and fits as well)")
+    if wp["colmap_outside_region"]:
+        kept.append(f"{wp['colmap_outside_region']} kept as stored, not certified (COLMAP's pose fits better but lies "
+                    "outside the region)")
     click.echo(f"{plural(len(res.results), 'pair')} processed in {res.elapsed_s:.1f} s "
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
-               f"{plural(geometries, 'geometry', 'geometries')}", err=quiet > 0)
+               f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept), err=quiet > 0)
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 

@@ -110,6 +110,8 @@ def _assert_same_certificate(a, b):
             np.testing.assert_array_equal(x, y)
         elif hasattr(x, "matrix"):  # pycolmap.Rigid3d
             np.testing.assert_array_equal(x.matrix(), y.matrix())
+        elif dataclasses.is_dataclass(x) and not isinstance(x, type):  # e.g. the refined pose: recursively
+            _assert_same_certificate(x, y)
         elif isinstance(x, float) and math.isnan(x):
             assert math.isnan(y), f.name
         else:

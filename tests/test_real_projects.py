@@ -112,7 +112,10 @@ def test_default_policy_writes_only_pinned_pairs_and_unwrites_earlier_geometries
     assert res.geometries_written == len(written)
     for pid, r in rows.items():
         decision, reason = next(x for x in res.results if x.pair_id == pid).geometry_decision(res.settings)
+        # a pair the policy passes gets a row (or keeps COLMAP's where it fits better: docs/database.md, "The
+        # written pose"); COLMAP's rows of this project hold no pose, so every passed pair is written here
         assert bool(r["geometry_written"]) == decision
+        assert (r["written_pose"] is not None) == decision
         if not decision:
             assert now[pid] == by_pid[pid] and r["reason"] == reason and reason
     con = sqlite3.connect(db)
