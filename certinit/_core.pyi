@@ -97,6 +97,9 @@ class CoupledStats:
     @property
     def zeroth_order_fallbacks(self) -> int:
         """Correspondences whose first-order rows failed their check and used their zeroth-order cuts."""
+    @property
+    def correspondences(self) -> int:
+        """Correspondences whose first-order rows were tried (``zeroth_order_fallbacks`` of them fell back)."""
 
 @final
 class Witness:
@@ -186,6 +189,9 @@ class RelativePoseResult(SearchResult):
     @property
     def coupled(self) -> CoupledStats:
         """The coupled test's work and fallbacks in the cube tests."""
+    @property
+    def coupled_by_depth(self) -> list[CoupledStats]:
+        """The same per depth of the cubes tested (index = depth; ``coupled`` is their sum)."""
     @property
     def region(self) -> Optional[Region]:
         """None when the region stage was off or the pair was proven inconsistent."""

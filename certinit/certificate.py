@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from . import _core
 
@@ -100,6 +100,8 @@ class CoupledTestStats:
     """Infeasibility certificates the exact check rejected (the cube was kept)."""
     zeroth_order_fallbacks: int
     """Correspondences whose first-order rows failed their check (their zeroth-order cuts were used)."""
+    correspondences: int = 0
+    """Correspondences whose first-order rows were tried (``zeroth_order_fallbacks`` of them fell back)."""
 
     @classmethod
     def from_engine(cls, c: _core.CoupledStats) -> "CoupledTestStats":
@@ -107,7 +109,7 @@ class CoupledTestStats:
         return cls(tests=c.tests, pruned=c.pruned, pruned_by_prefix=c.pruned_by_prefix,
                    shrink_tests=c.shrink_tests, shrink_pruned=c.shrink_pruned, box_unproven=c.box_unproven,
                    box_fallbacks=c.box_fallbacks, unverified_certificates=c.unverified_certificates,
-                   zeroth_order_fallbacks=c.zeroth_order_fallbacks)
+                   zeroth_order_fallbacks=c.zeroth_order_fallbacks, correspondences=c.correspondences)
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,8 @@ class SearchStats:
     lower_bound_from_bounding_pass: bool
     coupled: CoupledTestStats | None = None
     """The relative pose's coupled test (None for the camera pose, which has none)."""
+    coupled_by_depth: list[CoupledTestStats] = field(default_factory=list)
+    """The same per depth of the cubes tested (index = depth, as ``phases[k].depth``; empty for the camera pose)."""
 
     @classmethod
     def from_engine(cls, out: _core.SearchResult) -> "SearchStats":
@@ -135,6 +139,8 @@ class SearchStats:
             lower_bound_from_bounding_pass=bool(out.lower_from_bounding_pass),
             coupled=(CoupledTestStats.from_engine(out.coupled) if isinstance(out, _core.RelativePoseResult)
                      else None),
+            coupled_by_depth=([CoupledTestStats.from_engine(c) for c in out.coupled_by_depth]
+                              if isinstance(out, _core.RelativePoseResult) else []),
         )
 
     @property

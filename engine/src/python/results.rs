@@ -64,6 +64,8 @@ pub struct CoupledStats {
     box_fallbacks: u64,
     unverified_certificates: u64,
     zeroth_order_fallbacks: u64,
+    /// Correspondences whose coupled rows were tried (`zeroth_order_fallbacks` of them fell back).
+    correspondences: u64,
 }
 
 #[pymethods]
@@ -71,7 +73,8 @@ impl CoupledStats {
     fn __repr__(&self) -> String {
         format!(
             "CoupledStats(tests={}, pruned={}, pruned_by_prefix={}, shrink_tests={}, shrink_pruned={}, \
-             box_unproven={}, box_fallbacks={}, unverified_certificates={}, zeroth_order_fallbacks={})",
+             box_unproven={}, box_fallbacks={}, unverified_certificates={}, zeroth_order_fallbacks={}, \
+             correspondences={})",
             self.tests,
             self.pruned,
             self.pruned_by_prefix,
@@ -80,7 +83,8 @@ impl CoupledStats {
             self.box_unproven,
             self.box_fallbacks,
             self.unverified_certificates,
-            self.zeroth_order_fallbacks
+            self.zeroth_order_fallbacks,
+            self.correspondences
         )
     }
 }
@@ -177,6 +181,8 @@ pub struct RelativePoseResult {
     c: Py<PyArray1<f64>>,
     one_d_solves: u64,
     coupled: Py<CoupledStats>,
+    /// The coupled counters per depth of the cubes tested (index = depth; `coupled` is their sum).
+    coupled_by_depth: Vec<Py<CoupledStats>>,
     region: Option<Py<Region>>,
 }
 
@@ -338,6 +344,7 @@ fn coupled_to_py(py: Python<'_>, c: &CoupledCounters) -> PyResult<Py<CoupledStat
             box_fallbacks: c.box_fallbacks,
             unverified_certificates: c.unverified,
             zeroth_order_fallbacks: c.fallbacks,
+            correspondences: c.correspondences,
         },
     )
 }
@@ -352,6 +359,11 @@ pub(super) fn relative_pose_result<'py>(
         c: vec_to_py(py, &res.t),
         one_d_solves: res.one_d_solves,
         coupled: coupled_to_py(py, &res.coupled)?,
+        coupled_by_depth: res
+            .coupled_by_depth
+            .iter()
+            .map(|c| coupled_to_py(py, c))
+            .collect::<PyResult<_>>()?,
         region: res.region.as_ref().map(|r| region_to_py(py, r)).transpose()?,
     };
     Bound::new(py, PyClassInitializer::from(base).add_subclass(sub))

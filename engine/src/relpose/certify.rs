@@ -5,12 +5,13 @@
 use crate::bnb::search::{search, LoopOutcome, LoopSettings};
 use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
+use crate::relpose::coupled::CoupledCounters;
 use crate::relpose::cube_test::{Data, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::exact_errors;
 use crate::relpose::initial::initial_estimate;
 use crate::relpose::region::{self, RegionSpec};
 use crate::relpose::search::{test_config_for, Ordering, RegionResult, SearchOptions, SearchResult, LAZY_ROUNDS};
-use crate::relpose::staged::StagedSearch;
+use crate::relpose::staged::{add_at_depth, StagedSearch};
 use std::time::Instant;
 
 /// Run the whole certification: initial estimate, the staged branch-and-bound (`relpose::staged` on the shared
@@ -82,7 +83,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         ..
     } = problem;
     // Every worker scratch is dropped with the search loop's batches: the totals are complete here.
-    let mut coupled = coupled_totals.lock().map(|t| *t).unwrap_or_default();
+    let mut coupled_by_depth = coupled_totals.lock().map(|t| t.clone()).unwrap_or_default();
     if let Some(reg) = region_result.as_mut() {
         rebase_region(reg, region_ref, &best_r, best_t, opts);
     }
@@ -132,7 +133,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let out2 = search(&mut second, &settings2, start);
         add_work(&mut out, &out2);
         if let Ok(t) = second.coupled_totals.lock() {
-            coupled.add(&t);
+            for (d, c) in t.iter().enumerate() {
+                add_at_depth(&mut coupled_by_depth, d, c);
+            }
         }
         // It scores no upper-bound candidates (`stop_after_region`), so its best pose is the final one: its region
         // is bounded around it and needs no rebasing.
@@ -165,12 +168,17 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let one_d_solves = out.work;
     // A NaN error is never dropped from the maximum (the summary's upper bound).
     let summary = SearchSummary::new(out, errors, (initial_upper, initial_seconds), upper_improvements, start);
+    let mut coupled = CoupledCounters::default();
+    for c in &coupled_by_depth {
+        coupled.add(c);
+    }
     SearchResult {
         r: best_r,
         t: normalize(best_t),
         summary,
         one_d_solves,
         coupled,
+        coupled_by_depth,
         region: region_result,
     }
 }

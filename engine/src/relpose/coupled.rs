@@ -37,6 +37,8 @@ pub struct CoupledCounters {
     /// then pruned (read by the search's per-depth switch).
     pub shrink_tests: u64,
     pub shrink_pruned: u64,
+    /// Correspondences whose coupled rows were tried (`fallbacks` of them fell back).
+    pub correspondences: u64,
 }
 impl CoupledCounters {
     pub fn add(&mut self, o: &CoupledCounters) {
@@ -49,6 +51,7 @@ impl CoupledCounters {
         self.pruned_by_prefix += o.pruned_by_prefix;
         self.shrink_tests += o.shrink_tests;
         self.shrink_pruned += o.shrink_pruned;
+        self.correspondences += o.correspondences;
     }
 }
 
@@ -529,6 +532,7 @@ pub fn test_system(
         }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
+        sc.counters.correspondences += 1;
         let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa);
         for (n, fam) in [r1, r2].into_iter().flatten() {
             let src = RowSource::Family(n, fam);

@@ -185,6 +185,8 @@ pub struct SearchResult {
     pub one_d_solves: u64,
     /// The coupled first-order test's work and its rare fallbacks, summed over the search.
     pub coupled: CoupledCounters,
+    /// The same per depth of the cubes tested (index = depth; `coupled` is their sum).
+    pub coupled_by_depth: Vec<CoupledCounters>,
     /// The region (None when the region stage was off or the pair was proven inconsistent).
     pub region: Option<RegionResult>,
 }

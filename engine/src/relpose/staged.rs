@@ -73,8 +73,11 @@ pub(crate) struct StagedSearch<'a> {
     pub scratch: Scratch,
     pub(crate) batch: BatchCtx,
     pub(crate) depth_usage: DepthUsage,
-    /// The coupled test's counters over the whole search (the workers' scratches add theirs when dropped).
-    pub coupled_totals: Arc<Mutex<CoupledCounters>>,
+    /// The coupled test's counters over the whole search, per depth (the workers' scratches add theirs to their
+    /// batch's depth when dropped).
+    pub coupled_totals: Arc<Mutex<Vec<CoupledCounters>>>,
+    /// The depth of the batch being tested (`begin_batch`).
+    pub batch_depth: usize,
     /// The live cubes (settled ones included) when the region was decided without a witness: what a second region
     /// stage at a lower level starts from (`relpose::certify`).
     pub region_frontier: Option<Vec<(V3, f64)>>,
@@ -129,6 +132,7 @@ impl<'a> StagedSearch<'a> {
             batch: BatchCtx::default(),
             depth_usage: DepthUsage::default(),
             coupled_totals: Arc::default(),
+            batch_depth: 0,
             region_frontier: None,
             start_cubes: None,
         }
@@ -268,20 +272,29 @@ impl StagedSearch<'_> {
     }
 }
 
-/// One worker's scratch memory for a batch. Its coupled-test counters are added to the search's totals when rayon
-/// drops it (once per split of a batch, not once per cube).
+/// One worker's scratch memory for a batch. Its coupled-test counters are added to the search's totals at the
+/// batch's depth when rayon drops it (once per split of a batch, not once per cube).
 pub(crate) struct WorkerScratch {
     s: Scratch,
     cs: CoupledScratch,
-    totals: Arc<Mutex<CoupledCounters>>,
+    totals: Arc<Mutex<Vec<CoupledCounters>>>,
+    depth: usize,
 }
 impl Drop for WorkerScratch {
     fn drop(&mut self) {
         // A poisoned lock only loses statistics.
         if let Ok(mut t) = self.totals.lock() {
-            t.add(&self.cs.counters);
+            add_at_depth(&mut t, self.depth, &self.cs.counters);
         }
     }
+}
+
+/// `c` added to the counters of depth `d` (the vector grows as needed).
+pub(crate) fn add_at_depth(by_depth: &mut Vec<CoupledCounters>, d: usize, c: &CoupledCounters) {
+    if by_depth.len() <= d {
+        by_depth.resize(d + 1, CoupledCounters::default());
+    }
+    by_depth[d].add(c);
 }
 
 impl CubeProblem for StagedSearch<'_> {
@@ -293,6 +306,7 @@ impl CubeProblem for StagedSearch<'_> {
             s: Scratch::new(),
             cs: CoupledScratch::new(),
             totals: Arc::clone(&self.coupled_totals),
+            depth: self.batch_depth,
         }
     }
 
@@ -318,6 +332,7 @@ impl CubeProblem for StagedSearch<'_> {
 
     fn begin_batch(&mut self, eps: f64, depth: usize, half: f64) {
         self.depth_usage.enter(self.stage);
+        self.batch_depth = depth;
         let mut coupled_half = coupled_half_limit(self.opts, eps);
         // Efficiency only: above the base limit the coupled test must earn its cost (tens of µs against a few
         // for the LP). Off at a depth where it pruned too few of the cubes it was run on in this stage.
