@@ -167,7 +167,11 @@ def certify_relative_pose(
             coupled_max_half; "coupled_shrink": int, rounds of the coupled test's box shrinking, 0 = off, and the
             other coupled_* switches of the engine's SearchOptions; "prefix_coupled_max_half": float in radians,
             the prefix's coupled test on kept cubes above the coupled depths up to this half-side, 0 = off (the
-            default), with "prefix_coupled_n": int correspondences}); every setting is sound, only speed changes.
+            default), with "prefix_coupled_n": int correspondences}); every setting is sound, only speed changes
+            — except the UNSOUND diagnostic probes "probe_kappa_sin_theta", "probe_eta_zero" and
+            "probe_curvature_zero" (bool; benchmarks/coarse_probe.py, docs/benchmarks.md "Unsound probes"), which
+            drop allowances of the coupled test without proof: with any of them true the result is NOT a
+            certificate (a warning is logged), and nothing but that benchmark may set them.
 
     Returns:
         A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
@@ -205,6 +209,9 @@ def certify_relative_pose(
         start = ransac_relative_pose(r1, r2, RANSAC_START_MAX_ERROR_RAD, refine=False)
         if start is not None:
             init = np.asarray(start.rotation.matrix(), dtype=np.float64)[None]
+    probes = sorted(k for k, v in (_ablation or {}).items() if str(k).startswith("probe_") and v)
+    if probes:
+        logger.warning("UNSOUND probes %s are on: the bounds and status of this search are not a certificate", probes)
     t0 = time.perf_counter()
     out = _core.certify(
         r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),

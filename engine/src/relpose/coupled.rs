@@ -18,6 +18,9 @@ use crate::relpose::box_lp::{dual_simplex, dual_simplex_from, upper_bound_of, ve
 use crate::relpose::cube_test::{inflate, relaxed_system, Chart, Data, Directional, Frame, TestConfig};
 use crate::relpose::lp2d::{HalfPlane, Lp2, Step};
 
+pub mod probe;
+pub use probe::CoupledProbe;
+
 /// Work and outcome counters of coupled tests (for the search statistics).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct CoupledCounters {
@@ -120,9 +123,14 @@ struct Family {
     lam_max: f64,
     /// Bound on |n·L(δ) + λ(s)·g·w̄| (zero up to rounding: λ is chosen to cancel it).
     resid: f64,
+    /// UNSOUND probe (`CoupledProbe::eta_zero`): the row carries no remainder η.
+    eta_zero: bool,
+    /// Experiment (`CoupledProbe::curvature_polarised`; sound): ‖ℓ − σK(g × w̄)‖₁²/4 ≥ −λ(s)·g·L(σs) on the box,
+    /// the polarisation bound of V2's curvature term; +∞ when not computed.
+    curv_polar: f64,
 }
 
-fn family(f: &CentreFrame, n: V3, dir: &Directional) -> Option<Family> {
+fn family(f: &CentreFrame, n: V3, dir: &Directional, polarised: bool) -> Option<Family> {
     let g = cross(f.v, n);
     let delta = dot(g, f.w);
     if !(delta.abs() > 1e-9) {
@@ -135,7 +143,22 @@ fn family(f: &CentreFrame, n: V3, dir: &Directional) -> Option<Family> {
     let l1 = |a: V3| a[0].abs() + a[1].abs() + a[2].abs();
     let lam_max = l1(ell) * (1.0 + 1e-12);
     let resid = l1(q) + 1e-12 * (l1(k) + l1(ell) * delta.abs()) + 1e-300;
-    Some(Family { g, ell, lam_max, resid })
+    // λ(s)·g·L(σs) = (s·ℓ)(s·b) with b = σK(g × w̄); xy = ((x + y)² − (x − y)²)/4 ≥ −(x − y)²/4.
+    let curv_polar = if polarised {
+        let b = scale(mat_vec(&dir.k, cross(g, f.w)), dir.sigma);
+        let d = l1(sub(ell, b));
+        0.25 * d * d * (1.0 + 1e-10) + 1e-12 * (l1(ell) + l1(b)).powi(2) + 1e-300
+    } else {
+        f64::INFINITY
+    };
+    Some(Family {
+        g,
+        ell,
+        lam_max,
+        resid,
+        eta_zero: false,
+        curv_polar,
+    })
 }
 
 /// Validity of the family for every δ of the cube (docs/method.md §3.4): N(δ)/|N(δ)| lies in the lens of the
@@ -148,7 +171,9 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
     let nmax = (dot(n, n) + 2.0 * lam * gn + lam * lam * g2).sqrt() * (1.0 + 1e-12);
     let need = sin_a * nmax * (1.0 + 1e-12) + 1e-15;
     let v_ok = dot(n, f.v) - lam * gv >= need;
-    let w_ok = dot(n, f.w) - fam.resid - lam * g2.sqrt() * lm - nmax * kappa >= need;
+    // The curvature term: λ_m|g|L_m, or the polarisation bound when it was computed and is smaller.
+    let curv = (lam * g2.sqrt() * lm).min(fam.curv_polar);
+    let w_ok = dot(n, f.w) - fam.resid - curv - nmax * kappa >= need;
     if v_ok && w_ok {
         Some(nmax)
     } else {
@@ -157,30 +182,59 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
 }
 
 /// The coupled cuts of both corners of correspondence (v, v') as LP rows; a corner whose family cannot be built
-/// or verified gives None (the correspondence then contributes its zeroth-order cuts).
-fn coupled_rows(v: V3, ubar: V3, sin_a: f64, dir: &Directional, lm: f64, kappa: f64) -> [Option<(V3, Family)>; 2] {
+/// or verified gives None (the correspondence then contributes its zeroth-order cuts). `kappa` is this
+/// correspondence's rotation remainder; `probe` only matters when an UNSOUND probe is on.
+fn coupled_rows(
+    v: V3,
+    ubar: V3,
+    sin_a: f64,
+    dir: &Directional,
+    lm: f64,
+    kappa: f64,
+    probe: &CoupledProbe,
+) -> [Option<(V3, Family)>; 2] {
+    // UNSOUND probe: no curvature term λ_m|g|L_m in V2 (L_m only enters there and in its estimate below).
+    let lm = if probe.curvature_zero { 0.0 } else { lm };
     let Some(f) = CentreFrame::new(v, scale(ubar, -1.0)) else {
         return [None, None];
     };
     // Estimate the second-order terms at the corner (a, a) of one side (the other side's are similar: the exact
     // check decides), then build both corners with head-room and verify each.
-    let Some(fam0) = f.corner(sin_a, sin_a, 1.0).and_then(|n0| family(&f, n0, dir)) else {
+    let polarised = probe.curvature_polarised;
+    let Some(fam0) = f
+        .corner(sin_a, sin_a, 1.0)
+        .and_then(|n0| family(&f, n0, dir, polarised))
+    else {
         return [None, None];
     };
     let g0 = norm(fam0.g);
     let nm = (1.0 + (fam0.lam_max * g0).powi(2)).sqrt();
     let sa = sin_a + HEADROOM * sin_a * (nm - 1.0) + 1e-14;
-    let sb = sin_a + HEADROOM * (sin_a * (nm - 1.0) + fam0.lam_max * g0 * lm + nm * kappa + fam0.resid) + 1e-14;
-    [1.0, -1.0].map(|side| {
+    let sb_of = |curv: f64| sin_a + HEADROOM * (sin_a * (nm - 1.0) + curv + nm * kappa + fam0.resid) + 1e-14;
+    let sb = sb_of(fam0.lam_max * g0 * lm);
+    let corner = |sb: f64, side: f64| {
         let n = f.corner(sa, sb, side)?;
-        let fam = family(&f, n, dir)?;
+        let fam = Family {
+            eta_zero: probe.eta_zero,
+            ..family(&f, n, dir, polarised)?
+        };
         family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
         Some((n, fam))
-    })
+    };
+    if !polarised {
+        return [1.0, -1.0].map(|side| corner(sb, side));
+    }
+    // The polarised curvature (an experiment): a corner built with its smaller estimate first, else the usual one
+    // (the polarised bound varies faster with the corner than the head-room covers).
+    let sb_polar = sb_of((fam0.lam_max * g0 * lm).min(fam0.curv_polar));
+    [1.0, -1.0].map(|side| corner(sb_polar, side).or_else(|| corner(sb, side)))
 }
 
 /// η = λ_m (X|g·f1| + Y|g·f2|) ≥ |λ(s)(g·dt)| over the box (Lemma 8).
 fn family_eta(fam: &Family, chart: &BoxChart) -> f64 {
+    if fam.eta_zero {
+        return 0.0;
+    }
     fam.lam_max * (chart.hx * dot(fam.g, chart.frame.f1).abs() + chart.hy * dot(fam.g, chart.frame.f2).abs())
 }
 
@@ -367,6 +421,8 @@ pub struct CoupledScratch {
     sources: Vec<RowSource>,
     lp: Lp2,
     pub counters: CoupledCounters,
+    /// UNSOUND diagnostic probes (`probe.rs`); off (the default) in every sound use.
+    pub probe: CoupledProbe,
 }
 impl CoupledScratch {
     pub fn new() -> Self {
@@ -379,6 +435,7 @@ impl CoupledScratch {
             sources: vec![],
             lp: Lp2::new(),
             counters: CoupledCounters::default(),
+            probe: CoupledProbe::default(),
         }
     }
 }
@@ -532,8 +589,9 @@ pub fn test_system(
         }
         let iu = i as usize;
         let ubar = mat_t_vec(rbar, data.vp[iu]);
+        let kappa_i = sc.probe.kappa_of(kappa, data.vp[iu]);
         sc.counters.correspondences += 1;
-        let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa);
+        let [r1, r2] = coupled_rows(data.v[iu], ubar, sin_a, &dir, lm, kappa_i, &sc.probe);
         for (n, fam) in [r1, r2].into_iter().flatten() {
             let src = RowSource::Family(n, fam);
             sc.rows.push(src.row(&bchart));

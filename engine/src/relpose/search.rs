@@ -10,8 +10,9 @@
 use crate::bnb::{cmp_f64, SearchSummary};
 pub use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
-use crate::relpose::coupled::CoupledCounters;
-use crate::relpose::cube_test::{Cuts, TestConfig};
+use crate::relpose::coupled::probe::smallest_cap_centre;
+use crate::relpose::coupled::{CoupledCounters, CoupledProbe};
+use crate::relpose::cube_test::{Cuts, Data, TestConfig};
 use crate::relpose::region::{Extents, Witness};
 
 /// Rounds of lazy exact-hull cuts for the cubes the LP and the coupled test both keep.
@@ -81,6 +82,29 @@ pub struct SearchOptions {
     /// End as soon as the region is decided (`Status::Optimal`, or `Status::Ambiguous` with a witness), with no
     /// bounding pass: the second region stage of `relpose::certify` around the final pose (docs/method.md §8.4).
     pub stop_after_region: bool,
+    /// UNSOUND diagnostic probes of the coupled test (`relpose::coupled::probe`; docs/benchmarks.md, "Unsound
+    /// probes: which coarse term binds"). With any of them on, the search's bounds and statuses are not
+    /// certificates. Off by default; only benchmarks set them (never the CLI or the public API).
+    /// κ_i = κ·sin θ_i (θ_i: the bearing's angle to the centre of the smallest cap of the second-image bearings).
+    pub probe_kappa_sin_theta: bool,
+    /// η = 0 in every coupled row.
+    pub probe_eta_zero: bool,
+    /// The curvature term λ_m|g|L_m of the families' check V2 = 0.
+    pub probe_curvature_zero: bool,
+    /// Sound, an experiment (off): V2's curvature term bounded by polarisation as well (`CoupledProbe`).
+    pub probe_curvature_polarised: bool,
+}
+
+impl SearchOptions {
+    /// The coupled test's probes for `data` (all off unless a probe switch is set).
+    pub fn coupled_probe(&self, data: &Data) -> CoupledProbe {
+        CoupledProbe {
+            kappa_centre: self.probe_kappa_sin_theta.then(|| smallest_cap_centre(&data.vp)),
+            eta_zero: self.probe_eta_zero,
+            curvature_zero: self.probe_curvature_zero,
+            curvature_polarised: self.probe_curvature_polarised,
+        }
+    }
 }
 
 impl Default for SearchOptions {
@@ -117,6 +141,10 @@ impl Default for SearchOptions {
             max_translation_extent: 10f64.to_radians(),
             stop_if_ambiguous: false,
             stop_after_region: false,
+            probe_kappa_sin_theta: false,
+            probe_eta_zero: false,
+            probe_curvature_zero: false,
+            probe_curvature_polarised: false,
         }
     }
 }

@@ -8,7 +8,7 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::{gap_level, BatchReport, Control, CubeProblem, PruneKind, Tested, Verdict};
 use crate::bnb::{cmp_f64, Status};
 use crate::geometry::*;
-use crate::relpose::coupled::{CoupledCounters, CoupledScratch};
+use crate::relpose::coupled::{CoupledCounters, CoupledProbe, CoupledScratch};
 use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::depth_usage::{DepthUsage, RETEST_MAX_N, SPLIT_MIN_HALF, SPLIT_TRIAL};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum_active};
@@ -78,6 +78,8 @@ pub(crate) struct StagedSearch<'a> {
     pub coupled_totals: Arc<Mutex<Vec<CoupledCounters>>>,
     /// The depth of the batch being tested (`begin_batch`).
     pub batch_depth: usize,
+    /// UNSOUND diagnostic probes of the coupled test (`coupled::probe`; off unless a benchmark sets them).
+    pub coupled_probe: CoupledProbe,
     /// The live cubes (settled ones included) when the region was decided without a witness: what a second region
     /// stage at a lower level starts from (`relpose::certify`).
     pub region_frontier: Option<Vec<(V3, f64)>>,
@@ -133,6 +135,7 @@ impl<'a> StagedSearch<'a> {
             depth_usage: DepthUsage::default(),
             coupled_totals: Arc::default(),
             batch_depth: 0,
+            coupled_probe: opts.coupled_probe(data),
             region_frontier: None,
             start_cubes: None,
         }
@@ -302,9 +305,11 @@ impl CubeProblem for StagedSearch<'_> {
     type Kept = KeptInfo;
 
     fn scratch(&self) -> Self::Scratch {
+        let mut cs = CoupledScratch::new();
+        cs.probe = self.coupled_probe;
         WorkerScratch {
             s: Scratch::new(),
-            cs: CoupledScratch::new(),
+            cs,
             totals: Arc::clone(&self.coupled_totals),
             depth: self.batch_depth,
         }

@@ -42,6 +42,9 @@ fn never_prunes_at_the_sampled_minimum_of_a_cube() {
         ..test_config_for(&SearchOptions::default())
     };
     let mut cs = CoupledScratch::new();
+    // V2's curvature bounded by polarisation too (`CoupledProbe::curvature_polarised`, sound, an experiment).
+    let mut cs_polar = CoupledScratch::new();
+    cs_polar.probe.curvature_polarised = true;
     let mut s = crate::relpose::cube_test::Scratch::new();
     let (mut cases, mut pruned_below) = (0, 0);
     for case in 0..240 {
@@ -57,6 +60,10 @@ fn never_prunes_at_the_sampled_minimum_of_a_cube() {
         assert!(
             !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs),
             "case {case}: pruned at a sampled cost {level}"
+        );
+        assert!(
+            !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs_polar),
+            "case {case}: the polarised test pruned at a sampled cost {level}"
         );
         // The shorter system the search tries first (`coupled_early`; 12 here, so that the 20- and
         // 60-point scenes have one): its own box and rows.
@@ -134,4 +141,74 @@ fn prefix_rows_alone_never_prune_at_the_sampled_minimum_of_a_large_cube() {
     // validity terms, ~1.5·half², fail at a small level); on sacre_coeur's pairs at π/64 the rows prune 66 % of
     // what the LP keeps. Not vacuous is what is checked here.
     assert!(pruned_below > 0, "the test is not challenging the bound");
+}
+
+/// V2's curvature term by polarisation (`CoupledProbe::curvature_polarised`): on random families of random cubes
+/// (half-sides 1e-3…0.2), −λ(s)·g·L(σs) never exceeds it at the box's vertices and at random s, with
+/// L(δ) = w̄ × Kᵀδ computed directly; it is printed against today's λ_m|g|L_m.
+#[test]
+fn polarised_curvature_bounds_the_family_product() {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(79);
+    let (mut families, mut ratio_sum, mut ratio_max) = (0, 0.0, 0.0f64);
+    for case in 0..3000 {
+        let centre = [
+            rng.gen_range(-3.0..3.0) / 1.8,
+            rng.gen_range(-3.0..3.0) / 1.8,
+            rng.gen_range(-3.0..3.0) / 1.8,
+        ];
+        let half = 10f64.powf(rng.gen_range(-3.0..-0.7));
+        let bd = CubeRotationBound::new(centre, half, true);
+        let rbar = rotation_from_rotvec(centre);
+        let dir = Directional::new(&bd, &rbar);
+        let lm = dir.sigma * (0..3).map(|r| norm(dir.k[r])).sum::<f64>();
+        let v = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 1.0]);
+        let w = normalize(axpy(
+            rng.gen_range(0.02..1.0),
+            normalize([rng.gen_range(-1.0..1.0), 1.0, 0.3]),
+            v,
+        ));
+        let Some(f) = CentreFrame::new(v, w) else { continue };
+        let sin_a = rng.gen_range(1e-4..0.2) * f.sin_g;
+        for side in [1.0, -1.0] {
+            let Some(n) = f.corner(sin_a, sin_a, side) else {
+                continue;
+            };
+            let Some(fam) = family(&f, n, &dir, true) else { continue };
+            for k in 0..40 {
+                let s: V3 = if k < 8 {
+                    [
+                        if k & 1 == 0 { -1.0 } else { 1.0 },
+                        if k & 2 == 0 { -1.0 } else { 1.0 },
+                        if k & 4 == 0 { -1.0 } else { 1.0 },
+                    ]
+                } else {
+                    [
+                        rng.gen_range(-1.0..1.0),
+                        rng.gen_range(-1.0..1.0),
+                        rng.gen_range(-1.0..1.0),
+                    ]
+                };
+                let delta = scale(s, dir.sigma);
+                let l = cross(f.w, mat_t_vec(&dir.k, delta));
+                let product = dot(s, fam.ell) * dot(fam.g, l);
+                assert!(
+                    -product <= fam.curv_polar,
+                    "case {case}: −λ(s)g·L = {} above the polarised bound {}",
+                    -product,
+                    fam.curv_polar
+                );
+            }
+            let today = fam.lam_max * norm(fam.g) * lm;
+            families += 1;
+            ratio_sum += fam.curv_polar / today;
+            ratio_max = ratio_max.max(fam.curv_polar / today);
+        }
+    }
+    eprintln!(
+        "{families} families: polarised / λ_m|g|L_m mean {:.3}, max {:.3}",
+        ratio_sum / families as f64,
+        ratio_max
+    );
+    assert!(families > 3000);
 }
