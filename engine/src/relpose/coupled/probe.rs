@@ -125,4 +125,68 @@ mod tests {
         let off = CoupledProbe::default();
         assert_eq!(off.kappa_of(0.25, [0.0, 0.6, 0.8]), 0.25);
     }
+
+    /// The lemma behind R1 (../shared/docs/coarse-bounds.md §3): for a rotation Q with unit quaternion (w, q) and
+    /// a unit c, with a = −2|q × c|² (= −2|q|² sin²β), v = 2(q·c)(c × q) and ζ = 2wq + v, every unit p has
+    /// Q p = (1 + a) p + ζ × p + e(p) with |e(p)| ≤ 2|q|²·|p − (p·c)c|, and |v| ≤ |q|². Random Q (angles up to
+    /// 2 rad, and small ones), c and p, also p near ±c; the bound is reached (ratio → 1).
+    #[test]
+    fn common_mode_free_rotation_remainder_lemma() {
+        let mut rng = ChaCha8Rng::seed_from_u64(32);
+        let unit = |rng: &mut ChaCha8Rng| loop {
+            let x = [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ];
+            let n = norm(x);
+            if n > 0.1 && n <= 1.0 {
+                return scale(x, 1.0 / n);
+            }
+        };
+        let mut worst: f64 = 0.0;
+        for k in 0..200_000 {
+            let axis = unit(&mut rng);
+            let angle = if k % 4 == 0 {
+                10f64.powf(rng.gen_range(-4.0..-1.0))
+            } else {
+                rng.gen_range(0.0..2.0)
+            };
+            let (w, q) = ((0.5 * angle).cos(), scale(axis, (0.5 * angle).sin()));
+            let rot = rotation_from_rotvec(scale(axis, angle));
+            let c = unit(&mut rng);
+            let p = match k % 5 {
+                // Near the cap's centre (small θ), where the bound is small.
+                0 => normalize(axpy(10f64.powf(rng.gen_range(-6.0..-1.0)), unit(&mut rng), c)),
+                1 => normalize(axpy(
+                    10f64.powf(rng.gen_range(-6.0..-1.0)),
+                    unit(&mut rng),
+                    scale(c, -1.0),
+                )),
+                _ => unit(&mut rng),
+            };
+            let qp = mat_vec(&rot, p);
+            // The quaternion convention of rotation_from_rotvec: Q p = p + 2w q × p + 2 q × (q × p).
+            let by_quat = add(add(p, scale(cross(q, p), 2.0 * w)), scale(cross(q, cross(q, p)), 2.0));
+            assert!(norm(sub(qp, by_quat)) < 1e-12);
+            let qxc = cross(q, c);
+            let a = -2.0 * dot(qxc, qxc);
+            let v = scale(cross(c, q), 2.0 * dot(q, c));
+            assert!(norm(v) <= dot(q, q) * (1.0 + 1e-12) + 1e-300);
+            let zeta = add(scale(q, 2.0 * w), v);
+            let e = sub(sub(qp, scale(p, 1.0 + a)), cross(zeta, p));
+            let across = norm(sub(p, scale(c, dot(p, c))));
+            let bound = 2.0 * dot(q, q) * across;
+            assert!(
+                norm(e) <= bound * (1.0 + 1e-9) + 1e-15,
+                "k {k}: |e| = {} > {bound} (angle {angle})",
+                norm(e)
+            );
+            if bound > 1e-6 {
+                worst = worst.max(norm(e) / bound);
+            }
+        }
+        eprintln!("largest |e| / bound: {worst}");
+        assert!(worst > 0.99, "the bound is not tight: {worst}");
+    }
 }
