@@ -41,6 +41,8 @@ logger = logging.getLogger("certinit")
 MAD_TO_SIGMA = 1.4826
 #: correspondences within this share of L at a pulled-back pose are the boundary polish's constraints
 ACTIVE_SHARE = 0.5
+#: forward-difference step of the penalty rows' Jacobian (radians; ~√ε of the chart's unit)
+FD_STEP = 1.5e-8
 #: weights of the boundary polish's penalty on errors above L, one least-squares run each
 PENALTY_WEIGHTS = (1e2, 1e4, 1e6)
 #: bearings further than this from the optical axis (fisheye, 360° cameras) have no image-plane residual
@@ -48,8 +50,8 @@ MAX_PLANE_ANGLE_DEG = 75.0
 #: degrees of freedom of the fitted noise model are kept in [1, MAX_DOF]: 1 is the Cauchy law; above ~100 the t law
 #: is Gaussian to within the precision any pair's residuals can tell
 MIN_DOF, MAX_DOF = 1.0, 1000.0
-#: iterations of the pull-back bisection along the geodesic (2⁻⁴⁰ of the way: far below any keypoint precision)
-PULL_BACK_STEPS = 40
+#: iterations of the pull-back bisection along the geodesic (2⁻³⁰ of the way: far below any keypoint precision)
+PULL_BACK_STEPS = 30
 #: ``RefinedPose.start`` when no refinement beat the L∞ pose itself
 UNREFINED = "none"
 
@@ -215,6 +217,63 @@ class _Chart:
         c = c / np.linalg.norm(c)
         return R, -R @ c
 
+    def sampson_jacobian(self, x: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
+        """(N, 5) derivatives of :func:`sampson_residuals` at ``pose(x)`` with respect to x, in closed form.
+
+        With R(x) = exp(ω)R₀, a step dω moves R by [φ]×R, φ = J_l(ω)dω (the left Jacobian of SO(3)); the centre
+        c = v/|v|, v = c₀ + a b₁ + b b₂, moves by dc = (I − ccᵀ)(b₁da + b₂db)/|v|. Then t = −Rc moves by
+        dt = [Rc]×φ − R dc and E = [t]×R by dE = [dt]×R + [t]×[φ]×R. The Sampson residual r = x₂ᵀEx₁/d,
+        d² = (Ex₁)₁² + (Ex₁)₂² + (Eᵀx₂)₁² + (Eᵀx₂)₂², moves by dr = (x₂ᵀdEx₁ − r dd)/d with
+        dd = ((Ex₁)₁(dEx₁)₁ + (Ex₁)₂(dEx₁)₂ + (Eᵀx₂)₁(dEᵀx₂)₁ + (Eᵀx₂)₂(dEᵀx₂)₂)/d."""
+        w = np.asarray(x[:3], float)
+        R, t = self.pose(x)
+        v = self.c + x[3] * self.b1 + x[4] * self.b2
+        nv = float(np.linalg.norm(v))
+        c = v / nv
+        P = (np.eye(3) - np.outer(c, c)) / nv
+        E = _skew(t) @ R
+        x1 = rays1 / rays1[:, 2:3]
+        x2 = rays2 / rays2[:, 2:3]
+        Ex1 = x1 @ E.T
+        Etx2 = x2 @ E
+        num = np.einsum("ij,ij->i", x2, Ex1)
+        d = np.sqrt(Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2)
+        d = np.maximum(d, 1e-300)
+        r = num / d
+        Jl = _left_jacobian(w)
+        Rc = R @ c
+        cols = []
+        for k in range(5):
+            if k < 3:
+                phi = Jl[:, k]
+                dR = _skew(phi) @ R
+                dt = np.cross(Rc, phi)
+            else:
+                dc = P @ (self.b1 if k == 3 else self.b2)
+                dR = np.zeros((3, 3))
+                dt = -R @ dc
+            dE = _skew(dt) @ R + _skew(t) @ dR
+            dEx1 = x1 @ dE.T  # rows dE x₁
+            dEtx2 = x2 @ dE  # rows dEᵀ x₂
+            dnum = np.einsum("ij,ij->i", x2, dEx1)
+            dd = (Ex1[:, 0] * dEx1[:, 0] + Ex1[:, 1] * dEx1[:, 1] + Etx2[:, 0] * dEtx2[:, 0]
+                  + Etx2[:, 1] * dEtx2[:, 1]) / d
+            cols.append((dnum - r * dd) / d)
+        return np.stack(cols, axis=1)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _left_jacobian(w: np.ndarray) -> np.ndarray:
+    """J_l(ω) = I + (1 − cos θ)/θ² [ω]× + (θ − sin θ)/θ³ [ω]×², θ = |ω| (series below 1e-6)."""
+    th = float(np.linalg.norm(w))
+    K = _skew(w)
+    if th < 1e-6:
+        return np.eye(3) + 0.5 * K + K @ K / 6.0
+    return np.eye(3) + (1 - math.cos(th)) / th ** 2 * K + (th - math.sin(th)) / th ** 3 * (K @ K)
+
 
 def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
                    noise: Optional[NoiseModel], plane: bool) -> Tuple[np.ndarray, np.ndarray]:
@@ -227,8 +286,11 @@ def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.nd
     def fun(x: np.ndarray) -> np.ndarray:
         return residuals(*chart.pose(x), rays1, rays2, plane)
 
+    def jac(x: np.ndarray) -> np.ndarray:
+        return chart.sampson_jacobian(x, rays1, rays2)
+
     kw: dict = {"loss": "linear"} if noise is None else {"loss": noise.scipy_loss, "f_scale": noise.scale_rad}
-    res = least_squares(fun, np.zeros(5), method="trf", x_scale=1.0, **kw)
+    res = least_squares(fun, np.zeros(5), jac=jac if plane else "2-point", method="trf", x_scale=1.0, **kw)
     return chart.pose(res.x)
 
 
@@ -250,17 +312,26 @@ def _geodesic(R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
 def _pull_back(rays1: np.ndarray, rays2: np.ndarray, R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
                level_rad: float) -> Tuple[np.ndarray, np.ndarray]:
     """The furthest pose along the geodesic from the feasible (R0, t0) towards (R1, t1) found at exact error ≤ L
-    (bisection; the error need not be monotone along the path, so only poses checked feasible are returned)."""
-    lo, hi = 0.0, 1.0
-    best = (R0, t0)
-    for _ in range(PULL_BACK_STEPS):
-        mid = 0.5 * (lo + hi)
-        P = _geodesic(R0, t0, R1, t1, mid)
-        if float(np.max(exact_errors(*P, rays1, rays2))) <= level_rad:
-            lo, best = mid, P
-        else:
-            hi = mid
-    return best
+    (bisection; the error need not be monotone along the path, so only poses checked feasible are returned). The
+    bisection watches the correspondences within ``ACTIVE_SHARE`` of L at either end (the others are far from L all
+    along such short paths), and its result is checked against every one; if that check fails, it runs again on
+    all of them."""
+    e0, e1 = exact_errors(R0, t0, rays1, rays2), exact_errors(R1, t1, rays1, rays2)
+    watch = np.flatnonzero((e0 >= ACTIVE_SHARE * level_rad) | (e1 >= ACTIVE_SHARE * level_rad))
+    for idx in (watch, None):
+        r1, r2 = (rays1, rays2) if idx is None else (rays1[idx], rays2[idx])
+        lo, hi = 0.0, 1.0
+        best = (R0, t0)
+        for _ in range(PULL_BACK_STEPS):
+            mid = 0.5 * (lo + hi)
+            P = _geodesic(R0, t0, R1, t1, mid)
+            if r1.shape[0] == 0 or float(np.max(exact_errors(*P, r1, r2))) <= level_rad:
+                lo, best = mid, P
+            else:
+                hi = mid
+        if idx is None or float(np.max(exact_errors(*best, rays1, rays2))) <= level_rad:
+            return best
+    return R0, t0  # not reached: the full-set pass returns
 
 
 def _polish_on_boundary(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray, level_rad: float,
@@ -289,12 +360,25 @@ def _polish_on_boundary(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: 
             over = np.maximum(exact_errors(Rx, tx, r1a, r2a) - level_rad, 0.0)
             return np.concatenate([residuals(Rx, tx, rays1, rays2, plane), math.sqrt(w) * over])
 
+        def jac(x: np.ndarray, chart: _Chart = chart, w: float = w) -> np.ndarray:
+            # the residuals' Jacobian in closed form, the penalty rows' by forward differences (few rows)
+            top = chart.sampson_jacobian(x, rays1, rays2)
+            base = exact_errors(*chart.pose(x), r1a, r2a)
+            low = np.empty((active.size, 5))
+            for k in range(5):
+                xk = x.copy()
+                xk[k] += FD_STEP
+                low[:, k] = (exact_errors(*chart.pose(xk), r1a, r2a) - base) / FD_STEP
+            low *= math.sqrt(w) * (base > level_rad)[:, None]
+            return np.vstack([top, low])
+
         def loss(z: np.ndarray) -> np.ndarray:
             out = np.vstack([z, np.ones_like(z), np.zeros_like(z)])  # the penalty rows: plain squares
             out[:, :n] = noise.scipy_loss(z[:n])
             return out
 
-        res = least_squares(fun, np.zeros(5), method="trf", loss=loss, f_scale=noise.scale_rad)
+        res = least_squares(fun, np.zeros(5), jac=jac if plane else "2-point", method="trf", loss=loss,
+                            f_scale=noise.scale_rad)
         Rc, tc = chart.pose(res.x)
     if not float(np.max(exact_errors(Rc, tc, rays1, rays2))) <= level_rad:
         Rc, tc = _pull_back(rays1, rays2, R, t, Rc, tc, level_rad)
