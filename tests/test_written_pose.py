@@ -238,3 +238,35 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
     assert certs[same]["written_pose"] == "colmap" and certs[same]["geometry_certified"] == 1
     assert certs[same]["geometry_written"] == 0
     assert [r for r in table_rows(db) if r[1] == same] == kept_row
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sampson_jacobian_matches_central_differences_of_the_independent_formula(seed):
+    """The refinement's closed-form Jacobian against central differences of this file's own Sampson formula, at a
+    chart point away from the origin (the left Jacobian of SO(3) matters there)."""
+    from certinit.refined_pose import _Chart
+    p = perspective_pair(40, noise_px=1.0, seed=200 + seed)
+    rng = np.random.default_rng(seed)
+    chart = _Chart(p.R, p.t_unit)
+    x = rng.normal(scale=0.05, size=5)
+    J = chart.sampson_jacobian(x, p.rays1, p.rays2)
+    h = 1e-6
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = h
+        Rp, tp = chart.pose(x + e)
+        Rm, tm = chart.pose(x - e)
+        num = (sampson_independent(Rp, tp, p.rays1, p.rays2) - sampson_independent(Rm, tm, p.rays1, p.rays2)) / (2 * h)
+        np.testing.assert_allclose(J[:, k], num, rtol=1e-5, atol=1e-8)
+
+
+def test_refinement_is_reproducible_within_one_process():
+    """Bit-for-bit the same refined pose from the same inputs, also after other refinements ran in between (the
+    written row must not depend on what ran before it)."""
+    p = perspective_pair(60, fov_deg=60, focal_px=800, noise_px=1.0, seed=7)
+    first = certinit.certify_relative_pose(p.rays1, p.rays2, max_error_rad=4 / 800, time_limit_s=30).refined
+    for s in range(3):
+        q = perspective_pair(60, fov_deg=60, focal_px=800, noise_px=1.0, seed=20 + s)
+        certinit.certify_relative_pose(q.rays1, q.rays2, max_error_rad=4 / 800, time_limit_s=30)
+    again = certinit.certify_relative_pose(p.rays1, p.rays2, max_error_rad=4 / 800, time_limit_s=30).refined
+    assert np.array_equal(first.rotation, again.rotation) and np.array_equal(first.translation, again.translation)
