@@ -8,6 +8,7 @@ import logging
 from .errors import CertinitError, InputError, TooFewCorrespondencesError
 from .certificate import CertificateStatus, CoupledTestStats, PhaseStats, SearchStats
 from .relative_pose import RelativePoseCertificate, certify_relative_pose
+from .refined_pose import NoiseModel, PoseCost, RefinedPose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
 from .colmap_io import (DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings,
@@ -39,6 +40,9 @@ __all__ = [
     "SearchStats",
     "CoupledTestStats",
     "certify_relative_pose",
+    "RefinedPose",
+    "PoseCost",
+    "NoiseModel",
     "CameraPoseCertificate",
     "certify_camera_pose",
     "camera_pose_errors",
