@@ -14,12 +14,24 @@ search or cube test releases the GIL.
 
 from typing import Literal, Optional, final
 
+from typing_extensions import disjoint_base
+
 import numpy as np
 import numpy.typing as npt
 
 _F64 = npt.NDArray[np.float64]
 
-EngineStatus = Literal[
+__all__ = [
+    "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult", "CameraPoseResult", "certify",
+    "exact_errors", "fixed_rotation_optimum", "lp2_feasible", "lens_cuts", "hull_contains", "rotation_radius",
+    "cube_feasible", "certify_camera_pose", "camera_pose_errors", "camera_cube_test", "camera_fixed_rotation_optimum",
+    "__engine_version__",
+]
+
+__engine_version__: str
+"""The engine crate's version (engine/Cargo.toml)."""
+
+_EngineStatus = Literal[
     "unsolved", "optimal", "time_limit", "cube_limit", "resolution_limit", "inconsistent", "ambiguous",
     "numerical_error",
 ]
@@ -135,6 +147,7 @@ class Region:
     def witness(self) -> Optional[Witness]:
         """A pose of error ≤ L beyond a threshold (ambiguity), or None."""
 
+@disjoint_base
 class SearchResult:
     """The fields both certifiers return (the shared branch-and-bound result); the base of
     :class:`RelativePoseResult` and :class:`CameraPoseResult`."""
@@ -149,7 +162,7 @@ class SearchResult:
     def lower(self) -> float:
         """Certified lower bound on the optimum, radians."""
     @property
-    def status(self) -> EngineStatus: ...
+    def status(self) -> _EngineStatus: ...
     @property
     def errors(self) -> _F64:
         """(N,) exact per-correspondence (per-point) errors of the returned pose, radians."""
