@@ -91,11 +91,34 @@ def test_eta_and_rate():
     assert format_duration(65) == "1 min 05 s" and format_duration(None) == "?"
 
 
+#: the CLI with every pair after the first held until SIGINT arrives (at most 60 s): an interrupt test whose run
+#: cannot end before the signal lands, on any machine (6 small pairs finish at 10 pairs/s otherwise)
+HELD_CLI = """
+import signal, sys, threading
+import certinit.project as project
+arrived, calls, certify_pair = threading.Event(), [], project.certify_pair
+def on_sigint(signum, frame):
+    arrived.set()
+    raise KeyboardInterrupt
+signal.signal(signal.SIGINT, on_sigint)
+def held(*args, **kw):
+    calls.append(1)
+    if len(calls) > 1:
+        arrived.wait(60)
+    return certify_pair(*args, **kw)
+project.certify_pair = held
+from certinit_cli.main import main
+sys.exit(main())
+"""
+
+
 def _run_on_a_terminal(args, interrupt_after: str = "", timeout: float = 120.0):
     """Run the CLI with stderr on a pseudo-terminal; returns (exit code, everything written to it). With
-    ``interrupt_after``, send SIGINT once that text has appeared."""
+    ``interrupt_after``, send SIGINT once that text has appeared; the pairs after the first then wait for it
+    (:data:`HELD_CLI`)."""
     master, slave = pty.openpty()
-    cmd = [sys.executable, "-c", "import sys; from certinit_cli.main import main; sys.exit(main())"]
+    code = HELD_CLI if interrupt_after else "import sys; from certinit_cli.main import main; sys.exit(main())"
+    cmd = [sys.executable, "-c", code]
     p = subprocess.Popen(cmd + [str(a) for a in args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=slave, close_fds=True)
     os.close(slave)
