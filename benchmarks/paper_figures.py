@@ -47,11 +47,10 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import certinit  # the installed package (an ordinary or an editable install): never the source tree, which has no _core
+from certinit.synthetic import make_problem
 
-import certinit  # noqa: E402
-from certinit.synthetic import make_problem  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 SHARED = ROOT.parent / "shared"
 PAPER_NOTRE_DAME_S = {29: 7.0, 794: 16.0, 6572: 6 * 60 + 21.0}
