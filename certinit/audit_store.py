@@ -4,7 +4,7 @@ One row per audited item, keyed by ``(kind, item_id)``: ``kind = 'pair'`` with `
 (stored order ``image_id1 < image_id2``), or ``kind = 'image'`` with ``item_id`` = the image id. Re-auditing an
 item replaces its row. COLMAP's own tables are never touched.
 
-Writes go through :func:`certinit.database_writer._write_transaction` (one ``BEGIN IMMEDIATE`` … ``COMMIT`` per
+Writes go through :func:`certinit.database_writer.write_transaction` (one ``BEGIN IMMEDIATE`` … ``COMMIT`` per
 batch on Python's ``sqlite3``, ``ROLLBACK`` on any error) and happen only while no ``pycolmap.Database`` is open on
 the file in this process (pycolmap bundles its own SQLite; see ``pycolmap-4.2-notes.md`` §2).
 """
@@ -89,9 +89,9 @@ def write_audit_rows(path: str, rows: Sequence[Dict[str, Any]], *, timeout_s: fl
     transaction: all or nothing. Returns the number of rows written."""
     if not rows:
         return 0
-    now = dbw._now()
+    now = dbw.utc_now()
     ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore
-    with dbw._write_transaction(path, timeout_s, "audit write") as con:
+    with dbw.write_transaction(path, timeout_s, "audit write") as con:
         _create_table(con)
         for r in rows:
             r = dict(r)
@@ -110,7 +110,7 @@ def read_audit(path: str) -> List[Dict[str, Any]]:
     check_database(path, for_writing=False)
     con = dbw.connect(path, readonly=True)
     try:
-        if not dbw._table_exists(con, AUDIT_TABLE):
+        if not dbw.table_exists(con, AUDIT_TABLE):
             return []
         con.row_factory = sqlite3.Row
         return [dict(r) for r in con.execute(

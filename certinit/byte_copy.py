@@ -16,7 +16,7 @@ import shutil
 import sqlite3
 from itertools import zip_longest
 
-from .db_access import _has_live_journal, connect_read
+from .db_access import has_live_journal, connect_read
 
 logger = logging.getLogger("certinit")
 
@@ -42,7 +42,7 @@ def ensure_byte_copy(path: str) -> None:
             return
     finally:
         con.close()
-    if _has_live_journal(path):
+    if has_live_journal(path):
         logger.debug("%s: not keeping a byte copy (the file has a live journal)", path)
         return
     dst = copy_path(path)
@@ -87,7 +87,7 @@ def restore_bytes(path: str) -> bool:
     src = copy_path(path)
     if not os.path.exists(src):
         return False
-    if _has_live_journal(path):
+    if has_live_journal(path):
         logger.warning("%s: another process has the database open; rows restored, %s kept", path, src)
         return False
     if not _same_content(path, src):

@@ -236,7 +236,7 @@ def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sql
     return con
 
 
-def _table_exists(con: sqlite3.Connection, name: str) -> bool:
+def table_exists(con: sqlite3.Connection, name: str) -> bool:
     return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name=?", (name,)).fetchone() is not None
 
 
@@ -268,7 +268,7 @@ def read_state(path: str) -> Tuple[Dict[int, Dict[str, Any]], Dict[int, str]]:
     con = connect(path, readonly=True)
     try:
         certs: Dict[int, Dict[str, Any]] = {}
-        if _table_exists(con, CERT_TABLE):
+        if table_exists(con, CERT_TABLE):
             con.row_factory = sqlite3.Row
             for r in con.execute(f"SELECT * FROM {CERT_TABLE}"):
                 certs[int(r["pair_id"])] = dict(r)
@@ -308,7 +308,7 @@ def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarra
     con = connect(path, readonly=True)
     out: Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
     try:
-        if not (_table_exists(con, BACKUP_TABLE) and _table_exists(con, CERT_TABLE)):
+        if not (table_exists(con, BACKUP_TABLE) and table_exists(con, CERT_TABLE)):
             return out
         rows = con.execute(f"SELECT b.pair_id, b.qvec, b.tvec FROM {BACKUP_TABLE} b JOIN {CERT_TABLE} c "
                            "ON b.pair_id = c.pair_id WHERE c.geometry_written = 1").fetchall()
@@ -352,12 +352,12 @@ class PairWrite:
     geometry: Optional[GeometryRow] = None
 
 
-def _now() -> str:
+def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 @contextlib.contextmanager
-def _write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
+def write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
     """One ``BEGIN IMMEDIATE`` transaction on its own connection: COMMIT when the block ends, ROLLBACK on any
     error. SQLite errors become one line (:func:`certinit.db_access.sqlite_error`: locked 3, storage 4, else 2)."""
     con = connect(path, timeout_s=timeout_s)
@@ -411,12 +411,12 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
         return 0
     n_geo = 0
     ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/byte_copy.py)
-    with _write_transaction(path, timeout_s, "write") as con:
+    with write_transaction(path, timeout_s, "write") as con:
         _create_tables(con)
         tvg_cols = _tvg_columns(con)
         data_cols = [c for c in tvg_cols if c != "pair_id"]
         qdata = ", ".join(f'"{c}"' for c in data_cols)
-        now = _now()
+        now = utc_now()
         for w in writes:
             cert = dict(w.cert)
             pid = int(cert["pair_id"])
@@ -488,9 +488,9 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> R
     Returns a :class:`RestoreResult` (rows restored, tables dropped, whether the bytes came back)."""
     check_database(path, for_writing=True)
     dropped: List[str] = []
-    with _write_transaction(path, timeout_s, "restore") as con:
+    with write_transaction(path, timeout_s, "restore") as con:
         n = 0
-        if _table_exists(con, BACKUP_TABLE):
+        if table_exists(con, BACKUP_TABLE):
             tvg_cols = _tvg_columns(con)
             bk_cols = {r[1] for r in con.execute(f"PRAGMA table_info({BACKUP_TABLE})")}
             data_cols = [c for c in tvg_cols if c != "pair_id"]
@@ -511,13 +511,13 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> R
                 n += 1
             con.execute(f"DROP TABLE {BACKUP_TABLE}")
             dropped.append(BACKUP_TABLE)
-        if _table_exists(con, CERT_TABLE):
+        if table_exists(con, CERT_TABLE):
             con.execute(f"DROP TABLE {CERT_TABLE}")
             dropped.append(CERT_TABLE)
-        if not keep_audit and _table_exists(con, AUDIT_TABLE):
+        if not keep_audit and table_exists(con, AUDIT_TABLE):
             con.execute(f"DROP TABLE {AUDIT_TABLE}")
             dropped.append(AUDIT_TABLE)
-        audit_kept = _table_exists(con, AUDIT_TABLE)
+        audit_kept = table_exists(con, AUDIT_TABLE)
     restored_bytes = not audit_kept and restore_bytes(path)
     if restored_bytes:
         logger.debug("%s: byte copy put back, the file is as before certinit's first write", path)

@@ -42,7 +42,7 @@ def is_writable(path: str) -> bool:
     return os.access(path, os.W_OK) and os.access(d, os.W_OK | os.X_OK)
 
 
-def _has_live_journal(path: str) -> bool:
+def has_live_journal(path: str) -> bool:
     """A non-empty ``-wal`` or ``-journal`` beside the file: committed or hot data that ``immutable=1`` would
     not see."""
     for suffix in ("-wal", "-journal"):
@@ -58,7 +58,7 @@ def read_uri(path: str) -> str:
     """The SQLite URI :func:`connect_read` opens (see the module docstring)."""
     if is_writable(path):
         return file_uri(path, "mode=rw")
-    if _has_live_journal(path):
+    if has_live_journal(path):
         return file_uri(path, "mode=ro")
     return file_uri(path, "immutable=1")
 
