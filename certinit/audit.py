@@ -56,7 +56,7 @@ import numpy as np
 
 from . import audit_store
 from ._version import __version__
-from .audit_item import (BUCKET_NAMES, BUCKETS, ENGINE_STATUSES, IMAGE, MIN_CAMERA_POSE_OBSERVATIONS, PAIR,
+from .audit_item import (BUCKET_NAMES, BUCKETS, AUDITED_STATUSES, IMAGE, MIN_CAMERA_POSE_OBSERVATIONS, PAIR,
                          AuditItem, AuditSettings, audit_image, audit_pair, bucket_of)
 from .audit_model import (ModelError, SelectionSpec, _match_model_to_database, _select_images, _select_pairs,
                           image_observations, load_model, parse_images_spec, parse_pairs_spec)
@@ -68,7 +68,7 @@ from .colmap_io import (BearingCache, ColmapProject, check_database, image_ids_f
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
 
 __all__ = [
-    "PAIR", "IMAGE", "BUCKETS", "BUCKET_NAMES", "ENGINE_STATUSES", "MIN_CAMERA_POSE_OBSERVATIONS",
+    "PAIR", "IMAGE", "BUCKETS", "BUCKET_NAMES", "AUDITED_STATUSES", "MIN_CAMERA_POSE_OBSERVATIONS",
     "AuditSettings", "AuditItem", "AuditProgress", "AuditResult", "bucket_of",
     "relative_pose_error", "camera_pose_errors", "best_error_with_rotation", "rotation_region_verdict",
     "camera_rotation_region_verdict",

@@ -30,7 +30,7 @@ BUCKETS = (("within_1pct", 1.01), ("within_10pct", 1.10), ("within_2x", 2.0))
 BUCKET_NAMES = ("within_1pct", "within_10pct", "within_2x", "above_2x", "not_audited")
 #: statuses of an audited item: the certificate reached its gap or a limit ended it (valid bounds to compare the
 #: model with); from :class:`~certinit.certificate.CertificateStatus`
-ENGINE_STATUSES = tuple(s.name for s in CertificateStatus if s.gap_reached or s.is_limit)
+AUDITED_STATUSES = tuple(s.name for s in CertificateStatus if s.gap_reached or s.is_limit)
 MIN_CAMERA_POSE_OBSERVATIONS = 4
 
 
@@ -100,7 +100,7 @@ class AuditItem(BoundsInPixels):
 
     @property
     def audited(self) -> bool:
-        return self.status in ENGINE_STATUSES and self.model_error_rad is not None
+        return self.status in AUDITED_STATUSES and self.model_error_rad is not None
 
     @property
     def excess_rad(self) -> Optional[float]:

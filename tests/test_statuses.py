@@ -15,5 +15,5 @@ def test_status_lists_come_from_the_enum():
     assert dbw.FINAL_STATUSES == tuple(s.name for s in CertificateStatus if s.is_final)
     assert dbw.ALL_STATUSES == dbw.ENGINE_STATUSES + ("SKIPPED", "FAILED")
     # the audit compares a model with certificates that reached their gap or stopped at a limit
-    assert audit.ENGINE_STATUSES == ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+    assert audit.AUDITED_STATUSES == ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
     assert not any(s.is_final and s.is_limit for s in CertificateStatus)
