@@ -21,7 +21,8 @@ from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, 
                         pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
 from .pairs import PairSpec, resolve_image
-from .project import CertifySettings, certify_correspondences, pair_focal_px, use_colmaps_own_poses
+from .project import (CertifySettings, certify_correspondences, pair_focal_px, refine_pair,
+                      use_colmaps_own_poses)
 from .rotations import matrix_from_quat_wxyz
 
 logger = logging.getLogger("certinit")
@@ -149,7 +150,12 @@ class InitialPairChoice:
 # --------------------------------------------------------------------------------------
 def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal_px: float,
                        threads: Optional[int]):
-    return certify_correspondences(pc, settings, focal_px=focal_px, threads=threads)
+    # refined only where the pose can seed the map (an OPTIMAL candidate): the refinement costs up to a few tenths
+    # of a second a pair, and AMBIGUOUS or INCONSISTENT candidates are rejected anyway
+    cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
+    if settings.refine and cert.status.name == "OPTIMAL":
+        cert = refine_pair(cert, pc)
+    return cert
 
 
 def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: np.ndarray) -> None:

@@ -342,9 +342,11 @@ def pair_focal_px(project: ColmapProject, image_id1: int, image_id2: int) -> flo
 
 
 def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
-                            threads: Optional[int]):
+                            threads: Optional[int], refine: Optional[bool] = None):
     """The certificate of one pair's correspondences under ``settings``: RANSAC start, τ and the region
-    thresholds converted at the pair's focal length (pixels → radians). Raises the API's input errors."""
+    thresholds converted at the pair's focal length (pixels → radians). ``refine`` (default ``settings.refine``):
+    also the refined pose, started from the row's stored one too (:func:`refine_pair`). Raises the API's input
+    errors."""
     from .relative_pose import certify_relative_pose, ransac_relative_pose
 
     import pycolmap
@@ -359,7 +361,19 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
         max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
         max_rotation_extent_deg=settings.max_rotation_extent_deg,
         max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
-        refine=settings.refine, refine_from=stored)
+        refine=settings.refine if refine is None else refine, refine_from=stored)
+
+
+def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:
+    """``cert`` with its refined pose (:func:`certinit.relative_pose.refine_certificate`), started from the row's
+    stored pose too."""
+    import pycolmap
+
+    from .relative_pose import refine_certificate
+
+    stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
+                                                                 pc.stored_pose[1])]
+    return refine_certificate(cert, pc.rays1, pc.rays2, refine_from=stored)
 
 
 def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
@@ -382,7 +396,9 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         return res
     try:
         res.max_error_px = settings.max_error_px
-        cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads)
+        # the refinement only where the write policy may write the pose: it costs up to a few tenths of a second
+        # a pair, and AMBIGUOUS pairs (most of a narrow-field project) are never written by default
+        cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
     except TooFewCorrespondencesError as e:
         res.status, res.reason = "SKIPPED", str(e)
         res.seconds = time.perf_counter() - t0
@@ -396,6 +412,9 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.seconds = time.perf_counter() - t0
         return res
     res.take_certificate(cert)
+    if settings.refine and res.geometry_decision(settings)[0]:
+        cert = refine_pair(cert, pc)
+        res.take_certificate(cert)
     res.measure_stored_pose(pc)
     res.seconds = time.perf_counter() - t0
     return res

@@ -6,6 +6,7 @@ x2 = R x1 + t with |t| = 1. Angles are radians unless a name says ``_px`` (pixel
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -140,6 +141,25 @@ def _pose_arrays(pose: Any) -> Optional[tuple]:
     if R.shape != (3, 3) or not (np.isfinite(R).all() and np.isfinite(t).all()) or np.linalg.norm(t) == 0:
         return None
     return R, t
+
+
+def refine_certificate(cert: RelativePoseCertificate, rays1: np.ndarray, rays2: np.ndarray, *,
+                       refine_from: Sequence[Any] = ()) -> RelativePoseCertificate:
+    """``cert`` with :attr:`~RelativePoseCertificate.refined` (and ``refine_seconds``) filled in: the robust
+    least-squares pose inside its certified region (:func:`certinit.refined_pose.refine_in_region`), started from
+    the L∞ pose, the plain least-squares pose and every ``refine_from`` pose (``pycolmap.Rigid3d`` cam2_from_cam1,
+    e.g. COLMAP's stored one). ``rays1``/``rays2``: the (N, 3) unit bearings ``cert`` was computed on. Unchanged when
+    the certificate has no region (INCONSISTENT, region off) or its pose's error is not a number."""
+    if not (math.isfinite(cert.region_level_rad) and np.all(np.isfinite(cert.errors_rad))):
+        return cert
+    t0 = time.perf_counter()
+    # not the RANSAC start: it is not reproducible across concurrent runs, and the written pose must be
+    starts = [s for s in (_pose_arrays(p) for p in refine_from) if s is not None]
+    refined = refine_in_region(
+        np.ascontiguousarray(rays1, np.float64), np.ascontiguousarray(rays2, np.float64), cert.rotation,
+        cert.translation, cert.region_level_rad, starts=starts, rotation_extent_deg=cert.rotation_extent_deg,
+        translation_extent_deg=cert.translation_extent_deg)
+    return dataclasses.replace(cert, refined=refined, refine_seconds=time.perf_counter() - t0)
 
 
 def certify_relative_pose(
@@ -277,15 +297,6 @@ def certify_relative_pose(
             ambiguous=w is not None, witness=witness,
             witness_cost_rad=float(w.cost) if w is not None else math.nan,
         )
-    refined = None
-    t_refine = time.perf_counter()
-    if refine and region is not None and math.isfinite(float(region.level)) and np.all(np.isfinite(out.errors)):
-        # not initial_pose: a RANSAC start is not reproducible across concurrent runs, and the written pose must be
-        starts = [_pose_arrays(p) for p in refine_from]
-        refined = refine_in_region(
-            r1, r2, rot, translation, float(region.level), starts=[s for s in starts if s is not None],
-            rotation_extent_deg=math.degrees(region.rotation_extent),
-            translation_extent_deg=math.degrees(region.translation_extent))
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
         upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
@@ -297,9 +308,10 @@ def certify_relative_pose(
                   "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
                   "resolution_rad": resolution_rad},
-        consistency_level_rad=max_error_rad, refined=refined, refine_seconds=time.perf_counter() - t_refine,
-        **region_fields,
+        consistency_level_rad=max_error_rad, **region_fields,
     )
+    if refine:
+        cert = refine_certificate(cert, r1, r2, refine_from=refine_from)
     logger.debug(
         "certified %d correspondences: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",
         cert.num_correspondences, cert.upper_bound_rad, cert.lower_bound_rad, cert.status.value, elapsed,
