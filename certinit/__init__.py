@@ -7,7 +7,7 @@ import logging
 
 from .errors import CertinitError, InputError, TooFewCorrespondencesError
 from .certificate import CertificateStatus, CoupledTestStats, PhaseStats, SearchStats
-from .relative_pose import RelativePoseCertificate, certify_relative_pose
+from .relative_pose import RelativePoseCertificate, certify_relative_pose, refine_certificate
 from .refined_pose import NoiseModel, PoseCost, RefinedPose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
@@ -40,6 +40,7 @@ __all__ = [
     "SearchStats",
     "CoupledTestStats",
     "certify_relative_pose",
+    "refine_certificate",
     "RefinedPose",
     "PoseCost",
     "NoiseModel",

@@ -297,8 +297,8 @@ def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.nd
 def _geodesic(R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
               s: float) -> Tuple[np.ndarray, np.ndarray]:
     """The pose a fraction s of the way from (R0, t0) to (R1, t1): rotation along the geodesic, unit centre slerped."""
-    from .rotations import rotation_exp, rotation_log
-    R = rotation_exp(s * rotation_log(R1 @ R0.T)) @ R0
+    from .rotations import rotation_exp
+    R = rotation_exp(s * _log(R1 @ R0.T)) @ R0
     c0, c1 = centre_of(R0, t0), centre_of(R1, t1)
     om = math.atan2(float(np.linalg.norm(np.cross(c0, c1))), float(c0 @ c1))
     if om < 1e-12:
@@ -307,6 +307,19 @@ def _geodesic(R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
         c = (math.sin((1 - s) * om) * c0 + math.sin(s * om) * c1) / math.sin(om)
     c = c / np.linalg.norm(c)
     return R, -R @ c
+
+
+def _log(R: np.ndarray) -> np.ndarray:
+    """Angle-axis vector of a rotation matrix (radians): θ = atan2(|w|, (tr R − 1)/2), w = vee(R − Rᵀ)/2, exact
+    for angles below 3 rad (the pull-back's paths are far shorter); :func:`certinit.rotations.rotation_log`
+    beyond, where w loses its precision."""
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    sn = float(np.linalg.norm(w))
+    th = math.atan2(sn, 0.5 * (float(np.trace(R)) - 1.0))
+    if th > 3.0:
+        from .rotations import rotation_log
+        return rotation_log(R)
+    return w * (th / sn) if sn > 1e-300 else w
 
 
 def _pull_back(rays1: np.ndarray, rays2: np.ndarray, R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
