@@ -49,7 +49,8 @@ def main() -> None:
         projects = [(Path(d).name, os.path.join(d, "database.db")) for d in args.project]
     print(f"{'project':<24}{'pairs':>6}{'refined':>8}{'off s':>8}{'on s':>8}{'ratio':>7}{'refine s':>10}")
     for name, db in projects:
-        run(db, False)  # warm-up: imports (scipy.optimize, scipy.stats) and caches, not timed
+        run(db, False)  # warm-up: caches and the refinement's imports (scipy.optimize, scipy.stats), not timed
+        run(db, True)
         off, on, secs = [], [], []
         n = npairs = 0
         for _ in range(args.rounds):
