@@ -33,3 +33,26 @@ class BoundsInPixels:
     @property
     def lower_bound_px(self) -> Optional[float]:
         return self.px(self.lower_bound_rad)
+
+
+#: An extent (degrees) at or above this bounds nothing: 180° is every rotation angle and every angle between
+#: directions. The engine reports π for a region it never bounded (the search stopped at a witness, or a cube it
+#: could not analyse); the tools then say "not bounded", never a number.
+UNBOUNDED_EXTENT_DEG = 179.99
+
+NOT_BOUNDED = "not bounded"
+
+
+def extent_bounded(deg: Optional[float]) -> bool:
+    """True when ``deg`` (a region's proven extent, degrees) is a bound that says something (finite, < 180°)."""
+    return deg is not None and math.isfinite(deg) and deg < UNBOUNDED_EXTENT_DEG
+
+
+def fmt_extent(deg: Optional[float], fmt: str = ".2f", *, unit: str = "°", missing: str = "not computed") -> str:
+    """A region's extent for a printed line: ``"1.23°"``, ``"not bounded"`` (180° or more: the region was never
+    bounded), or ``missing`` (None or NaN: no region was computed)."""
+    if deg is None or not math.isfinite(deg):
+        return missing
+    if deg >= UNBOUNDED_EXTENT_DEG:
+        return NOT_BOUNDED
+    return f"{format(deg, fmt)}{unit}"

@@ -43,6 +43,7 @@ import numpy as np
 from .colmap_io import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
                         PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
                         read_project)
+from .bounds_view import extent_bounded, fmt_extent
 from .errors import CertinitError, InputError
 from .explain_report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
 from .rotations import rotation_exp, rotation_log
@@ -242,9 +243,10 @@ def _verdict(ex: PairExplanation, settings) -> str:
     if st == "OPTIMAL":
         s = (f"the certified L-infinity optimum of {n} correspondences: UB {f(ex.upper_bound_rad)}, "
              f"LB {f(ex.lower_bound_rad)} (no pose does better than LB).")
-        if ex.rotation_extent_deg is not None and math.isfinite(ex.rotation_extent_deg):
-            s += (f" Every pose within L = {f(ex.region_level_rad)} is within {_deg(ex.rotation_extent_deg)} in "
-                  f"rotation and {_deg(ex.translation_extent_deg)} in baseline direction of it"
+        if extent_bounded(ex.rotation_extent_deg) or extent_bounded(ex.translation_extent_deg):
+            s += (f" Every pose within L = {f(ex.region_level_rad)} is within "
+                  f"{fmt_extent(ex.rotation_extent_deg, '.3f')} in rotation and "
+                  f"{fmt_extent(ex.translation_extent_deg, '.3f')} in baseline direction of it"
                   + (": pinned down." if ex.region_pinned else
                      f": not pinned down (thresholds {settings.max_rotation_extent_deg:g}° / "
                      f"{settings.max_translation_extent_deg:g}°)."))

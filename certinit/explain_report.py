@@ -13,6 +13,8 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from .bounds_view import extent_bounded, fmt_extent
+
 #: correspondences listed (and drawn over the images) by default, worst first
 DEFAULT_WORST = 10
 
@@ -196,14 +198,17 @@ class PairExplanation:
                      f"starting pose {fpx(self.initial_upper_bound_rad)}")
         if self.max_error_rad is not None:
             lines.append(f"tau (--max-error-px) {fpx(self.max_error_rad)}")
-        if self.region_level_rad is not None and self.rotation_extent_deg is not None \
-                and self.rotation_extent_deg >= 179.9:
-            lines.append(f"region at L = {fpx(self.region_level_rad)}: not bounded (the search stopped at the "
-                         "witness below instead of bounding it)")
+        rot_ok, tr_ok = extent_bounded(self.rotation_extent_deg), extent_bounded(self.translation_extent_deg)
+        if self.region_level_rad is not None and not (rot_ok or tr_ok):
+            lines.append(f"region at L = {fpx(self.region_level_rad)}: not bounded"
+                         + (" (the search stopped at the witness below instead of bounding it)" if self.ambiguous
+                            else ""))
         elif self.region_level_rad is not None:
-            lines.append(f"certified region at L = {fpx(self.region_level_rad)}: rotation within "
-                         f"{_deg(self.rotation_extent_deg)}, baseline direction within "
-                         f"{_deg(self.translation_extent_deg)} of the certified pose"
+            lines.append(f"certified region at L = {fpx(self.region_level_rad)}: rotation "
+                         + (f"within {fmt_extent(self.rotation_extent_deg, '.3f')}" if rot_ok else "not bounded")
+                         + ", baseline direction "
+                         + (f"within {fmt_extent(self.translation_extent_deg, '.3f')}" if tr_ok else "not bounded")
+                         + " of the certified pose"
                          + (" (pinned down)" if self.region_pinned else " (not pinned down)"))
         if self.region is not None and len(self.region.costs_rad):
             lines.append(f"region sample: {len(self.region.costs_rad)} boundary poses found, up to "

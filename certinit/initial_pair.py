@@ -16,7 +16,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import database_writer as dbw
-from .bounds_view import BoundsInPixels
+from .bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError, check_database,
                         pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
@@ -75,7 +75,8 @@ class CandidatePair(BoundsInPixels):
         verdict = "ok" if self.rejected is None else f"rejected: {self.rejected}"
         return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, "
                 f"UB {f(self.upper_bound_px, '.3f')} px,"
-                f" rot extent {f(self.rotation_extent_deg, '.3f')} deg, tri {f(self.tri_angle_deg, '.1f')} deg,"
+                f" rot extent {fmt_extent(self.rotation_extent_deg, '.3f', unit=' deg', missing='-')},"
+                f" tri {f(self.tri_angle_deg, '.1f')} deg,"
                 f" |tz| {f(self.forward_motion, '.2f')}, score {f(self.score, '.1f')} ({verdict})")
 
 
@@ -182,13 +183,23 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
         if c.tri_angle_deg is None or c.tri_angle_deg < th["min_tri_angle_deg"]:
             why.append(f"median triangulation angle {c.tri_angle_deg or 0.0:.2f} deg < "
                        f"{th['min_tri_angle_deg']:g} deg")
-        if c.rotation_extent_deg is not None and c.rotation_extent_deg > th["max_rotation_extent_deg"]:
-            why.append(f"rotation not pinned down (certified region extends "
-                       f"{c.rotation_extent_deg:.3f} deg > {th['max_rotation_extent_deg']:g} deg)")
-        if (c.translation_extent_deg is not None
-                and c.translation_extent_deg > th["max_translation_extent_deg"]):
-            why.append(f"baseline direction not pinned down (certified region extends "
-                       f"{c.translation_extent_deg:.2f} deg > {th['max_translation_extent_deg']:g} deg)")
+        rot_big = c.rotation_extent_deg is not None and c.rotation_extent_deg > th["max_rotation_extent_deg"]
+        tr_big = (c.translation_extent_deg is not None
+                  and c.translation_extent_deg > th["max_translation_extent_deg"])
+        if (rot_big or tr_big) and not (extent_bounded(c.rotation_extent_deg)
+                                        or extent_bounded(c.translation_extent_deg)):
+            # never a number for a region that was not bounded (the search stopped at a witness)
+            why.append("certified region not bounded (the search stopped at a witness)" if c.ambiguous
+                       else "certified region not bounded")
+        else:
+            if rot_big:
+                why.append(f"rotation not pinned down (certified region extends "
+                           f"{fmt_extent(c.rotation_extent_deg, '.3f', unit=' deg')} > "
+                           f"{th['max_rotation_extent_deg']:g} deg)")
+            if tr_big:
+                why.append(f"baseline direction not pinned down (certified region extends "
+                           f"{fmt_extent(c.translation_extent_deg, unit=' deg')} > "
+                           f"{th['max_translation_extent_deg']:g} deg)")
     c.rejected = "; ".join(why) if why else None
     c.score = None
     if c.cam2_from_cam1 is not None and c.tri_angle_deg is not None:
@@ -359,8 +370,8 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
                   f"({best.status}), median triangulation angle {best.tri_angle_deg:.1f} deg, "
                   f"|t_z| {best.forward_motion:.2f}, certified region "
                   + ("not stored" if best.rotation_extent_deg is None else
-                     f"{best.rotation_extent_deg:.2f} deg / "
-                     + ("?" if best.translation_extent_deg is None else f"{best.translation_extent_deg:.1f} deg"))
+                     f"{fmt_extent(best.rotation_extent_deg, unit=' deg')} / "
+                     + fmt_extent(best.translation_extent_deg, '.1f', unit=' deg', missing='?'))
                   + (f"; next best {nxt.name1} {nxt.name2} scores {nxt.score:.1f}" if nxt else ""))
     choice = InitialPairChoice(pair=best, reason=reason, ranking=ranking, thresholds=th,
                                relaxations=relaxations, not_considered=n_all - len(cands),

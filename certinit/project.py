@@ -33,7 +33,7 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ._version import __version__
-from .bounds_view import BoundsInPixels
+from .bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
                         pair_correspondences, read_project)
@@ -204,8 +204,8 @@ class PairResult(BoundsInPixels):
         if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
             return False, f"UB {_fmt_px(ub_px)} above τ = {settings.max_error_px:g} px"
         if not self.region_pinned:
-            return False, (f"region not pinned down: rotation ≤ {_fmt_deg(self.rotation_extent_deg)}, baseline "
-                           f"direction ≤ {_fmt_deg(self.translation_extent_deg)} (thresholds "
+            return False, (f"region not pinned down: rotation {_fmt_bound(self.rotation_extent_deg)}, baseline "
+                           f"direction {_fmt_bound(self.translation_extent_deg)} (thresholds "
                            f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°)")
         return True, None
 
@@ -253,6 +253,11 @@ def _fmt_deg(v: Optional[float]) -> str:
     return "?" if v is None else f"{v:.2f}°"
 
 
+def _fmt_bound(v: Optional[float]) -> str:
+    """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
+    return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
+
+
 
 @dataclass
 class Progress:
@@ -291,6 +296,11 @@ class ProjectResult:
     elapsed_s: float
     dry_run: bool
     interrupted: bool = False
+    certificate_rows: List[Dict[str, Any]] = field(default_factory=list)
+    """Every selected pair's ``certinit_certificates`` row, in the selection's order: the row this run made (a dry
+    run: the row it would have written, ``geometry_written`` = would be written, ``created_at`` None) or, for a
+    pair already done, the stored one. The per-pair account of ``certify --json/--csv``
+    (:func:`certinit.report.pair_record`)."""
 
     def written_pose_counts(self) -> Dict[str, int]:
         """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
@@ -465,6 +475,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     prog = Progress(total=len(todo))
     results: List[PairResult] = []
     pending_writes: List[dbw.PairWrite] = []
+    made: List[dbw.PairWrite] = []  # every row made, for ProjectResult.certificate_rows
     written = 0
     last_flush = time.perf_counter()
     last_log = time.perf_counter()
@@ -482,7 +493,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     def handle(r: PairResult) -> None:
         nonlocal last_log
         results.append(r)
-        pending_writes.append(to_write(project, r, settings, hashes.get(r.pair_id)))
+        pw = to_write(project, r, settings, hashes.get(r.pair_id))
+        pending_writes.append(pw)
+        made.append(pw)
         prog.done += 1
         prog.completions.append(time.perf_counter())
         prog.counts[r.group] += 1
@@ -537,6 +550,12 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     elapsed = time.perf_counter() - t_start
     if todo and math.isfinite(log_every_s) and logged_at[0] != sum(prog.counts.values()):
         logger.info(prog.line())  # the final state, unless the periodic line just showed it
+    by_pid: Dict[int, Dict[str, Any]] = {pid: dict(certs[pid]) for pid in already}
+    for pw in made:  # a row with a geometry is one certinit writes (a dry run: would write)
+        row = dict(pw.cert)
+        row["geometry_written"] = int(pw.geometry is not None)
+        by_pid[int(row["pair_id"])] = row
+    rows = [by_pid[pid] for pid in selection.pair_ids if pid in by_pid]
     return ProjectResult(database=database, settings=settings, selection=selection, results=results,
                          already_done=already, geometries_written=written, elapsed_s=elapsed,
-                         dry_run=dry_run, interrupted=interrupted)
+                         dry_run=dry_run, interrupted=interrupted, certificate_rows=rows)

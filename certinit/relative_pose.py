@@ -90,7 +90,7 @@ class RelativePoseCertificate(CertifiedBounds):
         gap = f"{100 * self.relative_gap:.1f} %" if self.upper_bound_rad > 0 else "0 %"
         extra = ""
         if math.isfinite(self.rotation_extent_deg):
-            extra = f", region {self.rotation_extent_deg:.2f}°/{self.translation_extent_deg:.1f}°"
+            extra = ", region " + "/".join("not bounded" if d >= 179.99 else f"{d:.2f}°" for d in (self.rotation_extent_deg, self.translation_extent_deg))  # noqa: E501  (bounds_view.UNBOUNDED_EXTENT_DEG)
         if self.refined is not None:
             extra += f", refined L∞ {self.refined.max_error_rad * mrad:.3f} mrad"
         return (f"RelativePoseCertificate({self.status.name}, UB {self.upper_bound_rad * mrad:.3f} mrad, "

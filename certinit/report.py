@@ -9,6 +9,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from .bounds_view import NOT_BOUNDED, extent_bounded, fmt_extent
 from .database_writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
 
 PERCENTILES = (0, 50, 90, 99, 100)
@@ -25,64 +26,184 @@ def _dist(values: Sequence[Optional[float]]) -> Optional[Dict[str, float]]:
     return out
 
 
+#: statuses whose lower bound is not a convergence bound: AMBIGUOUS stops at its witness (LB 0 says nothing), the
+#: lower bound of an INCONSISTENT pair is τ itself; their gaps are left out of the distributions
+NO_GAP_STATUSES = ("AMBIGUOUS", "INCONSISTENT")
+
+#: what a status means for the pair's row, in one phrase (the text report's section headers)
+STATUS_WORDS = {
+    "OPTIMAL": "the certified L∞ optimum",
+    "AMBIGUOUS": "never written: a witness pose far from the best one fits as well; the search stopped there (its "
+                 "lower bound, 0, says nothing)",
+    "INCONSISTENT": "never written: proven, no pose fits every inlier within τ (their lower bound is τ)",
+    "TIME_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written (--write pinned)",
+    "CUBE_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written (--write pinned)",
+    "RESOLUTION_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written "
+                        "(--write pinned)",
+    "NUMERICAL_ERROR": "the pose's exact error is not a number: nothing certified, never written",
+    "SKIPPED": "not certified (too few valid correspondences, or the input)",
+    "FAILED": "not certified: an error (run certify again: a failed pair is always retried)",
+}
+
+#: the ``row`` of a per-pair record: what the pair's two_view_geometries row holds (or would hold, dry run)
+ROW_WORDS = {
+    "refined": "written by certinit: the refined pose",
+    "linf": "written by certinit: the L∞-optimal pose",
+    "colmap": "COLMAP's row, kept as stored and certified",
+    "colmap_outside_region": "COLMAP's row, kept as stored, not certified",
+    None: "COLMAP's row, not written",
+}
+
+PAIR_KEYS = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
+             "upper_bound_rad", "lower_bound_rad", "region", "rotation_extent_deg", "translation_extent_deg",
+             "region_pinned", "geometry_written", "written_pose", "geometry_certified", "row", "why_not_written",
+             "num_used", "num_dropped", "seconds", "reason")
+
+
+def _region(r: Dict[str, Any]) -> str:
+    """``bounded`` (both extents are bounds), ``not bounded`` (the search never bounded it: 180° in the table),
+    ``partly bounded`` (one of them), or ``none`` (no region: INCONSISTENT, SKIPPED, FAILED)."""
+    ro, tr = r.get("rotation_extent_deg"), r.get("translation_extent_deg")
+    if ro is None and tr is None:
+        return "none"
+    b = (extent_bounded(ro), extent_bounded(tr))
+    return "bounded" if all(b) else ("partly bounded" if any(b) else NOT_BOUNDED)
+
+
+def pair_record(r: Dict[str, Any]) -> Dict[str, Any]:
+    """One certificate row as the per-pair account of ``report --json`` and ``certify --json``: its status,
+    bounds (px and rad), extents (degrees; None where the region was not bounded, ``region`` says which), whether
+    its geometry is (or, in a dry run, would be) written, what its row holds (``row``, ``written_pose``) and why
+    not written (``why_not_written``: the certificate's reason; None when certinit wrote the row)."""
+    out = {k: r.get(k) for k in PAIR_KEYS}
+    for k in ("rotation_extent_deg", "translation_extent_deg"):
+        if not extent_bounded(out[k]):
+            out[k] = None  # no number stands for "not bounded"
+    out["region"] = _region(r)
+    out["geometry_written"] = bool(r.get("geometry_written"))
+    out["geometry_certified"] = None if r.get("geometry_certified") is None else bool(r.get("geometry_certified"))
+    out["region_pinned"] = None if r.get("region_pinned") is None else bool(r.get("region_pinned"))
+    wp = r.get("written_pose")
+    out["row"] = ROW_WORDS.get(wp if wp in ROW_WORDS else None, str(wp))
+    out["why_not_written"] = None if out["geometry_written"] else (r.get("reason") or "")
+    return out
+
+
+def _status_distributions(members: List[Dict[str, Any]], status: str) -> Dict[str, Any]:
+    """The distributions of one status's pairs: none mixes statuses, none has a meaningless entry."""
+    ub = [r.get("upper_bound_px") for r in members]
+    d: Dict[str, Any] = {"upper_bound_px": _dist(ub),
+                         "upper_bound_rad": _dist([r.get("upper_bound_rad") for r in members]),
+                         "seconds": _dist([r.get("seconds") for r in members]),
+                         "num_used": _dist([r.get("num_used") for r in members])}
+    if status not in NO_GAP_STATUSES:
+        d["lower_bound_px"] = _dist([r.get("lower_bound_px") for r in members])
+        d["gap_px"] = _dist([r.get("gap_px") for r in members])
+        d["relative_gap"] = _dist([(r["gap_rad"] / r["upper_bound_rad"]) if r.get("upper_bound_rad") else None
+                                   for r in members if r.get("gap_rad") is not None])
+    if status == "AMBIGUOUS":
+        d["witness_cost_over_ub"] = _dist([_witness_ratio(r) for r in members])
+    # extents only where they are bounds (an AMBIGUOUS region is not bounded: 180° would be no number at all)
+    d["rotation_extent_deg"] = _dist([v for v in (r.get("rotation_extent_deg") for r in members)
+                                      if extent_bounded(v)])
+    d["translation_extent_deg"] = _dist([v for v in (r.get("translation_extent_deg") for r in members)
+                                         if extent_bounded(v)])
+    return {k: v for k, v in d.items() if v is not None}
+
+
+def _witness_ratio(r: Dict[str, Any]) -> float:
+    w, ub = r.get("witness_cost_rad"), r.get("upper_bound_rad")
+    return w / ub if w is not None and ub and math.isfinite(w) else math.inf
+
+
+def _why_class(r: Dict[str, Any]) -> str:
+    """A pair's row in a few words: what was written, or the kind of reason it was not."""
+    if r.get("geometry_written"):
+        return f"written ({r.get('written_pose') or 'linf'})"
+    wp = r.get("written_pose")
+    if wp == "colmap":
+        return "COLMAP's row kept as certified"
+    if wp == "colmap_outside_region":
+        return "COLMAP's row kept, not certified (it fits better, outside the region)"
+    reason = r.get("reason") or ""
+    for prefix, words in (("UB ", "not written: UB above τ"), ("region not pinned", "not written: region not "
+                          "pinned down"), ("ambiguous", "not written: ambiguous"), ("inconsistent", "not written: "
+                          "inconsistent"), ("gap not reached", "not written: at a limit")):
+        if reason.startswith(prefix):
+            return words
+    return "not written" + (f": {reason}" if reason else "")
+
+
 def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
-    """Counts by status, distributions of bounds (rad and px), the worst pairs."""
+    """Counts by status, per-status distributions (px, rad, extents), the worst pairs of each status and every
+    pair's account (``pairs``: :func:`pair_record`)."""
     by_status = {s: 0 for s in ALL_STATUSES}
     for r in rows:
         by_status[r["status"]] = by_status.get(r["status"], 0) + 1
     eng = [r for r in rows if r.get("upper_bound_rad") is not None]
-    rel_gap = [(r["gap_rad"] / r["upper_bound_rad"]) if r["upper_bound_rad"] else 0.0 for r in eng]
-    dist = {
-        "upper_bound_rad": _dist([r["upper_bound_rad"] for r in eng]),
-        "lower_bound_rad": _dist([r["lower_bound_rad"] for r in eng]),
-        "gap_rad": _dist([r["gap_rad"] for r in eng]),
-        "relative_gap": _dist(rel_gap),
-        "upper_bound_px": _dist([r["upper_bound_px"] for r in eng]),
-        "gap_px": _dist([r["gap_px"] for r in eng]),
-        "seconds": _dist([r["seconds"] for r in rows if r.get("seconds") is not None]),
-        "num_used": _dist([r["num_used"] for r in rows if r.get("num_used") is not None]),
-        # The region's extents of OPTIMAL pairs (an AMBIGUOUS pair stops at its witness, with wide extents).
-        "rotation_extent_deg": _dist([r.get("rotation_extent_deg") for r in eng if r["status"] == "OPTIMAL"]),
-        "translation_extent_deg": _dist([r.get("translation_extent_deg") for r in eng if r["status"] == "OPTIMAL"]),
-    }
     keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
             "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
             "geometry_written", "written_pose", "geometry_certified", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
+    written = [r for r in eng if r.get("geometry_written")]
+    worst_written = sorted(written, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
     # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
     # best against the returned pose (witness cost / UB, smallest first; the CLI stops at the first witness, so
-    # the extents are mostly 180° and say nothing). INCONSISTENT: the best pose found farthest above τ (the lower
-    # bound of an INCONSISTENT pair is τ itself).
-    def witness_ratio(r: Dict[str, Any]) -> float:
-        w, ub = r.get("witness_cost_rad"), r.get("upper_bound_rad")
-        return w / ub if w is not None and ub and math.isfinite(w) else math.inf
-
+    # the region is not bounded). INCONSISTENT: the best pose found farthest above τ (the lower bound of an
+    # INCONSISTENT pair is τ itself). OPTIMAL: the widest region.
     badness = {
         "OPTIMAL": lambda r: -max(r.get("rotation_extent_deg") or 0.0, (r.get("translation_extent_deg") or 0.0) / 5),
-        "AMBIGUOUS": witness_ratio,
+        "AMBIGUOUS": _witness_ratio,
         "INCONSISTENT": lambda r: -(r.get("upper_bound_px") or 0.0),
     }
     worst_by_status: Dict[str, List[Dict[str, Any]]] = {}
-    for st in sorted({r["status"] for r in rows}):
+    distributions: Dict[str, Dict[str, Any]] = {}
+    rows_by_status: Dict[str, Dict[str, int]] = {}
+    for st in [s for s in ALL_STATUSES if by_status.get(s)] + sorted(set(by_status) - set(ALL_STATUSES)):
         members = [r for r in rows if r["status"] == st]
+        if not members:
+            continue
         key = badness.get(st, lambda r: -(r.get("upper_bound_px") or 0.0))
         worst_by_status[st] = [{k: r.get(k) for k in keys} for r in sorted(members, key=key)[:max(worst, 0)]]
+        distributions[st] = _status_distributions(members, st)
+        counts: Dict[str, int] = {}
+        for r in members:
+            counts[_why_class(r)] = counts.get(_why_class(r), 0) + 1
+        rows_by_status[st] = counts
     return {
         "pairs": len(rows),
         "by_status": by_status,
         "geometries_written": sum(1 for r in rows if r.get("geometry_written")),
         "correspondences_used": int(sum(r.get("num_used") or 0 for r in rows)),
         "correspondences_dropped": int(sum(r.get("num_dropped") or 0 for r in rows)),
-        "distributions": dist,
+        "distributions": distributions,
+        "rows_by_status": rows_by_status,
         "worst_upper_bound": [{k: r.get(k) for k in keys} for r in worst_ub],
+        "worst_written_upper_bound": [{k: r.get(k) for k in keys} for r in worst_written],
         "not_optimal": [{k: r.get(k) for k in keys} for r in not_ok[:max(worst, 0)]],
         "worst_by_status": worst_by_status,
         "not_written": sum(1 for r in rows if not r.get("geometry_written")),
         "written_pose": written_pose_summary(rows),
         "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
         "settings": sorted({r.get("settings") for r in rows}),
+        "per_pair": [pair_record(r) for r in rows],
     }
+
+
+def pairs_account(rows: List[Dict[str, Any]], *, dry_run: bool) -> Dict[str, Any]:
+    """``certify --json``: every selected pair's :func:`pair_record` (``dry_run``: ``geometry_written`` says
+    whether certify *would* write it), with the counts by status and by what the rows hold."""
+    recs = [pair_record(r) for r in rows]
+    by_row: Dict[str, int] = {}
+    for rec in recs:
+        by_row[rec["row"]] = by_row.get(rec["row"], 0) + 1
+    by_status: Dict[str, int] = {}
+    for rec in recs:
+        by_status[rec["status"]] = by_status.get(rec["status"], 0) + 1
+    return {"dry_run": bool(dry_run), "pairs": len(recs), "by_status": by_status,
+            "geometries_written": sum(1 for rec in recs if rec["geometry_written"]), "by_row": by_row,
+            "per_pair": recs}
 
 
 def written_pose_summary(rows: List[Dict[str, Any]]) -> Dict[str, Any]:
@@ -111,36 +232,77 @@ def load_summary(database: str, *, worst: int = 10) -> Dict[str, Any]:
     return summarize(read_certificates(database), worst=worst)
 
 
+_DIST_ROWS = (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
+              ("upper_bound_rad", "upper bnd [mrad]", 1e3, "{:11.4f}"),
+              ("lower_bound_px", "lower bound [px]", 1, "{:11.4f}"),
+              ("gap_px", "gap [px]", 1, "{:11.2e}"),
+              ("relative_gap", "relative gap", 1, "{:11.2e}"),
+              ("witness_cost_over_ub", "witness cost/UB", 1, "{:11.3f}"),
+              ("rotation_extent_deg", "rot. extent [deg]", 1, "{:11.3f}"),
+              ("translation_extent_deg", "base. extent[deg]", 1, "{:11.3f}"),
+              ("seconds", "seconds", 1, "{:11.3f}"))
+
+_WORST_BY = {"OPTIMAL": "by region (widest first)", "AMBIGUOUS": "by witness cost / UB (smallest first)",
+             "INCONSISTENT": "by upper bound"}
+
+
+def _pair_line(r: Dict[str, Any]) -> str:
+    ext = ""
+    if r.get("rotation_extent_deg") is not None or r.get("translation_extent_deg") is not None:
+        ro, tr = r.get("rotation_extent_deg"), r.get("translation_extent_deg")
+        ext = (f", region {NOT_BOUNDED}" if not (extent_bounded(ro) or extent_bounded(tr))
+               else f", region {fmt_extent(ro)} / {fmt_extent(tr)}")
+    head = f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])}"
+    if r["status"] not in NO_GAP_STATUSES or r["status"] == "INCONSISTENT":
+        head += f" LB {_px(r['lower_bound_px'])}"
+    tail = _why_class(r)
+    if not r.get("geometry_written") and r.get("reason"):
+        tail = f"{tail.split(':')[0]}: {r['reason']}"
+    return f"{head}{ext}; {tail}"
+
+
 def format_text(s: Dict[str, Any]) -> str:
-    lines = [f"{s['pairs']} certificate(s); {s['geometries_written']} geometries written; "
-             f"{s['correspondences_used']} correspondences used, {s['correspondences_dropped']} dropped"]
+    """The text report: counts, then a section for every status present (what its rows hold, its own
+    distributions, its worst pairs), the written poses, and the written geometries with the largest UB."""
+    nw = s["geometries_written"]
+    lines = [f"{s['pairs']} certificate(s); {nw} {'geometry' if nw == 1 else 'geometries'} written by certinit, "
+             f"{s['not_written']} not written; {s['correspondences_used']} correspondences used, "
+             f"{s['correspondences_dropped']} dropped"]
     lines.append("by status: " + ", ".join(f"{k} {v}" for k, v in s["by_status"].items() if v or k == "OPTIMAL"))
-    d = s["distributions"]
-    hdr = "                 " + " ".join(f"{k:>11}" for k in ("min", "median", "p90", "p99", "max"))
-    lines.append(hdr)
-    for name, label, scale, fmt in (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
-                                    ("gap_px", "gap [px]", 1, "{:11.2e}"),
-                                    ("upper_bound_rad", "upper bnd [mrad]", 1e3, "{:11.4f}"),
-                                    ("relative_gap", "relative gap", 1, "{:11.2e}"),
-                                    ("seconds", "seconds", 1, "{:11.3f}")):
-        v = d.get(name)
-        if v:
-            lines.append(f"{label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES))
-    for name, label in (("rotation_extent_deg", "OPTIMAL: rotation extent [deg]"),
-                        ("translation_extent_deg", "OPTIMAL: baseline extent [deg]")):
-        v = d.get(name)
-        if v:
-            lines.append(f"{label:<31}" + " ".join(f"{v[f'p{p}']:6.2f}" for p in PERCENTILES))
-    for st, members in s.get("worst_by_status", {}).items():
-        if st == "OPTIMAL" or not members:
+    hdr = "  " + " " * 17 + " ".join(f"{k:>11}" for k in ("min", "median", "p90", "p99", "max"))
+    for st, n in s["by_status"].items():
+        if not n:
+            if st == "OPTIMAL":
+                lines += ["", "OPTIMAL (0): no pair certified optimal, so no geometry written by certinit"]
             continue
-        lines.append(f"{st} ({s['by_status'].get(st, len(members))}), worst {len(members)}:")
-        for r in members:
-            lines.append(f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])} LB "
-                         f"{_px(r['lower_bound_px'])}; {r['reason']}")
+        rows_here = s.get("rows_by_status", {}).get(st, {})
+        lines.append("")
+        lines.append(f"{st} ({n}): {STATUS_WORDS.get(st, '')}")
+        if rows_here:
+            lines.append("  rows: " + ", ".join(f"{v} {k}" for k, v in sorted(rows_here.items(),
+                                                                            key=lambda kv: -kv[1])))
+        d = s["distributions"].get(st) or {}
+        if any(d.get(name) for name, *_ in _DIST_ROWS):
+            lines.append(hdr)
+        for name, label, scale, fmt in _DIST_ROWS:
+            v = d.get(name)
+            if v:
+                left = n - v["count"] if name.endswith("extent_deg") else 0
+                lines.append(f"  {label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES)
+                             + (f"  ({left} not bounded, left out)" if left > 0 else ""))
+        if st == "AMBIGUOUS":
+            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0; an extent, where "
+                         "bounded, bounds what the search had not excluded when it stopped)")
+        members = s.get("worst_by_status", {}).get(st, [])
+        if members:
+            by = _WORST_BY.get(st, "by upper bound")
+            lines.append(f"  worst {len(members)} {by}:" if len(members) < n else f"  all {n} {by}:")
+            for r in members:
+                lines.append("  " + _pair_line(r))
     wp = s.get("written_pose")
     if wp and sum(wp["counts"].values()):
         c = wp["counts"]
+        lines.append("")
         lines.append(f"written poses: {c['refined']} refined (robust least squares inside the certified region), "
                      f"{c['colmap']} COLMAP's kept as stored (inside the region, fits as well), {c['linf']} L∞ "
                      f"optimum; {c['colmap_outside_region']} kept as stored, not certified (COLMAP's fits better but "
@@ -151,10 +313,12 @@ def format_text(s: Dict[str, Any]) -> str:
                          f"{u['p50']:.2f} px; every written pose is within its certified level L)")
         for r in wp["kept_not_certified"][:max(len(s.get("worst_upper_bound") or []), 1)]:
             lines.append(f"  kept: {r['image_name1']} {r['image_name2']}: {r['reason']}")
-    if s["worst_upper_bound"]:
-        lines.append(f"worst {len(s['worst_upper_bound'])} pair(s) by upper bound:")
-        for r in s["worst_upper_bound"]:
-            lines.append(f"  {r['image_name1']} {r['image_name2']}: {r['status']} UB {r['upper_bound_px']:.3f} px "
+    ww = s.get("worst_written_upper_bound") or []
+    if ww:
+        lines.append("")
+        lines.append(f"the {len(ww)} written geometr{'y' if len(ww) == 1 else 'ies'} with the largest upper bound:")
+        for r in ww:
+            lines.append(f"  {r['image_name1']} {r['image_name2']}: UB {r['upper_bound_px']:.3f} px "
                          f"LB {r['lower_bound_px']:.3f} px ({r['num_used']} corr., {r['seconds']:.2f} s)")
     return "\n".join(lines)
 
@@ -163,11 +327,17 @@ def _px(v: Optional[float]) -> str:
     return "?" if v is None else f"{v:.2f} px"
 
 
+#: the columns the CSV adds after every certificate column: the per-pair account (:func:`pair_record`)
+CSV_ACCOUNT_COLUMNS = ("region", "row", "why_not_written")
+
+
 def write_csv(rows: List[Dict[str, Any]], fh) -> None:
+    """Every certificate row with all its columns, then ``region``, ``row`` and ``why_not_written``."""
     w = csv.writer(fh)
-    w.writerow(CERT_COLUMN_NAMES)
+    w.writerow(list(CERT_COLUMN_NAMES) + list(CSV_ACCOUNT_COLUMNS))
     for r in rows:
-        w.writerow([r.get(c) for c in CERT_COLUMN_NAMES])
+        rec = pair_record(r)
+        w.writerow([r.get(c) for c in CERT_COLUMN_NAMES] + [rec[c] for c in CSV_ACCOUNT_COLUMNS])
 
 
 def to_json(s: Dict[str, Any]) -> str:

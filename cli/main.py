@@ -209,7 +209,13 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Pairs certified at the same time (with a Dask scheduler: tasks in flight per worker thread).")
 @click.option("--batch-size", type=click.IntRange(1), default=32, show_default=True,
               help="Pairs per database transaction.")
-@click.option("--dry-run", is_flag=True, help="Certify but write nothing.")
+@click.option("--dry-run", is_flag=True, help="Certify but write nothing (with --json/--csv: see which pairs would "
+                                             "be written, and why not).")
+@click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write every selected pair's account as JSON to FILE ('-' = stdout): status, bounds, extents, "
+                   "whether its geometry is (with --dry-run: would be) written, which pose, and why not.")
+@click.option("--csv", "csv_out", type=click.Path(path_type=str, allow_dash=True),
+              help="The same per pair as CSV (every certificate column, then region, row, why_not_written).")
 @click.option("--overwrite", is_flag=True,
               help="Re-certify pairs already certified with the same settings.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
@@ -219,13 +225,15 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
-            threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
-            no_progress: bool, scheduler: Optional[str], scheduler_file: Optional[str], scheduler_timeout: float,
-            task_seconds: float, quiet: int, verbose: int) -> None:
+            threads: Optional[int], workers: int, batch_size: int, dry_run: bool, json_out: Optional[str],
+            csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
+            scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
+            verbose: int) -> None:
     """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
 
     Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
     the optimum fits as well), INCONSISTENT (no calibrated pose fits within --max-error-px), or at a limit."""
+    _check_outputs(json_out, csv_out)
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
@@ -267,7 +275,13 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
-               f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept), err=quiet > 0)
+               f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept),
+               err=quiet > 0 or json_out == "-" or csv_out == "-")
+    if json_out or csv_out:
+        from certinit import report as rep
+        rows = res.certificate_rows
+        _write_json_csv(json_out, lambda: rep.to_json(rep.pairs_account(rows, dry_run=dry_run)), csv_out,
+                        lambda fh: rep.write_csv(rows, fh))
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 

@@ -1,0 +1,213 @@
+"""Issue 29, what the tools print about real projects (``/work/shared/data``, beside the repository), through the
+command line in a subprocess: no number for a region that was never bounded (item 3); ``report`` has a section for
+every status with its own distributions, and ``report``/``certify --dry-run`` give every pair's account (item 4).
+
+The projects are unpacked into a temporary directory; the shared files are never written. Only a few cheap pairs
+are certified (``--pair``): each status and each kind of row is there, and each test stays fast."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import sqlite3
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from colmap_helpers import cli, copy_db, table_rows
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+#: fountain pairs, each cheap (< 1.1 s): the row each one gets with the defaults
+FOUNTAIN_PAIRS = {
+    ("0002.jpg", "0007.jpg"): ("OPTIMAL", "refined"),                  # written by certinit
+    ("0004.jpg", "0009.jpg"): ("OPTIMAL", "colmap_outside_region"),    # COLMAP's row kept, not certified
+    ("0000.jpg", "0009.jpg"): ("OPTIMAL", "colmap"),                   # COLMAP's row kept as certified
+    ("0002.jpg", "0008.jpg"): ("AMBIGUOUS", None),
+    ("0001.jpg", "0008.jpg"): ("AMBIGUOUS", None),                     # its region partly bounded (2.97°)
+    ("0002.jpg", "0010.jpg"): ("INCONSISTENT", None),
+}
+KERMIT_PAIRS = (("kermit000.jpg", "kermit001.jpg"), ("kermit004.jpg", "kermit005.jpg"))  # AMBIGUOUS, INCONSISTENT
+
+#: a number of degrees at or near 180: what an unbounded extent used to print as
+ONE_EIGHTY = re.compile(r"(?<![\d.])(179\.9\d*|180(\.0+)?)\s*(°|deg)")
+
+
+def _pair_args(pairs):
+    return [a for p in pairs for a in ("--pair", *p)]
+
+
+@pytest.fixture(scope="module")
+def projects(tmp_path_factory):
+    d = tmp_path_factory.mktemp("projects29")
+    for name in ("real-projects.tar.xz", "gt-projects.tar.xz"):
+        if not (SHARED / name).exists():
+            pytest.skip(f"{SHARED / name} not found (the shared data lives beside the repository)")
+        subprocess.run(["tar", "xJf", str(SHARED / name), "-C", str(d)], check=True)
+    return d
+
+
+@pytest.fixture(scope="module")
+def fountain(projects, tmp_path_factory):
+    """The fountain database with FOUNTAIN_PAIRS certified (written)."""
+    db = copy_db(projects / "strecha_fountain_p11" / "database.db",
+                 tmp_path_factory.mktemp("fountain") / "database.db")
+    r = cli("certify", db, "--no-progress", "-q", *_pair_args(FOUNTAIN_PAIRS))
+    assert r.returncode == 0, r.stderr
+    return db
+
+
+@pytest.fixture(scope="module")
+def kermit(projects, tmp_path_factory):
+    db = copy_db(projects / "kermit" / "database.db", tmp_path_factory.mktemp("kermit") / "database.db")
+    r = cli("certify", db, "--no-progress", "-q", *_pair_args(KERMIT_PAIRS))
+    assert r.returncode == 0, r.stderr
+    return db
+
+
+def _stored(db: Path):
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    con.row_factory = sqlite3.Row
+    try:
+        return {(r["image_name1"], r["image_name2"]): dict(r)
+                for r in con.execute("SELECT * FROM certinit_certificates")}
+    finally:
+        con.close()
+
+
+# ------------------------------------------------------------------------------------------------------------
+# item 3: "not bounded", never 180
+# ------------------------------------------------------------------------------------------------------------
+def test_an_unbounded_region_is_never_printed_as_a_number(kermit, fountain, tmp_path):
+    stored = _stored(kermit)
+    assert stored[KERMIT_PAIRS[0]]["rotation_extent_deg"] == 180.0  # the table's value for "not bounded"
+    rep = cli("report", kermit)
+    assert rep.returncode == 0, rep.stderr
+    assert not ONE_EIGHTY.search(rep.stdout), rep.stdout
+    assert "region not bounded" in rep.stdout
+    for db, pair in ((kermit, KERMIT_PAIRS[0]), (fountain, ("0002.jpg", "0008.jpg"))):
+        ex = cli("explain", db, "--pair", *pair, "--out", tmp_path / pair[0], "--no-plots", "--no-region-sample")
+        assert ex.returncode == 0, ex.stderr
+        assert not ONE_EIGHTY.search(ex.stdout), ex.stdout
+        assert "not bounded" in ex.stdout
+    assert not ONE_EIGHTY.search(cli("report", fountain).stdout)
+
+
+def test_reconstruct_names_an_unbounded_region_in_words(kermit, tmp_path):
+    """kermit's top candidate is AMBIGUOUS (certified in memory): the fallback's reasons used to say "certified
+    region extends 180.000 deg > 2 deg"."""
+    (tmp_path / "images").mkdir()
+    r = cli("reconstruct", kermit, tmp_path / "images", tmp_path / "out", "--candidates", "1", "-v",
+            "--single-model")
+    assert r.returncode in (0, 1), r.stderr
+    assert not ONE_EIGHTY.search(r.stdout + r.stderr), r.stderr
+    assert "certified region not bounded" in r.stderr
+
+
+def test_the_certificates_repr_says_not_bounded(kermit):
+    import dataclasses
+
+    import certinit
+
+    cert = certinit.certify_pair(kermit, *KERMIT_PAIRS[0])
+    assert cert.status.name == "AMBIGUOUS" and cert.rotation_extent_deg == 180.0
+    text = repr(cert)
+    assert "region not bounded/not bounded" in text and "180" not in text, text
+    assert "region 1.50°/not bounded" in repr(dataclasses.replace(cert, rotation_extent_deg=1.5))
+
+
+# ------------------------------------------------------------------------------------------------------------
+# item 4: report's sections, distributions per status, the per-pair account
+# ------------------------------------------------------------------------------------------------------------
+def _sections(text: str):
+    """Section header lines "STATUS (n): ..." -> the lines under it, up to the next blank line."""
+    out, cur = {}, None
+    for ln in text.splitlines():
+        m = re.match(r"^([A-Z_]+) \((\d+)\): ", ln)
+        if m:
+            cur = m.group(1)
+            out[cur] = [ln]
+        elif not ln.strip():
+            cur = None
+        elif cur:
+            out[cur].append(ln)
+    return out
+
+
+def test_report_has_a_section_for_every_status_with_its_own_distributions(fountain):
+    r = cli("report", fountain)
+    assert r.returncode == 0, r.stderr
+    sec = _sections(r.stdout)
+    assert set(sec) == {"OPTIMAL", "AMBIGUOUS", "INCONSISTENT"}, r.stdout
+    opt = "\n".join(sec["OPTIMAL"])
+    # what the OPTIMAL rows hold: written, kept as certified, kept not certified, each counted
+    assert "1 written (refined)" in opt and "1 COLMAP's row kept as certified" in opt
+    assert "1 COLMAP's row kept, not certified" in opt
+    for name in ("0002.jpg 0007.jpg", "0004.jpg 0009.jpg", "0000.jpg 0009.jpg"):
+        assert name in opt  # every OPTIMAL pair listed (3 < --worst 10), written or not and why
+    amb = "\n".join(sec["AMBIGUOUS"])
+    # AMBIGUOUS pairs have LB 0: no gap or lower-bound distribution of theirs (no "relative gap 1.00")
+    assert "relative gap" not in amb and "gap [px]" not in amb and "lower bound [px]" not in amb
+    assert "relative gap" in opt and "lower bound [px]" in opt
+    assert "relative gap" not in "\n".join(sec["INCONSISTENT"])
+    # the largest-UB list is of written geometries: it does not repeat the INCONSISTENT list
+    tail = r.stdout.split("with the largest upper bound:")[-1]
+    assert "0002.jpg 0010.jpg" not in tail and "0002.jpg 0007.jpg" in tail
+    assert r.stdout.count("0002.jpg 0010.jpg") == 1
+
+
+def test_report_json_and_csv_give_every_pairs_account(fountain, tmp_path):
+    r = cli("report", fountain, "--json", "-")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    per = {(p["image_name1"], p["image_name2"]): p for p in s["per_pair"]}
+    assert set(per) == set(FOUNTAIN_PAIRS)
+    for pair, (status, pose) in FOUNTAIN_PAIRS.items():
+        p = per[pair]
+        assert p["status"] == status and p["written_pose"] == pose, (pair, p)
+        assert p["geometry_written"] == (pose == "refined")
+        assert (p["why_not_written"] is None) == p["geometry_written"]
+        if status == "AMBIGUOUS":
+            assert p["region"] in ("not bounded", "partly bounded", "bounded")
+        if p["region"] == "not bounded":
+            assert p["rotation_extent_deg"] is None and p["translation_extent_deg"] is None
+    assert per[("0002.jpg", "0010.jpg")]["region"] == "none"
+    assert per[("0004.jpg", "0009.jpg")]["row"] == "COLMAP's row, kept as stored, not certified"
+    # distributions per status, none mixing them
+    assert set(s["distributions"]) == {"OPTIMAL", "AMBIGUOUS", "INCONSISTENT"}
+    assert "relative_gap" not in s["distributions"]["AMBIGUOUS"]
+    assert s["distributions"]["OPTIMAL"]["upper_bound_px"]["count"] == 3
+    c = tmp_path / "r.csv"
+    assert cli("report", fountain, "--csv", c).returncode == 0
+    rows = list(csv.DictReader(c.open()))
+    assert len(rows) == len(FOUNTAIN_PAIRS)
+    assert {r["row"] for r in rows} >= {"written by certinit: the refined pose", "COLMAP's row, not written"}
+
+
+def test_certify_dry_run_lists_every_selected_pair_and_writes_nothing(projects, fountain, tmp_path):
+    db = copy_db(projects / "strecha_fountain_p11" / "database.db", tmp_path / "database.db")
+    before = table_rows(db)
+    out, c = tmp_path / "dry.json", tmp_path / "dry.csv"
+    r = cli("certify", db, "--dry-run", "--no-progress", "--json", out, "--csv", c, *_pair_args(FOUNTAIN_PAIRS))
+    assert r.returncode == 0, r.stderr
+    assert table_rows(db) == before
+    s = json.loads(out.read_text())
+    assert s["dry_run"] is True and s["pairs"] == len(FOUNTAIN_PAIRS)
+    per = {(p["image_name1"], p["image_name2"]): p for p in s["per_pair"]}
+    assert set(per) == set(FOUNTAIN_PAIRS)
+    # the dry run's account is the real run's: the same status, pose and decision per pair
+    real = {(p["image_name1"], p["image_name2"]): p
+            for p in json.loads(cli("report", fountain, "--json", "-").stdout)["per_pair"]}
+    for pair in FOUNTAIN_PAIRS:
+        for k in ("status", "written_pose", "geometry_written", "row", "region"):
+            assert per[pair][k] == real[pair][k], (pair, k, per[pair][k], real[pair][k])
+        assert per[pair]["upper_bound_px"] == pytest.approx(real[pair]["upper_bound_px"], rel=1e-6)
+    assert "would write 1 geometry" in r.stdout
+    assert len(list(csv.DictReader(c.open()))) == len(FOUNTAIN_PAIRS)
+    # --json - : the account alone on stdout, the summary line on stderr
+    r2 = cli("certify", db, "--dry-run", "--no-progress", "--json", "-", "--pair", "0002.jpg", "0010.jpg")
+    assert r2.returncode == 0, r2.stderr
+    assert json.loads(r2.stdout)["per_pair"][0]["status"] == "INCONSISTENT"
+    assert "would write 0 geometries" in r2.stderr
