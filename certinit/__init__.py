@@ -16,6 +16,7 @@ from .database_writer import read_certificates
 from .database_writer import restore as restore_database
 from .pairs import select_pairs
 from .project import CertifySettings, ProjectResult, certify_project
+from .pair_api import PairBearings, certify_pair, pair_bearings
 from .reconstruct import (
     CandidatePair,
     InitialPairChoice,
@@ -46,6 +47,9 @@ __all__ = [
     "CertifySettings",
     "ProjectResult",
     "read_project",
+    "pair_bearings",
+    "PairBearings",
+    "certify_pair",
     "keypoint_bearings",
     "select_pairs",
     "read_certificates",

@@ -325,6 +325,21 @@ def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarra
     return out
 
 
+def backed_up_configs(path: str) -> Dict[int, int]:
+    """COLMAP's own ``config`` of every pair whose current row certinit wrote (pair id -> config): read from
+    ``certinit_backup``, the row the written one replaced (certinit writes CALIBRATED; COLMAP's may have been
+    UNCALIBRATED, PLANAR, ...)."""
+    con = connect(path, readonly=True)
+    try:
+        if not (_table_exists(con, BACKUP_TABLE) and _table_exists(con, CERT_TABLE)):
+            return {}
+        rows = con.execute(f"SELECT b.pair_id, b.config FROM {BACKUP_TABLE} b JOIN {CERT_TABLE} c "
+                           "ON b.pair_id = c.pair_id WHERE c.geometry_written = 1").fetchall()
+    finally:
+        con.close()
+    return {int(pid): int(cfg) for pid, cfg in rows if isinstance(cfg, int)}
+
+
 def has_certinit_tables(path: str) -> bool:
     """True if the database has certinit's tables (a backup to restore)."""
     con = connect(path, readonly=True)
