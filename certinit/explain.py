@@ -10,8 +10,9 @@ to it.
 What is explained (:class:`PairExplanation`, ``explain.json`` and ``verdict.txt`` in the output directory):
 
 * the verdict: OPTIMAL / AMBIGUOUS / INCONSISTENT / a limit, and why, in one paragraph;
-* the search phases: cubes tested and surviving per subdivision depth, and the rotation volume left (cubic
-  radians of angle-axis space, ``survived · (2·half_side)³``);
+* the search phases: cubes tested, pruned, split untested and surviving per subdivision depth
+  (:class:`PhaseRow`), and the rotation volume left (cubic radians of angle-axis space,
+  ``survived · (2·half_side)³``);
 * the certified region: the proven extents (degrees) at level L = region_factor × UB, and a sample of the
   region itself — rotations ``exp(ω) · R*`` (``ω`` in radians, ``R*`` = the certified cam2_from_cam1 rotation)
   whose best translation reaches L, found by bisection along random directions with the engine's exact
@@ -52,6 +53,9 @@ logger = logging.getLogger("certinit")
 
 #: random directions sampled for the region's boundary
 REGION_DIRECTIONS = 96
+
+#: seconds between the region sample's progress lines (INFO, through the ``certinit`` logger)
+PROGRESS_EVERY_S = 2.0
 
 
 class ExplainError(CertinitError):
@@ -94,7 +98,11 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
     if extra_directions is not None and len(extra_directions):
         u = np.vstack([np.asarray(extra_directions, float).reshape(-1, 3), u])
     u /= np.linalg.norm(u, axis=1, keepdims=True)
-    t_end = time.perf_counter() + time_budget_s
+    t_start = time.perf_counter()
+    t_end = t_start + time_budget_s
+    last_log = t_start
+    logger.info("sampling the region's boundary: %d directions, at most %.0f s (--no-region-sample skips it)",
+                len(u), time_budget_s)
     offs, cdirs, costs = [], [], []
 
     def cost_at(w: np.ndarray) -> Tuple[float, np.ndarray]:
@@ -102,9 +110,15 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
         _lo, hi, c, _ok = _core.fixed_rotation_optimum(np.ascontiguousarray(R), rays1, rays2, 1e-6)
         return float(hi), np.asarray(c, float)
 
-    for d in u:
-        if time.perf_counter() > t_end:
+    for k, d in enumerate(u):
+        now = time.perf_counter()
+        if now > t_end:
+            logger.info("region sample: time budget (%.0f s) reached after %d of %d directions", time_budget_s, k,
+                        len(u))
             break
+        if now - last_log >= PROGRESS_EVERY_S:
+            logger.info("region sample: %d/%d directions, %.1f s", k, len(u), now - t_start)
+            last_log = now
         lo, hi = 0.0, float(max_radius_rad)
         best: Optional[Tuple[float, float, np.ndarray]] = None
         cost_hi, c_hi = cost_at(hi * d)
@@ -123,6 +137,7 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
             offs.append(s * d)
             cdirs.append(cc / max(np.linalg.norm(cc), 1e-15))
             costs.append(cm)
+    logger.info("region sample: %d boundary poses in %.1f s", len(offs), time.perf_counter() - t_start)
     offs_a = np.asarray(offs, float).reshape(-1, 3)
     cd = np.asarray(cdirs, float).reshape(-1, 3)
     base = [_angle_deg(c, centre) for c in cd]
@@ -268,7 +283,11 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     with one-line messages."""
     from .project import PairResult, certify_correspondences, pair_focal_px
 
+    from .database_writer import backed_up_configs
+
     project, pc = read_pair(database, name1, name2)
+    # COLMAP's own config: for a row certinit rewrote (CALIBRATED), the one of the row it replaced
+    colmap_config = backed_up_configs(os.fspath(database)).get(pc.pair_id, pc.config)
     row = _stored_row(os.fspath(database), pc.pair_id)
     settings, source = _settings_from_row(row)
     if time_limit_s is not None:
@@ -294,14 +313,17 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     written, reason = pr.geometry_decision(settings)
     choice = pr.written_pose_choice() if written else None
 
+    # survived counts the cubes split without a test too (engine: bnb/search.rs), so pruned = tested - (survived -
+    # untested), the sum of the engine's pruned_* counters
     phases = [PhaseRow(depth=p.depth, half_side_rad=p.half_side_rad, tested=p.tested, survived=p.survived,
-                       pruned=p.tested - p.survived, volume_rad3=p.survived * (2.0 * p.half_side_rad) ** 3,
+                       pruned=p.pruned_strip + p.pruned_lp + p.pruned_lazy + p.pruned_coupled,
+                       untested=p.split_untested, volume_rad3=p.survived * (2.0 * p.half_side_rad) ** 3,
                        seconds=p.seconds) for p in cert.stats.phases]
     kp1, kp2 = project.keypoints[pc.image_id1], project.keypoints[pc.image_id2]
     tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal)
     ex = PairExplanation(
         database=os.fspath(database), pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2,
-        name1=pc.name1, name2=pc.name2, config=CONFIG_NAMES.get(pc.config, str(pc.config)),
+        name1=pc.name1, name2=pc.name2, config=CONFIG_NAMES.get(colmap_config, str(colmap_config)),
         num_input=pc.num_input, num_used=pc.num_used, dropped=dict(pc.dropped), focal_px=float(focal),
         settings=settings.as_dict(), settings_source=source, status=cert.status.name, verdict="",
         upper_bound_rad=float(cert.upper_bound_rad), lower_bound_rad=float(cert.lower_bound_rad),

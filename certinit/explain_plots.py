@@ -147,7 +147,7 @@ def plot_errors(ex: PairExplanation, path: str) -> str:
         if v is not None:
             a.axhline(v, ls=sty[1:], color=sty[0], lw=1, label=f"{lab} {v:.2f} px")
     a.set_xlabel("correspondence rank (worst first)")
-    a.set_ylabel("error under the certified pose (px)")
+    a.set_ylabel(f"error under {ex.pose_words} (px)")
     a.legend(fontsize=8)
     a.grid(True, alpha=0.3)
     b.hist(e, bins=min(40, max(5, len(e) // 4)), color="C0")
@@ -229,7 +229,8 @@ def check_images(ex_or_names: Tuple[str, str], images_dir: str) -> None:
 
 
 def draw_epipolar(ex: PairExplanation, images_dir: str, path: str, *, worst: int = DEFAULT_WORST) -> str:
-    """Both images side by side; the ``worst`` correspondences marked (numbered by rank) and each one's epipolar
+    """Both images side by side; the ``worst`` correspondences marked (numbered ``#k`` by their match index k, as
+    verdict.txt lists them) and each one's epipolar
     curve under the certified cam2_from_cam1 drawn in the other image. Written with OpenCV."""
     _check_cv2()
     import cv2
@@ -266,11 +267,13 @@ def draw_epipolar(ex: PairExplanation, images_dir: str, path: str, *, worst: int
         for p in (p1, p2):
             cv2.circle(canvas, p, 6 * scale, col, 2 * scale, cv2.LINE_AA)
             e_px = ex.px(float(ex.errors_rad[i]))
-            label = f"{rank + 1}: {e_px:.2f}px" if e_px is not None else f"{rank + 1}"
+            # numbered by the match index that verdict.txt lists ("#12"), not by rank
+            label = f"#{int(i)}: {e_px:.2f}px" if e_px is not None else f"#{int(i)}"
             cv2.putText(canvas, label, (p[0] + 8 * scale, p[1] - 8 * scale), cv2.FONT_HERSHEY_SIMPLEX,
                         0.5 * scale, col, scale, cv2.LINE_AA)
     cv2.putText(canvas, f"{ex.status}  UB {ex.px(ex.upper_bound_rad) or 0:.2f}px  worst {worst} correspondences "
-                "and their epipolar curves (certified pose)", (10, 24 * scale), cv2.FONT_HERSHEY_SIMPLEX,
+                f"(#match index, as in verdict.txt) and their epipolar curves ({ex.pose_words})", (10, 24 * scale),
+                cv2.FONT_HERSHEY_SIMPLEX,
                 0.6 * scale, (255, 255, 255), scale, cv2.LINE_AA)
     if not cv2.imwrite(path, canvas):
         raise CertinitError(f"{path}: cannot write the image")

@@ -21,7 +21,12 @@ DEFAULT_WORST = 10
 
 @dataclass
 class PhaseRow:
-    """One subdivision depth of the search: cubes of half-side ``half_side_rad`` (radians)."""
+    """One subdivision depth of the search: cubes of half-side ``half_side_rad`` (radians).
+
+    ``tested``: cube tests run at this depth (a cube tested again at a new level counts again); ``pruned``: the
+    tests that excluded their cube; ``untested``: cubes kept and split without a test (coarse depths where the
+    test is known to prune nothing); ``survived`` = tests that kept their cube + ``untested``: the cubes split into
+    the next depth's (8 children each, before the next depth drops those outside the rotation ball)."""
 
     depth: int
     half_side_rad: float
@@ -31,6 +36,15 @@ class PhaseRow:
     volume_rad3: float
     """Rotation volume left after this depth, cubic radians (angle-axis): survived · (2·half_side)³."""
     seconds: float
+    untested: int = 0
+
+
+#: verdict.txt's explanation of the phase table, under it
+PHASE_TABLE_WORDS = (
+    "(tested: cube tests at this depth, a cube tested again at a new level counting again; pruned: tests that "
+    "excluded their cube; untested: cubes split without a test, at coarse depths where the test prunes nothing; "
+    "survived = tested − pruned + untested: the cubes split into the next depth; volume: survived · (2·half-side)³, "
+    "the rotation volume still open)")
 
 
 @dataclass
@@ -120,6 +134,12 @@ class PairExplanation:
     camera2: Any = None
 
     # ------------------------------------------------------------------------------------------
+    @property
+    def pose_words(self) -> str:
+        """What the returned pose is: "the certified pose" (OPTIMAL) or "the best pose found" (any other status:
+        INCONSISTENT has no certified pose, AMBIGUOUS and a limit no certified optimum)."""
+        return "the certified pose" if self.status == "OPTIMAL" else "the best pose found"
+
     def px(self, angle_rad: Optional[float]) -> Optional[float]:
         """An angle (radians) as pixels on the image plane of focal length ``focal_px``: tan(angle)·f."""
         if angle_rad is None or not math.isfinite(angle_rad):
@@ -230,12 +250,14 @@ class PairExplanation:
                             f"residual {fpx(self.stored_rms_rad)}"))
         lines.append(f"search: {self.cubes} cubes in {len(self.phases)} phases, {self.seconds:.2f} s")
         lines.append("")
-        lines.append("phase  half-side(rad)  tested  survived  volume(rad^3)")
+        lines.append("phase  half-side(rad)   tested   pruned  untested  survived  volume(rad^3)")
         for p in self.phases:
-            lines.append(f"{p.depth:5d}  {p.half_side_rad:14.3e}  {p.tested:6d}  {p.survived:8d}  "
-                         f"{p.volume_rad3:12.3e}")
+            lines.append(f"{p.depth:5d}  {p.half_side_rad:14.3e}  {p.tested:7d}  {p.pruned:7d}  {p.untested:8d}  "
+                         f"{p.survived:8d}  {p.volume_rad3:12.3e}")
+        lines.append(PHASE_TABLE_WORDS)
         lines.append("")
-        lines.append(f"worst {min(worst, self.num_used)} correspondences (error under the certified pose):")
+        lines.append(f"worst {min(worst, self.num_used)} correspondences (error under {self.pose_words}; #match "
+                     "index, as in epipolar.png and explain.json's errors_rad):")
         for w in self.worst(worst):
             lines.append(f"  #{w['index']:<5d} kp {w['keypoint1']:>6d} ({w['xy1_px'][0]:8.2f},{w['xy1_px'][1]:8.2f}) "
                          f"<-> kp {w['keypoint2']:>6d} ({w['xy2_px'][0]:8.2f},{w['xy2_px'][1]:8.2f})  "

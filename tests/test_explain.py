@@ -72,7 +72,8 @@ def test_explain_optimal_without_images(project, tmp_path):
     assert j["settings_source"] == "defaults" and j["stored"] is None
     assert j["lower_bound_rad"] <= j["upper_bound_rad"]
     assert abs(max(j["errors_rad"]) - j["upper_bound_rad"]) < 1e-12
-    assert j["phases"][0]["depth"] == 0 and all(p["tested"] >= p["survived"] for p in j["phases"])
+    assert j["phases"][0]["depth"] == 0
+    assert all(p["tested"] - p["pruned"] + p["untested"] == p["survived"] for p in j["phases"])
     assert j["region_pinned"] and j["geometry_written_now"]
     # the sampled region poses are achieved poses of error <= L: inside the proven extents
     rs = j["region_sample"]
@@ -167,3 +168,102 @@ def test_explain_help_lists_the_exit_codes():
     assert r.returncode == 0
     assert "--pair NAME1 NAME2" in r.stdout and "--images" in r.stdout and "Exit codes" in r.stdout
     assert "certinit: error: <file>: <problem>" in r.stdout
+
+
+# ------------------------------------------------------------------------------------------------------------
+# issue 29 item 7, through the command line on a real project (/work/shared/data, beside the repository)
+# ------------------------------------------------------------------------------------------------------------
+SHARED = ROOT.parent / "shared" / "data" / "real-projects.tar.xz"
+K_INC = ("kermit004.jpg", "kermit005.jpg")  # COLMAP stored it UNCALIBRATED; certify proves it INCONSISTENT
+
+
+@pytest.fixture(scope="module")
+def kermit_rewritten(tmp_path_factory):
+    """kermit with K_INC certified under --write all: certinit rewrote its UNCALIBRATED row as CALIBRATED."""
+    if not SHARED.exists():
+        pytest.skip(f"{SHARED} not found")
+    d = tmp_path_factory.mktemp("kermit_explain")
+    subprocess.run(["tar", "xJf", str(SHARED), "-C", str(d), "kermit/database.db"], check=True)
+    db = d / "kermit" / "database.db"
+    r = run_cli("certify", db, "--write", "all", "--pair", *K_INC, "-q", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        assert con.execute("SELECT geometry_written, previous_config FROM certinit_certificates").fetchone() == (1, 3)
+    finally:
+        con.close()
+    return db
+
+
+def test_explain_shows_colmaps_own_config_and_no_certified_pose_for_an_inconsistent_pair(kermit_rewritten, tmp_path):
+    import certinit
+
+    out = tmp_path / "out"
+    r = run_cli("explain", kermit_rewritten, "--pair", *K_INC, "--out", out, "--no-plots", "--no-region-sample")
+    assert r.returncode == 0, r.stderr
+    first = r.stdout.splitlines()[0]
+    assert "COLMAP config UNCALIBRATED" in first, first  # COLMAP's, from certinit_backup, not certinit's CALIBRATED
+    assert json.loads((out / "explain.json").read_text())["config"] == "UNCALIBRATED"
+    assert certinit.pair_bearings(kermit_rewritten, *K_INC).config == "UNCALIBRATED"  # the API says the same
+    assert r.stdout.startswith("pair ") and "INCONSISTENT:" in r.stdout
+    assert "certified pose" not in r.stdout, r.stdout  # it has none
+    assert "error under the best pose found" in r.stdout
+
+
+def test_explain_phase_table_is_explained_and_adds_up(kermit_rewritten, tmp_path):
+    out = tmp_path / "out"
+    r = run_cli("explain", kermit_rewritten, "--pair", *K_INC, "--out", out, "--no-plots", "--no-region-sample")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("phase "))
+    assert lines[i].split() == ["phase", "half-side(rad)", "tested", "pruned", "untested", "survived",
+                                "volume(rad^3)"]
+    rows = []
+    for ln in lines[i + 1:]:
+        if not ln.strip() or not ln.strip()[0].isdigit():
+            break
+        rows.append([float(v) for v in ln.split()])
+    assert rows and any(r_[4] > 0 for r_ in rows)  # kermit's depth 2: cubes split untested (survived > tested)
+    for depth, _half, tested, pruned, untested, survived, _vol in rows:
+        assert tested - pruned + untested == survived, (depth, tested, pruned, untested, survived)
+    words = lines[i + 1 + len(rows)]
+    assert "untested: cubes split without a test" in words and "survived = tested − pruned + untested" in words
+
+
+def test_explain_region_sampling_reports_progress_on_stderr(project, tmp_path):
+    r = run_cli("explain", project, "--pair", N2, N1, "--out", tmp_path / "out", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert "certinit: sampling the region's boundary: " in r.stderr
+    assert "certinit: region sample: " in r.stderr and "boundary poses in" in r.stderr
+    assert "certinit:" not in r.stdout  # progress through the logger (stderr), never on the report
+    q = run_cli("explain", project, "--pair", N2, N1, "--out", tmp_path / "q", "--no-plots", "-q")
+    assert "certinit: region sample" not in q.stderr + q.stdout
+
+
+def test_epipolar_png_numbers_points_by_the_match_index_the_text_lists(project, tmp_path, monkeypatch):
+    """The labels drawn are "#k" with k the match index verdict.txt lists (it was the rank 1, 2, ...)."""
+    import cv2
+
+    from certinit import explain as X
+    from certinit import explain_plots as XP
+
+    images = tmp_path / "images"
+    images.mkdir()
+    for name in (N1, N3):
+        cv2.imwrite(str(images / name), np.full((768, 1024, 3), 90, np.uint8))
+    ex = X.explain_pair(str(project), N1, N3, region_sample=False)
+    drawn = []
+    real_put = cv2.putText
+
+    def put(img, text, *a, **k):
+        drawn.append(text)
+        return real_put(img, text, *a, **k)
+
+    monkeypatch.setattr(cv2, "putText", put)
+    XP.draw_epipolar(ex, str(images), str(tmp_path / "epipolar.png"), worst=5)
+    listed = [w["index"] for w in ex.worst(5)]
+    labels = [t.split(":")[0] for t in drawn if t.startswith("#")]
+    assert labels == [f"#{i}" for i in listed for _ in (1, 2)], (labels, listed)  # each point in both images
+    text = ex.text(5)
+    for i in listed:
+        assert f"  #{i} " in text

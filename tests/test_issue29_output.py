@@ -211,3 +211,44 @@ def test_certify_dry_run_lists_every_selected_pair_and_writes_nothing(projects, 
     assert r2.returncode == 0, r2.stderr
     assert json.loads(r2.stdout)["per_pair"][0]["status"] == "INCONSISTENT"
     assert "would write 0 geometries" in r2.stderr
+
+
+# ------------------------------------------------------------------------------------------------------------
+# item 8: one pair from Python in one call
+# ------------------------------------------------------------------------------------------------------------
+def test_certify_pair_gives_the_clis_status_and_bounds(fountain, kermit):
+    import certinit
+
+    stored = {**_stored(fountain), **_stored(kermit)}
+    for db, pair in ((fountain, ("0002.jpg", "0007.jpg")), (fountain, ("0002.jpg", "0010.jpg")),
+                     (kermit, KERMIT_PAIRS[0])):
+        cert = certinit.certify_pair(db, pair[1], pair[0])  # either order
+        row = stored[pair]
+        assert cert.status.name == row["status"], pair
+        assert cert.upper_bound_rad == pytest.approx(row["upper_bound_rad"], rel=1e-9, abs=1e-12)
+        assert cert.lower_bound_rad == pytest.approx(row["lower_bound_rad"], rel=1e-9, abs=1e-12)
+
+
+def test_pair_bearings_are_the_pairs_unit_rays_and_used_matches(fountain):
+    import numpy as np
+    import pycolmap
+
+    import certinit
+
+    b = certinit.pair_bearings(fountain, "0007.jpg", "0002.jpg")
+    assert (b.name1, b.name2) == ("0002.jpg", "0007.jpg") and b.image_id1 < b.image_id2  # stored order
+    assert b.rays1.shape == b.rays2.shape == (b.num_used, 3) and b.matches.shape == (b.num_used, 2)
+    assert np.allclose(np.linalg.norm(b.rays1, axis=1), 1) and np.allclose(np.linalg.norm(b.rays2, axis=1), 1)
+    assert b.num_used + sum(b.dropped.values()) == b.num_input and b.config == "CALIBRATED"
+    assert b.focal_px == pytest.approx(0.5 * (b.focal_px1 + b.focal_px2)) and b.focal_px1 > 100
+    with pycolmap.Database.open(str(fountain)) as db:
+        cam = db.read_camera(db.read_image(b.image_id1).camera_id)
+        kp = db.read_keypoints(b.image_id1)
+    # ray k is keypoint matches[k, 0] of image 1 through its camera
+    r = cam.cam_ray_from_img(kp[b.matches[:, 0].astype(int), :2])
+    r = np.c_[r, np.ones(len(r))] if r.shape[1] == 2 else r
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    assert np.allclose(r, b.rays1, atol=1e-9)
+    assert np.allclose(b.points1_px, kp[b.matches[:, 0].astype(int), :2])
+    with pytest.raises(certinit.CertinitError, match="ghost.jpg"):
+        certinit.pair_bearings(fountain, "ghost.jpg", "0002.jpg")
