@@ -220,8 +220,9 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
         prog.completions.append(time.perf_counter())
         prog.counts[bucket_of(it)] += 1
         prog.last = it
-        logger.debug("%s %s: %s, model %s rad, LB %s rad, ratio %s", it.kind, it.label, it.status,
-                     it.model_error_rad, it.lower_bound_rad, it.ratio)
+        logger.debug("%s %s: %s, model %s rad (%s px), LB %s rad (%s px), ratio %s", it.kind, it.label, it.status,
+                     it.model_error_rad, _px_text(it.model_error_px), it.lower_bound_rad,
+                     _px_text(it.lower_bound_px), it.ratio)
         if progress is not None:
             progress(prog)
         now = time.perf_counter()
@@ -293,3 +294,8 @@ def _audit_on_cluster(client: Any, prepared, rec, project: ColmapProject, pair_i
                        cost=lambda k: offset + sizes.pop(k, 0), total_cost=float(total), on_killed=killed,
                        in_flight_per_thread=workers, unit="item(s)", name="certinit-audit",
                        task_seconds=TASK_SECONDS if task_seconds is None else task_seconds)
+
+
+def _px_text(v: Optional[float]) -> str:
+    """Pixels for a -v log line (``?`` without a focal length)."""
+    return "?" if v is None else f"{v:.3f}"

@@ -82,11 +82,15 @@ def require_distributed():
 # --------------------------------------------------------------------------------------
 def scheduler_address_from_file(path: str, *, timeout_s: float = CONNECT_TIMEOUT_S) -> str:
     """The scheduler address in a Dask scheduler file (``dask scheduler --scheduler-file FILE`` writes it).
-    Waits up to ``timeout_s`` seconds for the file to appear (a scheduler starting in a batch job)."""
+    Waits up to ``timeout_s`` seconds for the file to appear (a scheduler starting in a batch job), then raises
+    :class:`ClusterError` (exit 5: the scheduler was not reached); a file that is not a scheduler file is
+    :class:`ClusterSetupError` (exit 2)."""
     deadline = time.monotonic() + timeout_s
     while not os.path.exists(path):
         if time.monotonic() >= deadline:
-            raise ClusterSetupError(f"{path}: no such scheduler file (waited {timeout_s:g} s)")
+            # the scheduler has not come up (a batch job not started yet): not reached, exit 5 as docs/cli.md says
+            # for --scheduler-timeout; the same command later continues
+            raise ClusterError(f"{path}: no such scheduler file (waited {timeout_s:g} s)")
         time.sleep(0.1)
     try:
         with open(path, encoding="utf-8") as fh:

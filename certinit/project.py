@@ -253,6 +253,10 @@ def _fmt_deg(v: Optional[float]) -> str:
     return "?" if v is None else f"{v:.2f}°"
 
 
+def _fmt_num(v: Optional[float], fmt: str = ".3f") -> str:
+    return "?" if v is None else format(v, fmt)
+
+
 def _fmt_bound(v: Optional[float]) -> str:
     """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
     return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
@@ -503,8 +507,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         if r.group in (FAILED, SKIPPED):
             logger.warning("pair %s %s: %s: %s", r.name1, r.name2, r.status.lower(), r.reason)
         else:
-            logger.debug("pair %s %s: %s UB %.3g LB %.3g rad (%d corr., %.2f s)", r.name1, r.name2, r.status,
-                         r.upper_bound_rad, r.lower_bound_rad, r.num_used, r.seconds)
+            logger.debug("pair %s %s: %s UB %.3g LB %.3g rad (%s / %s px at f = %s px; %d corr., %.2f s)", r.name1,
+                         r.name2, r.status, r.upper_bound_rad, r.lower_bound_rad, _fmt_num(r.upper_bound_px),
+                         _fmt_num(r.lower_bound_px), _fmt_num(r.focal_px, ".1f"), r.num_used, r.seconds)
         if progress is not None:
             progress(prog)
         now = time.perf_counter()

@@ -276,19 +276,27 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         A :class:`ReconstructionResult`.
     """
     _check_modes(init, mapper)
+    created = not os.path.exists(os.fspath(output_path))
     database_path, image_path, output_path = _checked_paths(database_path, image_path, output_path)
     t_all = time.perf_counter()
-    project = read_project(database_path, check=False, with_keypoints=False)
-    ids = _forced_pair_ids(project, init_pair)
-    res = ReconstructionResult(mapper=mapper, init=init, reconstructions={}, num_images=len(project.images),
-                               database_used=database_path, output_path=output_path)
-    if mapper == "incremental":
-        _map_incremental(res, database_path, image_path, output_path, options, init=init, ids=ids,
-                         choose_options=choose_options, settings=settings, certify_missing=certify_missing,
-                         strict=strict)
-    else:
-        _map_global(res, project, database_path, image_path, output_path, options, init=init, settings=settings,
-                    certify_missing=certify_missing, write_certificates=write_certificates)
+    try:
+        project = read_project(database_path, check=False, with_keypoints=False)
+        ids = _forced_pair_ids(project, init_pair)
+        res = ReconstructionResult(mapper=mapper, init=init, reconstructions={}, num_images=len(project.images),
+                                   database_used=database_path, output_path=output_path)
+        if mapper == "incremental":
+            _map_incremental(res, database_path, image_path, output_path, options, init=init, ids=ids,
+                             choose_options=choose_options, settings=settings, certify_missing=certify_missing,
+                             strict=strict)
+        else:
+            _map_global(res, project, database_path, image_path, output_path, options, init=init,
+                        settings=settings, certify_missing=certify_missing, write_certificates=write_certificates)
+    except BaseException:
+        # a run that fails (--strict without a passing pair, an unknown --init-pair image, Ctrl-C) leaves no empty
+        # output directory of its own making behind
+        if created and os.path.isdir(output_path) and not os.listdir(output_path):
+            os.rmdir(output_path)
+        raise
     res.timings["total"] = time.perf_counter() - t_all
     # the summary is the caller's to print (res.summary(); the command line prints it once, on stdout)
     return res

@@ -286,6 +286,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
 
 
 @main.command(epilog=exit_help(0, 2, 3, 4, c0="done (also when there are no certificates yet)",
+                                c2="bad input: missing or unreadable file, not a COLMAP database, bad option (a "
+                                   "read-only file works: report only reads)",
                                 c4="writing --json/--csv failed (disk full, I/O error)"))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
@@ -380,8 +382,10 @@ def restore_line(database: str, res) -> str:
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
 @click.option("--strict", is_flag=True,
-              help="Fail when no candidate pair is certified OPTIMAL with a pinned-down region (default: fall back "
-                   "to COLMAP's own initialisation and say why).")
+              help="Fail (exit 1) when no candidate passes the initial-pair criteria (not AMBIGUOUS or INCONSISTENT, "
+                   "a certified pose, its region pinned down; a TIME_LIMIT certificate counts: its bound is valid). "
+                   "Default: fall back to COLMAP's own initialisation and say why. A failed run leaves no output "
+                   "directory it created.")
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],

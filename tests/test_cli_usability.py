@@ -288,3 +288,59 @@ def test_restore_without_the_byte_copy_does_not_claim_the_bytes(tmp_path):
     r = cli("restore", db)
     assert r.stdout.strip() == ("restored 1 two-view geometry; dropped certinit_backup, certinit_certificates; no "
                                 "byte copy to put back: the rows are as before, the file's bytes are not"), r.stdout
+
+
+# ------------------------------------------------------------------------------------------------------------
+# issue 29 item 9: the smaller leftovers
+# ------------------------------------------------------------------------------------------------------------
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_docs_do_not_cite_shared_files_as_if_in_the_repository():
+    """``../shared/...`` is beside the repository, not in it: the docs say so in words instead of a path."""
+    for doc in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        text = doc.read_text(encoding="utf-8")
+        assert "../shared/" not in text, f"{doc.name} cites ../shared/ as a repository path"
+
+
+def test_report_help_does_not_call_a_read_only_file_bad_input(project, tmp_path):
+    h = cli("report", "--help").stdout
+    line2 = next(ln for ln in h.splitlines() if ln.strip().startswith("2 "))
+    assert "read-only file works" in line2 and "read-only file," not in line2, line2
+    db = copy_db(project[0], tmp_path / "ro.db")
+    os.chmod(db, 0o444)
+    r = cli("report", db)  # it only reads: a read-only file is fine
+    assert r.returncode == 0, r.stderr
+
+
+def test_strict_help_and_docs_agree_on_time_limit():
+    h = " ".join(cli("reconstruct", "--help").stdout.split())
+    strict = h[h.index("--strict Fail"):][:400]
+    assert "TIME_LIMIT certificate counts" in strict, strict
+    doc = (REPO / "docs" / "cli.md").read_text(encoding="utf-8")
+    row = next(ln for ln in doc.splitlines() if ln.startswith("| `--strict`"))
+    assert "`TIME_LIMIT`, counts" in row and "no output directory it created" in row, row
+    assert "certified OPTIMAL" not in strict  # the old help: a TIME_LIMIT pair passes too
+
+
+def test_a_failed_strict_run_leaves_no_output_directory(real, tmp_path):
+    """kermit: every candidate is AMBIGUOUS or INCONSISTENT, so --strict fails (exit 1) without a directory."""
+    db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
+    (tmp_path / "images").mkdir()
+    out = tmp_path / "never" / "sparse"
+    r = cli("reconstruct", db, tmp_path / "images", out, "--strict", "--candidates", "1")
+    assert r.returncode == 1, r.stderr
+    assert "no initial pair among 1 candidate(s) passes" in r.stderr
+    assert not out.exists()
+    kept = tmp_path / "existing"
+    kept.mkdir()
+    r = cli("reconstruct", db, tmp_path / "images", kept, "--strict", "--candidates", "1")
+    assert r.returncode == 1 and kept.is_dir()  # a directory the user made is left alone
+
+
+def test_verbose_logs_pixels_beside_radians(project):
+    r = cli("certify", project[0], "--dry-run", "--no-progress", "-v", "--overwrite")
+    assert r.returncode in (0, 1), r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if "DEBUG: pair " in ln and " rad (" in ln]
+    assert lines, r.stderr
+    assert all(re.search(r"rad \([\d.]+ / [\d.]+ px at f = [\d.]+ px", ln) for ln in lines), lines

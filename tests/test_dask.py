@@ -144,7 +144,8 @@ def test_dead_scheduler_is_a_one_line_error_nothing_written(tmp_path):
     r = cli("certify", db, "--scheduler", address, "--scheduler-file", tmp_path / "s.json")
     assert r.returncode == 2 and "mutually exclusive" in r.stderr
     r = cli("certify", db, "--scheduler-file", tmp_path / "missing.json", "--scheduler-timeout", "0.2")
-    assert r.returncode == 2 and r.stderr.strip().endswith("missing.json: no such scheduler file (waited 0.2 s)")
+    # a scheduler file that never appears: the scheduler was not reached (exit 5, docs/cli.md), not bad input
+    assert r.returncode == 5 and r.stderr.strip().endswith("missing.json: no such scheduler file (waited 0.2 s)")
     assert file_bytes(db) == before
     assert "5    the Dask scheduler cannot be reached or was lost" in cli("certify", "--help").stdout
 
