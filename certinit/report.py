@@ -33,13 +33,16 @@ NO_GAP_STATUSES = ("AMBIGUOUS", "INCONSISTENT")
 #: what a status means for the pair's row, in one phrase (the text report's section headers)
 STATUS_WORDS = {
     "OPTIMAL": "the certified L∞ optimum",
-    "AMBIGUOUS": "never written: a witness pose far from the best one fits as well; the search stopped there (its "
-                 "lower bound, 0, says nothing)",
-    "INCONSISTENT": "never written: proven, no pose fits every inlier within τ (their lower bound is τ)",
-    "TIME_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written (--write pinned)",
-    "CUBE_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written (--write pinned)",
-    "RESOLUTION_LIMIT": "a limit ended the search before a decision; the bounds are valid; not written "
-                        "(--write pinned)",
+    "AMBIGUOUS": "a witness pose far from the best one fits as well (not written with the default --write pinned); "
+                 "the search stopped there (its lower bound, 0, says nothing)",
+    "INCONSISTENT": "proven: no pose fits every inlier within τ (their lower bound is τ; not written with the default "
+                    "--write pinned)",
+    "TIME_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the default "
+                  "--write pinned)",
+    "CUBE_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the default "
+                  "--write pinned)",
+    "RESOLUTION_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the "
+                        "default --write pinned)",
     "NUMERICAL_ERROR": "the pose's exact error is not a number: nothing certified, never written",
     "SKIPPED": "not certified (too few valid correspondences, or the input)",
     "FAILED": "not certified: an error (run certify again: a failed pair is always retried)",
@@ -145,7 +148,9 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
             "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
             "geometry_written", "written_pose", "geometry_certified", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
-    written = [r for r in eng if r.get("geometry_written")]
+    # written OPTIMAL geometries only: under --write all other statuses are written too, and they are listed in
+    # their own sections already (this list must not repeat the INCONSISTENT one)
+    written = [r for r in eng if r.get("geometry_written") and r["status"] == "OPTIMAL"]
     worst_written = sorted(written, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
     # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
@@ -273,7 +278,7 @@ def format_text(s: Dict[str, Any]) -> str:
     for st, n in s["by_status"].items():
         if not n:
             if st == "OPTIMAL":
-                lines += ["", "OPTIMAL (0): no pair certified optimal, so no geometry written by certinit"]
+                lines += ["", "OPTIMAL (0): no pair certified optimal"]
             continue
         rows_here = s.get("rows_by_status", {}).get(st, {})
         lines.append("")
@@ -316,7 +321,8 @@ def format_text(s: Dict[str, Any]) -> str:
     ww = s.get("worst_written_upper_bound") or []
     if ww:
         lines.append("")
-        lines.append(f"the {len(ww)} written geometr{'y' if len(ww) == 1 else 'ies'} with the largest upper bound:")
+        lines.append(f"the {len(ww)} written OPTIMAL geometr{'y' if len(ww) == 1 else 'ies'} with the largest upper "
+                     "bound:")
         for r in ww:
             lines.append(f"  {r['image_name1']} {r['image_name2']}: UB {r['upper_bound_px']:.3f} px "
                          f"LB {r['lower_bound_px']:.3f} px ({r['num_used']} corr., {r['seconds']:.2f} s)")
