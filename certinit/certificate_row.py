@@ -20,6 +20,14 @@ if TYPE_CHECKING:
     from .project import CertifySettings, PairResult
 
 
+#: ``CertifySettings.demote``: INCONSISTENT pairs' rows stored as COLMAP's DEGENERATE (``certify --demote``)
+DEMOTE_INCONSISTENT = "inconsistent"
+#: ``written_pose`` of a demoted row: certinit changed its config to DEGENERATE, nothing else
+DEMOTED = "demoted"
+DEMOTED_REASON = ("demoted: stored as COLMAP's DEGENERATE so COLMAP's mappers leave it out (--demote inconsistent; "
+                  "certinit restore puts the row back)")
+
+
 def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettings",
              input_sha1: Optional[str]) -> dbw.PairWrite:
     """Certificate row for one pair result, and the geometry when the write policy passes it
@@ -57,6 +65,12 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         cert.update(_pose_columns(r))
+        if settings.demote == DEMOTE_INCONSISTENT and r.status == "INCONSISTENT":
+            # COLMAP's row as it is, its config DEGENERATE: COLMAP's mappers leave the pair out; restore undoes it
+            r.written_pose = DEMOTED
+            cert.update(written_pose=DEMOTED, geometry_certified=0,
+                        reason=f"{reason}; {DEMOTED_REASON}" if reason else DEMOTED_REASON)
+            return dbw.PairWrite(cert=cert, geometry=dbw.ConfigUpdate(dbw.DEGENERATE))
         if write_geometry:
             choice = r.written_pose_choice()
             r.written_pose = choice.pose

@@ -28,7 +28,7 @@ import os
 import sqlite3
 import struct
 from dataclasses import dataclass
-from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -187,6 +187,20 @@ class GeometryRow:
     def values(self) -> Tuple[Any, ...]:
         return (self.rows, self.cols, self.data, self.config, self.F, self.E, self.H, self.qvec,
                 self.tvec, self.camera1, self.camera2)
+
+
+DEGENERATE = 1
+
+
+@dataclass(frozen=True)
+class ConfigUpdate:
+    """A geometry write that changes only the row's ``config`` (``certify --demote``: COLMAP's row as it was, its
+    config DEGENERATE); backed up and restored like any written geometry."""
+
+    config: int
+
+    def columns(self) -> Dict[str, Any]:
+        return {"config": self.config}
 
 
 def encode_geometry(matches: np.ndarray, R: np.ndarray, t: np.ndarray, camera1, camera2) -> GeometryRow:
@@ -364,7 +378,7 @@ class PairWrite:
     """What to store for one pair: a certificate row, and optionally a geometry."""
 
     cert: Dict[str, Any]  # keys: CERT_COLUMN_NAMES (missing ones -> NULL)
-    geometry: Optional[GeometryRow] = None
+    geometry: Optional[Union[GeometryRow, "ConfigUpdate"]] = None
 
 
 def _now() -> str:
@@ -454,8 +468,9 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
                                 f"(?, {', '.join('?' * len(data_cols))}, ?, ?)",
                                 (pid, *cur, cur_sha, now))
                 g = w.geometry
-                new = dict(zip(("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
-                                "camera1", "camera2"), g.values()))
+                new = g.columns() if isinstance(g, ConfigUpdate) else dict(zip(
+                    ("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec", "camera1", "camera2"),
+                    g.values()))
                 sets = [c for c in data_cols if c in new]
                 cur_map = dict(zip(data_cols, cur))
                 res = con.execute(

@@ -101,6 +101,15 @@ class CertifySettings(SearchSettings):
     stop_if_ambiguous: bool = True
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
+    demote: Optional[str] = None
+    """``"inconsistent"``: store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes;
+    ``restore`` puts it back), so COLMAP's mappers leave the pair out. None (default): leave such rows alone."""
+
+    def key(self) -> str:
+        d = self.as_dict()
+        if d.get("demote") is None:
+            d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
+        return dbw.settings_json(d)
 
 
 @dataclass
@@ -309,7 +318,7 @@ class ProjectResult:
     def written_pose_counts(self) -> Dict[str, int]:
         """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
         ``linf`` (rows written), ``colmap`` (kept, certified), ``colmap_outside_region`` (kept, not certified)."""
-        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region")}
+        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region", "demoted")}
         for r in self.results:
             if r.written_pose in out:
                 out[r.written_pose] += 1

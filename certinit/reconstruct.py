@@ -127,6 +127,7 @@ class ReconstructionResult:
     timings: Dict[str, float] = field(default_factory=dict)  #: seconds per stage and "total"
     output_path: str = ""
     fallback_reason: Optional[str] = None  #: why COLMAP's own initialisation was used instead of a certified pair
+    dropped: Optional[int] = None  #: ``drop="inconsistent"``: INCONSISTENT pairs left out (None: nothing dropped)
 
     @property
     def best(self):
@@ -180,6 +181,9 @@ class ReconstructionResult:
                          f"{self.initial_pair_translation_change_deg:.3f} deg (translation) in BA")
         if self.pose_sources is not None:
             parts.append(f"relative poses of {self.pose_sources.describe()}")
+        if self.dropped is not None:
+            parts.append(f"{_count(self.dropped, 'INCONSISTENT pair')} left out (--drop inconsistent, on a temporary "
+                         "copy)")
         parts.append(f"{self.timings.get('total', 0.0):.1f} s")
         return "; ".join(parts)
 
@@ -218,6 +222,7 @@ def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     import pycolmap
     certs, hashes = dbw.read_state(database)  # sqlite3, closed before pycolmap opens the file
     written = {pid for pid, c in certs.items() if (c.get("geometry_written") or c.get("geometry_certified"))
+               and c.get("written_pose") != "demoted"  # a demoted row (certify --demote) is certified by no one
                and c.get("geometry_sha1")
                and hashes.get(pid) == c.get("geometry_sha1") and c.get("status") in dbw.ENGINE_STATUSES}
     n = with_pose = 0
@@ -226,8 +231,8 @@ def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     with pycolmap.Database.open(database) as db:
         ids, tvgs = db.read_two_view_geometries()
         for pid, g in zip(ids, tvgs):
-            if len(g.inlier_matches) < min_num_matches:
-                continue
+            if len(g.inlier_matches) < min_num_matches or int(g.config) == dbw.DEGENERATE:
+                continue  # DEGENERATE (COLMAP's, certify --demote, reconstruct --drop): not mapped
             n += 1
             if g.cam2_from_cam1 is not None:
                 with_pose += 1
@@ -245,7 +250,8 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
                 init: str = "certified", mapper: str = "incremental",
                 init_pair: Optional[Tuple[Any, Any]] = None, choose_options: Optional[Dict[str, Any]] = None,
                 settings: Optional[CertifySettings] = None, certify_missing: bool = True,
-                write_certificates: bool = False, strict: bool = False) -> ReconstructionResult:
+                write_certificates: bool = False, strict: bool = False,
+                drop: Optional[str] = None) -> ReconstructionResult:
     """Reconstruct a COLMAP database with pycolmap, starting from certified geometry.
 
     Args:
@@ -268,6 +274,10 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
             copy of the database for global mapping, unless ``write_certificates``).
         write_certificates: global mapping: certify missing pairs into ``database_path`` itself
             (as ``certinit certify`` would) instead of a temporary copy.
+        drop: ``"inconsistent"``: map a temporary copy on which every pair whose stored certificate (current) is
+            INCONSISTENT is stored as COLMAP's DEGENERATE, so the mapper leaves it out (``ReconstructionResult.dropped``
+            counts them; global mapping first certifies the pairs without a certificate, on that copy). None
+            (default): every verified pair is mapped. The user's database is never changed by it.
         strict: incremental, init "certified": raise :class:`NoInitialPairError` when no pair passes. By
             default the reconstruction falls back to COLMAP's own initialisation (``fallback_reason`` says why):
             a user never gets less than plain COLMAP.
@@ -284,13 +294,16 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         ids = _forced_pair_ids(project, init_pair)
         res = ReconstructionResult(mapper=mapper, init=init, reconstructions={}, num_images=len(project.images),
                                    database_used=database_path, output_path=output_path)
+        if drop is not None and drop != "inconsistent":
+            raise ReconstructInputError(f"drop must be None or 'inconsistent', got {drop!r}")
         if mapper == "incremental":
             _map_incremental(res, database_path, image_path, output_path, options, init=init, ids=ids,
                              choose_options=choose_options, settings=settings, certify_missing=certify_missing,
-                             strict=strict)
+                             strict=strict, drop=drop)
         else:
             _map_global(res, project, database_path, image_path, output_path, options, init=init,
-                        settings=settings, certify_missing=certify_missing, write_certificates=write_certificates)
+                        settings=settings, certify_missing=certify_missing, write_certificates=write_certificates,
+                        drop=drop)
     except BaseException:
         # a run that fails (--strict without a passing pair, an unknown --init-pair image, Ctrl-C) leaves no empty
         # output directory of its own making behind
@@ -341,18 +354,49 @@ def _forced_pair_ids(project: ColmapProject, init_pair: Optional[Tuple[Any, Any]
 def _map_incremental(res: ReconstructionResult, database_path: str, image_path: str, output_path: str,
                      options: Any, *, init: str, ids: Optional[Tuple[int, int]],
                      choose_options: Optional[Dict[str, Any]], settings: Optional[CertifySettings],
-                     certify_missing: bool, strict: bool) -> None:
+                     certify_missing: bool, strict: bool, drop: Optional[str] = None) -> None:
     """pycolmap's incremental mapping from the certified initial pair (init "certified", when one passes) or from
-    COLMAP's own initialisation."""
+    COLMAP's own initialisation; with ``drop``, on a temporary copy without the INCONSISTENT pairs."""
     opts = _incremental_options(options)
     choice = None
     if init == "certified":
         kw = _chooser_kwargs(opts, ids, choose_options, settings=settings, certify_missing=certify_missing)
         choice = _choose_or_fall_back(res, database_path, kw, strict=strict)
-    if choice is None:
-        _map_with_colmap_init(res, database_path, image_path, output_path, opts, ids)
-    else:
-        _map_from_certified_seed(res, database_path, image_path, output_path, opts, choice)
+    tmp = tempfile.mkdtemp(prefix="certinit-drop-") if drop else None
+    try:
+        db = database_path
+        if tmp is not None:
+            db, res.dropped = _drop_inconsistent(database_path, database_path, tmp)
+            res.database_used = "<temporary copy>"
+        if choice is None:
+            _map_with_colmap_init(res, db, image_path, output_path, opts, ids)
+        else:
+            _map_from_certified_seed(res, db, image_path, output_path, opts, choice)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _drop_inconsistent(db: str, database_path: str, tmp: str) -> Tuple[str, int]:
+    """``db`` (a copy in ``tmp`` when it is the user's ``database_path``) with every pair whose current certificate
+    is INCONSISTENT stored as DEGENERATE (the mappers leave such pairs out), and how many."""
+    certs = dbw.current_certificates(database_path)  # the user's verdicts (a colmap-geometries copy has none)
+    if db != database_path:
+        certs.update(dbw.current_certificates(db))  # and those certified on the copy
+    ids = sorted(pid for pid, c in certs.items() if c.get("status") == "INCONSISTENT")
+    if db == database_path:
+        db = _temporary_copy(database_path, tmp)
+    import sqlite3
+    con = sqlite3.connect(db)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)
+    try:
+        with con:
+            con.executemany("UPDATE two_view_geometries SET config = ? WHERE pair_id = ?",
+                            [(dbw.DEGENERATE, pid) for pid in ids])
+    finally:
+        con.close()
+    logger.info("--drop inconsistent: %d INCONSISTENT pair(s) left out (stored as DEGENERATE on a temporary copy)",
+                len(ids))
+    return db, len(ids)
 
 
 def _incremental_options(options: Any) -> Any:
@@ -481,15 +525,18 @@ def _final_relative_pose(reconstructions: Dict[int, Any], image_id1: int, image_
 # --------------------------------------------------------------------------------------
 def _map_global(res: ReconstructionResult, project: ColmapProject, database_path: str, image_path: str,
                 output_path: str, options: Any, *, init: str, settings: Optional[CertifySettings],
-                certify_missing: bool, write_certificates: bool) -> None:
+                certify_missing: bool, write_certificates: bool, drop: Optional[str] = None) -> None:
     """pycolmap's global mapping on the database whose geometries ``init`` asks for (a temporary copy when the
-    user's file must not change)."""
+    user's file must not change; with ``drop``, without the INCONSISTENT pairs)."""
     import pycolmap
     gopts = options if options is not None else pycolmap.GlobalPipelineOptions()
     tmp = tempfile.mkdtemp(prefix="certinit-global-")
     try:
         db = _global_database(res, project, database_path, tmp, init=init, settings=settings,
-                              certify_missing=certify_missing, write_certificates=write_certificates)
+                              certify_missing=certify_missing or drop is not None,
+                              write_certificates=write_certificates and drop is None)
+        if drop is not None:
+            db, res.dropped = _drop_inconsistent(db, database_path, tmp)
         res.database_used = db
         res.pose_sources = _global_pose_sources(db, int(getattr(gopts, "min_num_matches", 15)))
         _log_pose_sources(res.pose_sources, init)

@@ -54,6 +54,7 @@ ROW_WORDS = {
     "linf": "written by certinit: the L∞-optimal pose",
     "colmap": "COLMAP's row, kept as stored and certified",
     "colmap_outside_region": "COLMAP's row, kept as stored, not certified",
+    "demoted": "COLMAP's row, stored as DEGENERATE (certify --demote inconsistent)",
     None: "COLMAP's row, not written",
 }
 
@@ -83,7 +84,8 @@ def pair_record(r: Dict[str, Any]) -> Dict[str, Any]:
         if not extent_bounded(out[k]):
             out[k] = None  # no number stands for "not bounded"
     out["region"] = _region(r)
-    out["geometry_written"] = bool(r.get("geometry_written"))
+    # a demoted row (certify --demote) is COLMAP's with its config changed: no geometry certinit wrote
+    out["geometry_written"] = bool(r.get("geometry_written")) and r.get("written_pose") != "demoted"
     out["geometry_certified"] = None if r.get("geometry_certified") is None else bool(r.get("geometry_certified"))
     out["region_pinned"] = None if r.get("region_pinned") is None else bool(r.get("region_pinned"))
     wp = r.get("written_pose")
@@ -121,9 +123,11 @@ def _witness_ratio(r: Dict[str, Any]) -> float:
 
 def _why_class(r: Dict[str, Any]) -> str:
     """A pair's row in a few words: what was written, or the kind of reason it was not."""
-    if r.get("geometry_written"):
-        return f"written ({r.get('written_pose') or 'linf'})"
     wp = r.get("written_pose")
+    if wp == "demoted":
+        return "demoted to DEGENERATE (--demote inconsistent)"
+    if r.get("geometry_written"):
+        return f"written ({wp or 'linf'})"
     if wp == "colmap":
         return "COLMAP's row kept as certified"
     if wp == "colmap_outside_region":
@@ -179,7 +183,8 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
     return {
         "pairs": len(rows),
         "by_status": by_status,
-        "geometries_written": sum(1 for r in rows if r.get("geometry_written")),
+        "geometries_written": sum(1 for r in rows if r.get("geometry_written") and r.get("written_pose") != "demoted"),
+        "demoted": sum(1 for r in rows if r.get("written_pose") == "demoted"),
         "correspondences_used": int(sum(r.get("num_used") or 0 for r in rows)),
         "correspondences_dropped": int(sum(r.get("num_dropped") or 0 for r in rows)),
         "distributions": distributions,
@@ -188,7 +193,7 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "worst_written_upper_bound": [{k: r.get(k) for k in keys} for r in worst_written],
         "not_optimal": [{k: r.get(k) for k in keys} for r in not_ok[:max(worst, 0)]],
         "worst_by_status": worst_by_status,
-        "not_written": sum(1 for r in rows if not r.get("geometry_written")),
+        "not_written": sum(1 for r in rows if not r.get("geometry_written") or r.get("written_pose") == "demoted"),
         "written_pose": written_pose_summary(rows),
         "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
         "settings": sorted({r.get("settings") for r in rows}),
@@ -271,7 +276,9 @@ def format_text(s: Dict[str, Any]) -> str:
     distributions, its worst pairs), the written poses, and the written geometries with the largest UB."""
     nw = s["geometries_written"]
     lines = [f"{s['pairs']} certificate(s); {nw} {'geometry' if nw == 1 else 'geometries'} written by certinit, "
-             f"{s['not_written']} not written; {s['correspondences_used']} correspondences used, "
+             f"{s['not_written']} not written"
+             + (f" ({s['demoted']} of them demoted to DEGENERATE)" if s.get("demoted") else "")
+             + f"; {s['correspondences_used']} correspondences used, "
              f"{s['correspondences_dropped']} dropped"]
     lines.append("by status: " + ", ".join(f"{k} {v}" for k, v in s["by_status"].items() if v or k == "OPTIMAL"))
     hdr = "  " + " " * 17 + " ".join(f"{k:>11}" for k in ("min", "median", "p90", "p99", "max"))

@@ -209,6 +209,10 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Pairs certified at the same time (with a Dask scheduler: tasks in flight per worker thread).")
 @click.option("--batch-size", type=click.IntRange(1), default=32, show_default=True,
               help="Pairs per database transaction.")
+@click.option("--demote", type=click.Choice(["inconsistent"]), default=None,
+              help="Store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes), so COLMAP's "
+                   "mappers leave it out; 'certinit restore' puts it back. Off by default (docs/benchmarks.md: "
+                   "whether leaving them out helps).")
 @click.option("--dry-run", is_flag=True, help="Certify but write nothing (with --json/--csv: see which pairs would "
                                              "be written, and why not).")
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
@@ -225,7 +229,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
-            threads: Optional[int], workers: int, batch_size: int, dry_run: bool, json_out: Optional[str],
+            threads: Optional[int], workers: int, batch_size: int, demote: Optional[str], dry_run: bool,
+            json_out: Optional[str],
             csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
             scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
             verbose: int) -> None:
@@ -244,7 +249,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
-                               max_translation_extent_deg=max_translation_extent_deg, write=write)
+                               max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")
@@ -264,13 +269,16 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     wp = res.written_pose_counts()
-    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written
+    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written - wp["demoted"]
     kept = []
     if wp["colmap"]:
         kept.append(f"{wp['colmap']} kept as stored (certified: COLMAP's pose is inside the region and fits as well)")
     if wp["colmap_outside_region"]:
         kept.append(f"{wp['colmap_outside_region']} kept as stored, not certified (COLMAP's pose fits better but lies "
                     "outside the region)")
+    if wp["demoted"]:
+        kept.append(f"{wp['demoted']} INCONSISTENT {'row' if wp['demoted'] == 1 else 'rows'} "
+                    f"{'would be ' if dry_run else ''}demoted to DEGENERATE (--demote inconsistent)")
     click.echo(f"{plural(len(res.results), 'pair')} processed in {res.elapsed_s:.1f} s "
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
@@ -381,6 +389,9 @@ def restore_line(database: str, res) -> str:
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
+@click.option("--drop", type=click.Choice(["inconsistent"]), default=None,
+              help="Leave the pairs whose certificate is INCONSISTENT out of the mapping (on a temporary copy, stored "
+                   "as DEGENERATE; global mapping certifies the pairs without a certificate first). Off by default.")
 @click.option("--strict", is_flag=True,
               help="Fail (exit 1) when no candidate passes the initial-pair criteria (not AMBIGUOUS or INCONSISTENT, "
                    "a certified pose, its region pinned down; a TIME_LIMIT certificate counts: its bound is valid). "
@@ -389,7 +400,8 @@ def restore_line(database: str, res) -> str:
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],
-                min_inliers: Optional[int], time_limit: float, single_model: bool, strict: bool, quiet: int,
+                min_inliers: Optional[int], time_limit: float, single_model: bool, drop: Optional[str], strict: bool,
+                quiet: int,
                 verbose: int) -> None:
     """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
     quiet, verbose = _levels(quiet, verbose)
@@ -413,7 +425,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
         opts.multiple_models = False
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
                                       init_pair=init_pair, choose_options={"candidates": candidates},
-                                      settings=settings, strict=strict), database)
+                                      settings=settings, strict=strict, drop=drop), database)
     if quiet == 0:
         # The result, once, on stdout; diagnostics (a fallback and why, pairs not certified) were logged once on
         # stderr. With -v the ranking of the candidates is in the log (once, as the chooser judges them).

@@ -252,3 +252,48 @@ def test_pair_bearings_are_the_pairs_unit_rays_and_used_matches(fountain):
     assert np.allclose(b.points1_px, kp[b.matches[:, 0].astype(int), :2])
     with pytest.raises(certinit.CertinitError, match="ghost.jpg"):
         certinit.pair_bearings(fountain, "ghost.jpg", "0002.jpg")
+
+
+# ------------------------------------------------------------------------------------------------------------
+# INCONSISTENT made actionable (options, off by default): certify --demote, reconstruct --drop
+# ------------------------------------------------------------------------------------------------------------
+def test_demote_inconsistent_then_restore_is_byte_identical(projects, tmp_path):
+    db = copy_db(projects / "kermit" / "database.db", tmp_path / "database.db")
+    before_bytes = db.read_bytes()
+    before = {r[1]: r for r in table_rows(db)}
+    r = cli("certify", db, "--demote", "inconsistent", "--no-progress", *_pair_args(KERMIT_PAIRS))
+    assert r.returncode == 0, r.stderr
+    assert "wrote 0 geometries; 1 INCONSISTENT row demoted to DEGENERATE (--demote inconsistent)" in r.stdout
+    after = {r_[1]: r_ for r_ in table_rows(db)}
+    st = _stored(db)
+    inc = st[KERMIT_PAIRS[1]]
+    assert inc["status"] == "INCONSISTENT" and inc["written_pose"] == "demoted"
+    pid = inc["pair_id"]
+    changed = [i for i, (a, b) in enumerate(zip(before[pid], after[pid])) if a != b]
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    cols = [c[1] for c in con.execute("PRAGMA table_info(two_view_geometries)")]
+    config = con.execute("SELECT config FROM two_view_geometries WHERE pair_id = ?", (pid,)).fetchone()[0]
+    con.close()
+    assert config == 1 and {cols[i // 2] for i in changed} == {"config"}  # only the config: DEGENERATE
+    assert all(after[p] == before[p] for p in before if p != pid)  # every other row as it was
+    rep = json.loads(cli("report", db, "--json", "-").stdout)
+    assert rep["demoted"] == 1 and rep["geometries_written"] == 0
+    rec = next(p for p in rep["per_pair"] if p["pair_id"] == pid)
+    assert rec["row"].startswith("COLMAP's row, stored as DEGENERATE") and not rec["geometry_written"]
+    res = cli("restore", db)
+    assert res.returncode == 0 and "byte for byte" in res.stdout, res.stdout
+    assert db.read_bytes() == before_bytes
+
+
+def test_reconstruct_drop_inconsistent_leaves_them_out_and_says_how_many(kermit, tmp_path):
+    """kermit with one stored INCONSISTENT certificate: --drop leaves it out on a temporary copy; the user's
+    database is not changed; off by default."""
+    before = table_rows(kermit)
+    (tmp_path / "images").mkdir()
+    r = cli("reconstruct", kermit, tmp_path / "images", tmp_path / "out", "--init", "colmap", "--drop",
+            "inconsistent", "--single-model")
+    assert r.returncode in (0, 1), r.stderr
+    assert "1 INCONSISTENT pair left out (--drop inconsistent, on a temporary copy)" in r.stdout, r.stdout
+    assert table_rows(kermit) == before
+    h = " ".join(cli("reconstruct", "--help").stdout.split())
+    assert "--drop [inconsistent]" in h and "Off by default" in h
