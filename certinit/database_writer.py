@@ -28,7 +28,7 @@ import os
 import sqlite3
 import struct
 from dataclasses import dataclass
-from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -189,6 +189,20 @@ class GeometryRow:
                 self.tvec, self.camera1, self.camera2)
 
 
+DEGENERATE = 1
+
+
+@dataclass(frozen=True)
+class ConfigUpdate:
+    """A geometry write that changes only the row's ``config`` (``certify --demote``: COLMAP's row as it was, its
+    config DEGENERATE); backed up and restored like any written geometry."""
+
+    config: int
+
+    def columns(self) -> Dict[str, Any]:
+        return {"config": self.config}
+
+
 def encode_geometry(matches: np.ndarray, R: np.ndarray, t: np.ndarray, camera1, camera2) -> GeometryRow:
     """CALIBRATED geometry for pose ``x2 = R x1 + t`` (``|t| = 1``) and inlier matches."""
     m = np.ascontiguousarray(np.asarray(matches).reshape(-1, 2), dtype="<u4")
@@ -325,6 +339,21 @@ def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarra
     return out
 
 
+def backed_up_configs(path: str) -> Dict[int, int]:
+    """COLMAP's own ``config`` of every pair whose current row certinit wrote (pair id -> config): read from
+    ``certinit_backup``, the row the written one replaced (certinit writes CALIBRATED; COLMAP's may have been
+    UNCALIBRATED, PLANAR, ...)."""
+    con = connect(path, readonly=True)
+    try:
+        if not (_table_exists(con, BACKUP_TABLE) and _table_exists(con, CERT_TABLE)):
+            return {}
+        rows = con.execute(f"SELECT b.pair_id, b.config FROM {BACKUP_TABLE} b JOIN {CERT_TABLE} c "
+                           "ON b.pair_id = c.pair_id WHERE c.geometry_written = 1").fetchall()
+    finally:
+        con.close()
+    return {int(pid): int(cfg) for pid, cfg in rows if isinstance(cfg, int)}
+
+
 def has_certinit_tables(path: str) -> bool:
     """True if the database has certinit's tables (a backup to restore)."""
     con = connect(path, readonly=True)
@@ -349,7 +378,7 @@ class PairWrite:
     """What to store for one pair: a certificate row, and optionally a geometry."""
 
     cert: Dict[str, Any]  # keys: CERT_COLUMN_NAMES (missing ones -> NULL)
-    geometry: Optional[GeometryRow] = None
+    geometry: Optional[Union[GeometryRow, "ConfigUpdate"]] = None
 
 
 def utc_now() -> str:
@@ -439,8 +468,9 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
                                 f"(?, {', '.join('?' * len(data_cols))}, ?, ?)",
                                 (pid, *cur, cur_sha, now))
                 g = w.geometry
-                new = dict(zip(("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec",
-                                "camera1", "camera2"), g.values()))
+                new = g.columns() if isinstance(g, ConfigUpdate) else dict(zip(
+                    ("rows", "cols", "data", "config", "F", "E", "H", "qvec", "tvec", "camera1", "camera2"),
+                    g.values()))
                 sets = [c for c in data_cols if c in new]
                 cur_map = dict(zip(data_cols, cur))
                 res = con.execute(

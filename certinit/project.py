@@ -33,7 +33,7 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ._version import __version__
-from .bounds_view import BoundsInPixels
+from .bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from . import database_writer as dbw
 from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
                         pair_correspondences, read_project)
@@ -101,6 +101,15 @@ class CertifySettings(SearchSettings):
     stop_if_ambiguous: bool = True
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
+    demote: Optional[str] = None
+    """``"inconsistent"``: store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes;
+    ``restore`` puts it back), so COLMAP's mappers leave the pair out. None (default): leave such rows alone."""
+
+    def key(self) -> str:
+        d = self.as_dict()
+        if d.get("demote") is None:
+            d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
+        return dbw.settings_json(d)
 
 
 @dataclass
@@ -204,8 +213,8 @@ class PairResult(BoundsInPixels):
         if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
             return False, f"UB {_fmt_px(ub_px)} above τ = {settings.max_error_px:g} px"
         if not self.region_pinned:
-            return False, (f"region not pinned down: rotation ≤ {_fmt_deg(self.rotation_extent_deg)}, baseline "
-                           f"direction ≤ {_fmt_deg(self.translation_extent_deg)} (thresholds "
+            return False, (f"region not pinned down: rotation {_fmt_bound(self.rotation_extent_deg)}, baseline "
+                           f"direction {_fmt_bound(self.translation_extent_deg)} (thresholds "
                            f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°)")
         return True, None
 
@@ -253,6 +262,15 @@ def _fmt_deg(v: Optional[float]) -> str:
     return "?" if v is None else f"{v:.2f}°"
 
 
+def _fmt_num(v: Optional[float], fmt: str = ".3f") -> str:
+    return "?" if v is None else format(v, fmt)
+
+
+def _fmt_bound(v: Optional[float]) -> str:
+    """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
+    return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
+
+
 
 @dataclass
 class Progress:
@@ -291,11 +309,16 @@ class ProjectResult:
     elapsed_s: float
     dry_run: bool
     interrupted: bool = False
+    certificate_rows: List[Dict[str, Any]] = field(default_factory=list)
+    """Every selected pair's ``certinit_certificates`` row, in the selection's order: the row this run made (a dry
+    run: the row it would have written, ``geometry_written`` = would be written, ``created_at`` None) or, for a
+    pair already done, the stored one. The per-pair account of ``certify --json/--csv``
+    (:func:`certinit.report.pair_record`)."""
 
     def written_pose_counts(self) -> Dict[str, int]:
         """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
         ``linf`` (rows written), ``colmap`` (kept, certified), ``colmap_outside_region`` (kept, not certified)."""
-        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region")}
+        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region", "demoted")}
         for r in self.results:
             if r.written_pose in out:
                 out[r.written_pose] += 1
@@ -484,6 +507,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     prog = Progress(total=len(todo))
     results: List[PairResult] = []
     pending_writes: List[dbw.PairWrite] = []
+    made: List[dbw.PairWrite] = []  # every row made, for ProjectResult.certificate_rows
     written = 0
     last_flush = time.perf_counter()
     last_log = time.perf_counter()
@@ -501,7 +525,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     def handle(r: PairResult) -> None:
         nonlocal last_log
         results.append(r)
-        pending_writes.append(to_write(project, r, settings, hashes.get(r.pair_id)))
+        pw = to_write(project, r, settings, hashes.get(r.pair_id))
+        pending_writes.append(pw)
+        made.append(pw)
         prog.done += 1
         prog.completions.append(time.perf_counter())
         prog.counts[r.group] += 1
@@ -509,8 +535,9 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         if r.group in (FAILED, SKIPPED):
             logger.warning("pair %s %s: %s: %s", r.name1, r.name2, r.status.lower(), r.reason)
         else:
-            logger.debug("pair %s %s: %s UB %.3g LB %.3g rad (%d corr., %.2f s)", r.name1, r.name2, r.status,
-                         r.upper_bound_rad, r.lower_bound_rad, r.num_used, r.seconds)
+            logger.debug("pair %s %s: %s UB %.3g LB %.3g rad (%s / %s px at f = %s px; %d corr., %.2f s)", r.name1,
+                         r.name2, r.status, r.upper_bound_rad, r.lower_bound_rad, _fmt_num(r.upper_bound_px),
+                         _fmt_num(r.lower_bound_px), _fmt_num(r.focal_px, ".1f"), r.num_used, r.seconds)
         if progress is not None:
             progress(prog)
         now = time.perf_counter()
@@ -556,6 +583,12 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     elapsed = time.perf_counter() - t_start
     if todo and math.isfinite(log_every_s) and logged_at[0] != sum(prog.counts.values()):
         logger.info(prog.line())  # the final state, unless the periodic line just showed it
+    by_pid: Dict[int, Dict[str, Any]] = {pid: dict(certs[pid]) for pid in already}
+    for pw in made:  # a row with a geometry is one certinit writes (a dry run: would write)
+        row = dict(pw.cert)
+        row["geometry_written"] = int(pw.geometry is not None)
+        by_pid[int(row["pair_id"])] = row
+    rows = [by_pid[pid] for pid in selection.pair_ids if pid in by_pid]
     return ProjectResult(database=database, settings=settings, selection=selection, results=results,
                          already_done=already, geometries_written=written, elapsed_s=elapsed,
-                         dry_run=dry_run, interrupted=interrupted)
+                         dry_run=dry_run, interrupted=interrupted, certificate_rows=rows)

@@ -209,7 +209,17 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Pairs certified at the same time (with a Dask scheduler: tasks in flight per worker thread).")
 @click.option("--batch-size", type=click.IntRange(1), default=32, show_default=True,
               help="Pairs per database transaction.")
-@click.option("--dry-run", is_flag=True, help="Certify but write nothing.")
+@click.option("--demote", type=click.Choice(["inconsistent"]), default=None,
+              help="Store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes), so COLMAP's "
+                   "mappers leave it out; 'certinit restore' puts it back. Off by default (docs/benchmarks.md: "
+                   "whether leaving them out helps).")
+@click.option("--dry-run", is_flag=True, help="Certify but write nothing (with --json/--csv: see which pairs would "
+                                             "be written, and why not).")
+@click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
+              help="Write every selected pair's account as JSON to FILE ('-' = stdout): status, bounds, extents, "
+                   "whether its geometry is (with --dry-run: would be) written, which pose, and why not.")
+@click.option("--csv", "csv_out", type=click.Path(path_type=str, allow_dash=True),
+              help="The same per pair as CSV (every certificate column, then region, row, why_not_written).")
 @click.option("--overwrite", is_flag=True,
               help="Re-certify pairs already certified with the same settings.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
@@ -219,13 +229,16 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
-            threads: Optional[int], workers: int, batch_size: int, dry_run: bool, overwrite: bool,
-            no_progress: bool, scheduler: Optional[str], scheduler_file: Optional[str], scheduler_timeout: float,
-            task_seconds: float, quiet: int, verbose: int) -> None:
+            threads: Optional[int], workers: int, batch_size: int, demote: Optional[str], dry_run: bool,
+            json_out: Optional[str],
+            csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
+            scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
+            verbose: int) -> None:
     """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
 
     Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
     the optimum fits as well), INCONSISTENT (no calibrated pose fits within --max-error-px), or at a limit."""
+    _check_outputs(json_out, csv_out)
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
@@ -236,7 +249,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
-                               max_translation_extent_deg=max_translation_extent_deg, write=write)
+                               max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")
@@ -256,22 +269,33 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     wp = res.written_pose_counts()
-    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written
+    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written - wp["demoted"]
     kept = []
     if wp["colmap"]:
         kept.append(f"{wp['colmap']} kept as stored (certified: COLMAP's pose is inside the region and fits as well)")
     if wp["colmap_outside_region"]:
         kept.append(f"{wp['colmap_outside_region']} kept as stored, not certified (COLMAP's pose fits better but lies "
                     "outside the region)")
+    if wp["demoted"]:
+        kept.append(f"{wp['demoted']} INCONSISTENT {'row' if wp['demoted'] == 1 else 'rows'} "
+                    f"{'would be ' if dry_run else ''}demoted to DEGENERATE (--demote inconsistent)")
     click.echo(f"{plural(len(res.results), 'pair')} processed in {res.elapsed_s:.1f} s "
                f"({res.pairs_per_second:.2f} pairs/s): optimal {c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, "
                f"inconsistent {c[INCONSISTENT]}, at a limit {c[GAP_NOT_REACHED]}, failed {c[FAILED]}, "
                f"skipped {c[SKIPPED]}; {len(res.already_done)} already done; {what} "
-               f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept), err=quiet > 0)
+               f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept),
+               err=quiet > 0 or json_out == "-" or csv_out == "-")
+    if json_out or csv_out:
+        from certinit import report as rep
+        rows = res.certificate_rows
+        _write_json_csv(json_out, lambda: rep.to_json(rep.pairs_account(rows, dry_run=dry_run)), csv_out,
+                        lambda fh: rep.write_csv(rows, fh))
     sys.exit(EXIT_INCOMPLETE if (c[GAP_NOT_REACHED] or c[FAILED]) else EXIT_OK)
 
 
 @main.command(epilog=exit_help(0, 2, 3, 4, c0="done (also when there are no certificates yet)",
+                                c2="bad input: missing or unreadable file, not a COLMAP database, bad option (a "
+                                   "read-only file works: report only reads)",
                                 c4="writing --json/--csv failed (disk full, I/O error)"))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
@@ -365,13 +389,19 @@ def restore_line(database: str, res) -> str:
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
+@click.option("--drop", type=click.Choice(["inconsistent"]), default=None,
+              help="Leave the pairs whose certificate is INCONSISTENT out of the mapping (on a temporary copy, stored "
+                   "as DEGENERATE; global mapping certifies the pairs without a certificate first). Off by default.")
 @click.option("--strict", is_flag=True,
-              help="Fail when no candidate pair is certified OPTIMAL with a pinned-down region (default: fall back "
-                   "to COLMAP's own initialisation and say why).")
+              help="Fail (exit 1) when no candidate passes the initial-pair criteria (not AMBIGUOUS or INCONSISTENT, "
+                   "a certified pose, its region pinned down; a TIME_LIMIT certificate counts: its bound is valid). "
+                   "Default: fall back to COLMAP's own initialisation and say why. A failed run leaves no output "
+                   "directory it created.")
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],
-                min_inliers: Optional[int], time_limit: float, single_model: bool, strict: bool, quiet: int,
+                min_inliers: Optional[int], time_limit: float, single_model: bool, drop: Optional[str], strict: bool,
+                quiet: int,
                 verbose: int) -> None:
     """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
     quiet, verbose = _levels(quiet, verbose)
@@ -395,7 +425,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
         opts.multiple_models = False
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
                                       init_pair=init_pair, choose_options={"candidates": candidates},
-                                      settings=settings, strict=strict), database)
+                                      settings=settings, strict=strict, drop=drop), database)
     if quiet == 0:
         # The result, once, on stdout; diagnostics (a fallback and why, pairs not certified) were logged once on
         # stderr. With -v the ranking of the candidates is in the log (once, as the chooser judges them).
