@@ -345,7 +345,7 @@ def backed_up_configs(path: str) -> Dict[int, int]:
     UNCALIBRATED, PLANAR, ...)."""
     con = connect(path, readonly=True)
     try:
-        if not (_table_exists(con, BACKUP_TABLE) and _table_exists(con, CERT_TABLE)):
+        if not (table_exists(con, BACKUP_TABLE) and table_exists(con, CERT_TABLE)):
             return {}
         rows = con.execute(f"SELECT b.pair_id, b.config FROM {BACKUP_TABLE} b JOIN {CERT_TABLE} c "
                            "ON b.pair_id = c.pair_id WHERE c.geometry_written = 1").fetchall()
