@@ -4,9 +4,7 @@
 
 mod results;
 
-use crate::abspose::search::{
-    self as abspose, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions,
-};
+use crate::abspose::{self, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions};
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::UNLIMITED;
 use crate::geometry::*;

@@ -5,7 +5,7 @@
 //! unit centre of camera 2 in the camera-1 frame; camera pose: `R` = cam_from_world's rotation, `C` the centre in
 //! world coordinates.
 
-use crate::abspose::search::PoseResult;
+use crate::abspose::PoseResult;
 use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::coupled::CoupledCounters;
