@@ -26,6 +26,8 @@
 //!
 //! Visibility: `pub` is what the Python binding uses (re-exported below); everything else is `pub(crate)`.
 
+#![warn(missing_docs)]
+
 pub mod cube_test;
 pub mod data;
 pub mod fixed_rotation;
@@ -34,7 +36,7 @@ pub(crate) mod lazy;
 pub mod options;
 pub(crate) mod refine;
 pub mod search;
-pub mod socp;
+pub(crate) mod socp;
 
 #[cfg(test)]
 mod tests;

@@ -14,16 +14,25 @@ use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverSt
 
 /// ∠(w, x + δr × x − c) ≤ alpha, with w a unit vector and alpha < π/2.
 #[derive(Clone, Copy, Debug)]
-pub struct AngleConstraint {
+pub(crate) struct AngleConstraint {
+    /// The cone's axis: the bearing v_i turned to world orientation, Rᵀv_i (unit; R = R̄ in a cube test).
     pub w: V3,
+    /// The world point X_i (in the frame of the data, normalised in the search).
     pub x: V3,
+    /// The cone's half-angle, radians (the level plus any widening), < π/2.
     pub alpha: f64,
 }
 
+/// clarabel's answer to one angle-cone system, with our own verdict on its infeasibility certificate.
 #[derive(Clone, Debug)]
-pub enum SocpAnswer {
+pub(crate) enum SocpAnswer {
     /// clarabel found a point (c, δr) (δr = 0 without a ball). Not a proof of anything: callers check it.
-    Feasible { c: V3, dr: V3 },
+    Feasible {
+        /// The centre unknown (C', or C without a ball), in the frame of the constraints' points.
+        c: V3,
+        /// The rotation step δr, radians (angle-axis).
+        dr: V3,
+    },
     /// Infeasible, with a Farkas certificate that [`verify_infeasible`] accepted.
     VerifiedInfeasible,
     /// Anything else (reduced accuracy, unverifiable certificate, iteration limit, numerical error).
@@ -38,7 +47,7 @@ fn frame(w: V3) -> (V3, V3) {
 
 /// Solve the feasibility problem. `ball`: Some(τ) makes δr an unknown with |δr| ≤ τ (first-order bound);
 /// None fixes δr = 0 (zeroth order, fixed rotation).
-pub fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
+pub(crate) fn solve(cons: &[AngleConstraint], ball: Option<f64>) -> SocpAnswer {
     if cons.is_empty() {
         return SocpAnswer::Feasible {
             c: [0.0; 3],
@@ -150,7 +159,7 @@ const U: f64 = f64::EPSILON; // unit roundoff ×2, deliberately generous
 /// Σ λ_i = 0 and Σ λ_i·x_i + τ·|Σ x_i × λ_i| < 0 (then Σ λ_i·y_i < 0 for every c and every |δr| ≤ τ, while every
 /// feasible point has λ_i·y_i ≥ 0 for all i). Σ λ_i = 0 is made exact by *defining* λ_k = −Σ_{i≠k} λ_i for a
 /// pivot k; its cone membership and the sign of the objective are then checked with rounding allowances.
-pub fn verify_infeasible(cons: &[AngleConstraint], tau: f64, lambdas: &[V3]) -> bool {
+pub(crate) fn verify_infeasible(cons: &[AngleConstraint], tau: f64, lambdas: &[V3]) -> bool {
     let n = cons.len();
     if n == 0 || lambdas.len() != n || !(tau >= 0.0) {
         return false;
