@@ -15,9 +15,12 @@ WITHOUT PROOF, to see which one binds:
 * ``(d) no curv``: no curvature term λ_m|g|L_m in V2 (``probe_curvature_zero``; not a candidate, a control);
 * ``(e) a+d``, ``(f) b+d``, ``(g) a+b+d``: with it;
 * ``(h) polar``: V2's curvature bounded by polarisation as well, min(λ_m|g|L_m, ‖ℓ − σK(g × w̄)‖₁²/4)
-  (``probe_curvature_polarised``; SOUND, an experiment), and ``(i) a+h``, ``(j) a+b+h``;
+  (``curvature_polarisation: "plain"``; SOUND), and ``(i) a+h``, ``(j) a+b+h``;
 * at the engine's own coupled depths instead of up to 0.2 rad: ``(k) h, default depths``; and up to 0.06 rad
   (π/64): ``(l) to π/64`` with no probe, ``(m) h to π/64``. These three are sound.
+* ``(n) scaled``: the polarisation of (βs·ℓ)(s·b)/β with the best β > 0, min over β of ‖βℓ − b‖₁²/(4β)
+  (``curvature_polarisation: "scaled"``; SOUND), and at the engine's depths ``(o) n, dflt`` and up to 0.06
+  ``(p) n to π/64``.
 
 The searches with an unsound probe on ((a), (b), (d) and their combinations) are NOT certificates (they may prune
 cubes holding a reaching rotation); only their work is compared. Variants (a)–(j) run the coupled test on every cube
@@ -63,12 +66,15 @@ VARIANTS = {
     "(e) a+d": {**BASE, "probe_kappa_sin_theta": True, "probe_curvature_zero": True},
     "(f) b+d": {**BASE, "probe_eta_zero": True, "probe_curvature_zero": True},
     "(g) a+b+d": {**BASE, "probe_kappa_sin_theta": True, "probe_eta_zero": True, "probe_curvature_zero": True},
-    "(h) polar": {**BASE, "probe_curvature_polarised": True},
-    "(i) a+h": {**BASE, "probe_kappa_sin_theta": True, "probe_curvature_polarised": True},
-    "(j) a+b+h": {**BASE, "probe_kappa_sin_theta": True, "probe_eta_zero": True, "probe_curvature_polarised": True},
-    "(k) h, dflt": {"probe_curvature_polarised": True},
+    "(h) polar": {**BASE, "curvature_polarisation": "plain"},
+    "(i) a+h": {**BASE, "probe_kappa_sin_theta": True, "curvature_polarisation": "plain"},
+    "(j) a+b+h": {**BASE, "probe_kappa_sin_theta": True, "probe_eta_zero": True, "curvature_polarisation": "plain"},
+    "(k) h, dflt": {"curvature_polarisation": "plain"},
     "(l) to π/64": {"coupled_max_half": 0.06},
-    "(m) h to π/64": {"coupled_max_half": 0.06, "probe_curvature_polarised": True},
+    "(m) h to π/64": {"coupled_max_half": 0.06, "curvature_polarisation": "plain"},
+    "(n) scaled": {**BASE, "curvature_polarisation": "scaled"},
+    "(o) n, dflt": {"curvature_polarisation": "scaled"},
+    "(p) n to π/64": {"coupled_max_half": 0.06, "curvature_polarisation": "scaled"},
 }
 
 

@@ -16,7 +16,8 @@ CPU is summed over the cases, each case's smallest of the rounds (a slow spell o
 of a round, not the round's sum). The builds run in turn: running both at once, one core each, made two copies of
 one build differ by 12 % (the two cores are not alike).
 
-Usage:  python benchmarks/paired_builds.py --base DIR [--set real|hard|table] [--rounds 2] [--only FAMILY]
+Usage:  python benchmarks/paired_builds.py --base DIR [--new DIR] [--set real|hard|table] [--rounds 2] [--only FAMILY]
+                                         [--json FILE]
 """
 
 from __future__ import annotations
@@ -108,6 +109,7 @@ def main() -> None:
     ap.add_argument("--set", choices=("real", "hard", "table"), default="real")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", help="hard set: families whose name contains this")
+    ap.add_argument("--json", help="write every round's per-case records (cpu, cubes, status) to this file")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--work", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -126,6 +128,8 @@ def main() -> None:
             runs[name].append(r)
             print(f"round {k + 1} {name}: {sum(c['cpu'] for c in r.values()):.2f} s CPU, "
                   f"{sum(c['cubes'] for c in r.values())} cubes", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(runs, indent=1))
     cases = list(runs["base"][0])
     groups: dict = {}
     for case in cases:

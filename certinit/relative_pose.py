@@ -202,7 +202,9 @@ def certify_relative_pose(
             coupled_max_half; "coupled_shrink": int, rounds of the coupled test's box shrinking, 0 = off, and the
             other coupled_* switches of the engine's SearchOptions; "prefix_coupled_max_half": float in radians,
             the prefix's coupled test on kept cubes above the coupled depths up to this half-side, 0 = off (the
-            default), with "prefix_coupled_n": int correspondences}); every setting is sound, only speed changes
+            default), with "prefix_coupled_n": int correspondences; "curvature_polarisation": "off", "plain" or
+            "scaled", how the coupled test bounds its families' curvature term, docs/method.md §3.4}); every
+            setting is sound, only speed changes
             — except the UNSOUND diagnostic probes "probe_kappa_sin_theta", "probe_eta_zero" and
             "probe_curvature_zero" (bool; benchmarks/coarse_probe.py, docs/benchmarks.md "Unsound probes"), which
             drop allowances of the coupled test without proof: with any of them true the result is NOT a

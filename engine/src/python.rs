@@ -11,6 +11,7 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::UNLIMITED;
 use crate::geometry::*;
 use crate::relpose::certify::certify as run_certify;
+use crate::relpose::coupled::Polarisation;
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
 use crate::relpose::lens::{build_lens, LensResult};
@@ -160,8 +161,19 @@ fn certify<'py>(
                 "probe_kappa_sin_theta" => opts.probe_kappa_sin_theta = v.extract()?,
                 "probe_eta_zero" => opts.probe_eta_zero = v.extract()?,
                 "probe_curvature_zero" => opts.probe_curvature_zero = v.extract()?,
-                // Sound, an experiment (off by default).
-                "probe_curvature_polarised" => opts.probe_curvature_polarised = v.extract()?,
+                // Sound (docs/method.md §3.4, "The polarised curvature"): "off", "plain" or "scaled".
+                "curvature_polarisation" => {
+                    opts.curvature_polarisation = match v.extract::<String>()?.as_str() {
+                        "off" => Polarisation::Off,
+                        "plain" => Polarisation::Plain,
+                        "scaled" => Polarisation::Scaled,
+                        other => {
+                            return Err(PyValueError::new_err(format!(
+                                "curvature_polarisation must be \"off\", \"plain\" or \"scaled\", not {other:?}"
+                            )))
+                        }
+                    }
+                }
                 _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }

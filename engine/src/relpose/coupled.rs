@@ -19,7 +19,7 @@ use crate::relpose::cube_test::{inflate, relaxed_system, Chart, Data, Directiona
 use crate::relpose::lp2d::{HalfPlane, Lp2, Step};
 
 pub mod probe;
-pub use probe::CoupledProbe;
+pub use probe::{CoupledProbe, Polarisation};
 
 /// Work and outcome counters of coupled tests (for the search statistics).
 #[derive(Clone, Copy, Debug, Default)]
@@ -125,12 +125,12 @@ struct Family {
     resid: f64,
     /// UNSOUND probe (`CoupledProbe::eta_zero`): the row carries no remainder η.
     eta_zero: bool,
-    /// Experiment (`CoupledProbe::curvature_polarised`; sound): ‖ℓ − σK(g × w̄)‖₁²/4 ≥ −λ(s)·g·L(σs) on the box,
-    /// the polarisation bound of V2's curvature term; +∞ when not computed.
+    /// `CoupledProbe::curvature_polarised` (sound): min over the β tried of ‖βℓ − σK(g × w̄)‖₁²/(4β) ≥
+    /// −λ(s)·g·L(σs) on the box, the polarisation bound of V2's curvature term; +∞ when not computed.
     curv_polar: f64,
 }
 
-fn family(f: &CentreFrame, n: V3, dir: &Directional, polarised: bool) -> Option<Family> {
+fn family(f: &CentreFrame, n: V3, dir: &Directional, polarised: Polarisation) -> Option<Family> {
     let g = cross(f.v, n);
     let delta = dot(g, f.w);
     if !(delta.abs() > 1e-9) {
@@ -144,12 +144,10 @@ fn family(f: &CentreFrame, n: V3, dir: &Directional, polarised: bool) -> Option<
     let lam_max = l1(ell) * (1.0 + 1e-12);
     let resid = l1(q) + 1e-12 * (l1(k) + l1(ell) * delta.abs()) + 1e-300;
     // λ(s)·g·L(σs) = (s·ℓ)(s·b) with b = σK(g × w̄); xy = ((x + y)² − (x − y)²)/4 ≥ −(x − y)²/4.
-    let curv_polar = if polarised {
-        let b = scale(mat_vec(&dir.k, cross(g, f.w)), dir.sigma);
-        let d = l1(sub(ell, b));
-        0.25 * d * d * (1.0 + 1e-10) + 1e-12 * (l1(ell) + l1(b)).powi(2) + 1e-300
-    } else {
-        f64::INFINITY
+    let curv_polar = match polarised {
+        Polarisation::Off => f64::INFINITY,
+        Polarisation::Plain => polarised_bound(ell, scale(mat_vec(&dir.k, cross(g, f.w)), dir.sigma), 1.0),
+        Polarisation::Scaled => scaled_polarised_bound(ell, scale(mat_vec(&dir.k, cross(g, f.w)), dir.sigma)),
     };
     Some(Family {
         g,
@@ -159,6 +157,61 @@ fn family(f: &CentreFrame, n: V3, dir: &Directional, polarised: bool) -> Option<
         eta_zero: false,
         curv_polar,
     })
+}
+
+/// ‖βℓ − b‖₁²/(4β) ≥ −(s·ℓ)(s·b) for every s ∈ [−1, 1]³ and β > 0 (docs/method.md §3.4, "The polarised
+/// curvature"): (s·ℓ)(s·b) = (βs·ℓ)(s·b)/β ≥ −(s·(βℓ − b))²/(4β), and max |s·c| over the box is ‖c‖₁. The pad covers
+/// the rounding of the evaluation (|computed − exact| ≤ 4u(β‖ℓ‖₁ + ‖b‖₁) for the norm); that of b itself is
+/// added by the caller (`family_is_valid`). +∞ for a β that is not positive and finite.
+fn polarised_bound(ell: V3, b: V3, beta: f64) -> f64 {
+    if !(beta > 0.0 && beta.is_finite()) {
+        return f64::INFINITY;
+    }
+    let l1 = |a: V3| a[0].abs() + a[1].abs() + a[2].abs();
+    let d = l1(sub(scale(ell, beta), b));
+    let m = beta * l1(ell) + l1(b);
+    (0.25 * d * d * (1.0 + 1e-10) + 1e-12 * m * m) / beta * (1.0 + 1e-12) + 1e-300
+}
+
+/// min over β > 0 of `polarised_bound` (up to rounding; any β gives a valid bound). h(β) = ‖βℓ − b‖₁²/β is
+/// p(β)²/β with p convex piecewise linear, kinks at β_i = b_i/ℓ_i: on a piece p = c₁β + c₀ and h is least at
+/// β = |c₀/c₁|, so the minimum is at a kink or at one of those points (clamped to its piece). At
+/// β = ‖b‖₁/‖ℓ‖₁ the bound is ≤ ‖ℓ‖₁‖b‖₁ ≤ λ_m|g|L_m (up to rounding): it is never weaker than V2's own term.
+fn scaled_polarised_bound(ell: V3, b: V3) -> f64 {
+    let mut kinks = [f64::INFINITY; 3];
+    for i in 0..3 {
+        let r = b[i] / ell[i];
+        if r > 0.0 && r.is_finite() {
+            kinks[i] = r;
+        }
+    }
+    kinks.sort_by(f64::total_cmp);
+    let mut best = polarised_bound(ell, b, 1.0);
+    let mut lo = 0.0;
+    for hi in kinks.into_iter().chain([f64::INFINITY]) {
+        if hi < f64::INFINITY {
+            best = best.min(polarised_bound(ell, b, hi));
+        }
+        if hi > lo {
+            let mid = if hi == f64::INFINITY {
+                2.0 * lo + 1.0
+            } else {
+                0.5 * (lo + hi)
+            };
+            let (mut c1, mut c0) = (0.0, 0.0);
+            for i in 0..3 {
+                let sg = if mid * ell[i] - b[i] >= 0.0 { 1.0 } else { -1.0 };
+                c1 += sg * ell[i];
+                c0 -= sg * b[i];
+            }
+            best = best.min(polarised_bound(ell, b, (c0 / c1).abs().clamp(lo, hi)));
+        }
+        if hi == f64::INFINITY {
+            break;
+        }
+        lo = hi;
+    }
+    best
 }
 
 /// Validity of the family for every δ of the cube (docs/method.md §3.4): N(δ)/|N(δ)| lies in the lens of the
@@ -171,8 +224,11 @@ fn family_is_valid(f: &CentreFrame, n: V3, fam: &Family, sin_a: f64, lm: f64, ka
     let nmax = (dot(n, n) + 2.0 * lam * gn + lam * lam * g2).sqrt() * (1.0 + 1e-12);
     let need = sin_a * nmax * (1.0 + 1e-12) + 1e-15;
     let v_ok = dot(n, f.v) - lam * gv >= need;
-    // The curvature term: λ_m|g|L_m, or the polarisation bound when it was computed and is smaller.
-    let curv = (lam * g2.sqrt() * lm).min(fam.curv_polar);
+    // The curvature term: λ_m|g|L_m, or the polarisation bound when it was computed and is smaller. The latter
+    // was evaluated with the computed b = σK(g × w̄), whose rounding is ‖Δb‖₁ ≤ 8u|g|L_m: it adds at most
+    // ‖ℓ‖₁‖Δb‖₁ ≤ 1e-13·λ_m|g|L_m to the product's bound.
+    let curv_lin = lam * g2.sqrt() * lm;
+    let curv = curv_lin.min(fam.curv_polar + 1e-13 * curv_lin);
     let w_ok = dot(n, f.w) - fam.resid - curv - nmax * kappa >= need;
     if v_ok && w_ok {
         Some(nmax)
@@ -221,10 +277,10 @@ fn coupled_rows(
         family_is_valid(&f, n, &fam, sin_a, lm, kappa)?;
         Some((n, fam))
     };
-    if !polarised {
+    if polarised == Polarisation::Off {
         return [1.0, -1.0].map(|side| corner(sb, side));
     }
-    // The polarised curvature (an experiment): a corner built with its smaller estimate first, else the usual one
+    // The polarised curvature: a corner built with its smaller estimate first, else the usual one
     // (the polarised bound varies faster with the corner than the head-room covers).
     let sb_polar = sb_of((fam0.lam_max * g0 * lm).min(fam0.curv_polar));
     [1.0, -1.0].map(|side| corner(sb_polar, side).or_else(|| corner(sb, side)))

@@ -11,7 +11,7 @@ use crate::bnb::{cmp_f64, SearchSummary};
 pub use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
 use crate::relpose::coupled::probe::smallest_cap_centre;
-use crate::relpose::coupled::{CoupledCounters, CoupledProbe};
+use crate::relpose::coupled::{CoupledCounters, CoupledProbe, Polarisation};
 use crate::relpose::cube_test::{Cuts, Data, TestConfig};
 use crate::relpose::region::{Extents, Witness};
 
@@ -91,8 +91,10 @@ pub struct SearchOptions {
     pub probe_eta_zero: bool,
     /// The curvature term λ_m|g|L_m of the families' check V2 = 0.
     pub probe_curvature_zero: bool,
-    /// Sound, an experiment (off): V2's curvature term bounded by polarisation as well (`CoupledProbe`).
-    pub probe_curvature_polarised: bool,
+    /// Not a probe (every choice is sound): how the coupled test bounds V2's curvature term (docs/method.md §3.4,
+    /// "The polarised curvature"): λ_m|g|L_m alone (`Off`), or its min with the polarisation bound at β = 1
+    /// (`Plain`) or at the best β > 0 (`Scaled`).
+    pub curvature_polarisation: Polarisation,
 }
 
 impl SearchOptions {
@@ -102,7 +104,7 @@ impl SearchOptions {
             kappa_centre: self.probe_kappa_sin_theta.then(|| smallest_cap_centre(&data.vp)),
             eta_zero: self.probe_eta_zero,
             curvature_zero: self.probe_curvature_zero,
-            curvature_polarised: self.probe_curvature_polarised,
+            curvature_polarised: self.curvature_polarisation,
         }
     }
 }
@@ -144,7 +146,7 @@ impl Default for SearchOptions {
             probe_kappa_sin_theta: false,
             probe_eta_zero: false,
             probe_curvature_zero: false,
-            probe_curvature_polarised: false,
+            curvature_polarisation: Polarisation::Off,
         }
     }
 }

@@ -4,8 +4,8 @@
 //! a reaching rotation: its bounds and statuses are not certificates. They exist only to measure which allowance
 //! keeps coarse cubes (half-sides π/32–π/128) from being pruned, before a sound replacement is built. Off by
 //! default; reachable only through the benchmark-only `_ablation` dict of `certify_relative_pose` (the CLI and
-//! the public API never set them). `curvature_polarised` is the exception: a sound bound, kept off by default
-//! while it is only measured.
+//! the public API never set them). `curvature_polarised` is the exception: a choice between sound bounds of V2's
+//! curvature term (`SearchOptions::curvature_polarisation`, not a probe).
 
 use crate::geometry::*;
 
@@ -22,11 +22,24 @@ pub struct CoupledProbe {
     pub eta_zero: bool,
     /// The curvature term λ_m|g|L_m of the families' check V2 (Lemma 6) set to 0. Unsound.
     pub curvature_zero: bool,
-    /// Not a probe but a sound experiment (off by default; `cube_test::soundness` checks it): V2's curvature term
-    /// bounded by polarisation instead, min(λ_m|g|L_m, ‖ℓ − σK(g × w̄)‖₁²/4). λ(s)·g·L(σs) = (s·ℓ)(s·b) with
+    /// Not a probe but a choice of sound bounds (`cube_test::soundness` checks each): V2's curvature term
+    /// bounded by polarisation as well, min(λ_m|g|L_m, ‖ℓ − σK(g × w̄)‖₁²/4). λ(s)·g·L(σs) = (s·ℓ)(s·b) with
     /// b = σK(g × w̄) (g·(w̄ × Kᵀδ) = δ·K(g × w̄)), and xy = ((x + y)² − (x − y)²)/4 ≥ −(x − y)²/4, whose maximum
-    /// over the box s ∈ [−1, 1]³ is the ℓ₁ norm. (coarse-bounds.md R1's last point.)
-    pub curvature_polarised: bool,
+    /// over the box s ∈ [−1, 1]³ is the ℓ₁ norm. (coarse-bounds.md R1's last point.) `Scaled`: the same for
+    /// (βs·ℓ)(s·b)/β, with β > 0 chosen to minimise ‖βℓ − b‖₁²/(4β), never above λ_m|g|L_m.
+    pub curvature_polarised: Polarisation,
+}
+
+/// How V2's curvature term is bounded (`CoupledProbe::curvature_polarised`; every choice is sound).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Polarisation {
+    /// λ_m|g|L_m alone.
+    #[default]
+    Off,
+    /// min(λ_m|g|L_m, ‖ℓ − b‖₁²/4).
+    Plain,
+    /// min(λ_m|g|L_m, min over β > 0 of ‖βℓ − b‖₁²/(4β)).
+    Scaled,
 }
 
 impl CoupledProbe {

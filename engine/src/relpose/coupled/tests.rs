@@ -44,7 +44,9 @@ fn never_prunes_at_the_sampled_minimum_of_a_cube() {
     let mut cs = CoupledScratch::new();
     // V2's curvature bounded by polarisation too (`CoupledProbe::curvature_polarised`, sound, an experiment).
     let mut cs_polar = CoupledScratch::new();
-    cs_polar.probe.curvature_polarised = true;
+    cs_polar.probe.curvature_polarised = Polarisation::Plain;
+    let mut cs_scaled = CoupledScratch::new();
+    cs_scaled.probe.curvature_polarised = Polarisation::Scaled;
     let mut s = crate::relpose::cube_test::Scratch::new();
     let (mut cases, mut pruned_below) = (0, 0);
     for case in 0..240 {
@@ -64,6 +66,10 @@ fn never_prunes_at_the_sampled_minimum_of_a_cube() {
         assert!(
             !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs_polar),
             "case {case}: the polarised test pruned at a sampled cost {level}"
+        );
+        assert!(
+            !prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs_scaled),
+            "case {case}: the scaled polarised test pruned at a sampled cost {level}"
         );
         // The shorter system the search tries first (`coupled_early`; 12 here, so that the 20- and
         // 60-point scenes have one): its own box and rows.
@@ -151,6 +157,7 @@ fn polarised_curvature_bounds_the_family_product() {
     use rand::Rng;
     let mut rng = ChaCha8Rng::seed_from_u64(79);
     let (mut families, mut ratio_sum, mut ratio_max) = (0, 0.0, 0.0f64);
+    let (mut scaled_sum, mut scaled_max, mut worst_s) = (0.0, 0.0f64, 0.0f64);
     for case in 0..3000 {
         let centre = [
             rng.gen_range(-3.0..3.0) / 1.8,
@@ -174,7 +181,12 @@ fn polarised_curvature_bounds_the_family_product() {
             let Some(n) = f.corner(sin_a, sin_a, side) else {
                 continue;
             };
-            let Some(fam) = family(&f, n, &dir, true) else { continue };
+            let Some(fam) = family(&f, n, &dir, Polarisation::Plain) else {
+                continue;
+            };
+            let Some(fam_s) = family(&f, n, &dir, Polarisation::Scaled) else {
+                continue;
+            };
             for k in 0..40 {
                 let s: V3 = if k < 8 {
                     [
@@ -198,17 +210,32 @@ fn polarised_curvature_bounds_the_family_product() {
                     -product,
                     fam.curv_polar
                 );
+                assert!(
+                    -product <= fam_s.curv_polar,
+                    "case {case}: −λ(s)g·L = {} above the scaled polarised bound {}",
+                    -product,
+                    fam_s.curv_polar
+                );
+                worst_s = worst_s.max(-product / fam_s.curv_polar);
             }
             let today = fam.lam_max * norm(fam.g) * lm;
             families += 1;
             ratio_sum += fam.curv_polar / today;
             ratio_max = ratio_max.max(fam.curv_polar / today);
+            scaled_sum += fam_s.curv_polar / today;
+            scaled_max = scaled_max.max(fam_s.curv_polar / today);
+            // Never weaker than β = 1 (a candidate of the scan), nor than V2's own term (β = ‖b‖₁/‖ℓ‖₁).
+            assert!(fam_s.curv_polar <= fam.curv_polar * (1.0 + 1e-9), "case {case}");
+            assert!(fam_s.curv_polar <= today * (1.0 + 1e-9), "case {case}");
         }
     }
     eprintln!(
-        "{families} families: polarised / λ_m|g|L_m mean {:.3}, max {:.3}",
+        "{families} families: polarised / λ_m|g|L_m mean {:.3}, max {:.3}; scaled mean {:.3}, max {:.3}; \
+         largest sampled −λg·L / scaled bound {worst_s:.3}",
         ratio_sum / families as f64,
-        ratio_max
+        ratio_max,
+        scaled_sum / families as f64,
+        scaled_max
     );
     assert!(families > 3000);
 }

@@ -51,7 +51,9 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
     let mut cs = crate::relpose::coupled::CoupledScratch::new();
     // The same with V2's curvature bounded by polarisation too (`CoupledProbe::curvature_polarised`, sound).
     let mut cs_polar = crate::relpose::coupled::CoupledScratch::new();
-    cs_polar.probe.curvature_polarised = true;
+    cs_polar.probe.curvature_polarised = crate::relpose::coupled::Polarisation::Plain;
+    let mut cs_scaled = crate::relpose::coupled::CoupledScratch::new();
+    cs_scaled.probe.curvature_polarised = crate::relpose::coupled::Polarisation::Scaled;
     for case in 0..1500 {
         let fov = [0.7, 1.05, 2.0][case % 3];
         let (data, r_true) = scene(&mut rng, [8, 20, 60][case % 3], fov, 1e-3);
@@ -109,6 +111,9 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
                         assert!(!pr, "case {case}: the coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
                         let pr = crate::relpose::coupled::prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs_polar);
                         assert!(!pr, "case {case}: the polarised coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
+                        let pr =
+                            crate::relpose::coupled::prunes(&data, &rbar, &bd, level, &order, &cfg, &mut cs_scaled);
+                        assert!(!pr, "case {case}: the scaled polarised coupled test pruned a cube (half {half}) containing a rotation of cost {level}");
                         coupled_checked += 1;
                     }
                 }
@@ -119,6 +124,7 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
     assert!(coupled_checked > 15_000);
     eprintln!("coupled: {:?}", cs.counters);
     eprintln!("coupled, polarised curvature: {:?}", cs_polar.counters);
+    eprintln!("coupled, scaled polarised curvature: {:?}", cs_scaled.counters);
 }
 
 /// A continued test (`TestConfig::resume`: a shorter system kept feasible, then the whole one, then lazy rounds: the chain
