@@ -7,9 +7,10 @@ use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::coupled::CoupledCounters;
 use crate::relpose::cube_test::{Data, Scratch, TestConfig};
+use crate::relpose::extent_stage::{ExtentOptions, ExtentResult};
 use crate::relpose::fixed_rotation::exact_errors;
 use crate::relpose::initial::initial_estimate;
-use crate::relpose::region::{self, RegionSpec};
+use crate::relpose::region::{self, Extents, RegionSpec};
 use crate::relpose::search::{test_config_for, Ordering, RegionResult, SearchOptions, SearchResult, LAZY_ROUNDS};
 use crate::relpose::staged::{add_at_depth, StagedSearch};
 use std::time::Instant;
@@ -129,7 +130,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         };
         // It starts from the first region stage's live cubes: everything else was pruned at a level ≥ the first
         // region's, which is ≥ k × the final UB.
-        second.start_cubes = region_frontier;
+        second.start_cubes = region_frontier.clone();
         let out2 = search(&mut second, &settings2, start);
         add_work(&mut out, &out2);
         if let Ok(t) = second.coupled_totals.lock() {
@@ -164,6 +165,39 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             }
         }
     }
+    if let Some(reg) = region_result.as_mut() {
+        let consistent = opts.consistency_level.is_none_or(|tau| ub <= tau);
+        if opts.bound_extents && !opts.paper && consistent && out.status != crate::bnb::Status::NumericalError {
+            let mut third = StagedSearch::new(
+                data,
+                opts,
+                start,
+                cfg,
+                cfg_fine,
+                cfg_lazy,
+                cfg_filter,
+                ordering,
+                (best_r, best_t, ub),
+                scratch,
+            );
+            let eo = ExtentOptions {
+                level: reg.level,
+                rotation_cap: opts.rotation_extent_cap,
+                translation_cap: opts.translation_extent_cap,
+                time_limit_s: (opts.time_limit_s - start.elapsed().as_secs_f64()).max(0.0),
+                max_cubes: opts.max_cubes.saturating_sub(out.cubes_tested),
+            };
+            // The frontier's cubes hold every pose of cost ≤ its region's level, which is ≥ this level (the first
+            // region's level is k × an earlier, larger UB; a second region's, k × the final UB).
+            let seeds: Vec<region::Witness> = reg.witness.into_iter().collect();
+            let ext = third.bound_extents(&eo, region_frontier, &seeds);
+            apply_extents(reg, ext, opts, &best_r, best_t);
+            let totals = third.coupled_totals.lock().map(|t| t.clone()).unwrap_or_default();
+            for (d, c) in totals.iter().enumerate() {
+                add_at_depth(&mut coupled_by_depth, d, c);
+            }
+        }
+    }
     // Last, so that search_seconds includes the probes above.
     let one_d_solves = out.work;
     // A NaN error is never dropped from the maximum (the summary's upper bound).
@@ -181,6 +215,32 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         coupled_by_depth,
         region: region_result,
     }
+}
+
+/// The extent stage's bounds into the region (both are bounds at the same level around the same pose, so the smaller
+/// holds); its proven bounds may pin the region down, and an achieved pose beyond a threshold is a witness.
+fn apply_extents(reg: &mut RegionResult, ext: ExtentResult, opts: &SearchOptions, best_r: &M3, best_t: V3) {
+    reg.extents = Extents {
+        rotation: reg.extents.rotation.min(ext.proven.rotation),
+        translation: reg.extents.translation.min(ext.proven.translation),
+    };
+    if reg.witness.is_none() {
+        reg.witness = [ext.rotation_pose, ext.translation_pose]
+            .into_iter()
+            .flatten()
+            .find(|w| {
+                let spec = RegionSpec {
+                    level: reg.level,
+                    max_rotation: opts.max_rotation_extent,
+                    max_translation: opts.max_translation_extent,
+                };
+                w.cost <= reg.level && region::is_far(w, best_r, best_t, &spec)
+            });
+    }
+    reg.pinned = reg.witness.is_none()
+        && reg.extents.rotation <= opts.max_rotation_extent
+        && reg.extents.translation <= opts.max_translation_extent;
+    reg.extent = Some(ext);
 }
 
 /// The region was bounded around the best pose of its time (`region_ref`); the search may have moved the best pose

@@ -66,7 +66,7 @@ const HEADROOM: f64 = 1.5;
 /// proof, and the remainder η of every row is proportional to the box (Lemma 8). Measured against 25 %, one
 /// thread: 1–11 % fewer cubes on the hard families (collinear N = 15: 3.1 → 2.5 s), 0.7 % on the 113 real
 /// pairs, statuses identical.
-const COUPLED_BOX_GROWTH: f64 = 0.01;
+pub const COUPLED_BOX_GROWTH: f64 = 0.01;
 /// The same for the region stage's translation bounds (`region::kept_cube_bounds`). Kept at 25 %: a tighter box
 /// there changes the region's path, and on one sacre_coeur pair no witness was found any more (AMBIGUOUS → an
 /// unpinned OPTIMAL at 3.9× the cost).
@@ -378,16 +378,9 @@ fn proven_empty(lp: &mut Lp2, p0: [f64; 2], pivot: &[HalfPlane; 4], cuts: &[Half
     false
 }
 
-/// A box [x̄ ± X] × [ȳ ± Y] of the chart that provably holds every point of the system {pivot cuts, `cuts`}
-/// (docs/method.md §3.4, Lemma 7): chosen from an approximate clipping of the pivot polygon, grown by the relative
-/// `growth`, then each of its four outsides proven empty by the incremental LP. None when a side could not be proven (or the
-/// clipping found nothing to bound). Returns (x̄, ȳ, X, Y).
-pub fn proven_box(
-    ch: &Chart,
-    cuts: &[HalfPlane],
-    growth: f64,
-    sc: &mut CoupledScratch,
-) -> Option<(f64, f64, f64, f64)> {
+/// The pivot polygon clipped (approximately, in floating point) by the cuts that reach it, into `sc.poly` (in
+/// order around it), the cuts that clipped it in `sc.clipping`; returns its bounding box, None when empty.
+fn clip_system(ch: &Chart, cuts: &[HalfPlane], sc: &mut CoupledScratch) -> Option<(f64, f64, f64, f64)> {
     sc.poly.clear();
     sc.poly.extend_from_slice(ch.polygon());
     // The pivot polygon's vertices come as pairwise intersections: order them around their centroid.
@@ -429,6 +422,20 @@ pub fn proven_box(
             return None;
         }
     }
+    Some(bbox)
+}
+
+/// A box [x̄ ± X] × [ȳ ± Y] of the chart that provably holds every point of the system {pivot cuts, `cuts`}
+/// (docs/method.md §3.4, Lemma 7): chosen from an approximate clipping of the pivot polygon, grown by the relative
+/// `growth`, then each of its four outsides proven empty by the incremental LP. None when a side could not be proven (or the
+/// clipping found nothing to bound). Returns (x̄, ȳ, X, Y).
+pub fn proven_box(
+    ch: &Chart,
+    cuts: &[HalfPlane],
+    growth: f64,
+    sc: &mut CoupledScratch,
+) -> Option<(f64, f64, f64, f64)> {
+    let bbox = clip_system(ch, cuts, sc)?;
     let (xlo, xhi, ylo, yhi) = bbox;
     if !(xlo.is_finite() && xhi.is_finite() && ylo.is_finite() && yhi.is_finite()) {
         return None;
@@ -464,6 +471,91 @@ pub fn proven_box(
     }
     sc.clipping = clipping;
     Some((xbar, ybar, hx, hy))
+}
+
+/// A convex polygon of the chart that provably holds every point of the system {pivot cuts, `cuts`}: the system's
+/// approximate clipping (as in [`proven_box`]) grown about its vertex centroid by the relative `growth` and by an
+/// absolute pad, each edge's outside proven empty by the incremental LP (the cuts that clipped first, then all).
+/// Returns its vertices (the consecutive edges' intersections), None when an edge could not be proven or the
+/// clipping is degenerate. Tighter than the box where the system is long, thin and tilted.
+pub fn proven_polygon(ch: &Chart, cuts: &[HalfPlane], growth: f64, sc: &mut CoupledScratch) -> Option<Vec<[f64; 2]>> {
+    clip_system(ch, cuts, sc)?;
+    let poly = sc.poly.clone();
+    let k = poly.len();
+    if k < 3 {
+        return None;
+    }
+    let (cx, cy) = (
+        poly.iter().map(|p| p[0]).sum::<f64>() / k as f64,
+        poly.iter().map(|p| p[1]).sum::<f64>() / k as f64,
+    );
+    let area2: f64 = (0..k)
+        .map(|i| {
+            let (p, q) = (poly[i], poly[(i + 1) % k]);
+            (p[0] - cx) * (q[1] - cy) - (q[0] - cx) * (p[1] - cy)
+        })
+        .sum();
+    if !(area2.abs() > 0.0) {
+        return None;
+    }
+    let orient = area2.signum();
+    let pad = 1e-9 * (1.0 + cx.abs() + cy.abs());
+    let grown: Vec<[f64; 2]> = poly
+        .iter()
+        .map(|p| [cx + (p[0] - cx) * (1.0 + growth), cy + (p[1] - cy) * (1.0 + growth)])
+        .collect();
+    // Edge i: n_i·x ≤ d_i with n_i the unit outward normal of grown[i] → grown[i+1], moved out by the pad.
+    let mut edges: Vec<([f64; 2], f64)> = Vec::with_capacity(k);
+    for i in 0..k {
+        let (p, q) = (grown[i], grown[(i + 1) % k]);
+        let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+        let len = (dx * dx + dy * dy).sqrt();
+        if !(len > 1e-12 * (1.0 + p[0].abs() + p[1].abs())) {
+            continue;
+        }
+        let n = [orient * dy / len, -orient * dx / len];
+        edges.push((n, n[0] * p[0] + n[1] * p[1] + pad));
+    }
+    if edges.len() < 3 {
+        return None;
+    }
+    let p0 = ch.lowest_vertex();
+    let clipping = std::mem::take(&mut sc.clipping);
+    for &(n, d) in &edges {
+        // Outside the edge: n·x ≥ d ⟺ n·x − d ≥ 0.
+        let extra = HalfPlane {
+            a: n,
+            b: -d,
+            src: u32::MAX,
+        };
+        if !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, &clipping, extra)
+            && !proven_empty(&mut sc.lp, p0, &ch.pivot_hs, cuts, extra)
+        {
+            sc.clipping = clipping;
+            return None;
+        }
+    }
+    sc.clipping = clipping;
+    // Vertices: consecutive edge lines intersected (nearly parallel neighbours: give up, the box stands).
+    let m = edges.len();
+    let mut vertices = Vec::with_capacity(m);
+    for i in 0..m {
+        let ((a, da), (b, db)) = (edges[i], edges[(i + 1) % m]);
+        let det = a[0] * b[1] - a[1] * b[0];
+        if !(det.abs() > 1e-9) {
+            return None;
+        }
+        vertices.push([(da * b[1] - db * a[1]) / det, (a[0] * db - b[0] * da) / det]);
+    }
+    // Every vertex inside every edge (else the lines did not meet in order: a turn of π or more).
+    for v in &vertices {
+        for &(n, d) in &edges {
+            if !(n[0] * v[0] + n[1] * v[1] <= d + 1e-9 * (1.0 + d.abs() + v[0].abs() + v[1].abs())) {
+                return None;
+            }
+        }
+    }
+    Some(vertices)
 }
 
 /// Scratch memory of the coupled test (one per worker thread).

@@ -11,13 +11,15 @@
 //!   and LP primitives.
 //! - `fixed_rotation`: the optimum over translations at one rotation (exact errors, bisection).
 //! - `initial`: the first upper bound. `region`, `region_cubes`, `region_stage`: the certified pose region (§8): its
-//!   bounds and witnesses, its cube bookkeeping, its stage of the search.
+//!   bounds and witnesses, its cube bookkeeping, its stage of the search; `extent_stage`: the region's extents
+//!   bounded to a tolerance of the poses achieved in it (§8.6).
 
 pub mod box_lp;
 pub mod certify;
 pub mod coupled;
 pub mod cube_test;
 pub mod depth_usage;
+pub mod extent_stage;
 pub mod fixed_rotation;
 pub mod initial;
 pub mod lens;

@@ -6,7 +6,7 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
-use crate::relpose::coupled::{proven_box, CoupledScratch, REGION_BOX_GROWTH};
+use crate::relpose::coupled::{proven_box, proven_polygon, CoupledScratch, COUPLED_BOX_GROWTH, REGION_BOX_GROWTH};
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch, TestConfig};
 use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
 use rayon::prelude::*;
@@ -156,6 +156,32 @@ fn kept_cube_translation(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> (Cu
         return (CubeTranslation::Unbounded, far);
     }
     (CubeTranslation::Within(worst * (1.0 + 1e-9) + EXTENT_PAD), far)
+}
+
+/// The translation bound of a kept cube (its system still in `s`) from the system's proven polygon instead of its
+/// box ([`crate::relpose::coupled::proven_polygon`]): the angle to t_ref is quasi-convex on the chart plane below
+/// π/2, so its maximum over the polygon is at a vertex. None when the polygon could not be proven or reaches π/2.
+pub fn kept_cube_translation_polygon(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> Option<f64> {
+    let ch = match &s.chart {
+        Some(ch) if s.lp.cons.len() >= 4 => ch,
+        _ => return None,
+    };
+    // The coupled test's growth (1 %) first: the extent stage refines cubes until their bounds meet what is
+    // achieved, so a 25 % growth would never let a cube go; where 1 % cannot be proven, 25 %.
+    let cuts = &s.lp.cons[4..];
+    let vertices =
+        proven_polygon(ch, cuts, COUPLED_BOX_GROWTH, cs).or_else(|| proven_polygon(ch, cuts, REGION_BOX_GROWTH, cs))?;
+    let t_ref = normalize(t_ref);
+    let mut worst: f64 = 0.0;
+    for v in vertices {
+        let a = angle(ch.frame.lift(v), t_ref);
+        if !(a < 0.5 * PI) {
+            return None;
+        }
+        worst = worst.max(a);
+    }
+    let bound = worst * (1.0 + 1e-9) + EXTENT_PAD;
+    (bound < 0.5 * PI).then_some(bound)
 }
 
 /// Directions at which the translation of the reference rotation is probed for a witness.

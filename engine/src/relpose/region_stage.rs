@@ -149,6 +149,7 @@ impl StagedSearch<'_> {
             extents: ext,
             pinned,
             witness: w,
+            extent: None,
         });
         self.region_ref = Some((best_r, best_t));
         restore_settled(queue, &mut self.settled);

@@ -13,6 +13,7 @@ use crate::geometry::*;
 use crate::relpose::coupled::probe::smallest_cap_centre;
 use crate::relpose::coupled::{CoupledCounters, CoupledProbe, Polarisation};
 use crate::relpose::cube_test::{Cuts, Data, TestConfig};
+use crate::relpose::extent_stage::ExtentResult;
 use crate::relpose::region::{Extents, Witness};
 
 /// Rounds of lazy exact-hull cuts for the cubes the LP and the coupled test both keep.
@@ -95,6 +96,13 @@ pub struct SearchOptions {
     /// "The polarised curvature"): λ_m|g|L_m alone (`Off`), or its min with the polarisation bound at β = 1
     /// (`Plain`) or at the best β > 0 (`Scaled`).
     pub curvature_polarisation: Polarisation,
+    /// After the search, bound the region's extents to within the tolerance of poses achieved in it (the extent
+    /// stage, docs/method.md §8.6, `relpose::extent_stage`): 10 % or 0.25° (rotation) / 1° (baseline direction).
+    pub bound_extents: bool,
+    /// The extent stage's caps (radians): once a pose this far from the returned one is achieved in rotation
+    /// (baseline direction), that extent is reported as "at least the cap" and refined no further.
+    pub rotation_extent_cap: f64,
+    pub translation_extent_cap: f64,
 }
 
 impl SearchOptions {
@@ -147,6 +155,9 @@ impl Default for SearchOptions {
             probe_eta_zero: false,
             probe_curvature_zero: false,
             curvature_polarisation: Polarisation::Off,
+            bound_extents: false,
+            rotation_extent_cap: 30f64.to_radians(),
+            translation_extent_cap: 90f64.to_radians(),
         }
     }
 }
@@ -203,6 +214,9 @@ pub struct RegionResult {
     /// Both extents within their thresholds (decided by the search, before any gap closing).
     pub pinned: bool,
     pub witness: Option<Witness>,
+    /// The extent stage's result at `level` around the returned pose (`SearchOptions::bound_extents`), when it ran;
+    /// `extents` is then the smaller of its proven bounds and the search's.
+    pub extent: Option<ExtentResult>,
 }
 
 #[derive(Clone, Debug)]

@@ -278,8 +278,8 @@ impl StagedSearch<'_> {
 /// One worker's scratch memory for a batch. Its coupled-test counters are added to the search's totals at the
 /// batch's depth when rayon drops it (once per split of a batch, not once per cube).
 pub(crate) struct WorkerScratch {
-    s: Scratch,
-    cs: CoupledScratch,
+    pub(crate) s: Scratch,
+    pub(crate) cs: CoupledScratch,
     totals: Arc<Mutex<Vec<CoupledCounters>>>,
     depth: usize,
 }
@@ -458,6 +458,7 @@ impl CubeProblem for StagedSearch<'_> {
                 },
                 pinned: true,
                 witness: None,
+                extent: None,
             });
         }
         None
@@ -483,6 +484,7 @@ impl CubeProblem for StagedSearch<'_> {
                 extents: ext,
                 pinned: false,
                 witness: None,
+                extent: None,
             });
             self.region_ref = Some((self.best_r, self.best_t));
         }

@@ -1,0 +1,490 @@
+//! The extent stage (docs/method.md §8.6): how far the certified region at level L reaches from the final pose,
+//! bounded from above (the rotation cubes a test at L cannot prune, each with its rotation and translation
+//! bounds) and from below (poses of exactly recomputed cost ≤ L, "achieved"), with the cubes split only where the
+//! two still differ by more than the tolerance.
+//!
+//! A cube is *retired* (kept, not split) once both of its bounds are within the tolerance of what has been
+//! achieved: whatever poses it holds, they cannot move the proven extent past the tolerance. Achieved distances
+//! only grow, so a retired cube stays retired. The stage ends when every cube is pruned or retired (the extents
+//! are then within the tolerance), when achieved poses reach both caps (the region is at least that large), or at
+//! its budget (the proven bounds then count every cube still live).
+
+use crate::bnb::queue::CubeQueue;
+use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::search::CubeProblem;
+use crate::geometry::*;
+use crate::relpose::cube_test::{Outcome, Scratch};
+use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
+use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness};
+use crate::relpose::region_cubes::translation_bound;
+use crate::relpose::search::Stage;
+use crate::relpose::staged::StagedSearch;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+use std::time::Instant;
+
+/// Relative tolerance of the extents: proven ≤ achieved + max(`EXTENT_REL_TOL` · achieved, absolute tolerance).
+pub const EXTENT_REL_TOL: f64 = 0.10;
+/// Absolute tolerance of the rotation extent (radians; 0.25°).
+pub const ROTATION_ABS_TOL: f64 = 0.25 * PI / 180.0;
+/// Absolute tolerance of the translation extent (radians; 1°).
+pub const TRANSLATION_ABS_TOL: f64 = PI / 180.0;
+/// Kept cubes probed for achieved poses per batch, at most (the exact fixed-rotation optimum costs ~30 cube tests).
+const PROBES_PER_BATCH: usize = 48;
+/// Cubes tested per batch.
+const EXTENT_BATCH: usize = 4096;
+
+/// Settings of the extent stage.
+#[derive(Clone, Copy, Debug)]
+pub struct ExtentOptions {
+    /// Level L (radians): the region is every pose of L∞ error ≤ L.
+    pub level: f64,
+    /// Once a pose this far in rotation (radians) is achieved, the rotation extent is refined no further ("≥ cap").
+    pub rotation_cap: f64,
+    /// The same for the baseline direction (radians).
+    pub translation_cap: f64,
+    /// The stage's wall-clock budget (seconds) and cube budget.
+    pub time_limit_s: f64,
+    pub max_cubes: u64,
+}
+
+/// What the extent stage proved and achieved, around the reference pose (the certificate's final pose).
+#[derive(Clone, Copy, Debug)]
+pub struct ExtentResult {
+    /// Proven upper bounds (radians, ≤ π) on the rotation angle and the baseline-direction angle from the reference
+    /// pose of any pose of error ≤ L.
+    pub proven: Extents,
+    /// The largest rotation angle (radians) from the reference pose of a pose found with exact cost ≤ L, and that pose.
+    pub rotation_achieved: f64,
+    pub rotation_pose: Option<Witness>,
+    /// The largest baseline-direction angle (radians) of such a pose, and that pose.
+    pub translation_achieved: f64,
+    pub translation_pose: Option<Witness>,
+    /// The achieved rotation (translation) reached its cap: the region is at least that large; its proven bound
+    /// was not refined further.
+    pub rotation_capped: bool,
+    pub translation_capped: bool,
+    /// Every cube pruned or retired, or both caps reached: each extent is within the tolerance or capped. False when
+    /// the budget ended the stage first.
+    pub complete: bool,
+    pub cubes_tested: u64,
+    pub seconds: f64,
+}
+
+/// The farthest poses of exact cost ≤ L found so far.
+struct Achieved {
+    level: f64,
+    r_ref: M3,
+    t_ref: V3,
+    rotation: f64,
+    rotation_pose: Option<Witness>,
+    translation: f64,
+    translation_pose: Option<Witness>,
+}
+
+impl Achieved {
+    /// Count a pose whose cost was exactly recomputed (`w.cost`), if it is within the level.
+    fn offer(&mut self, w: Witness) {
+        if !(w.cost <= self.level) {
+            return;
+        }
+        let dr = rotation_distance(&self.r_ref, &w.r);
+        if dr > self.rotation {
+            self.rotation = dr;
+            self.rotation_pose = Some(w);
+        }
+        let dt = angle(normalize(w.t), self.t_ref);
+        if dt > self.translation {
+            self.translation = dt;
+            self.translation_pose = Some(w);
+        }
+    }
+}
+
+/// achieved + max(relative · achieved, absolute): the largest proven bound the tolerance accepts.
+fn tolerated(achieved: f64, abs: f64) -> f64 {
+    achieved + (EXTENT_REL_TOL * achieved).max(abs)
+}
+
+/// A witness recomputed exactly (never trusted from elsewhere).
+fn rescored(data: &crate::relpose::cube_test::Data, r: &M3, t: V3) -> Witness {
+    let t = normalize(t);
+    Witness {
+        r: *r,
+        t,
+        cost: exact_cost(data, r, t),
+    }
+}
+
+/// The farthest centre of cost ≤ `level` on the great-circle arc from `tc` (a centre of cost ≤ `level` at rotation r)
+/// towards `toward`: the centres with which r reaches the level form a convex cone (an intersection of the hulls of
+/// Lemma 1), so the arc's feasible part is an arc from tc, whose far end bisection on exactly scored points finds.
+fn farthest_along_arc(
+    data: &crate::relpose::cube_test::Data,
+    r: &M3,
+    tc: V3,
+    toward: V3,
+    level: f64,
+) -> Option<Witness> {
+    let (tc, toward) = (normalize(tc), normalize(toward));
+    let span = angle(tc, toward);
+    if !(span > 1e-9) || span >= PI - 1e-6 {
+        return None;
+    }
+    let at = |f: f64| -> V3 {
+        let (a, b) = (((1.0 - f) * span).sin(), (f * span).sin());
+        normalize(add(scale(tc, a), scale(toward, b)))
+    };
+    let end = rescored(data, r, at(1.0));
+    if end.cost <= level {
+        return Some(end);
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if exact_cost(data, r, at(mid)) <= level {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (lo > 0.0).then(|| rescored(data, r, at(lo)))
+}
+
+impl StagedSearch<'_> {
+    /// The extent stage around the search's best pose (`best_r`, `best_t`) at `eo.level`, from `start_cubes` (every
+    /// cube outside them pruned at a level ≥ `eo.level`) or the whole ball; `seeds` are poses already known to
+    /// lie in the region (their costs are recomputed).
+    pub(crate) fn bound_extents(
+        &mut self,
+        eo: &ExtentOptions,
+        start_cubes: Option<Vec<(V3, f64)>>,
+        seeds: &[Witness],
+    ) -> ExtentResult {
+        let t0 = Instant::now();
+        let level = eo.level;
+        let (data, opts) = (self.data, self.opts);
+        let (r_ref, t_ref) = (self.best_r, normalize(self.best_t));
+        // The region stage's tests: the cube's bounds are reported relative to the best pose.
+        self.stage = Stage::Region;
+        let mut queue = match start_cubes {
+            Some(c) => CubeQueue::from_cubes(opts.initial_divisions, opts.min_half_side, &c),
+            None => CubeQueue::new(opts.initial_divisions, opts.min_half_side),
+        };
+        let mut ach = Achieved {
+            level,
+            r_ref,
+            t_ref,
+            rotation: 0.0,
+            rotation_pose: None,
+            translation: 0.0,
+            translation_pose: None,
+        };
+        ach.offer(rescored(data, &r_ref, t_ref));
+        for w in seeds {
+            ach.offer(rescored(data, &w.r, w.t));
+        }
+        let mut retired = Extents {
+            rotation: 0.0,
+            translation: 0.0,
+        };
+        let mut tested = 0u64;
+        let mut complete = true;
+        let order = self.ordering.order.clone();
+        while let Some(batch) = queue.next_batch(usize::MAX, EXTENT_BATCH) {
+            let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
+            if capped.0 && capped.1 {
+                queue.put_back(batch.depth, batch.cubes);
+                break;
+            }
+            if t0.elapsed().as_secs_f64() >= eo.time_limit_s || tested >= eo.max_cubes {
+                queue.put_back(batch.depth, batch.cubes);
+                complete = false;
+                break;
+            }
+            let (depth, half) = (batch.depth, batch.half);
+            self.begin_batch(level, depth, half);
+            let this = &*self;
+            // The targets before the batch (achieved distances only grow: a tighter bound asked for here is never
+            // more than needed).
+            let tol_t_before = tolerated(ach.translation, TRANSLATION_ABS_TOL);
+            let t_capped = ach.translation >= eo.translation_cap;
+            let results: Vec<Option<(V3, CubeBounds, Option<V3>)>> = batch
+                .cubes
+                .par_iter()
+                .map_init(
+                    || this.scratch(),
+                    |ws, &c| {
+                        let (o, _, _, cand, bounds) = this.test_cube(c, half, level, &mut ws.s, &mut ws.cs);
+                        match o {
+                            Outcome::Pruned { .. } => None,
+                            Outcome::Feasible { .. } => {
+                                let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
+                                // A kept cube without bounds counts as unbounded.
+                                let mut b = bounds.unwrap_or(CubeBounds {
+                                    rotation: PI,
+                                    radius,
+                                    translation: CubeTranslation::Unbounded,
+                                    far_corner: None,
+                                });
+                                // The box's corners reach far past a long, thin, tilted system: its polygon.
+                                if !t_capped && translation_bound(b.translation) > tol_t_before {
+                                    if let Some(a) = region::kept_cube_translation_polygon(&ws.s, t_ref, &mut ws.cs) {
+                                        if a < translation_bound(b.translation) {
+                                            b.translation = CubeTranslation::Within(a);
+                                        }
+                                    }
+                                }
+                                Some((c, b, cand))
+                            }
+                        }
+                    },
+                )
+                .collect();
+            tested += batch.cubes.len() as u64;
+            let kept: Vec<(V3, CubeBounds, Option<V3>)> = results.into_iter().flatten().collect();
+            self.probe_achieved(&kept, &order, &mut ach, eo, capped);
+            let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
+            let (tol_r, tol_t) = (
+                tolerated(ach.rotation, ROTATION_ABS_TOL),
+                tolerated(ach.translation, TRANSLATION_ABS_TOL),
+            );
+            let mut split: Vec<V3> = vec![];
+            for (c, b, _) in &kept {
+                let tb = translation_bound(b.translation);
+                if (capped.0 || b.rotation <= tol_r) && (capped.1 || tb <= tol_t) {
+                    retired = retired.max(Extents {
+                        rotation: b.rotation,
+                        translation: tb,
+                    });
+                } else {
+                    split.push(*c);
+                }
+            }
+            queue.subdivide(depth, &split);
+        }
+        // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and an
+        // unbounded translation.
+        let live = queue.live_cubes();
+        let mut proven = retired;
+        if !live.is_empty() {
+            proven = proven.max(Extents {
+                rotation: region::rotation_extent(&r_ref, &live),
+                translation: PI,
+            });
+        }
+        let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
+        ExtentResult {
+            proven: Extents {
+                rotation: proven.rotation.min(PI),
+                translation: proven.translation.min(PI),
+            },
+            rotation_achieved: ach.rotation,
+            rotation_pose: ach.rotation_pose,
+            translation_achieved: ach.translation,
+            translation_pose: ach.translation_pose,
+            rotation_capped: capped.0,
+            translation_capped: capped.1,
+            complete: complete && (live.is_empty() || (capped.0 && capped.1)),
+            cubes_tested: tested,
+            seconds: t0.elapsed().as_secs_f64(),
+        }
+    }
+
+    /// Achieved poses from the kept cubes that would be split (those farthest beyond the tolerance first): the
+    /// exact fixed-rotation optimum at the cube's centre and at its coupled LP's point, and from each rotation that
+    /// reaches L, the farthest centre along the arc towards the cube's far translation corner.
+    fn probe_achieved(
+        &self,
+        kept: &[(V3, CubeBounds, Option<V3>)],
+        order: &[u32],
+        ach: &mut Achieved,
+        eo: &ExtentOptions,
+        capped: (bool, bool),
+    ) {
+        let data = self.data;
+        let (tol_r, tol_t) = (
+            tolerated(ach.rotation, ROTATION_ABS_TOL),
+            tolerated(ach.translation, TRANSLATION_ABS_TOL),
+        );
+        // How far past the tolerance a cube's bounds reach (in units of the tolerance): the cubes that decide
+        // the extents first.
+        let mut excess: Vec<(f64, usize)> = kept
+            .iter()
+            .enumerate()
+            .filter_map(|(k, (_, b, _))| {
+                let er = if capped.0 { 0.0 } else { b.rotation / tol_r };
+                let et = if capped.1 {
+                    0.0
+                } else {
+                    translation_bound(b.translation) / tol_t
+                };
+                let e = er.max(et);
+                (e > 1.0).then_some((e, k))
+            })
+            .collect();
+        excess.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let picks: Vec<usize> = excess.iter().take(PROBES_PER_BATCH).map(|&(_, k)| k).collect();
+        let found: Vec<Vec<Witness>> = picks
+            .par_iter()
+            .map_init(Scratch::new, |s, &k| {
+                let (c, b, cand) = kept[k];
+                let mut out = vec![];
+                for rv in std::iter::once(c).chain(cand) {
+                    let r = rotation_from_rotvec(rv);
+                    let Some(opt) =
+                        fixed_rotation_optimum_active(data, &r, Some(eo.level * (1.0 + 1e-6)), 1e-6, order, s)
+                    else {
+                        continue;
+                    };
+                    let w = rescored(data, &r, opt.t);
+                    if !(w.cost <= eo.level) {
+                        continue;
+                    }
+                    out.push(w);
+                    if let Some(corner) = b.far_corner {
+                        if let Some(wt) = farthest_along_arc(data, &r, w.t, corner, eo.level) {
+                            out.push(wt);
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        for w in found.into_iter().flatten() {
+            ach.offer(w);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::geometry::*;
+    use crate::relpose::certify::certify;
+    use crate::relpose::cube_test::soundness::scene;
+    use crate::relpose::cube_test::Scratch;
+    use crate::relpose::extent_stage::{tolerated, ROTATION_ABS_TOL, TRANSLATION_ABS_TOL};
+    use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum};
+    use crate::relpose::search::SearchOptions;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// On random scenes (narrow to wide fields, few to many points): the achieved poses are real (exact cost ≤ L,
+    /// at the stated distances), the proven bounds hold every pose a sampling around the best pose finds with exact
+    /// cost ≤ L, and a complete stage leaves the proven bounds within the tolerance of the achieved ones.
+    #[test]
+    fn extents_hold_sampled_poses_and_meet_the_tolerance() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut completed = 0;
+        let mut total_inside = 0;
+        for trial in 0..8 {
+            let n = [12, 30, 60, 20][trial % 4];
+            let fov = [0.3, 1.0, 0.6, 1.4][trial % 4];
+            let (data, _) = scene(&mut rng, n, fov, 2e-3);
+            let opts = SearchOptions {
+                region_factor: 1.5,
+                bound_extents: true,
+                time_limit_s: 20.0,
+                ..SearchOptions::default()
+            };
+            let res = certify(&data, &[], &opts);
+            let reg = res.region.expect("a region");
+            let ext = reg.extent.expect("the extent stage ran");
+            let (r0, t0) = (res.r, normalize(res.t));
+            for w in [ext.rotation_pose, ext.translation_pose].into_iter().flatten() {
+                let c = exact_cost(&data, &w.r, w.t);
+                assert!(
+                    c <= reg.level,
+                    "trial {trial}: an achieved pose above L ({c} > {})",
+                    reg.level
+                );
+            }
+            if let Some(w) = ext.rotation_pose {
+                assert!((rotation_distance(&r0, &w.r) - ext.rotation_achieved).abs() < 1e-12);
+            }
+            if let Some(w) = ext.translation_pose {
+                assert!((angle(normalize(w.t), t0) - ext.translation_achieved).abs() < 1e-12);
+            }
+            assert!(ext.proven.rotation >= ext.rotation_achieved && ext.proven.translation >= ext.translation_achieved);
+            assert!(reg.extents.rotation <= ext.proven.rotation && reg.extents.translation <= ext.proven.translation);
+            // Sampled rotations around the best one, at distances up to past the proven bound, each with its best
+            // centre and centres along random arcs from it.
+            let reach = (1.5 * ext.proven.rotation).clamp(1e-3, 0.6);
+            let order: Vec<u32> = (0..n as u32).collect();
+            let mut s = Scratch::new();
+            let mut inside = 0;
+            // Half of them uniform in angle up to the reach, half around the achieved poses (the region's edge).
+            let edges: Vec<M3> = [ext.rotation_pose, ext.translation_pose]
+                .into_iter()
+                .flatten()
+                .map(|w| w.r)
+                .collect();
+            for k in 0..400 {
+                let d = normalize([
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                ]);
+                let r = match edges.get(k % 4) {
+                    Some(re) if k % 2 == 1 => mat_mul(
+                        &rotation_from_rotvec(scale(d, 0.3 * ext.proven.rotation.min(0.6) * rng.gen_range(0.0..1.0))),
+                        re,
+                    ),
+                    _ => mat_mul(&rotation_from_rotvec(scale(d, reach * rng.gen_range(0.0..1.0))), &r0),
+                };
+                let Some(o) = fixed_rotation_optimum(&data, &r, None, 1e-9, &order, &mut s) else {
+                    continue;
+                };
+                let tc = normalize(o.t);
+                if exact_cost(&data, &r, tc) > reg.level {
+                    continue;
+                }
+                inside += 1;
+                assert!(
+                    rotation_distance(&r0, &r) <= reg.extents.rotation,
+                    "trial {trial}: rotation outside"
+                );
+                for _ in 0..4 {
+                    let e = normalize(cross(tc, [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 1.0]));
+                    for k in 1..=16 {
+                        let a = 0.05 * k as f64;
+                        let t = normalize(add(scale(tc, a.cos()), scale(e, a.sin())));
+                        if exact_cost(&data, &r, t) > reg.level {
+                            break;
+                        }
+                        assert!(angle(t, t0) <= reg.extents.translation, "trial {trial}: centre outside");
+                    }
+                }
+            }
+            eprintln!(
+                "trial {trial}: N {n} fov {fov} status {:?} L {:.2e} rot {:.4}/{:.4} tr {:.4}/{:.4} capped {:?} complete {} \
+                 cubes {} {:.2}s, {inside} sampled inside",
+                res.summary.status,
+                reg.level,
+                ext.rotation_achieved,
+                ext.proven.rotation,
+                ext.translation_achieved,
+                ext.proven.translation,
+                (ext.rotation_capped, ext.translation_capped),
+                ext.complete,
+                ext.cubes_tested,
+                ext.seconds
+            );
+            total_inside += inside;
+            if ext.complete {
+                completed += 1;
+                if !ext.rotation_capped {
+                    assert!(ext.proven.rotation <= tolerated(ext.rotation_achieved, ROTATION_ABS_TOL) + 1e-9);
+                }
+                if !ext.translation_capped {
+                    assert!(ext.proven.translation <= tolerated(ext.translation_achieved, TRANSLATION_ABS_TOL) + 1e-9);
+                }
+            }
+        }
+        assert!(
+            total_inside > 100,
+            "too few sampled poses inside the regions: {total_inside}"
+        );
+        assert!(completed >= 6, "only {completed} of 8 extent stages completed");
+    }
+}
