@@ -146,6 +146,29 @@ class Region:
     @property
     def witness(self) -> Optional[Witness]:
         """A pose of error ≤ L beyond a threshold (ambiguity), or None."""
+    @property
+    def rotation_achieved(self) -> Optional[float]:
+        """The extent stage (``bound_extents``): the largest rotation angle, radians, from the returned pose of a
+        pose found with exact error ≤ L; None when the stage did not run."""
+    @property
+    def translation_achieved(self) -> Optional[float]:
+        """The same for the baseline direction (radians)."""
+    @property
+    def rotation_capped(self) -> bool:
+        """The achieved rotation angle reached ``rotation_extent_cap``: the region is at least that large."""
+    @property
+    def translation_capped(self) -> bool:
+        """The same for ``translation_extent_cap``."""
+    @property
+    def extents_complete(self) -> Optional[bool]:
+        """Every extent within its tolerance of the achieved one (10 %, or 0.25° / 1°) or capped; False when the
+        budget ended the stage first; None when it did not run."""
+    @property
+    def extent_cubes(self) -> int:
+        """Cubes the extent stage tested."""
+    @property
+    def extent_seconds(self) -> float:
+        """Wall time of the extent stage, seconds."""
 
 @disjoint_base
 class SearchResult:
@@ -242,6 +265,9 @@ def certify(
     max_translation_extent: float = 0.1745,
     stop_if_ambiguous: bool = False,
     min_half_side: float = 1e-11,
+    bound_extents: bool = False,
+    rotation_extent_cap: float = 0.5236,
+    translation_extent_cap: float = 1.5708,
 ) -> RelativePoseResult:
     """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
 

@@ -54,7 +54,11 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         rotation_extent_deg=r.rotation_extent_deg, translation_extent_deg=r.translation_extent_deg,
         region_pinned=int(r.region_pinned) if r.region_level_rad is not None else None,
         ambiguous=int(r.ambiguous) if r.status in dbw.ENGINE_STATUSES else None,
-        witness_cost_rad=r.witness_cost_rad)
+        witness_cost_rad=r.witness_cost_rad, rotation_extent_achieved_deg=r.rotation_extent_achieved_deg,
+        translation_extent_achieved_deg=r.translation_extent_achieved_deg,
+        rotation_extent_capped=None if r.extents_complete is None else int(r.rotation_extent_capped),
+        translation_extent_capped=None if r.extents_complete is None else int(r.translation_extent_capped),
+        extents_complete=None if r.extents_complete is None else int(r.extents_complete))
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
     if r.status in dbw.ENGINE_STATUSES and R is not None and t is not None:

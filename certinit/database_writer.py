@@ -113,6 +113,12 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("colmap_rms_residual_rad", "REAL"),
     ("colmap_rotation_from_linf_deg", "REAL"),
     ("colmap_translation_from_linf_deg", "REAL"),
+    # The extent stage (docs/method.md §8.6): how far poses of error ≤ L were found, beside the proven bounds.
+    ("rotation_extent_achieved_deg", "REAL"),
+    ("translation_extent_achieved_deg", "REAL"),
+    ("rotation_extent_capped", "INTEGER"),
+    ("translation_extent_capped", "INTEGER"),
+    ("extents_complete", "INTEGER"),
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 

@@ -99,6 +99,7 @@ class CertifySettings(SearchSettings):
     max_rotation_extent_deg: float = 2.0
     max_translation_extent_deg: float = 10.0
     stop_if_ambiguous: bool = True
+    bound_extents: bool = False  # the extent stage (docs/method.md §8.6): proven and achieved extents; opt-in (cost)
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
     demote: Optional[str] = None
@@ -109,6 +110,8 @@ class CertifySettings(SearchSettings):
         d = self.as_dict()
         if d.get("demote") is None:
             d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
+        if not d.get("bound_extents"):
+            d.pop("bound_extents", None)  # likewise before the extent stage
         return dbw.settings_json(d)
 
 
@@ -139,6 +142,11 @@ class PairResult(BoundsInPixels):
     rotation_extent_deg: Optional[float] = None
     translation_extent_deg: Optional[float] = None
     region_pinned: bool = False
+    rotation_extent_achieved_deg: Optional[float] = None  # the extent stage (docs/method.md §8.6); None: not run
+    translation_extent_achieved_deg: Optional[float] = None
+    rotation_extent_capped: bool = False
+    translation_extent_capped: bool = False
+    extents_complete: Optional[bool] = None
     ambiguous: bool = False
     witness_rotation: Optional[np.ndarray] = None
     witness_translation: Optional[np.ndarray] = None
@@ -171,6 +179,12 @@ class PairResult(BoundsInPixels):
             self.rotation_extent_deg = float(cert.rotation_extent_deg)
             self.translation_extent_deg = float(cert.translation_extent_deg)
             self.region_pinned = bool(cert.region_pinned)
+            if math.isfinite(cert.rotation_extent_achieved_deg):
+                self.rotation_extent_achieved_deg = float(cert.rotation_extent_achieved_deg)
+                self.translation_extent_achieved_deg = float(cert.translation_extent_achieved_deg)
+                self.rotation_extent_capped = bool(cert.rotation_extent_capped)
+                self.translation_extent_capped = bool(cert.translation_extent_capped)
+                self.extents_complete = bool(cert.extents_complete)
         self.ambiguous = bool(cert.ambiguous)
         if cert.witness is not None:
             self.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
@@ -384,7 +398,8 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
         max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
         max_rotation_extent_deg=settings.max_rotation_extent_deg,
         max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
-        refine=settings.refine if refine is None else refine, refine_from=stored)
+        bound_extents=settings.bound_extents, refine=settings.refine if refine is None else refine,
+        refine_from=stored)
 
 
 def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:

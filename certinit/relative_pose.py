@@ -63,6 +63,20 @@ class RelativePoseCertificate(CertifiedBounds):
     """Proven bound (degrees) on the angle between baseline directions of any pose of error ≤ L and the returned one."""
     region_pinned: bool = False
     """Both extents within the thresholds they were searched against."""
+    rotation_extent_achieved_deg: float = math.nan
+    """The largest rotation angle (degrees) from ``cam2_from_cam1`` of a pose found with exact error ≤ L (the
+    extent stage, ``bound_extents``): the region reaches at least this far; NaN when the stage did not run."""
+    translation_extent_achieved_deg: float = math.nan
+    """The same for the baseline direction (degrees)."""
+    rotation_extent_capped: bool = False
+    """The achieved rotation angle reached the cap: the region extends at least ``rotation_extent_cap_deg``."""
+    translation_extent_capped: bool = False
+    """The same for the baseline direction."""
+    extents_complete: bool = False
+    """The extent stage ended with each proven extent within 10 % (or 0.25° / 1°) of its achieved one, or capped;
+    False when the pair's time ran out first (the proven extents then count every cube still live)."""
+    extent_seconds: float = 0.0
+    """Wall time of the extent stage (seconds; part of ``elapsed_s``)."""
     ambiguous: bool = False
     witness: Any = None  # pycolmap.Rigid3d (cam2_from_cam1, unit translation) or None
     witness_cost_rad: float = math.nan
@@ -181,6 +195,9 @@ def certify_relative_pose(
     max_translation_extent_deg: float = 10.0,
     stop_if_ambiguous: bool = False,
     resolution_rad: Optional[float] = None,
+    bound_extents: bool = False,
+    rotation_extent_cap_deg: float = 30.0,
+    translation_extent_cap_deg: float = 90.0,
     refine: bool = True,
     refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
@@ -212,6 +229,14 @@ def certify_relative_pose(
             not split further but kept, and reported in ``survivor_centres`` / ``survivor_half_sides`` (status
             RESOLUTION_LIMIT): with ``gap_tol=0`` and a tiny ``gap_abs`` (say 1e-15) that is the set of rotations
             not excluded at the optimum, at this resolution (e.g. the solution sets of minimal cases).
+        bound_extents: after the search, bound the region's extents to within 10 % (or 0.25° in rotation, 1° in
+            baseline direction) of poses found in it with exact error ≤ L (docs/method.md §8.6): the achieved
+            extents ``rotation_extent_achieved_deg`` / ``translation_extent_achieved_deg`` beside the proven ones,
+            also for AMBIGUOUS pairs. Within the pair's ``time_limit_s``; ``extents_complete`` says whether it ended.
+            Off by default until it is cheap: on narrow fields it costs up to the whole time limit
+            (docs/benchmarks.md, "The extent stage").
+        rotation_extent_cap_deg, translation_extent_cap_deg: once a pose this far (degrees) is achieved, that
+            extent is refined no further: the region reaches at least the cap (``*_extent_capped``).
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
         refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
@@ -245,7 +270,9 @@ def certify_relative_pose(
     if not (math.isfinite(region_factor) and (region_factor == 0 or region_factor >= 1)):
         raise InputError(f"region_factor must be 0 (off) or ≥ 1, got {region_factor!r}")
     for name, v in (("max_rotation_extent_deg", max_rotation_extent_deg),
-                    ("max_translation_extent_deg", max_translation_extent_deg)):
+                    ("max_translation_extent_deg", max_translation_extent_deg),
+                    ("rotation_extent_cap_deg", rotation_extent_cap_deg),
+                    ("translation_extent_cap_deg", translation_extent_cap_deg)):
         if not (math.isfinite(v) and 0 < v <= 180):
             raise InputError(f"{name} must be in (0, 180] degrees, got {v!r}")
     r1 = check_rays("rays1", rays1, normalize)
@@ -277,6 +304,8 @@ def certify_relative_pose(
         region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
         max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
         min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
+        bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
+        translation_extent_cap=math.radians(translation_extent_cap_deg),
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
@@ -299,6 +328,14 @@ def certify_relative_pose(
             ambiguous=w is not None, witness=witness,
             witness_cost_rad=float(w.cost) if w is not None else math.nan,
         )
+        if region.rotation_achieved is not None and region.translation_achieved is not None:
+            region_fields.update(
+                rotation_extent_achieved_deg=math.degrees(region.rotation_achieved),
+                translation_extent_achieved_deg=math.degrees(region.translation_achieved),
+                rotation_extent_capped=bool(region.rotation_capped),
+                translation_extent_capped=bool(region.translation_capped),
+                extents_complete=bool(region.extents_complete), extent_seconds=float(region.extent_seconds),
+            )
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,
         upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
@@ -309,7 +346,9 @@ def certify_relative_pose(
                   "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes, "max_error_rad": max_error_rad,
                   "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
-                  "resolution_rad": resolution_rad},
+                  "resolution_rad": resolution_rad, "bound_extents": bound_extents,
+                  "rotation_extent_cap_deg": rotation_extent_cap_deg,
+                  "translation_extent_cap_deg": translation_extent_cap_deg},
         consistency_level_rad=max_error_rad, **region_fields,
     )
     if refine:

@@ -233,3 +233,25 @@ def test_a_witness_found_when_the_region_is_bounded_again_is_confirmed():
     assert cert.status.name == "AMBIGUOUS"
     assert cert.region_level_rad == pytest.approx(1.5 * cert.upper_bound_rad, rel=1e-12)
     _check_witness(p, cert)
+
+
+@pytest.mark.parametrize("motion,n,seed,fov", [("sideways", 40, 7, 60.0), ("sideways", 20, 8, 20.0),
+                                               ("forward", 15, 9, 40.0)])
+def test_extent_stage_holds_every_pose_a_dense_search_finds_and_meets_its_tolerance(motion, n, seed, fov):
+    """The extent stage (docs/method.md §8.6): its proven extents hold every pose the dense search finds within L
+    (narrow fields too, whose regions are long valleys), the achieved extents are below them, and where the stage
+    completed without a cap the proven ones are within 10 % (or 0.25° / 1°) of the achieved ones."""
+    p = perspective_pair(n, motion=motion, seed=seed, noise_px=0.5, focal_px=FOCAL, fov_deg=fov)
+    cert = _certify(p, bound_extents=True)
+    assert cert.status.name in ("OPTIMAL", "AMBIGUOUS")
+    assert math.isfinite(cert.rotation_extent_achieved_deg) and math.isfinite(cert.translation_extent_achieved_deg)
+    assert cert.rotation_extent_achieved_deg <= cert.rotation_extent_deg
+    assert cert.translation_extent_achieved_deg <= cert.translation_extent_deg
+    reach = min(1.5 * cert.rotation_extent_deg, 20.0)
+    assert _check_region(p, cert, 8, seed, reach) > 0
+    if cert.extents_complete and not cert.rotation_extent_capped:
+        a = cert.rotation_extent_achieved_deg
+        assert cert.rotation_extent_deg <= a + max(0.1 * a, 0.25) + 1e-7
+    if cert.extents_complete and not cert.translation_extent_capped:
+        a = cert.translation_extent_achieved_deg
+        assert cert.translation_extent_deg <= a + max(0.1 * a, 1.0) + 1e-7

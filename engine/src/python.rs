@@ -76,7 +76,7 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
 }
 /// Certify the relative pose; returns a `RelativePoseResult` (certinit/relative_pose.py is the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11))]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11, bound_extents=false, rotation_extent_cap=0.5236, translation_extent_cap=1.5708))]
 #[allow(clippy::too_many_arguments)]
 fn certify<'py>(
     py: Python<'py>,
@@ -98,8 +98,16 @@ fn certify<'py>(
     max_translation_extent: f64,
     stop_if_ambiguous: bool,
     min_half_side: f64,
+    bound_extents: bool,
+    rotation_extent_cap: f64,
+    translation_extent_cap: f64,
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
+    if !(rotation_extent_cap > 0.0 && translation_extent_cap > 0.0) {
+        return Err(PyValueError::new_err(
+            "rotation_extent_cap and translation_extent_cap must be positive numbers of radians",
+        ));
+    }
     if !(min_half_side > 0.0 && min_half_side.is_finite()) {
         return Err(PyValueError::new_err(
             "min_half_side must be a positive number of radians",
@@ -134,6 +142,9 @@ fn certify<'py>(
         max_translation_extent,
         stop_if_ambiguous,
         min_half_side,
+        bound_extents,
+        rotation_extent_cap,
+        translation_extent_cap,
         ..Default::default()
     };
     if let Some(ab) = ablation {

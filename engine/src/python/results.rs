@@ -114,6 +114,13 @@ pub struct Region {
     translation_extent: f64,
     pinned: bool,
     witness: Option<Py<Witness>>,
+    rotation_achieved: Option<f64>,
+    translation_achieved: Option<f64>,
+    rotation_capped: bool,
+    translation_capped: bool,
+    extents_complete: Option<bool>,
+    extent_cubes: u64,
+    extent_seconds: f64,
 }
 
 #[pymethods]
@@ -327,6 +334,13 @@ fn region_to_py(py: Python<'_>, reg: &RegionResult) -> PyResult<Py<Region>> {
             translation_extent: reg.extents.translation,
             pinned: reg.pinned,
             witness,
+            rotation_achieved: reg.extent.map(|e| e.rotation_achieved),
+            translation_achieved: reg.extent.map(|e| e.translation_achieved),
+            rotation_capped: reg.extent.is_some_and(|e| e.rotation_capped),
+            translation_capped: reg.extent.is_some_and(|e| e.translation_capped),
+            extents_complete: reg.extent.map(|e| e.complete),
+            extent_cubes: reg.extent.map_or(0, |e| e.cubes_tested),
+            extent_seconds: reg.extent.map_or(0.0, |e| e.seconds),
         },
     )
 }

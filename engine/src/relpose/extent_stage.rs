@@ -151,6 +151,11 @@ fn farthest_along_arc(
     (lo > 0.0).then(|| rescored(data, r, at(lo)))
 }
 
+/// The depth of a cube of half-side `h` in a queue whose depth-0 half-side is `half0`.
+fn depth_of(half0: f64, h: f64) -> usize {
+    (half0 / h).log2().round().max(0.0) as usize
+}
+
 impl StagedSearch<'_> {
     /// The extent stage around the search's best pose (`best_r`, `best_t`) at `eo.level`, from `start_cubes` (every
     /// cube outside them pruned at a level ≥ `eo.level`) or the whole ball; `seeds` are poses already known to
@@ -190,6 +195,21 @@ impl StagedSearch<'_> {
         };
         let mut tested = 0u64;
         let mut complete = true;
+        // Per depth d: the largest translation bound of a cube split at d (π when one was unbounded); every live
+        // cube at depth d + 1 lies in a cube split at d, so it inherits that bound (the start cubes: none, π).
+        let mut inherited: Vec<Option<f64>> = vec![];
+        // Depths that held start cubes: a live cube there may be one of them, with no bound to inherit.
+        let start_depths: Vec<bool> = {
+            let mut v = vec![];
+            for (_, h) in queue.live_cubes() {
+                let d = depth_of(queue.half0, h);
+                if v.len() <= d {
+                    v.resize(d + 1, false);
+                }
+                v[d] = true;
+            }
+            v
+        };
         let order = self.ordering.order.clone();
         while let Some(batch) = queue.next_batch(usize::MAX, EXTENT_BATCH) {
             let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
@@ -259,18 +279,33 @@ impl StagedSearch<'_> {
                     });
                 } else {
                     split.push(*c);
+                    if inherited.len() <= depth {
+                        inherited.resize(depth + 1, None);
+                    }
+                    inherited[depth] = Some(inherited[depth].map_or(tb, |a: f64| a.max(tb)));
                 }
             }
             queue.subdivide(depth, &split);
         }
-        // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and an
-        // unbounded translation.
+        // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and the
+        // translation bound inherited from the cube it was split from.
         let live = queue.live_cubes();
         let mut proven = retired;
         if !live.is_empty() {
+            let half0 = queue.half0;
+            let translation = live
+                .iter()
+                .map(|&(_, h)| {
+                    let d = depth_of(half0, h);
+                    if d == 0 || start_depths.get(d).copied().unwrap_or(false) {
+                        return PI;
+                    }
+                    inherited.get(d - 1).copied().flatten().unwrap_or(PI)
+                })
+                .fold(0.0, crate::bnb::nan_max);
             proven = proven.max(Extents {
                 rotation: region::rotation_extent(&r_ref, &live),
-                translation: PI,
+                translation,
             });
         }
         let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
