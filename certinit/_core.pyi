@@ -266,8 +266,8 @@ def certify(
     stop_if_ambiguous: bool = False,
     min_half_side: float = 1e-11,
     bound_extents: bool = False,
-    rotation_extent_cap: float = 0.5236,
-    translation_extent_cap: float = 1.5708,
+    rotation_extent_cap: float = ...,
+    translation_extent_cap: float = ...,
 ) -> RelativePoseResult:
     """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
 
