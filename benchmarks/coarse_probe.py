@@ -118,8 +118,8 @@ def main() -> None:
     args = ap.parse_args()
 
     import certinit
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
-    from certinit.project import CertifySettings, pair_focal_px
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.runner.project import CertifySettings, pair_focal_px
     from certinit.relative_pose import ransac_relative_pose
 
     print(f"certinit from {Path(certinit.__file__).parent}")

@@ -6,7 +6,7 @@ On a generated project (sample_data/make_sample.py, 64 images = 2016 verified pa
 * pairs per second of ``certify_project`` locally (thread pool, ``--local-workers`` threads) and on a
   ``distributed.LocalCluster`` of 1, 2, … worker processes (1 thread each), every run writing to its own copy of
   the database; the certificates of every run are checked against the local run's (status, bounds, cubes);
-* the per-task overhead of Dask here: empty tasks (``certinit.cluster.run_batch([])``) kept in flight like the
+* the per-task overhead of Dask here: empty tasks (``certinit.runner.cluster.run_batch([])``) kept in flight like the
   runner does, their sequential round trip, and tasks that carry the bearings of N pairs but do no work;
 * the bearing payload of a pair (pickled job) and of its result, in bytes;
 * the client's own work per pair: reading the correspondences and computing bearings, and writing results
@@ -45,15 +45,15 @@ def touch(pc) -> int:
 
 
 def pair_ids_of(db: str):
-    from certinit.colmap_io import read_project
-    from certinit.pairs import select_pairs
+    from certinit.colmap.reader import read_project
+    from certinit.colmap.pairs import select_pairs
     return select_pairs(read_project(db), min_inliers=15).pair_ids
 
 
 def prepare(db: str, settings, pair_ids):
     """(project, jobs [(pid, partial)], seconds per pair of the client's preparation)."""
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
-    from certinit.project import certify_pair, pair_focal_px
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.runner.project import certify_pair, pair_focal_px
     project = read_project(db)
     cache = BearingCache(project, tol_px=settings.tol_px)
     t0 = time.perf_counter()
@@ -66,7 +66,7 @@ def prepare(db: str, settings, pair_ids):
 
 
 def certify(db: str, settings, pair_ids, **kw):
-    from certinit.project import certify_project
+    from certinit.runner.project import certify_project
     t0 = time.perf_counter()
     res = certify_project(db, settings=settings, pairs=[divmod(p, 2147483647) for p in pair_ids], **kw)
     return res, time.perf_counter() - t0
@@ -81,7 +81,7 @@ def same_certificates(a, b) -> bool:
 def in_flight_rate(client, payloads, in_flight: int) -> float:
     """Seconds per task when ``payloads`` (lists of jobs) run as tasks, ``in_flight`` at a time."""
     import distributed
-    from certinit.cluster import run_batch
+    from certinit.runner.cluster import run_batch
     ac = distributed.as_completed(loop=client.loop)
     it = iter(payloads)
     n = 0
@@ -100,7 +100,7 @@ def in_flight_rate(client, payloads, in_flight: int) -> float:
 
 
 def round_trip(client, n: int = 50) -> float:
-    from certinit.cluster import run_batch
+    from certinit.runner.cluster import run_batch
     t0 = time.perf_counter()
     for _ in range(n):
         client.submit(run_batch, [], pure=False).result()
@@ -109,8 +109,8 @@ def round_trip(client, n: int = 50) -> float:
 
 def write_back_rate(db: str, project, settings, results) -> float:
     """Pairs per second of the client's write-back alone (write_batch, batches of 32, a fresh copy)."""
-    from certinit import database_writer as dbw
-    from certinit.project import to_write
+    from certinit.colmap import writer as dbw
+    from certinit.runner.project import to_write
     _, hashes = dbw.read_state(db)
     writes = [to_write(project, r, settings, hashes.get(r.pair_id)) for r in results]
     t0 = time.perf_counter()
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     import pycolmap
     from make_sample import make_project
 
-    from certinit.project import CertifySettings
+    from certinit.runner.project import CertifySettings
     pycolmap.logging.minloglevel = 2
     logging.basicConfig(level=logging.WARNING)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
@@ -176,7 +176,7 @@ def main(argv=None) -> int:
                                           dashboard_address=None) as cl, \
                     distributed.Client(cl, set_as_default=False) as client:
                 client.wait_for_workers(nw)
-                client.run(lambda: __import__("certinit.project"))  # imports paid before the clock starts
+                client.run(lambda: __import__("certinit.runner.project"))  # imports paid before the clock starts
                 res, t = certify(copy(f"dask{nw}"), settings, pair_ids, client=client)
                 same = same_certificates(res, local)
                 runs.append(dict(run=f"LocalCluster, {nw} process(es) x 1 thread", processes=nw, seconds=t,

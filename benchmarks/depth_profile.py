@@ -48,8 +48,8 @@ def main() -> None:
     args = ap.parse_args()
 
     import certinit.relative_pose as relative_pose
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
-    from certinit.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
 
     ablation = json.loads(args.ablation)
     if ablation:

@@ -49,8 +49,8 @@ def reference_from_model(model_dir: str) -> Dict[str, Any]:
 def run(folder: Path, mapper: str, work: Path) -> Dict[str, Any]:
     import pycolmap
 
-    from certinit.database_writer import read_certificates
-    from certinit.project import certify_project
+    from certinit.colmap.writer import read_certificates
+    from certinit.runner.project import certify_project
     from certinit.reconstruct import reconstruct
 
     pycolmap.logging.minloglevel = 2
@@ -88,8 +88,8 @@ def synthetic(work: Path, mapper: str, *, seed: int, pairs_bad: int, fraction: f
     import pycolmap
     from scipy.spatial.transform import Rotation
 
-    from certinit.database_writer import read_certificates
-    from certinit.project import certify_project
+    from certinit.colmap.writer import read_certificates
+    from certinit.runner.project import certify_project
     from certinit.reconstruct import reconstruct
 
     pycolmap.logging.minloglevel = 2

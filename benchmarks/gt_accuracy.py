@@ -82,8 +82,8 @@ def _pose(row: dict, q: str, t: str) -> Optional[Tuple[np.ndarray, np.ndarray]]:
 
 
 def evaluate(folder: str, workers: int = 2) -> Dict[str, Any]:
-    from certinit.database_writer import read_certificates
-    from certinit.project import certify_project
+    from certinit.colmap.writer import read_certificates
+    from certinit.runner.project import certify_project
     gt = json.load(open(os.path.join(folder, "gt.json"), encoding="utf-8"))
     G = gt_pairs(gt)
     tmp = tempfile.mkdtemp(prefix="certinit-gt-")

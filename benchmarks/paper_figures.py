@@ -68,12 +68,12 @@ def phases_of(cert) -> List[Dict[str, Any]]:
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
-    from certinit.explain import rotation_log as _log
+    from certinit.rotations import rotation_log as _log
     return _log(R)
 
 
 def rotation_exp(w: np.ndarray) -> np.ndarray:
-    from certinit.explain import rotation_exp as _exp
+    from certinit.rotations import rotation_exp as _exp
     return _exp(w)
 
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "sample_data"))
 
 def colmap_time(db: str, pair_ids) -> float:
     import pycolmap
-    from certinit.colmap_io import image_ids_from_pair_id, read_project
+    from certinit.colmap.reader import image_ids_from_pair_id, read_project
     p = read_project(db)
     opts = pycolmap.TwoViewGeometryOptions()
     opts.compute_relative_pose = True
@@ -49,9 +49,9 @@ def colmap_time(db: str, pair_ids) -> float:
 
 
 def run(name: str, db: str, args) -> dict:
-    from certinit.pairs import select_pairs
-    from certinit.colmap_io import read_project
-    from certinit.project import CertifySettings, certify_project
+    from certinit.colmap.pairs import select_pairs
+    from certinit.colmap.reader import read_project
+    from certinit.runner.project import CertifySettings, certify_project
     sel = select_pairs(read_project(db), min_inliers=15).pair_ids
     if args.max_pairs:
         sel = sel[: args.max_pairs]

@@ -43,7 +43,7 @@ def colmap_seconds(db: str, pair_ids) -> float:
 
 
 def certify(db: str, args) -> dict:
-    from certinit.project import CertifySettings, certify_project
+    from certinit.runner.project import CertifySettings, certify_project
     t0 = time.perf_counter()
     res = certify_project(db, settings=CertifySettings(time_limit_s=args.time_limit), workers=args.workers,
                           dry_run=True, log_every_s=math.inf)
@@ -61,7 +61,7 @@ def certify(db: str, args) -> dict:
 def per_cube(projects, args) -> list:
     """µs per cube test: large real pairs vs generated pairs of the same N (region off, 1 % gap)."""
     import certinit
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
     from certinit.synthetic import perspective_pair
     rows = []
     for name, db in projects:

@@ -26,7 +26,7 @@ SHARED = ROOT.parent / "shared"
 
 
 def run(db: str, refine: bool) -> tuple:
-    from certinit.project import CertifySettings, certify_project
+    from certinit.runner.project import CertifySettings, certify_project
     t0 = time.perf_counter()
     res = certify_project(db, settings=CertifySettings(refine=refine), workers=2, dry_run=True, log_every_s=math.inf)
     wall = time.perf_counter() - t0

@@ -11,13 +11,13 @@ from .relative_pose import RelativePoseCertificate, certify_relative_pose, refin
 from .refined_pose import NoiseModel, PoseCost, RefinedPose
 
 from .camera_pose import CameraPoseCertificate, camera_pose_errors, certify_camera_pose
-from .colmap_io import (DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings,
-                        read_project)
-from .database_writer import read_certificates
-from .database_writer import restore as restore_database
-from .pairs import select_pairs
-from .project import CertifySettings, ProjectResult, certify_project
-from .pair_api import PairBearings, certify_pair, pair_bearings
+from .colmap.reader import (DatabaseError, DatabaseLockedError, PairSelectionError, ProjectError, keypoint_bearings,
+                            read_project)
+from .colmap.writer import read_certificates
+from .colmap.writer import restore as restore_database
+from .colmap.pairs import select_pairs
+from .runner.project import CertifySettings, ProjectResult, certify_project
+from .runner.pair_api import PairBearings, certify_pair, pair_bearings
 from .reconstruct import (
     CandidatePair,
     InitialPairChoice,

@@ -1,7 +1,7 @@
 """Exceptions raised by certinit's public API. Messages are one line and name the offending input.
 
 The COLMAP-project errors (:class:`ProjectError` and the database's) are also importable from
-:mod:`certinit.colmap_io`, where they were defined first."""
+:mod:`certinit.colmap.reader`, where they were defined first."""
 
 
 class CertinitError(Exception):

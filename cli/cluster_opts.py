@@ -56,7 +56,7 @@ def dask_client(scheduler: Optional[str], scheduler_file: Optional[str], timeout
         return
     if scheduler is not None and scheduler_file is not None:
         raise click.UsageError("--scheduler and --scheduler-file are mutually exclusive")
-    from certinit.cluster import close_quietly, connect, require_distributed
+    from certinit.runner.cluster import close_quietly, connect, require_distributed
 
     require_distributed()  # one line (exit 2) when missing: pip install 'certinit[dask]'
     _quiet_dask_logging(verbose)

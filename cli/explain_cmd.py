@@ -77,13 +77,13 @@ def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Opti
     correspondences with their epipolar curves. The pair is certified again in memory with its stored settings;
     the database is only read."""
     _setup_logging(quiet, verbose)
-    from certinit.colmap_io import ProjectError
-    from certinit.db_access import sqlite_error
+    from certinit.colmap.reader import ProjectError
+    from certinit.colmap.access import sqlite_error
     from certinit.errors import CertinitError
 
     try:
         if not no_plots:
-            from certinit.explain_plots import _plt
+            from certinit.explain.plots import _plt
             _plt()  # fail early (exit 2) when matplotlib is missing
         from certinit.explain import explain_pair, write_outputs
         if images_dir is not None:
@@ -93,7 +93,7 @@ def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Opti
         ex = explain_pair(database, pair[0], pair[1], time_limit_s=time_limit, threads=threads,
                           region_sample=not no_region_sample)
         if images_dir is not None:
-            from certinit.explain_plots import check_images
+            from certinit.explain.plots import check_images
             check_images((ex.name1, ex.name2), images_dir)
         paths = write_outputs(ex, out_dir, images_dir=images_dir, plots=not no_plots, worst=worst)
     except ProjectError as e:

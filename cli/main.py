@@ -121,8 +121,8 @@ def _fail(msg: str, code: int) -> "None":
 
 def _run(fn, database: Optional[str] = None):
     """Map library errors to one-line messages and exit codes."""
-    from certinit.colmap_io import ProjectError
-    from certinit.db_access import sqlite_error
+    from certinit.colmap.reader import ProjectError
+    from certinit.colmap.access import sqlite_error
     from certinit.errors import CertinitError
     try:
         return fn()
@@ -243,8 +243,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
         gap_tol = gap_alias
-    from certinit.project import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
-                                  CertifySettings, certify_project)
+    from certinit.runner.project import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
+                                         CertifySettings, certify_project)
 
     settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
                                max_error_px=max_error_px, region_factor=region_factor,
@@ -286,7 +286,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                f"{plural(geometries, 'geometry', 'geometries')}" + "".join(f"; {k}" for k in kept),
                err=quiet > 0 or json_out == "-" or csv_out == "-")
     if json_out or csv_out:
-        from certinit import report as rep
+        from certinit.runner import report as rep
         rows = res.certificate_rows
         _write_json_csv(json_out, lambda: rep.to_json(rep.pairs_account(rows, dry_run=dry_run)), csv_out,
                         lambda fh: rep.write_csv(rows, fh))
@@ -311,8 +311,8 @@ def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst
     _check_outputs(json_out, csv_out)
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
-    from certinit import report as rep
-    from certinit.database_writer import read_certificates
+    from certinit.runner import report as rep
+    from certinit.colmap.writer import read_certificates
 
     rows = _run(lambda: read_certificates(database), database)
     s = rep.summarize(rows, worst=worst)
@@ -332,7 +332,7 @@ def restore(database: str, keep_audit: bool, quiet: int, verbose: int) -> None:
     """Put back every two-view geometry certinit replaced and drop the certinit tables."""
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
-    from certinit.database_writer import restore as do_restore
+    from certinit.colmap.writer import restore as do_restore
 
     res = _run(lambda: do_restore(database, keep_audit=keep_audit), database)
     if quiet == 0:
@@ -345,7 +345,7 @@ def plural(n: int, noun: str, many: Optional[str] = None) -> str:
 
 
 def restore_line(database: str, res) -> str:
-    """What ``restore`` did, in one line, every part of it true (a :class:`certinit.database_writer.RestoreResult`)."""
+    """What ``restore`` did, in one line, every part of it true (a :class:`certinit.colmap.writer.RestoreResult`)."""
     if res.nothing_done:
         if res.audit_kept:
             return (f"{database}: nothing to restore: no certinit_backup or certinit_certificates table (never "
@@ -407,7 +407,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     import pycolmap
-    from certinit.project import CertifySettings
+    from certinit.runner.project import CertifySettings
     from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
 
     settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})
@@ -504,7 +504,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
 
     def go():
         if plots_dir:
-            from certinit.audit_plots import _plt
+            from certinit.audit.plots import _plt
             _plt()  # fail early (exit 2) when matplotlib is missing
         try:
             with dask_client(scheduler, scheduler_file, scheduler_timeout, verbose) as client:
@@ -521,7 +521,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
     _write_json_csv(json_out, lambda: aud.to_json(res.summary(worst=worst)), csv_out,
                     lambda fh: aud.write_csv(res, fh))
     if plots_dir:
-        from certinit.audit_plots import write_plots
+        from certinit.audit.plots import write_plots
         paths = _run(lambda: write_plots(res, plots_dir, worst=plots_worst), plots_dir)
         if quiet == 0:
             click.echo(f"wrote {len(paths)} plot(s) to {plots_dir}", err=True)

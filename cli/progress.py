@@ -16,10 +16,10 @@ import threading
 import time
 from typing import Callable, Deque, Dict, Optional, Protocol, TextIO
 
-from certinit.pool import RATE_WINDOW, eta_seconds, rate_per_second
+from certinit.runner.pool import RATE_WINDOW, eta_seconds, rate_per_second
 
 class ProgressState(Protocol):
-    """What the library's progress objects (certinit.project.Progress, certinit.audit.AuditProgress) offer."""
+    """What the library's progress objects (certinit.runner.project.Progress, certinit.audit.AuditProgress) offer."""
 
     total: int
     done: int

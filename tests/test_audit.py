@@ -21,8 +21,8 @@ import pycolmap
 import pytest
 
 from certinit import audit as aud
-from certinit.audit_store import AUDIT_COLUMN_NAMES, AUDIT_TABLE, read_audit
-from certinit.colmap_io import image_ids_from_pair_id
+from certinit.colmap.audit_table import AUDIT_COLUMN_NAMES, AUDIT_TABLE, read_audit
+from certinit.colmap.reader import image_ids_from_pair_id
 
 from colmap_helpers import cli, copy_db, db_content, tables
 
@@ -236,7 +236,7 @@ def test_restore_drops_the_audit_table_unless_kept(untouched, tmp_path):
 
 def test_plots(untouched, tmp_path):
     pytest.importorskip("matplotlib")
-    from certinit.audit_plots import write_plots
+    from certinit.audit.plots import write_plots
     _db, res, _ = untouched
     sub = aud.AuditResult(database=res.database, model=res.model, settings=res.settings, pairs=res.pairs[:2],
                           images=res.images[:1], excluded_pairs={}, elapsed_s=0.0)
@@ -441,7 +441,7 @@ def test_audit_shows_certifys_verdict_and_the_worst_match(kermit, tmp_path):
     assert w["worst_error_px"] == pytest.approx(w["model_error_px"]) and w["next_worst_error_px"] < 2.0
     assert (f"kermit000.jpg kermit006.jpg match #{w['worst_match_index']} (keypoints {w['worst_keypoint1']} <-> "
             f"{w['worst_keypoint2']}): {w['worst_error_px']:.3f} px; the other 14 <= ") in out, out
-    from certinit.colmap_io import read_project
+    from certinit.colmap.reader import read_project
     proj = read_project(str(db))
     geo = next(g for g in proj.geometries.values()
                if {proj.images[g.image_id1].name, proj.images[g.image_id2].name} == set(pairs[1]))
@@ -459,7 +459,7 @@ def test_audit_shows_certifys_verdict_and_the_worst_match(kermit, tmp_path):
 def test_an_audit_table_of_an_earlier_certinit_gains_the_new_columns(tmp_path):
     import sqlite3
 
-    from certinit.audit_store import write_audit_rows
+    from certinit.colmap.audit_table import write_audit_rows
 
     db = copy_db(Path(__file__).resolve().parents[1] / "sample_data" / "database.db", tmp_path / "database.db")
     con = sqlite3.connect(db)

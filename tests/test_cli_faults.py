@@ -23,7 +23,7 @@ FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress"]
 
 def _certify_in_process(db: Path) -> None:
     """Setup only (the CLI's own path is what the tests then exercise): the library, no interpreter start."""
-    from certinit.project import CertifySettings, certify_project
+    from certinit.runner.project import CertifySettings, certify_project
     certify_project(str(db), settings=CertifySettings(gap_tol=0.05, write="all"))
 
 
@@ -167,7 +167,7 @@ def _check_nothing_lost(db: Path, original_rows) -> int:
 # SQLITE_FULL exactly as a full disk gives it), the command line otherwise unchanged.
 PAGE_LIMITED_CLI = textwrap.dedent("""
     import sys
-    import certinit.database_writer as dbw
+    import certinit.colmap.writer as dbw
     LIMIT = int(sys.argv.pop(1))
     _connect = dbw.connect
     CAP = []
@@ -251,7 +251,7 @@ def test_restore_is_byte_identical_unless_colmap_changed_the_database(project, t
 # kill -9 at a few points: nothing lost, the same command finishes, restore gives the bytes back
 # --------------------------------------------------------------------------------------
 def _certificates(db: Path) -> int:
-    from certinit.db_access import connect_read
+    from certinit.colmap.access import connect_read
     try:
         con = connect_read(str(db), timeout_s=0.1)
         try:

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from certinit.pool import eta_seconds, rate_per_second
+from certinit.runner.pool import eta_seconds, rate_per_second
 from colmap_helpers import cli, copy_db
 
 from make_sample import make_project
@@ -95,7 +95,7 @@ def test_eta_and_rate():
 #: cannot end before the signal lands, on any machine (6 small pairs finish at 10 pairs/s otherwise)
 HELD_CLI = """
 import signal, sys, threading
-import certinit.project as project
+import certinit.runner.project as project
 arrived, calls, certify_pair = threading.Event(), [], project.certify_pair
 def on_sigint(signum, frame):
     arrived.set()
@@ -170,7 +170,7 @@ def test_reconstruct_verbose_prints_the_ranking_once(project, tmp_path):
 
 def test_reprs_are_one_short_line(project, tmp_path):
     from certinit import choose_initial_pair, certify_project
-    from certinit.project import CertifySettings
+    from certinit.runner.project import CertifySettings
 
     db = copy_db(project[0], tmp_path / "database.db")
     res = certify_project(str(db), settings=CertifySettings(gap_tol=0.05), dry_run=True)

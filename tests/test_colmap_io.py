@@ -10,10 +10,10 @@ import numpy as np
 import pycolmap
 import pytest
 
-from certinit.colmap_io import (BearingCache, DatabaseError, DatabaseLockedError, PairSelectionError,
-                                check_database, dedupe_matches, image_ids_from_pair_id, keypoint_bearings,
-                                pair_correspondences, pair_id_from_image_ids, read_project)
-from certinit.pairs import select_pairs
+from certinit.colmap.reader import (BearingCache, DatabaseError, DatabaseLockedError, PairSelectionError,
+                                    check_database, dedupe_matches, image_ids_from_pair_id, keypoint_bearings,
+                                    pair_correspondences, pair_id_from_image_ids, read_project)
+from certinit.colmap.pairs import select_pairs
 
 from colmap_helpers import file_bytes, get_inliers, get_keypoints, set_inliers, set_keypoints, tiny_project
 

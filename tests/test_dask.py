@@ -1,4 +1,5 @@
-"""certify on an existing Dask cluster (issue 14): certinit.cluster, certify_project(client=...), the CLI options.
+"""certify on an existing Dask cluster (issue 14): certinit.runner.cluster, certify_project(client=...), the CLI
+options.
 
 A LocalCluster of 2 worker processes (1 thread each) certifies the sample project (10 of its pairs, ~0.3 s each): the
 certificate rows are the local run's field by field (timings excluded), also with a worker killed mid-run; a
@@ -23,9 +24,9 @@ from colmap_helpers import FAST, ROOT, cli, copy_db, file_bytes, table_rows
 
 distributed = pytest.importorskip("distributed", reason="needs distributed: pip install 'certinit[dask]'")
 
-from certinit.cluster import ClusterError, TaskSizer, connect  # noqa: E402
-from certinit.database_writer import CERT_TABLE  # noqa: E402
-from certinit.project import CertifySettings, certify_project  # noqa: E402
+from certinit.runner.cluster import ClusterError, TaskSizer, connect  # noqa: E402
+from certinit.colmap.writer import CERT_TABLE  # noqa: E402
+from certinit.runner.project import CertifySettings, certify_project  # noqa: E402
 
 SAMPLE = ROOT / "sample_data" / "database.db"
 SETTINGS = CertifySettings(**FAST)
@@ -177,7 +178,7 @@ def test_lost_scheduler_keeps_committed_pairs_and_resumes(local_run, tmp_path):
         msg = str(e.value)
         assert "lost the Dask scheduler" in msg and "run the same command to continue" in msg
         assert "\n" not in msg and e.value.exit_code == 5
-        from certinit.cluster import close_quietly
+        from certinit.runner.cluster import close_quietly
         close_quietly(client)
         assert len(cert_rows(db)) == len(done) >= 2  # every finished pair committed
         res = certify_project(str(db), settings=SETTINGS, pairs=PAIRS)  # the next (local) run resumes
@@ -203,7 +204,7 @@ def test_the_local_path_never_imports_distributed(tmp_path):
     db = copy_db(SAMPLE, tmp_path / "database.db")
     code = (
         "import sys\n"
-        "from certinit.project import certify_project, CertifySettings\n"
+        "from certinit.runner.project import certify_project, CertifySettings\n"
         f"r = certify_project({str(db)!r}, settings=CertifySettings(gap_tol=0.05), pairs=[(1, 2)], dry_run=True)\n"
         "assert len(r.results) == 1\n"
         "from certinit_cli.main import main\n"
@@ -217,7 +218,7 @@ def test_the_local_path_never_imports_distributed(tmp_path):
 
 def test_audit_identical_to_the_local_run(client, tmp_path):
     from certinit.audit import audit_reconstruction
-    from certinit.audit_store import AUDIT_TABLE
+    from certinit.colmap.audit_table import AUDIT_TABLE
 
     model = ROOT / "sample_data" / "gt"
     spec = dict(pairs="1 5,2 5,3 5,5 6", images="3,4")  # the fast items of the sample (~0.3 s each)
@@ -261,7 +262,7 @@ def test_a_job_that_kills_its_workers_is_handed_to_on_killed():
 
     import dask
 
-    from certinit.cluster import run_jobs_on_client
+    from certinit.runner.cluster import run_jobs_on_client
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
             distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,

@@ -245,7 +245,7 @@ def test_epipolar_png_numbers_points_by_the_match_index_the_text_lists(project, 
     import cv2
 
     from certinit import explain as X
-    from certinit import explain_plots as XP
+    from certinit.explain import plots as XP
 
     images = tmp_path / "images"
     images.mkdir()

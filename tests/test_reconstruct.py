@@ -12,7 +12,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from certinit.project import CertifySettings, certify_project
+from certinit.runner.project import CertifySettings, certify_project
 from certinit.reconstruct import (NoInitialPairError, choose_initial_pair, pose_difference_deg, reconstruct,
                                   relative_pose_in_model)
 
@@ -282,7 +282,7 @@ def test_global_pose_sources_count_only_the_geometries_certinit_wrote(tmp_path, 
     import subprocess
     from pathlib import Path
 
-    from certinit.database_writer import read_certificates
+    from certinit.colmap.writer import read_certificates
 
     shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
     if not shared.exists():

@@ -180,8 +180,8 @@ def test_region_is_bounded_again_at_the_final_upper_bound():
     1.5 × the final UB it is pinned (docs/method.md §8.4). Checked against the independent dense search."""
     import os
 
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
-    from certinit.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
 
     proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
@@ -202,8 +202,8 @@ def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
     (docs/method.md §8.4: "at a limit, the first region is kept")."""
     import os
 
-    from certinit.colmap_io import BearingCache, pair_correspondences, read_project
-    from certinit.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
 
     proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from certinit.report import summarize
+from certinit.runner.report import summarize
 
 F = 1000.0  # px per radian at these rows' focal length
 

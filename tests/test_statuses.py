@@ -3,7 +3,8 @@ stored one (reports list statuses in this order)."""
 
 from __future__ import annotations
 
-from certinit import audit, database_writer as dbw
+from certinit import audit
+from certinit.colmap import writer as dbw
 from certinit.certificate import CertificateStatus
 
 

@@ -163,7 +163,7 @@ def test_fountain_database_is_not_worse_after_certify(fountain, tmp_path):
     """On the shared fountain project (ground truth): over the pairs the write policy passed, the rows after
     certify are at most COLMAP's own median rotation and baseline-direction errors, and none is worse than the row
     it replaced by more than max(0.1°, 50 %)."""
-    from certinit.project import certify_project
+    from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
     gt = json.loads((fountain / "gt.json").read_text())
@@ -213,8 +213,8 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
     """Two pinned pairs of the fountain: one whose stored pose is turned 20° off (as a wrongly verified pair) gets
     the refined pose written; one whose stored pose is already the refined pose keeps its row byte for byte,
     recorded as certified ("colmap")."""
-    from certinit.colmap_io import pair_id_from_image_ids
-    from certinit.project import certify_project
+    from certinit.colmap.reader import pair_id_from_image_ids
+    from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
     far, same = pair_id_from_image_ids(1, 2), pair_id_from_image_ids(2, 3)  # 0000/0001, 0001/0002: pinned pairs

@@ -15,15 +15,15 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import database_writer as dbw
-from .bounds_view import BoundsInPixels, extent_bounded, fmt_extent
-from .colmap_io import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError, check_database,
-                        pair_correspondences, pair_id_from_image_ids, read_project)
+from ..colmap import writer as dbw
+from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
+from ..colmap.reader import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError, check_database,
+                             pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
-from .pairs import PairSpec, resolve_image
-from .project import (CertifySettings, certify_correspondences, pair_focal_px, refine_pair,
-                      use_colmaps_own_poses)
-from .rotations import matrix_from_quat_wxyz
+from ..colmap.pairs import PairSpec, resolve_image
+from ..runner.project import (CertifySettings, certify_correspondences, pair_focal_px, refine_pair,
+                              use_colmaps_own_poses)
+from ..rotations import matrix_from_quat_wxyz
 
 logger = logging.getLogger("certinit")
 

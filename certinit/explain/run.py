@@ -1,8 +1,8 @@
 """Why one pair got the certificate it got (``certinit explain DATABASE --pair NAME1 NAME2 --out DIR``).
 
 The pair's verified inlier matches are read, cleaned and unprojected exactly as ``certinit certify`` does
-(:func:`certinit.colmap_io.pair_correspondences`) and certified again, in memory, through the same call
-(:func:`certinit.project.certify_correspondences`) with the settings stored in the pair's certificate row
+(:func:`certinit.colmap.reader.pair_correspondences`) and certified again, in memory, through the same call
+(:func:`certinit.runner.project.certify_correspondences`) with the settings stored in the pair's certificate row
 (``certinit_certificates.settings``), or certify's defaults when the pair has no row yet. The database is only
 read (a snapshot for pycolmap, a read-only SQLite connection for the certificate row): nothing is ever written
 to it.
@@ -21,8 +21,8 @@ What is explained (:class:`PairExplanation`, ``explain.json`` and ``verdict.txt`
   pixels as ``tan(angle) · f`` at the pair's mean focal length f), worst first, against LB, UB, L and τ.
 
 Plots (``phases.png``, ``region.png``, ``errors.png``, and with images ``epipolar.png``) are drawn by
-:mod:`certinit.explain_plots`, which imports matplotlib / OpenCV only inside its functions. The record and its text
-and JSON are :mod:`certinit.explain_report`'s (its names are re-exported here).
+:mod:`certinit.explain.plots`, which imports matplotlib / OpenCV only inside its functions. The record and its text
+and JSON are :mod:`certinit.explain.report`'s (its names are re-exported here).
 
 Frames: ``cam2_from_cam1`` maps camera-1 coordinates to camera-2 coordinates, x2 = R x1 + t, |t| = 1; camera 1
 is the pair's first image in COLMAP's stored order (image_id1 < image_id2), whatever order the user wrote.
@@ -41,13 +41,13 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
-                        PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
-                        read_project)
-from .bounds_view import extent_bounded, fmt_extent
-from .errors import CertinitError, InputError
-from .explain_report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
-from .rotations import rotation_exp, rotation_log
+from ..colmap.reader import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
+                             PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
+                             read_project)
+from ..bounds_view import extent_bounded, fmt_extent
+from ..errors import CertinitError, InputError
+from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
+from ..rotations import rotation_exp, rotation_log
 
 logger = logging.getLogger("certinit")
 
@@ -91,7 +91,7 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
     inner points of it, so the largest offsets are lower bounds on the true extents. ``centre``: the certified
     unit baseline (camera-2 centre in the camera-1 frame). ``extra_directions`` (K, 3) are bisected first (the
     witness's direction). Angles in radians."""
-    from . import _core
+    from .. import _core
 
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(directions, 3))
@@ -153,7 +153,7 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
 # reading the pair
 # ----------------------------------------------------------------------------------------------
 def _resolve(project: ColmapProject, token: str) -> int:
-    from .pairs import resolve_image
+    from ..colmap.pairs import resolve_image
     try:
         return resolve_image(project, token, where="--pair")
     except PairSelectionError as e:
@@ -162,7 +162,7 @@ def _resolve(project: ColmapProject, token: str) -> int:
 
 def _stored_row(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
     """The pair's ``certinit_certificates`` row (read-only), or None."""
-    from .db_access import connect_read
+    from ..colmap.access import connect_read
     con = connect_read(database)
     try:
         has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
@@ -178,7 +178,7 @@ def _stored_row(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
 
 def _settings_from_row(row: Optional[Dict[str, Any]]):
     """CertifySettings of a stored row (unknown keys ignored), or certify's defaults."""
-    from .project import CertifySettings
+    from ..runner.project import CertifySettings
     if row is None or not row.get("settings"):
         return CertifySettings(), "defaults"
     try:
@@ -219,7 +219,7 @@ def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
         raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
                            f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
     project = read_project(database, keypoints_for=[a, b], check=False)
-    from .project import use_colmaps_own_poses
+    from ..runner.project import use_colmaps_own_poses
     use_colmaps_own_poses(project, database)  # compared with COLMAP's own pose, as certify compares
     pc = pair_correspondences(project, pid, BearingCache(project))
     if pc.error is not None:
@@ -231,7 +231,7 @@ def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
 
 
 def _quat_wxyz(R: np.ndarray) -> List[float]:
-    from .rotations import quat_wxyz_from_matrix
+    from ..rotations import quat_wxyz_from_matrix
     return [float(v) for v in quat_wxyz_from_matrix(R)]
 
 
@@ -281,9 +281,9 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     ``name1``/``name2``: image names or ids, either order. ``time_limit_s`` overrides the stored/default time
     limit (seconds). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
     with one-line messages."""
-    from .project import PairResult, certify_correspondences, pair_focal_px
+    from ..runner.project import PairResult, certify_correspondences, pair_focal_px
 
-    from .database_writer import backed_up_configs
+    from ..colmap.writer import backed_up_configs
 
     project, pc = read_pair(database, name1, name2)
     # COLMAP's own config: for a row certinit rewrote (CALIBRATED), the one of the row it replaced
@@ -385,12 +385,12 @@ def write_outputs(ex: PairExplanation, out_dir: str, *, images_dir: Optional[str
     os.makedirs(out_dir, exist_ok=True)
     paths: List[str] = []
     if plots:
-        from . import explain_plots as xp
+        from . import plots as xp
         paths.append(xp.plot_phases(ex, os.path.join(out_dir, "phases.png")))
         paths.append(xp.plot_region(ex, os.path.join(out_dir, "region.png")))
         paths.append(xp.plot_errors(ex, os.path.join(out_dir, "errors.png")))
     if images_dir is not None:
-        from . import explain_plots as xp
+        from . import plots as xp
         paths.append(xp.draw_epipolar(ex, images_dir, os.path.join(out_dir, "epipolar.png"), worst=worst))
     txt = os.path.join(out_dir, "verdict.txt")
     js = os.path.join(out_dir, "explain.json")

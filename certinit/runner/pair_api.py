@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Dict, Optional, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import CONFIG_NAMES
+from ..colmap.reader import CONFIG_NAMES
 
 if TYPE_CHECKING:
     from .project import CertifySettings
-    from .relative_pose import RelativePoseCertificate
+    from ..relative_pose import RelativePoseCertificate
 
 __all__ = ["PairBearings", "pair_bearings", "certify_pair"]
 
@@ -74,8 +74,8 @@ def pair_bearings(database: Union[str, "os.PathLike[str]"], name1: Union[str, in
     the image with the smaller id). The database is only read. Raises :class:`certinit.CertinitError` (one-line
     message) for an unknown image, the same image twice, a pair without a verified two-view geometry or with fewer
     than 5 valid correspondences, and certinit's database errors for a missing, locked or corrupt file."""
-    from .database_writer import backed_up_configs
-    from .explain import read_pair
+    from ..colmap.writer import backed_up_configs
+    from ..explain.run import read_pair
     from .project import pair_focal_px
 
     database = os.fspath(database)
@@ -113,7 +113,7 @@ def certify_pair(database: Union[str, "os.PathLike[str]"], name1: Union[str, int
     decision. Raises as :func:`pair_bearings`."""
     import dataclasses
 
-    from .explain import read_pair
+    from ..explain.run import read_pair
     from .project import CertifySettings, certify_correspondences, pair_focal_px
 
     database = os.fspath(database)

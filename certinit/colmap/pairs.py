@@ -18,8 +18,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
-from .colmap_io import (CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairSelectionError,
-                        image_ids_from_pair_id, pair_id_from_image_ids)
+from .reader import (CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairSelectionError,
+                     image_ids_from_pair_id, pair_id_from_image_ids)
 
 logger = logging.getLogger("certinit")
 

@@ -32,11 +32,11 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import DatabaseError, DatabaseLockedError, check_database
+from .reader import DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import copy_path, ensure_byte_copy, restore_bytes
-from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
-from .rotations import quat_wxyz_from_matrix
-from .db_access import connect_read, file_uri, is_locked_error, sqlite_error
+from ..certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
+from ..rotations import quat_wxyz_from_matrix
+from .access import connect_read, file_uri, is_locked_error, sqlite_error
 
 logger = logging.getLogger("certinit")
 
@@ -237,7 +237,7 @@ def row_sha1(values: Sequence[Any]) -> str:
 # --------------------------------------------------------------------------------------
 def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sqlite3.Connection:
     """A stdlib sqlite3 connection in autocommit mode (transactions are explicit). ``readonly``: one that
-    leaves no ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`).
+    leaves no ``-wal``/``-shm`` behind (:func:`certinit.colmap.access.connect_read`).
 
     Never call this while a ``pycolmap.Database`` is open on the same file."""
     if readonly:
@@ -317,7 +317,7 @@ def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
 def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]]:
     """COLMAP's own stored pose of every pair whose current row certinit wrote (pair id -> cam2_from_cam1 (R, t),
     or None when COLMAP's row had none): read from ``certinit_backup``, the row the written one replaced."""
-    from .rotations import matrix_from_quat_wxyz
+    from ..rotations import matrix_from_quat_wxyz
 
     con = connect(path, readonly=True)
     out: Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
@@ -388,7 +388,7 @@ def utc_now() -> str:
 @contextlib.contextmanager
 def write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
     """One ``BEGIN IMMEDIATE`` transaction on its own connection: COMMIT when the block ends, ROLLBACK on any
-    error. SQLite errors become one line (:func:`certinit.db_access.sqlite_error`: locked 3, storage 4, else 2)."""
+    error. SQLite errors become one line (:func:`certinit.colmap.access.sqlite_error`: locked 3, storage 4, else 2)."""
     con = connect(path, timeout_s=timeout_s)
     try:
         try:
@@ -514,7 +514,7 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> R
     """Put every backed-up two_view_geometries row back byte for byte and drop the
     certinit tables (``certinit_backup``, ``certinit_certificates`` and, unless ``keep_audit``,
     ``certinit_audit``), in one transaction.  Then, if nothing but certinit changed the database, the byte
-    copy taken before the first write replaces the file (:mod:`certinit.byte_copy`): byte-identical.
+    copy taken before the first write replaces the file (:mod:`certinit.colmap.byte_copy`): byte-identical.
     Returns a :class:`RestoreResult` (rows restored, tables dropped, whether the bytes came back)."""
     check_database(path, for_writing=True)
     dropped: List[str] = []

@@ -22,8 +22,8 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .audit_item import PAIR, AuditItem
-from .audit_report import AuditResult, worst_first
+from .item import PAIR, AuditItem
+from .report import AuditResult, worst_first
 
 #: per-item PNGs written by default (``certinit audit --plots-worst``)
 DEFAULT_PLOTS_WORST = 12
@@ -35,7 +35,7 @@ def _plt():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as e:  # pragma: no cover - depends on the environment
-        from .errors import CertinitError
+        from ..errors import CertinitError
         raise CertinitError("plots need matplotlib: pip install 'certinit[plot]'") from e
     return plt
 
@@ -68,7 +68,7 @@ def geodesic_profile(it: AuditItem, num: int = 25, s_max: float = 1.25) -> Optio
     Rm = np.asarray(it.model_pose.rotation.matrix(), float)
     w = Rotation.from_matrix(Rm @ Ro.T).as_rotvec()
     r1, r2 = (np.ascontiguousarray(a, np.float64) for a in it.rays)
-    from .audit_verdicts import best_error_with_rotation
+    from .verdicts import best_error_with_rotation
     c_opt = -Ro.T @ np.asarray(it.certificate.translation, float)
     out = []
     prev = None

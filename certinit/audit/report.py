@@ -13,9 +13,9 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import audit_store
-from ._version import __version__
-from .audit_item import BUCKETS, AuditItem, AuditSettings
+from ..colmap import audit_table as audit_store
+from .._version import __version__
+from .item import BUCKETS, AuditItem, AuditSettings
 
 
 @dataclass

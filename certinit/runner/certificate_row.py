@@ -1,5 +1,5 @@
 """The certificate-table row and, when the write policy passes the pair, the geometry row of one pair result
-(:class:`certinit.project.PairResult`): columns in docs/database.md, the written pose in
+(:class:`certinit.runner.project.PairResult`): columns in docs/database.md, the written pose in
 :mod:`certinit.written_pose`."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ from typing import TYPE_CHECKING, Any, Dict, Optional
 
 import numpy as np
 
-from . import database_writer as dbw
-from ._version import __version__
-from .refined_pose import PoseCost
-from .rotations import quat_wxyz_from_matrix
-from .written_pose import COLMAP, COLMAP_OUTSIDE, LINF, REFINED
+from ..colmap import writer as dbw
+from .._version import __version__
+from ..refined_pose import PoseCost
+from ..rotations import quat_wxyz_from_matrix
+from ..written_pose import COLMAP, COLMAP_OUTSIDE, LINF, REFINED
 
 if TYPE_CHECKING:
-    from .colmap_io import ColmapProject
+    from ..colmap.reader import ColmapProject
     from .project import CertifySettings, PairResult
 
 

@@ -4,7 +4,7 @@ One row per audited item, keyed by ``(kind, item_id)``: ``kind = 'pair'`` with `
 (stored order ``image_id1 < image_id2``), or ``kind = 'image'`` with ``item_id`` = the image id. Re-auditing an
 item replaces its row. COLMAP's own tables are never touched.
 
-Writes go through :func:`certinit.database_writer.write_transaction` (one ``BEGIN IMMEDIATE`` … ``COMMIT`` per
+Writes go through :func:`certinit.colmap.writer.write_transaction` (one ``BEGIN IMMEDIATE`` … ``COMMIT`` per
 batch on Python's ``sqlite3``, ``ROLLBACK`` on any error) and happen only while no ``pycolmap.Database`` is open on
 the file in this process (pycolmap bundles its own SQLite; see ``pycolmap-4.2-notes.md`` §2).
 """
@@ -14,10 +14,10 @@ from __future__ import annotations
 import sqlite3
 from typing import Any, Dict, List, Sequence, Tuple
 
-from . import database_writer as dbw
+from . import writer as dbw
 from .byte_copy import ensure_byte_copy
-from .colmap_io import DatabaseError, DatabaseLockedError, check_database
-from .db_access import is_locked_error
+from .reader import DatabaseError, DatabaseLockedError, check_database
+from .access import is_locked_error
 
 AUDIT_TABLE = dbw.AUDIT_TABLE
 

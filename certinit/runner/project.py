@@ -5,7 +5,7 @@
 1. pre-flight check of the file (one-line errors, nothing written);
 2. read cameras, images, keypoints and verified inlier matches through pycolmap
    (the pycolmap database is closed again before anything else touches the file);
-3. select pairs (:mod:`certinit.pairs`), skip pairs already certified with the same
+3. select pairs (:mod:`certinit.colmap.pairs`), skip pairs already certified with the same
    settings (resume) unless ``overwrite``;
 4. certify pairs in parallel on a thread pool (2 workers by default; the engine
    releases the GIL).  Small pairs run the engine single-threaded, big pairs
@@ -13,7 +13,7 @@
    ``pycolmap.estimate_relative_pose`` on the rays (angular RANSAC threshold)
    refined by ``pycolmap.refine_relative_pose``;
 5. write results in batches, one SQLite transaction per batch
-   (:mod:`certinit.database_writer`), so an interrupted run leaves a consistent
+   (:mod:`certinit.colmap.writer`), so an interrupted run leaves a consistent
    database and the next run continues.
 
 Progress is reported through the ``certinit`` logger and an optional callback.
@@ -32,17 +32,17 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ._version import __version__
-from .bounds_view import BoundsInPixels, extent_bounded, fmt_extent
-from . import database_writer as dbw
-from .colmap_io import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
-                        pair_correspondences, read_project)
-from .pairs import PairSelection, PairSpec, select_pairs
+from .._version import __version__
+from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
+from ..colmap import writer as dbw
+from ..colmap.reader import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
+                             pair_correspondences, read_project)
+from ..colmap.pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
-from .certificate_row import to_write as to_write  # re-exported: certinit.project.to_write (benchmarks/dask.py)
-from .refined_pose import RefinedPose
-from .written_pose import StoredPoseCheck, WriteChoice, check_stored
-from .written_pose import choose as choose_written_pose
+from .certificate_row import to_write as to_write  # re-exported: certinit.runner.project.to_write (benchmarks/dask.py)
+from ..refined_pose import RefinedPose
+from ..written_pose import StoredPoseCheck, WriteChoice, check_stored
+from ..written_pose import choose as choose_written_pose
 
 logger = logging.getLogger("certinit")
 
@@ -313,7 +313,7 @@ class ProjectResult:
     """Every selected pair's ``certinit_certificates`` row, in the selection's order: the row this run made (a dry
     run: the row it would have written, ``geometry_written`` = would be written, ``created_at`` None) or, for a
     pair already done, the stored one. The per-pair account of ``certify --json/--csv``
-    (:func:`certinit.report.pair_record`)."""
+    (:func:`certinit.runner.report.pair_record`)."""
 
     def written_pose_counts(self) -> Dict[str, int]:
         """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
@@ -370,7 +370,7 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
     thresholds converted at the pair's focal length (pixels → radians). ``refine`` (default ``settings.refine``):
     also the refined pose, started from the row's stored one too (:func:`refine_pair`). Raises the API's input
     errors."""
-    from .relative_pose import certify_relative_pose, ransac_relative_pose
+    from ..relative_pose import certify_relative_pose, ransac_relative_pose
 
     import pycolmap
 
@@ -392,7 +392,7 @@ def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:
     stored pose too."""
     import pycolmap
 
-    from .relative_pose import refine_certificate
+    from ..relative_pose import refine_certificate
 
     stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
                                                                  pc.stored_pose[1])]
@@ -402,7 +402,7 @@ def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:
 def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
                  threads: Optional[int]) -> PairResult:
     """Certify one pair's correspondences; never raises for per-pair problems."""
-    from .errors import InputError, TooFewCorrespondencesError
+    from ..errors import InputError, TooFewCorrespondencesError
 
     res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
                      name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
@@ -459,15 +459,15 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
 
     ``threads``: engine threads per pair. ``None`` (default) = 1 for pairs with at most
     ``big_pair`` correspondences, all cores for bigger ones.  ``workers``: pairs in flight.
-    Raises :class:`~certinit.colmap_io.ProjectError` subclasses (one-line message) for bad
+    Raises :class:`~certinit.colmap.reader.ProjectError` subclasses (one-line message) for bad
     input; per-pair problems end up in the results (SKIPPED / FAILED).
 
     ``client``: a ``distributed.Client``; the pairs are then certified on its Dask cluster
-    (:mod:`certinit.cluster`): this process reads the database, ships the bearings in tasks of
+    (:mod:`certinit.runner.cluster`): this process reads the database, ships the bearings in tasks of
     about ``task_seconds`` seconds of work (default 2 s) and writes every result back itself;
     ``workers`` is then the number of tasks in flight per worker thread of the cluster, and
     ``threads`` defaults to 1 for every pair (the Dask worker threads are the parallelism).
-    A lost scheduler raises :class:`~certinit.cluster.ClusterError` after the finished pairs
+    A lost scheduler raises :class:`~certinit.runner.cluster.ClusterError` after the finished pairs
     are committed.
     """
     settings = settings or CertifySettings()

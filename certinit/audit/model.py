@@ -8,9 +8,9 @@ from typing import Any, Dict, List, Optional, Sequence, Set, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import (CERTIFIABLE_CONFIGS, ColmapProject, PairSelectionError, ProjectError, image_ids_from_pair_id,
-                        keypoint_bearings, pair_id_from_image_ids)
-from .pairs import read_pairs_file, resolve_image
+from ..colmap.reader import (CERTIFIABLE_CONFIGS, ColmapProject, PairSelectionError, ProjectError,
+                             image_ids_from_pair_id, keypoint_bearings, pair_id_from_image_ids)
+from ..colmap.pairs import read_pairs_file, resolve_image
 
 
 class ModelError(ProjectError, ValueError):

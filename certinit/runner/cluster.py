@@ -1,6 +1,6 @@
 """Running the jobs of ``certify_project`` / ``audit_reconstruction`` on an existing Dask cluster.
 
-:func:`run_jobs_on_client` is the cluster twin of :func:`certinit.pool.run_jobs`: the same ``(key, work)`` jobs,
+:func:`run_jobs_on_client` is the cluster twin of :func:`certinit.runner.pool.run_jobs`: the same ``(key, work)`` jobs,
 the same ``handle(key, result)`` / ``flush()`` / ``on_interrupt()`` in the calling (main) thread, so batch commits,
 resume and progress are unchanged. The differences:
 
@@ -36,8 +36,8 @@ import uuid
 from concurrent.futures import CancelledError
 from typing import Any, Callable, Deque, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
-from ._version import __version__
-from .colmap_io import ProjectError
+from .._version import __version__
+from ..colmap.reader import ProjectError
 
 logger = logging.getLogger("certinit")
 

@@ -13,7 +13,7 @@ For a model (``sparse/0``) and the database it was built from:
   the certified interval of :func:`certinit.certify_camera_pose` on the same observations.
 
 Bearings are unit rays through each image's camera **as stored in the model** (refined intrinsics), from the
-database's keypoints (:func:`certinit.colmap_io.keypoint_bearings`, the certify path's validation). Angles are
+database's keypoints (:func:`certinit.colmap.reader.keypoint_bearings`, the certify path's validation). Angles are
 radians; pixel values are ``tan(angle) · f`` with ``f`` the mean focal length of the camera(s) involved.
 
 **Ratio.** ``ratio = max(model_error, a) / max(LB, a)`` with ``a = gap_abs`` (1e-6 rad by default, about
@@ -33,10 +33,10 @@ too (``in_survivor_cube``), but a certificate that reached its gap has none: it 
 **Images** get the same verdict over camera centres (:func:`camera_rotation_region_verdict`).
 
 **Modules.** This module is the runner (:func:`audit_reconstruction`, :class:`AuditProgress`) and re-exports the
-audit's public names from the modules that own them: :mod:`certinit.audit_item` (settings, the per-item record and
-the per-item work), :mod:`certinit.audit_verdicts` (exact errors, region verdicts), :mod:`certinit.audit_model`
-(model loading and checks, pair and image selection), :mod:`certinit.audit_report` (the result, summary, table,
-JSON, CSV), :mod:`certinit.audit_store` (the ``certinit_audit`` table), :mod:`certinit.audit_plots`.
+audit's public names from the modules that own them: :mod:`certinit.audit.item` (settings, the per-item record and
+the per-item work), :mod:`certinit.audit.verdicts` (exact errors, region verdicts), :mod:`certinit.audit.model`
+(model loading and checks, pair and image selection), :mod:`certinit.audit.report` (the result, summary, table,
+JSON, CSV), :mod:`certinit.colmap.audit_table` (the ``certinit_audit`` table), :mod:`certinit.audit.plots`.
 
 Logging goes to the ``certinit`` logger only (nothing here prints).
 """
@@ -54,28 +54,16 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from . import audit_store
-from ._version import __version__
-from .audit_item import (BUCKET_NAMES, BUCKETS, AUDITED_STATUSES, IMAGE, MIN_CAMERA_POSE_OBSERVATIONS, PAIR,
-                         AuditItem, AuditSettings, audit_image, audit_pair, bucket_of)
-from .audit_model import (ModelError, SelectionSpec, _match_model_to_database, _select_images, _select_pairs,
-                          image_observations, load_model, parse_images_spec, parse_pairs_spec)
-from .audit_report import AuditResult, format_table, summarize, to_json, worst_first, write_csv
-from .audit_verdicts import (best_error_with_rotation, camera_pose_errors, camera_rotation_region_verdict,
-                             relative_pose_error, rotation_region_verdict)
-from .colmap_io import (BearingCache, ColmapProject, check_database, image_ids_from_pair_id, pair_correspondences,
-                        read_project)
-from .pool import RATE_WINDOW, eta_seconds, run_jobs
-
-__all__ = [
-    "PAIR", "IMAGE", "BUCKETS", "BUCKET_NAMES", "AUDITED_STATUSES", "MIN_CAMERA_POSE_OBSERVATIONS",
-    "AuditSettings", "AuditItem", "AuditProgress", "AuditResult", "bucket_of",
-    "relative_pose_error", "camera_pose_errors", "best_error_with_rotation", "rotation_region_verdict",
-    "camera_rotation_region_verdict",
-    "ModelError", "load_model", "SelectionSpec", "parse_pairs_spec", "parse_images_spec", "image_observations",
-    "audit_pair", "audit_image", "audit_reconstruction",
-    "worst_first", "summarize", "to_json", "write_csv", "format_table",
-]
+from ..colmap import audit_table as audit_store
+from .._version import __version__
+from .item import (BUCKET_NAMES, IMAGE, PAIR,
+                   AuditItem, AuditSettings, audit_image, audit_pair, bucket_of)
+from .model import (SelectionSpec, _match_model_to_database, _select_images, _select_pairs,
+                    image_observations, load_model)
+from .report import AuditResult
+from ..colmap.reader import (BearingCache, ColmapProject, check_database, image_ids_from_pair_id, pair_correspondences,
+                             read_project)
+from ..runner.pool import RATE_WINDOW, eta_seconds, run_jobs
 
 logger = logging.getLogger("certinit")
 
@@ -131,12 +119,12 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
             ``batch_seconds``, one transaction each).
         keep_data: keep certificates and rays on the items (for plots).
         progress: called after every item with an :class:`AuditProgress`.
-        client: a ``distributed.Client``: the items are audited on its Dask cluster (:mod:`certinit.cluster`,
+        client: a ``distributed.Client``: the items are audited on its Dask cluster (:mod:`certinit.runner.cluster`,
             tasks of about ``task_seconds`` seconds, default 2); this process still reads everything and writes
             every row; ``workers`` is then the tasks in flight per worker thread. A lost scheduler raises
-            :class:`~certinit.cluster.ClusterError` after the finished items are stored.
+            :class:`~certinit.runner.cluster.ClusterError` after the finished items are stored.
 
-    Raises :class:`~certinit.colmap_io.ProjectError` subclasses (one-line messages) for bad input, before
+    Raises :class:`~certinit.colmap.reader.ProjectError` subclasses (one-line messages) for bad input, before
     anything is written.
     """
     settings = settings or AuditSettings()
@@ -259,7 +247,7 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
 def certify_verdicts(database: str) -> Dict[int, Tuple[str, Optional[float]]]:
     """pair id -> (status, τ in px) of every ``certinit_certificates`` row still current for its pair: the pair's
     ``two_view_geometries`` row is the one certify saw (not written) or wrote (its sha1). Empty without the table."""
-    from . import database_writer as dbw
+    from ..colmap import writer as dbw
     certs, hashes = dbw.read_state(database)
     out: Dict[int, Tuple[str, Optional[float]]] = {}
     for pid, c in certs.items():
@@ -273,9 +261,9 @@ def certify_verdicts(database: str) -> Dict[int, Tuple[str, Optional[float]]]:
 def _audit_on_cluster(client: Any, prepared, rec, project: ColmapProject, pair_ids: List[int],
                       image_ids: List[int], sizes: Dict[Tuple[str, int], int], *, handle, flush, on_interrupt,
                       workers: int, task_seconds: Optional[float]) -> None:
-    """The audit's jobs on a Dask client (:func:`certinit.cluster.run_jobs_on_client`): costs are correspondences
+    """The audit's jobs on a Dask client (:func:`certinit.runner.cluster.run_jobs_on_client`): costs are correspondences
     / observations (+ a fixed part per item); an item that kept killing its worker is FAILED."""
-    from .cluster import TASK_SECONDS, run_jobs_on_client
+    from ..runner.cluster import TASK_SECONDS, run_jobs_on_client
 
     offset = 50  # per item, in correspondences: the setup and the start
 

@@ -1,4 +1,4 @@
-"""Plots of ``certinit explain`` (:mod:`certinit.explain`; they draw :mod:`certinit.explain_report`'s record).
+"""Plots of ``certinit explain`` (:mod:`certinit.explain`; they draw :mod:`certinit.explain.report`'s record).
 matplotlib is imported only inside the plotting functions (the ``plot`` extra), OpenCV (``opencv-python-headless``)
 only inside :func:`draw_epipolar`, which runs only when the user gives the images.
 
@@ -23,9 +23,9 @@ from typing import Any, List, Tuple
 
 import numpy as np
 
-from .errors import CertinitError
-from .explain_report import DEFAULT_WORST, PairExplanation
-from .rotations import rotation_log
+from ..errors import CertinitError
+from .report import DEFAULT_WORST, PairExplanation
+from ..rotations import rotation_log
 
 
 def _plt():

@@ -16,7 +16,7 @@ import shutil
 import sqlite3
 from itertools import zip_longest
 
-from .db_access import has_live_journal, connect_read
+from .access import has_live_journal, connect_read
 
 logger = logging.getLogger("certinit")
 

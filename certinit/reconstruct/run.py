@@ -29,8 +29,8 @@ Frames and units
   Certificates stored in the database do not keep the region, so the criterion is skipped for them.
 
 Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`) and re-exports the hook's
-public names from :mod:`certinit.initial_pair` (candidates, ranking, :func:`choose_initial_pair`) and
-:mod:`certinit.pair_geometry` (triangulation angles, rotation region, pose comparison).
+public names from :mod:`certinit.reconstruct.initial_pair` (candidates, ranking, :func:`choose_initial_pair`) and
+:mod:`certinit.reconstruct.pair_geometry` (triangulation angles, rotation region, pose comparison).
 
 Logging goes to the ``certinit`` logger only; nothing here configures handlers.
 """
@@ -45,21 +45,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Set, Tuple
 
-from . import database_writer as dbw
-from .colmap_io import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
-from .initial_pair import (CHOOSER_SETTINGS, CandidatePair, InitialPairChoice, NoInitialPairError,
+from ..colmap import writer as dbw
+from ..colmap.reader import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
+from .initial_pair import (InitialPairChoice, NoInitialPairError,
                            choose_initial_pair)
-from .pair_geometry import (certificate_rotation_region, pose_difference_deg, relative_pose_in_model,
-                            rotation_region, triangulation_angles)
-from .pairs import resolve_image, select_pairs
-from .project import CertifySettings, certify_project
-
-__all__ = [
-    "CHOOSER_SETTINGS", "MODEL_FILES", "CandidatePair", "InitialPairChoice", "NoInitialPairError",
-    "ReconstructionError", "ReconstructInputError", "PoseSources", "ReconstructionResult", "choose_initial_pair",
-    "reconstruct", "seed_reconstruction", "triangulation_angles", "rotation_region", "certificate_rotation_region",
-    "relative_pose_in_model", "pose_difference_deg",
-]
+from .pair_geometry import (pose_difference_deg, relative_pose_in_model)
+from ..colmap.pairs import resolve_image, select_pairs
+from ..runner.project import CertifySettings, certify_project
 
 logger = logging.getLogger("certinit")
 

@@ -9,8 +9,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .bounds_view import NOT_BOUNDED, extent_bounded, fmt_extent
-from .database_writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
+from ..bounds_view import NOT_BOUNDED, extent_bounded, fmt_extent
+from ..colmap.writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
 
 PERCENTILES = (0, 50, 90, 99, 100)
 

@@ -27,9 +27,9 @@ from typing import TYPE_CHECKING, Any, Dict, Iterable, Optional, Tuple
 
 import numpy as np
 
-from .db_access import connect_read, is_locked_error, is_writable, pycolmap_snapshot
-from .errors import DatabaseError, DatabaseLockedError, ProjectError
-from .errors import DatabaseWriteError as DatabaseWriteError  # re-exported: certinit.colmap_io.DatabaseWriteError
+from .access import connect_read, is_locked_error, is_writable, pycolmap_snapshot
+from ..errors import DatabaseError, DatabaseLockedError, ProjectError
+from ..errors import DatabaseWriteError as DatabaseWriteError  # re-exported: certinit.colmap.reader.DatabaseWriteError
 
 if TYPE_CHECKING:  # pycolmap is imported lazily at run time (see read_project)
     import pycolmap
@@ -90,7 +90,7 @@ def image_ids_from_pair_id(pair_id: int) -> Tuple[int, int]:
 def check_database(path: str, *, for_writing: bool = True, lock_timeout_s: float = 0.0) -> None:
     """Raise a one-line :class:`DatabaseError` / :class:`DatabaseLockedError` unless ``path`` is an existing,
     unlocked COLMAP database (``for_writing``: one this process may write). Writes nothing, and leaves no
-    ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`)."""
+    ``-wal``/``-shm`` behind (:func:`certinit.colmap.access.connect_read`)."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise DatabaseError(f"{path}: no such file")
@@ -203,7 +203,7 @@ def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
     ``keypoints_for``: image ids whose keypoints are loaded (default: every image
     that appears in a two-view geometry).  ``raw_matches=True`` also loads the raw
     (unverified) ``matches`` table.  pycolmap reads a temporary snapshot of the
-    file (:func:`certinit.db_access.pycolmap_snapshot`), removed on return.
+    file (:func:`certinit.colmap.access.pycolmap_snapshot`), removed on return.
     """
     import pycolmap
 

@@ -12,14 +12,14 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from .bounds_view import BoundsInPixels
-from .camera_pose import certify_camera_pose
-from .certificate import CertificateStatus
-from .project import SearchSettings
-from .relative_pose import certify_relative_pose
-from .rotations import quat_wxyz_from_matrix
-from .audit_verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
-                             camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
+from ..bounds_view import BoundsInPixels
+from ..camera_pose import certify_camera_pose
+from ..certificate import CertificateStatus
+from ..runner.project import SearchSettings
+from ..relative_pose import certify_relative_pose
+from ..rotations import quat_wxyz_from_matrix
+from .verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
+                       camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
 
 logger = logging.getLogger("certinit")
 
@@ -38,7 +38,7 @@ MIN_CAMERA_POSE_OBSERVATIONS = 4
 class AuditSettings(SearchSettings):
     """Settings that change an audit's numbers (stored as JSON in every audit row). The search's ``gap_tol``,
     ``gap_abs`` (rad; also the floor of the ratio) and ``time_limit_s`` (per item) come first, from
-    :class:`~certinit.project.SearchSettings`."""
+    :class:`~certinit.runner.project.SearchSettings`."""
 
     min_inliers: int = 15  #: pairs: minimum verified inlier matches (and valid correspondences)
     region_tol: float = 0.1  #: the rotation region's level UB·(1 + region_tol) (not certify's τ)
@@ -186,7 +186,7 @@ def bucket_of(item: AuditItem) -> str:
 # one item
 # --------------------------------------------------------------------------------------
 def _engine_failure(item: AuditItem, e: BaseException, t0: float) -> AuditItem:
-    from .errors import InputError, TooFewCorrespondencesError
+    from ..errors import InputError, TooFewCorrespondencesError
     if isinstance(e, TooFewCorrespondencesError):
         item.status = "SKIPPED"
         item.reason = str(e)
@@ -210,7 +210,7 @@ def _check_consistency(item: AuditItem) -> None:
 
 def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[float],
                threads: Optional[int] = 1, keep_data: bool = False) -> AuditItem:
-    """Audit one pair: ``pc`` its :class:`~certinit.colmap_io.PairCorrespondences` (stored order), ``model_pose``
+    """Audit one pair: ``pc`` its :class:`~certinit.colmap.reader.PairCorrespondences` (stored order), ``model_pose``
     the model's ``cam2_from_cam1`` (pycolmap.Rigid3d, any translation scale). Never raises for per-pair
     problems (they end up in ``status``/``reason``)."""
     import pycolmap

@@ -23,7 +23,7 @@ import tempfile
 from typing import Dict, Iterable, Iterator, Optional
 from urllib.parse import quote
 
-from .errors import DatabaseError, DatabaseLockedError, DatabaseWriteError
+from ..errors import DatabaseError, DatabaseLockedError, DatabaseWriteError
 
 #: COLMAP tables pycolmap reads for certinit (the others are copied as empty tables: pycolmap creates any
 #: missing table on open, and descriptors or raw matches can be most of a real database's size).
