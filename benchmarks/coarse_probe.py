@@ -119,7 +119,7 @@ def main() -> None:
 
     import certinit
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import CertifySettings, pair_focal_px
+    from certinit.runner.pair import CertifySettings, pair_focal_px
     from certinit.relative_pose import ransac_relative_pose
 
     print(f"certinit from {Path(certinit.__file__).parent}")

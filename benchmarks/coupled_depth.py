@@ -45,7 +45,7 @@ def real_problems():
     """(set name, label, kwargs of certify_relative_pose) for every verified pair of the shared projects."""
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
     from certinit.colmap.pairs import select_pairs
-    from certinit.runner.project import pair_focal_px
+    from certinit.runner.pair import pair_focal_px
     from certinit.relative_pose import ransac_relative_pose
 
     work = tempfile.mkdtemp(prefix="certinit-coupled-")

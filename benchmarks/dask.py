@@ -53,7 +53,7 @@ def pair_ids_of(db: str):
 def prepare(db: str, settings, pair_ids):
     """(project, jobs [(pid, partial)], seconds per pair of the client's preparation)."""
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import certify_pair, pair_focal_px
+    from certinit.runner.pair import certify_pair, pair_focal_px
     project = read_project(db)
     cache = BearingCache(project, tol_px=settings.tol_px)
     t0 = time.perf_counter()
@@ -110,7 +110,7 @@ def round_trip(client, n: int = 50) -> float:
 def write_back_rate(db: str, project, settings, results) -> float:
     """Pairs per second of the client's write-back alone (write_batch, batches of 32, a fresh copy)."""
     from certinit.colmap import writer as dbw
-    from certinit.runner.project import to_write
+    from certinit.runner.certificate_row import to_write
     _, hashes = dbw.read_state(db)
     writes = [to_write(project, r, settings, hashes.get(r.pair_id)) for r in results]
     t0 = time.perf_counter()
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     import pycolmap
     from make_sample import make_project
 
-    from certinit.runner.project import CertifySettings
+    from certinit.runner.pair import CertifySettings
     pycolmap.logging.minloglevel = 2
     logging.basicConfig(level=logging.WARNING)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):

@@ -49,7 +49,7 @@ def main() -> None:
 
     import certinit.relative_pose as relative_pose
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
     ablation = json.loads(args.ablation)
     if ablation:

@@ -37,7 +37,7 @@ SHARED = ROOT.parent / "shared"
 
 def _real_cases(work: str):
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import pair_focal_px
+    from certinit.runner.pair import pair_focal_px
 
     for name in ("kermit", "bundler_et", "sacre_coeur"):
         p = read_project(os.path.join(work, name, "database.db"))
@@ -53,7 +53,7 @@ def _worker(args) -> None:
     import certinit
 
     if args.set == "real":
-        from certinit.runner.project import CertifySettings, certify_correspondences
+        from certinit.runner.pair import CertifySettings, certify_correspondences
 
         settings = CertifySettings(time_limit_s=60.0)
         for key, pc, f in _real_cases(args.work):

@@ -51,7 +51,8 @@ def colmap_time(db: str, pair_ids) -> float:
 def run(name: str, db: str, args) -> dict:
     from certinit.colmap.pairs import select_pairs
     from certinit.colmap.reader import read_project
-    from certinit.runner.project import CertifySettings, certify_project
+    from certinit.runner.pair import CertifySettings
+    from certinit.runner.project import certify_project
     sel = select_pairs(read_project(db), min_inliers=15).pair_ids
     if args.max_pairs:
         sel = sel[: args.max_pairs]

@@ -43,7 +43,8 @@ def colmap_seconds(db: str, pair_ids) -> float:
 
 
 def certify(db: str, args) -> dict:
-    from certinit.runner.project import CertifySettings, certify_project
+    from certinit.runner.pair import CertifySettings
+    from certinit.runner.project import certify_project
     t0 = time.perf_counter()
     res = certify_project(db, settings=CertifySettings(time_limit_s=args.time_limit), workers=args.workers,
                           dry_run=True, log_every_s=math.inf)

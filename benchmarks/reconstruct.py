@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     import pycolmap
-    from certinit.runner.project import CertifySettings
+    from certinit.runner.pair import CertifySettings
     from certinit.reconstruct import pose_difference_deg, reconstruct
 
     pycolmap.logging.minloglevel = 2

@@ -26,7 +26,8 @@ SHARED = ROOT.parent / "shared"
 
 
 def run(db: str, refine: bool) -> tuple:
-    from certinit.runner.project import CertifySettings, certify_project
+    from certinit.runner.pair import CertifySettings
+    from certinit.runner.project import certify_project
     t0 = time.perf_counter()
     res = certify_project(db, settings=CertifySettings(refine=refine), workers=2, dry_run=True, log_every_s=math.inf)
     wall = time.perf_counter() - t0

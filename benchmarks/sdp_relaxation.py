@@ -99,7 +99,7 @@ def main() -> None:
     ap.add_argument("--project", default="sacre_coeur", choices=("kermit", "bundler_et", "sacre_coeur"))
     args = ap.parse_args()
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
     work = tempfile.mkdtemp(prefix="certinit-sdp-")
     subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)

@@ -16,6 +16,11 @@ class TooFewCorrespondencesError(InputError):
     """Fewer correspondences than the relative pose needs (5)."""
 
 
+class ExplainError(CertinitError):
+    """A one-line problem with one pair's input (unknown image, the same image twice, no verified geometry, too few
+    correspondences: :func:`certinit.colmap.pairs.read_pair`) or with explain's (a missing image file)."""
+
+
 class ProjectError(CertinitError):
     """Base of the COLMAP-project errors the CLI reports as one line (``exit_code``)."""
 

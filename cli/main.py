@@ -243,8 +243,9 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
         gap_tol = gap_alias
-    from certinit.runner.project import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
-                                         CertifySettings, certify_project)
+    from certinit.runner.pair import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
+                                      CertifySettings)
+    from certinit.runner.project import certify_project
 
     settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
                                max_error_px=max_error_px, region_factor=region_factor,
@@ -407,7 +408,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     import pycolmap
-    from certinit.runner.project import CertifySettings
+    from certinit.runner.pair import CertifySettings
     from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
 
     settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})

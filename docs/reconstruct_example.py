@@ -23,7 +23,7 @@ import tempfile
 
 import pycolmap
 
-from certinit.runner.project import CertifySettings
+from certinit.runner.pair import CertifySettings
 from certinit.reconstruct import choose_initial_pair, reconstruct, seed_reconstruction
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -23,7 +23,8 @@ FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress"]
 
 def _certify_in_process(db: Path) -> None:
     """Setup only (the CLI's own path is what the tests then exercise): the library, no interpreter start."""
-    from certinit.runner.project import CertifySettings, certify_project
+    from certinit.runner.pair import CertifySettings
+    from certinit.runner.project import certify_project
     certify_project(str(db), settings=CertifySettings(gap_tol=0.05, write="all"))
 
 

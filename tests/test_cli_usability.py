@@ -170,7 +170,7 @@ def test_reconstruct_verbose_prints_the_ranking_once(project, tmp_path):
 
 def test_reprs_are_one_short_line(project, tmp_path):
     from certinit import choose_initial_pair, certify_project
-    from certinit.runner.project import CertifySettings
+    from certinit.runner.pair import CertifySettings
 
     db = copy_db(project[0], tmp_path / "database.db")
     res = certify_project(str(db), settings=CertifySettings(gap_tol=0.05), dry_run=True)

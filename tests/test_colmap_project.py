@@ -15,7 +15,8 @@ import pytest
 
 from certinit.colmap.reader import image_ids_from_pair_id, read_project
 from certinit.colmap.writer import read_certificates, restore
-from certinit.runner.project import CertifySettings, certify_project
+from certinit.runner.pair import CertifySettings
+from certinit.runner.project import certify_project
 
 from colmap_helpers import (FAST, cli, copy_db, db_content, file_bytes, get_inliers, get_keypoints, popen_cli,
                             set_inliers, set_keypoints, table_rows, tables, tiny_project)
@@ -357,7 +358,7 @@ def test_a_numerical_error_is_never_written():
     """NUMERICAL_ERROR (the pose's exact error is NaN) certifies nothing: no geometry, also under --write all."""
     import numpy as np
 
-    from certinit.runner.project import CertifySettings, PairResult
+    from certinit.runner.pair import CertifySettings, PairResult
 
     r = PairResult(pair_id=1, image_id1=1, image_id2=2, name1="a", name2="b", status="NUMERICAL_ERROR",
                    rotation=np.eye(3), translation=np.array([1.0, 0.0, 0.0]), upper_bound_rad=float("nan"),

@@ -26,7 +26,8 @@ distributed = pytest.importorskip("distributed", reason="needs distributed: pip 
 
 from certinit.runner.cluster import ClusterError, TaskSizer, connect  # noqa: E402
 from certinit.colmap.writer import CERT_TABLE  # noqa: E402
-from certinit.runner.project import CertifySettings, certify_project  # noqa: E402
+from certinit.runner.pair import CertifySettings  # noqa: E402
+from certinit.runner.project import certify_project  # noqa: E402
 
 SAMPLE = ROOT / "sample_data" / "database.db"
 SETTINGS = CertifySettings(**FAST)
@@ -204,7 +205,7 @@ def test_the_local_path_never_imports_distributed(tmp_path):
     db = copy_db(SAMPLE, tmp_path / "database.db")
     code = (
         "import sys\n"
-        "from certinit.runner.project import certify_project, CertifySettings\n"
+        "from certinit.runner.pair import CertifySettings\nfrom certinit.runner.project import certify_project\n"
         f"r = certify_project({str(db)!r}, settings=CertifySettings(gap_tol=0.05), pairs=[(1, 2)], dry_run=True)\n"
         "assert len(r.results) == 1\n"
         "from certinit_cli.main import main\n"

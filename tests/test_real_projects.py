@@ -16,7 +16,8 @@ import pytest
 import oracles as O
 from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
 from certinit.colmap.writer import read_certificates
-from certinit.runner.project import CertifySettings, certify_project
+from certinit.runner.pair import CertifySettings
+from certinit.runner.project import certify_project
 from scipy.spatial.transform import Rotation
 
 from colmap_helpers import FAST, cli, copy_db, table_rows, tiny_project
@@ -80,7 +81,7 @@ def test_a_start_just_above_tau_tries_the_other_candidates_basins(real):
     RANSAC candidate's basin, 41° away, holds a pose of ~3 px. Started there, the pair needs no consistency search:
     AMBIGUOUS within the first cubes (157 829 before). Its upper bound is the independent closed-form error of the
     returned pose, and below τ."""
-    from certinit.runner.project import certify_correspondences, pair_focal_px
+    from certinit.runner.pair import certify_correspondences, pair_focal_px
 
     proj = read_project(str(real / "sacre_coeur" / "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))

@@ -12,7 +12,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from certinit.runner.project import CertifySettings, certify_project
+from certinit.runner.pair import CertifySettings
+
+from certinit.runner.project import certify_project
 from certinit.reconstruct import (NoInitialPairError, choose_initial_pair, pose_difference_deg, reconstruct,
                                   relative_pose_in_model)
 

@@ -181,7 +181,7 @@ def test_region_is_bounded_again_at_the_final_upper_bound():
     import os
 
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
     proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
@@ -203,7 +203,7 @@ def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
     import os
 
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
-    from certinit.runner.project import CertifySettings, certify_correspondences, pair_focal_px
+    from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
     proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))

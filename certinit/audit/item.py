@@ -15,7 +15,7 @@ import numpy as np
 from ..bounds_view import BoundsInPixels
 from ..camera_pose import certify_camera_pose
 from ..certificate import CertificateStatus
-from ..runner.project import SearchSettings
+from ..runner.pair import SearchSettings
 from ..relative_pose import certify_relative_pose
 from ..rotations import quat_wxyz_from_matrix
 from .verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,

@@ -18,8 +18,11 @@ import os
 from dataclasses import dataclass, field
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
-from .reader import (CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairSelectionError,
-                     image_ids_from_pair_id, pair_id_from_image_ids)
+from ..errors import ExplainError
+from .reader import (CERTIFIABLE_CONFIGS, CONFIG_NAMES, BearingCache, ColmapProject, PairCorrespondences,
+                     PairSelectionError, check_database, image_ids_from_pair_id, pair_correspondences,
+                     pair_id_from_image_ids, read_project)
+from .writer import use_colmaps_own_poses
 
 logger = logging.getLogger("certinit")
 
@@ -131,3 +134,46 @@ def pair_label(project: ColmapProject, pair_id: int) -> str:
     n1 = project.images[i1].name if i1 in project.images else str(i1)
     n2 = project.images[i2].name if i2 in project.images else str(i2)
     return f"{n1} {n2}"
+
+
+# ----------------------------------------------------------------------------------------------
+# one pair, read for certify_pair / pair_bearings / explain
+# ----------------------------------------------------------------------------------------------
+def _resolve_pair_image(project: ColmapProject, token: str) -> int:
+    try:
+        return resolve_image(project, token, where="--pair")
+    except PairSelectionError as e:
+        raise ExplainError(f"{project.path}: {e}") from None
+
+
+def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
+              ) -> Tuple[ColmapProject, PairCorrespondences]:
+    """The project (cameras, images, both images' keypoints) and the pair's valid correspondences.
+
+    Raises :class:`ExplainError` (one line, naming the database and the pair) for an unknown image, the same
+    image twice, a pair without a verified geometry, or a per-pair data problem."""
+    database = os.fspath(database)
+    check_database(database, for_writing=False)
+    head = read_project(database, with_keypoints=False, check=False)
+    i1, i2 = _resolve_pair_image(head, str(name1)), _resolve_pair_image(head, str(name2))
+    if i1 == i2:
+        raise ExplainError(f"{database}: --pair {name1!r} {name2!r}: the same image twice")
+    pid = pair_id_from_image_ids(i1, i2)
+    a, b = sorted((i1, i2))
+    label = f"{head.images[a].name} {head.images[b].name}"
+    rec = head.geometries.get(pid)
+    if rec is None:
+        raise ExplainError(f"{database}: pair {label}: no two-view geometry (the images were not matched, or "
+                           "geometric verification found no inliers)")
+    if rec.config not in CERTIFIABLE_CONFIGS:
+        raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
+                           f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
+    project = read_project(database, keypoints_for=[a, b], check=False)
+    use_colmaps_own_poses(project, database)  # compared with COLMAP's own pose, as certify compares
+    pc = pair_correspondences(project, pid, BearingCache(project))
+    if pc.error is not None:
+        raise ExplainError(f"{database}: pair {label}: {pc.error}")
+    if pc.num_used < 5:
+        raise ExplainError(f"{database}: pair {label}: only {pc.num_used} valid correspondences "
+                           f"({pc.num_input} read); the relative pose needs at least 5")
+    return project, pc

@@ -32,7 +32,7 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .reader import DatabaseError, DatabaseLockedError, check_database
+from .reader import ColmapProject, DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import copy_path, ensure_byte_copy, restore_bytes
 from ..certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
 from ..rotations import quat_wxyz_from_matrix
@@ -339,6 +339,15 @@ def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarra
     return out
 
 
+def use_colmaps_own_poses(project: ColmapProject, database: str) -> None:
+    """The stored pose a certificate is compared with is COLMAP's own: for a row certinit wrote earlier, the pose of
+    the row it replaced (``certinit_backup``), not certinit's. Sets ``TwoViewRecord.stored_pose`` in place."""
+    for pid, pose in backed_up_poses(database).items():
+        rec = project.geometries.get(pid)
+        if rec is not None:
+            rec.stored_pose = pose
+
+
 def backed_up_configs(path: str) -> Dict[int, int]:
     """COLMAP's own ``config`` of every pair whose current row certinit wrote (pair id -> config): read from
     ``certinit_backup``, the row the written one replaced (certinit writes CALIBRATED; COLMAP's may have been
@@ -352,6 +361,21 @@ def backed_up_configs(path: str) -> Dict[int, int]:
     finally:
         con.close()
     return {int(pid): int(cfg) for pid, cfg in rows if isinstance(cfg, int)}
+
+
+def stored_certificate(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
+    """The pair's ``certinit_certificates`` row (read-only), or None."""
+    con = connect_read(database)
+    try:
+        has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
+                          ).fetchone()
+        if not has:
+            return None
+        con.row_factory = sqlite3.Row
+        r = con.execute("SELECT * FROM certinit_certificates WHERE pair_id = ?", (int(pair_id),)).fetchone()
+        return dict(r) if r is not None else None
+    finally:
+        con.close()
 
 
 def has_certinit_tables(path: str) -> bool:

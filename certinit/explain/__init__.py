@@ -7,7 +7,8 @@ functions). This package re-exports the public names of the first two.
 """
 
 from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample
-from .run import ExplainError, explain_pair, rotation_angle_deg, sample_region, write_outputs
+from ..errors import ExplainError
+from .run import explain_pair, rotation_angle_deg, sample_region, write_outputs
 
 __all__ = ["DEFAULT_WORST", "PairExplanation", "PhaseRow", "RegionSample", "ExplainError", "explain_pair",
            "rotation_angle_deg", "sample_region", "write_outputs"]

@@ -35,17 +35,16 @@ import json
 import logging
 import math
 import os
-import sqlite3
 import time
 from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from ..colmap.reader import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
-                             PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
-                             read_project)
+from ..colmap.reader import (CONFIG_NAMES)
 from ..bounds_view import extent_bounded, fmt_extent
-from ..errors import CertinitError, InputError
+from ..colmap.pairs import read_pair
+from ..colmap.writer import backed_up_configs, stored_certificate
+from ..errors import ExplainError, InputError
 from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
 from ..rotations import rotation_exp, rotation_log
 
@@ -56,10 +55,6 @@ REGION_DIRECTIONS = 96
 
 #: seconds between the region sample's progress lines (INFO, through the ``certinit`` logger)
 PROGRESS_EVERY_S = 2.0
-
-
-class ExplainError(CertinitError):
-    """A one-line problem with explain's input (unknown image, no verified geometry, missing image file)."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -152,33 +147,9 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
 # ----------------------------------------------------------------------------------------------
 # reading the pair
 # ----------------------------------------------------------------------------------------------
-def _resolve(project: ColmapProject, token: str) -> int:
-    from ..colmap.pairs import resolve_image
-    try:
-        return resolve_image(project, token, where="--pair")
-    except PairSelectionError as e:
-        raise ExplainError(f"{project.path}: {e}") from None
-
-
-def _stored_row(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
-    """The pair's ``certinit_certificates`` row (read-only), or None."""
-    from ..colmap.access import connect_read
-    con = connect_read(database)
-    try:
-        has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
-                          ).fetchone()
-        if not has:
-            return None
-        con.row_factory = sqlite3.Row
-        r = con.execute("SELECT * FROM certinit_certificates WHERE pair_id = ?", (int(pair_id),)).fetchone()
-        return dict(r) if r is not None else None
-    finally:
-        con.close()
-
-
 def _settings_from_row(row: Optional[Dict[str, Any]]):
     """CertifySettings of a stored row (unknown keys ignored), or certify's defaults."""
-    from ..runner.project import CertifySettings
+    from ..runner.pair import CertifySettings
     if row is None or not row.get("settings"):
         return CertifySettings(), "defaults"
     try:
@@ -194,40 +165,6 @@ def _settings_from_row(row: Optional[Dict[str, Any]]):
         return CertifySettings(**kw), "stored certificate"
     except TypeError:  # pragma: no cover - defensive
         return CertifySettings(), "defaults"
-
-
-def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
-              ) -> Tuple[ColmapProject, PairCorrespondences]:
-    """The project (cameras, images, both images' keypoints) and the pair's valid correspondences.
-
-    Raises :class:`ExplainError` (one line, naming the database and the pair) for an unknown image, the same
-    image twice, a pair without a verified geometry, or a per-pair data problem."""
-    database = os.fspath(database)
-    check_database(database, for_writing=False)
-    head = read_project(database, with_keypoints=False, check=False)
-    i1, i2 = _resolve(head, str(name1)), _resolve(head, str(name2))
-    if i1 == i2:
-        raise ExplainError(f"{database}: --pair {name1!r} {name2!r}: the same image twice")
-    pid = pair_id_from_image_ids(i1, i2)
-    a, b = sorted((i1, i2))
-    label = f"{head.images[a].name} {head.images[b].name}"
-    rec = head.geometries.get(pid)
-    if rec is None:
-        raise ExplainError(f"{database}: pair {label}: no two-view geometry (the images were not matched, or "
-                           "geometric verification found no inliers)")
-    if rec.config not in CERTIFIABLE_CONFIGS:
-        raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
-                           f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
-    project = read_project(database, keypoints_for=[a, b], check=False)
-    from ..runner.project import use_colmaps_own_poses
-    use_colmaps_own_poses(project, database)  # compared with COLMAP's own pose, as certify compares
-    pc = pair_correspondences(project, pid, BearingCache(project))
-    if pc.error is not None:
-        raise ExplainError(f"{database}: pair {label}: {pc.error}")
-    if pc.num_used < 5:
-        raise ExplainError(f"{database}: pair {label}: only {pc.num_used} valid correspondences "
-                           f"({pc.num_input} read); the relative pose needs at least 5")
-    return project, pc
 
 
 def _quat_wxyz(R: np.ndarray) -> List[float]:
@@ -281,14 +218,13 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     ``name1``/``name2``: image names or ids, either order. ``time_limit_s`` overrides the stored/default time
     limit (seconds). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
     with one-line messages."""
-    from ..runner.project import PairResult, certify_correspondences, pair_focal_px
+    from ..runner.pair import PairResult, certify_correspondences, pair_focal_px
 
-    from ..colmap.writer import backed_up_configs
 
     project, pc = read_pair(database, name1, name2)
     # COLMAP's own config: for a row certinit rewrote (CALIBRATED), the one of the row it replaced
     colmap_config = backed_up_configs(os.fspath(database)).get(pc.pair_id, pc.config)
-    row = _stored_row(os.fspath(database), pc.pair_id)
+    row = stored_certificate(os.fspath(database), pc.pair_id)
     settings, source = _settings_from_row(row)
     if time_limit_s is not None:
         settings = dataclasses.replace(settings, time_limit_s=float(time_limit_s))

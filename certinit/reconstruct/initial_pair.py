@@ -21,8 +21,7 @@ from ..colmap.reader import (CERTIFIABLE_CONFIGS, BearingCache, PairCorresponden
                              pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
 from ..colmap.pairs import PairSpec, resolve_image
-from ..runner.project import (CertifySettings, certify_correspondences, pair_focal_px, refine_pair,
-                              use_colmaps_own_poses)
+from ..runner.pair import CertifySettings, certify_correspondences, pair_focal_px, refine_pair
 from ..rotations import matrix_from_quat_wxyz
 
 logger = logging.getLogger("certinit")
@@ -262,7 +261,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
     database_path = os.fspath(database_path)
     check_database(database_path, for_writing=False)
     project = read_project(database_path, check=False)
-    use_colmaps_own_poses(project, database_path)
+    dbw.use_colmaps_own_poses(project, database_path)
     if pairs is not None:
         wanted = []
         for a, b in pairs:

@@ -51,7 +51,8 @@ from .initial_pair import (InitialPairChoice, NoInitialPairError,
                            choose_initial_pair)
 from .pair_geometry import (pose_difference_deg, relative_pose_in_model)
 from ..colmap.pairs import resolve_image, select_pairs
-from ..runner.project import CertifySettings, certify_project
+from ..runner.pair import CertifySettings
+from ..runner.project import certify_project
 
 logger = logging.getLogger("certinit")
 

@@ -17,7 +17,7 @@ from ..written_pose import COLMAP, COLMAP_OUTSIDE, LINF, REFINED
 
 if TYPE_CHECKING:
     from ..colmap.reader import ColmapProject
-    from .project import CertifySettings, PairResult
+    from .pair import CertifySettings, PairResult
 
 
 #: ``CertifySettings.demote``: INCONSISTENT pairs' rows stored as COLMAP's DEGENERATE (``certify --demote``)

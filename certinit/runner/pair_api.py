@@ -18,7 +18,7 @@ import numpy as np
 from ..colmap.reader import CONFIG_NAMES
 
 if TYPE_CHECKING:
-    from .project import CertifySettings
+    from .pair import CertifySettings
     from ..relative_pose import RelativePoseCertificate
 
 __all__ = ["PairBearings", "pair_bearings", "certify_pair"]
@@ -76,7 +76,7 @@ def pair_bearings(database: Union[str, "os.PathLike[str]"], name1: Union[str, in
     than 5 valid correspondences, and certinit's database errors for a missing, locked or corrupt file."""
     from ..colmap.writer import backed_up_configs
     from ..explain.run import read_pair
-    from .project import pair_focal_px
+    from .pair import pair_focal_px
 
     database = os.fspath(database)
     project, pc = read_pair(database, name1, name2)
@@ -114,7 +114,7 @@ def certify_pair(database: Union[str, "os.PathLike[str]"], name1: Union[str, int
     import dataclasses
 
     from ..explain.run import read_pair
-    from .project import CertifySettings, certify_correspondences, pair_focal_px
+    from .pair import CertifySettings, certify_correspondences, pair_focal_px
 
     database = os.fspath(database)
     project, pc = read_pair(database, name1, name2)

@@ -27,249 +27,27 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
+from dataclasses import dataclass, field
+from typing import Any, Callable, Deque, Dict, List, Optional, Sequence
 
-import numpy as np
 
-from .._version import __version__
-from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap import writer as dbw
-from ..colmap.reader import (BearingCache, ColmapProject, PairCorrespondences, PairSelectionError, check_database,
+from ..colmap.reader import (BearingCache, PairSelectionError, check_database,
                              pair_correspondences, read_project)
 from ..colmap.pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
-from .certificate_row import to_write as to_write  # re-exported: certinit.runner.project.to_write (benchmarks/dask.py)
-from ..refined_pose import RefinedPose
-from ..written_pose import StoredPoseCheck, WriteChoice, check_stored
-from ..written_pose import choose as choose_written_pose
+from .certificate_row import to_write
+from .pair import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, GROUPS, INCONSISTENT, SKIPPED, CertifySettings,
+                   PairResult, certify_pair, pair_focal_px)
 
 logger = logging.getLogger("certinit")
 
-#: status groups used for counts and exit codes
-CERTIFIED = "certified"
-AMBIGUOUS = "ambiguous"
-INCONSISTENT = "inconsistent"
-GAP_NOT_REACHED = "gap_not_reached"
-FAILED = "failed"
-SKIPPED = "skipped"
-GROUPS = (CERTIFIED, AMBIGUOUS, INCONSISTENT, GAP_NOT_REACHED, FAILED, SKIPPED)
 #: a pair's cost for sizing Dask tasks: correspondences + this (RANSAC start, setup; in correspondences)
 PAIR_COST_OFFSET = 50
-#: --write choices: only pinned-down optimal poses (default), or every engine result (the old behaviour)
-WRITE_PINNED = "pinned"
-WRITE_ALL = "all"
-
-
-def _version() -> str:
-    return __version__
-
-
-@dataclass(frozen=True)
-class SearchSettings:
-    """The search settings that certify (:class:`CertifySettings`) and audit (:class:`~certinit.audit.AuditSettings`)
-    share, the first fields of both, and the JSON key stored with every row (``key``: sorted, compact).
-    ``min_inliers`` and ``tol_px`` are in both too, but each class declares them: they stand at different places
-    in the two field orders, which ``as_dict`` and so the JSON outputs keep."""
-
-    gap_tol: float = 0.01  #: relative gap of the certificates
-    gap_abs: float = 1e-6  #: absolute gap (rad); ~float32 keypoint precision, avoids chasing 1% of ~0
-    time_limit_s: float = 60.0  #: per pair (audit: per item)
-
-    def as_dict(self) -> Dict[str, Any]:
-        return asdict(self)
-
-    def key(self) -> str:
-        return dbw.settings_json(self.as_dict())
-
-
-@dataclass(frozen=True)
-class CertifySettings(SearchSettings):
-    """Everything that changes a pair's result.  Two runs with equal settings give
-    the same certificate, so a pair certified with equal settings is not redone."""
-
-    mode: str = "default"
-    max_cubes: Optional[int] = None
-    min_inliers: int = 15
-    tol_px: float = 1e-2
-    source: str = "inliers"
-    ransac_max_error_px: float = 4.0
-    max_error_px: Optional[float] = 4.0  # τ: the verification threshold (COLMAP's default), pixels; None: no test
-    region_factor: float = 1.5
-    max_rotation_extent_deg: float = 2.0
-    max_translation_extent_deg: float = 10.0
-    stop_if_ambiguous: bool = True
-    write: str = WRITE_PINNED
-    refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
-    demote: Optional[str] = None
-    """``"inconsistent"``: store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes;
-    ``restore`` puts it back), so COLMAP's mappers leave the pair out. None (default): leave such rows alone."""
-
-    def key(self) -> str:
-        d = self.as_dict()
-        if d.get("demote") is None:
-            d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
-        return dbw.settings_json(d)
-
-
-@dataclass
-class PairResult(BoundsInPixels):
-    pair_id: int
-    image_id1: int
-    image_id2: int
-    name1: str
-    name2: str
-    status: str  # OPTIMAL | AMBIGUOUS | INCONSISTENT | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
-    reason: Optional[str] = None
-    num_input: int = 0
-    num_used: int = 0
-    dropped: Dict[str, int] = field(default_factory=dict)
-    upper_bound_rad: Optional[float] = None
-    lower_bound_rad: Optional[float] = None
-    initial_upper_bound_rad: Optional[float] = None
-    focal_px: Optional[float] = None
-    rotation: Optional[np.ndarray] = None
-    translation: Optional[np.ndarray] = None
-    cubes: Optional[int] = None
-    seconds: float = 0.0
-    threads: Optional[int] = None
-    matches: Optional[np.ndarray] = None  # used matches (stored order)
-    max_error_px: Optional[float] = None
-    region_level_rad: Optional[float] = None
-    rotation_extent_deg: Optional[float] = None
-    translation_extent_deg: Optional[float] = None
-    region_pinned: bool = False
-    ambiguous: bool = False
-    witness_rotation: Optional[np.ndarray] = None
-    witness_translation: Optional[np.ndarray] = None
-    witness_cost_rad: Optional[float] = None
-    refined: Optional[RefinedPose] = None  # the robust least-squares pose inside the region (None: none)
-    stored_check: Optional[StoredPoseCheck] = None  # the row's stored pose measured the same way
-    written_pose: Optional[str] = None  # set when the certificate row is made: what the row holds (written_pose.py)
-    refine_seconds: float = 0.0  # of ``seconds``: the refinement's part
-
-    @property
-    def group(self) -> str:
-        if self.status == "OPTIMAL":
-            return CERTIFIED
-        if self.status == "AMBIGUOUS":
-            return AMBIGUOUS
-        if self.status == "INCONSISTENT":
-            return INCONSISTENT
-        if self.status in dbw.ENGINE_STATUSES:
-            return GAP_NOT_REACHED
-        return SKIPPED if self.status == "SKIPPED" else FAILED
-
-    def take_certificate(self, cert: Any) -> None:
-        """Fill the engine's fields from a :class:`certinit.RelativePoseCertificate` (status, reason when not
-        final, bounds in radians, pose with unit translation, region, witness, cubes)."""
-        self.status = cert.status.name
-        if not cert.status.is_final:
-            self.reason = f"gap not reached ({cert.status.value})"
-        if math.isfinite(cert.region_level_rad):
-            self.region_level_rad = float(cert.region_level_rad)
-            self.rotation_extent_deg = float(cert.rotation_extent_deg)
-            self.translation_extent_deg = float(cert.translation_extent_deg)
-            self.region_pinned = bool(cert.region_pinned)
-        self.ambiguous = bool(cert.ambiguous)
-        if cert.witness is not None:
-            self.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
-            self.witness_translation = np.asarray(cert.witness.translation, float)
-            self.witness_cost_rad = float(cert.witness_cost_rad)
-        self.upper_bound_rad = float(cert.upper_bound_rad)
-        self.lower_bound_rad = float(cert.lower_bound_rad)
-        self.initial_upper_bound_rad = float(cert.stats.initial_upper_bound_rad)
-        self.rotation = np.asarray(cert.rotation, float)
-        t = np.asarray(cert.translation, float)
-        n = float(np.linalg.norm(t))
-        self.translation = t / n if n > 1e-12 else np.zeros(3)
-        self.cubes = int(cert.stats.cubes_tested)
-        self.refined = cert.refined
-        self.refine_seconds = float(cert.refine_seconds)
-
-    def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
-        """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
-        whose UB is within τ and whose certified region lies inside both thresholds (docs/database.md)."""
-        if self.status not in dbw.ENGINE_STATUSES or self.rotation is None:
-            return False, self.reason
-        if self.status == "NUMERICAL_ERROR":
-            # The pose's exact error is not a number: nothing is certified, not even under --write all.
-            return False, "numerical error: the returned pose's exact error is not a number"
-        if settings.write == WRITE_ALL:
-            return True, self.reason
-        px = self.px
-        if self.status == "INCONSISTENT":
-            return False, (f"inconsistent: no pose fits all {self.num_used} correspondences within "
-                           f"{settings.max_error_px:g} px (LB {_fmt_px(px(self.lower_bound_rad))})")
-        if self.status == "AMBIGUOUS" or self.ambiguous:
-            wc = px(self.witness_cost_rad) if self.witness_cost_rad is not None else None
-            fits = f"{_fmt_px(wc)} ≤ L = " if wc is not None and math.isfinite(wc) else "within L = "
-            return False, (f"ambiguous: a pose {_fmt_deg(self.witness_rotation_deg)} / "
-                           f"{_fmt_deg(self.witness_translation_deg)} away (rotation / baseline direction) fits "
-                           f"at {fits}{_fmt_px(px(self.region_level_rad))} ({settings.region_factor:g}×UB)")
-        if self.status != "OPTIMAL":
-            return False, self.reason
-        ub_px = px(self.upper_bound_rad)  # set for every engine result (certify_pair always has a focal length)
-        if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
-            return False, f"UB {_fmt_px(ub_px)} above τ = {settings.max_error_px:g} px"
-        if not self.region_pinned:
-            return False, (f"region not pinned down: rotation {_fmt_bound(self.rotation_extent_deg)}, baseline "
-                           f"direction {_fmt_bound(self.translation_extent_deg)} (thresholds "
-                           f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°)")
-        return True, None
-
-    def measure_stored_pose(self, pc: PairCorrespondences) -> None:
-        """Measure the row's stored pose as the refinement measured its own (``stored_check``), when both exist."""
-        if (self.refined is not None and pc.stored_pose is not None and self.rotation is not None
-                and self.translation is not None):
-            self.stored_check = check_stored(pc.stored_pose, pc.rays1, pc.rays2, self.refined, self.rotation,
-                                             self.translation)
-
-    def written_pose_choice(self) -> WriteChoice:
-        """Which pose the row holds if the write policy passes this pair (:func:`certinit.written_pose.choose`)."""
-        inf = math.inf
-        return choose_written_pose(
-            self.refined, self.stored_check, level_rad=inf if self.region_level_rad is None else self.region_level_rad,
-            rotation_extent_deg=inf if self.rotation_extent_deg is None else self.rotation_extent_deg,
-            translation_extent_deg=inf if self.translation_extent_deg is None else self.translation_extent_deg,
-            focal_px=self.focal_px or 1.0)
-
-    @property
-    def witness_rotation_deg(self) -> Optional[float]:
-        if self.witness_rotation is None or self.rotation is None:
-            return None
-        c = (np.trace(self.rotation.T @ self.witness_rotation) - 1.0) / 2.0
-        return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-    @property
-    def witness_translation_deg(self) -> Optional[float]:
-        """Angle between the baseline directions (camera-2 centres in camera 1) of the pose and the witness."""
-        if self.witness_rotation is None or self.rotation is None or self.translation is None:
-            return None
-        a = -self.rotation.T @ self.translation
-        b = -self.witness_rotation.T @ self.witness_translation
-        na, nb = np.linalg.norm(a), np.linalg.norm(b)
-        if na < 1e-12 or nb < 1e-12:
-            return None
-        return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b / (na * nb))))))
-
-
-def _fmt_px(v: Optional[float]) -> str:
-    return "?" if v is None else f"{v:.2f} px"
-
-
-def _fmt_deg(v: Optional[float]) -> str:
-    return "?" if v is None else f"{v:.2f}°"
 
 
 def _fmt_num(v: Optional[float], fmt: str = ".3f") -> str:
     return "?" if v is None else format(v, fmt)
-
-
-def _fmt_bound(v: Optional[float]) -> str:
-    """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
-    return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
-
 
 
 @dataclass
@@ -345,103 +123,6 @@ class ProjectResult:
                 f"done; {wrote}; {self.elapsed_s:.1f} s" + ("; interrupted" if self.interrupted else "") + ")")
 
 
-# --------------------------------------------------------------------------------------
-# one pair
-# --------------------------------------------------------------------------------------
-def use_colmaps_own_poses(project: ColmapProject, database: str) -> None:
-    """The stored pose a certificate is compared with is COLMAP's own: for a row certinit wrote earlier, the pose of
-    the row it replaced (``certinit_backup``), not certinit's. Sets ``TwoViewRecord.stored_pose`` in place."""
-    for pid, pose in dbw.backed_up_poses(database).items():
-        rec = project.geometries.get(pid)
-        if rec is not None:
-            rec.stored_pose = pose
-
-
-def pair_focal_px(project: ColmapProject, image_id1: int, image_id2: int) -> float:
-    """Focal length used for pixel conversions: mean of both cameras' mean focal lengths."""
-    f1 = float(project.camera_of(image_id1).mean_focal_length())
-    f2 = float(project.camera_of(image_id2).mean_focal_length())
-    return 0.5 * (f1 + f2)
-
-
-def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
-                            threads: Optional[int], refine: Optional[bool] = None):
-    """The certificate of one pair's correspondences under ``settings``: RANSAC start, τ and the region
-    thresholds converted at the pair's focal length (pixels → radians). ``refine`` (default ``settings.refine``):
-    also the refined pose, started from the row's stored one too (:func:`refine_pair`). Raises the API's input
-    errors."""
-    from ..relative_pose import certify_relative_pose, ransac_relative_pose
-
-    import pycolmap
-
-    init = ransac_relative_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
-    stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
-                                                                 pc.stored_pose[1])]
-    return certify_relative_pose(
-        pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-        time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-        max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
-        max_rotation_extent_deg=settings.max_rotation_extent_deg,
-        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
-        refine=settings.refine if refine is None else refine, refine_from=stored)
-
-
-def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:
-    """``cert`` with its refined pose (:func:`certinit.relative_pose.refine_certificate`), started from the row's
-    stored pose too."""
-    import pycolmap
-
-    from ..relative_pose import refine_certificate
-
-    stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
-                                                                 pc.stored_pose[1])]
-    return refine_certificate(cert, pc.rays1, pc.rays2, refine_from=stored)
-
-
-def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
-                 threads: Optional[int]) -> PairResult:
-    """Certify one pair's correspondences; never raises for per-pair problems."""
-    from ..errors import InputError, TooFewCorrespondencesError
-
-    res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
-                     name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
-                     dropped=dict(pc.dropped), focal_px=focal_px, threads=threads, matches=pc.matches)
-    t0 = time.perf_counter()
-    if pc.error is not None:
-        res.status, res.reason = "SKIPPED", pc.error
-        return res
-    need = max(5, int(settings.min_inliers))
-    if pc.num_used < need:
-        res.status = "SKIPPED"
-        res.reason = (f"too few valid correspondences ({pc.num_used} < {need}; "
-                      f"{pc.num_dropped} of {pc.num_input} dropped)")
-        return res
-    try:
-        res.max_error_px = settings.max_error_px
-        # the refinement only where the write policy may write the pose: it costs up to a few tenths of a second
-        # a pair, and AMBIGUOUS pairs (most of a narrow-field project) are never written by default
-        cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
-    except TooFewCorrespondencesError as e:
-        res.status, res.reason = "SKIPPED", str(e)
-        res.seconds = time.perf_counter() - t0
-        return res
-    except InputError as e:
-        res.status, res.reason = "FAILED", f"bad input: {e}"
-        res.seconds = time.perf_counter() - t0
-        return res
-    except Exception as e:  # engine failure: reported per pair, the run goes on
-        res.status, res.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
-        res.seconds = time.perf_counter() - t0
-        return res
-    res.take_certificate(cert)
-    if settings.refine and res.geometry_decision(settings)[0]:
-        cert = refine_pair(cert, pc)
-        res.take_certificate(cert)
-    res.measure_stored_pose(pc)
-    res.seconds = time.perf_counter() - t0
-    return res
-
 
 # --------------------------------------------------------------------------------------
 # many pairs
@@ -478,7 +159,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     if not project.geometries:
         raise PairSelectionError(f"{database}: no verified image pairs (two_view_geometries is empty); run COLMAP's "
                                  "feature matching with geometric verification first (e.g. pycolmap.match_exhaustive)")
-    use_colmaps_own_poses(project, database)
+    dbw.use_colmaps_own_poses(project, database)
     selection = select_pairs(project, min_inliers=settings.min_inliers, pairs=pairs, pairs_file=pairs_file)
     logger.info("%s: %d images, %d two-view geometries; %s", database, len(project.images),
                 len(project.geometries), selection.summary())
