@@ -197,7 +197,7 @@ def angle_between_baselines_deg(Ra: np.ndarray, ta: np.ndarray, Rb: np.ndarray, 
     return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
 
 
-class _Chart:
+class PoseChart:
     """Local coordinates around a pose: x[:3] an angle-axis left perturbation of R, x[3:] a tangent step of the unit
     centre (renormalised)."""
 
@@ -278,10 +278,10 @@ def _left_jacobian(w: np.ndarray) -> np.ndarray:
 def _least_squares(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: np.ndarray,
                    noise: Optional[NoiseModel], plane: bool) -> Tuple[np.ndarray, np.ndarray]:
     """Local minimum of Σ r_i² (``noise`` None) or of the noise model's loss from (R, t), r the :func:`residuals`,
-    by scipy's trust-region least squares over :class:`_Chart` coordinates."""
+    by scipy's trust-region least squares over :class:`PoseChart` coordinates."""
     from scipy.optimize import least_squares
 
-    chart = _Chart(R, t)
+    chart = PoseChart(R, t)
 
     def fun(x: np.ndarray) -> np.ndarray:
         return residuals(*chart.pose(x), rays1, rays2, plane)
@@ -366,14 +366,14 @@ def _polish_on_boundary(rays1: np.ndarray, rays2: np.ndarray, R: np.ndarray, t: 
     start_cost = noise.mean_loss(residuals(R, t, rays1, rays2, plane))
     Rc, tc = R, t
     for w in PENALTY_WEIGHTS:
-        chart = _Chart(Rc, tc)
+        chart = PoseChart(Rc, tc)
 
-        def fun(x: np.ndarray, chart: _Chart = chart, w: float = w) -> np.ndarray:
+        def fun(x: np.ndarray, chart: PoseChart = chart, w: float = w) -> np.ndarray:
             Rx, tx = chart.pose(x)
             over = np.maximum(exact_errors(Rx, tx, r1a, r2a) - level_rad, 0.0)
             return np.concatenate([residuals(Rx, tx, rays1, rays2, plane), math.sqrt(w) * over])
 
-        def jac(x: np.ndarray, chart: _Chart = chart, w: float = w) -> np.ndarray:
+        def jac(x: np.ndarray, chart: PoseChart = chart, w: float = w) -> np.ndarray:
             # the residuals' Jacobian in closed form, the penalty rows' by forward differences (few rows)
             top = chart.sampson_jacobian(x, rays1, rays2)
             base = exact_errors(*chart.pose(x), r1a, r2a)

@@ -83,8 +83,9 @@ def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Opti
 
     try:
         if not no_plots:
-            from certinit.explain.plots import _plt
-            _plt()  # fail early (exit 2) when matplotlib is missing
+            from certinit.explain.plots import NEEDS_MATPLOTLIB
+            from certinit.plotting import pyplot
+            pyplot(NEEDS_MATPLOTLIB)  # fail early (exit 2) when matplotlib is missing
         from certinit.explain import explain_pair, write_outputs
         if images_dir is not None:
             import os

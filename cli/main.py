@@ -505,8 +505,8 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
 
     def go():
         if plots_dir:
-            from certinit.audit.plots import _plt
-            _plt()  # fail early (exit 2) when matplotlib is missing
+            from certinit.plotting import pyplot
+            pyplot()  # fail early (exit 2) when matplotlib is missing
         try:
             with dask_client(scheduler, scheduler_file, scheduler_timeout, verbose) as client:
                 return aud.audit_reconstruction(database, model, pairs=pairs_spec, images=images_spec,

@@ -244,10 +244,10 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
 def test_sampson_jacobian_matches_central_differences_of_the_independent_formula(seed):
     """The refinement's closed-form Jacobian against central differences of this file's own Sampson formula, at a
     chart point away from the origin (the left Jacobian of SO(3) matters there)."""
-    from certinit.refined_pose import _Chart
+    from certinit.refined_pose import PoseChart
     p = perspective_pair(40, noise_px=1.0, seed=200 + seed)
     rng = np.random.default_rng(seed)
-    chart = _Chart(p.R, p.t_unit)
+    chart = PoseChart(p.R, p.t_unit)
     x = rng.normal(scale=0.05, size=5)
     J = chart.sampson_jacobian(x, p.rays1, p.rays2)
     h = 1e-6

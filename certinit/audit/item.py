@@ -18,7 +18,7 @@ from ..certificate import CertificateStatus
 from ..runner.pair import SearchSettings
 from ..relative_pose import certify_relative_pose
 from ..rotations import quat_wxyz_from_matrix
-from .verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
+from .verdicts import (rotation_in_survivor_cube, rotation_difference_deg, camera_pose_errors,
                        camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
 
 logger = logging.getLogger("certinit")
@@ -288,8 +288,8 @@ def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum
     item.optimum_pose = optimum_pose
     item.cubes = int(cert.stats.cubes_tested)
     item.num_survivors = int(len(cert.survivor_half_sides))
-    item.in_survivor_cube = _in_survivor_cube(model_rotation, cert.survivor_centres, cert.survivor_half_sides)
-    item.rotation_to_optimum_deg = _rotation_angle_deg(model_rotation, cert.rotation)
+    item.in_survivor_cube = rotation_in_survivor_cube(model_rotation, cert.survivor_centres, cert.survivor_half_sides)
+    item.rotation_to_optimum_deg = rotation_difference_deg(model_rotation, cert.rotation)
 
 
 def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, rays: np.ndarray,

@@ -40,7 +40,7 @@ def load_model(model_path: str):
         raise ModelError(f"{model_path}: cannot read the model ({why})") from None
 
 
-def _match_model_to_database(rec, project: ColmapProject, model_path: str) -> List[int]:
+def match_model_to_database(rec, project: ColmapProject, model_path: str) -> List[int]:
     """Registered image ids of the model, after checking each one against the database (same id, same name,
     same number of keypoints as the model's points2D). Raises :class:`ModelError` naming the first mismatch."""
     db_names = project.name_to_id
@@ -124,7 +124,7 @@ def parse_images_spec(spec: SelectionSpec) -> Optional[List[str]]:
     return [str(x) for x in spec]
 
 
-def _select_pairs(project: ColmapProject, registered: Sequence[int], spec, min_inliers: int
+def select_audit_pairs(project: ColmapProject, registered: Sequence[int], spec, min_inliers: int
                   ) -> Tuple[List[int], Dict[str, int]]:
     reg = set(registered)
     excluded: Dict[str, int] = {}
@@ -164,7 +164,7 @@ def _select_pairs(project: ColmapProject, registered: Sequence[int], spec, min_i
     return out, excluded
 
 
-def _select_images(project: ColmapProject, registered: Sequence[int], spec) -> List[int]:
+def select_audit_images(project: ColmapProject, registered: Sequence[int], spec) -> List[int]:
     names = parse_images_spec(spec)
     if names is None:
         return list(registered)

@@ -22,22 +22,12 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
+from ..plotting import pyplot
 from .item import PAIR, AuditItem
 from .report import AuditResult, worst_first
 
 #: per-item PNGs written by default (``certinit audit --plots-worst``)
 DEFAULT_PLOTS_WORST = 12
-
-
-def _plt():
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        from ..errors import CertinitError
-        raise CertinitError("plots need matplotlib: pip install 'certinit[plot]'") from e
-    return plt
 
 
 def _safe(name: str) -> str:
@@ -82,7 +72,7 @@ def geodesic_profile(it: AuditItem, num: int = 25, s_max: float = 1.25) -> Optio
 
 def plot_item(it: AuditItem, path: str) -> str:
     """Write the item's PNG to ``path``; returns ``path``."""
-    plt = _plt()
+    plt = pyplot()
     conv, unit = _unit(it)
     pair = it.kind == PAIR and it.certificate is not None
     fig, axes = plt.subplots(1, 3 if pair else 1, figsize=(15 if pair else 6, 4.2), squeeze=False)
@@ -173,7 +163,7 @@ def _log_axis(axis, lo: float, hi: float) -> None:
 
 
 def plot_summary(result: AuditResult, path: str) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     rated: List[Tuple[str, float, float]] = []  # (kind, LB, model error) of the items with a ratio
     for it in result.items:

@@ -58,7 +58,7 @@ from ..colmap import audit_table as audit_store
 from .._version import __version__
 from .item import (BUCKET_NAMES, IMAGE, PAIR,
                    AuditItem, AuditSettings, audit_image, audit_pair, bucket_of)
-from .model import (SelectionSpec, _match_model_to_database, _select_images, _select_pairs,
+from .model import (SelectionSpec, match_model_to_database, select_audit_images, select_audit_pairs,
                     image_observations, load_model)
 from .report import AuditResult
 from ..colmap.reader import (BearingCache, ColmapProject, check_database, image_ids_from_pair_id, pair_correspondences,
@@ -136,9 +136,9 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     rec = load_model(model)
     registered_all = sorted(int(i) for i in rec.reg_image_ids())
     project = read_project(database, check=False, keypoints_for=registered_all)
-    registered = _match_model_to_database(rec, project, model)
-    pair_ids, excluded = _select_pairs(project, registered, pairs, settings.min_inliers)
-    image_ids = _select_images(project, registered, images)
+    registered = match_model_to_database(rec, project, model)
+    pair_ids, excluded = select_audit_pairs(project, registered, pairs, settings.min_inliers)
+    image_ids = select_audit_images(project, registered, images)
     logger.info("%s: %d registered images; auditing %d pair(s) and %d image(s)%s", model, len(registered),
                 len(pair_ids), len(image_ids),
                 "" if not excluded else " (" + ", ".join(f"{v} {k}" for k, v in sorted(excluded.items())) + ")")

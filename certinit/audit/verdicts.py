@@ -15,7 +15,8 @@ import numpy as np
 
 logger = logging.getLogger("certinit")
 
-def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+def rotation_difference_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (degrees) of the rotation ``Ra Rbᵀ`` between ``Ra`` and ``Rb``."""
     c = (np.trace(np.asarray(Ra) @ np.asarray(Rb).T) - 1.0) * 0.5
     return math.degrees(math.acos(max(-1.0, min(1.0, float(c)))))
 
@@ -126,7 +127,7 @@ def camera_rotation_region_verdict(rotation: np.ndarray, points3D: np.ndarray, r
     return None, best
 
 
-def _in_survivor_cube(rotation: np.ndarray, centres: np.ndarray, half_sides: np.ndarray) -> Optional[bool]:
+def rotation_in_survivor_cube(rotation: np.ndarray, centres: np.ndarray, half_sides: np.ndarray) -> Optional[bool]:
     """Whether the angle-axis vector of ``rotation`` lies in one of the cubes (None: no cubes). Angle-axis
     vectors of angle π have two representatives; both are tried."""
     centres = np.asarray(centres, float).reshape(-1, 3)

@@ -519,6 +519,19 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     return n_geo
 
 
+def store_as_degenerate(path: str, pair_ids: Sequence[int]) -> None:
+    """Set the ``two_view_geometries`` config of ``pair_ids`` to DEGENERATE in one transaction, nothing else: on a
+    temporary copy that COLMAP's mappers then read (``reconstruct --drop inconsistent``; no backup, no
+    certificate rows). Never call this while a ``pycolmap.Database`` is open on the file."""
+    con = sqlite3.connect(path)
+    try:
+        with con:
+            con.executemany("UPDATE two_view_geometries SET config = ? WHERE pair_id = ?",
+                            [(DEGENERATE, pid) for pid in pair_ids])
+    finally:
+        con.close()
+
+
 @dataclass
 class RestoreResult:
     """What :func:`restore` did."""

@@ -24,19 +24,13 @@ from typing import Any, List, Tuple
 import numpy as np
 
 from ..errors import CertinitError
+from ..plotting import pyplot
 from .report import DEFAULT_WORST, PairExplanation
 from ..rotations import rotation_log
 
 
-def _plt():
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise CertinitError("explain's plots need matplotlib: pip install 'certinit[plot]' (or pass --no-plots)"
-                            ) from e
-    return plt
+#: the message when matplotlib is missing (``certinit explain`` without ``--no-plots``)
+NEEDS_MATPLOTLIB = "explain's plots need matplotlib: pip install 'certinit[plot]' (or pass --no-plots)"
 
 
 def _save(plt, fig, path: str, title: str) -> str:
@@ -54,7 +48,7 @@ def _title(ex: PairExplanation) -> str:
 
 def plot_phases(ex: PairExplanation, path: str) -> str:
     """Cubes (tested, surviving) and remaining rotation volume (rad³) per phase, log scale."""
-    plt = _plt()
+    plt = pyplot(NEEDS_MATPLOTLIB)
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     d = [p.depth for p in ex.phases]
     tested = [max(p.tested, 0) for p in ex.phases]
@@ -80,7 +74,7 @@ def plot_phases(ex: PairExplanation, path: str) -> str:
 
 def plot_region(ex: PairExplanation, path: str) -> str:
     """Two views of the rotation offsets of the region's sampled boundary (degrees) and its baseline directions."""
-    plt = _plt()
+    plt = pyplot(NEEDS_MATPLOTLIB)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.6))
     reg = ex.region
     ext = ex.rotation_extent_deg if ex.rotation_extent_deg is not None else float("nan")
@@ -136,7 +130,7 @@ def plot_region(ex: PairExplanation, path: str) -> str:
 
 def plot_errors(ex: PairExplanation, path: str) -> str:
     """Sorted exact errors (px) of the used correspondences, with LB, UB, L and τ."""
-    plt = _plt()
+    plt = pyplot(NEEDS_MATPLOTLIB)
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     e = np.array([ex.px(float(v)) for v in ex.errors_rad])
     order = np.argsort(-e)

@@ -235,8 +235,8 @@ class PairExplanation:
                          f"{self.region.max_rotation_deg:.3f}° in rotation and {self.region.max_baseline_deg:.3f}° in "
                          "baseline direction away (achieved poses: inner bounds on the extents)")
         if self.witness_rotation_deg is not None:
-            lines.append(f"witness: {_deg(self.witness_rotation_deg)} in rotation, "
-                         f"{_deg(self.witness_baseline_deg)} in baseline direction away, error "
+            lines.append(f"witness: {fmt_deg(self.witness_rotation_deg)} in rotation, "
+                         f"{fmt_deg(self.witness_baseline_deg)} in baseline direction away, error "
                          f"{fpx(self.witness_cost_rad)}")
         lines.append(f"written by certify with these settings: {'yes' if self.geometry_written_now else 'no'}"
                      + (f" ({self.not_written_reason})" if self.not_written_reason else ""))
@@ -287,7 +287,7 @@ WRITTEN_POSE_WORDS = {
 }
 
 
-def _deg(v: Optional[float]) -> str:
+def fmt_deg(v: Optional[float]) -> str:
     return "n/a" if v is None or not math.isfinite(v) else f"{v:.3f}°"
 
 

@@ -45,7 +45,7 @@ from ..bounds_view import extent_bounded, fmt_extent
 from ..colmap.pairs import read_pair
 from ..colmap.writer import backed_up_configs, stored_certificate
 from ..errors import ExplainError, InputError
-from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
+from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, fmt_deg
 from ..rotations import rotation_exp, rotation_log
 
 logger = logging.getLogger("certinit")
@@ -186,8 +186,8 @@ def _verdict(ex: PairExplanation, settings) -> str:
                 f"worst correspondences under the best pose found are at "
                 + ", ".join(f(w["error_rad"]) for w in worst) + ".")
     if st == "AMBIGUOUS":
-        return (f"a witness pose {_deg(ex.witness_rotation_deg)} away in rotation and "
-                f"{_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
+        return (f"a witness pose {fmt_deg(ex.witness_rotation_deg)} away in rotation and "
+                f"{fmt_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
                 f"{f(ex.witness_cost_rad)} <= L = {settings.region_factor:g} x UB = {f(ex.region_level_rad)} "
                 f"(thresholds {settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°): "
                 f"many poses fit these {n} inliers about equally well (pure rotation, a plane, a narrow field of "

@@ -379,14 +379,7 @@ def _drop_inconsistent(db: str, database_path: str, tmp: str) -> Tuple[str, int]
     ids = sorted(pid for pid, c in certs.items() if c.get("status") == "INCONSISTENT")
     if db == database_path:
         db = _temporary_copy(database_path, tmp)
-    import sqlite3
-    con = sqlite3.connect(db)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)
-    try:
-        with con:
-            con.executemany("UPDATE two_view_geometries SET config = ? WHERE pair_id = ?",
-                            [(dbw.DEGENERATE, pid) for pid in ids])
-    finally:
-        con.close()
+    dbw.store_as_degenerate(db, ids)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)
     logger.info("--drop inconsistent: %d INCONSISTENT pair(s) left out (stored as DEGENERATE on a temporary copy)",
                 len(ids))
     return db, len(ids)
