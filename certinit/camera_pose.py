@@ -15,7 +15,7 @@ from typing import Any, Literal, Optional
 
 import numpy as np
 
-from . import _core
+import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError
 from .inputs import check_rays, check_search_settings

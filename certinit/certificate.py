@@ -7,7 +7,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from . import _core
+import certinit._core as _core
 
 
 class CertificateStatus(enum.Enum):

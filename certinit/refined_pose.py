@@ -33,7 +33,7 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import _core
+import certinit._core as _core
 
 logger = logging.getLogger("certinit")
 

@@ -25,7 +25,7 @@ def relative_pose_error(rotation: np.ndarray, translation: np.ndarray, rays1: np
                         rays2: np.ndarray) -> np.ndarray:
     """Exact per-correspondence L∞ errors (radians) of ``cam2_from_cam1 = (R, t)`` (x2 = R x1 + t, any |t| > 0),
     computed by the engine (``certinit._core.exact_errors`` with the unit camera-2 centre c = −Rᵀt/|t|)."""
-    from .. import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     t = np.asarray(translation, dtype=np.float64)
     n = float(np.linalg.norm(t))
@@ -42,7 +42,7 @@ def camera_pose_errors(rotation: np.ndarray, translation: np.ndarray, points3D: 
     camera has an angle ≥ π/2 (never better than 90°). The engine's exact errors (the same function as the public
     :func:`certinit.camera_pose_errors`, which takes a ``pycolmap.Rigid3d``): one definition, also at a point on
     the camera centre."""
-    from .. import _core
+    import certinit._core as _core
 
     rot = np.ascontiguousarray(rotation, dtype=np.float64)
     centre = -rot.T @ np.asarray(translation, dtype=np.float64)
@@ -57,7 +57,7 @@ def best_error_with_rotation(rotation: np.ndarray, rays1: np.ndarray, rays2: np.
     fixed-rotation witness and the candidate centres ``centres`` (camera-1 frame). Every value is an achieved
     cost (``_core.exact_errors``), so it is an upper bound of the true best error with R; (inf, None) if none.
     The fixed-rotation bisection's own lower end is not used (it is not needed for a sound verdict)."""
-    from .. import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     r1 = np.ascontiguousarray(rays1, np.float64)
     r2 = np.ascontiguousarray(rays2, np.float64)
@@ -88,7 +88,7 @@ def rotation_region_verdict(rotation: np.ndarray, rays1: np.ndarray, rays2: np.n
     τ with this rotation."""
     from scipy.spatial.transform import Rotation
 
-    from .. import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     r1 = np.ascontiguousarray(rays1, np.float64)
     r2 = np.ascontiguousarray(rays2, np.float64)
@@ -110,7 +110,7 @@ def camera_rotation_region_verdict(rotation: np.ndarray, points3D: np.ndarray, r
     no centre reaches τ with this rotation. Otherwise None (undecided)."""
     from scipy.spatial.transform import Rotation
 
-    from .. import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     X = np.ascontiguousarray(points3D, np.float64)
     v = np.ascontiguousarray(rays, np.float64)

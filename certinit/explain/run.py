@@ -86,7 +86,7 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
     inner points of it, so the largest offsets are lower bounds on the true extents. ``centre``: the certified
     unit baseline (camera-2 centre in the camera-1 frame). ``extra_directions`` (K, 3) are bisected first (the
     witness's direction). Angles in radians."""
-    from .. import _core
+    import certinit._core as _core
 
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(directions, 3))

@@ -9,17 +9,18 @@ unless a name ends in ``_deg``; focal lengths are pixels.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Dict, Optional, Tuple, Union
+from typing import Dict, Optional, Tuple, Union
 
 import numpy as np
 
+from ..colmap.pairs import read_pair
 from ..colmap.reader import CONFIG_NAMES
-
-if TYPE_CHECKING:
-    from .pair import CertifySettings
-    from ..relative_pose import RelativePoseCertificate
+from ..colmap.writer import backed_up_configs
+from ..relative_pose import RelativePoseCertificate
+from .pair import CertifySettings, certify_correspondences, pair_focal_px
 
 __all__ = ["PairBearings", "pair_bearings", "certify_pair"]
 
@@ -74,10 +75,6 @@ def pair_bearings(database: Union[str, "os.PathLike[str]"], name1: Union[str, in
     the image with the smaller id). The database is only read. Raises :class:`certinit.CertinitError` (one-line
     message) for an unknown image, the same image twice, a pair without a verified two-view geometry or with fewer
     than 5 valid correspondences, and certinit's database errors for a missing, locked or corrupt file."""
-    from ..colmap.writer import backed_up_configs
-    from ..explain.run import read_pair
-    from .pair import pair_focal_px
-
     database = os.fspath(database)
     project, pc = read_pair(database, name1, name2)
     kp1, kp2 = project.keypoints[pc.image_id1], project.keypoints[pc.image_id2]
@@ -95,8 +92,8 @@ def pair_bearings(database: Union[str, "os.PathLike[str]"], name1: Union[str, in
 
 
 def certify_pair(database: Union[str, "os.PathLike[str]"], name1: Union[str, int], name2: Union[str, int], *,
-                 settings: Optional["CertifySettings"] = None, time_limit_s: Optional[float] = None,
-                 threads: Optional[int] = None) -> "RelativePoseCertificate":
+                 settings: Optional[CertifySettings] = None, time_limit_s: Optional[float] = None,
+                 threads: Optional[int] = None) -> RelativePoseCertificate:
     """The certificate ``certinit certify`` gives one pair, computed in memory; nothing is written.
 
     The same correspondences (:func:`pair_bearings`), the same start, the same τ and region thresholds converted at
@@ -111,11 +108,6 @@ def certify_pair(database: Union[str, "os.PathLike[str]"], name1: Union[str, int
     certify would write), the region's extents in degrees (180 = not bounded). Whether certify would write the
     geometry follows docs/cli.md's policy; ``certinit certify DB --dry-run --pair N1 N2 --json -`` prints that
     decision. Raises as :func:`pair_bearings`."""
-    import dataclasses
-
-    from ..explain.run import read_pair
-    from .pair import CertifySettings, certify_correspondences, pair_focal_px
-
     database = os.fspath(database)
     project, pc = read_pair(database, name1, name2)
     settings = settings if settings is not None else CertifySettings()  # certify's defaults
