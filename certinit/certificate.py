@@ -6,6 +6,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import certinit._core as _core
 
@@ -42,6 +43,12 @@ class CertificateStatus(enum.Enum):
         """A limit (time, cubes, resolution) ended the search: the bounds are valid, the gap may be wider."""
         return self in (CertificateStatus.TIME_LIMIT, CertificateStatus.CUBE_LIMIT, CertificateStatus.RESOLUTION_LIMIT)
 
+    @classmethod
+    def of(cls, name: Optional[str]) -> Optional["CertificateStatus"]:
+        """The status a row stores as ``name`` (its ``status`` column, the member's name), or None for a row
+        without an engine result (:data:`SKIPPED_STATUS`, :data:`FAILED_STATUS`) and for anything else."""
+        return cls.__members__.get(name) if isinstance(name, str) else None
+
 
 #: names of the final statuses (decisions), as stored in the database: OPTIMAL, INCONSISTENT, AMBIGUOUS
 FINAL_STATUS_NAMES = tuple(s.name for s in CertificateStatus if s.is_final)
@@ -49,6 +56,11 @@ FINAL_STATUS_NAMES = tuple(s.name for s in CertificateStatus if s.is_final)
 #: NUMERICAL_ERROR
 ENGINE_STATUS_NAMES = (FINAL_STATUS_NAMES + tuple(s.name for s in CertificateStatus if s.is_limit)
                        + (CertificateStatus.NUMERICAL_ERROR.name,))
+#: the statuses of a row without an engine result (a certificate or audit row, as stored): not certified
+SKIPPED_STATUS = "SKIPPED"
+FAILED_STATUS = "FAILED"
+#: every status a certificate row can hold, as stored, in the reports' order
+ALL_STATUS_NAMES = ENGINE_STATUS_NAMES + (SKIPPED_STATUS, FAILED_STATUS)
 
 
 @dataclass(frozen=True)

@@ -496,6 +496,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     from certinit import audit as aud
+    from certinit.certificate import FAILED_STATUS
 
     settings = aud.AuditSettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit,
                                  min_inliers=min_inliers, region_tol=region_tol)
@@ -531,7 +532,7 @@ def audit(database: Optional[str], database_opt: Optional[str], model: str, pair
         stored = "not stored (--dry-run)" if dry_run else f"{res.rows_written} row(s) stored in certinit_audit"
         text += (f"\n{len(res.items)} item(s) in {res.elapsed_s:.1f} s; {stored}")
         click.echo(text, err=to_stdout)
-    failed = [it for it in res.items if it.status == "FAILED"]
+    failed = [it for it in res.items if it.status == FAILED_STATUS]
     bad = res.exceeding(fail_above) if fail_above is not None else []
     if bad and quiet < 2:
         click.echo(f"certinit: {len(bad)} item(s) above ratio {fail_above:g}: "

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..bounds_view import BoundsInPixels
 from ..camera_pose import certify_camera_pose
-from ..certificate import CertificateStatus
+from ..certificate import FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
 from ..runner.pair import SearchSettings
 from ..relative_pose import certify_relative_pose
 from ..rotations import quat_wxyz_from_matrix
@@ -59,7 +59,7 @@ class AuditItem(BoundsInPixels):
     name1: str
     image_id2: Optional[int] = None  #: pairs only
     name2: Optional[str] = None
-    status: str = "FAILED"  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
+    status: str = FAILED_STATUS  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
     reason: Optional[str] = None
     num_used: int = 0  #: correspondences (pairs) or 2D-3D observations (images) audited
     num_dropped: int = 0
@@ -188,12 +188,12 @@ def bucket_of(item: AuditItem) -> str:
 def _engine_failure(item: AuditItem, e: BaseException, t0: float) -> AuditItem:
     from ..errors import InputError, TooFewCorrespondencesError
     if isinstance(e, TooFewCorrespondencesError):
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = str(e)
     elif isinstance(e, InputError):
-        item.status, item.reason = "FAILED", f"bad input: {e}"
+        item.status, item.reason = FAILED_STATUS, f"bad input: {e}"
     else:
-        item.status, item.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
+        item.status, item.reason = FAILED_STATUS, f"{type(e).__name__}: {e}".splitlines()[0]
     item.seconds = time.perf_counter() - t0
     return item
 
@@ -205,7 +205,7 @@ def _check_consistency(item: AuditItem) -> None:
         logger.error("%s %s: the model's error %.6e rad is below the certified lower bound %.6e rad; "
                      "this is an engine bug, the item is marked FAILED", item.kind, item.label, me, lb)
         item.reason = f"inconsistent: model error {me:.6e} < lower bound {lb:.6e} (engine bug)"
-        item.status = "FAILED"
+        item.status = FAILED_STATUS
 
 
 def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[float],
@@ -220,18 +220,18 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
                      num_dropped=pc.num_dropped, focal_px=focal_px, ratio_floor_rad=settings.gap_abs)
     t0 = time.perf_counter()
     if pc.error is not None:
-        item.status, item.reason = "SKIPPED", pc.error
+        item.status, item.reason = SKIPPED_STATUS, pc.error
         return item
     need = max(5, int(settings.min_inliers))
     if pc.num_used < need:
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = f"too few valid correspondences ({pc.num_used} < {need}; {pc.num_dropped} dropped)"
         return item
     R = np.asarray(model_pose.rotation.matrix(), float)
     t = np.asarray(model_pose.translation, float).copy()
     n = float(np.linalg.norm(t))
     if not (n > 1e-12 and math.isfinite(n)):
-        item.status, item.reason = "FAILED", "the model's two cameras have the same centre (zero baseline)"
+        item.status, item.reason = FAILED_STATUS, "the model's two cameras have the same centre (zero baseline)"
         return item
     item.model_pose = pycolmap.Rigid3d(pycolmap.Rotation3d(R), t / n)
     try:
@@ -281,7 +281,7 @@ def _take_worst_match(item: AuditItem, errors: np.ndarray, matches: np.ndarray) 
 def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum_pose) -> None:
     """Copy a certificate's bounds, status and comparison with the model's rotation onto the item."""
     item.status = cert.status.name
-    if cert.status.name != "OPTIMAL":
+    if cert.status is not CertificateStatus.OPTIMAL:
         item.reason = f"gap not reached ({cert.status.value})"
     item.lower_bound_rad = float(cert.lower_bound_rad)
     item.upper_bound_rad = float(cert.upper_bound_rad)
@@ -303,7 +303,7 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
                      model_pose=cam_from_world, ratio_floor_rad=settings.gap_abs)
     t0 = time.perf_counter()
     if points3D.shape[0] < MIN_CAMERA_POSE_OBSERVATIONS:
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = (f"too few observations of 3-D points ({points3D.shape[0]} < "
                        f"{MIN_CAMERA_POSE_OBSERVATIONS}; {num_dropped} dropped)")
         return item

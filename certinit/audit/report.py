@@ -13,6 +13,7 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..certificate import CertificateStatus
 from ..colmap import audit_table as audit_store
 from .._version import __version__
 from .item import BUCKETS, AuditItem, AuditSettings
@@ -205,7 +206,7 @@ def _worst_match_lines(pairs: Sequence[AuditItem]) -> List[str]:
 def _inconsistent_lines(pairs: Sequence[AuditItem]) -> List[str]:
     """The audited pairs certify proved INCONSISTENT: the audit's certificate is the L-infinity optimum of the same
     inliers (status OPTIMAL when it reached its gap), whose lower bound is then at or above certify's τ."""
-    inc = [it for it in pairs if it.certificate_status == "INCONSISTENT"]
+    inc = [it for it in pairs if CertificateStatus.of(it.certificate_status) is CertificateStatus.INCONSISTENT]
     if not inc:
         return []
     out = [f"{len(inc)} audited pair{'' if len(inc) == 1 else 's'} certify proved INCONSISTENT (no pose fits all "

@@ -54,6 +54,7 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 
 import numpy as np
 
+from ..certificate import FAILED_STATUS
 from ..colmap import audit_table as audit_store
 from .._version import __version__
 from .item import (BUCKET_NAMES, IMAGE, PAIR,
@@ -272,9 +273,9 @@ def _audit_on_cluster(client: Any, prepared, rec, project: ColmapProject, pair_i
         if kind == PAIR:
             i1, i2 = image_ids_from_pair_id(ident)
             return AuditItem(kind=PAIR, item_id=ident, image_id1=i1, name1=rec.images[i1].name, image_id2=i2,
-                             name2=rec.images[i2].name, status="FAILED", reason=why)
+                             name2=rec.images[i2].name, status=FAILED_STATUS, reason=why)
         return AuditItem(kind=IMAGE, item_id=ident, image_id1=ident, name1=rec.images[ident].name,
-                         status="FAILED", reason=why)
+                         status=FAILED_STATUS, reason=why)
 
     total = sum(offset + project.geometries[p].num_inliers for p in pair_ids if p in project.geometries)
     total += sum(offset + int(rec.images[i].num_points3D) for i in image_ids)

@@ -34,7 +34,7 @@ import numpy as np
 
 from .reader import ColmapProject, DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import copy_path, ensure_byte_copy, restore_bytes
-from ..certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
+from ..certificate import CertificateStatus
 from ..rotations import quat_wxyz_from_matrix
 from .access import connect_read, file_uri, is_locked_error, sqlite_error
 
@@ -116,11 +116,6 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
-#: statuses with an engine result (a pose and bounds).
-ENGINE_STATUSES = ENGINE_STATUS_NAMES
-#: engine statuses that are decisions (the others are limits that ended a search).
-FINAL_STATUSES = FINAL_STATUS_NAMES
-ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")
 
 #: TwoViewGeometryConfiguration.CALIBRATED
 CALIBRATED = 2
@@ -306,7 +301,7 @@ def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
     certs, hashes = read_state(path)
     out = {}
     for pid, c in certs.items():
-        if c.get("status") not in ENGINE_STATUSES or c.get("qw") is None:
+        if CertificateStatus.of(c.get("status")) is None or c.get("qw") is None:
             continue
         if (c.get("geometry_written") or c.get("geometry_certified")) and hashes.get(pid) != c.get("geometry_sha1"):
             continue  # COLMAP (or someone) rewrote the row since: the stored certificate is stale

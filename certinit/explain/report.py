@@ -13,6 +13,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from ..certificate import CertificateStatus
 from ..bounds_view import extent_bounded, fmt_extent
 
 #: correspondences listed (and drawn over the images) by default, worst first
@@ -138,7 +139,8 @@ class PairExplanation:
     def pose_words(self) -> str:
         """What the returned pose is: "the certified pose" (OPTIMAL) or "the best pose found" (any other status:
         INCONSISTENT has no certified pose, AMBIGUOUS and a limit no certified optimum)."""
-        return "the certified pose" if self.status == "OPTIMAL" else "the best pose found"
+        optimal = CertificateStatus.of(self.status) is CertificateStatus.OPTIMAL
+        return "the certified pose" if optimal else "the best pose found"
 
     def px(self, angle_rad: Optional[float]) -> Optional[float]:
         """An angle (radians) as pixels on the image plane of focal length ``focal_px``: tan(angle)·f."""

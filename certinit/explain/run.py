@@ -42,6 +42,7 @@ import numpy as np
 
 from ..colmap.reader import (CONFIG_NAMES)
 from ..bounds_view import extent_bounded, fmt_extent
+from ..certificate import CertificateStatus
 from ..colmap.pairs import read_pair
 from ..colmap.writer import backed_up_configs, stored_certificate
 from ..errors import ExplainError, InputError
@@ -178,21 +179,22 @@ def _verdict(ex: PairExplanation, settings) -> str:
     f = lambda a: "n/a" if px(a) is None else f"{px(a):.2f} px"  # noqa: E731
     n = ex.num_used
     st = ex.status
-    if st == "INCONSISTENT":
+    status = CertificateStatus.of(st)
+    if status is CertificateStatus.INCONSISTENT:
         worst = ex.worst(3)
         return (f"proven: no calibrated relative pose fits all {n} correspondences within tau = "
                 f"{f(ex.max_error_rad)} (lower bound {f(ex.lower_bound_rad)} >= tau). Wrong intrinsics, an "
                 f"uncalibrated/planar configuration forced into a calibrated model, mismatches or two motions; the "
                 f"worst correspondences under the best pose found are at "
                 + ", ".join(f(w["error_rad"]) for w in worst) + ".")
-    if st == "AMBIGUOUS":
+    if status is CertificateStatus.AMBIGUOUS:
         return (f"a witness pose {fmt_deg(ex.witness_rotation_deg)} away in rotation and "
                 f"{fmt_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
                 f"{f(ex.witness_cost_rad)} <= L = {settings.region_factor:g} x UB = {f(ex.region_level_rad)} "
                 f"(thresholds {settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°): "
                 f"many poses fit these {n} inliers about equally well (pure rotation, a plane, a narrow field of "
                 "view, few or clustered points), so the minimax pose is not more right than the witness.")
-    if st == "OPTIMAL":
+    if status is CertificateStatus.OPTIMAL:
         s = (f"the certified L-infinity optimum of {n} correspondences: UB {f(ex.upper_bound_rad)}, "
              f"LB {f(ex.lower_bound_rad)} (no pose does better than LB).")
         if extent_bounded(ex.rotation_extent_deg) or extent_bounded(ex.translation_extent_deg):

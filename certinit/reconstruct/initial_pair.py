@@ -15,6 +15,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..certificate import FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
 from ..colmap import writer as dbw
 from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap.reader import (CERTIFIABLE_CONFIGS, BearingCache, PairCorrespondences, ProjectError, check_database,
@@ -153,7 +154,7 @@ def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal
     # refined only where the pose can seed the map (an OPTIMAL candidate): the refinement costs up to a few tenths
     # of a second a pair, and AMBIGUOUS or INCONSISTENT candidates are rejected anyway
     cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
-    if settings.refine and cert.status.name == "OPTIMAL":
+    if settings.refine and cert.status is CertificateStatus.OPTIMAL:
         cert = refine_pair(cert, pc)
     return cert
 
@@ -170,15 +171,17 @@ def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: 
 
 def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
     why = []
+    status = CertificateStatus.of(c.status)
     if c.num_inliers < th["min_inliers"]:
         why.append(f"too few inliers ({c.num_inliers} < {th['min_inliers']:g})")
-    if c.status in ("AMBIGUOUS", "INCONSISTENT") or c.ambiguous:
-        why.append("ambiguous: a pose far from the certified one fits as well" if c.status != "INCONSISTENT"
-                   else "inconsistent: no calibrated pose fits its inliers within τ")
+    if status in (CertificateStatus.AMBIGUOUS, CertificateStatus.INCONSISTENT) or c.ambiguous:
+        why.append("inconsistent: no calibrated pose fits its inliers within τ"
+                   if status is CertificateStatus.INCONSISTENT
+                   else "ambiguous: a pose far from the certified one fits as well")
     if c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
     else:
-        if c.status != "OPTIMAL" and th["require_optimal"]:
+        if status is not CertificateStatus.OPTIMAL and th["require_optimal"]:
             why.append(f"gap not reached ({c.status})")
         ub = c.upper_bound_px
         if ub is not None and ub > th["max_upper_bound_px"]:
@@ -289,7 +292,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
                           focal_px=pair_focal_px(project, pc.image_id1, pc.image_id2))
         cands.append(c)
         if pc.error is not None:
-            c.status = "SKIPPED"
+            c.status = SKIPPED_STATUS
             continue
         s = stored.get(pid)
         if s is not None:
@@ -314,7 +317,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             try:
                 cert = _certify_in_memory(pc, settings, c.focal_px, 1 if workers > 1 else None)
             except Exception as e:  # per-pair failure: the candidate is rejected with the reason
-                c.status = "FAILED"
+                c.status = FAILED_STATUS
                 logger.warning("pair %s %s: certification failed: %s", c.name1, c.name2, e)
                 return
             c.seconds = time.perf_counter() - ts

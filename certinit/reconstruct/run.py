@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Set, Tuple
 
+from ..certificate import CertificateStatus
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
 from .initial_pair import (InitialPairChoice, NoInitialPairError,
@@ -217,7 +218,7 @@ def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     written = {pid for pid, c in certs.items() if (c.get("geometry_written") or c.get("geometry_certified"))
                and c.get("written_pose") != "demoted"  # a demoted row (certify --demote) is certified by no one
                and c.get("geometry_sha1")
-               and hashes.get(pid) == c.get("geometry_sha1") and c.get("status") in dbw.ENGINE_STATUSES}
+               and hashes.get(pid) == c.get("geometry_sha1") and CertificateStatus.of(c.get("status")) is not None}
     n = with_pose = 0
     cert_ids = []
     others: Dict[str, int] = {}
@@ -376,7 +377,8 @@ def _drop_inconsistent(db: str, database_path: str, tmp: str) -> Tuple[str, int]
     certs = dbw.current_certificates(database_path)  # the user's verdicts (a colmap-geometries copy has none)
     if db != database_path:
         certs.update(dbw.current_certificates(db))  # and those certified on the copy
-    ids = sorted(pid for pid, c in certs.items() if c.get("status") == "INCONSISTENT")
+    ids = sorted(pid for pid, c in certs.items()
+                 if CertificateStatus.of(c.get("status")) is CertificateStatus.INCONSISTENT)
     if db == database_path:
         db = _temporary_copy(database_path, tmp)
     dbw.store_as_degenerate(db, ids)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)

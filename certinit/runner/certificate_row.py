@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Dict, Optional
 
 import numpy as np
 
+from ..certificate import CertificateStatus
 from ..colmap import writer as dbw
 from .._version import __version__
 from ..refined_pose import PoseCost
@@ -53,11 +54,11 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         max_error_px=r.max_error_px, region_level_rad=r.region_level_rad,
         rotation_extent_deg=r.rotation_extent_deg, translation_extent_deg=r.translation_extent_deg,
         region_pinned=int(r.region_pinned) if r.region_level_rad is not None else None,
-        ambiguous=int(r.ambiguous) if r.status in dbw.ENGINE_STATUSES else None,
+        ambiguous=int(r.ambiguous) if r.certificate_status is not None else None,
         witness_cost_rad=r.witness_cost_rad)
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
-    if r.status in dbw.ENGINE_STATUSES and R is not None and t is not None:
+    if r.certificate_status is not None and R is not None and t is not None:
         q = quat_wxyz_from_matrix(R)
         cert.update(qw=q[0], qx=q[1], qy=q[2], qz=q[3], tx=t[0], ty=t[1], tz=t[2])
         if r.witness_rotation is not None and r.witness_translation is not None:
@@ -65,7 +66,7 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         cert.update(_pose_columns(r))
-        if settings.demote == DEMOTE_INCONSISTENT and r.status == "INCONSISTENT":
+        if settings.demote == DEMOTE_INCONSISTENT and r.certificate_status is CertificateStatus.INCONSISTENT:
             # COLMAP's row as it is, its config DEGENERATE: COLMAP's mappers leave the pair out; restore undoes it
             r.written_pose = DEMOTED
             cert.update(written_pose=DEMOTED, geometry_certified=0,

@@ -11,6 +11,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
+from ..certificate import FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
 from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, PairCorrespondences
@@ -117,16 +118,22 @@ class PairResult(BoundsInPixels):
     refine_seconds: float = 0.0  # of ``seconds``: the refinement's part
 
     @property
+    def certificate_status(self) -> Optional[CertificateStatus]:
+        """``status`` as the enum; None for a pair without an engine result (SKIPPED, FAILED)."""
+        return CertificateStatus.of(self.status)
+
+    @property
     def group(self) -> str:
-        if self.status == "OPTIMAL":
+        st = self.certificate_status
+        if st is CertificateStatus.OPTIMAL:
             return CERTIFIED
-        if self.status == "AMBIGUOUS":
+        if st is CertificateStatus.AMBIGUOUS:
             return AMBIGUOUS
-        if self.status == "INCONSISTENT":
+        if st is CertificateStatus.INCONSISTENT:
             return INCONSISTENT
-        if self.status in dbw.ENGINE_STATUSES:
+        if st is not None:
             return GAP_NOT_REACHED
-        return SKIPPED if self.status == "SKIPPED" else FAILED
+        return SKIPPED if self.status == SKIPPED_STATUS else FAILED
 
     def take_certificate(self, cert: Any) -> None:
         """Fill the engine's fields from a :class:`certinit.RelativePoseCertificate` (status, reason when not
@@ -158,24 +165,25 @@ class PairResult(BoundsInPixels):
     def geometry_decision(self, settings: "CertifySettings") -> Tuple[bool, Optional[str]]:
         """(write a CALIBRATED geometry?, why not / what was written). Default policy: only an OPTIMAL pair
         whose UB is within τ and whose certified region lies inside both thresholds (docs/database.md)."""
-        if self.status not in dbw.ENGINE_STATUSES or self.rotation is None:
+        st = self.certificate_status
+        if st is None or self.rotation is None:
             return False, self.reason
-        if self.status == "NUMERICAL_ERROR":
+        if st is CertificateStatus.NUMERICAL_ERROR:
             # The pose's exact error is not a number: nothing is certified, not even under --write all.
             return False, "numerical error: the returned pose's exact error is not a number"
         if settings.write == WRITE_ALL:
             return True, self.reason
         px = self.px
-        if self.status == "INCONSISTENT":
+        if st is CertificateStatus.INCONSISTENT:
             return False, (f"inconsistent: no pose fits all {self.num_used} correspondences within "
                            f"{settings.max_error_px:g} px (LB {_fmt_px(px(self.lower_bound_rad))})")
-        if self.status == "AMBIGUOUS" or self.ambiguous:
+        if st is CertificateStatus.AMBIGUOUS or self.ambiguous:
             wc = px(self.witness_cost_rad) if self.witness_cost_rad is not None else None
             fits = f"{_fmt_px(wc)} ≤ L = " if wc is not None and math.isfinite(wc) else "within L = "
             return False, (f"ambiguous: a pose {_fmt_deg(self.witness_rotation_deg)} / "
                            f"{_fmt_deg(self.witness_translation_deg)} away (rotation / baseline direction) fits "
                            f"at {fits}{_fmt_px(px(self.region_level_rad))} ({settings.region_factor:g}×UB)")
-        if self.status != "OPTIMAL":
+        if st is not CertificateStatus.OPTIMAL:
             return False, self.reason
         ub_px = px(self.upper_bound_rad)  # set for every engine result (certify_pair always has a focal length)
         if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
@@ -288,15 +296,15 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
     from ..errors import InputError, TooFewCorrespondencesError
 
     res = PairResult(pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2, name1=pc.name1,
-                     name2=pc.name2, status="FAILED", num_input=pc.num_input, num_used=pc.num_used,
+                     name2=pc.name2, status=FAILED_STATUS, num_input=pc.num_input, num_used=pc.num_used,
                      dropped=dict(pc.dropped), focal_px=focal_px, threads=threads, matches=pc.matches)
     t0 = time.perf_counter()
     if pc.error is not None:
-        res.status, res.reason = "SKIPPED", pc.error
+        res.status, res.reason = SKIPPED_STATUS, pc.error
         return res
     need = max(5, int(settings.min_inliers))
     if pc.num_used < need:
-        res.status = "SKIPPED"
+        res.status = SKIPPED_STATUS
         res.reason = (f"too few valid correspondences ({pc.num_used} < {need}; "
                       f"{pc.num_dropped} of {pc.num_input} dropped)")
         return res
@@ -306,15 +314,15 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         # a pair, and AMBIGUOUS pairs (most of a narrow-field project) are never written by default
         cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
     except TooFewCorrespondencesError as e:
-        res.status, res.reason = "SKIPPED", str(e)
+        res.status, res.reason = SKIPPED_STATUS, str(e)
         res.seconds = time.perf_counter() - t0
         return res
     except InputError as e:
-        res.status, res.reason = "FAILED", f"bad input: {e}"
+        res.status, res.reason = FAILED_STATUS, f"bad input: {e}"
         res.seconds = time.perf_counter() - t0
         return res
     except Exception as e:  # engine failure: reported per pair, the run goes on
-        res.status, res.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
+        res.status, res.reason = FAILED_STATUS, f"{type(e).__name__}: {e}".splitlines()[0]
         res.seconds = time.perf_counter() - t0
         return res
     res.take_certificate(cert)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Deque, Dict, List, Optional, Sequence
 
 
+from ..certificate import FAILED_STATUS
 from ..colmap import writer as dbw
 from ..colmap.reader import (BearingCache, PairSelectionError, check_database,
                              pair_correspondences, read_project)
@@ -171,7 +172,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         c = certs.get(pid)
         # A FAILED pair is always retried: its failure may not come back (a killed worker, memory, an error fixed
         # since); SKIPPED ones are decided by the input alone.
-        if c is not None and not overwrite and c.get("settings") == key and c.get("status") != "FAILED":
+        if c is not None and not overwrite and c.get("settings") == key and c.get("status") != FAILED_STATUS:
             kept_sha = c.get("geometry_written") or c.get("geometry_certified")
             expect = c.get("geometry_sha1") if kept_sha else c.get("input_sha1")
             if expect is not None and hashes.get(pid) == expect:
@@ -254,7 +255,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
         def killed(pid: int, why: str) -> PairResult:
             i1, i2 = project.geometries[pid].image_id1, project.geometries[pid].image_id2
             return PairResult(pair_id=pid, image_id1=i1, image_id2=i2, name1=project.images[i1].name,
-                              name2=project.images[i2].name, status="FAILED", reason=why)
+                              name2=project.images[i2].name, status=FAILED_STATUS, reason=why)
 
         run_jobs_on_client(client, jobs(), handle=lambda _pid, r: handle(r), flush=flush, on_interrupt=on_interrupt,
                            cost=lambda pid: PAIR_COST_OFFSET + sizes.pop(pid, 0),

@@ -10,7 +10,8 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from ..bounds_view import NOT_BOUNDED, extent_bounded, fmt_extent
-from ..colmap.writer import ALL_STATUSES, CERT_COLUMN_NAMES, read_certificates
+from ..certificate import ALL_STATUS_NAMES, FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
+from ..colmap.writer import CERT_COLUMN_NAMES, read_certificates
 
 PERCENTILES = (0, 50, 90, 99, 100)
 
@@ -28,25 +29,25 @@ def _dist(values: Sequence[Optional[float]]) -> Optional[Dict[str, float]]:
 
 #: statuses whose lower bound is not a convergence bound: AMBIGUOUS stops at its witness (LB 0 says nothing), the
 #: lower bound of an INCONSISTENT pair is τ itself; their gaps are left out of the distributions
-NO_GAP_STATUSES = ("AMBIGUOUS", "INCONSISTENT")
+NO_GAP_STATUSES = (CertificateStatus.AMBIGUOUS.name, CertificateStatus.INCONSISTENT.name)
 
 #: what a status means for the pair's row, in one phrase (the text report's section headers)
-STATUS_WORDS = {
-    "OPTIMAL": "the certified L∞ optimum",
-    "AMBIGUOUS": "a witness pose far from the best one fits as well (not written with the default --write pinned); "
-                 "the search stopped there (its lower bound, 0, says nothing)",
-    "INCONSISTENT": "proven: no pose fits every inlier within τ (their lower bound is τ; not written with the default "
-                    "--write pinned)",
-    "TIME_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the default "
-                  "--write pinned)",
-    "CUBE_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the default "
-                  "--write pinned)",
-    "RESOLUTION_LIMIT": "a limit ended the search before a decision; the bounds are valid (not written with the "
-                        "default --write pinned)",
-    "NUMERICAL_ERROR": "the pose's exact error is not a number: nothing certified, never written",
-    "SKIPPED": "not certified (too few valid correspondences, or the input)",
-    "FAILED": "not certified: an error (run certify again: a failed pair is always retried)",
-}
+STATUS_WORDS = {s.name: words for s, words in (
+    (CertificateStatus.OPTIMAL, "the certified L∞ optimum"),
+    (CertificateStatus.AMBIGUOUS, "a witness pose far from the best one fits as well (not written with the default "
+                                  "--write pinned); the search stopped there (its lower bound, 0, says nothing)"),
+    (CertificateStatus.INCONSISTENT, "proven: no pose fits every inlier within τ (their lower bound is τ; not written "
+                                     "with the default --write pinned)"),
+    (CertificateStatus.TIME_LIMIT, "a limit ended the search before a decision; the bounds are valid (not written with "
+                                   "the default --write pinned)"),
+    (CertificateStatus.CUBE_LIMIT, "a limit ended the search before a decision; the bounds are valid (not written with "
+                                   "the default --write pinned)"),
+    (CertificateStatus.RESOLUTION_LIMIT, "a limit ended the search before a decision; the bounds are valid (not "
+                                         "written with the default --write pinned)"),
+    (CertificateStatus.NUMERICAL_ERROR, "the pose's exact error is not a number: nothing certified, never written"),
+)}
+STATUS_WORDS[SKIPPED_STATUS] = "not certified (too few valid correspondences, or the input)"
+STATUS_WORDS[FAILED_STATUS] = "not certified: an error (run certify again: a failed pair is always retried)"
 
 #: the ``row`` of a per-pair record: what the pair's two_view_geometries row holds (or would hold, dry run)
 ROW_WORDS = {
@@ -106,7 +107,7 @@ def _status_distributions(members: List[Dict[str, Any]], status: str) -> Dict[st
         d["gap_px"] = _dist([r.get("gap_px") for r in members])
         d["relative_gap"] = _dist([(r["gap_rad"] / r["upper_bound_rad"]) if r.get("upper_bound_rad") else None
                                    for r in members if r.get("gap_rad") is not None])
-    if status == "AMBIGUOUS":
+    if CertificateStatus.of(status) is CertificateStatus.AMBIGUOUS:
         d["witness_cost_over_ub"] = _dist([_witness_ratio(r) for r in members])
     # extents only where they are bounds (an AMBIGUOUS region is not bounded: 180° would be no number at all)
     d["rotation_extent_deg"] = _dist([v for v in (r.get("rotation_extent_deg") for r in members)
@@ -144,7 +145,7 @@ def _why_class(r: Dict[str, Any]) -> str:
 def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
     """Counts by status, per-status distributions (px, rad, extents), the worst pairs of each status and every
     pair's account (``pairs``: :func:`pair_record`)."""
-    by_status = {s: 0 for s in ALL_STATUSES}
+    by_status = {s: 0 for s in ALL_STATUS_NAMES}
     for r in rows:
         by_status[r["status"]] = by_status.get(r["status"], 0) + 1
     eng = [r for r in rows if r.get("upper_bound_rad") is not None]
@@ -154,22 +155,24 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
     # written OPTIMAL geometries only: under --write all other statuses are written too, and they are listed in
     # their own sections already (this list must not repeat the INCONSISTENT one)
-    written = [r for r in eng if r.get("geometry_written") and r["status"] == "OPTIMAL"]
+    written = [r for r in eng
+               if r.get("geometry_written") and CertificateStatus.of(r["status"]) is CertificateStatus.OPTIMAL]
     worst_written = sorted(written, key=lambda r: -r["upper_bound_px"])[:worst]
-    not_ok = [r for r in rows if r["status"] != "OPTIMAL"]
+    not_ok = [r for r in rows if CertificateStatus.of(r["status"]) is not CertificateStatus.OPTIMAL]
     # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
     # best against the returned pose (witness cost / UB, smallest first; the CLI stops at the first witness, so
     # the region is not bounded). INCONSISTENT: the best pose found farthest above τ (the lower bound of an
     # INCONSISTENT pair is τ itself). OPTIMAL: the widest region.
     badness = {
-        "OPTIMAL": lambda r: -max(r.get("rotation_extent_deg") or 0.0, (r.get("translation_extent_deg") or 0.0) / 5),
-        "AMBIGUOUS": _witness_ratio,
-        "INCONSISTENT": lambda r: -(r.get("upper_bound_px") or 0.0),
+        CertificateStatus.OPTIMAL.name: lambda r: -max(r.get("rotation_extent_deg") or 0.0,
+                                                       (r.get("translation_extent_deg") or 0.0) / 5),
+        CertificateStatus.AMBIGUOUS.name: _witness_ratio,
+        CertificateStatus.INCONSISTENT.name: lambda r: -(r.get("upper_bound_px") or 0.0),
     }
     worst_by_status: Dict[str, List[Dict[str, Any]]] = {}
     distributions: Dict[str, Dict[str, Any]] = {}
     rows_by_status: Dict[str, Dict[str, int]] = {}
-    for st in [s for s in ALL_STATUSES if by_status.get(s)] + sorted(set(by_status) - set(ALL_STATUSES)):
+    for st in [s for s in ALL_STATUS_NAMES if by_status.get(s)] + sorted(set(by_status) - set(ALL_STATUS_NAMES)):
         members = [r for r in rows if r["status"] == st]
         if not members:
             continue
@@ -252,8 +255,9 @@ _DIST_ROWS = (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
               ("translation_extent_deg", "base. extent[deg]", 1, "{:11.3f}"),
               ("seconds", "seconds", 1, "{:11.3f}"))
 
-_WORST_BY = {"OPTIMAL": "by region (widest first)", "AMBIGUOUS": "by witness cost / UB (smallest first)",
-             "INCONSISTENT": "by upper bound"}
+_WORST_BY = {CertificateStatus.OPTIMAL.name: "by region (widest first)",
+             CertificateStatus.AMBIGUOUS.name: "by witness cost / UB (smallest first)",
+             CertificateStatus.INCONSISTENT.name: "by upper bound"}
 
 
 def _pair_line(r: Dict[str, Any]) -> str:
@@ -263,7 +267,7 @@ def _pair_line(r: Dict[str, Any]) -> str:
         ext = (f", region {NOT_BOUNDED}" if not (extent_bounded(ro) or extent_bounded(tr))
                else f", region {fmt_extent(ro)} / {fmt_extent(tr)}")
     head = f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])}"
-    if r["status"] not in NO_GAP_STATUSES or r["status"] == "INCONSISTENT":
+    if r["status"] not in NO_GAP_STATUSES or CertificateStatus.of(r["status"]) is CertificateStatus.INCONSISTENT:
         head += f" LB {_px(r['lower_bound_px'])}"
     tail = _why_class(r)
     if not r.get("geometry_written") and r.get("reason"):
@@ -280,11 +284,12 @@ def format_text(s: Dict[str, Any]) -> str:
              + (f" ({s['demoted']} of them demoted to DEGENERATE)" if s.get("demoted") else "")
              + f"; {s['correspondences_used']} correspondences used, "
              f"{s['correspondences_dropped']} dropped"]
-    lines.append("by status: " + ", ".join(f"{k} {v}" for k, v in s["by_status"].items() if v or k == "OPTIMAL"))
+    lines.append("by status: " + ", ".join(f"{k} {v}" for k, v in s["by_status"].items()
+                                           if v or CertificateStatus.of(k) is CertificateStatus.OPTIMAL))
     hdr = "  " + " " * 17 + " ".join(f"{k:>11}" for k in ("min", "median", "p90", "p99", "max"))
     for st, n in s["by_status"].items():
         if not n:
-            if st == "OPTIMAL":
+            if CertificateStatus.of(st) is CertificateStatus.OPTIMAL:
                 lines += ["", "OPTIMAL (0): no pair certified optimal"]
             continue
         rows_here = s.get("rows_by_status", {}).get(st, {})
@@ -302,7 +307,7 @@ def format_text(s: Dict[str, Any]) -> str:
                 left = n - v["count"] if name.endswith("extent_deg") else 0
                 lines.append(f"  {label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES)
                              + (f"  ({left} not bounded, left out)" if left > 0 else ""))
-        if st == "AMBIGUOUS":
+        if CertificateStatus.of(st) is CertificateStatus.AMBIGUOUS:
             lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0; an extent, where "
                          "bounded, bounds what the search had not excluded when it stopped)")
         members = s.get("worst_by_status", {}).get(st, [])
