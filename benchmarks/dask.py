@@ -10,7 +10,7 @@ On a generated project (sample_data/make_sample.py, 64 images = 2016 verified pa
   runner does, their sequential round trip, and tasks that carry the bearings of N pairs but do no work;
 * the bearing payload of a pair (pickled job) and of its result, in bytes;
 * the client's own work per pair: reading the correspondences and computing bearings, and writing results
-  (``database_writer.write_batch`` in batches of 32) — the serial part every cluster run shares.
+  (``certinit.colmap.writer.write_batch`` in batches of 32) — the serial part every cluster run shares.
 
 Usage:  python benchmarks/dask.py [--images 64] [--points 30] [--gap 0.05] [--workers 1,2] [--json FILE]
 """

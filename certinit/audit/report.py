@@ -14,7 +14,7 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..certificate import CertificateStatus
-from ..colmap import audit_table as audit_store
+from ..colmap import audit_table
 from .._version import __version__
 from .item import BUCKETS, AuditItem, AuditSettings
 
@@ -129,13 +129,13 @@ def to_json(summary: Dict[str, Any]) -> str:
 def write_csv(result: AuditResult, fh) -> None:
     """Every item with every ``certinit_audit`` column (header first)."""
     w = csv.writer(fh)
-    w.writerow(audit_store.AUDIT_COLUMN_NAMES)
+    w.writerow(audit_table.AUDIT_COLUMN_NAMES)
     key, version = result.settings.key(), __version__
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     for it in result.items:
         r = it.row(os.path.abspath(result.model), key, version)
         r.setdefault("created_at", now)  # the stored rows get theirs when written
-        w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_store.AUDIT_COLUMN_NAMES])
+        w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_table.AUDIT_COLUMN_NAMES])
 
 
 def _fmt(v: Optional[float], fmt: str, none: str = "-") -> str:

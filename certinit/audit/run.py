@@ -32,11 +32,12 @@ too (``in_survivor_cube``), but a certificate that reached its gap has none: it 
 ``UB − gap`` and so does not localise the near-optimal rotations; this is why the verdict does not rely on them.
 **Images** get the same verdict over camera centres (:func:`camera_rotation_region_verdict`).
 
-**Modules.** This module is the runner (:func:`audit_reconstruction`, :class:`AuditProgress`) and re-exports the
-audit's public names from the modules that own them: :mod:`certinit.audit.item` (settings, the per-item record and
-the per-item work), :mod:`certinit.audit.verdicts` (exact errors, region verdicts), :mod:`certinit.audit.model`
-(model loading and checks, pair and image selection), :mod:`certinit.audit.report` (the result, summary, table,
-JSON, CSV), :mod:`certinit.colmap.audit_table` (the ``certinit_audit`` table), :mod:`certinit.audit.plots`.
+**Modules.** This module is the runner (:func:`audit_reconstruction`, :class:`AuditProgress`); :mod:`certinit.audit`
+re-exports the audit's public names from the modules that own them: :mod:`certinit.audit.item` (settings, the
+per-item record and the per-item work), :mod:`certinit.audit.verdicts` (exact errors, region verdicts),
+:mod:`certinit.audit.model` (model loading and checks, pair and image selection), :mod:`certinit.audit.report` (the
+result, summary, table, JSON, CSV), :mod:`certinit.audit.plots`; the ``certinit_audit`` table is
+:mod:`certinit.colmap.audit_table`'s.
 
 Logging goes to the ``certinit`` logger only (nothing here prints).
 """
@@ -55,7 +56,7 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 import numpy as np
 
 from ..certificate import FAILED_STATUS
-from ..colmap import audit_table as audit_store
+from ..colmap import audit_table
 from .._version import __version__
 from .item import (BUCKET_NAMES, IMAGE, PAIR,
                    AuditItem, AuditSettings, audit_image, audit_pair, bucket_of)
@@ -195,7 +196,7 @@ def audit_reconstruction(database: str, model: str, *, pairs: SelectionSpec = No
     def flush() -> None:
         nonlocal written, pending, last_flush
         if pending and store:
-            written += audit_store.write_audit_rows(database, pending, timeout_s=lock_timeout_s)
+            written += audit_table.write_audit_rows(database, pending, timeout_s=lock_timeout_s)
         pending = []
         last_flush = time.perf_counter()
 

@@ -211,7 +211,7 @@ def read_project(path: str, *, keypoints_for: Optional[Iterable[int]] = None,
     if check:
         check_database(path, for_writing=False)
     # pycolmap reads a snapshot: its open would switch the user's file to WAL, change its header, and fail on a
-    # read-only file (certinit/db_access.py)
+    # read-only file (certinit/colmap/access.py)
     with pycolmap_snapshot(path, extra_tables=("matches",) if raw_matches else ()) as snap, \
             pycolmap.Database.open(snap) as db:
         cameras = {c.camera_id: c for c in db.read_all_cameras()}

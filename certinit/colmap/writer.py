@@ -41,7 +41,7 @@ from .access import connect_read, file_uri, is_locked_error, sqlite_error
 logger = logging.getLogger("certinit")
 
 CERT_TABLE = "certinit_certificates"
-# Written by `certinit audit` (certinit/audit_store.py); named here so that restore can drop it.
+# Written by `certinit audit` (certinit/colmap/audit_table.py); named here so that restore can drop it.
 AUDIT_TABLE = "certinit_audit"
 BACKUP_TABLE = "certinit_backup"
 
@@ -458,7 +458,7 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     if not writes:
         return 0
     n_geo = 0
-    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/byte_copy.py)
+    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/colmap/byte_copy.py)
     with write_transaction(path, timeout_s, "write") as con:
         _create_tables(con)
         tvg_cols = _tvg_columns(con)

@@ -1,6 +1,6 @@
 """The record of ``certinit explain`` (:class:`PairExplanation`: verdict, phases, region sample, error profile) and
 its two renderings, ``verdict.txt`` (:meth:`PairExplanation.text`) and ``explain.json``
-(:meth:`PairExplanation.to_json`). :mod:`certinit.explain` fills it, :mod:`certinit.explain.plots` draws it; both
+(:meth:`PairExplanation.to_json`). :mod:`certinit.explain.run` fills it, :mod:`certinit.explain.plots` draws it; both
 import it from here (and :mod:`certinit.explain` re-exports its names). Angles are radians unless ``_deg``/``_px``.
 """
 

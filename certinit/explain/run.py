@@ -22,7 +22,7 @@ What is explained (:class:`PairExplanation`, ``explain.json`` and ``verdict.txt`
 
 Plots (``phases.png``, ``region.png``, ``errors.png``, and with images ``epipolar.png``) are drawn by
 :mod:`certinit.explain.plots`, which imports matplotlib / OpenCV only inside its functions. The record and its text
-and JSON are :mod:`certinit.explain.report`'s (its names are re-exported here).
+and JSON are :mod:`certinit.explain.report`'s (:mod:`certinit.explain` re-exports its names).
 
 Frames: ``cam2_from_cam1`` maps camera-1 coordinates to camera-2 coordinates, x2 = R x1 + t, |t| = 1; camera 1
 is the pair's first image in COLMAP's stored order (image_id1 < image_id2), whatever order the user wrote.

@@ -28,9 +28,10 @@ Frames and units
   deepest search phase that still had live cubes (see :func:`certificate_rotation_region`).
   Certificates stored in the database do not keep the region, so the criterion is skipped for them.
 
-Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`) and re-exports the hook's
-public names from :mod:`certinit.reconstruct.initial_pair` (candidates, ranking, :func:`choose_initial_pair`) and
-:mod:`certinit.reconstruct.pair_geometry` (triangulation angles, rotation region, pose comparison).
+Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`); the hook's candidates,
+ranking and :func:`choose_initial_pair` are :mod:`certinit.reconstruct.initial_pair`'s, the triangulation angles,
+rotation region and pose comparison :mod:`certinit.reconstruct.pair_geometry`'s; :mod:`certinit.reconstruct`
+re-exports the public names of all three.
 
 Logging goes to the ``certinit`` logger only; nothing here configures handlers.
 """
@@ -48,9 +49,8 @@ from typing import Any, Dict, List, Optional, Set, Tuple
 from ..certificate import CertificateStatus
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
-from .initial_pair import (InitialPairChoice, NoInitialPairError,
-                           choose_initial_pair)
-from .pair_geometry import (pose_difference_deg, relative_pose_in_model)
+from .initial_pair import InitialPairChoice, NoInitialPairError, choose_initial_pair
+from .pair_geometry import pose_difference_deg, relative_pose_in_model
 from ..colmap.pairs import resolve_image, select_pairs
 from ..runner.pair import CertifySettings
 from ..runner.project import certify_project
