@@ -19,7 +19,6 @@ from ..refined_pose import RefinedPose
 from ..written_pose import StoredPoseCheck, WriteChoice, check_stored
 from ..written_pose import choose as choose_written_pose
 
-
 #: status groups used for counts and exit codes
 CERTIFIED = "certified"
 AMBIGUOUS = "ambiguous"
@@ -31,7 +30,6 @@ GROUPS = (CERTIFIED, AMBIGUOUS, INCONSISTENT, GAP_NOT_REACHED, FAILED, SKIPPED)
 #: --write choices: only pinned-down optimal poses (default), or every engine result (the old behaviour)
 WRITE_PINNED = "pinned"
 WRITE_ALL = "all"
-
 
 
 @dataclass(frozen=True)
@@ -241,8 +239,6 @@ def _fmt_deg(v: Optional[float]) -> str:
 def _fmt_bound(v: Optional[float]) -> str:
     """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
     return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
-
-
 
 
 # --------------------------------------------------------------------------------------

@@ -30,11 +30,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Deque, Dict, List, Optional, Sequence
 
-
 from ..certificate import FAILED_STATUS
 from ..colmap import writer as dbw
-from ..colmap.reader import (BearingCache, PairSelectionError, check_database,
-                             pair_correspondences, read_project)
+from ..colmap.reader import BearingCache, PairSelectionError, check_database, pair_correspondences, read_project
 from ..colmap.pairs import PairSelection, PairSpec, select_pairs
 from .pool import RATE_WINDOW, eta_seconds, run_jobs
 from .certificate_row import to_write
@@ -122,7 +120,6 @@ class ProjectResult:
                 f"{c[CERTIFIED]}, ambiguous {c[AMBIGUOUS]}, inconsistent {c[INCONSISTENT]}, at a limit "
                 f"{c[GAP_NOT_REACHED]}, failed {c[FAILED]}, skipped {c[SKIPPED]}; {len(self.already_done)} already "
                 f"done; {wrote}; {self.elapsed_s:.1f} s" + ("; interrupted" if self.interrupted else "") + ")")
-
 
 
 # --------------------------------------------------------------------------------------
