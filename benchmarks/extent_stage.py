@@ -30,7 +30,7 @@ SHARED = ROOT.parent / "shared"
 
 
 def run(db: str, extents: bool, time_limit: float) -> dict:
-    from certinit.project import CertifySettings, certify_project
+    from certinit import CertifySettings, certify_project
 
     settings = CertifySettings(time_limit_s=time_limit, bound_extents=extents, refine=False)
     t0 = time.perf_counter()

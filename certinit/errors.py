@@ -1,7 +1,7 @@
 """Exceptions raised by certinit's public API. Messages are one line and name the offending input.
 
 The COLMAP-project errors (:class:`ProjectError` and the database's) are also importable from
-:mod:`certinit.colmap_io`, where they were defined first."""
+:mod:`certinit.colmap.reader`, where they were defined first."""
 
 
 class CertinitError(Exception):
@@ -14,6 +14,11 @@ class InputError(CertinitError, ValueError):
 
 class TooFewCorrespondencesError(InputError):
     """Fewer correspondences than the relative pose needs (5)."""
+
+
+class ExplainError(CertinitError):
+    """A one-line problem with one pair's input (unknown image, the same image twice, no verified geometry, too few
+    correspondences: :func:`certinit.colmap.pairs.read_pair`) or with explain's (a missing image file)."""
 
 
 class ProjectError(CertinitError):

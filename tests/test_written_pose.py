@@ -163,7 +163,7 @@ def test_fountain_database_is_not_worse_after_certify(fountain, tmp_path):
     """On the shared fountain project (ground truth): over the pairs the write policy passed, the rows after
     certify are at most COLMAP's own median rotation and baseline-direction errors, and none is worse than the row
     it replaced by more than max(0.1°, 50 %)."""
-    from certinit.project import certify_project
+    from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
     gt = json.loads((fountain / "gt.json").read_text())
@@ -213,8 +213,8 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
     """Two pinned pairs of the fountain: one whose stored pose is turned 20° off (as a wrongly verified pair) gets
     the refined pose written; one whose stored pose is already the refined pose keeps its row byte for byte,
     recorded as certified ("colmap")."""
-    from certinit.colmap_io import pair_id_from_image_ids
-    from certinit.project import certify_project
+    from certinit.colmap.reader import pair_id_from_image_ids
+    from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
     far, same = pair_id_from_image_ids(1, 2), pair_id_from_image_ids(2, 3)  # 0000/0001, 0001/0002: pinned pairs
@@ -244,10 +244,10 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
 def test_sampson_jacobian_matches_central_differences_of_the_independent_formula(seed):
     """The refinement's closed-form Jacobian against central differences of this file's own Sampson formula, at a
     chart point away from the origin (the left Jacobian of SO(3) matters there)."""
-    from certinit.refined_pose import _Chart
+    from certinit.refined_pose import PoseChart
     p = perspective_pair(40, noise_px=1.0, seed=200 + seed)
     rng = np.random.default_rng(seed)
-    chart = _Chart(p.R, p.t_unit)
+    chart = PoseChart(p.R, p.t_unit)
     x = rng.normal(scale=0.05, size=5)
     J = chart.sampson_jacobian(x, p.rays1, p.rays2)
     h = 1e-6

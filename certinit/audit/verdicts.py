@@ -1,6 +1,6 @@
 """How an audit scores and judges a model pose: exact L∞ errors and the near-optimal rotation region.
 
-The functions of :mod:`certinit.audit`'s per-item work (:mod:`certinit.audit_item`): the model's exact error on
+The functions of :mod:`certinit.audit`'s per-item work (:mod:`certinit.audit.item`): the model's exact error on
 the data (:func:`relative_pose_error`, :func:`camera_pose_errors`), the best known error with a given rotation
 and the region verdicts (inside / outside / undecided, see :mod:`certinit.audit`). Angles are radians.
 """
@@ -15,7 +15,8 @@ import numpy as np
 
 logger = logging.getLogger("certinit")
 
-def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+def rotation_difference_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (degrees) of the rotation ``Ra Rbᵀ`` between ``Ra`` and ``Rb``."""
     c = (np.trace(np.asarray(Ra) @ np.asarray(Rb).T) - 1.0) * 0.5
     return math.degrees(math.acos(max(-1.0, min(1.0, float(c)))))
 
@@ -24,7 +25,7 @@ def relative_pose_error(rotation: np.ndarray, translation: np.ndarray, rays1: np
                         rays2: np.ndarray) -> np.ndarray:
     """Exact per-correspondence L∞ errors (radians) of ``cam2_from_cam1 = (R, t)`` (x2 = R x1 + t, any |t| > 0),
     computed by the engine (``certinit._core.exact_errors`` with the unit camera-2 centre c = −Rᵀt/|t|)."""
-    from . import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     t = np.asarray(translation, dtype=np.float64)
     n = float(np.linalg.norm(t))
@@ -41,7 +42,7 @@ def camera_pose_errors(rotation: np.ndarray, translation: np.ndarray, points3D: 
     camera has an angle ≥ π/2 (never better than 90°). The engine's exact errors (the same function as the public
     :func:`certinit.camera_pose_errors`, which takes a ``pycolmap.Rigid3d``): one definition, also at a point on
     the camera centre."""
-    from . import _core
+    import certinit._core as _core
 
     rot = np.ascontiguousarray(rotation, dtype=np.float64)
     centre = -rot.T @ np.asarray(translation, dtype=np.float64)
@@ -56,7 +57,7 @@ def best_error_with_rotation(rotation: np.ndarray, rays1: np.ndarray, rays2: np.
     fixed-rotation witness and the candidate centres ``centres`` (camera-1 frame). Every value is an achieved
     cost (``_core.exact_errors``), so it is an upper bound of the true best error with R; (inf, None) if none.
     The fixed-rotation bisection's own lower end is not used (it is not needed for a sound verdict)."""
-    from . import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     r1 = np.ascontiguousarray(rays1, np.float64)
     r2 = np.ascontiguousarray(rays2, np.float64)
@@ -87,7 +88,7 @@ def rotation_region_verdict(rotation: np.ndarray, rays1: np.ndarray, rays2: np.n
     τ with this rotation."""
     from scipy.spatial.transform import Rotation
 
-    from . import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     r1 = np.ascontiguousarray(rays1, np.float64)
     r2 = np.ascontiguousarray(rays2, np.float64)
@@ -109,7 +110,7 @@ def camera_rotation_region_verdict(rotation: np.ndarray, points3D: np.ndarray, r
     no centre reaches τ with this rotation. Otherwise None (undecided)."""
     from scipy.spatial.transform import Rotation
 
-    from . import _core
+    import certinit._core as _core
     R = np.ascontiguousarray(rotation, dtype=np.float64)
     X = np.ascontiguousarray(points3D, np.float64)
     v = np.ascontiguousarray(rays, np.float64)
@@ -126,7 +127,7 @@ def camera_rotation_region_verdict(rotation: np.ndarray, points3D: np.ndarray, r
     return None, best
 
 
-def _in_survivor_cube(rotation: np.ndarray, centres: np.ndarray, half_sides: np.ndarray) -> Optional[bool]:
+def rotation_in_survivor_cube(rotation: np.ndarray, centres: np.ndarray, half_sides: np.ndarray) -> Optional[bool]:
     """Whether the angle-axis vector of ``rotation`` lies in one of the cubes (None: no cubes). Angle-axis
     vectors of angle π have two representatives; both are tried."""
     centres = np.asarray(centres, float).reshape(-1, 3)

@@ -1,8 +1,8 @@
 """Why one pair got the certificate it got (``certinit explain DATABASE --pair NAME1 NAME2 --out DIR``).
 
 The pair's verified inlier matches are read, cleaned and unprojected exactly as ``certinit certify`` does
-(:func:`certinit.colmap_io.pair_correspondences`) and certified again, in memory, through the same call
-(:func:`certinit.project.certify_correspondences`) with the settings stored in the pair's certificate row
+(:func:`certinit.colmap.reader.pair_correspondences`) and certified again, in memory, through the same call
+(:func:`certinit.runner.project.certify_correspondences`) with the settings stored in the pair's certificate row
 (``certinit_certificates.settings``), or certify's defaults when the pair has no row yet. The database is only
 read (a snapshot for pycolmap, a read-only SQLite connection for the certificate row): nothing is ever written
 to it.
@@ -21,8 +21,8 @@ What is explained (:class:`PairExplanation`, ``explain.json`` and ``verdict.txt`
   pixels as ``tan(angle) · f`` at the pair's mean focal length f), worst first, against LB, UB, L and τ.
 
 Plots (``phases.png``, ``region.png``, ``errors.png``, and with images ``epipolar.png``) are drawn by
-:mod:`certinit.explain_plots`, which imports matplotlib / OpenCV only inside its functions. The record and its text
-and JSON are :mod:`certinit.explain_report`'s (its names are re-exported here).
+:mod:`certinit.explain.plots`, which imports matplotlib / OpenCV only inside its functions. The record and its text
+and JSON are :mod:`certinit.explain.report`'s (:mod:`certinit.explain` re-exports its names).
 
 Frames: ``cam2_from_cam1`` maps camera-1 coordinates to camera-2 coordinates, x2 = R x1 + t, |t| = 1; camera 1
 is the pair's first image in COLMAP's stored order (image_id1 < image_id2), whatever order the user wrote.
@@ -35,19 +35,19 @@ import json
 import logging
 import math
 import os
-import sqlite3
 import time
 from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import (BearingCache, CERTIFIABLE_CONFIGS, CONFIG_NAMES, ColmapProject, PairCorrespondences,
-                        PairSelectionError, check_database, pair_correspondences, pair_id_from_image_ids,
-                        read_project)
-from .bounds_view import extent_bounded, fmt_extent
-from .errors import CertinitError, InputError
-from .explain_report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, _deg
-from .rotations import rotation_exp, rotation_log
+from ..colmap.reader import (CONFIG_NAMES)
+from ..bounds_view import extent_bounded, fmt_extent
+from ..certificate import CertificateStatus
+from ..colmap.pairs import read_pair
+from ..colmap.writer import backed_up_configs, stored_certificate
+from ..errors import ExplainError, InputError
+from .report import DEFAULT_WORST, PairExplanation, PhaseRow, RegionSample, fmt_deg
+from ..rotations import rotation_exp, rotation_log
 
 logger = logging.getLogger("certinit")
 
@@ -56,10 +56,6 @@ REGION_DIRECTIONS = 96
 
 #: seconds between the region sample's progress lines (INFO, through the ``certinit`` logger)
 PROGRESS_EVERY_S = 2.0
-
-
-class ExplainError(CertinitError):
-    """A one-line problem with explain's input (unknown image, no verified geometry, missing image file)."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -91,7 +87,7 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
     inner points of it, so the largest offsets are lower bounds on the true extents. ``centre``: the certified
     unit baseline (camera-2 centre in the camera-1 frame). ``extra_directions`` (K, 3) are bisected first (the
     witness's direction). Angles in radians."""
-    from . import _core
+    import certinit._core as _core
 
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(directions, 3))
@@ -152,33 +148,9 @@ def sample_region(rotation: np.ndarray, centre: np.ndarray, rays1: np.ndarray, r
 # ----------------------------------------------------------------------------------------------
 # reading the pair
 # ----------------------------------------------------------------------------------------------
-def _resolve(project: ColmapProject, token: str) -> int:
-    from .pairs import resolve_image
-    try:
-        return resolve_image(project, token, where="--pair")
-    except PairSelectionError as e:
-        raise ExplainError(f"{project.path}: {e}") from None
-
-
-def _stored_row(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
-    """The pair's ``certinit_certificates`` row (read-only), or None."""
-    from .db_access import connect_read
-    con = connect_read(database)
-    try:
-        has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
-                          ).fetchone()
-        if not has:
-            return None
-        con.row_factory = sqlite3.Row
-        r = con.execute("SELECT * FROM certinit_certificates WHERE pair_id = ?", (int(pair_id),)).fetchone()
-        return dict(r) if r is not None else None
-    finally:
-        con.close()
-
-
 def _settings_from_row(row: Optional[Dict[str, Any]]):
     """CertifySettings of a stored row (unknown keys ignored), or certify's defaults."""
-    from .project import CertifySettings
+    from ..runner.pair import CertifySettings
     if row is None or not row.get("settings"):
         return CertifySettings(), "defaults"
     try:
@@ -196,42 +168,8 @@ def _settings_from_row(row: Optional[Dict[str, Any]]):
         return CertifySettings(), "defaults"
 
 
-def read_pair(database: str, name1: Union[str, int], name2: Union[str, int]
-              ) -> Tuple[ColmapProject, PairCorrespondences]:
-    """The project (cameras, images, both images' keypoints) and the pair's valid correspondences.
-
-    Raises :class:`ExplainError` (one line, naming the database and the pair) for an unknown image, the same
-    image twice, a pair without a verified geometry, or a per-pair data problem."""
-    database = os.fspath(database)
-    check_database(database, for_writing=False)
-    head = read_project(database, with_keypoints=False, check=False)
-    i1, i2 = _resolve(head, str(name1)), _resolve(head, str(name2))
-    if i1 == i2:
-        raise ExplainError(f"{database}: --pair {name1!r} {name2!r}: the same image twice")
-    pid = pair_id_from_image_ids(i1, i2)
-    a, b = sorted((i1, i2))
-    label = f"{head.images[a].name} {head.images[b].name}"
-    rec = head.geometries.get(pid)
-    if rec is None:
-        raise ExplainError(f"{database}: pair {label}: no two-view geometry (the images were not matched, or "
-                           "geometric verification found no inliers)")
-    if rec.config not in CERTIFIABLE_CONFIGS:
-        raise ExplainError(f"{database}: pair {label}: its two-view geometry has config "
-                           f"{CONFIG_NAMES.get(rec.config, rec.config)}, not a verified relative pose")
-    project = read_project(database, keypoints_for=[a, b], check=False)
-    from .project import use_colmaps_own_poses
-    use_colmaps_own_poses(project, database)  # compared with COLMAP's own pose, as certify compares
-    pc = pair_correspondences(project, pid, BearingCache(project))
-    if pc.error is not None:
-        raise ExplainError(f"{database}: pair {label}: {pc.error}")
-    if pc.num_used < 5:
-        raise ExplainError(f"{database}: pair {label}: only {pc.num_used} valid correspondences "
-                           f"({pc.num_input} read); the relative pose needs at least 5")
-    return project, pc
-
-
 def _quat_wxyz(R: np.ndarray) -> List[float]:
-    from .rotations import quat_wxyz_from_matrix
+    from ..rotations import quat_wxyz_from_matrix
     return [float(v) for v in quat_wxyz_from_matrix(R)]
 
 
@@ -241,21 +179,22 @@ def _verdict(ex: PairExplanation, settings) -> str:
     f = lambda a: "n/a" if px(a) is None else f"{px(a):.2f} px"  # noqa: E731
     n = ex.num_used
     st = ex.status
-    if st == "INCONSISTENT":
+    status = CertificateStatus.of(st)
+    if status is CertificateStatus.INCONSISTENT:
         worst = ex.worst(3)
         return (f"proven: no calibrated relative pose fits all {n} correspondences within tau = "
                 f"{f(ex.max_error_rad)} (lower bound {f(ex.lower_bound_rad)} >= tau). Wrong intrinsics, an "
                 f"uncalibrated/planar configuration forced into a calibrated model, mismatches or two motions; the "
                 f"worst correspondences under the best pose found are at "
                 + ", ".join(f(w["error_rad"]) for w in worst) + ".")
-    if st == "AMBIGUOUS":
-        return (f"a witness pose {_deg(ex.witness_rotation_deg)} away in rotation and "
-                f"{_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
+    if status is CertificateStatus.AMBIGUOUS:
+        return (f"a witness pose {fmt_deg(ex.witness_rotation_deg)} away in rotation and "
+                f"{fmt_deg(ex.witness_baseline_deg)} in baseline direction fits every correspondence within "
                 f"{f(ex.witness_cost_rad)} <= L = {settings.region_factor:g} x UB = {f(ex.region_level_rad)} "
                 f"(thresholds {settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°): "
                 f"many poses fit these {n} inliers about equally well (pure rotation, a plane, a narrow field of "
                 "view, few or clustered points), so the minimax pose is not more right than the witness.")
-    if st == "OPTIMAL":
+    if status is CertificateStatus.OPTIMAL:
         s = (f"the certified L-infinity optimum of {n} correspondences: UB {f(ex.upper_bound_rad)}, "
              f"LB {f(ex.lower_bound_rad)} (no pose does better than LB).")
         if extent_bounded(ex.rotation_extent_deg) or extent_bounded(ex.translation_extent_deg):
@@ -281,14 +220,13 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     ``name1``/``name2``: image names or ids, either order. ``time_limit_s`` overrides the stored/default time
     limit (seconds). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
     with one-line messages."""
-    from .project import PairResult, certify_correspondences, pair_focal_px
+    from ..runner.pair import PairResult, certify_correspondences, pair_focal_px
 
-    from .database_writer import backed_up_configs
 
     project, pc = read_pair(database, name1, name2)
     # COLMAP's own config: for a row certinit rewrote (CALIBRATED), the one of the row it replaced
     colmap_config = backed_up_configs(os.fspath(database)).get(pc.pair_id, pc.config)
-    row = _stored_row(os.fspath(database), pc.pair_id)
+    row = stored_certificate(os.fspath(database), pc.pair_id)
     settings, source = _settings_from_row(row)
     if time_limit_s is not None:
         settings = dataclasses.replace(settings, time_limit_s=float(time_limit_s))
@@ -385,12 +323,12 @@ def write_outputs(ex: PairExplanation, out_dir: str, *, images_dir: Optional[str
     os.makedirs(out_dir, exist_ok=True)
     paths: List[str] = []
     if plots:
-        from . import explain_plots as xp
+        from . import plots as xp
         paths.append(xp.plot_phases(ex, os.path.join(out_dir, "phases.png")))
         paths.append(xp.plot_region(ex, os.path.join(out_dir, "region.png")))
         paths.append(xp.plot_errors(ex, os.path.join(out_dir, "errors.png")))
     if images_dir is not None:
-        from . import explain_plots as xp
+        from . import plots as xp
         paths.append(xp.draw_epipolar(ex, images_dir, os.path.join(out_dir, "epipolar.png"), worst=worst))
     txt = os.path.join(out_dir, "verdict.txt")
     js = os.path.join(out_dir, "explain.json")

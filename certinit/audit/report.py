@@ -13,9 +13,10 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import audit_store
-from ._version import __version__
-from .audit_item import BUCKETS, AuditItem, AuditSettings
+from ..certificate import CertificateStatus
+from ..colmap import audit_table
+from .._version import __version__
+from .item import BUCKETS, AuditItem, AuditSettings
 
 
 @dataclass
@@ -128,13 +129,13 @@ def to_json(summary: Dict[str, Any]) -> str:
 def write_csv(result: AuditResult, fh) -> None:
     """Every item with every ``certinit_audit`` column (header first)."""
     w = csv.writer(fh)
-    w.writerow(audit_store.AUDIT_COLUMN_NAMES)
+    w.writerow(audit_table.AUDIT_COLUMN_NAMES)
     key, version = result.settings.key(), __version__
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     for it in result.items:
         r = it.row(os.path.abspath(result.model), key, version)
         r.setdefault("created_at", now)  # the stored rows get theirs when written
-        w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_store.AUDIT_COLUMN_NAMES])
+        w.writerow(["" if r.get(c) is None else r.get(c) for c in audit_table.AUDIT_COLUMN_NAMES])
 
 
 def _fmt(v: Optional[float], fmt: str, none: str = "-") -> str:
@@ -205,7 +206,7 @@ def _worst_match_lines(pairs: Sequence[AuditItem]) -> List[str]:
 def _inconsistent_lines(pairs: Sequence[AuditItem]) -> List[str]:
     """The audited pairs certify proved INCONSISTENT: the audit's certificate is the L-infinity optimum of the same
     inliers (status OPTIMAL when it reached its gap), whose lower bound is then at or above certify's τ."""
-    inc = [it for it in pairs if it.certificate_status == "INCONSISTENT"]
+    inc = [it for it in pairs if CertificateStatus.of(it.certificate_status) is CertificateStatus.INCONSISTENT]
     if not inc:
         return []
     out = [f"{len(inc)} audited pair{'' if len(inc) == 1 else 's'} certify proved INCONSISTENT (no pose fits all "

@@ -1,6 +1,6 @@
 """The record of ``certinit explain`` (:class:`PairExplanation`: verdict, phases, region sample, error profile) and
 its two renderings, ``verdict.txt`` (:meth:`PairExplanation.text`) and ``explain.json``
-(:meth:`PairExplanation.to_json`). :mod:`certinit.explain` fills it, :mod:`certinit.explain_plots` draws it; both
+(:meth:`PairExplanation.to_json`). :mod:`certinit.explain.run` fills it, :mod:`certinit.explain.plots` draws it; both
 import it from here (and :mod:`certinit.explain` re-exports its names). Angles are radians unless ``_deg``/``_px``.
 """
 
@@ -13,7 +13,8 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from .bounds_view import extent_bounded, fmt_extent
+from ..certificate import CertificateStatus
+from ..bounds_view import extent_bounded, fmt_extent
 
 #: correspondences listed (and drawn over the images) by default, worst first
 DEFAULT_WORST = 10
@@ -138,7 +139,8 @@ class PairExplanation:
     def pose_words(self) -> str:
         """What the returned pose is: "the certified pose" (OPTIMAL) or "the best pose found" (any other status:
         INCONSISTENT has no certified pose, AMBIGUOUS and a limit no certified optimum)."""
-        return "the certified pose" if self.status == "OPTIMAL" else "the best pose found"
+        optimal = CertificateStatus.of(self.status) is CertificateStatus.OPTIMAL
+        return "the certified pose" if optimal else "the best pose found"
 
     def px(self, angle_rad: Optional[float]) -> Optional[float]:
         """An angle (radians) as pixels on the image plane of focal length ``focal_px``: tan(angle)·f."""
@@ -235,8 +237,8 @@ class PairExplanation:
                          f"{self.region.max_rotation_deg:.3f}° in rotation and {self.region.max_baseline_deg:.3f}° in "
                          "baseline direction away (achieved poses: inner bounds on the extents)")
         if self.witness_rotation_deg is not None:
-            lines.append(f"witness: {_deg(self.witness_rotation_deg)} in rotation, "
-                         f"{_deg(self.witness_baseline_deg)} in baseline direction away, error "
+            lines.append(f"witness: {fmt_deg(self.witness_rotation_deg)} in rotation, "
+                         f"{fmt_deg(self.witness_baseline_deg)} in baseline direction away, error "
                          f"{fpx(self.witness_cost_rad)}")
         lines.append(f"written by certify with these settings: {'yes' if self.geometry_written_now else 'no'}"
                      + (f" ({self.not_written_reason})" if self.not_written_reason else ""))
@@ -287,7 +289,7 @@ WRITTEN_POSE_WORDS = {
 }
 
 
-def _deg(v: Optional[float]) -> str:
+def fmt_deg(v: Optional[float]) -> str:
     return "n/a" if v is None or not math.isfinite(v) else f"{v:.3f}°"
 
 

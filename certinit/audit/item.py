@@ -12,14 +12,14 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from .bounds_view import BoundsInPixels
-from .camera_pose import certify_camera_pose
-from .certificate import CertificateStatus
-from .project import SearchSettings
-from .relative_pose import certify_relative_pose
-from .rotations import quat_wxyz_from_matrix
-from .audit_verdicts import (_in_survivor_cube, _rotation_angle_deg, camera_pose_errors,
-                             camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
+from ..bounds_view import BoundsInPixels
+from ..camera_pose import certify_camera_pose
+from ..certificate import FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
+from ..runner.pair import SearchSettings
+from ..relative_pose import certify_relative_pose
+from ..rotations import quat_wxyz_from_matrix
+from .verdicts import (rotation_in_survivor_cube, rotation_difference_deg, camera_pose_errors,
+                       camera_rotation_region_verdict, relative_pose_error, rotation_region_verdict)
 
 logger = logging.getLogger("certinit")
 
@@ -38,7 +38,7 @@ MIN_CAMERA_POSE_OBSERVATIONS = 4
 class AuditSettings(SearchSettings):
     """Settings that change an audit's numbers (stored as JSON in every audit row). The search's ``gap_tol``,
     ``gap_abs`` (rad; also the floor of the ratio) and ``time_limit_s`` (per item) come first, from
-    :class:`~certinit.project.SearchSettings`."""
+    :class:`~certinit.runner.project.SearchSettings`."""
 
     min_inliers: int = 15  #: pairs: minimum verified inlier matches (and valid correspondences)
     region_tol: float = 0.1  #: the rotation region's level UB·(1 + region_tol) (not certify's τ)
@@ -59,7 +59,7 @@ class AuditItem(BoundsInPixels):
     name1: str
     image_id2: Optional[int] = None  #: pairs only
     name2: Optional[str] = None
-    status: str = "FAILED"  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
+    status: str = FAILED_STATUS  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
     reason: Optional[str] = None
     num_used: int = 0  #: correspondences (pairs) or 2D-3D observations (images) audited
     num_dropped: int = 0
@@ -186,14 +186,14 @@ def bucket_of(item: AuditItem) -> str:
 # one item
 # --------------------------------------------------------------------------------------
 def _engine_failure(item: AuditItem, e: BaseException, t0: float) -> AuditItem:
-    from .errors import InputError, TooFewCorrespondencesError
+    from ..errors import InputError, TooFewCorrespondencesError
     if isinstance(e, TooFewCorrespondencesError):
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = str(e)
     elif isinstance(e, InputError):
-        item.status, item.reason = "FAILED", f"bad input: {e}"
+        item.status, item.reason = FAILED_STATUS, f"bad input: {e}"
     else:
-        item.status, item.reason = "FAILED", f"{type(e).__name__}: {e}".splitlines()[0]
+        item.status, item.reason = FAILED_STATUS, f"{type(e).__name__}: {e}".splitlines()[0]
     item.seconds = time.perf_counter() - t0
     return item
 
@@ -205,12 +205,12 @@ def _check_consistency(item: AuditItem) -> None:
         logger.error("%s %s: the model's error %.6e rad is below the certified lower bound %.6e rad; "
                      "this is an engine bug, the item is marked FAILED", item.kind, item.label, me, lb)
         item.reason = f"inconsistent: model error {me:.6e} < lower bound {lb:.6e} (engine bug)"
-        item.status = "FAILED"
+        item.status = FAILED_STATUS
 
 
 def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[float],
                threads: Optional[int] = 1, keep_data: bool = False) -> AuditItem:
-    """Audit one pair: ``pc`` its :class:`~certinit.colmap_io.PairCorrespondences` (stored order), ``model_pose``
+    """Audit one pair: ``pc`` its :class:`~certinit.colmap.reader.PairCorrespondences` (stored order), ``model_pose``
     the model's ``cam2_from_cam1`` (pycolmap.Rigid3d, any translation scale). Never raises for per-pair
     problems (they end up in ``status``/``reason``)."""
     import pycolmap
@@ -220,18 +220,18 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
                      num_dropped=pc.num_dropped, focal_px=focal_px, ratio_floor_rad=settings.gap_abs)
     t0 = time.perf_counter()
     if pc.error is not None:
-        item.status, item.reason = "SKIPPED", pc.error
+        item.status, item.reason = SKIPPED_STATUS, pc.error
         return item
     need = max(5, int(settings.min_inliers))
     if pc.num_used < need:
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = f"too few valid correspondences ({pc.num_used} < {need}; {pc.num_dropped} dropped)"
         return item
     R = np.asarray(model_pose.rotation.matrix(), float)
     t = np.asarray(model_pose.translation, float).copy()
     n = float(np.linalg.norm(t))
     if not (n > 1e-12 and math.isfinite(n)):
-        item.status, item.reason = "FAILED", "the model's two cameras have the same centre (zero baseline)"
+        item.status, item.reason = FAILED_STATUS, "the model's two cameras have the same centre (zero baseline)"
         return item
     item.model_pose = pycolmap.Rigid3d(pycolmap.Rotation3d(R), t / n)
     try:
@@ -281,15 +281,15 @@ def _take_worst_match(item: AuditItem, errors: np.ndarray, matches: np.ndarray) 
 def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum_pose) -> None:
     """Copy a certificate's bounds, status and comparison with the model's rotation onto the item."""
     item.status = cert.status.name
-    if cert.status.name != "OPTIMAL":
+    if cert.status is not CertificateStatus.OPTIMAL:
         item.reason = f"gap not reached ({cert.status.value})"
     item.lower_bound_rad = float(cert.lower_bound_rad)
     item.upper_bound_rad = float(cert.upper_bound_rad)
     item.optimum_pose = optimum_pose
     item.cubes = int(cert.stats.cubes_tested)
     item.num_survivors = int(len(cert.survivor_half_sides))
-    item.in_survivor_cube = _in_survivor_cube(model_rotation, cert.survivor_centres, cert.survivor_half_sides)
-    item.rotation_to_optimum_deg = _rotation_angle_deg(model_rotation, cert.rotation)
+    item.in_survivor_cube = rotation_in_survivor_cube(model_rotation, cert.survivor_centres, cert.survivor_half_sides)
+    item.rotation_to_optimum_deg = rotation_difference_deg(model_rotation, cert.rotation)
 
 
 def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, rays: np.ndarray,
@@ -303,7 +303,7 @@ def audit_image(image_id: int, name: str, cam_from_world, points3D: np.ndarray, 
                      model_pose=cam_from_world, ratio_floor_rad=settings.gap_abs)
     t0 = time.perf_counter()
     if points3D.shape[0] < MIN_CAMERA_POSE_OBSERVATIONS:
-        item.status = "SKIPPED"
+        item.status = SKIPPED_STATUS
         item.reason = (f"too few observations of 3-D points ({points3D.shape[0]} < "
                        f"{MIN_CAMERA_POSE_OBSERVATIONS}; {num_dropped} dropped)")
         return item

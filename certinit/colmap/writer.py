@@ -32,16 +32,16 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .colmap_io import DatabaseError, DatabaseLockedError, check_database
+from .reader import ColmapProject, DatabaseError, DatabaseLockedError, check_database
 from .byte_copy import copy_path, ensure_byte_copy, restore_bytes
-from .certificate import ENGINE_STATUS_NAMES, FINAL_STATUS_NAMES
-from .rotations import quat_wxyz_from_matrix
-from .db_access import connect_read, file_uri, is_locked_error, sqlite_error
+from ..certificate import CertificateStatus
+from ..rotations import quat_wxyz_from_matrix
+from .access import connect_read, file_uri, is_locked_error, sqlite_error
 
 logger = logging.getLogger("certinit")
 
 CERT_TABLE = "certinit_certificates"
-# Written by `certinit audit` (certinit/audit_store.py); named here so that restore can drop it.
+# Written by `certinit audit` (certinit/colmap/audit_table.py); named here so that restore can drop it.
 AUDIT_TABLE = "certinit_audit"
 BACKUP_TABLE = "certinit_backup"
 
@@ -122,11 +122,6 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 
-#: statuses with an engine result (a pose and bounds).
-ENGINE_STATUSES = ENGINE_STATUS_NAMES
-#: engine statuses that are decisions (the others are limits that ended a search).
-FINAL_STATUSES = FINAL_STATUS_NAMES
-ALL_STATUSES = ENGINE_STATUSES + ("SKIPPED", "FAILED")
 
 #: TwoViewGeometryConfiguration.CALIBRATED
 CALIBRATED = 2
@@ -243,7 +238,7 @@ def row_sha1(values: Sequence[Any]) -> str:
 # --------------------------------------------------------------------------------------
 def connect(path: str, *, readonly: bool = False, timeout_s: float = 5.0) -> sqlite3.Connection:
     """A stdlib sqlite3 connection in autocommit mode (transactions are explicit). ``readonly``: one that
-    leaves no ``-wal``/``-shm`` behind (:func:`certinit.db_access.connect_read`).
+    leaves no ``-wal``/``-shm`` behind (:func:`certinit.colmap.access.connect_read`).
 
     Never call this while a ``pycolmap.Database`` is open on the same file."""
     if readonly:
@@ -312,7 +307,7 @@ def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
     certs, hashes = read_state(path)
     out = {}
     for pid, c in certs.items():
-        if c.get("status") not in ENGINE_STATUSES or c.get("qw") is None:
+        if CertificateStatus.of(c.get("status")) is None or c.get("qw") is None:
             continue
         if (c.get("geometry_written") or c.get("geometry_certified")) and hashes.get(pid) != c.get("geometry_sha1"):
             continue  # COLMAP (or someone) rewrote the row since: the stored certificate is stale
@@ -323,7 +318,7 @@ def current_certificates(path: str) -> Dict[int, Dict[str, Any]]:
 def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]]:
     """COLMAP's own stored pose of every pair whose current row certinit wrote (pair id -> cam2_from_cam1 (R, t),
     or None when COLMAP's row had none): read from ``certinit_backup``, the row the written one replaced."""
-    from .rotations import matrix_from_quat_wxyz
+    from ..rotations import matrix_from_quat_wxyz
 
     con = connect(path, readonly=True)
     out: Dict[int, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
@@ -345,6 +340,15 @@ def backed_up_poses(path: str) -> Dict[int, Optional[Tuple[np.ndarray, np.ndarra
     return out
 
 
+def use_colmaps_own_poses(project: ColmapProject, database: str) -> None:
+    """The stored pose a certificate is compared with is COLMAP's own: for a row certinit wrote earlier, the pose of
+    the row it replaced (``certinit_backup``), not certinit's. Sets ``TwoViewRecord.stored_pose`` in place."""
+    for pid, pose in backed_up_poses(database).items():
+        rec = project.geometries.get(pid)
+        if rec is not None:
+            rec.stored_pose = pose
+
+
 def backed_up_configs(path: str) -> Dict[int, int]:
     """COLMAP's own ``config`` of every pair whose current row certinit wrote (pair id -> config): read from
     ``certinit_backup``, the row the written one replaced (certinit writes CALIBRATED; COLMAP's may have been
@@ -358,6 +362,21 @@ def backed_up_configs(path: str) -> Dict[int, int]:
     finally:
         con.close()
     return {int(pid): int(cfg) for pid, cfg in rows if isinstance(cfg, int)}
+
+
+def stored_certificate(database: str, pair_id: int) -> Optional[Dict[str, Any]]:
+    """The pair's ``certinit_certificates`` row (read-only), or None."""
+    con = connect_read(database)
+    try:
+        has = con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='certinit_certificates'"
+                          ).fetchone()
+        if not has:
+            return None
+        con.row_factory = sqlite3.Row
+        r = con.execute("SELECT * FROM certinit_certificates WHERE pair_id = ?", (int(pair_id),)).fetchone()
+        return dict(r) if r is not None else None
+    finally:
+        con.close()
 
 
 def has_certinit_tables(path: str) -> bool:
@@ -394,7 +413,7 @@ def utc_now() -> str:
 @contextlib.contextmanager
 def write_transaction(path: str, timeout_s: float, what: str) -> Iterator[sqlite3.Connection]:
     """One ``BEGIN IMMEDIATE`` transaction on its own connection: COMMIT when the block ends, ROLLBACK on any
-    error. SQLite errors become one line (:func:`certinit.db_access.sqlite_error`: locked 3, storage 4, else 2)."""
+    error. SQLite errors become one line (:func:`certinit.colmap.access.sqlite_error`: locked 3, storage 4, else 2)."""
     con = connect(path, timeout_s=timeout_s)
     try:
         try:
@@ -445,7 +464,7 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     if not writes:
         return 0
     n_geo = 0
-    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/byte_copy.py)
+    ensure_byte_copy(path)  # the first certinit write keeps the file's bytes for restore (certinit/colmap/byte_copy.py)
     with write_transaction(path, timeout_s, "write") as con:
         _create_tables(con)
         tvg_cols = _tvg_columns(con)
@@ -501,6 +520,19 @@ def write_batch(path: str, writes: Sequence[PairWrite], *, timeout_s: float = 5.
     return n_geo
 
 
+def store_as_degenerate(path: str, pair_ids: Sequence[int]) -> None:
+    """Set the ``two_view_geometries`` config of ``pair_ids`` to DEGENERATE in one transaction, nothing else: on a
+    temporary copy that COLMAP's mappers then read (``reconstruct --drop inconsistent``; no backup, no
+    certificate rows). Never call this while a ``pycolmap.Database`` is open on the file."""
+    con = sqlite3.connect(path)
+    try:
+        with con:
+            con.executemany("UPDATE two_view_geometries SET config = ? WHERE pair_id = ?",
+                            [(DEGENERATE, pid) for pid in pair_ids])
+    finally:
+        con.close()
+
+
 @dataclass
 class RestoreResult:
     """What :func:`restore` did."""
@@ -520,7 +552,7 @@ def restore(path: str, *, timeout_s: float = 5.0, keep_audit: bool = False) -> R
     """Put every backed-up two_view_geometries row back byte for byte and drop the
     certinit tables (``certinit_backup``, ``certinit_certificates`` and, unless ``keep_audit``,
     ``certinit_audit``), in one transaction.  Then, if nothing but certinit changed the database, the byte
-    copy taken before the first write replaces the file (:mod:`certinit.byte_copy`): byte-identical.
+    copy taken before the first write replaces the file (:mod:`certinit.colmap.byte_copy`): byte-identical.
     Returns a :class:`RestoreResult` (rows restored, tables dropped, whether the bytes came back)."""
     check_database(path, for_writing=True)
     dropped: List[str] = []

@@ -28,9 +28,10 @@ Frames and units
   deepest search phase that still had live cubes (see :func:`certificate_rotation_region`).
   Certificates stored in the database do not keep the region, so the criterion is skipped for them.
 
-Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`) and re-exports the hook's
-public names from :mod:`certinit.initial_pair` (candidates, ranking, :func:`choose_initial_pair`) and
-:mod:`certinit.pair_geometry` (triangulation angles, rotation region, pose comparison).
+Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`); the hook's candidates,
+ranking and :func:`choose_initial_pair` are :mod:`certinit.reconstruct.initial_pair`'s, the triangulation angles,
+rotation region and pose comparison :mod:`certinit.reconstruct.pair_geometry`'s; :mod:`certinit.reconstruct`
+re-exports the public names of all three.
 
 Logging goes to the ``certinit`` logger only; nothing here configures handlers.
 """
@@ -45,21 +46,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Set, Tuple
 
-from . import database_writer as dbw
-from .colmap_io import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
-from .initial_pair import (CHOOSER_SETTINGS, CandidatePair, InitialPairChoice, NoInitialPairError,
-                           choose_initial_pair)
-from .pair_geometry import (certificate_rotation_region, pose_difference_deg, relative_pose_in_model,
-                            rotation_region, triangulation_angles)
-from .pairs import resolve_image, select_pairs
-from .project import CertifySettings, certify_project
-
-__all__ = [
-    "CHOOSER_SETTINGS", "MODEL_FILES", "CandidatePair", "InitialPairChoice", "NoInitialPairError",
-    "ReconstructionError", "ReconstructInputError", "PoseSources", "ReconstructionResult", "choose_initial_pair",
-    "reconstruct", "seed_reconstruction", "triangulation_angles", "rotation_region", "certificate_rotation_region",
-    "relative_pose_in_model", "pose_difference_deg",
-]
+from ..certificate import CertificateStatus
+from ..colmap import writer as dbw
+from ..colmap.reader import ColmapProject, ProjectError, check_database, image_ids_from_pair_id, read_project
+from .initial_pair import InitialPairChoice, NoInitialPairError, choose_initial_pair
+from .pair_geometry import pose_difference_deg, relative_pose_in_model
+from ..colmap.pairs import resolve_image, select_pairs
+from ..runner.pair import CertifySettings
+from ..runner.project import certify_project
 
 logger = logging.getLogger("certinit")
 
@@ -224,7 +218,7 @@ def _global_pose_sources(database: str, min_num_matches: int) -> PoseSources:
     written = {pid for pid, c in certs.items() if (c.get("geometry_written") or c.get("geometry_certified"))
                and c.get("written_pose") != "demoted"  # a demoted row (certify --demote) is certified by no one
                and c.get("geometry_sha1")
-               and hashes.get(pid) == c.get("geometry_sha1") and c.get("status") in dbw.ENGINE_STATUSES}
+               and hashes.get(pid) == c.get("geometry_sha1") and CertificateStatus.of(c.get("status")) is not None}
     n = with_pose = 0
     cert_ids = []
     others: Dict[str, int] = {}
@@ -383,17 +377,11 @@ def _drop_inconsistent(db: str, database_path: str, tmp: str) -> Tuple[str, int]
     certs = dbw.current_certificates(database_path)  # the user's verdicts (a colmap-geometries copy has none)
     if db != database_path:
         certs.update(dbw.current_certificates(db))  # and those certified on the copy
-    ids = sorted(pid for pid, c in certs.items() if c.get("status") == "INCONSISTENT")
+    ids = sorted(pid for pid, c in certs.items()
+                 if CertificateStatus.of(c.get("status")) is CertificateStatus.INCONSISTENT)
     if db == database_path:
         db = _temporary_copy(database_path, tmp)
-    import sqlite3
-    con = sqlite3.connect(db)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)
-    try:
-        with con:
-            con.executemany("UPDATE two_view_geometries SET config = ? WHERE pair_id = ?",
-                            [(dbw.DEGENERATE, pid) for pid in ids])
-    finally:
-        con.close()
+    dbw.store_as_degenerate(db, ids)  # closed before pycolmap opens the copy (pycolmap-4.2-notes §2)
     logger.info("--drop inconsistent: %d INCONSISTENT pair(s) left out (stored as DEGENERATE on a temporary copy)",
                 len(ids))
     return db, len(ids)
