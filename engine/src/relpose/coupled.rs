@@ -473,6 +473,9 @@ pub fn proven_box(
     Some((xbar, ybar, hx, hy))
 }
 
+/// Consecutive edges of a proven polygon whose unit normals' cross product is below this are merged.
+const NEARLY_PARALLEL: f64 = 1e-6;
+
 /// A convex polygon of the chart that provably holds every point of the system {pivot cuts, `cuts`}: the system's
 /// approximate clipping (as in [`proven_box`]) grown about its vertex centroid by the relative `growth` and by an
 /// absolute pad, each edge's outside proven empty by the incremental LP (the cuts that clipped first, then all).
@@ -514,7 +517,22 @@ pub fn proven_polygon(ch: &Chart, cuts: &[HalfPlane], growth: f64, sc: &mut Coup
             continue;
         }
         let n = [orient * dy / len, -orient * dx / len];
+        // An edge nearly parallel to the last one kept is dropped: its line would meet that one far from
+        // where rounding can be trusted, and fewer half-planes only enlarge the polygon (still sound).
+        if let Some(&(m, _)) = edges.last() {
+            if (m[0] * n[1] - m[1] * n[0]).abs() < NEARLY_PARALLEL && m[0] * n[0] + m[1] * n[1] > 0.0 {
+                continue;
+            }
+        }
         edges.push((n, n[0] * p[0] + n[1] * p[1] + pad));
+    }
+    while edges.len() > 3 {
+        let ((m, _), (n, _)) = (edges[edges.len() - 1], edges[0]);
+        if (m[0] * n[1] - m[1] * n[0]).abs() < NEARLY_PARALLEL && m[0] * n[0] + m[1] * n[1] > 0.0 {
+            edges.pop();
+        } else {
+            break;
+        }
     }
     if edges.len() < 3 {
         return None;
@@ -542,7 +560,7 @@ pub fn proven_polygon(ch: &Chart, cuts: &[HalfPlane], growth: f64, sc: &mut Coup
     for i in 0..m {
         let ((a, da), (b, db)) = (edges[i], edges[(i + 1) % m]);
         let det = a[0] * b[1] - a[1] * b[0];
-        if !(det.abs() > 1e-9) {
+        if !(det.abs() > 0.5 * NEARLY_PARALLEL) {
             return None;
         }
         vertices.push([(da * b[1] - db * a[1]) / det, (a[0] * db - b[0] * da) / det]);

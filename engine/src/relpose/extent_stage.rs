@@ -13,12 +13,12 @@ use crate::bnb::queue::CubeQueue;
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;
 use crate::geometry::*;
-use crate::relpose::cube_test::{Outcome, Scratch};
+use crate::relpose::cube_test::{test, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness};
-use crate::relpose::region_cubes::translation_bound;
+use crate::relpose::region_cubes::{translation_bound, violated_first};
 use crate::relpose::search::Stage;
-use crate::relpose::staged::StagedSearch;
+use crate::relpose::staged::{StagedSearch, WorkerScratch};
 use rayon::prelude::*;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -31,6 +31,9 @@ pub const ROTATION_ABS_TOL: f64 = 0.25 * PI / 180.0;
 pub const TRANSLATION_ABS_TOL: f64 = PI / 180.0;
 /// Kept cubes probed for achieved poses per batch, at most (the exact fixed-rotation optimum costs ~30 cube tests).
 const PROBES_PER_BATCH: usize = 48;
+/// Rays pushed to the region's edge per batch, at most, and their bisection steps.
+const RAYS_PER_BATCH: usize = 16;
+const RAY_STEPS: usize = 10;
 /// Cubes tested per batch.
 const EXTENT_BATCH: usize = 4096;
 
@@ -69,6 +72,18 @@ pub struct ExtentResult {
     pub complete: bool,
     pub cubes_tested: u64,
     pub seconds: f64,
+}
+
+/// A kept cube of the stage: its centre, its bounds, its coupled LP's point (a rotation vector) if any.
+type KeptCube = (V3, CubeBounds, Option<V3>);
+
+/// Rounds of the violated-first retest that tightens a cube's translation bound.
+const TIGHTEN_ROUNDS: usize = 3;
+
+/// What tightening a cube's translation bound gave: the cube pruned, or kept (perhaps with an achieved pose).
+enum Tightened {
+    Pruned,
+    Kept(Option<Witness>),
 }
 
 /// The farthest poses of exact cost ≤ L found so far.
@@ -229,40 +244,43 @@ impl StagedSearch<'_> {
             // more than needed).
             let tol_t_before = tolerated(ach.translation, TRANSLATION_ABS_TOL);
             let t_capped = ach.translation >= eo.translation_cap;
-            let results: Vec<Option<(V3, CubeBounds, Option<V3>)>> = batch
+            let results: Vec<(Option<KeptCube>, Option<Witness>)> = batch
                 .cubes
                 .par_iter()
                 .map_init(
                     || this.scratch(),
                     |ws, &c| {
                         let (o, _, _, cand, bounds) = this.test_cube(c, half, level, &mut ws.s, &mut ws.cs);
-                        match o {
-                            Outcome::Pruned { .. } => None,
-                            Outcome::Feasible { .. } => {
-                                let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
-                                // A kept cube without bounds counts as unbounded.
-                                let mut b = bounds.unwrap_or(CubeBounds {
-                                    rotation: PI,
-                                    radius,
-                                    translation: CubeTranslation::Unbounded,
-                                    far_corner: None,
-                                });
-                                // The box's corners reach far past a long, thin, tilted system: its polygon.
-                                if !t_capped && translation_bound(b.translation) > tol_t_before {
-                                    if let Some(a) = region::kept_cube_translation_polygon(&ws.s, t_ref, &mut ws.cs) {
-                                        if a < translation_bound(b.translation) {
-                                            b.translation = CubeTranslation::Within(a);
-                                        }
-                                    }
-                                }
-                                Some((c, b, cand))
+                        if let Outcome::Pruned { .. } = o {
+                            return (None, None);
+                        }
+                        let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
+                        // A kept cube without bounds counts as unbounded.
+                        let mut b = bounds.unwrap_or(CubeBounds {
+                            rotation: PI,
+                            radius,
+                            translation: CubeTranslation::Unbounded,
+                            far_corner: None,
+                        });
+                        let mut found = None;
+                        if !t_capped && translation_bound(b.translation) > tol_t_before {
+                            match this.tighten_translation(c, half, level, t_ref, tol_t_before, &mut b, ws, &order) {
+                                Tightened::Pruned => return (None, None),
+                                Tightened::Kept(w) => found = w,
                             }
                         }
+                        (Some((c, b, cand)), found)
                     },
                 )
                 .collect();
             tested += batch.cubes.len() as u64;
-            let kept: Vec<(V3, CubeBounds, Option<V3>)> = results.into_iter().flatten().collect();
+            let mut kept: Vec<KeptCube> = Vec::with_capacity(results.len());
+            for (k, w) in results {
+                kept.extend(k);
+                if let Some(w) = w {
+                    ach.offer(w);
+                }
+            }
             self.probe_achieved(&kept, &order, &mut ach, eo, capped);
             let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
             let (tol_r, tol_t) = (
@@ -326,12 +344,55 @@ impl StagedSearch<'_> {
         }
     }
 
+    /// A kept cube's translation bound past the tolerance, tightened: from its system's proven polygon (the box's
+    /// corners reach far past a long, thin, tilted system), then, while still past it, from the cube test run again
+    /// with the correspondences that the polygon's farthest point violates at the centre rotation first (the test
+    /// uses a prefix of the order, which need not hold the ones that bound the centre there; any subset's system
+    /// is a relaxation, so each bound holds and the smallest is kept). That test may prune the cube. A farthest
+    /// point that violates nothing is an achieved pose (its cost recomputed).
+    #[allow(clippy::too_many_arguments)]
+    fn tighten_translation(
+        &self,
+        c: V3,
+        half: f64,
+        level: f64,
+        t_ref: V3,
+        tol_t: f64,
+        b: &mut CubeBounds,
+        ws: &mut WorkerScratch,
+        order: &[u32],
+    ) -> Tightened {
+        let data = self.data;
+        let rbar = rotation_from_rotvec(c);
+        let bound = CubeRotationBound::new(c, half, !self.opts.paper && self.opts.point_dependent);
+        for round in 0..=TIGHTEN_ROUNDS {
+            if let Some((a, far)) = region::kept_cube_translation_polygon(&ws.s, t_ref, &mut ws.cs) {
+                if a < translation_bound(b.translation) {
+                    b.translation = CubeTranslation::Within(a);
+                    b.far_corner = Some(far);
+                }
+            }
+            if round == TIGHTEN_ROUNDS || translation_bound(b.translation) <= tol_t {
+                break;
+            }
+            let Some(far) = b.far_corner else { break };
+            let Some(first) = violated_first(data, &rbar, far, level, order, usize::MAX) else {
+                let w = rescored(data, &rbar, far);
+                return Tightened::Kept((w.cost <= level).then_some(w));
+            };
+            if let Outcome::Pruned { .. } = test(data, &rbar, Some(&bound), level, &first, &self.cfg_lazy, &mut ws.s) {
+                return Tightened::Pruned;
+            }
+        }
+        Tightened::Kept(None)
+    }
+
     /// Achieved poses from the kept cubes that would be split (those farthest beyond the tolerance first): the
     /// exact fixed-rotation optimum at the cube's centre and at its coupled LP's point, and from each rotation that
     /// reaches L, the farthest centre along the arc towards the cube's far translation corner.
     fn probe_achieved(
         &self,
-        kept: &[(V3, CubeBounds, Option<V3>)],
+        kept: &[KeptCube],
         order: &[u32],
         ach: &mut Achieved,
         eo: &ExtentOptions,
@@ -387,6 +448,65 @@ impl StagedSearch<'_> {
             })
             .collect();
         for w in found.into_iter().flatten() {
+            ach.offer(w);
+        }
+        if capped.0 {
+            return;
+        }
+        // Rays from the reference rotation through the centres of the cubes farthest in rotation: bisection on
+        // whether a rotation of the ray reaches L (its exact fixed-rotation optimum) finds where the ray leaves the
+        // region; the last rotation found inside is an achieved pose. (Near the region's edge the cubes' centres
+        // are mostly outside: without this the achieved rotation lags behind the proven one.)
+        let (r_ref, reached) = (ach.r_ref, ach.rotation);
+        let mut far: Vec<(f64, usize)> = kept
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, b, _))| b.rotation > tol_r)
+            .map(|(k, (_, b, _))| (b.rotation, k))
+            .collect();
+        far.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let rays: Vec<usize> = far.iter().take(RAYS_PER_BATCH).map(|&(_, k)| k).collect();
+        let pushed: Vec<Option<Witness>> = rays
+            .par_iter()
+            .map_init(Scratch::new, |s, &k| {
+                let (c, b, _) = kept[k];
+                let rel = rotvec_from_rotation(&mat_mul(&rotation_from_rotvec(c), &transpose(&r_ref)));
+                let dist = norm(rel);
+                if !(dist > 1e-12) {
+                    return None;
+                }
+                let u = scale(rel, 1.0 / dist);
+                let mut inside = |a: f64| -> Option<Witness> {
+                    let r = mat_mul(&rotation_from_rotvec(scale(u, a)), &r_ref);
+                    let opt = fixed_rotation_optimum_active(data, &r, Some(eo.level * (1.0 + 1e-6)), 1e-6, order, s)?;
+                    let w = rescored(data, &r, opt.t);
+                    (w.cost <= eo.level).then_some(w)
+                };
+                let (mut lo, mut hi) = (reached.min(dist), (dist + b.radius).min(PI));
+                let mut best = None;
+                if lo > 0.0 {
+                    match inside(lo) {
+                        Some(w) => best = Some(w),
+                        None => lo = 0.0,
+                    }
+                }
+                if let Some(w) = inside(hi) {
+                    return Some(w);
+                }
+                for _ in 0..RAY_STEPS {
+                    let mid = 0.5 * (lo + hi);
+                    match inside(mid) {
+                        Some(w) => {
+                            best = Some(w);
+                            lo = mid;
+                        }
+                        None => hi = mid,
+                    }
+                }
+                best
+            })
+            .collect();
+        for w in pushed.into_iter().flatten() {
             ach.offer(w);
         }
     }

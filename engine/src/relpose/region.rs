@@ -160,8 +160,9 @@ fn kept_cube_translation(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> (Cu
 
 /// The translation bound of a kept cube (its system still in `s`) from the system's proven polygon instead of its
 /// box ([`crate::relpose::coupled::proven_polygon`]): the angle to t_ref is quasi-convex on the chart plane below
-/// π/2, so its maximum over the polygon is at a vertex. None when the polygon could not be proven or reaches π/2.
-pub fn kept_cube_translation_polygon(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> Option<f64> {
+/// π/2, so its maximum over the polygon is at a vertex: (that bound, the vertex as a unit centre). None when the
+/// polygon could not be proven or reaches π/2.
+pub fn kept_cube_translation_polygon(s: &Scratch, t_ref: V3, cs: &mut CoupledScratch) -> Option<(f64, V3)> {
     let ch = match &s.chart {
         Some(ch) if s.lp.cons.len() >= 4 => ch,
         _ => return None,
@@ -173,15 +174,20 @@ pub fn kept_cube_translation_polygon(s: &Scratch, t_ref: V3, cs: &mut CoupledScr
         proven_polygon(ch, cuts, COUPLED_BOX_GROWTH, cs).or_else(|| proven_polygon(ch, cuts, REGION_BOX_GROWTH, cs))?;
     let t_ref = normalize(t_ref);
     let mut worst: f64 = 0.0;
+    let mut far = t_ref;
     for v in vertices {
-        let a = angle(ch.frame.lift(v), t_ref);
+        let t = ch.frame.lift(v);
+        let a = angle(t, t_ref);
         if !(a < 0.5 * PI) {
             return None;
         }
-        worst = worst.max(a);
+        if a >= worst {
+            worst = a;
+            far = t;
+        }
     }
     let bound = worst * (1.0 + 1e-9) + EXTENT_PAD;
-    (bound < 0.5 * PI).then_some(bound)
+    (bound < 0.5 * PI).then_some((bound, far))
 }
 
 /// Directions at which the translation of the reference rotation is probed for a witness.
