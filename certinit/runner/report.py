@@ -61,7 +61,9 @@ ROW_WORDS = {
 
 PAIR_KEYS = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
              "upper_bound_rad", "lower_bound_rad", "region", "rotation_extent_deg", "translation_extent_deg",
-             "region_pinned", "geometry_written", "written_pose", "geometry_certified", "row", "why_not_written",
+             "rotation_extent_achieved_deg", "translation_extent_achieved_deg", "rotation_extent_capped",
+             "translation_extent_capped", "extents_complete", "region_pinned", "geometry_written", "written_pose",
+             "geometry_certified", "row", "why_not_written",
              "num_used", "num_dropped", "seconds", "reason")
 
 
@@ -89,6 +91,8 @@ def pair_record(r: Dict[str, Any]) -> Dict[str, Any]:
     out["geometry_written"] = bool(r.get("geometry_written")) and r.get("written_pose") != "demoted"
     out["geometry_certified"] = None if r.get("geometry_certified") is None else bool(r.get("geometry_certified"))
     out["region_pinned"] = None if r.get("region_pinned") is None else bool(r.get("region_pinned"))
+    for k in ("rotation_extent_capped", "translation_extent_capped", "extents_complete"):
+        out[k] = None if r.get(k) is None else bool(r.get(k))
     wp = r.get("written_pose")
     out["row"] = ROW_WORDS.get(wp if wp in ROW_WORDS else None, str(wp))
     out["why_not_written"] = None if out["geometry_written"] else (r.get("reason") or "")
@@ -114,6 +118,9 @@ def _status_distributions(members: List[Dict[str, Any]], status: str) -> Dict[st
                                       if extent_bounded(v)])
     d["translation_extent_deg"] = _dist([v for v in (r.get("translation_extent_deg") for r in members)
                                          if extent_bounded(v)])
+    # the extent stage's achieved extents (certify --extents): how far poses of error ≤ L were found
+    d["rotation_extent_achieved_deg"] = _dist([r.get("rotation_extent_achieved_deg") for r in members])
+    d["translation_extent_achieved_deg"] = _dist([r.get("translation_extent_achieved_deg") for r in members])
     return {k: v for k, v in d.items() if v is not None}
 
 
@@ -151,6 +158,7 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
     eng = [r for r in rows if r.get("upper_bound_rad") is not None]
     keys = ("pair_id", "image_name1", "image_name2", "status", "upper_bound_px", "lower_bound_px", "gap_px",
             "upper_bound_rad", "lower_bound_rad", "rotation_extent_deg", "translation_extent_deg",
+            "rotation_extent_achieved_deg", "translation_extent_achieved_deg", "extents_complete",
             "geometry_written", "written_pose", "geometry_certified", "num_used", "num_dropped", "seconds", "reason")
     worst_ub = sorted(eng, key=lambda r: -r["upper_bound_px"])[:worst]
     # written OPTIMAL geometries only: under --write all other statuses are written too, and they are listed in
@@ -253,6 +261,8 @@ _DIST_ROWS = (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
               ("witness_cost_over_ub", "witness cost/UB", 1, "{:11.3f}"),
               ("rotation_extent_deg", "rot. extent [deg]", 1, "{:11.3f}"),
               ("translation_extent_deg", "base. extent[deg]", 1, "{:11.3f}"),
+              ("rotation_extent_achieved_deg", "rot. reached[deg]", 1, "{:11.3f}"),
+              ("translation_extent_achieved_deg", "base.reached[deg]", 1, "{:11.3f}"),
               ("seconds", "seconds", 1, "{:11.3f}"))
 
 _WORST_BY = {CertificateStatus.OPTIMAL.name: "by region (widest first)",
@@ -266,6 +276,10 @@ def _pair_line(r: Dict[str, Any]) -> str:
         ro, tr = r.get("rotation_extent_deg"), r.get("translation_extent_deg")
         ext = (f", region {NOT_BOUNDED}" if not (extent_bounded(ro) or extent_bounded(tr))
                else f", region {fmt_extent(ro)} / {fmt_extent(tr)}")
+        ar, at = r.get("rotation_extent_achieved_deg"), r.get("translation_extent_achieved_deg")
+        if ar is not None and at is not None:
+            ext += f" (poses found {ar:.2f}° / {at:.2f}° away" + (
+                "" if r.get("extents_complete") else "; not refined to the tolerance in time") + ")"
     head = f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])}"
     if r["status"] not in NO_GAP_STATUSES or CertificateStatus.of(r["status"]) is CertificateStatus.INCONSISTENT:
         head += f" LB {_px(r['lower_bound_px'])}"
@@ -308,8 +322,11 @@ def format_text(s: Dict[str, Any]) -> str:
                 lines.append(f"  {label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES)
                              + (f"  ({left} not bounded, left out)" if left > 0 else ""))
         if CertificateStatus.of(st) is CertificateStatus.AMBIGUOUS:
-            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0; an extent, where "
-                         "bounded, bounds what the search had not excluded when it stopped)")
+            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0; "
+                         + ("extents from the extent stage: proven bounds, and how far poses of error ≤ L were "
+                            "found ('reached')" if d.get("rotation_extent_achieved_deg") else
+                            "an extent, where bounded, bounds what the search had not excluded when it stopped")
+                         + ")")
         members = s.get("worst_by_status", {}).get(st, [])
         if members:
             by = _WORST_BY.get(st, "by upper bound")
