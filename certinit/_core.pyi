@@ -268,6 +268,7 @@ def certify(
     bound_extents: bool = False,
     rotation_extent_cap: float = ...,
     translation_extent_cap: float = ...,
+    extent_time_limit_s: Optional[float] = None,
 ) -> RelativePoseResult:
     """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
 

@@ -198,6 +198,7 @@ def certify_relative_pose(
     bound_extents: bool = False,
     rotation_extent_cap_deg: float = 30.0,
     translation_extent_cap_deg: float = 90.0,
+    extent_time_limit_s: Optional[float] = None,
     refine: bool = True,
     refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
@@ -237,6 +238,8 @@ def certify_relative_pose(
             (docs/benchmarks.md, "The extent stage").
         rotation_extent_cap_deg, translation_extent_cap_deg: once a pose this far (degrees) is achieved, that
             extent is refined no further: the region reaches at least the cap (``*_extent_capped``).
+        extent_time_limit_s: the extent stage's own budget, seconds, within ``time_limit_s`` (None: the rest of it);
+            where it ends the stage, the proven extents still hold, only looser (``extents_complete`` False).
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
         refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
@@ -277,6 +280,8 @@ def certify_relative_pose(
             raise InputError(f"{name} must be in (0, 180] degrees, got {v!r}")
     r1 = check_rays("rays1", rays1, normalize)
     r2 = check_rays("rays2", rays2, normalize)
+    if extent_time_limit_s is not None and not (math.isfinite(extent_time_limit_s) and extent_time_limit_s >= 0):
+        raise InputError(f"extent_time_limit_s must be None or ≥ 0 seconds, got {extent_time_limit_s!r}")
     if r1.shape[0] != r2.shape[0]:
         raise InputError(f"rays1 has {r1.shape[0]} rows but rays2 has {r2.shape[0]}")
     if r1.shape[0] < MIN_CORRESPONDENCES:
@@ -306,6 +311,7 @@ def certify_relative_pose(
         min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
         bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
         translation_extent_cap=math.radians(translation_extent_cap_deg),
+        extent_time_limit_s=None if extent_time_limit_s is None else float(extent_time_limit_s),
     )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
@@ -348,7 +354,7 @@ def certify_relative_pose(
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
                   "resolution_rad": resolution_rad, "bound_extents": bound_extents,
                   "rotation_extent_cap_deg": rotation_extent_cap_deg,
-                  "translation_extent_cap_deg": translation_extent_cap_deg},
+                  "translation_extent_cap_deg": translation_extent_cap_deg, "extent_time_limit_s": extent_time_limit_s},
         consistency_level_rad=max_error_rad, **region_fields,
     )
     if refine:

@@ -216,7 +216,10 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
 @click.option("--extents", is_flag=True,
               help="Also bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
                    "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. Off by "
-                   "default: on narrow fields it can take the whole --time-limit (docs/benchmarks.md).")
+                   "default: it costs up to --extent-time-limit per pair (docs/benchmarks.md).")
+@click.option("--extent-time-limit", type=click.FloatRange(min=0), default=10.0, show_default=True,
+              help="With --extents: the extent stage's budget per pair, seconds (within --time-limit); where it ends "
+                   "the stage, the proven extents still hold, only looser (extents_complete 0).")
 @click.option("--dry-run", is_flag=True, help="Certify but write nothing (with --json/--csv: see which pairs would "
                                              "be written, and why not).")
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
@@ -234,7 +237,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, demote: Optional[str], extents: bool,
-            dry_run: bool, json_out: Optional[str],
+            extent_time_limit: float, dry_run: bool, json_out: Optional[str],
             csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
             scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
             verbose: int) -> None:
@@ -255,7 +258,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote,
-                               bound_extents=extents)
+                               bound_extents=extents, extent_time_limit_s=extent_time_limit)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")

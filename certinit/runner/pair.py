@@ -67,6 +67,7 @@ class CertifySettings(SearchSettings):
     max_translation_extent_deg: float = 10.0
     stop_if_ambiguous: bool = True
     bound_extents: bool = False  # the extent stage (docs/method.md §8.6): proven and achieved extents; opt-in (cost)
+    extent_time_limit_s: float = 10.0  # its own budget per pair, seconds (within time_limit_s)
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
     demote: Optional[str] = None
@@ -78,7 +79,8 @@ class CertifySettings(SearchSettings):
         if d.get("demote") is None:
             d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
         if not d.get("bound_extents"):
-            d.pop("bound_extents", None)  # likewise before the extent stage
+            d.pop("bound_extents", None)  # likewise before the extent stage (its budget matters only with it)
+            d.pop("extent_time_limit_s", None)
         return dbw.settings_json(d)
 
 
@@ -285,7 +287,8 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
         max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
         max_rotation_extent_deg=settings.max_rotation_extent_deg,
         max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
-        bound_extents=settings.bound_extents, refine=settings.refine if refine is None else refine,
+        bound_extents=settings.bound_extents, extent_time_limit_s=settings.extent_time_limit_s,
+        refine=settings.refine if refine is None else refine,
         refine_from=stored)
 
 

@@ -184,7 +184,9 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 level: reg.level,
                 rotation_cap: opts.rotation_extent_cap,
                 translation_cap: opts.translation_extent_cap,
-                time_limit_s: (opts.time_limit_s - start.elapsed().as_secs_f64()).max(0.0),
+                time_limit_s: (opts.time_limit_s - start.elapsed().as_secs_f64())
+                    .min(opts.extent_time_limit_s)
+                    .max(0.0),
                 max_cubes: opts.max_cubes.saturating_sub(out.cubes_tested),
             };
             // The frontier's cubes hold every pose of cost ≤ its region's level, which is ≥ this level (the first

@@ -103,6 +103,8 @@ pub struct SearchOptions {
     /// (baseline direction), that extent is reported as "at least the cap" and refined no further.
     pub rotation_extent_cap: f64,
     pub translation_extent_cap: f64,
+    /// The extent stage's own wall-clock budget (seconds), within what is left of `time_limit_s`.
+    pub extent_time_limit_s: f64,
 }
 
 impl SearchOptions {
@@ -158,6 +160,7 @@ impl Default for SearchOptions {
             bound_extents: false,
             rotation_extent_cap: 30f64.to_radians(),
             translation_extent_cap: 90f64.to_radians(),
+            extent_time_limit_s: f64::INFINITY,
         }
     }
 }
