@@ -45,18 +45,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     };
     // The upper-bound candidates' filter: the plain LP at a fixed rotation.
     let cfg_filter = TestConfig { lazy_rounds: 0, ..cfg };
-    let mut problem = StagedSearch::new(
-        data,
-        opts,
-        start,
-        cfg,
-        cfg_fine,
-        cfg_lazy,
-        cfg_filter,
-        ordering,
-        (st.r, st.t, st.cost),
-        scratch,
-    );
+    let configs = (cfg, cfg_fine, cfg_lazy, cfg_filter);
+    let mut problem = staged(data, opts, start, configs, ordering, (st.r, st.t, st.cost), scratch);
     let settings = LoopSettings {
         gap_rel: opts.gap_rel,
         gap_abs: opts.gap_abs,
@@ -112,18 +102,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             stop_after_region: true,
             ..opts.clone()
         };
-        let mut second = StagedSearch::new(
-            data,
-            &opts2,
-            start,
-            cfg,
-            cfg_fine,
-            cfg_lazy,
-            cfg_filter,
-            Ordering::new(n, opts.seed, opts.paper, Some(&errors)),
-            (best_r, best_t, ub),
-            scratch,
-        );
+        let order2 = Ordering::new(n, opts.seed, opts.paper, Some(&errors));
+        let mut second = staged(data, &opts2, start, configs, order2, (best_r, best_t, ub), scratch);
         let settings2 = LoopSettings {
             max_cubes: opts.max_cubes - out.cubes_tested,
             ..settings
@@ -168,18 +148,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     if let Some(reg) = region_result.as_mut() {
         let consistent = opts.consistency_level.is_none_or(|tau| ub <= tau);
         if opts.bound_extents && !opts.paper && consistent && out.status != crate::bnb::Status::NumericalError {
-            let mut third = StagedSearch::new(
-                data,
-                opts,
-                start,
-                cfg,
-                cfg_fine,
-                cfg_lazy,
-                cfg_filter,
-                ordering,
-                (best_r, best_t, ub),
-                scratch,
-            );
+            let mut third = staged(data, opts, start, configs, ordering, (best_r, best_t, ub), scratch);
             let eo = ExtentOptions {
                 level: reg.level,
                 rotation_cap: opts.rotation_extent_cap,
@@ -217,6 +186,21 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         coupled_by_depth,
         region: region_result,
     }
+}
+
+/// A staged search with the certification's four test configurations (cube test, fine, lazy, the candidates' filter).
+fn staged<'a>(
+    data: &'a Data,
+    opts: &'a SearchOptions,
+    start: Instant,
+    (cfg, cfg_fine, cfg_lazy, cfg_filter): (TestConfig, TestConfig, TestConfig, TestConfig),
+    ordering: Ordering,
+    best: (M3, V3, f64),
+    scratch: Scratch,
+) -> StagedSearch<'a> {
+    StagedSearch::new(
+        data, opts, start, cfg, cfg_fine, cfg_lazy, cfg_filter, ordering, best, scratch,
+    )
 }
 
 /// The extent stage's bounds into the region (both are bounds at the same level around the same pose, so the smaller
