@@ -22,7 +22,7 @@ import numpy.typing as npt
 _F64 = npt.NDArray[np.float64]
 
 __all__ = [
-    "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult", "CameraPoseResult", "certify",
+    "InputError", "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult", "CameraPoseResult", "certify",
     "exact_errors", "fixed_rotation_optimum", "lp2_feasible", "lens_cuts", "hull_contains", "rotation_radius",
     "cube_feasible", "certify_camera_pose", "camera_pose_errors", "camera_cube_test", "camera_fixed_rotation_optimum",
     "__engine_version__",
@@ -35,6 +35,11 @@ _EngineStatus = Literal[
     "unsolved", "optimal", "time_limit", "cube_limit", "resolution_limit", "inconsistent", "ambiguous",
     "numerical_error",
 ]
+
+class InputError(ValueError):
+    """Bad input to an engine entry point: an array's shape, a non-finite or out-of-range value, an unknown name.
+    The typed wrappers (``certinit.certify_relative_pose``, ``certinit.certify_camera_pose``,
+    ``certinit.camera_pose_errors``) re-raise it as :class:`certinit.InputError`."""
 
 @final
 class Phase:

@@ -17,7 +17,7 @@ import numpy as np
 
 import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
-from .errors import InputError, TooFewCorrespondencesError
+from .errors import InputError, TooFewCorrespondencesError, engine_input
 from .inputs import check_rays, check_search_settings
 
 logger = logging.getLogger("certinit")
@@ -61,7 +61,8 @@ def camera_pose_errors(cam_from_world: Any, points3D: Any, rays: Any) -> np.ndar
     r = check_rays("rays", rays, True)
     rot = np.asarray(cam_from_world.rotation.matrix(), dtype=np.float64)
     centre = -rot.T @ np.asarray(cam_from_world.translation, dtype=np.float64)
-    return np.asarray(_core.camera_pose_errors(rot, centre, x, r))
+    with engine_input():
+        return np.asarray(_core.camera_pose_errors(rot, centre, x, r))
 
 
 def _check_points(points3D: Any) -> np.ndarray:
@@ -173,10 +174,11 @@ def certify_camera_pose(
     init_r = np.ascontiguousarray(np.array([s[0] for s in starts]).reshape(-1, 3, 3))
     init_c = np.ascontiguousarray(np.array([s[1] for s in starts]).reshape(-1, 3))
     t0 = time.perf_counter()
-    out = _core.certify_camera_pose(
-        x, r, init_r, init_c, float(gap_tol), float(gap_abs), float(time_limit_s),
-        None if max_cubes is None else int(max_cubes), engine_bound, threads,
-    )
+    with engine_input():
+        out = _core.certify_camera_pose(
+            x, r, init_r, init_c, float(gap_tol), float(gap_abs), float(time_limit_s),
+            None if max_cubes is None else int(max_cubes), engine_bound, threads,
+        )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
     centre = np.asarray(out.C)

@@ -4,12 +4,28 @@ The COLMAP-project errors (:class:`ProjectError` and the database's) are also im
 :mod:`certinit.colmap.reader`, where they were defined first."""
 
 
+from contextlib import contextmanager
+from typing import Iterator
+
+import certinit._core as _core
+
+
 class CertinitError(Exception):
     """Base class of certinit's own errors."""
 
 
 class InputError(CertinitError, ValueError):
     """Bad input: wrong shape, non-finite or zero values, inconsistent arrays."""
+
+
+@contextmanager
+def engine_input() -> Iterator[None]:
+    """``with engine_input(): _core.f(...)``: the engine's typed input error (``certinit._core.InputError``)
+    re-raised as :class:`InputError`, with the engine's one-line message."""
+    try:
+        yield
+    except _core.InputError as e:
+        raise InputError(str(e)) from None
 
 
 class TooFewCorrespondencesError(InputError):

@@ -17,7 +17,7 @@ import numpy as np
 
 import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
-from .errors import InputError, TooFewCorrespondencesError
+from .errors import InputError, TooFewCorrespondencesError, engine_input
 from .inputs import check_rays, check_search_settings
 from .refined_pose import RefinedPose, refine_in_region
 
@@ -302,17 +302,18 @@ def certify_relative_pose(
     if probes:
         logger.warning("UNSOUND probes %s are on: the bounds and status of this search are not a certificate", probes)
     t0 = time.perf_counter()
-    out = _core.certify(
-        r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
-        None if max_cubes is None else int(max_cubes), int(max_alive_cubes), mode == "paper", threads,
-        ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
-        region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
-        max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
-        min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
-        bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
-        translation_extent_cap=math.radians(translation_extent_cap_deg),
-        extent_time_limit_s=None if extent_time_limit_s is None else float(extent_time_limit_s),
-    )
+    with engine_input():
+        out = _core.certify(
+            r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
+            None if max_cubes is None else int(max_cubes), int(max_alive_cubes), mode == "paper", threads,
+            ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
+            region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
+            max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
+            min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
+            bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
+            translation_extent_cap=math.radians(translation_extent_cap_deg),
+            extent_time_limit_s=None if extent_time_limit_s is None else float(extent_time_limit_s),
+        )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
     centre = np.asarray(out.c)

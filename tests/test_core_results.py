@@ -131,3 +131,19 @@ def test_certificates_pickle_round_trip():
     q = camera_pose_problem(30, seed=5)
     cam = certinit.certify_camera_pose(q.points3D, q.rays, threads=1)
     _assert_same_certificate(cam, pickle.loads(pickle.dumps(cam)))
+
+
+def test_engine_input_errors_are_typed_and_the_wrappers_reraise_them_as_certinit_input_errors():
+    """The binding's bad-input errors are ``certinit._core.InputError`` (a ValueError), never a bare ValueError;
+    the typed wrappers turn them into ``certinit.InputError`` with the engine's message."""
+    import numpy as np
+    import pycolmap
+    import certinit
+    from certinit import _core
+
+    with pytest.raises(_core.InputError, match="shape"):
+        _core.exact_errors(np.eye(3), np.zeros(2), np.zeros((4, 3)), np.zeros((4, 3)))
+    assert issubclass(_core.InputError, ValueError)
+    pose = pycolmap.Rigid3d(pycolmap.Rotation3d(np.eye(3)), np.zeros(3))
+    with pytest.raises(certinit.InputError):
+        certinit.camera_pose_errors(pose, np.ones((5, 3)), np.ones((6, 3)))

@@ -16,15 +16,24 @@ use crate::relpose::lens::{build_lens, LensResult};
 use crate::relpose::lp2d::{HalfPlane, Lp2, NeverSatisfied, Step};
 use crate::relpose::search::SearchOptions;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+// Bad input to an entry point (shapes, finiteness, ranges, unknown names): a ValueError the Python side catches by
+// type (`certinit._core.InputError`, re-raised by the wrappers as `certinit.InputError`).
+pyo3::create_exception!(
+    _core,
+    InputError,
+    PyValueError,
+    "Bad input to an engine entry point: an array's shape, a non-finite or out-of-range value, an unknown name."
+);
+
 use results::{camera_pose_result, relative_pose_result, CameraPoseResult, RelativePoseResult};
 
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(PyValueError::new_err(format!(
+        return Err(InputError::new_err(format!(
             "{what} must have shape (N, 3), got {:?}",
             v.shape()
         )));
@@ -34,14 +43,14 @@ fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
 fn vec3(a: &PyReadonlyArray1<f64>, what: &str) -> PyResult<V3> {
     let v = a.as_array();
     if v.len() != 3 {
-        return Err(PyValueError::new_err(format!("{what} must have shape (3,)")));
+        return Err(InputError::new_err(format!("{what} must have shape (3,)")));
     }
     Ok([v[0], v[1], v[2]])
 }
 fn mat3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<M3> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
-        return Err(PyValueError::new_err(format!("{what} must have shape (3, 3)")));
+        return Err(InputError::new_err(format!("{what} must have shape (3, 3)")));
     }
     Ok([
         [v[[0, 0]], v[[0, 1]], v[[0, 2]]],
@@ -53,9 +62,7 @@ fn data_of(r1: &PyReadonlyArray2<f64>, r2: &PyReadonlyArray2<f64>) -> PyResult<D
     let v = rows3(r1, "rays1")?;
     let vp = rows3(r2, "rays2")?;
     if v.len() != vp.len() {
-        return Err(PyValueError::new_err(
-            "rays1 and rays2 must have the same number of rows",
-        ));
+        return Err(InputError::new_err("rays1 and rays2 must have the same number of rows"));
     }
     Ok(Data {
         v: v.into_iter().map(normalize).collect(),
@@ -69,7 +76,7 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(n.max(1))
                 .build()
-                .map_err(|e| PyValueError::new_err(format!("cannot start {n} threads: {e}")))?;
+                .map_err(|e| PyRuntimeError::new_err(format!("cannot start {n} threads: {e}")))?;
             Ok(pool.install(f))
         }
     }
@@ -105,19 +112,19 @@ fn certify<'py>(
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
     if !(rotation_extent_cap > 0.0 && translation_extent_cap > 0.0 && extent_time_limit_s.is_none_or(|t| t >= 0.0)) {
-        return Err(PyValueError::new_err(
+        return Err(InputError::new_err(
             "rotation_extent_cap and translation_extent_cap must be positive numbers of radians, extent_time_limit_s \
              None or ≥ 0 seconds",
         ));
     }
     if !(min_half_side > 0.0 && min_half_side.is_finite()) {
-        return Err(PyValueError::new_err(
+        return Err(InputError::new_err(
             "min_half_side must be a positive number of radians",
         ));
     }
     let ir = initial_rotations.as_array();
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
-        return Err(PyValueError::new_err("initial_rotations must have shape (K, 3, 3)"));
+        return Err(InputError::new_err("initial_rotations must have shape (K, 3, 3)"));
     }
     let init: Vec<M3> = (0..ir.shape()[0])
         .map(|k| {
@@ -180,13 +187,13 @@ fn certify<'py>(
                         "plain" => Polarisation::Plain,
                         "scaled" => Polarisation::Scaled,
                         other => {
-                            return Err(PyValueError::new_err(format!(
+                            return Err(InputError::new_err(format!(
                                 "curvature_polarisation must be \"off\", \"plain\" or \"scaled\", not {other:?}"
                             )))
                         }
                     }
                 }
-                _ => return Err(PyValueError::new_err(format!("unknown ablation switch {key:?}"))),
+                _ => return Err(InputError::new_err(format!("unknown ablation switch {key:?}"))),
             }
         }
     }
@@ -198,7 +205,7 @@ fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) ->
     let x = rows3(points, "points3D")?;
     let v = rows3(rays, "rays")?;
     if x.len() != v.len() {
-        return Err(PyValueError::new_err(
+        return Err(InputError::new_err(
             "points3D and rays must have the same number of rows",
         ));
     }
@@ -209,7 +216,7 @@ fn bound_of(name: &str) -> PyResult<BoundOrder> {
     match name {
         "first" => Ok(BoundOrder::First),
         "zeroth" => Ok(BoundOrder::Zeroth),
-        _ => Err(PyValueError::new_err(format!(
+        _ => Err(InputError::new_err(format!(
             "bound must be 'first' or 'zeroth', got {name:?}"
         ))),
     }
@@ -237,7 +244,7 @@ fn certify_camera_pose<'py>(
     let ir = initial_rotations.as_array();
     let ic = rows3(&initial_centres, "initial_centres")?;
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 || ir.shape()[0] != ic.len() {
-        return Err(PyValueError::new_err(
+        return Err(InputError::new_err(
             "initial_rotations must have shape (K, 3, 3) and initial_centres (K, 3)",
         ));
     }
@@ -276,7 +283,7 @@ fn camera_pose_errors<'py>(
     let x = rows3(&points3d, "points3D")?;
     let v: Vec<V3> = rows3(&rays, "rays")?.into_iter().map(normalize).collect();
     if x.len() != v.len() {
-        return Err(PyValueError::new_err(
+        return Err(InputError::new_err(
             "points3D and rays must have the same number of rows",
         ));
     }
@@ -358,7 +365,7 @@ fn py_fixed<'py>(
         let mut s = Scratch::new();
         fixed_rotation_optimum(&data, &r, None, rel_tol, &order, &mut s)
     });
-    let opt = opt.ok_or_else(|| PyValueError::new_err("no optimum found (internal error)"))?;
+    let opt = opt.ok_or_else(|| PyRuntimeError::new_err("no optimum found (internal error)"))?;
     Ok((opt.lo, opt.hi, PyArray1::from_vec(py, opt.t.to_vec()), opt.lo_certified))
 }
 
@@ -371,7 +378,7 @@ fn lp2_feasible<'py>(
 ) -> PyResult<(bool, Bound<'py, PyArray1<f64>>)> {
     let (a, b) = (a.as_array(), b.as_array());
     if a.ncols() != 2 || a.nrows() != b.len() {
-        return Err(PyValueError::new_err("A must be (M, 2) and b (M,)"));
+        return Err(InputError::new_err("A must be (M, 2) and b (M,)"));
     }
     let mut lp = Lp2::new();
     const M: f64 = 1e6;
@@ -485,6 +492,7 @@ fn cube_feasible(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     results::register(m)?;
+    m.add("InputError", m.py().get_type::<InputError>())?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
     m.add_function(wrap_pyfunction!(py_exact_errors, m)?)?;
     m.add_function(wrap_pyfunction!(py_fixed, m)?)?;
