@@ -313,9 +313,12 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
               help="Write every certificate row as CSV to FILE ('-' = stdout).")
 @click.option("--worst", type=click.IntRange(0), default=10, show_default=True,
               help="Number of worst pairs to list.")
+@click.option("--plots", "plots_dir", type=click.Path(file_okay=False, path_type=str),
+              help="Write extents.png into DIR: every pair's proven extents against the farthest poses found in "
+                   "its region (certify --extents), by status.")
 @_verbosity
-def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst: int, quiet: int,
-           verbose: int) -> None:
+def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst: int,
+           plots_dir: Optional[str], quiet: int, verbose: int) -> None:
     """Summarize the certificates stored in DATABASE (reads only: the file and its directory stay as they were)."""
     _check_outputs(json_out, csv_out)
     quiet, verbose = _levels(quiet, verbose)
@@ -330,6 +333,13 @@ def report(database: str, json_out: Optional[str], csv_out: Optional[str], worst
         click.echo(f"{database}: no certificates (run 'certinit certify' first)", err=True)
     elif json_out != "-" and csv_out != "-" and quiet == 0:
         click.echo(rep.format_text(s))
+    if plots_dir and rows:
+        from certinit.runner.report_plots import write_report_plots
+
+        paths = _run(lambda: write_report_plots(rows, plots_dir), plots_dir)
+        if quiet == 0:
+            click.echo(f"wrote {len(paths)} plot(s) to {plots_dir}" if paths
+                       else "no plot written: no pair has a bounded region", err=True)
 
 
 @main.command(epilog=exit_help(0, 2, 3, 4, c0="done (also when there was nothing to restore)",

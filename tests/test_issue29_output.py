@@ -297,3 +297,23 @@ def test_reconstruct_drop_inconsistent_leaves_them_out_and_says_how_many(kermit,
     assert table_rows(kermit) == before
     h = " ".join(cli("reconstruct", "--help").stdout.split())
     assert "--drop [inconsistent]" in h and "Off by default" in h
+
+
+def test_report_plots_draw_the_proven_against_the_reached_extents(tmp_path):
+    """``report --plots``' extents.png from certificate rows: pairs with the extent stage and without it, an
+    unbounded region left out (never drawn at 180°), nothing written when no pair has a bounded region."""
+    pytest.importorskip("matplotlib")
+    from certinit.runner.report_plots import write_report_plots
+
+    rows = [
+        {"status": "OPTIMAL", "rotation_extent_deg": 1.2, "translation_extent_deg": 0.8,
+         "rotation_extent_achieved_deg": 1.1, "translation_extent_achieved_deg": 0.5},
+        {"status": "AMBIGUOUS", "rotation_extent_deg": 9.0, "translation_extent_deg": 6.0,
+         "rotation_extent_achieved_deg": 8.2, "translation_extent_achieved_deg": 5.1},
+        {"status": "OPTIMAL", "rotation_extent_deg": 0.9, "translation_extent_deg": 2.0},
+        {"status": "AMBIGUOUS", "rotation_extent_deg": 180.0, "translation_extent_deg": 180.0},
+    ]
+    paths = write_report_plots(rows, str(tmp_path / "plots"))
+    assert [p.rsplit("/", 1)[-1] for p in paths] == ["extents.png"]
+    assert (tmp_path / "plots" / "extents.png").stat().st_size > 10_000
+    assert write_report_plots(rows[3:], str(tmp_path / "none")) == []
