@@ -285,6 +285,13 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     if wp["colmap_outside_region"]:
         kept.append(f"{wp['colmap_outside_region']} kept as stored, not certified (COLMAP's pose fits better but lies "
                     "outside the region)")
+    staged = [r for r in res.results if r.extents_complete is not None]
+    if staged:
+        done = sum(1 for r in staged if r.extents_complete)
+        capped = sum(1 for r in staged if r.rotation_extent_capped or r.translation_extent_capped)
+        kept.append(f"extents of {plural(len(staged), 'pair')}: {done} within the tolerance or capped "
+                    f"({capped} capped), {len(staged) - done} ended by the time limit (their proven extents hold, "
+                    "looser)")
     if wp["demoted"]:
         kept.append(f"{wp['demoted']} INCONSISTENT {'row' if wp['demoted'] == 1 else 'rows'} "
                     f"{'would be ' if dry_run else ''}demoted to DEGENERATE (--demote inconsistent)")

@@ -367,3 +367,24 @@ def test_verbose_logs_pixels_beside_radians(project):
     lines = [ln for ln in r.stderr.splitlines() if "DEBUG: pair " in ln and " rad (" in ln]
     assert lines, r.stderr
     assert all(re.search(r"rad \([\d.]+ / [\d.]+ px at f = [\d.]+ px", ln) for ln in lines), lines
+
+
+def test_certify_extents_says_how_many_extents_met_the_tolerance(tmp_path):
+    """``certify --extents``: the summary counts the pairs whose extents the stage refined to the tolerance (or
+    capped) and those the time limit ended, and every row carries its achieved extents."""
+    import shutil
+    import sqlite3
+    from click.testing import CliRunner
+    from certinit_cli.main import main
+
+    db = tmp_path / "database.db"
+    shutil.copy(Path(__file__).resolve().parents[1] / "sample_data" / "database.db", db)
+    res = CliRunner().invoke(main, ["certify", str(db), "--extents", "--extent-time-limit", "2", "--no-progress",
+                                    "--pair", "camera000001_frame000000.png", "camera000002_frame000001.png"])
+    assert res.exit_code == 0, res.output
+    assert "extents of 1 pair: " in res.output and "ended by the time limit" in res.output
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    row = con.execute("SELECT rotation_extent_deg, rotation_extent_achieved_deg, extents_complete "
+                      "FROM certinit_certificates").fetchone()
+    con.close()
+    assert row[1] is not None and 0 <= row[1] <= row[0] and row[2] in (0, 1)
