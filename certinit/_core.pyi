@@ -160,6 +160,13 @@ class Region:
     def translation_achieved(self) -> Optional[float]:
         """The same for the baseline direction (radians)."""
     @property
+    def rotation_pose(self) -> Optional[Witness]:
+        """The pose that reaches ``rotation_achieved`` (exact error ≤ L), or None (the stage did not run, or only the
+        returned pose itself was found)."""
+    @property
+    def translation_pose(self) -> Optional[Witness]:
+        """The pose that reaches ``translation_achieved``, or None."""
+    @property
     def rotation_capped(self) -> bool:
         """The achieved rotation angle reached ``rotation_extent_cap``: the region is at least that large."""
     @property

@@ -77,6 +77,11 @@ class RelativePoseCertificate(CertifiedBounds):
     False when the pair's time ran out first (the proven extents then count every cube still live)."""
     extent_seconds: float = 0.0
     """Wall time of the extent stage (seconds; part of ``elapsed_s``)."""
+    rotation_extent_pose: Any = None
+    """The pose found at ``rotation_extent_achieved_deg`` (``pycolmap.Rigid3d`` cam2_from_cam1, unit translation;
+    exact error ≤ L), or None (the stage did not run, or found no pose but the returned one)."""
+    translation_extent_pose: Any = None
+    """The pose found at ``translation_extent_achieved_deg``, or None."""
     ambiguous: bool = False
     witness: Any = None  # pycolmap.Rigid3d (cam2_from_cam1, unit translation) or None
     witness_cost_rad: float = math.nan
@@ -324,11 +329,14 @@ def certify_relative_pose(
     region = out.region
     region_fields: dict = {}
     if region is not None:
-        w = region.witness
-        witness = None
-        if w is not None:
+        def as_pose(w: Any) -> Any:
+            if w is None:
+                return None
             wr = np.asarray(w.R)
-            witness = pycolmap.Rigid3d(pycolmap.Rotation3d(wr), -wr @ np.asarray(w.c))
+            return pycolmap.Rigid3d(pycolmap.Rotation3d(wr), -wr @ np.asarray(w.c))
+
+        w = region.witness
+        witness = as_pose(w)
         region_fields = dict(
             region_level_rad=float(region.level), rotation_extent_deg=math.degrees(region.rotation_extent),
             translation_extent_deg=math.degrees(region.translation_extent), region_pinned=bool(region.pinned),
@@ -342,6 +350,8 @@ def certify_relative_pose(
                 rotation_extent_capped=bool(region.rotation_capped),
                 translation_extent_capped=bool(region.translation_capped),
                 extents_complete=bool(region.extents_complete), extent_seconds=float(region.extent_seconds),
+                rotation_extent_pose=as_pose(region.rotation_pose),
+                translation_extent_pose=as_pose(region.translation_pose),
             )
     cert = RelativePoseCertificate(
         cam2_from_cam1=pose, rotation=rot, translation=translation,

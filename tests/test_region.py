@@ -249,6 +249,18 @@ def test_extent_stage_holds_every_pose_a_dense_search_finds_and_meets_its_tolera
     assert cert.translation_extent_achieved_deg <= cert.translation_extent_deg
     reach = min(1.5 * cert.rotation_extent_deg, 20.0)
     assert _check_region(p, cert, 8, seed, reach) > 0
+    # The achieved extents are real: the poses that reach them cost ≤ L by the independent closed-form error, at
+    # the stated distances.
+    L = cert.region_level_rad
+    for pose, achieved, dist in ((cert.rotation_extent_pose, cert.rotation_extent_achieved_deg,
+                                  lambda R, c: _rot_deg(cert.rotation, R)),
+                                 (cert.translation_extent_pose, cert.translation_extent_achieved_deg,
+                                  lambda R, c: _ang_deg(c, _centre(cert)))):
+        assert pose is not None, "the stage found no pose beyond the returned one"
+        R = np.asarray(pose.rotation.matrix())
+        c = O.pose_to_rc(R, np.asarray(pose.translation))[1]
+        assert O.cost_dual(R, c / np.linalg.norm(c), p.rays1, p.rays2) <= L * (1 + 1e-9)
+        assert dist(R, c) == pytest.approx(achieved, abs=1e-6)
     if cert.extents_complete and not cert.rotation_extent_capped:
         a = cert.rotation_extent_achieved_deg
         assert cert.rotation_extent_deg <= a + max(0.1 * a, 0.25) + 1e-7

@@ -191,9 +191,13 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         for r in members:
             counts[_why_class(r)] = counts.get(_why_class(r), 0) + 1
         rows_by_status[st] = counts
+    ambiguous = [r for r in rows if CertificateStatus.of(r["status"]) is CertificateStatus.AMBIGUOUS]
     return {
         "pairs": len(rows),
         "by_status": by_status,
+        # AMBIGUOUS pairs whose witness came after the gap was closed (the region bounded again, the extent stage):
+        # their lower bound is a certified one
+        "ambiguous_with_lower_bound": sum(1 for r in ambiguous if (r.get("lower_bound_rad") or 0.0) > 0.0),
         "geometries_written": sum(1 for r in rows if r.get("geometry_written") and r.get("written_pose") != "demoted"),
         "demoted": sum(1 for r in rows if r.get("written_pose") == "demoted"),
         "correspondences_used": int(sum(r.get("num_used") or 0 for r in rows)),
@@ -279,7 +283,7 @@ def _pair_line(r: Dict[str, Any]) -> str:
         ar, at = r.get("rotation_extent_achieved_deg"), r.get("translation_extent_achieved_deg")
         if ar is not None and at is not None:
             ext += f" (poses found {ar:.2f}° / {at:.2f}° away" + (
-                "" if r.get("extents_complete") else "; not refined to the tolerance in time") + ")"
+                "" if r.get("extents_complete") else "; not refined to the tolerance within its budget") + ")"
     head = f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])}"
     if r["status"] not in NO_GAP_STATUSES or CertificateStatus.of(r["status"]) is CertificateStatus.INCONSISTENT:
         head += f" LB {_px(r['lower_bound_px'])}"
@@ -322,7 +326,10 @@ def format_text(s: Dict[str, Any]) -> str:
                 lines.append(f"  {label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES)
                              + (f"  ({left} not bounded, left out)" if left > 0 else ""))
         if CertificateStatus.of(st) is CertificateStatus.AMBIGUOUS:
-            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0; "
+            k = s.get("ambiguous_with_lower_bound", 0)
+            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0"
+                         + (f", except for {k} whose witness came after the gap was reached (their LB is certified)"
+                            if k else "") + "; "
                          + ("extents from the extent stage: proven bounds, and how far poses of error ≤ L were "
                             "found ('reached')" if d.get("rotation_extent_achieved_deg") else
                             "an extent, where bounded, bounds what the search had not excluded when it stopped")

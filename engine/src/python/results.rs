@@ -116,6 +116,8 @@ pub struct Region {
     witness: Option<Py<Witness>>,
     rotation_achieved: Option<f64>,
     translation_achieved: Option<f64>,
+    rotation_pose: Option<Py<Witness>>,
+    translation_pose: Option<Py<Witness>>,
     rotation_capped: bool,
     translation_capped: bool,
     extents_complete: Option<bool>,
@@ -336,6 +338,16 @@ fn region_to_py(py: Python<'_>, reg: &RegionResult) -> PyResult<Py<Region>> {
             witness,
             rotation_achieved: reg.extent.map(|e| e.rotation_achieved),
             translation_achieved: reg.extent.map(|e| e.translation_achieved),
+            rotation_pose: reg
+                .extent
+                .and_then(|e| e.rotation_pose)
+                .map(|w| witness_to_py(py, &w))
+                .transpose()?,
+            translation_pose: reg
+                .extent
+                .and_then(|e| e.translation_pose)
+                .map(|w| witness_to_py(py, &w))
+                .transpose()?,
             rotation_capped: reg.extent.is_some_and(|e| e.rotation_capped),
             translation_capped: reg.extent.is_some_and(|e| e.translation_capped),
             extents_complete: reg.extent.map(|e| e.complete),

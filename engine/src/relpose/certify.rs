@@ -162,7 +162,16 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
             // region's level is k × an earlier, larger UB; a second region's, k × the final UB).
             let seeds: Vec<region::Witness> = reg.witness.into_iter().collect();
             let ext = third.bound_extents(&eo, region_frontier, &seeds);
+            let had_witness = reg.witness.is_some();
             apply_extents(reg, ext, opts, &best_r, best_t);
+            // A witness the stage found means what the search's own would have (as for the second region stage).
+            if !had_witness
+                && reg.witness.is_some()
+                && opts.stop_if_ambiguous
+                && out.status == crate::bnb::Status::Optimal
+            {
+                out.status = crate::bnb::Status::Ambiguous;
+            }
             let totals = third.coupled_totals.lock().map(|t| t.clone()).unwrap_or_default();
             for (d, c) in totals.iter().enumerate() {
                 add_at_depth(&mut coupled_by_depth, d, c);

@@ -131,6 +131,19 @@ fn rescored(data: &crate::relpose::cube_test::Data, r: &M3, t: V3) -> Witness {
     }
 }
 
+/// The pose (r, its exact fixed-rotation optimum's centre) when its exactly recomputed cost is ≤ `level`.
+fn reaching_pose(
+    data: &crate::relpose::cube_test::Data,
+    r: &M3,
+    level: f64,
+    order: &[u32],
+    s: &mut Scratch,
+) -> Option<Witness> {
+    let opt = fixed_rotation_optimum_active(data, r, Some(level * (1.0 + 1e-6)), 1e-6, order, s)?;
+    let w = rescored(data, r, opt.t);
+    (w.cost <= level).then_some(w)
+}
+
 /// The farthest centre of cost ≤ `level` on the great-circle arc from `tc` (a centre of cost ≤ `level` at rotation r)
 /// towards `toward`: the centres with which r reaches the level form a convex cone (an intersection of the hulls of
 /// Lemma 1), so the arc's feasible part is an arc from tc, whose far end bisection on exactly scored points finds.
@@ -254,11 +267,10 @@ impl StagedSearch<'_> {
                         if let Outcome::Pruned { .. } = o {
                             return (None, None);
                         }
-                        let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();
                         // A kept cube without bounds counts as unbounded.
-                        let mut b = bounds.unwrap_or(CubeBounds {
+                        let mut b = bounds.unwrap_or_else(|| CubeBounds {
                             rotation: PI,
-                            radius,
+                            radius: CubeRotationBound::new(c, half, true).rotation_distance_bound(),
                             translation: CubeTranslation::Unbounded,
                             far_corner: None,
                         });
@@ -428,15 +440,9 @@ impl StagedSearch<'_> {
                 let mut out = vec![];
                 for rv in std::iter::once(c).chain(cand) {
                     let r = rotation_from_rotvec(rv);
-                    let Some(opt) =
-                        fixed_rotation_optimum_active(data, &r, Some(eo.level * (1.0 + 1e-6)), 1e-6, order, s)
-                    else {
+                    let Some(w) = reaching_pose(data, &r, eo.level, order, s) else {
                         continue;
                     };
-                    let w = rescored(data, &r, opt.t);
-                    if !(w.cost <= eo.level) {
-                        continue;
-                    }
                     out.push(w);
                     if let Some(corner) = b.far_corner {
                         if let Some(wt) = farthest_along_arc(data, &r, w.t, corner, eo.level) {
@@ -477,10 +483,13 @@ impl StagedSearch<'_> {
                 }
                 let u = scale(rel, 1.0 / dist);
                 let mut inside = |a: f64| -> Option<Witness> {
-                    let r = mat_mul(&rotation_from_rotvec(scale(u, a)), &r_ref);
-                    let opt = fixed_rotation_optimum_active(data, &r, Some(eo.level * (1.0 + 1e-6)), 1e-6, order, s)?;
-                    let w = rescored(data, &r, opt.t);
-                    (w.cost <= eo.level).then_some(w)
+                    reaching_pose(
+                        data,
+                        &mat_mul(&rotation_from_rotvec(scale(u, a)), &r_ref),
+                        eo.level,
+                        order,
+                        s,
+                    )
                 };
                 let (mut lo, mut hi) = (reached.min(dist), (dist + b.radius).min(PI));
                 let mut best = None;
