@@ -244,6 +244,10 @@ class RelativePoseResult(SearchResult):
     @property
     def region(self) -> Optional[Region]:
         """None when the region stage was off or the pair was proven inconsistent."""
+    @property
+    def gap_reached(self) -> bool:
+        """UB − LB met the gap tolerance: always for ``"optimal"``; for ``"ambiguous"`` unless the search stopped at
+        its witness (``stop_if_ambiguous``); never at a limit or for ``"inconsistent"``."""
 
 @final
 class CameraPoseResult(SearchResult):
@@ -282,6 +286,7 @@ def certify(
     rotation_extent_cap: float = ...,
     translation_extent_cap: float = ...,
     extent_time_limit_s: Optional[float] = None,
+    extent_max_cubes: Optional[int] = None,
 ) -> RelativePoseResult:
     """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
 

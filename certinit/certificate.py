@@ -25,12 +25,16 @@ class CertificateStatus(enum.Enum):
     INCONSISTENT = "inconsistent"
     """Proven: no pose fits every used correspondence within the consistency level τ (LB ≥ τ)."""
     AMBIGUOUS = "ambiguous"
-    """Stopped at a witness: a pose of exactly recomputed error ≤ the region level, far from the returned one."""
+    """A witness: a pose of exactly recomputed error ≤ the region level lies beyond a region threshold from the
+    returned one. The bounds are certified as for OPTIMAL; the gap is closed (the certificate's ``gap_reached``)
+    unless the search was told to stop at the first witness (``stop_if_ambiguous``, ``certify --decide-only``)."""
     NUMERICAL_ERROR = "numerical_error"
     """The exact error of the returned pose is not a number: nothing is certified (the lower bound is 0)."""
 
     @property
     def gap_reached(self) -> bool:
+        """The status itself says the gap was closed (OPTIMAL). An AMBIGUOUS certificate says it in its own
+        ``gap_reached`` field."""
         return self is CertificateStatus.OPTIMAL
 
     @property

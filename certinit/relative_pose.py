@@ -83,10 +83,14 @@ class RelativePoseCertificate(CertifiedBounds):
     translation_extent_pose: Any = None
     """The pose found at ``translation_extent_achieved_deg``, or None."""
     ambiguous: bool = False
+    """A witness lies beyond a threshold: the status is AMBIGUOUS (or a limit ended the search after it)."""
     witness: Any = None  # pycolmap.Rigid3d (cam2_from_cam1, unit translation) or None
     witness_cost_rad: float = math.nan
     consistency_level_rad: Optional[float] = None
     """τ (radians) the pair was tested against, or None."""
+    gap_reached: bool = False
+    """UB − LB met the gap tolerance: always for OPTIMAL; for AMBIGUOUS unless the search stopped at its witness
+    (``stop_if_ambiguous``); never at a limit or for INCONSISTENT."""
     refine_seconds: float = 0.0
     """Wall time of the refinement (seconds; not in ``elapsed_s``, the engine's)."""
     refined: Optional[RefinedPose] = None
@@ -117,6 +121,10 @@ class RelativePoseCertificate(CertifiedBounds):
                 f"LB {self.lower_bound_rad * mrad:.3f} mrad, gap {gap}{extra}, {self.num_correspondences} corr., "
                 f"{self.elapsed_s:.2f} s)")
 
+
+#: the extent stage's default cube budget per pair: a few seconds of one core at most (docs/benchmarks.md, "The
+#: extent stage"); unlike a time budget it ends the stage at the same point on every machine
+EXTENT_MAX_CUBES = 100_000
 
 #: angular inlier threshold (radians) of the RANSAC start when the caller gives no initial pose
 RANSAC_START_MAX_ERROR_RAD = 1e-2
@@ -200,10 +208,11 @@ def certify_relative_pose(
     max_translation_extent_deg: float = 10.0,
     stop_if_ambiguous: bool = False,
     resolution_rad: Optional[float] = None,
-    bound_extents: bool = False,
+    bound_extents: bool = True,
     rotation_extent_cap_deg: float = 30.0,
     translation_extent_cap_deg: float = 90.0,
-    extent_time_limit_s: Optional[float] = None,
+    extent_time_limit_s: Optional[float] = 10.0,
+    extent_max_cubes: Optional[int] = EXTENT_MAX_CUBES,
     refine: bool = True,
     refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
@@ -230,7 +239,9 @@ def certify_relative_pose(
         max_rotation_extent_deg, max_translation_extent_deg: thresholds (degrees) of the region: a pose of
             error ≤ L beyond either one is a witness of ambiguity (``ambiguous``); a region within both is
             ``region_pinned``.
-        stop_if_ambiguous: end with status AMBIGUOUS at the first witness (else optimise to the gap anyway).
+        stop_if_ambiguous: end with status AMBIGUOUS at the first witness, the gap not closed (a decision without
+            its numbers: the lower bound is what was proven by then, often 0). Off (default): the search closes
+            the gap and a pair with a witness ends AMBIGUOUS with its certified lower bound (``gap_reached``).
         resolution_rad: smallest cube half-side, radians (None: 1e-11). Cubes still undecided at this size are
             not split further but kept, and reported in ``survivor_centres`` / ``survivor_half_sides`` (status
             RESOLUTION_LIMIT): with ``gap_tol=0`` and a tiny ``gap_abs`` (say 1e-15) that is the set of rotations
@@ -239,11 +250,15 @@ def certify_relative_pose(
             baseline direction) of poses found in it with exact error ≤ L (docs/method.md §8.6): the achieved
             extents ``rotation_extent_achieved_deg`` / ``translation_extent_achieved_deg`` beside the proven ones,
             also for AMBIGUOUS pairs. Within the pair's ``time_limit_s``; ``extents_complete`` says whether it ended.
-            Off by default until it is cheap: on narrow fields it costs up to the whole time limit
-            (docs/benchmarks.md, "The extent stage").
+            On by default: without it, a region with a witness stays "not bounded" (180°). Its cost on narrow
+            fields is up to ``extent_time_limit_s`` a pair (docs/benchmarks.md, "The extent stage").
         rotation_extent_cap_deg, translation_extent_cap_deg: once a pose this far (degrees) is achieved, that
             extent is refined no further: the region reaches at least the cap (``*_extent_capped``).
-        extent_time_limit_s: the extent stage's own budget, seconds, within ``time_limit_s`` (None: the rest of it);
+        extent_time_limit_s: the extent stage's own budget, seconds (default 10), within ``time_limit_s`` (None: the
+            rest of it);
+        extent_max_cubes: the extent stage's cube budget (None: unlimited, within ``max_cubes``). It ends the stage
+            at the same point on every machine, so the extents are reproducible where the time budget does not end
+            it first; where it ends the stage, the proven extents still hold, only looser.
             where it ends the stage, the proven extents still hold, only looser (``extents_complete`` False).
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
@@ -287,6 +302,8 @@ def certify_relative_pose(
     r2 = check_rays("rays2", rays2, normalize)
     if extent_time_limit_s is not None and not (math.isfinite(extent_time_limit_s) and extent_time_limit_s >= 0):
         raise InputError(f"extent_time_limit_s must be None or ≥ 0 seconds, got {extent_time_limit_s!r}")
+    if extent_max_cubes is not None and not (isinstance(extent_max_cubes, int) and extent_max_cubes >= 0):
+        raise InputError(f"extent_max_cubes must be None or an integer ≥ 0, got {extent_max_cubes!r}")
     if r1.shape[0] != r2.shape[0]:
         raise InputError(f"rays1 has {r1.shape[0]} rows but rays2 has {r2.shape[0]}")
     if r1.shape[0] < MIN_CORRESPONDENCES:
@@ -318,6 +335,7 @@ def certify_relative_pose(
             bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
             translation_extent_cap=math.radians(translation_extent_cap_deg),
             extent_time_limit_s=None if extent_time_limit_s is None else float(extent_time_limit_s),
+            extent_max_cubes=extent_max_cubes,
         )
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
@@ -365,8 +383,9 @@ def certify_relative_pose(
                   "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
                   "resolution_rad": resolution_rad, "bound_extents": bound_extents,
                   "rotation_extent_cap_deg": rotation_extent_cap_deg,
-                  "translation_extent_cap_deg": translation_extent_cap_deg, "extent_time_limit_s": extent_time_limit_s},
-        consistency_level_rad=max_error_rad, **region_fields,
+                  "translation_extent_cap_deg": translation_extent_cap_deg, "extent_time_limit_s": extent_time_limit_s,
+                  "extent_max_cubes": extent_max_cubes},
+        consistency_level_rad=max_error_rad, gap_reached=bool(out.gap_reached), **region_fields,
     )
     if refine:
         cert = refine_certificate(cert, r1, r2, refine_from=refine_from)

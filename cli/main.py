@@ -213,13 +213,21 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes), so COLMAP's "
                    "mappers leave it out; 'certinit restore' puts it back. Off by default (docs/benchmarks.md: "
                    "whether leaving them out helps).")
-@click.option("--extents", is_flag=True,
-              help="Also bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
-                   "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. Off by "
-                   "default: it costs up to --extent-time-limit per pair (docs/benchmarks.md).")
+@click.option("--extents/--no-extents", default=True, show_default=True,
+              help="Bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
+                   "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. It "
+                   "costs up to --extent-time-limit per pair (docs/benchmarks.md); --no-extents keeps the bounds "
+                   "the search itself proved (an AMBIGUOUS region then stays not bounded).")
 @click.option("--extent-time-limit", type=click.FloatRange(min=0), default=10.0, show_default=True,
-              help="With --extents: the extent stage's budget per pair, seconds (within --time-limit); where it ends "
-                   "the stage, the proven extents still hold, only looser (extents_complete 0).")
+              help="The extent stage's budget per pair, seconds (within --time-limit); where it ends the stage, the "
+                   "proven extents still hold, only looser (extents_complete 0).")
+@click.option("--extent-max-cubes", type=click.IntRange(min=0), default=100_000, show_default=True,
+              help="The extent stage's cube budget per pair. Unlike the time budget it ends the stage at the same "
+                   "point on every machine, so the extents are reproducible; where it ends the stage, the proven "
+                   "extents still hold, only looser (extents_complete 0).")
+@click.option("--decide-only", is_flag=True,
+              help="The fast path: stop a pair at its first witness of ambiguity (AMBIGUOUS, its lower bound not "
+                   "closed, often 0) and skip the extent stage (implies --no-extents). A verdict, not a certificate.")
 @click.option("--dry-run", is_flag=True, help="Certify but write nothing (with --json/--csv: see which pairs would "
                                              "be written, and why not).")
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
@@ -237,14 +245,16 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, demote: Optional[str], extents: bool,
-            extent_time_limit: float, dry_run: bool, json_out: Optional[str],
+            extent_time_limit: float, extent_max_cubes: int, decide_only: bool, dry_run: bool, json_out: Optional[str],
             csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
             scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
             verbose: int) -> None:
     """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
 
-    Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (a witness pose far from
-    the optimum fits as well), INCONSISTENT (no calibrated pose fits within --max-error-px), or at a limit."""
+    Each pair ends OPTIMAL (the certified optimum, its region pinned down), AMBIGUOUS (the certified optimum too,
+    but poses beyond a region threshold fit as well: its region's extents say how far), INCONSISTENT (no calibrated
+    pose fits within --max-error-px), or at a limit. Every status but INCONSISTENT carries a certified lower bound
+    and, with the extent stage (default), the bounded extents of its region."""
     _check_outputs(json_out, csv_out)
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
@@ -258,7 +268,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote,
-                               bound_extents=extents, extent_time_limit_s=extent_time_limit)
+                               bound_extents=extents and not decide_only, extent_time_limit_s=extent_time_limit,
+                               extent_max_cubes=extent_max_cubes, stop_if_ambiguous=decide_only)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")
@@ -290,7 +301,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
         done = sum(1 for r in staged if r.extents_complete)
         capped = sum(1 for r in staged if r.rotation_extent_capped or r.translation_extent_capped)
         kept.append(f"extents of {plural(len(staged), 'pair')}: {done} within the tolerance or capped "
-                    f"({capped} capped), {len(staged) - done} ended by the time limit (their proven extents hold, "
+                    f"({capped} capped), {len(staged) - done} ended by a budget (their proven extents hold, "
                     "looser)")
     if wp["demoted"]:
         kept.append(f"{wp['demoted']} INCONSISTENT {'row' if wp['demoted'] == 1 else 'rows'} "

@@ -382,7 +382,7 @@ def test_certify_extents_says_how_many_extents_met_the_tolerance(tmp_path):
     res = CliRunner().invoke(main, ["certify", str(db), "--extents", "--extent-time-limit", "2", "--no-progress",
                                     "--pair", "camera000001_frame000000.png", "camera000002_frame000001.png"])
     assert res.exit_code == 0, res.output
-    assert "extents of 1 pair: " in res.output and "ended by the time limit" in res.output
+    assert "extents of 1 pair: " in res.output and "ended by a budget" in res.output
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     row = con.execute("SELECT rotation_extent_deg, rotation_extent_achieved_deg, extents_complete "
                       "FROM certinit_certificates").fetchone()

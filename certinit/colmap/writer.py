@@ -119,6 +119,8 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("rotation_extent_capped", "INTEGER"),
     ("translation_extent_capped", "INTEGER"),
     ("extents_complete", "INTEGER"),
+    # UB − LB met the gap tolerance (OPTIMAL always; AMBIGUOUS unless the search stopped at its witness).
+    ("gap_reached", "INTEGER"),
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 

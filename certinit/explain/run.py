@@ -158,12 +158,8 @@ def _settings_from_row(row: Optional[Dict[str, Any]]):
     except (TypeError, ValueError):
         logger.warning("the stored settings of this pair are not JSON; using certify's defaults")
         return CertifySettings(), "defaults"
-    names = {f.name for f in dataclasses.fields(CertifySettings)}
-    if "gap" in stored and "gap_tol" not in stored:
-        stored["gap_tol"] = stored["gap"]
-    kw = {k: v for k, v in stored.items() if k in names}
     try:
-        return CertifySettings(**kw), "stored certificate"
+        return CertifySettings.from_stored(stored), "stored certificate"
     except TypeError:  # pragma: no cover - defensive
         return CertifySettings(), "defaults"
 

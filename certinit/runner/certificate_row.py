@@ -59,7 +59,8 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         translation_extent_achieved_deg=r.translation_extent_achieved_deg,
         rotation_extent_capped=None if r.extents_complete is None else int(r.rotation_extent_capped),
         translation_extent_capped=None if r.extents_complete is None else int(r.translation_extent_capped),
-        extents_complete=None if r.extents_complete is None else int(r.extents_complete))
+        extents_complete=None if r.extents_complete is None else int(r.extents_complete),
+        gap_reached=None if r.certificate_status is None else int(r.gap_reached))
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
     if r.certificate_status is not None and R is not None and t is not None:

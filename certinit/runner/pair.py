@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
@@ -65,9 +65,10 @@ class CertifySettings(SearchSettings):
     region_factor: float = 1.5
     max_rotation_extent_deg: float = 2.0
     max_translation_extent_deg: float = 10.0
-    stop_if_ambiguous: bool = True
-    bound_extents: bool = False  # the extent stage (docs/method.md §8.6): proven and achieved extents; opt-in (cost)
+    stop_if_ambiguous: bool = False  # True: stop at the first witness, LB not closed (certify --decide-only)
+    bound_extents: bool = True  # the extent stage (docs/method.md §8.6): proven and achieved extents of every region
     extent_time_limit_s: float = 10.0  # its own budget per pair, seconds (within time_limit_s)
+    extent_max_cubes: int = 100_000  # its cube budget per pair (relative_pose.EXTENT_MAX_CUBES): reproducible extents
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
     demote: Optional[str] = None
@@ -79,9 +80,23 @@ class CertifySettings(SearchSettings):
         if d.get("demote") is None:
             d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
         if not d.get("bound_extents"):
-            d.pop("bound_extents", None)  # likewise before the extent stage (its budget matters only with it)
+            # likewise the key of every run before the extent stage (its budget matters only with it): a
+            # --decide-only run counts those rows as done, since it computes what they hold
+            d.pop("bound_extents", None)
             d.pop("extent_time_limit_s", None)
+            d.pop("extent_max_cubes", None)
         return dbw.settings_json(d)
+
+    @classmethod
+    def from_stored(cls, stored: Dict[str, Any]) -> "CertifySettings":
+        """The settings a row's stored key (:meth:`key`, parsed) stands for; unknown keys are ignored. A key
+        without ``bound_extents`` is one that :meth:`key` left it out of: the extent stage was off."""
+        names = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in stored.items() if k in names}
+        if "gap" in stored and "gap_tol" not in stored:
+            kw["gap_tol"] = stored["gap"]  # the key's spelling before --gap-tol
+        kw.setdefault("bound_extents", False)
+        return cls(**kw)
 
 
 @dataclass
@@ -116,6 +131,7 @@ class PairResult(BoundsInPixels):
     rotation_extent_capped: bool = False
     translation_extent_capped: bool = False
     extents_complete: Optional[bool] = None
+    gap_reached: bool = False  # UB − LB met the tolerance (OPTIMAL; AMBIGUOUS unless stopped at its witness)
     ambiguous: bool = False
     witness_rotation: Optional[np.ndarray] = None
     witness_translation: Optional[np.ndarray] = None
@@ -161,6 +177,7 @@ class PairResult(BoundsInPixels):
                 self.translation_extent_capped = bool(cert.translation_extent_capped)
                 self.extents_complete = bool(cert.extents_complete)
         self.ambiguous = bool(cert.ambiguous)
+        self.gap_reached = bool(cert.gap_reached)
         if cert.witness is not None:
             self.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
             self.witness_translation = np.asarray(cert.witness.translation, float)
@@ -192,6 +209,15 @@ class PairResult(BoundsInPixels):
             return False, (f"inconsistent: no pose fits all {self.num_used} correspondences within "
                            f"{settings.max_error_px:g} px (LB {_fmt_px(px(self.lower_bound_rad))})")
         if st is CertificateStatus.AMBIGUOUS or self.ambiguous:
+            level = f"L = {_fmt_px(px(self.region_level_rad))} ({settings.region_factor:g}×UB)"
+            if self.rotation_extent_achieved_deg is not None and self.translation_extent_achieved_deg is not None:
+                # the extent stage's numbers: how far the region reaches (found), and its proven bounds
+                return False, (f"ambiguous: poses of error ≤ {level} reach "
+                               f"{_fmt_reach(self.rotation_extent_achieved_deg, self.rotation_extent_capped)} / "
+                               f"{_fmt_reach(self.translation_extent_achieved_deg, self.translation_extent_capped)} "
+                               f"(rotation / baseline direction; proven {_fmt_bound(self.rotation_extent_deg)} / "
+                               f"{_fmt_bound(self.translation_extent_deg)}), beyond the thresholds "
+                               f"{settings.max_rotation_extent_deg:g}° / {settings.max_translation_extent_deg:g}°")
             wc = px(self.witness_cost_rad) if self.witness_cost_rad is not None else None
             fits = f"{_fmt_px(wc)} ≤ L = " if wc is not None and math.isfinite(wc) else "within L = "
             return False, (f"ambiguous: a pose {_fmt_deg(self.witness_rotation_deg)} / "
@@ -252,6 +278,11 @@ def _fmt_deg(v: Optional[float]) -> str:
     return "?" if v is None else f"{v:.2f}°"
 
 
+def _fmt_reach(deg: float, capped: bool) -> str:
+    """How far poses of the region were found: ``4.10°``, or ``≥ 30.00°`` where the cap stopped the stage."""
+    return f"≥ {deg:.2f}°" if capped else f"{deg:.2f}°"
+
+
 def _fmt_bound(v: Optional[float]) -> str:
     """``≤ 1.23°`` for a region's extent, or ``not bounded`` / ``not computed`` (never 180°)."""
     return f"≤ {fmt_extent(v)}" if extent_bounded(v) else fmt_extent(v)
@@ -288,6 +319,7 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
         max_rotation_extent_deg=settings.max_rotation_extent_deg,
         max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
         bound_extents=settings.bound_extents, extent_time_limit_s=settings.extent_time_limit_s,
+        extent_max_cubes=settings.extent_max_cubes,
         refine=settings.refine if refine is None else refine,
         refine_from=stored)
 

@@ -27,15 +27,24 @@ def _dist(values: Sequence[Optional[float]]) -> Optional[Dict[str, float]]:
     return out
 
 
-#: statuses whose lower bound is not a convergence bound: AMBIGUOUS stops at its witness (LB 0 says nothing), the
-#: lower bound of an INCONSISTENT pair is τ itself; their gaps are left out of the distributions
-NO_GAP_STATUSES = (CertificateStatus.AMBIGUOUS.name, CertificateStatus.INCONSISTENT.name)
+#: statuses whose lower bound is not a convergence bound: the lower bound of an INCONSISTENT pair is τ itself; its
+#: gap is left out of the distributions. An AMBIGUOUS pair's is one where its row says ``gap_reached`` (the default;
+#: not where ``certify --decide-only`` stopped it at its witness): :func:`has_gap`.
+NO_GAP_STATUSES = (CertificateStatus.INCONSISTENT.name,)
+
+
+def has_gap(r: Dict[str, Any]) -> bool:
+    """The row's lower bound is a convergence bound, its gap one to report: every status but INCONSISTENT, and an
+    AMBIGUOUS row only where the search closed its gap (``gap_reached``; rows from before that column: no)."""
+    if r.get("status") in NO_GAP_STATUSES:
+        return False
+    return CertificateStatus.of(r.get("status")) is not CertificateStatus.AMBIGUOUS or bool(r.get("gap_reached"))
 
 #: what a status means for the pair's row, in one phrase (the text report's section headers)
 STATUS_WORDS = {s.name: words for s, words in (
     (CertificateStatus.OPTIMAL, "the certified L∞ optimum"),
-    (CertificateStatus.AMBIGUOUS, "a witness pose far from the best one fits as well (not written with the default "
-                                  "--write pinned); the search stopped there (its lower bound, 0, says nothing)"),
+    (CertificateStatus.AMBIGUOUS, "the certified optimum, but poses beyond a region threshold fit as well: the "
+                                  "inliers do not pin the pose down (not written with the default --write pinned)"),
     (CertificateStatus.INCONSISTENT, "proven: no pose fits every inlier within τ (their lower bound is τ; not written "
                                      "with the default --write pinned)"),
     (CertificateStatus.TIME_LIMIT, "a limit ended the search before a decision; the bounds are valid (not written with "
@@ -106,14 +115,15 @@ def _status_distributions(members: List[Dict[str, Any]], status: str) -> Dict[st
                          "upper_bound_rad": _dist([r.get("upper_bound_rad") for r in members]),
                          "seconds": _dist([r.get("seconds") for r in members]),
                          "num_used": _dist([r.get("num_used") for r in members])}
-    if status not in NO_GAP_STATUSES:
-        d["lower_bound_px"] = _dist([r.get("lower_bound_px") for r in members])
-        d["gap_px"] = _dist([r.get("gap_px") for r in members])
+    gapped = [r for r in members if has_gap(r)]
+    if gapped:
+        d["lower_bound_px"] = _dist([r.get("lower_bound_px") for r in gapped])
+        d["gap_px"] = _dist([r.get("gap_px") for r in gapped])
         d["relative_gap"] = _dist([(r["gap_rad"] / r["upper_bound_rad"]) if r.get("upper_bound_rad") else None
-                                   for r in members if r.get("gap_rad") is not None])
+                                   for r in gapped if r.get("gap_rad") is not None])
     if CertificateStatus.of(status) is CertificateStatus.AMBIGUOUS:
         d["witness_cost_over_ub"] = _dist([_witness_ratio(r) for r in members])
-    # extents only where they are bounds (an AMBIGUOUS region is not bounded: 180° would be no number at all)
+    # extents only where they are bounds (a region the search never bounded is stored as 180°, which is no number)
     d["rotation_extent_deg"] = _dist([v for v in (r.get("rotation_extent_deg") for r in members)
                                       if extent_bounded(v)])
     d["translation_extent_deg"] = _dist([v for v in (r.get("translation_extent_deg") for r in members)
@@ -122,6 +132,15 @@ def _status_distributions(members: List[Dict[str, Any]], status: str) -> Dict[st
     d["rotation_extent_achieved_deg"] = _dist([r.get("rotation_extent_achieved_deg") for r in members])
     d["translation_extent_achieved_deg"] = _dist([r.get("translation_extent_achieved_deg") for r in members])
     return {k: v for k, v in d.items() if v is not None}
+
+
+def _ambiguous_badness(r: Dict[str, Any]) -> tuple:
+    """Sort key of AMBIGUOUS rows, worst first: rows with the extent stage's numbers by how far their region
+    reaches (rotation, or baseline direction / 5), the others after them by witness cost / UB."""
+    ar, at = r.get("rotation_extent_achieved_deg"), r.get("translation_extent_achieved_deg")
+    if ar is not None and at is not None:
+        return (0, -max(ar, at / 5))
+    return (1, _witness_ratio(r))
 
 
 def _witness_ratio(r: Dict[str, Any]) -> float:
@@ -167,14 +186,14 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
                if r.get("geometry_written") and CertificateStatus.of(r["status"]) is CertificateStatus.OPTIMAL]
     worst_written = sorted(written, key=lambda r: -r["upper_bound_px"])[:worst]
     not_ok = [r for r in rows if CertificateStatus.of(r["status"]) is not CertificateStatus.OPTIMAL]
-    # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the witness that fits
-    # best against the returned pose (witness cost / UB, smallest first; the CLI stops at the first witness, so
-    # the region is not bounded). INCONSISTENT: the best pose found farthest above τ (the lower bound of an
-    # INCONSISTENT pair is τ itself). OPTIMAL: the widest region.
+    # The worst pairs of each status, by what makes a pair of that status bad. AMBIGUOUS: the farthest-reaching
+    # region (the extent stage's poses found), or without the stage the witness that fits best against the
+    # returned pose (witness cost / UB, smallest first). INCONSISTENT: the best pose found farthest above τ (the
+    # lower bound of an INCONSISTENT pair is τ itself). OPTIMAL: the widest region.
     badness = {
         CertificateStatus.OPTIMAL.name: lambda r: -max(r.get("rotation_extent_deg") or 0.0,
                                                        (r.get("translation_extent_deg") or 0.0) / 5),
-        CertificateStatus.AMBIGUOUS.name: _witness_ratio,
+        CertificateStatus.AMBIGUOUS.name: _ambiguous_badness,
         CertificateStatus.INCONSISTENT.name: lambda r: -(r.get("upper_bound_px") or 0.0),
     }
     worst_by_status: Dict[str, List[Dict[str, Any]]] = {}
@@ -198,6 +217,8 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         # AMBIGUOUS pairs whose witness came after the gap was closed (the region bounded again, the extent stage):
         # their lower bound is a certified one
         "ambiguous_with_lower_bound": sum(1 for r in ambiguous if (r.get("lower_bound_rad") or 0.0) > 0.0),
+        # of them, those whose gap the search closed (the default; certify --decide-only stops at the witness)
+        "ambiguous_gap_reached": sum(1 for r in ambiguous if r.get("gap_reached")),
         "geometries_written": sum(1 for r in rows if r.get("geometry_written") and r.get("written_pose") != "demoted"),
         "demoted": sum(1 for r in rows if r.get("written_pose") == "demoted"),
         "correspondences_used": int(sum(r.get("num_used") or 0 for r in rows)),
@@ -270,7 +291,7 @@ _DIST_ROWS = (("upper_bound_px", "upper bound [px]", 1, "{:11.4f}"),
               ("seconds", "seconds", 1, "{:11.3f}"))
 
 _WORST_BY = {CertificateStatus.OPTIMAL.name: "by region (widest first)",
-             CertificateStatus.AMBIGUOUS.name: "by witness cost / UB (smallest first)",
+             CertificateStatus.AMBIGUOUS.name: "by how far the region reaches (widest first; else witness cost / UB)",
              CertificateStatus.INCONSISTENT.name: "by upper bound"}
 
 
@@ -285,7 +306,7 @@ def _pair_line(r: Dict[str, Any]) -> str:
             ext += f" (poses found {ar:.2f}° / {at:.2f}° away" + (
                 "" if r.get("extents_complete") else "; not refined to the tolerance within its budget") + ")"
     head = f"  {r['image_name1']} {r['image_name2']}: UB {_px(r['upper_bound_px'])}"
-    if r["status"] not in NO_GAP_STATUSES or CertificateStatus.of(r["status"]) is CertificateStatus.INCONSISTENT:
+    if has_gap(r) or CertificateStatus.of(r["status"]) is CertificateStatus.INCONSISTENT:
         head += f" LB {_px(r['lower_bound_px'])}"
     tail = _why_class(r)
     if not r.get("geometry_written") and r.get("reason"):
@@ -326,10 +347,13 @@ def format_text(s: Dict[str, Any]) -> str:
                 lines.append(f"  {label:<17}" + " ".join(fmt.format(v[f'p{p}'] * scale) for p in PERCENTILES)
                              + (f"  ({left} not bounded, left out)" if left > 0 else ""))
         if CertificateStatus.of(st) is CertificateStatus.AMBIGUOUS:
-            k = s.get("ambiguous_with_lower_bound", 0)
-            lines.append("  (no lower bound or gap: the search stopped at the witness with LB 0"
-                         + (f", except for {k} whose witness came after the gap was reached (their LB is certified)"
-                            if k else "") + "; "
+            g = s.get("ambiguous_gap_reached", 0)
+            stopped = n - g
+            gaps = ("lower bounds certified, the gap closed" if not stopped else
+                    f"{stopped} stopped at the witness (certify --decide-only, or a run before the gap was closed by "
+                    "default): their lower bound is what was proven by then and is left out above"
+                    + (f"; {g} with the gap closed" if g else ""))
+            lines.append(f"  ({gaps}; "
                          + ("extents from the extent stage: proven bounds, and how far poses of error ≤ L were "
                             "found ('reached')" if d.get("rotation_extent_achieved_deg") else
                             "an extent, where bounded, bounds what the search had not excluded when it stopped")

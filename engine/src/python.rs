@@ -83,7 +83,7 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
 }
 /// Certify the relative pose; returns a `RelativePoseResult` (certinit/relative_pose.py is the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11, bound_extents=false, rotation_extent_cap=std::f64::consts::FRAC_PI_6, translation_extent_cap=std::f64::consts::FRAC_PI_2, extent_time_limit_s=None))]
+#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11, bound_extents=false, rotation_extent_cap=std::f64::consts::FRAC_PI_6, translation_extent_cap=std::f64::consts::FRAC_PI_2, extent_time_limit_s=None, extent_max_cubes=None))]
 #[allow(clippy::too_many_arguments)]
 fn certify<'py>(
     py: Python<'py>,
@@ -109,6 +109,7 @@ fn certify<'py>(
     rotation_extent_cap: f64,
     translation_extent_cap: f64,
     extent_time_limit_s: Option<f64>,
+    extent_max_cubes: Option<u64>,
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
     if !(rotation_extent_cap > 0.0 && translation_extent_cap > 0.0 && extent_time_limit_s.is_none_or(|t| t >= 0.0)) {
@@ -155,6 +156,7 @@ fn certify<'py>(
         rotation_extent_cap,
         translation_extent_cap,
         extent_time_limit_s: extent_time_limit_s.unwrap_or(f64::INFINITY),
+        extent_max_cubes: extent_max_cubes.unwrap_or(UNLIMITED),
         ..Default::default()
     };
     if let Some(ab) = ablation {

@@ -16,7 +16,8 @@ pub enum Status {
     ResolutionLimit,
     /// Every cube was pruned at the consistency level τ: no pose fits all correspondences within τ (LB ≥ τ).
     Inconsistent,
-    /// Stopped at a witness of ambiguity (`stop_if_ambiguous`): a pose of exact cost ≤ L far from the returned one.
+    /// A witness of ambiguity: a pose of exact cost ≤ L beyond a region threshold from the returned one. The
+    /// bounds are valid; the gap is closed unless the search stopped at the witness (`stop_if_ambiguous`).
     Ambiguous,
     /// The exact error of the returned pose is not a number (NaN input that passed the checks, or an overflow):
     /// nothing is certified; the lower bound is reported as 0.

@@ -193,6 +193,8 @@ pub struct RelativePoseResult {
     /// The coupled counters per depth of the cubes tested (index = depth; `coupled` is their sum).
     coupled_by_depth: Vec<Py<CoupledStats>>,
     region: Option<Py<Region>>,
+    /// UB − LB met the gap tolerance (OPTIMAL always; AMBIGUOUS unless the search stopped at its witness).
+    gap_reached: bool,
 }
 
 #[pymethods]
@@ -391,6 +393,7 @@ pub(super) fn relative_pose_result<'py>(
             .map(|c| coupled_to_py(py, c))
             .collect::<PyResult<_>>()?,
         region: res.region.as_ref().map(|r| region_to_py(py, r)).transpose()?,
+        gap_reached: res.gap_reached,
     };
     Bound::new(py, PyClassInitializer::from(base).add_subclass(sub))
 }

@@ -123,9 +123,6 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let decided = matches!(out2.status, crate::bnb::Status::Optimal | crate::bnb::Status::Ambiguous);
         if let (true, Some(reg2)) = (decided, second.region_result.take()) {
             debug_assert!(second.ub == ub && second.best_r == best_r);
-            if reg2.witness.is_some() && opts.stop_if_ambiguous {
-                out.status = crate::bnb::Status::Ambiguous;
-            }
             region_result = Some(reg2);
         }
         ordering = second.ordering;
@@ -156,27 +153,28 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 time_limit_s: (opts.time_limit_s - start.elapsed().as_secs_f64())
                     .min(opts.extent_time_limit_s)
                     .max(0.0),
-                max_cubes: opts.max_cubes.saturating_sub(out.cubes_tested),
+                max_cubes: opts
+                    .max_cubes
+                    .saturating_sub(out.cubes_tested)
+                    .min(opts.extent_max_cubes),
             };
             // The frontier's cubes hold every pose of cost ≤ its region's level, which is ≥ this level (the first
             // region's level is k × an earlier, larger UB; a second region's, k × the final UB).
             let seeds: Vec<region::Witness> = reg.witness.into_iter().collect();
             let ext = third.bound_extents(&eo, region_frontier, &seeds);
-            let had_witness = reg.witness.is_some();
             apply_extents(reg, ext, opts, &best_r, best_t);
-            // A witness the stage found means what the search's own would have (as for the second region stage).
-            if !had_witness
-                && reg.witness.is_some()
-                && opts.stop_if_ambiguous
-                && out.status == crate::bnb::Status::Optimal
-            {
-                out.status = crate::bnb::Status::Ambiguous;
-            }
             let totals = third.coupled_totals.lock().map(|t| t.clone()).unwrap_or_default();
             for (d, c) in totals.iter().enumerate() {
                 add_at_depth(&mut coupled_by_depth, d, c);
             }
         }
+    }
+    // AMBIGUOUS means one thing whichever stage found the witness and whether or not the search went on to the gap:
+    // a pose of cost ≤ L lies beyond a threshold. The bounds stay what the search proved; `gap_reached` says whether
+    // the gap was closed (always, when the search did not stop at the witness and no limit ended it).
+    let gap_reached = out.status == crate::bnb::Status::Optimal;
+    if gap_reached && region_result.as_ref().is_some_and(|r| r.witness.is_some()) {
+        out.status = crate::bnb::Status::Ambiguous;
     }
     // Last, so that search_seconds includes the probes above.
     let one_d_solves = out.work;
@@ -194,6 +192,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         coupled,
         coupled_by_depth,
         region: region_result,
+        gap_reached,
     }
 }
 

@@ -78,7 +78,8 @@ pub struct SearchOptions {
     /// of ambiguity; a region within both is pinned down.
     pub max_rotation_extent: f64,
     pub max_translation_extent: f64,
-    /// End with `Status::Ambiguous` as soon as a witness is found (else optimise to the gap regardless).
+    /// End with `Status::Ambiguous` as soon as a witness is found, the gap not closed (else optimise to the gap
+    /// and end AMBIGUOUS with the closed gap).
     pub stop_if_ambiguous: bool,
     /// End as soon as the region is decided (`Status::Optimal`, or `Status::Ambiguous` with a witness), with no
     /// bounding pass: the second region stage of `relpose::certify` around the final pose (docs/method.md §8.4).
@@ -105,6 +106,9 @@ pub struct SearchOptions {
     pub translation_extent_cap: f64,
     /// The extent stage's own wall-clock budget (seconds), within what is left of `time_limit_s`.
     pub extent_time_limit_s: f64,
+    /// The extent stage's cube budget, within what is left of `max_cubes`. Unlike the time budget it ends the stage
+    /// at the same batch on every machine and thread count, so the extents it leaves are reproducible.
+    pub extent_max_cubes: u64,
 }
 
 impl SearchOptions {
@@ -161,6 +165,7 @@ impl Default for SearchOptions {
             rotation_extent_cap: 30f64.to_radians(),
             translation_extent_cap: 90f64.to_radians(),
             extent_time_limit_s: f64::INFINITY,
+            extent_max_cubes: u64::MAX,
         }
     }
 }
@@ -236,6 +241,9 @@ pub struct SearchResult {
     pub coupled_by_depth: Vec<CoupledCounters>,
     /// The region (None when the region stage was off or the pair was proven inconsistent).
     pub region: Option<RegionResult>,
+    /// UB − LB met the gap tolerance: always for OPTIMAL; for AMBIGUOUS, unless the search stopped at its witness
+    /// (`stop_if_ambiguous`); never at a limit or for INCONSISTENT.
+    pub gap_reached: bool,
 }
 
 pub fn test_config(paper: bool) -> TestConfig {
