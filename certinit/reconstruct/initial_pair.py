@@ -1,10 +1,12 @@
 """The certified initial pair of an incremental reconstruction: candidate pairs of a COLMAP database ranked by
-their certificates (:func:`choose_initial_pair`), the best one returned with its certified pose and the reason, plus
-every rejected candidate and why. Frames and units: :mod:`certinit.reconstruct`.
+the proven extents of their certified pose regions (:func:`choose_initial_pair`), the tightest one that passes
+COLMAP's other criteria returned with its certified pose and the reason, plus every rejected candidate and why.
+Frames and units: :mod:`certinit.reconstruct`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -27,15 +29,23 @@ from ..rotations import matrix_from_quat_wxyz
 
 logger = logging.getLogger("certinit")
 
-#: Settings for on-demand certification of candidates (looser gap than ``certinit certify``: the choice
-#: only needs the pose, the upper bound and the rotation region, not a 1 % gap).
-CHOOSER_SETTINGS = CertifySettings(gap_tol=0.05, time_limit_s=30.0)
+#: Settings for on-demand certification of candidates: a looser gap than ``certinit certify`` (the choice needs the
+#: pose, the upper bound and the region, not a 1 % gap), the search going on past a witness to the gap
+#: (``stop_if_ambiguous=False``) and the extent stage on with a 5 s budget (``bound_extents=True``), so that every
+#: consistent candidate, AMBIGUOUS ones included, has proven extents to be ranked by.
+CHOOSER_SETTINGS = CertifySettings(gap_tol=0.05, time_limit_s=30.0, stop_if_ambiguous=False, bound_extents=True,
+                                   extent_time_limit_s=5.0)
 
 
 class NoInitialPairError(ProjectError):
-    """No candidate pair passes the initial-pair criteria, even after COLMAP-style relaxation."""
+    """No candidate pair with a bounded certified region passes the initial-pair criteria, even after COLMAP-style
+    relaxation. ``summary``: why, in one short clause (for a summary line)."""
 
     exit_code = 1
+
+    def __init__(self, message: str, summary: Optional[str] = None):
+        super().__init__(message)
+        self.summary = summary or message
 
 
 # --------------------------------------------------------------------------------------
@@ -52,7 +62,9 @@ class CandidatePair(BoundsInPixels):
     name2: str
     num_inliers: int  #: verified inlier matches stored in the database
     num_used: int = 0  #: valid, de-duplicated correspondences the certificate covers
-    source: str = "none"  #: "database" (stored certificate), "certified" (in memory now) or "none"
+    #: "database" (stored certificate), "certified" (in memory now; also a stored certificate without a bounded
+    #: region, certified again) or "none"
+    source: str = "none"
     status: Optional[str] = None  #: OPTIMAL | AMBIGUOUS | INCONSISTENT | TIME_LIMIT | ... | FAILED | SKIPPED
     upper_bound_rad: Optional[float] = None
     lower_bound_rad: Optional[float] = None
@@ -60,23 +72,55 @@ class CandidatePair(BoundsInPixels):
     cam2_from_cam1: Any = None  #: pycolmap.Rigid3d, unit translation, stored order: the refined pose where there is one
     forward_motion: Optional[float] = None  #: |t_z| of the unit translation
     tri_angle_deg: Optional[float] = None  #: median triangulation angle, degrees
-    rotation_extent_deg: Optional[float] = None  #: certified region (docs/method.md §8); None: not computed
-    translation_extent_deg: Optional[float] = None  #: certified region, baseline direction; None: not computed
-    ambiguous: bool = False  #: a witness pose far from the certified one fits as well
+    #: proven rotation extent of the certified region, degrees (docs/method.md §8); None: not computed; 180: not
+    #: bounded (:func:`certinit.bounds_view.extent_bounded`)
+    rotation_extent_deg: Optional[float] = None
+    translation_extent_deg: Optional[float] = None  #: the same for the baseline direction, degrees
+    ambiguous: bool = False  #: a witness pose far from the certified one fits as well (status AMBIGUOUS or flag)
     rotation_volume: Optional[float] = None  #: rad³
+    #: ``100 / (rotation extent / its threshold + baseline extent / its threshold + 0.001)`` for a bounded region,
+    #: else None: the higher, the tighter the region
     score: Optional[float] = None
-    rejected: Optional[str] = None  #: None: passes every criterion; else the reasons
+    rejected: Optional[str] = None  #: None: a candidate (passes COLMAP's criteria, region bounded); else the reasons
+    #: a candidate whose region exceeds a threshold (or that has a witness): which extent, by how much; None: within
+    beyond_thresholds: Optional[str] = None
+    stored_status: Optional[str] = None  #: status of a stored certificate that was certified again (no bounded region)
     certificate: Any = None  #: RelativePoseCertificate when certified in memory
     seconds: float = 0.0
 
+    @property
+    def is_ambiguous(self) -> bool:
+        """Status AMBIGUOUS or the ``ambiguous`` flag (an engine that certified to the gap may report either)."""
+        return CertificateStatus.of(self.status) is CertificateStatus.AMBIGUOUS or self.ambiguous
+
+    @property
+    def region_bounded(self) -> bool:
+        """Both proven extents of the certified region are bounds that say something (finite, < 180°)."""
+        return extent_bounded(self.rotation_extent_deg) and extent_bounded(self.translation_extent_deg)
+
+    @property
+    def within_thresholds(self) -> bool:
+        """A bounded region inside both thresholds, and no witness."""
+        return self.region_bounded and self.beyond_thresholds is None and self.score is not None
+
+    def extents_text(self) -> str:
+        """``0.812 deg / 3.10 deg`` (rotation / baseline direction), ``not bounded`` or ``not computed`` each."""
+        return (f"{fmt_extent(self.rotation_extent_deg, '.3f', unit=' deg')} / "
+                f"{fmt_extent(self.translation_extent_deg, '.2f', unit=' deg')}")
 
     def line(self) -> str:
         def f(x, fmt):
             return "-" if x is None else format(x, fmt)
-        verdict = "ok" if self.rejected is None else f"rejected: {self.rejected}"
-        return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, "
-                f"UB {f(self.upper_bound_px, '.3f')} px,"
-                f" rot extent {fmt_extent(self.rotation_extent_deg, '.3f', unit=' deg', missing='-')},"
+        if self.rejected is not None:
+            verdict = f"rejected: {self.rejected}"
+        elif self.beyond_thresholds is not None:
+            verdict = f"candidate, beyond the thresholds: {self.beyond_thresholds}"
+        else:
+            verdict = "candidate, within the thresholds"
+        amb = ", ambiguous" if self.ambiguous and CertificateStatus.of(self.status) is not CertificateStatus.AMBIGUOUS \
+            else ""
+        return (f"{self.name1} {self.name2}: {self.num_used}/{self.num_inliers} corr, {self.status}{amb}, "
+                f"UB {f(self.upper_bound_px, '.3f')} px, region {self.extents_text()},"
                 f" tri {f(self.tri_angle_deg, '.1f')} deg,"
                 f" |tz| {f(self.forward_motion, '.2f')}, score {f(self.score, '.1f')} ({verdict})")
 
@@ -87,11 +131,31 @@ class InitialPairChoice:
 
     pair: CandidatePair
     reason: str
-    ranking: List[CandidatePair]  #: every candidate considered: passing ones by score first, then rejected
+    #: every candidate considered: those within the extent thresholds by score, then those beyond them by score,
+    #: then the rejected ones
+    ranking: List[CandidatePair]
     thresholds: Dict[str, float]  #: criteria finally applied (after any relaxation)
     relaxations: int  #: how many times the thresholds were relaxed (COLMAP-style halving)
     not_considered: int  #: pairs left out by the ``candidates`` limit or by the config/inlier pre-filter
     seconds: float
+    requested: bool = False  #: the pair was requested (``pairs``) and is used although it fails a criterion
+
+    @property
+    def within_thresholds(self) -> bool:
+        """The chosen pair's certified region lies within both extent thresholds."""
+        return self.pair.rejected is None and self.pair.within_thresholds
+
+    def describe(self) -> str:
+        """The initialisation in one clause, e.g. ``im1.jpg im7.jpg, region 0.812 deg / 3.10 deg (rotation /
+        baseline direction), within the 2 deg / 10 deg thresholds``."""
+        c, th = self.pair, self.thresholds
+        limits = f"{th['max_rotation_extent_deg']:g} deg / {th['max_translation_extent_deg']:g} deg thresholds"
+        head = f"{c.name1} {c.name2}, region {c.extents_text()} (rotation / baseline direction)"
+        if self.requested:
+            return f"{head}, requested (fails: {c.rejected})"
+        if self.within_thresholds:
+            return f"{head}, within the {limits}"
+        return f"{head}, the tightest candidate: none is within the {limits}"
 
     # convenience accessors -------------------------------------------------------------
     @property
@@ -151,10 +215,11 @@ class InitialPairChoice:
 # --------------------------------------------------------------------------------------
 def _certify_in_memory(pc: PairCorrespondences, settings: CertifySettings, focal_px: float,
                        threads: Optional[int]):
-    # refined only where the pose can seed the map (an OPTIMAL candidate): the refinement costs up to a few tenths
-    # of a second a pair, and AMBIGUOUS or INCONSISTENT candidates are rejected anyway
+    # refined only where the pose can seed the map (a consistent candidate with a region): the refinement costs up
+    # to a few tenths of a second a pair, and INCONSISTENT candidates are rejected anyway
     cert = certify_correspondences(pc, settings, focal_px=focal_px, threads=threads, refine=False)
-    if settings.refine and cert.status is CertificateStatus.OPTIMAL:
+    if (settings.refine and cert.status is not CertificateStatus.INCONSISTENT
+            and math.isfinite(cert.region_level_rad)):
         cert = refine_pair(cert, pc)
     return cert
 
@@ -169,19 +234,54 @@ def _fill_geometry(c: CandidatePair, pc: PairCorrespondences, R: np.ndarray, t: 
         c.tri_angle_deg = float(np.degrees(np.median(triangulation_angles(R, t, pc.rays1, pc.rays2))))
 
 
+def _stored_region_bounded(s: Dict[str, Any]) -> bool:
+    return extent_bounded(s.get("rotation_extent_deg")) and extent_bounded(s.get("translation_extent_deg"))
+
+
+def _fill_from_stored(c: CandidatePair, pc: PairCorrespondences, s: Dict[str, Any]) -> None:
+    c.source, c.status = "database", s["status"]
+    c.upper_bound_rad, c.lower_bound_rad = s["upper_bound_rad"], s["lower_bound_rad"]
+    c.rotation_extent_deg = s.get("rotation_extent_deg")
+    c.translation_extent_deg = s.get("translation_extent_deg")
+    c.ambiguous = bool(s.get("ambiguous"))
+    # the refined pose (the most accurate one the certificate vouches for) where the row has one
+    q, t = ("rq", "rt") if s.get("rqw") is not None else ("q", "t")
+    R = matrix_from_quat_wxyz([s[q + k] for k in "wxyz"])
+    _fill_geometry(c, pc, R, np.array([s[t + k] for k in "xyz"], float))
+
+
+def _fill_from_certificate(c: CandidatePair, pc: PairCorrespondences, cert: Any) -> None:
+    c.source, c.status, c.certificate = "certified", cert.status.name, cert
+    c.upper_bound_rad, c.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
+    if cert.refined is not None:  # the most accurate pose the certificate vouches for
+        _fill_geometry(c, pc, cert.refined.rotation, np.asarray(cert.refined.translation, float))
+    else:
+        _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
+    ext, vol = certificate_rotation_region(cert)
+    c.rotation_volume = vol
+    c.ambiguous = bool(cert.ambiguous)
+    if math.isfinite(cert.rotation_extent_deg):
+        c.rotation_extent_deg = float(cert.rotation_extent_deg)
+        c.translation_extent_deg = float(cert.translation_extent_deg)
+    else:
+        # no region stage (a limit ended the search): the survivors' rotation region, no baseline bound
+        c.rotation_extent_deg = math.degrees(ext)
+        c.translation_extent_deg = None
+
+
 def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
+    """Set ``c.rejected`` (COLMAP's criteria, consistency, a bounded region), ``c.beyond_thresholds`` and ``c.score``
+    (the ranking by proven extents) under the thresholds ``th``."""
     why = []
     status = CertificateStatus.of(c.status)
     if c.num_inliers < th["min_inliers"]:
         why.append(f"too few inliers ({c.num_inliers} < {th['min_inliers']:g})")
-    if status in (CertificateStatus.AMBIGUOUS, CertificateStatus.INCONSISTENT) or c.ambiguous:
-        why.append("inconsistent: no calibrated pose fits its inliers within τ"
-                   if status is CertificateStatus.INCONSISTENT
-                   else "ambiguous: a pose far from the certified one fits as well")
+    if status is CertificateStatus.INCONSISTENT:
+        why.append("inconsistent: no calibrated pose fits its inliers within τ")
     if c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
-    else:
-        if status is not CertificateStatus.OPTIMAL and th["require_optimal"]:
+    elif status is not CertificateStatus.INCONSISTENT:
+        if th["require_optimal"] and status not in (CertificateStatus.OPTIMAL, CertificateStatus.AMBIGUOUS):
             why.append(f"gap not reached ({c.status})")
         ub = c.upper_bound_px
         if ub is not None and ub > th["max_upper_bound_px"]:
@@ -191,36 +291,49 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
         if c.tri_angle_deg is None or c.tri_angle_deg < th["min_tri_angle_deg"]:
             why.append(f"median triangulation angle {c.tri_angle_deg or 0.0:.2f} deg < "
                        f"{th['min_tri_angle_deg']:g} deg")
-        rot_big = c.rotation_extent_deg is not None and c.rotation_extent_deg > th["max_rotation_extent_deg"]
-        tr_big = (c.translation_extent_deg is not None
-                  and c.translation_extent_deg > th["max_translation_extent_deg"])
-        if (rot_big or tr_big) and not (extent_bounded(c.rotation_extent_deg)
-                                        or extent_bounded(c.translation_extent_deg)):
-            # never a number for a region that was not bounded (the search stopped at a witness)
-            why.append("certified region not bounded (the search stopped at a witness)" if c.ambiguous
-                       else "certified region not bounded")
-        else:
-            if rot_big:
-                why.append(f"rotation not pinned down (certified region extends "
-                           f"{fmt_extent(c.rotation_extent_deg, '.3f', unit=' deg')} > "
-                           f"{th['max_rotation_extent_deg']:g} deg)")
-            if tr_big:
-                why.append(f"baseline direction not pinned down (certified region extends "
-                           f"{fmt_extent(c.translation_extent_deg, unit=' deg')} > "
-                           f"{th['max_translation_extent_deg']:g} deg)")
+        if not c.region_bounded:
+            # never a number for an extent that was not bounded
+            why.append(f"certified region not bounded ({c.status}: rotation "
+                       f"{fmt_extent(c.rotation_extent_deg, '.3f', unit=' deg')}, baseline direction "
+                       f"{fmt_extent(c.translation_extent_deg, unit=' deg')})")
     c.rejected = "; ".join(why) if why else None
-    c.score = None
-    if c.cam2_from_cam1 is not None and c.tri_angle_deg is not None:
-        if c.rotation_extent_deg is not None and c.translation_extent_deg is not None:
-            # Ranked by the certified region: the pair whose pose the inliers pin down tightest (both extents
-            # relative to their thresholds) seeds the map.
-            c.score = 100.0 / (c.rotation_extent_deg / th["max_rotation_extent_deg"]
-                               + c.translation_extent_deg / th["max_translation_extent_deg"] + 1e-3)
-        else:
-            # A stored certificate of an earlier certinit without a region: the old heuristic, scaled below
-            # any certified region's score.
-            ub = c.upper_bound_px or 0.0
-            c.score = 1e-3 * (c.num_used * math.sin(math.radians(min(c.tri_angle_deg, 90.0))) / (1.0 + ub))
+    c.score = c.beyond_thresholds = None
+    if not c.region_bounded or status is CertificateStatus.INCONSISTENT:
+        return
+    rot, tr = float(c.rotation_extent_deg), float(c.translation_extent_deg)  # type: ignore[arg-type]
+    rot_th, tr_th = th["max_rotation_extent_deg"], th["max_translation_extent_deg"]
+    # Ranked by the proven extents of the certified region: the pair whose pose the inliers pin down tightest (both
+    # extents relative to their thresholds) seeds the map.
+    c.score = 100.0 / (rot / rot_th + tr / tr_th + 1e-3)
+    over = []
+    if rot > rot_th:
+        over.append(f"rotation {rot:.3f} deg > {rot_th:g} deg")
+    if tr > tr_th:
+        over.append(f"baseline direction {tr:.2f} deg > {tr_th:g} deg")
+    if not over and c.is_ambiguous:
+        over.append(f"{c.status}: a witness pose far from the certified one fits as well")
+    c.beyond_thresholds = ", ".join(over) if over else None
+
+
+def _rank_key(c: CandidatePair) -> Tuple[bool, float, int]:
+    """Within the thresholds first, then by score (tightest region first), then by pair id."""
+    return (c.beyond_thresholds is not None, -(c.score if c.score is not None else -1.0), c.pair_id)
+
+
+def _no_pair_summary(cands: List[CandidatePair]) -> str:
+    """Why no candidate passes, in one clause: of the candidates, how many are INCONSISTENT, how many others have no
+    bounded certified region, how many with one fail COLMAP's criteria (disjoint counts)."""
+    inconsistent = [c for c in cands if CertificateStatus.of(c.status) is CertificateStatus.INCONSISTENT]
+    unbounded = [c for c in cands if c not in inconsistent and not c.region_bounded]
+    failing = len(cands) - len(inconsistent) - len(unbounded)
+    parts = []
+    if inconsistent:
+        parts.append(f"{len(inconsistent)} INCONSISTENT")
+    if unbounded:
+        parts.append(f"{len(unbounded)} without a bounded certified region")
+    if failing:
+        parts.append(f"{failing} with one failing COLMAP's criteria")
+    return f"of {len(cands)} candidate(s): " + ", ".join(parts) if parts else "no candidate"
 
 
 def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_angle_deg: float = 16.0,
@@ -231,7 +344,16 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
                         pairs: Optional[Sequence[PairSpec]] = None,
                         settings: Optional[CertifySettings] = None, workers: int = 2,
                         relax: bool = True, require_optimal: bool = False) -> InitialPairChoice:
-    """Choose the initial pair of an incremental reconstruction from certificates.
+    """Choose the initial pair of an incremental reconstruction by the proven extents of certified regions.
+
+    Every candidate gets a certificate with a certified pose region (stored, or certified now in memory) and is
+    judged by COLMAP's criteria (inliers, triangulation angle, forward motion, certified UB ≤
+    ``max_upper_bound_px``) and consistency (INCONSISTENT pairs are rejected). Those that pass and whose region is
+    bounded (both proven extents below 180°) are ranked by their proven extents, tightest first: the candidates
+    within both extent thresholds, then those beyond one (AMBIGUOUS pairs included: a witness lies beyond a
+    threshold). The first one is chosen; when it is beyond a threshold, the reason and the log (a warning) say so,
+    with its extents. Only when no candidate has a bounded region that passes does it raise
+    :class:`NoInitialPairError` (``reconstruct`` then falls back to COLMAP's own initialisation).
 
     Args:
         database_path: COLMAP database (read only; nothing is written).
@@ -239,28 +361,31 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         min_tri_angle_deg: minimum median triangulation angle in degrees (``init_min_tri_angle``).
         max_forward_motion: maximum ``|t_z|`` of the unit translation (``init_max_forward_motion``).
         max_upper_bound_px: maximum certified L∞ error in pixels (COLMAP's 4 px ``init_max_error``).
-        max_rotation_extent_deg: maximum rotation extent of the certified pose region, degrees.
-        max_translation_extent_deg: maximum baseline-direction extent of the certified region, degrees.
-            AMBIGUOUS and INCONSISTENT pairs are never chosen; passing pairs are ranked by their extents.
-        certify_missing: certify (in memory) candidates without a usable stored certificate.
-        use_stored: use certificates stored by ``certinit certify`` (their survivor region is not stored, so
-            the rotation-region criterion is not applied to them).
+        max_rotation_extent_deg: rotation-extent threshold of the certified pose region, degrees.
+        max_translation_extent_deg: baseline-direction-extent threshold of the certified region, degrees. Both
+            thresholds rank (within both before beyond one) and are the engine's ambiguity thresholds of the
+            candidates certified in memory; they never reject a candidate whose region is bounded.
+        certify_missing: certify (in memory) candidates without a usable stored certificate, and those whose stored
+            certificate has no bounded region (e.g. ``certinit certify`` stopped an AMBIGUOUS pair at its witness),
+            unless it is INCONSISTENT.
+        use_stored: use certificates stored by ``certinit certify`` (and still current).
         candidates: consider only the N verified pairs with the most inliers (None: all).
         pairs: restrict the candidates to these pairs (image names or ids).
-        settings: engine settings for on-demand certification (default :data:`CHOOSER_SETTINGS`).
+        settings: engine settings for on-demand certification (default :data:`CHOOSER_SETTINGS`: to the gap past a
+            witness, with the extent stage); their region thresholds are replaced by the two above.
         workers: pairs certified at the same time (engine single-threaded per pair).
-        require_optimal: reject pairs whose certification stopped before the gap (time/cube/resolution
-            limit). By default they stay candidates: their pose and upper bound are valid, and their
-            surviving rotation region, which such certificates keep, is checked against
-            ``max_rotation_extent_deg``.
+        require_optimal: reject pairs whose certification stopped before a decision (time/cube/resolution
+            limit). By default they stay candidates if their region is bounded: their pose, upper bound and
+            proven extents are valid.
         relax: if no pair passes, halve ``min_inliers`` then ``min_tri_angle_deg`` (as COLMAP's incremental
             pipeline does), at most twice each.
 
     Returns:
-        An :class:`InitialPairChoice`. Raises :class:`NoInitialPairError` if nothing passes.
+        An :class:`InitialPairChoice`. Raises :class:`NoInitialPairError` if no candidate passes.
     """
     t0 = time.perf_counter()
-    settings = settings or CHOOSER_SETTINGS
+    settings = dataclasses.replace(settings or CHOOSER_SETTINGS, max_rotation_extent_deg=float(max_rotation_extent_deg),
+                                   max_translation_extent_deg=float(max_translation_extent_deg))
     database_path = os.fspath(database_path)
     check_database(database_path, for_writing=False)
     project = read_project(database_path, check=False)
@@ -272,7 +397,8 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             wanted.append(pair_id_from_image_ids(i1, i2))
         pool_ids = [p for p in sorted(set(wanted)) if p in project.geometries]
         if not pool_ids:
-            raise NoInitialPairError(f"{database_path}: the requested pair(s) have no two-view geometry")
+            raise NoInitialPairError(f"{database_path}: the requested pair(s) have no two-view geometry",
+                                     "the requested pair has no two-view geometry")
     else:
         pool_ids = [p for p, r in project.geometries.items()
                     if r.config in CERTIFIABLE_CONFIGS and r.num_inliers >= min(15, min_inliers)]
@@ -284,6 +410,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
     cache = BearingCache(project, tol_px=settings.tol_px)
     cands: List[CandidatePair] = []
     todo: List[Tuple[CandidatePair, PairCorrespondences]] = []
+    again = 0
     for pid in pool_ids:
         rec = project.geometries[pid]
         pc = pair_correspondences(project, pid, cache, source="inliers")
@@ -295,21 +422,19 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
             c.status = SKIPPED_STATUS
             continue
         s = stored.get(pid)
-        if s is not None:
-            c.source, c.status = "database", s["status"]
-            c.upper_bound_rad, c.lower_bound_rad = s["upper_bound_rad"], s["lower_bound_rad"]
-            c.rotation_extent_deg = s.get("rotation_extent_deg")
-            c.translation_extent_deg = s.get("translation_extent_deg")
-            c.ambiguous = bool(s.get("ambiguous"))
-            # the refined pose (the most accurate one the certificate vouches for) where the row has one
-            q, t = ("rq", "rt") if s.get("rqw") is not None else ("q", "t")
-            R = matrix_from_quat_wxyz([s[q + k] for k in "wxyz"])
-            _fill_geometry(c, pc, R, np.array([s[t + k] for k in "xyz"], float))
+        recertify = certify_missing and pc.num_used >= 5
+        if s is not None and (not recertify or _stored_region_bounded(s)
+                              or CertificateStatus.of(s["status"]) is CertificateStatus.INCONSISTENT):
+            _fill_from_stored(c, pc, s)
             continue
-        if certify_missing and pc.num_used >= 5:
+        if recertify:
+            if s is not None:
+                c.stored_status = str(s["status"])
+                again += 1
             todo.append((c, pc))
     if todo:
-        logger.info("certifying %d candidate pair(s) for the initial pair (in memory)", len(todo))
+        logger.info("certifying %d candidate pair(s) for the initial pair (in memory%s)", len(todo),
+                    f"; {again} of them stored without a bounded region" if again else "")
 
         def run(item):
             c, pc = item
@@ -321,20 +446,7 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
                 logger.warning("pair %s %s: certification failed: %s", c.name1, c.name2, e)
                 return
             c.seconds = time.perf_counter() - ts
-            c.source, c.status, c.certificate = "certified", cert.status.name, cert
-            c.upper_bound_rad, c.lower_bound_rad = float(cert.upper_bound_rad), float(cert.lower_bound_rad)
-            if cert.refined is not None:  # the most accurate pose the certificate vouches for
-                _fill_geometry(c, pc, cert.refined.rotation, np.asarray(cert.refined.translation, float))
-            else:
-                _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
-            ext, vol = certificate_rotation_region(cert)
-            c.rotation_volume = vol
-            c.ambiguous = bool(cert.ambiguous)
-            if math.isfinite(cert.rotation_extent_deg):
-                c.rotation_extent_deg = float(cert.rotation_extent_deg)
-                c.translation_extent_deg = float(cert.translation_extent_deg)
-            else:
-                c.rotation_extent_deg = math.degrees(ext)
+            _fill_from_certificate(c, pc, cert)
 
         with ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="certinit-init") as ex:
             list(ex.map(run, todo))
@@ -355,34 +467,46 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         th[key] = th[key] / 2.0
         relaxations += 1
         logger.info("no candidate passes; relaxing %s to %g (as COLMAP does)", key, th[key])
-    ok.sort(key=lambda c: (-(c.score or 0.0), c.pair_id))
-    rej = sorted((c for c in cands if c.rejected is not None),
-                 key=lambda c: (-(c.score if c.score is not None else -1.0), c.pair_id))
+    ok.sort(key=_rank_key)
+    rej = sorted((c for c in cands if c.rejected is not None), key=_rank_key)
     ranking = ok + rej
     for c in ranking:
         logger.debug("initial-pair candidate %s", c.line())
+    requested = False
+    limits = (f"the {th['max_rotation_extent_deg']:g} deg / {th['max_translation_extent_deg']:g} deg "
+              "thresholds (rotation / baseline direction)")
     if not ok:
         if pairs is not None and cands and cands[0].cam2_from_cam1 is not None:
             best = cands[0]  # an explicitly requested pair is used even if it fails a criterion
-            reason = f"requested pair (fails: {best.rejected})"
+            requested = True
+            reason = f"requested pair (fails: {best.rejected}), certified region {best.extents_text()}"
             logger.warning("initial pair %s %s was requested but %s", best.name1, best.name2, best.rejected)
         else:
             detail = "; ".join(f"{c.name1} {c.name2}: {c.rejected}" for c in ranking[:3])
-            raise NoInitialPairError(f"{database_path}: no initial pair among {len(cands)} candidate(s) "
-                                     f"passes the criteria ({detail})")
+            summary = _no_pair_summary(cands)
+            raise NoInitialPairError(f"{database_path}: no initial pair among {len(cands)} candidate(s) passes the "
+                                     f"criteria with a bounded certified region ({summary}; {detail})", summary)
     else:
         best = ok[0]
         nxt = ok[1] if len(ok) > 1 else None
-        reason = (f"best score {best.score:.1f} of {len(ok)} passing candidate(s) ({len(rej)} rejected): "
-                  f"{best.num_used} correspondences, certified UB {best.upper_bound_px:.2f} px "
-                  f"({best.status}), median triangulation angle {best.tri_angle_deg:.1f} deg, "
-                  f"|t_z| {best.forward_motion:.2f}, certified region "
-                  + ("not stored" if best.rotation_extent_deg is None else
-                     f"{fmt_extent(best.rotation_extent_deg, unit=' deg')} / "
-                     + fmt_extent(best.translation_extent_deg, '.1f', unit=' deg', missing='?'))
-                  + (f"; next best {nxt.name1} {nxt.name2} scores {nxt.score:.1f}" if nxt else ""))
+        within = [c for c in ok if c.beyond_thresholds is None]
+        facts = (f"certified region {best.extents_text()} (rotation / baseline direction), score {best.score:.1f}, "
+                 f"{best.num_used} correspondences, certified UB {best.upper_bound_px:.2f} px ({best.status}), "
+                 f"median triangulation angle {best.tri_angle_deg:.1f} deg, |t_z| {best.forward_motion:.2f}")
+        if within:
+            reason = (f"tightest certified region of {len(within)} candidate(s) within {limits} ({len(ok)} pass "
+                      f"COLMAP's criteria, {len(rej)} rejected): {facts}")
+        else:
+            reason = (f"no candidate's certified region is within {limits}; the tightest of {len(ok)} candidate(s) "
+                      f"that pass COLMAP's criteria ({len(rej)} rejected) is beyond them "
+                      f"({best.beyond_thresholds}): {facts}")
+        if nxt is not None:
+            reason += f"; next {nxt.name1} {nxt.name2}: region {nxt.extents_text()}, score {nxt.score:.1f}"
     choice = InitialPairChoice(pair=best, reason=reason, ranking=ranking, thresholds=th,
                                relaxations=relaxations, not_considered=n_all - len(cands),
-                               seconds=time.perf_counter() - t0)
-    logger.info("initial pair %s %s: %s", best.name1, best.name2, reason)
+                               seconds=time.perf_counter() - t0, requested=requested)
+    if requested or choice.within_thresholds:
+        logger.info("initial pair %s %s: %s", best.name1, best.name2, reason)
+    else:
+        logger.warning("initial pair %s %s: %s", best.name1, best.name2, reason)
     return choice
