@@ -412,6 +412,12 @@ def restore_line(database: str, res) -> str:
               help="Initial pair: minimum median triangulation angle in degrees (default: COLMAP's 16).")
 @click.option("--min-inliers", type=click.IntRange(0), default=None,
               help="Initial pair: minimum inlier matches (default: COLMAP's 100).")
+@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=2.0,
+              show_default=True,
+              help="Initial pair: candidates whose certified region lies within this rotation extent (and the baseline "
+                   "one) rank first; if none does, the tightest candidate is used and the log says so.")
+@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=10.0,
+              show_default=True, help="Initial pair: the same threshold for the baseline direction.")
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
@@ -419,15 +425,15 @@ def restore_line(database: str, res) -> str:
               help="Leave the pairs whose certificate is INCONSISTENT out of the mapping (on a temporary copy, stored "
                    "as DEGENERATE; global mapping certifies the pairs without a certificate first). Off by default.")
 @click.option("--strict", is_flag=True,
-              help="Fail (exit 1) when no candidate passes the initial-pair criteria (not AMBIGUOUS or INCONSISTENT, "
-                   "a certified pose, its region pinned down; a TIME_LIMIT certificate counts: its bound is valid). "
-                   "Default: fall back to COLMAP's own initialisation and say why. A failed run leaves no output "
-                   "directory it created.")
+              help="Fail (exit 1) when no candidate passes the initial-pair criteria (COLMAP's, not INCONSISTENT, "
+                   "a certified pose whose region is bounded; AMBIGUOUS and TIME_LIMIT certificates count). Default: "
+                   "fall back to COLMAP's own initialisation and say why. A failed run leaves no output directory "
+                   "it created.")
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],
-                min_inliers: Optional[int], time_limit: float, single_model: bool, drop: Optional[str], strict: bool,
-                quiet: int,
+                min_inliers: Optional[int], max_rotation_extent_deg: float, max_translation_extent_deg: float,
+                time_limit: float, single_model: bool, drop: Optional[str], strict: bool, quiet: int,
                 verbose: int) -> None:
     """Reconstruct DATABASE with pycolmap into OUTPUT/<model>, starting from certified geometry."""
     quiet, verbose = _levels(quiet, verbose)
@@ -436,7 +442,12 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     from certinit.runner.pair import CertifySettings
     from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
 
-    settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})
+    if mapper == "incremental":
+        # the chooser's: to the gap past a witness, with the extent stage (every candidate gets proven extents)
+        settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": time_limit})
+    else:
+        # global mapping certifies the pairs without a certificate as certify would, at the chooser's looser gap
+        settings = CertifySettings(gap_tol=CHOOSER_SETTINGS.gap_tol, time_limit_s=time_limit)
     opts: Union[pycolmap.IncrementalPipelineOptions, pycolmap.GlobalPipelineOptions]
     if mapper == "incremental":
         opts = pycolmap.IncrementalPipelineOptions()
@@ -450,7 +461,10 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     if single_model:
         opts.multiple_models = False
     res = _run(lambda: do_reconstruct(database, images, output, options=opts, init=init, mapper=mapper,
-                                      init_pair=init_pair, choose_options={"candidates": candidates},
+                                      init_pair=init_pair,
+                                      choose_options={"candidates": candidates,
+                                                      "max_rotation_extent_deg": max_rotation_extent_deg,
+                                                      "max_translation_extent_deg": max_translation_extent_deg},
                                       settings=settings, strict=strict, drop=drop), database)
     if quiet == 0:
         # The result, once, on stdout; diagnostics (a fallback and why, pairs not certified) were logged once on

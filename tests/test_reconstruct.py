@@ -134,7 +134,7 @@ def test_choose_rejects_forward_motion_and_low_triangulation_angle(tmp_path):
     centre2 = -R.T @ t  # camera 2's centre in camera 1's frame; truth: (0.05, 0, 1.5) / |.|
     truth = np.array([0.05, 0.0, 1.5]) / np.linalg.norm([0.05, 0.0, 1.5])
     assert np.degrees(np.arccos(np.clip(centre2 @ truth, -1, 1))) < 2.0
-    assert ch.ranking[0] is ch.pair and "best score" in ch.reason
+    assert ch.ranking[0] is ch.pair and ch.within_thresholds and "tightest certified region" in ch.reason
 
 
 def test_global_mapping_runs_on_certified_poses(tmp_path, images):
@@ -261,14 +261,18 @@ def test_rotation_region_and_triangulation_angles_against_sampling_and_geometry(
 
 
 def test_no_passing_pair_falls_back_to_colmap_unless_strict(tmp_path, images):
-    """A user never gets less than plain COLMAP: with thresholds no pair can meet (every pair AMBIGUOUS at 0.01°),
-    the certified chooser finds nothing, reconstruct says why and runs COLMAP's own initialisation."""
+    """A user never gets less than plain COLMAP: with thresholds no pair can meet (every pair AMBIGUOUS at 0.01°) and
+    the search stopped at the first witness (``stop_if_ambiguous``, certify's default), no candidate has a bounded
+    region: the certified chooser finds nothing, reconstruct says why and runs COLMAP's own initialisation."""
     db, gt = synth_project(str(tmp_path / "p"), frames=5, points=120, noise_px=0.5, seed=6)
     tight = CertifySettings(gap_tol=0.1, time_limit_s=30.0, max_rotation_extent_deg=0.01,
                             max_translation_extent_deg=0.05)
     res = reconstruct(db, images, tmp_path / "out", options=inc_options(), settings=tight,
                       choose_options=dict(candidates=4, max_rotation_extent_deg=0.01, max_translation_extent_deg=0.05))
     assert res.choice is None and res.fallback_reason and "no initial pair" in res.fallback_reason
+    assert res.fallback_summary == "of 4 candidate(s): 4 without a bounded certified region"
+    assert res.initialisation == ("COLMAP's own initialisation: no certified initial pair (of 4 candidate(s): 4 "
+                                  "without a bounded certified region)")
     assert res.num_registered == 5
     with pytest.raises(NoInitialPairError):
         reconstruct(db, images, tmp_path / "strict", options=inc_options(), settings=tight, strict=True,

@@ -257,16 +257,13 @@ def _fill_from_certificate(c: CandidatePair, pc: PairCorrespondences, cert: Any)
         _fill_geometry(c, pc, cert.refined.rotation, np.asarray(cert.refined.translation, float))
     else:
         _fill_geometry(c, pc, cert.rotation, np.asarray(cert.translation, float))
-    ext, vol = certificate_rotation_region(cert)
-    c.rotation_volume = vol
+    c.rotation_volume = certificate_rotation_region(cert)[1]
     c.ambiguous = bool(cert.ambiguous)
     if math.isfinite(cert.rotation_extent_deg):
         c.rotation_extent_deg = float(cert.rotation_extent_deg)
         c.translation_extent_deg = float(cert.translation_extent_deg)
-    else:
-        # no region stage (a limit ended the search): the survivors' rotation region, no baseline bound
-        c.rotation_extent_deg = math.degrees(ext)
-        c.translation_extent_deg = None
+    # else no region (a limit ended the search before its region stage): extents not computed (None), never the
+    # survivors' rotation spread, which is about the optimum's level, not the region's L = 1.5 × UB
 
 
 def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
@@ -280,7 +277,7 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
         why.append("inconsistent: no calibrated pose fits its inliers within τ")
     if c.cam2_from_cam1 is None:
         why.append(f"no certified pose ({c.status or 'not certified'})")
-    elif status is not CertificateStatus.INCONSISTENT:
+    else:
         if th["require_optimal"] and status not in (CertificateStatus.OPTIMAL, CertificateStatus.AMBIGUOUS):
             why.append(f"gap not reached ({c.status})")
         ub = c.upper_bound_px
@@ -291,9 +288,9 @@ def _judge(c: CandidatePair, th: Dict[str, float]) -> None:
         if c.tri_angle_deg is None or c.tri_angle_deg < th["min_tri_angle_deg"]:
             why.append(f"median triangulation angle {c.tri_angle_deg or 0.0:.2f} deg < "
                        f"{th['min_tri_angle_deg']:g} deg")
-        if not c.region_bounded:
+        if not c.region_bounded and status is not CertificateStatus.INCONSISTENT:
             # never a number for an extent that was not bounded
-            why.append(f"certified region not bounded ({c.status}: rotation "
+            why.append(f"no bounded certified region ({c.status}: rotation "
                        f"{fmt_extent(c.rotation_extent_deg, '.3f', unit=' deg')}, baseline direction "
                        f"{fmt_extent(c.translation_extent_deg, unit=' deg')})")
     c.rejected = "; ".join(why) if why else None

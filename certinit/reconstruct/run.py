@@ -20,13 +20,14 @@ Frames and units
 * The triangulation angle of a correspondence is the angle at the midpoint-triangulated 3-D point between
   the two viewing rays; points at infinity or behind a camera count as 0 (conservative). Its median over
   the certified correspondences is compared with ``init_min_tri_angle``.
-* ``rotation_extent_deg`` bounds how far any rotation not excluded by the search (the certificate's
-  surviving cubes, angle-axis centres and half-sides in radians) lies from the certified rotation:
-  ``max over cubes of angle(R(centre), R*) + sqrt(3) * half_side`` (the angle-axis map is 1-Lipschitz in
-  the rotation angle, Hartley & Kahl 2009). ``rotation_volume`` is the survivors' total angle-axis volume
-  (rad³). A certificate that reached its gap has no survivors; its region is then measured at the
-  deepest search phase that still had live cubes (see :func:`certificate_rotation_region`).
-  Certificates stored in the database do not keep the region, so the criterion is skipped for them.
+* ``rotation_extent_deg`` and ``translation_extent_deg`` are the certificate's proven extents of its certified
+  pose region (docs/method.md §8): how far, in rotation angle and in baseline direction, any pose that fits within
+  L = 1.5 × UB can be from the certified one; 180° (or more) means not bounded. The chooser ranks candidates by
+  them, tightest first; stored certificates keep them. A certificate that ended at a limit before its region
+  stage has only the rotations its search did not exclude (surviving cubes, angle-axis centres and half-sides in
+  radians): ``max over cubes of angle(R(centre), R*) + sqrt(3) * half_side`` (the angle-axis map is 1-Lipschitz in
+  the rotation angle, Hartley & Kahl 2009; :func:`certificate_rotation_region`), and no baseline-direction bound.
+  ``rotation_volume`` is the survivors' total angle-axis volume (rad³).
 
 Modules: this one is the mapping run (:func:`reconstruct`, :func:`seed_reconstruction`); the hook's candidates,
 ranking and :func:`choose_initial_pair` are :mod:`certinit.reconstruct.initial_pair`'s, the triangulation angles,
@@ -121,6 +122,7 @@ class ReconstructionResult:
     timings: Dict[str, float] = field(default_factory=dict)  #: seconds per stage and "total"
     output_path: str = ""
     fallback_reason: Optional[str] = None  #: why COLMAP's own initialisation was used instead of a certified pair
+    fallback_summary: Optional[str] = None  #: the same in one short clause (the summary line's)
     dropped: Optional[int] = None  #: ``drop="inconsistent"``: INCONSISTENT pairs left out (None: nothing dropped)
 
     @property
@@ -145,13 +147,16 @@ class ReconstructionResult:
 
     @property
     def initialisation(self) -> str:
-        """The initialisation actually used, in words: the certified initial pair, COLMAP's own initialisation
-        (also after a fallback), or, for global mapping, whose relative poses were mapped."""
+        """The initialisation actually used, in words: the certified initial pair with its proven extents (and
+        whether they are within the thresholds), COLMAP's own initialisation (after a fallback: why), or, for global
+        mapping, whose relative poses were mapped."""
         if self.mapper == "incremental":
             if self.choice is not None:
-                return "certified initial pair"
+                c = self.choice.pair
+                ub = "?" if c.upper_bound_px is None else f"{c.upper_bound_px:.2f} px"
+                return f"certified initial pair {self.choice.describe()}; UB {ub}, {c.status}"
             if self.fallback_reason is not None:
-                return "COLMAP's own initialisation: no certified initial pair passed"
+                return f"COLMAP's own initialisation: no certified initial pair ({self.fallback_summary})"
             return "COLMAP's own initialisation"
         p = self.pose_sources
         if self.init == "colmap" or p is None:
@@ -167,9 +172,6 @@ class ReconstructionResult:
         if b is not None:
             parts.append(f"{b.num_points3D()} points, mean reprojection error "
                          f"{b.compute_mean_reprojection_error():.3f} px")
-        if self.choice is not None:
-            c = self.choice.pair
-            parts.append(f"initial pair {c.name1} {c.name2} (UB {c.upper_bound_px:.2f} px, {c.status})")
         if self.initial_pair_rotation_change_deg is not None:
             parts.append(f"its pose moved {self.initial_pair_rotation_change_deg:.3f} deg (rotation), "
                          f"{self.initial_pair_translation_change_deg:.3f} deg (translation) in BA")
@@ -419,7 +421,7 @@ def _choose_or_fall_back(res: ReconstructionResult, database_path: str, kw: Dict
     except NoInitialPairError as e:
         if strict:
             raise
-        res.fallback_reason = str(e)
+        res.fallback_reason, res.fallback_summary = str(e), e.summary
         logger.warning("no certified initial pair (%s); falling back to COLMAP's own initialisation "
                        "(--strict refuses instead)", e)
     res.timings["choose"] = time.perf_counter() - t
