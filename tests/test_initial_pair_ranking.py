@@ -185,6 +185,9 @@ def test_colmap_fallback_only_when_no_candidate_has_a_bounded_region(tmp_path):
     with pytest.raises(NoInitialPairError) as e:
         choose_initial_pair(db, certify_missing=False, **opts)
     assert e.value.summary == "of 4 candidate(s): 4 without a bounded certified region"
+    # in words, never the table's 180
+    assert "no bounded certified region (AMBIGUOUS: rotation not bounded, baseline direction not bounded)" in \
+        str(e.value) and "180" not in str(e.value)
     images = tmp_path / "images"
     images.mkdir()
     o = pycolmap.IncrementalPipelineOptions()

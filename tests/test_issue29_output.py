@@ -96,14 +96,19 @@ def test_an_unbounded_region_is_never_printed_as_a_number(kermit, fountain, tmp_
 
 
 def test_reconstruct_names_an_unbounded_region_in_words(kermit, tmp_path):
-    """kermit's top candidate is AMBIGUOUS (certified in memory): the fallback's reasons used to say "certified
-    region extends 180.000 deg > 2 deg"."""
+    """kermit000-001 is stored AMBIGUOUS, its region not bounded (certify stopped it at its witness): the
+    fallback's reasons used to say "certified region extends 180.000 deg > 2 deg". Now the chooser certifies it again
+    in memory, to the gap with the extent stage, and uses it with its proven extents, saying that they exceed the
+    thresholds; no 180 anywhere."""
     (tmp_path / "images").mkdir()
-    r = cli("reconstruct", kermit, tmp_path / "images", tmp_path / "out", "--candidates", "1", "-v",
+    r = cli("reconstruct", kermit, tmp_path / "images", tmp_path / "out", "--init-pair", *KERMIT_PAIRS[0], "-v",
             "--single-model")
     assert r.returncode in (0, 1), r.stderr
     assert not ONE_EIGHTY.search(r.stdout + r.stderr), r.stderr
-    assert "certified region not bounded" in r.stderr
+    assert "(in memory; 1 of them stored without a bounded region)" in r.stderr
+    assert r.stdout.startswith(f"incremental mapping (certified initial pair {' '.join(KERMIT_PAIRS[0])}, region "), \
+        r.stdout
+    assert "the tightest candidate: none is within the 2 deg / 10 deg thresholds" in r.stdout
 
 
 def test_the_certificates_repr_says_not_bounded(kermit):
