@@ -426,9 +426,9 @@ def restore_line(database: str, res) -> str:
                    "as DEGENERATE; global mapping certifies the pairs without a certificate first). Off by default.")
 @click.option("--strict", is_flag=True,
               help="Fail (exit 1) when no candidate passes the initial-pair criteria (COLMAP's, not INCONSISTENT, "
-                   "a certified pose whose region is bounded; AMBIGUOUS and TIME_LIMIT certificates count). Default: "
-                   "fall back to COLMAP's own initialisation and say why. A failed run leaves no output directory "
-                   "it created.")
+                   "a certified pose whose region is bounded; an AMBIGUOUS or TIME_LIMIT certificate counts when its "
+                   "region is bounded). Default: fall back to COLMAP's own initialisation and say why. A failed run "
+                   "leaves no output directory it created.")
 @_verbosity
 def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                 init_pair: Optional[Tuple[str, str]], candidates: int, min_tri_angle: Optional[float],

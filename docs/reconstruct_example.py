@@ -24,7 +24,7 @@ import tempfile
 import pycolmap
 
 from certinit.runner.pair import CertifySettings
-from certinit.reconstruct import choose_initial_pair, reconstruct, seed_reconstruction
+from certinit.reconstruct import CHOOSER_SETTINGS, choose_initial_pair, reconstruct, seed_reconstruction
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SAMPLE = os.path.join(HERE, "..", "sample_data", "database.db")
@@ -46,7 +46,9 @@ def main() -> int:
         opts.extract_colors = False
         opts.random_seed = 0
         opts.mapper.init_min_num_inliers = 60
-        settings = CertifySettings(gap_tol=0.05, time_limit_s=20.0)
+        # the chooser's settings (to the gap past a witness, the extent stage on: every candidate gets proven
+        # extents to be ranked by), with a shorter time limit
+        settings = CertifySettings(**{**CHOOSER_SETTINGS.as_dict(), "time_limit_s": 20.0})
 
         # 1. one call
         res = reconstruct(db, images, os.path.join(work, "hook"), options=opts, settings=settings,

@@ -264,14 +264,17 @@ def test_global_mapping_on_colmap_poses_is_not_called_certified(real, tmp_path):
 
 
 def test_a_fallback_to_colmaps_initialisation_is_named_and_its_reason_printed_once(real, tmp_path):
+    """kermit with a 10 ms time limit: every candidate ends TIME_LIMIT without a bounded region, so COLMAP's own
+    initialisation runs; the summary says so and why. (With the default time limit the chooser uses kermit's
+    tightest certified pair: tests/test_issue29_output.py, docs/benchmarks.md.)"""
     db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
     (tmp_path / "images").mkdir()
-    r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out")
+    r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out", "--time-limit", "0.01")
     assert r.returncode == 0, r.stderr
     summary = [ln for ln in r.stdout.splitlines() if ln.startswith("incremental mapping")]
     assert len(summary) == 1 and r.stdout.strip() == summary[0], r.stdout
     assert summary[0].startswith("incremental mapping (COLMAP's own initialisation: no certified initial pair "
-                                 "passed): 11/11 images"), summary
+                                 "(of 10 candidate(s): 10 without a bounded certified region)): 11/11 images"), summary
     assert "certified init)" not in r.stdout + r.stderr and "initial pair kermit" not in r.stdout
     # the long rejection text (every candidate and why), once in all
     assert (r.stdout + r.stderr).count("no initial pair among 10 candidate(s) passes") == 1, r.stderr
@@ -339,25 +342,27 @@ def test_report_help_does_not_call_a_read_only_file_bad_input(project, tmp_path)
 def test_strict_help_and_docs_agree_on_time_limit():
     h = " ".join(cli("reconstruct", "--help").stdout.split())
     strict = h[h.index("--strict Fail"):][:400]
-    assert "TIME_LIMIT certificate counts" in strict, strict
+    assert "TIME_LIMIT certificate counts when its region is bounded" in strict, strict
     doc = (REPO / "docs" / "cli.md").read_text(encoding="utf-8")
     row = next(ln for ln in doc.splitlines() if ln.startswith("| `--strict`"))
-    assert "`TIME_LIMIT`, counts" in row and "no output directory it created" in row, row
+    assert "`TIME_LIMIT`, counts when its region is bounded" in row and "no output directory it created" in row, row
     assert "certified OPTIMAL" not in strict  # the old help: a TIME_LIMIT pair passes too
 
 
 def test_a_failed_strict_run_leaves_no_output_directory(real, tmp_path):
-    """kermit: every candidate is AMBIGUOUS or INCONSISTENT, so --strict fails (exit 1) without a directory."""
+    """kermit with a 10 ms time limit: no candidate has a bounded region, so --strict fails (exit 1) without a
+    directory."""
     db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
     (tmp_path / "images").mkdir()
     out = tmp_path / "never" / "sparse"
-    r = cli("reconstruct", db, tmp_path / "images", out, "--strict", "--candidates", "1")
+    r = cli("reconstruct", db, tmp_path / "images", out, "--strict", "--candidates", "1", "--time-limit", "0.01")
     assert r.returncode == 1, r.stderr
     assert "no initial pair among 1 candidate(s) passes" in r.stderr
     assert not out.exists()
     kept = tmp_path / "existing"
     kept.mkdir()
-    r = cli("reconstruct", db, tmp_path / "images", kept, "--strict", "--candidates", "1")
+    r = cli("reconstruct", db, tmp_path / "images", kept, "--strict", "--candidates", "1", "--time-limit",
+            "0.01")
     assert r.returncode == 1 and kept.is_dir()  # a directory the user made is left alone
 
 
