@@ -257,7 +257,8 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         output_path: models are written to ``output_path/<index>`` by pycolmap.
         options: ``pycolmap.IncrementalPipelineOptions`` (incremental) or ``GlobalPipelineOptions``
             (global); default options if None. Not modified.
-        init: "certified": incremental mapping starts from :func:`choose_initial_pair`'s pair and certified
+        init: "certified": incremental mapping starts from :func:`choose_initial_pair`'s pair (the tightest
+            certified region that passes COLMAP's criteria, within the extent thresholds or not) and certified
             pose, seeded through ``pycolmap.IncrementalMapper``; global mapping runs on certified two-view
             geometries. "colmap": COLMAP's own initialisation / the database's own geometries.
         mapper: "incremental" or "global".
@@ -265,7 +266,9 @@ def reconstruct(database_path: str, image_path: str, output_path: str, *, option
         choose_options: extra keyword arguments for :func:`choose_initial_pair`; by default its thresholds
             are taken from ``options.mapper`` (init_min_num_inliers, init_min_tri_angle,
             init_max_forward_motion).
-        settings: engine settings for on-demand certification.
+        settings: engine settings for on-demand certification (incremental: the chooser's, default
+            :data:`~certinit.reconstruct.initial_pair.CHOOSER_SETTINGS`, to the gap past a witness with the extent
+            stage, so that every candidate has proven extents to be ranked by; global: default ``CertifySettings()``).
         certify_missing: certify what is missing on demand (in memory for the initial pair; on a temporary
             copy of the database for global mapping, unless ``write_certificates``).
         write_certificates: global mapping: certify missing pairs into ``database_path`` itself
