@@ -39,9 +39,14 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "database.db"
 #: every pair passes them, so the extents alone decide
 LOOSE = dict(min_inliers=10, min_tri_angle_deg=1.0)
 #: in-memory certification as the chooser's own settings do it (to the gap past a witness, the extent stage on),
-#: with a 1 s extent budget to keep the tests short
+#: with a 1 s extent budget to keep the stored fixture short (its rows are read back as they are)
 QUICK = CertifySettings(gap_tol=0.05, time_limit_s=20.0, stop_if_ambiguous=False, bound_extents=True,
                         extent_time_limit_s=1.0)
+#: the same with a budget the extent stage ends well within on the pairs below (1.5-3.3 s each when measured): their
+#: extents are complete, so the same in every run, whatever the machine's load
+FULL = CertifySettings(**{**QUICK.as_dict(), "time_limit_s": 60.0, "extent_time_limit_s": 40.0})
+#: four pairs (image ids) whose extent stages complete quickly; (1, 2) is a forward motion (|t_z| 0.97)
+FOUR = [(2, 4), (2, 3), (1, 3), (1, 2)]
 
 
 def _copy(tmp: Path, name: str = "database.db") -> str:
@@ -58,15 +63,18 @@ def _norm_sum(c, rot_th: float, tr_th: float) -> float:
 @pytest.fixture(scope="module")
 def stored(tmp_path_factory):
     """The sample project certified to the gap with the extent stage, region thresholds so wide that no pair is
-    AMBIGUOUS: every row stores its proven extents (database path, rows by pair id)."""
+    AMBIGUOUS: the rows store their proven extents (database path, rows by pair id). With the 1 s extent budget a
+    loaded machine may leave a region not bounded; the test below counts such a pair among the rejected ones."""
     db = _copy(tmp_path_factory.mktemp("stored"))
     s = CertifySettings(**{**QUICK.as_dict(), "max_rotation_extent_deg": 60.0, "max_translation_extent_deg": 120.0})
     certify_project(db, settings=s, workers=2, log_every_s=float("inf"))
     rows = {r["pair_id"]: r for r in read_certificates(db)}
-    assert len(rows) == 15
-    assert all(extent_bounded(r["rotation_extent_deg"]) and extent_bounded(r["translation_extent_deg"])
-               and not r["ambiguous"] for r in rows.values())
+    assert len(rows) == 15 and not any(r["ambiguous"] for r in rows.values())
     return db, rows
+
+
+def _bounded(r) -> bool:
+    return extent_bounded(r["rotation_extent_deg"]) and extent_bounded(r["translation_extent_deg"])
 
 
 def test_ranking_follows_the_proven_extents_within_the_thresholds_first(stored, caplog):
@@ -74,16 +82,21 @@ def test_ranking_follows_the_proven_extents_within_the_thresholds_first(stored, 
     a mix where a pair beyond a threshold has the smaller extent sum than one within: the candidates come in the
     order computed here from the stored rows, within-both first, and the first one is chosen."""
     db, rows = stored
-    ext = {pid: (r["rotation_extent_deg"], r["translation_extent_deg"]) for pid, r in rows.items()}
+    # COLMAP's criteria come first: four of the sample's pairs are forward motions (|t_z| > 0.95), rejected whatever
+    # their extents (among them some of the tightest regions)
+    first = choose_initial_pair(db, certify_missing=False, candidates=None, **LOOSE)
+    fwd = {c.pair_id for c in first.ranking if c.rejected and c.rejected.startswith("forward motion")}
+    assert len(fwd) == 4 and all(c.forward_motion > 0.95 for c in first.ranking if c.pair_id in fwd)
+    ok = [p for p in rows if p not in fwd and _bounded(rows[p])]
+    assert len(ok) >= 8, "too few bounded regions to rank (an overloaded machine?)"
+    ext = {p: (rows[p]["rotation_extent_deg"], rows[p]["translation_extent_deg"]) for p in ok}
     rot = sorted(e[0] for e in ext.values())
     tr = sorted(e[1] for e in ext.values())
-    # a mixed case: some pair beyond a threshold ranks after a pair within that has a larger normalised sum (among
-    # the pairs that pass COLMAP's criteria: the forward motions below are rejected whatever their extents)
-    fwd = {c.pair_id for c in choose_initial_pair(db, certify_missing=False, candidates=None, **LOOSE).rejected}
+    # a mixed case: some pair beyond a threshold ranks after a pair within that has a larger normalised sum
     mixed = None
-    for R, T in itertools.product(rot[2:-2], tr[2:-2]):
-        within = [p for p, (a, b) in ext.items() if a <= R and b <= T and p not in fwd]
-        beyond = [p for p in ext if p not in within and p not in fwd]
+    for R, T in itertools.product(rot[1:-1], tr[1:-1]):
+        within = [p for p, (a, b) in ext.items() if a <= R and b <= T]
+        beyond = [p for p in ext if p not in within]
         if within and beyond and min(_norm_sum(rows[p], R, T) for p in beyond) < \
                 max(_norm_sum(rows[p], R, T) for p in within):
             mixed = (R + 1e-9, T + 1e-9)
@@ -96,13 +109,10 @@ def test_ranking_follows_the_proven_extents_within_the_thresholds_first(stored, 
             ch = choose_initial_pair(db, certify_missing=False, candidates=None, max_rotation_extent_deg=R,
                                      max_translation_extent_deg=T, **LOOSE)
         assert all(c.source == "database" for c in ch.ranking) and len(ch.ranking) == 15
-        # COLMAP's criteria come first: four of the tightest regions are forward motions (|t_z| > 0.95), rejected
-        # and ranked last whatever their extents
         rejected = [c for c in ch.ranking if c.rejected is not None]
-        assert len(rejected) == 4 and ch.ranking[-4:] == rejected
-        assert all(c.rejected.startswith("forward motion") and c.forward_motion > 0.95 for c in rejected)
-        ok = [p for p in rows if p not in {c.pair_id for c in rejected}]
-        assert min(_norm_sum(rows[c.pair_id], R, T) for c in rejected) < _norm_sum(rows[ch.pair_id], R, T)
+        assert {c.pair_id for c in rejected} == set(rows) - set(ok) and ch.ranking[len(ok):] == rejected
+        tight_fwd = [_norm_sum(rows[p], R, T) for p in fwd if _bounded(rows[p])]
+        assert tight_fwd and min(tight_fwd) < _norm_sum(rows[ch.pair_id], R, T)  # tighter, and still rejected
         expect = sorted(ok, key=lambda p: (not (ext[p][0] <= R and ext[p][1] <= T), _norm_sum(rows[p], R, T)))
         assert [c.pair_id for c in ch.ranking[:len(ok)]] == expect, (R, T)
         assert ch.pair is ch.ranking[0]
@@ -125,17 +135,20 @@ def test_ranking_follows_the_proven_extents_within_the_thresholds_first(stored, 
 
 def test_no_candidate_within_the_thresholds_still_gets_the_tightest_certified_pair(tmp_path):
     """Thresholds no pair meets (0.2° / 0.5°; the sample's regions are 0.7-6° wide): every candidate is certified in
-    memory to the gap with the extent stage and kept; the tightest by its proven extents is chosen and seeds the map.
+    memory to the gap with the extent stage (to completion: the same extents in every run) and kept; the tightest
+    by its proven extents is chosen and seeds the map.
     The region really is beyond the thresholds: the extent stage's farthest pose costs ≤ L by the independent
     closed-form error and lies farther than the threshold (and within the proven extent)."""
     db = _copy(tmp_path / "p")
     R_TH, T_TH = 0.2, 0.5
-    opts = dict(candidates=4, max_rotation_extent_deg=R_TH, max_translation_extent_deg=T_TH, **LOOSE)
-    ch = choose_initial_pair(db, settings=QUICK, **opts)
+    opts = dict(pairs=FOUR, max_rotation_extent_deg=R_TH, max_translation_extent_deg=T_TH, **LOOSE)
+    ch = choose_initial_pair(db, settings=FULL, **opts)
     assert len(ch.ranking) == 4 and all(c.source == "certified" for c in ch.ranking)
+    assert all(c.certificate.extents_complete for c in ch.ranking)
     ok = [c for c in ch.ranking if c.rejected is None]
     assert len(ok) == 3 and all(c.region_bounded and c.beyond_thresholds for c in ok) and not ch.within_thresholds
     assert ch.ranking[3].rejected.startswith("forward motion")  # COLMAP's criterion, whatever its extents
+    assert {ch.ranking[3].image_id1, ch.ranking[3].image_id2} == {1, 2}
     sums = [c.rotation_extent_deg / R_TH + c.translation_extent_deg / T_TH for c in ok]
     assert sums == sorted(sums) and ch.pair is ch.ranking[0]
     assert "no candidate's certified region is within the 0.2 deg / 0.5 deg thresholds" in ch.reason
@@ -161,7 +174,7 @@ def test_no_candidate_within_the_thresholds_still_gets_the_tightest_certified_pa
     images.mkdir()
     o = pycolmap.IncrementalPipelineOptions()
     o.extract_colors, o.random_seed, o.num_threads = False, 0, 1
-    res = reconstruct(db, images, tmp_path / "out", options=o, settings=QUICK, choose_options=opts, strict=True)
+    res = reconstruct(db, images, tmp_path / "out", options=o, settings=FULL, choose_options=opts, strict=True)
     assert res.choice.pair_id == c.pair_id and res.num_registered == 6
     assert res.summary().startswith(
         f"incremental mapping (certified initial pair {c.name1} {c.name2}, region {c.rotation_extent_deg:.3f} deg / "
@@ -181,7 +194,7 @@ def test_colmap_fallback_only_when_no_candidate_has_a_bounded_region(tmp_path):
     rows = read_certificates(db)
     assert {r["status"] for r in rows} == {"AMBIGUOUS"}
     assert not any(extent_bounded(r["rotation_extent_deg"]) for r in rows)
-    opts = dict(candidates=4, max_rotation_extent_deg=0.01, max_translation_extent_deg=0.05, **LOOSE)
+    opts = dict(candidates=4, max_rotation_extent_deg=0.2, max_translation_extent_deg=0.5, **LOOSE)
     with pytest.raises(NoInitialPairError) as e:
         choose_initial_pair(db, certify_missing=False, **opts)
     assert e.value.summary == "of 4 candidate(s): 4 without a bounded certified region"
@@ -197,10 +210,10 @@ def test_colmap_fallback_only_when_no_candidate_has_a_bounded_region(tmp_path):
     assert res.summary().startswith("incremental mapping (COLMAP's own initialisation: no certified initial pair "
                                     "(of 4 candidate(s): 4 without a bounded certified region)): 6/6 images")
     # certified again in memory: bounded regions, a certified pair (beyond the thresholds, so said)
-    ch = choose_initial_pair(db, settings=QUICK, **opts)
+    ch = choose_initial_pair(db, settings=FULL, **{**opts, "candidates": None, "pairs": FOUR})
     assert all(c.source == "certified" and c.stored_status == "AMBIGUOUS" and c.region_bounded
                for c in ch.ranking)
-    assert not ch.within_thresholds and ch.pair.rejected is None and "is within the 0.01 deg" in ch.reason
+    assert not ch.within_thresholds and ch.pair.rejected is None and "is within the 0.2 deg / 0.5 deg" in ch.reason
 
 
 def test_cli_reconstruct_names_the_certified_pair_and_its_extents(tmp_path):
@@ -209,7 +222,7 @@ def test_cli_reconstruct_names_the_certified_pair_and_its_extents(tmp_path):
     db = _copy(tmp_path / "p")
     images = tmp_path / "images"
     images.mkdir()
-    r = cli("reconstruct", db, images, tmp_path / "out", "--candidates", "2", "--min-inliers", "10",
+    r = cli("reconstruct", db, images, tmp_path / "out", "--candidates", "3", "--min-inliers", "10",
             "--min-tri-angle", "1", "--max-rotation-extent-deg", "0.2", "--max-translation-extent-deg", "0.5",
             "--time-limit", "20")
     assert r.returncode == 0, r.stderr
