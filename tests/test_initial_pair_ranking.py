@@ -231,3 +231,37 @@ def test_cli_reconstruct_names_the_certified_pair_and_its_extents(tmp_path):
     assert "the tightest candidate: none is within the 0.2 deg / 0.5 deg thresholds" in out[0]
     assert "6/6 images registered" in out[0]
     assert "no candidate's certified region is within the 0.2 deg / 0.5 deg thresholds" in r.stderr
+
+
+def test_status_ambiguous_and_the_ambiguous_flag_rank_the_same(stored, tmp_path):
+    """A pair certified to the gap whose region exceeds a threshold is OPTIMAL with ``ambiguous`` set today, and
+    AMBIGUOUS in the engine to come: either way it stays a candidate, ranked after those within the thresholds, even
+    when its extents alone would put it first."""
+    import sqlite3
+
+    db, rows = stored
+    ok = [p for p in rows if _bounded(rows[p])]
+    R, T = 100.0, 170.0  # every bounded region within: only the witness can put a pair beyond
+    base = choose_initial_pair(db, certify_missing=False, candidates=None, max_rotation_extent_deg=R,
+                               max_translation_extent_deg=T, **LOOSE)
+    passing = [c.pair_id for c in base.ranking if c.rejected is None]
+    assert len(passing) >= 3 and all(c.beyond_thresholds is None for c in base.ranking if c.rejected is None)
+    top, second = passing[0], passing[1]
+    assert top in ok and second in ok
+    copy = str(tmp_path / "database.db")
+    shutil.copyfile(db, copy)
+    con = sqlite3.connect(copy)
+    con.execute("UPDATE certinit_certificates SET status = 'AMBIGUOUS' WHERE pair_id = ?", (top,))
+    con.execute("UPDATE certinit_certificates SET ambiguous = 1 WHERE pair_id = ?", (second,))
+    con.commit()
+    con.close()
+    ch = choose_initial_pair(copy, certify_missing=False, candidates=None, max_rotation_extent_deg=R,
+                             max_translation_extent_deg=T, **LOOSE)
+    by = {c.pair_id: c for c in ch.ranking}
+    for pid, status in ((top, "AMBIGUOUS"), (second, "OPTIMAL")):
+        c = by[pid]
+        assert c.status == status and c.is_ambiguous and c.rejected is None and c.region_bounded
+        assert c.beyond_thresholds == f"{status}: a witness pose far from the certified one fits as well"
+    n = len(passing)
+    assert [c.pair_id for c in ch.ranking[:n]] == passing[2:] + [top, second]
+    assert ch.pair_id == passing[2] and ch.within_thresholds
