@@ -321,7 +321,8 @@ def _no_pair_summary(cands: List[CandidatePair]) -> str:
     """Why no candidate passes, in one clause: of the candidates, how many are INCONSISTENT, how many others have no
     bounded certified region, how many with one fail COLMAP's criteria (disjoint counts)."""
     inconsistent = [c for c in cands if CertificateStatus.of(c.status) is CertificateStatus.INCONSISTENT]
-    unbounded = [c for c in cands if c not in inconsistent and not c.region_bounded]
+    unbounded = [c for c in cands
+                 if CertificateStatus.of(c.status) is not CertificateStatus.INCONSISTENT and not c.region_bounded]
     failing = len(cands) - len(inconsistent) - len(unbounded)
     parts = []
     if inconsistent:
@@ -329,7 +330,7 @@ def _no_pair_summary(cands: List[CandidatePair]) -> str:
     if unbounded:
         parts.append(f"{len(unbounded)} without a bounded certified region")
     if failing:
-        parts.append(f"{failing} with one failing COLMAP's criteria")
+        parts.append(f"{failing} with a bounded region that fail{'s' if failing == 1 else ''} COLMAP's criteria")
     return f"of {len(cands)} candidate(s): " + ", ".join(parts) if parts else "no candidate"
 
 
