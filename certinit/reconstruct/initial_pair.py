@@ -146,8 +146,8 @@ class InitialPairChoice:
         return self.pair.rejected is None and self.pair.within_thresholds
 
     def describe(self) -> str:
-        """The initialisation in one clause, e.g. ``im1.jpg im7.jpg, region 0.812 deg / 3.10 deg (rotation /
-        baseline direction), within the 2 deg / 10 deg thresholds``."""
+        """The initialisation in one clause, e.g. ``kermit007.jpg kermit008.jpg, region 5.928 deg / 9.37 deg
+        (rotation / baseline direction), the tightest candidate: none is within the 2 deg / 10 deg thresholds``."""
         c, th = self.pair, self.thresholds
         limits = f"{th['max_rotation_extent_deg']:g} deg / {th['max_translation_extent_deg']:g} deg thresholds"
         head = f"{c.name1} {c.name2}, region {c.extents_text()} (rotation / baseline direction)"
