@@ -370,7 +370,10 @@ def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_a
         candidates: consider only the N verified pairs with the most inliers (None: all).
         pairs: restrict the candidates to these pairs (image names or ids).
         settings: engine settings for on-demand certification (default :data:`CHOOSER_SETTINGS`: to the gap past a
-            witness, with the extent stage); their region thresholds are replaced by the two above.
+            witness, with the extent stage); their region thresholds are replaced by the two above. Settings that
+            stop at a witness (``stop_if_ambiguous``) leave an AMBIGUOUS candidate's region not bounded, and without
+            the extent stage narrow-field regions stay unbounded too (kermit's, docs/benchmarks.md): fewer
+            candidates to rank.
         workers: pairs certified at the same time (engine single-threaded per pair).
         require_optimal: reject pairs whose certification stopped before a decision (time/cube/resolution
             limit). By default they stay candidates if their region is bounded: their pose, upper bound and
