@@ -4,7 +4,9 @@
 Projects: the three of ``../shared/data/real-projects.tar.xz`` (unpacked into a temporary directory) and any
 project folder given with ``--project DIR`` (a folder with ``database.db``, e.g. one made by
 ``../shared/tools/build_real.py``). Each database is copied and certified with the CLI's defaults
-(``certify_project``: τ = 4 px, region factor 1.5, thresholds 2° / 10°, stop at a witness, 2 workers, dry run).
+(``certify_project``: τ = 4 px, region factor 1.5, thresholds 2° / 10°, on to the gap past a witness, the extent
+stage with its budgets, 2 workers, dry run; ``--modes default,decide-only`` adds the fast path beside it, run on
+the same copy of the database one after the other).
 COLMAP's ``estimate_calibrated_two_view_geometry`` then runs on the same verified inlier matches (keypoints in
 pixels, the database's cameras, default options with compute_relative_pose, one thread), and the ratio of the two
 wall times is printed. Statuses are counted; a pair "at a limit" is one that ended without a decision.
@@ -12,7 +14,12 @@ wall times is printed. Statuses are counted; a pair "at a limit" is one that end
 ``--per-cube`` adds the cost per cube test of the large real pairs (≥ 900 inliers) against generated pairs of the
 same size, both optimised to a 1 % gap with the region stage off, side by side.
 
-Usage:  python benchmarks/real_projects.py [--project DIR ...] [--time-limit 60] [--per-cube] [--json FILE]
+Per project and mode: the statuses, the consistent pairs (not INCONSISTENT, SKIPPED or FAILED) whose lower bound is
+> 0 (``LB>0``), whose region's extents are both bounded (``bnd``: not the 180° "not bounded") and whose extent stage
+ended within its tolerance or capped (``cmpl``).
+
+Usage:  python benchmarks/real_projects.py [--project DIR ...] [--fountain] [--modes default,decide-only]
+        [--time-limit 60] [--per-cube] [--json FILE]
 """
 
 from __future__ import annotations
@@ -42,17 +49,25 @@ def colmap_seconds(db: str, pair_ids) -> float:
     return colmap_time(db, pair_ids)
 
 
-def certify(db: str, args) -> dict:
+def certify(db: str, args, mode: str = "default") -> dict:
+    from certinit.bounds_view import extent_bounded
     from certinit.runner.pair import CertifySettings
     from certinit.runner.project import certify_project
+    extra = {"stop_if_ambiguous": True, "bound_extents": False} if mode == "decide-only" else {}
     t0 = time.perf_counter()
-    res = certify_project(db, settings=CertifySettings(time_limit_s=args.time_limit), workers=args.workers,
+    res = certify_project(db, settings=CertifySettings(time_limit_s=args.time_limit, **extra), workers=args.workers,
                           dry_run=True, log_every_s=math.inf)
     wall = time.perf_counter() - t0
     statuses = Counter(r.status for r in res.results)
+    consistent = [r for r in res.results if r.status not in ("INCONSISTENT", "SKIPPED", "FAILED")]
     written = sum(1 for r in res.results if r.geometry_decision(res.settings)[0])
     slowest = max(res.results, key=lambda r: r.seconds, default=None)
     return {"wall_s": wall, "pairs": len(res.results), "statuses": dict(statuses), "would_write": written,
+            "mode": mode, "consistent": len(consistent),
+            "lb_positive": sum(1 for r in consistent if (r.lower_bound_rad or 0.0) > 0.0),
+            "extents_bounded": sum(1 for r in consistent if extent_bounded(r.rotation_extent_deg)
+                                   and extent_bounded(r.translation_extent_deg)),
+            "extents_complete": sum(1 for r in consistent if r.extents_complete),
             "pair_ids": [r.pair_id for r in res.results if r.status != "SKIPPED"],
             "slowest": None if slowest is None else {"pair": f"{slowest.name1} {slowest.name2}",
                                                      "status": slowest.status, "seconds": slowest.seconds,
@@ -89,6 +104,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--project", action="append", default=[], help="extra project folder (with database.db)")
     ap.add_argument("--no-shared", action="store_true", help="skip the three shared projects")
+    ap.add_argument("--fountain", action="store_true", help="also strecha_fountain_p11 (gt-projects.tar.xz)")
+    ap.add_argument("--modes", default="default", help="comma-separated: default, decide-only")
     ap.add_argument("--time-limit", type=float, default=60.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--per-cube", action="store_true")
@@ -100,30 +117,38 @@ def main() -> None:
     if not args.no_shared:
         subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
         projects += [(n, os.path.join(work, n, "database.db")) for n in ("kermit", "bundler_et", "sacre_coeur")]
+    if args.fountain:
+        subprocess.run(["tar", "xJf", str(SHARED / "data" / "gt-projects.tar.xz"), "-C", work], check=True)
+        projects.append(("fountain", os.path.join(work, "strecha_fountain_p11", "database.db")))
     for d in args.project:
         dst = os.path.join(work, Path(d).name + "-extra.db")
         shutil.copy(os.path.join(d, "database.db"), dst)
         projects.append((Path(d).name, dst))
 
     out = {"projects": [], "per_cube": []}
-    hdr = (f"{'project':<14}{'pairs':>6}{'OPT':>5}{'AMB':>5}{'INC':>5}{'lim':>5}{'skip':>5}{'write':>6}"
-           f"{'certinit s':>11}{'COLMAP s':>10}{'ratio':>7}  slowest pair")
+    hdr = (f"{'project':<14}{'mode':<12}{'pairs':>6}{'OPT':>5}{'AMB':>5}{'INC':>5}{'lim':>5}{'skip':>5}"
+           f"{'write':>6}{'LB>0':>6}{'bnd':>5}{'cmpl':>5}{'certinit s':>11}{'COLMAP s':>10}{'ratio':>7}  slowest pair")
     print(hdr)
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     for name, db in projects:
-        r = certify(db, args)
-        r["colmap_s"] = colmap_seconds(db, r["pair_ids"])
-        r["ratio"] = r["wall_s"] / r["colmap_s"] if r["colmap_s"] > 0 else float("nan")
-        st = r["statuses"]
-        limits = sum(v for k, v in st.items() if k in ("TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT", "FAILED"))
-        sl = r["slowest"] or {}
-        print(f"{name:<14}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
-              f"{st.get('INCONSISTENT', 0):>5}{limits:>5}{st.get('SKIPPED', 0):>5}{r['would_write']:>6}"
-              f"{r['wall_s']:>11.2f}{r['colmap_s']:>10.2f}{r['ratio']:>7.1f}  "
-              f"{sl.get('pair', '')} ({sl.get('status', '')}, {sl.get('inliers', 0)} inl., "
-              f"{sl.get('seconds', 0):.2f} s)",
-              flush=True)
-        del r["pair_ids"]
-        out["projects"].append({"project": name, **r})
+        colmap = None
+        for mode in modes:
+            r = certify(db, args, mode)
+            colmap = colmap_seconds(db, r["pair_ids"]) if colmap is None else colmap
+            r["colmap_s"] = colmap
+            r["ratio"] = r["wall_s"] / r["colmap_s"] if r["colmap_s"] > 0 else float("nan")
+            st = r["statuses"]
+            limits = sum(v for k, v in st.items() if k in ("TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT", "FAILED"))
+            sl = r["slowest"] or {}
+            print(f"{name:<14}{mode:<12}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
+                  f"{st.get('INCONSISTENT', 0):>5}{limits:>5}{st.get('SKIPPED', 0):>5}{r['would_write']:>6}"
+                  f"{r['lb_positive']:>6}{r['extents_bounded']:>5}{r['extents_complete']:>5}"
+                  f"{r['wall_s']:>11.2f}{r['colmap_s']:>10.2f}{r['ratio']:>7.1f}  "
+                  f"{sl.get('pair', '')} ({sl.get('status', '')}, {sl.get('inliers', 0)} inl., "
+                  f"{sl.get('seconds', 0):.2f} s)",
+                  flush=True)
+            del r["pair_ids"]
+            out["projects"].append({"project": name, **r})
     if args.per_cube:
         print(f"\n{'project':<14}{'pair':<34}{'N':>6}{'real µs/cube':>14}{'gen. µs/cube':>14}{'ratio':>7}"
               f"{'real cubes':>12}{'gen. cubes':>12}")

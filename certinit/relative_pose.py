@@ -122,8 +122,8 @@ class RelativePoseCertificate(CertifiedBounds):
                 f"{self.elapsed_s:.2f} s)")
 
 
-#: the extent stage's default cube budget per pair: a few seconds of one core at most (docs/benchmarks.md, "The
-#: extent stage"); unlike a time budget it ends the stage at the same point on every machine
+#: the extent stage's default cube budget per pair: 1–15 s of one core (15–140 µs a cube on the shared projects);
+#: unlike the time budget it ends the stage at the same point on every machine (docs/benchmarks.md)
 EXTENT_MAX_CUBES = 100_000
 
 #: angular inlier threshold (radians) of the RANSAC start when the caller gives no initial pose

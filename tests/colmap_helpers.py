@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: settings that keep the tests fast and deterministic (no time limit is hit)
 # Project mechanics (write-back, resume, restore) are tested on every pair: --write all.
-FAST = dict(gap_tol=0.05, time_limit_s=60.0, min_inliers=15, write="all")
+#: extent_max_cubes: the extent stage ends at the same batch on every machine (the default budget can meet the time
+#: budget first on a loaded one) and quickly; its own tests use the defaults
+FAST = dict(gap_tol=0.05, time_limit_s=60.0, min_inliers=15, write="all", extent_max_cubes=5_000)
 
 
 def tiny_project(dirpath: Path, *, seed: int = 1, rigs: int = 2, frames: int = 2, points: int = 60) -> Path:

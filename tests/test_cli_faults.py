@@ -18,7 +18,7 @@ from colmap_helpers import cli, copy_db, file_bytes, table_rows, tables
 
 from make_sample import make_project
 
-FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress"]
+FAST = ["--gap-tol", "0.05", "--write", "all", "--no-progress", "--extent-max-cubes", "5000"]
 
 
 def _certify_in_process(db: Path) -> None:

@@ -32,7 +32,7 @@ except ImportError:  # pragma: no cover - the CLI is not installed: its source
     from main import main as cli_main  # type: ignore[no-redef]
     from progress import format_duration  # type: ignore[no-redef]
 
-FAST = ["--gap-tol", "0.05", "--write", "all"]
+FAST = ["--gap-tol", "0.05", "--write", "all", "--extent-max-cubes", "5000"]
 
 
 @pytest.fixture(scope="module")
@@ -393,3 +393,13 @@ def test_certify_extents_says_how_many_extents_met_the_tolerance(tmp_path):
                       "FROM certinit_certificates").fetchone()
     con.close()
     assert row[1] is not None and 0 <= row[1] <= row[0] and row[2] in (0, 1)
+
+
+def test_the_extent_budget_default_is_the_librarys():
+    """certify --extent-max-cubes defaults to the budget of the API and of CertifySettings (one number)."""
+    from certinit.relative_pose import EXTENT_MAX_CUBES
+    from certinit.runner.pair import CertifySettings
+    from certinit_cli.main import certify
+
+    opt = next(p for p in certify.params if p.name == "extent_max_cubes")
+    assert opt.default == EXTENT_MAX_CUBES == CertifySettings().extent_max_cubes

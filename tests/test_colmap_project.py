@@ -23,7 +23,7 @@ from colmap_helpers import (FAST, cli, copy_db, db_content, file_bytes, get_inli
 
 pycolmap.logging.minloglevel = 2
 CLI_FAST = ["--gap", str(FAST["gap_tol"]), "--time-limit", str(FAST["time_limit_s"]), "--write", FAST["write"], "-q",
-            "--no-progress"]
+            "--no-progress", "--extent-max-cubes", str(FAST["extent_max_cubes"])]
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,9 @@ def test_relative_pose_result_is_typed_and_frozen():
 def test_certificate_carries_the_engine_result():
     p = perspective_pair(40, motion="sideways", seed=9, focal_px=FOCAL)
     start = ransac_relative_pose(p.rays1, p.rays2, 1e-2, refine=False)
-    out = _relative(p, np.asarray(start.rotation.matrix())[None])
+    # the API's defaults: the region and the extent stage with its budgets
+    out = _relative(p, np.asarray(start.rotation.matrix())[None], bound_extents=True, extent_time_limit_s=10.0,
+                    extent_max_cubes=certinit.relative_pose.EXTENT_MAX_CUBES)
     cert = certinit.certify_relative_pose(p.rays1, p.rays2, initial_pose=start, threads=1)
     assert cert.upper_bound_rad == out.upper and cert.lower_bound_rad == out.lower
     assert cert.status.value == out.status and cert.stats.cubes_tested == out.cubes_tested

@@ -77,7 +77,7 @@ def test_global_bounds_vs_dense_rotation_search(kind, n, seed):
     scored by its fixed-rotation optimum over a dense set of centres, then polished) ≤ UB·(1+gap)."""
     p = _problem(kind, n, seed, 1.0)
     cert = _certify(p)
-    assert cert.status == certinit.CertificateStatus.OPTIMAL, cert.status
+    assert cert.gap_reached, cert.status  # OPTIMAL, or AMBIGUOUS with its gap closed
     rv_truth = O.Rotation.from_matrix(p.R).as_rotvec()
     rv_eng = O.Rotation.from_matrix(cert.rotation).as_rotvec()
     dense = O.global_dense_search(p.rays1, p.rays2, [rv_truth, rv_eng], radius=0.03, n_samples=30, n_dirs=300,
@@ -92,7 +92,7 @@ def test_global_bounds_vs_dense_rotation_search(kind, n, seed):
 def test_noise_free_recovers_ground_truth(kind):
     p = _problem(kind, 20, 5, 0.0)
     cert = _certify(p)
-    assert cert.status == certinit.CertificateStatus.OPTIMAL
+    assert cert.gap_reached, cert.status  # pure rotation: AMBIGUOUS in translation, the gap closed
     assert cert.upper_bound_rad <= 1e-9
     R, c = _check_certificate(cert, p)
     assert _rot_err(R, p.R) <= 1e-6, _rot_err(R, p.R)
@@ -112,7 +112,7 @@ def test_configurations_sound_and_in_front(kind, n, noise):
     brute-force recomputation for the returned pose, and the triangulated points are in front of both cameras."""
     p = _problem(kind, n, 7, noise)
     cert = _certify(p)
-    assert cert.status == certinit.CertificateStatus.OPTIMAL, cert.status
+    assert cert.gap_reached, cert.status  # OPTIMAL, or AMBIGUOUS with its gap closed
     R, c = _check_certificate(cert, p)
     # brute-force recomputation of the errors of the returned pose on a subset (SLSQP over X)
     idx = np.r_[np.argsort(cert.errors_rad)[-4:], np.arange(4)]
@@ -235,7 +235,7 @@ def test_large_error_pair_closes_its_gap():
     r1, r2 = data[:, :3], data[:, 3:]
     cert = certinit.certify_relative_pose(r1, r2, gap_tol=GAP_TOL, gap_abs=GAP_ABS, time_limit_s=60.0,
                                           threads=1, max_cubes=1_000_000)
-    assert cert.status == certinit.CertificateStatus.OPTIMAL, (cert.status, cert.stats.cubes_tested)
+    assert cert.gap_reached, (cert.status, cert.stats.cubes_tested)
     R, c = O.pose_to_rc(cert.rotation, cert.translation)
     dual = O.error_dual(R, c, r1, r2)
     assert abs(cert.upper_bound_rad - float(np.max(dual))) <= 1e-9

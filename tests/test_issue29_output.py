@@ -26,7 +26,7 @@ FOUNTAIN_PAIRS = {
     ("0004.jpg", "0009.jpg"): ("OPTIMAL", "colmap_outside_region"),    # COLMAP's row kept, not certified
     ("0000.jpg", "0009.jpg"): ("OPTIMAL", "colmap"),                   # COLMAP's row kept as certified
     ("0002.jpg", "0008.jpg"): ("AMBIGUOUS", None),
-    ("0001.jpg", "0008.jpg"): ("AMBIGUOUS", None),                     # its region partly bounded (2.97°)
+    ("0001.jpg", "0008.jpg"): ("OPTIMAL", None),                       # not pinned: proven 2.06° > 2°, none found beyond
     ("0002.jpg", "0010.jpg"): ("INCONSISTENT", None),
 }
 KERMIT_PAIRS = (("kermit000.jpg", "kermit001.jpg"), ("kermit004.jpg", "kermit005.jpg"))  # AMBIGUOUS, INCONSISTENT
@@ -62,7 +62,8 @@ def fountain(projects, tmp_path_factory):
 @pytest.fixture(scope="module")
 def kermit(projects, tmp_path_factory):
     db = copy_db(projects / "kermit" / "database.db", tmp_path_factory.mktemp("kermit") / "database.db")
-    r = cli("certify", db, "--no-progress", "-q", *_pair_args(KERMIT_PAIRS))
+    # the fast path: kermit000-001 stopped at its witness, its region not bounded (what these tests print)
+    r = cli("certify", db, "--no-progress", "-q", "--decide-only", *_pair_args(KERMIT_PAIRS))
     assert r.returncode == 0, r.stderr
     return db
 
@@ -91,7 +92,8 @@ def test_an_unbounded_region_is_never_printed_as_a_number(kermit, fountain, tmp_
         ex = cli("explain", db, "--pair", *pair, "--out", tmp_path / pair[0], "--no-plots", "--no-region-sample")
         assert ex.returncode == 0, ex.stderr
         assert not ONE_EIGHTY.search(ex.stdout), ex.stdout
-        assert "not bounded" in ex.stdout
+        if db == kermit:  # stopped at its witness (--decide-only); the fountain pair's region is bounded
+            assert "not bounded" in ex.stdout
     assert not ONE_EIGHTY.search(cli("report", fountain).stdout)
 
 
@@ -116,7 +118,10 @@ def test_the_certificates_repr_says_not_bounded(kermit):
 
     import certinit
 
-    cert = certinit.certify_pair(kermit, *KERMIT_PAIRS[0])
+    from certinit.runner.pair import CertifySettings
+
+    cert = certinit.certify_pair(kermit, *KERMIT_PAIRS[0],
+                                 settings=CertifySettings(stop_if_ambiguous=True, bound_extents=False))
     assert cert.status.name == "AMBIGUOUS" and cert.rotation_extent_deg == 180.0
     text = repr(cert)
     assert "region not bounded/not bounded" in text and "180" not in text, text
@@ -153,8 +158,8 @@ def test_report_has_a_section_for_every_status_with_its_own_distributions(founta
     for name in ("0002.jpg 0007.jpg", "0004.jpg 0009.jpg", "0000.jpg 0009.jpg"):
         assert name in opt  # every OPTIMAL pair listed (3 < --worst 10), written or not and why
     amb = "\n".join(sec["AMBIGUOUS"])
-    # AMBIGUOUS pairs have LB 0: no gap or lower-bound distribution of theirs (no "relative gap 1.00")
-    assert "relative gap" not in amb and "gap [px]" not in amb and "lower bound [px]" not in amb
+    # AMBIGUOUS pairs close their gap by default: their own gap and lower-bound distributions
+    assert "relative gap" in amb and "lower bound [px]" in amb and "lower bounds certified, the gap closed" in amb
     assert "relative gap" in opt and "lower bound [px]" in opt
     assert "relative gap" not in "\n".join(sec["INCONSISTENT"])
     # the largest-UB list is of written geometries: it does not repeat the INCONSISTENT list
@@ -182,8 +187,8 @@ def test_report_json_and_csv_give_every_pairs_account(fountain, tmp_path):
     assert per[("0004.jpg", "0009.jpg")]["row"] == "COLMAP's row, kept as stored, not certified"
     # distributions per status, none mixing them
     assert set(s["distributions"]) == {"OPTIMAL", "AMBIGUOUS", "INCONSISTENT"}
-    assert "relative_gap" not in s["distributions"]["AMBIGUOUS"]
-    assert s["distributions"]["OPTIMAL"]["upper_bound_px"]["count"] == 3
+    assert "relative_gap" in s["distributions"]["AMBIGUOUS"]  # its gap closed, as the OPTIMAL pairs'
+    assert s["distributions"]["OPTIMAL"]["upper_bound_px"]["count"] == 4
     c = tmp_path / "r.csv"
     assert cli("report", fountain, "--csv", c).returncode == 0
     rows = list(csv.DictReader(c.open()))
@@ -268,7 +273,8 @@ def test_demote_inconsistent_then_restore_is_byte_identical(projects, tmp_path):
     before = {r[1]: r for r in table_rows(db)}
     r = cli("certify", db, "--demote", "inconsistent", "--no-progress", *_pair_args(KERMIT_PAIRS))
     assert r.returncode == 0, r.stderr
-    assert "wrote 0 geometries; 1 INCONSISTENT row demoted to DEGENERATE (--demote inconsistent)" in r.stdout
+    assert "wrote 0 geometries;" in r.stdout
+    assert "; 1 INCONSISTENT row demoted to DEGENERATE (--demote inconsistent)" in r.stdout
     after = {r_[1]: r_ for r_ in table_rows(db)}
     st = _stored(db)
     inc = st[KERMIT_PAIRS[1]]

@@ -40,7 +40,10 @@ def test_real_project_ends_with_final_statuses_and_writes_only_pinned_poses(real
     src = real / name / "database.db"
     db = copy_db(src, tmp_path / "database.db")
     before = table_rows(db)
-    r = cli("certify", db, "-q", "--no-progress")
+    # sacre_coeur's full certificates take minutes (pairs at the 60 s limit on 2 cores, docs/benchmarks.md): its
+    # decisions are checked on the fast path, the full certificates of the other projects on the default one
+    fast = ["--decide-only"] if name == "sacre_coeur" else []
+    r = cli("certify", db, "-q", "--no-progress", *fast)
     assert r.returncode == 0, r.stderr  # 0: every pair got a final status
     rows = read_certificates(str(db))
     assert len(rows) == len(read_project(str(src)).geometries)
@@ -86,7 +89,9 @@ def test_a_start_just_above_tau_tries_the_other_candidates_basins(real):
     proj = read_project(str(real / "sacre_coeur" / "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
     focal = pair_focal_px(proj, pc.image_id1, pc.image_id2)
-    cert = certify_correspondences(pc, CertifySettings(), focal_px=focal, threads=1)
+    # the decision (the fast path): the start's basin is what is tested, not the gap
+    cert = certify_correspondences(pc, CertifySettings(stop_if_ambiguous=True, bound_extents=False), focal_px=focal,
+                                   threads=1)
     assert cert.status.name == "AMBIGUOUS"
     assert cert.stats.cubes_tested <= 1000
     tau = math.atan2(4.0, focal)

@@ -122,9 +122,11 @@ def test_pure_rotation_is_ambiguous_in_translation():
     assert cert.status.name == "AMBIGUOUS"
     _, far_tr = _check_witness(p, cert)
     assert far_tr
-    # The API default optimises past the witness and still reports it.
+    assert not cert.gap_reached  # it stopped there
+    # The API default optimises past the witness: AMBIGUOUS still, with its gap closed and its lower bound.
     full = _certify(p)
-    assert full.status.name == "OPTIMAL" and full.ambiguous
+    assert full.status.name == "AMBIGUOUS" and full.ambiguous and full.gap_reached
+    assert 0 < full.lower_bound_rad <= full.upper_bound_rad
     _check_witness(p, full)
 
 
@@ -208,8 +210,10 @@ def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
     proj = read_project(os.path.join(os.path.dirname(__file__), "..", "sample_data", "database.db"))
     pc = pair_correspondences(proj, 4294967300, BearingCache(proj))
     focal = pair_focal_px(proj, pc.image_id1, pc.image_id2)
-    full = certify_correspondences(pc, CertifySettings(), focal_px=focal, threads=1)
-    cut = certify_correspondences(pc, CertifySettings(max_cubes=12_500), focal_px=focal, threads=1)
+    # the regions of §8.4 alone: the extent stage (§8.6) would tighten both after the search
+    full = certify_correspondences(pc, CertifySettings(bound_extents=False), focal_px=focal, threads=1)
+    cut = certify_correspondences(pc, CertifySettings(max_cubes=12_500, bound_extents=False), focal_px=focal,
+                                  threads=1)
     assert full.stats.cubes_tested > 12_500
     # The first search completed: same status and bounds as without the budget.
     assert cut.status.name == "OPTIMAL" and not cut.ambiguous

@@ -28,9 +28,10 @@ PAIR, IMAGE = "pair", "image"
 BUCKETS = (("within_1pct", 1.01), ("within_10pct", 1.10), ("within_2x", 2.0))
 #: every bucket of :func:`bucket_of`, narrowest first
 BUCKET_NAMES = ("within_1pct", "within_10pct", "within_2x", "above_2x", "not_audited")
-#: statuses of an audited item: the certificate reached its gap or a limit ended it (valid bounds to compare the
-#: model with); from :class:`~certinit.certificate.CertificateStatus`
-AUDITED_STATUSES = tuple(s.name for s in CertificateStatus if s.gap_reached or s.is_limit)
+#: statuses of an audited item: the certificate reached its gap (OPTIMAL, AMBIGUOUS) or a limit ended it (valid
+#: bounds to compare the model with); from :class:`~certinit.certificate.CertificateStatus`
+AUDITED_STATUSES = tuple(s.name for s in CertificateStatus
+                         if s.gap_reached or s.is_limit or s is CertificateStatus.AMBIGUOUS)
 MIN_CAMERA_POSE_OBSERVATIONS = 4
 
 
@@ -59,7 +60,7 @@ class AuditItem(BoundsInPixels):
     name1: str
     image_id2: Optional[int] = None  #: pairs only
     name2: Optional[str] = None
-    status: str = FAILED_STATUS  #: OPTIMAL | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
+    status: str = FAILED_STATUS  #: OPTIMAL | AMBIGUOUS | TIME_LIMIT | CUBE_LIMIT | RESOLUTION_LIMIT | SKIPPED | FAILED
     reason: Optional[str] = None
     num_used: int = 0  #: correspondences (pairs) or 2D-3D observations (images) audited
     num_dropped: int = 0
@@ -240,7 +241,10 @@ def audit_pair(pc, model_pose, settings: AuditSettings, *, focal_px: Optional[fl
         _take_worst_match(item, errors, pc.matches)
         cert = certify_relative_pose(
             pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-            time_limit_s=settings.time_limit_s, threads=threads, initial_pose=item.model_pose)
+            time_limit_s=settings.time_limit_s, threads=threads, initial_pose=item.model_pose,
+            # the audit compares the model with the bounds and decides the rotation region itself (verdicts.py):
+            # no region stage, so no AMBIGUOUS verdict of certify's thresholds and no extent stage
+            region_factor=0.0, bound_extents=False)
     except Exception as e:  # engine failure: reported per item, the run goes on
         return _engine_failure(item, e, t0)
     _take_certificate(item, cert, R, cert.cam2_from_cam1)
@@ -281,7 +285,8 @@ def _take_worst_match(item: AuditItem, errors: np.ndarray, matches: np.ndarray) 
 def _take_certificate(item: AuditItem, cert, model_rotation: np.ndarray, optimum_pose) -> None:
     """Copy a certificate's bounds, status and comparison with the model's rotation onto the item."""
     item.status = cert.status.name
-    if cert.status is not CertificateStatus.OPTIMAL:
+    # an AMBIGUOUS relative pose closes its gap as an OPTIMAL one does (the camera pose has no AMBIGUOUS)
+    if not getattr(cert, "gap_reached", cert.status.gap_reached):
         item.reason = f"gap not reached ({cert.status.value})"
     item.lower_bound_rad = float(cert.lower_bound_rad)
     item.upper_bound_rad = float(cert.upper_bound_rad)

@@ -16,6 +16,7 @@ from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, PairCorrespondences
 from ..refined_pose import RefinedPose
+from ..relative_pose import EXTENT_MAX_CUBES
 from ..written_pose import StoredPoseCheck, WriteChoice, check_stored
 from ..written_pose import choose as choose_written_pose
 
@@ -68,7 +69,7 @@ class CertifySettings(SearchSettings):
     stop_if_ambiguous: bool = False  # True: stop at the first witness, LB not closed (certify --decide-only)
     bound_extents: bool = True  # the extent stage (docs/method.md §8.6): proven and achieved extents of every region
     extent_time_limit_s: float = 10.0  # its own budget per pair, seconds (within time_limit_s)
-    extent_max_cubes: int = 100_000  # its cube budget per pair (relative_pose.EXTENT_MAX_CUBES): reproducible extents
+    extent_max_cubes: int = EXTENT_MAX_CUBES  # its cube budget per pair: it binds first, the extents reproducible
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
     demote: Optional[str] = None
