@@ -122,9 +122,10 @@ class RelativePoseCertificate(CertifiedBounds):
                 f"{self.elapsed_s:.2f} s)")
 
 
-#: the extent stage's default cube budget per pair: 1–15 s of one core (15–140 µs a cube on the shared projects);
-#: unlike the time budget it ends the stage at the same point on every machine (docs/benchmarks.md)
-EXTENT_MAX_CUBES = 100_000
+#: the extent stage's default cube budget per pair: up to ~7 s of one core (the stage's cubes cost 15–140 µs on the
+#: shared projects), within the 10 s time budget, so that on an idle machine the cubes, not the clock, end it: at
+#: the same point on every machine (docs/benchmarks.md, "The extent stage by default")
+EXTENT_MAX_CUBES = 50_000
 
 #: angular inlier threshold (radians) of the RANSAC start when the caller gives no initial pose
 RANSAC_START_MAX_ERROR_RAD = 1e-2

@@ -221,7 +221,7 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
 @click.option("--extent-time-limit", type=click.FloatRange(min=0), default=10.0, show_default=True,
               help="The extent stage's budget per pair, seconds (within --time-limit); where it ends the stage, the "
                    "proven extents still hold, only looser (extents_complete 0).")
-@click.option("--extent-max-cubes", type=click.IntRange(min=0), default=100_000, show_default=True,
+@click.option("--extent-max-cubes", type=click.IntRange(min=0), default=50_000, show_default=True,
               help="The extent stage's cube budget per pair. Unlike the time budget it ends the stage at the same "
                    "point on every machine, so the extents are reproducible; where it ends the stage, the proven "
                    "extents still hold, only looser (extents_complete 0).")

@@ -31,10 +31,11 @@ logger = logging.getLogger("certinit")
 
 #: Settings for on-demand certification of candidates: a looser gap than ``certinit certify`` (the choice needs the
 #: pose, the upper bound and the region, not a 1 % gap), the search going on past a witness to the gap
-#: (``stop_if_ambiguous=False``) and the extent stage on with a 5 s budget (``bound_extents=True``), so that every
-#: consistent candidate, AMBIGUOUS ones included, has proven extents to be ranked by.
+#: (``stop_if_ambiguous=False``) and the extent stage on (``bound_extents=True``) with the default cube budget
+#: (50 000 cubes, at most 20 s), so that every consistent candidate, AMBIGUOUS ones included, has proven extents to
+#: be ranked by, the same on every machine.
 CHOOSER_SETTINGS = CertifySettings(gap_tol=0.05, time_limit_s=30.0, stop_if_ambiguous=False, bound_extents=True,
-                                   extent_time_limit_s=5.0)
+                                   extent_time_limit_s=20.0)  # the cube budget, not the clock, ends the stage
 
 
 class NoInitialPairError(ProjectError):
