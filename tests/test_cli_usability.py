@@ -231,7 +231,7 @@ def test_global_summary_counts_as_certified_only_the_geometries_certinit_wrote(r
     """bundler_et: certify writes 1 of its 31 pairs (the others AMBIGUOUS or INCONSISTENT keep COLMAP's row); the
     global summary says 1 certified by certinit, 30 COLMAP's own, and warns about the 30."""
     db = copy_db(real / "bundler_et" / "database.db", tmp_path / "database.db")
-    c = cli("certify", db, "--no-progress")
+    c = cli("certify", db, "--no-progress", "--extent-max-cubes", "5000")  # the counts are checked, not the extents
     assert c.returncode == 0, c.stderr
     assert "wrote 1 geometry" in c.stdout and "geometries" not in c.stdout, c.stdout
     con = sqlite3.connect(db)

@@ -228,11 +228,13 @@ def test_certify_dry_run_lists_every_selected_pair_and_writes_nothing(projects, 
 # ------------------------------------------------------------------------------------------------------------
 def test_certify_pair_gives_the_clis_status_and_bounds(fountain, kermit):
     import certinit
+    from certinit.runner.pair import CertifySettings
 
     stored = {**_stored(fountain), **_stored(kermit)}
-    for db, pair in ((fountain, ("0002.jpg", "0007.jpg")), (fountain, ("0002.jpg", "0010.jpg")),
-                     (kermit, KERMIT_PAIRS[0])):
-        cert = certinit.certify_pair(db, pair[1], pair[0])  # either order
+    decide_only = CertifySettings(stop_if_ambiguous=True, bound_extents=False)  # the kermit fixture's certify
+    for db, pair, settings in ((fountain, ("0002.jpg", "0007.jpg"), None), (fountain, ("0002.jpg", "0010.jpg"), None),
+                               (kermit, KERMIT_PAIRS[0], decide_only)):
+        cert = certinit.certify_pair(db, pair[1], pair[0], settings=settings)  # either order
         row = stored[pair]
         assert cert.status.name == row["status"], pair
         assert cert.upper_bound_rad == pytest.approx(row["upper_bound_rad"], rel=1e-9, abs=1e-12)

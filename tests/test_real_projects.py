@@ -41,8 +41,9 @@ def test_real_project_ends_with_final_statuses_and_writes_only_pinned_poses(real
     db = copy_db(src, tmp_path / "database.db")
     before = table_rows(db)
     # sacre_coeur's full certificates take minutes (pairs at the 60 s limit on 2 cores, docs/benchmarks.md): its
-    # decisions are checked on the fast path, the full certificates of the other projects on the default one
-    fast = ["--decide-only"] if name == "sacre_coeur" else []
+    # decisions are checked on the fast path, the full certificates of the other projects on the default one (the
+    # extent stage capped at 5000 cubes: its extents are not what this test checks)
+    fast = ["--decide-only"] if name == "sacre_coeur" else ["--extent-max-cubes", "5000"]
     r = cli("certify", db, "-q", "--no-progress", *fast)
     assert r.returncode == 0, r.stderr  # 0: every pair got a final status
     rows = read_certificates(str(db))

@@ -295,7 +295,7 @@ def test_global_pose_sources_count_only_the_geometries_certinit_wrote(tmp_path, 
         pytest.skip(f"{shared} not found")
     subprocess.run(["tar", "xJf", str(shared), "-C", str(tmp_path), "bundler_et"], check=True)
     db = str(tmp_path / "bundler_et" / "database.db")
-    pr = certify_project(db)
+    pr = certify_project(db, settings=CertifySettings(extent_max_cubes=5_000))  # the counts are checked, not extents
     written = sorted(r["pair_id"] for r in read_certificates(db) if r["geometry_written"])
     assert pr.geometries_written == len(written) == 1
     with caplog.at_level(logging.INFO, logger="certinit"):

@@ -15,8 +15,9 @@ def test_status_lists_come_from_the_enum():
     assert set(ENGINE_STATUS_NAMES) == names
     assert FINAL_STATUS_NAMES == tuple(s.name for s in CertificateStatus if s.is_final)
     assert ALL_STATUS_NAMES == ENGINE_STATUS_NAMES + ("SKIPPED", "FAILED")
-    # the audit compares a model with certificates that reached their gap or stopped at a limit
-    assert audit.AUDITED_STATUSES == ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT")
+    # the audit compares a model with certificates that reached their gap (AMBIGUOUS closes it too) or stopped at a
+    # limit
+    assert audit.AUDITED_STATUSES == ("OPTIMAL", "TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT", "AMBIGUOUS")
     assert not any(s.is_final and s.is_limit for s in CertificateStatus)
 
 
