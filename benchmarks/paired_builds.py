@@ -16,8 +16,16 @@ CPU is summed over the cases, each case's smallest of the rounds (a slow spell o
 of a round, not the round's sum). The builds run in turn: running both at once, one core each, made two copies of
 one build differ by 12 % (the two cores are not alike).
 
+Bounds: every case records its upper and lower bound; the summary counts the cases where the two builds' intervals
+[LB, UB] do not overlap (both are proven bounds of the same optimum, so they must; the real set's INCONSISTENT pairs
+prove LB ≥ τ in both, which overlaps too).
+
+Switches: `--base-ablation` / `--new-ablation` take a JSON object of `_ablation` keys (benchmark-only switches of
+certify_relative_pose, e.g. '{"curvature_polarisation": "plain"}') for that side's every certificate, so two settings
+of one build can be timed in turn as two builds are (then pass the same folder as --base and --new).
+
 Usage:  python benchmarks/paired_builds.py --base DIR [--new DIR] [--set real|hard|table] [--rounds 2] [--only FAMILY]
-                                         [--json FILE]
+                                         [--json FILE] [--base-ablation JSON] [--new-ablation JSON]
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -50,7 +59,21 @@ def _real_cases(work: str):
 
 def _worker(args) -> None:
     """Certify every case of the set with the build on sys.path; one JSON line per case."""
+    import functools
+
     import certinit
+    import certinit.relative_pose
+
+    ablation = json.loads(args.ablation) if args.ablation else None
+    if ablation:
+        # certify_correspondences imports certify_relative_pose from the module at each call: patched there
+        patched = functools.partial(certinit.relative_pose.certify_relative_pose, _ablation=ablation)
+        certinit.relative_pose.certify_relative_pose = patched  # type: ignore[assignment]
+        certinit.certify_relative_pose = patched  # type: ignore[assignment]
+
+    def record(case: str, cpu: float, c) -> str:
+        return json.dumps({"case": case, "cpu": cpu, "cubes": c.stats.cubes_tested, "status": c.status.name,
+                           "ub": c.upper_bound_rad, "lb": c.lower_bound_rad})
 
     if args.set == "real":
         from certinit.runner.pair import CertifySettings, certify_correspondences
@@ -59,8 +82,7 @@ def _worker(args) -> None:
         for key, pc, f in _real_cases(args.work):
             t0 = time.process_time()
             c = certify_correspondences(pc, settings, focal_px=f, threads=1)
-            print(json.dumps({"case": key, "cpu": time.process_time() - t0, "cubes": c.stats.cubes_tested,
-                              "status": c.status.name}), flush=True)
+            print(record(key, time.process_time() - t0, c), flush=True)
     elif args.set == "table":
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from relpose import problems
@@ -71,8 +93,7 @@ def _worker(args) -> None:
                 t0 = time.process_time()
                 c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=30.0, threads=1)
                 best = min(best, time.process_time() - t0)
-            print(json.dumps({"case": f"table/{name}", "cpu": best, "cubes": c.stats.cubes_tested,
-                              "status": c.status.name}), flush=True)
+            print(record(f"table/{name}", best, c), flush=True)
     else:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from hard_geometry import F_PX, FAMILIES
@@ -87,19 +108,28 @@ def _worker(args) -> None:
                     t0 = time.process_time()
                     c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=10.0,
                                                        region_factor=0.0, threads=1)
-                    print(json.dumps({"case": f"{fam}/{n}/{seed}", "cpu": time.process_time() - t0,
-                                      "cubes": c.stats.cubes_tested, "status": c.status.name}), flush=True)
+                    print(record(f"{fam}/{n}/{seed}", time.process_time() - t0, c), flush=True)
 
 
-def _run(build: str, args, work: str) -> dict:
+def _run(build: str, args, work: str, ablation: Optional[str] = None) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     env["PYTHONPATH"] = os.pathsep.join([build] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
     if args.only:
         cmd += ["--only", args.only]
+    if ablation:
+        cmd += ["--ablation", ablation]
     # Run outside the repository so that `build` (not the checkout) provides certinit.
     out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True).stdout
     return {r["case"]: r for r in map(json.loads, out.splitlines())}
+
+
+def _apart(a: dict, b: dict) -> bool:
+    """The two builds' proven intervals [LB, UB] of one case do not overlap (beyond a relative 1e-9)."""
+    if "ub" not in a or "ub" not in b:
+        return False
+    tol = 1e-9 * max(abs(a["ub"]), abs(b["ub"]), 1e-12)
+    return a["lb"] > b["ub"] + tol or b["lb"] > a["ub"] + tol
 
 
 def main() -> None:
@@ -110,6 +140,9 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", help="hard set: families whose name contains this")
     ap.add_argument("--json", help="write every round's per-case records (cpu, cubes, status) to this file")
+    ap.add_argument("--base-ablation", help="JSON object of _ablation switches for the base side")
+    ap.add_argument("--new-ablation", help="JSON object of _ablation switches for the new side")
+    ap.add_argument("--ablation", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--work", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -124,7 +157,7 @@ def main() -> None:
     runs: dict = {"base": [], "new": []}
     for k in range(args.rounds):
         for name in ("base", "new"):
-            r = _run(getattr(args, name), args, work)
+            r = _run(getattr(args, name), args, work, getattr(args, f"{name}_ablation"))
             runs[name].append(r)
             print(f"round {k + 1} {name}: {sum(c['cpu'] for c in r.values()):.2f} s CPU, "
                   f"{sum(c['cubes'] for c in r.values())} cubes", flush=True)
@@ -143,6 +176,7 @@ def main() -> None:
         cpu = [sum(min(r[c]["cpu"] for r in runs[b]) for c in cs) for b in ("base", "new")]
         changed = [f"{c}: {runs['base'][0][c]['status']} → {runs['new'][0][c]['status']}" for c in cs
                    if runs["base"][0][c]["status"] != runs["new"][0][c]["status"]]
+        changed += [f"{c}: bounds apart" for c in cs if _apart(runs["base"][0][c], runs["new"][0][c])]
         print(f"{g:<{w}}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
               f"{cpu[0]:>12.2f}{cpu[1]:>11.2f}{cpu[1] / max(cpu[0], 1e-9):>7.3f}  {'; '.join(changed) or '-'}")
     print("\nCPU: per case the smallest of the rounds, summed (one thread); cubes from the first round.")
