@@ -13,7 +13,7 @@ use crate::bnb::queue::CubeQueue;
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;
 use crate::geometry::*;
-use crate::relpose::cube_test::{test, Outcome, Scratch};
+use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch};
 use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness};
 use crate::relpose::region_cubes::{translation_bound, violated_first};
@@ -51,6 +51,31 @@ pub struct ExtentOptions {
     pub max_cubes: u64,
 }
 
+/// Depths recorded in `ExtentResult::by_depth` (depth 0: half-side π/4; deeper cubes count at the last).
+pub const EXTENT_TRACE_DEPTHS: usize = 40;
+
+/// What the extent stage did at one depth (diagnostics: where its cubes go).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ExtentDepth {
+    /// The depth's half-side (radians).
+    pub half: f64,
+    pub tested: u64,
+    /// Tested cubes of a batch whose half-side was within the coupled test's limit: each the LP kept got it.
+    pub coupled_depth: u64,
+    /// Pruned by the zeroth-order tests (strip, LP, lazy rounds, the violated-first retest of the search's test),
+    /// by the coupled test, by a violated-first retest of the translation tightening.
+    pub pruned_zeroth: u64,
+    pub pruned_coupled: u64,
+    pub pruned_tighten: u64,
+    /// Kept cubes retired (both bounds within the tolerance) or split.
+    pub retired: u64,
+    pub split: u64,
+    /// Of the split cubes, those whose rotation bound alone was past the tolerance, translation alone, both.
+    pub split_rotation: u64,
+    pub split_translation: u64,
+    pub split_both: u64,
+}
+
 /// What the extent stage proved and achieved, around the reference pose (the certificate's final pose).
 #[derive(Clone, Copy, Debug)]
 pub struct ExtentResult {
@@ -72,6 +97,17 @@ pub struct ExtentResult {
     pub complete: bool,
     pub cubes_tested: u64,
     pub seconds: f64,
+    /// Per depth: what the tested cubes became (diagnostics).
+    pub by_depth: [ExtentDepth; EXTENT_TRACE_DEPTHS],
+}
+
+/// How a tested cube of the stage ended (diagnostics).
+#[derive(Clone, Copy)]
+enum Fate {
+    Zeroth,
+    Coupled,
+    Tighten,
+    Kept,
 }
 
 /// A kept cube of the stage: its centre, its bounds, its coupled LP's point (a rotation vector) if any.
@@ -239,6 +275,7 @@ impl StagedSearch<'_> {
             v
         };
         let order = self.ordering.order.clone();
+        let mut by_depth = [ExtentDepth::default(); EXTENT_TRACE_DEPTHS];
         while let Some(batch) = queue.next_batch(usize::MAX, EXTENT_BATCH) {
             let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
             if capped.0 && capped.1 {
@@ -257,15 +294,20 @@ impl StagedSearch<'_> {
             // more than needed).
             let tol_t_before = tolerated(ach.translation, TRANSLATION_ABS_TOL);
             let t_capped = ach.translation >= eo.translation_cap;
-            let results: Vec<(Option<KeptCube>, Option<Witness>)> = batch
+            let coupled_on = half <= self.batch.coupled_half;
+            let results: Vec<(Option<KeptCube>, Option<Witness>, Fate)> = batch
                 .cubes
                 .par_iter()
                 .map_init(
                     || this.scratch(),
                     |ws, &c| {
                         let (o, _, _, cand, bounds) = this.test_cube(c, half, level, &mut ws.s, &mut ws.cs);
-                        if let Outcome::Pruned { .. } = o {
-                            return (None, None);
+                        if let Outcome::Pruned { by, .. } = o {
+                            let fate = match by {
+                                PrunedBy::Coupled => Fate::Coupled,
+                                _ => Fate::Zeroth,
+                            };
+                            return (None, None, fate);
                         }
                         // A kept cube without bounds counts as unbounded.
                         let mut b = bounds.unwrap_or_else(|| CubeBounds {
@@ -277,17 +319,29 @@ impl StagedSearch<'_> {
                         let mut found = None;
                         if !t_capped && translation_bound(b.translation) > tol_t_before {
                             match this.tighten_translation(c, half, level, t_ref, tol_t_before, &mut b, ws, &order) {
-                                Tightened::Pruned => return (None, None),
+                                Tightened::Pruned => return (None, None, Fate::Tighten),
                                 Tightened::Kept(w) => found = w,
                             }
                         }
-                        (Some((c, b, cand)), found)
+                        (Some((c, b, cand)), found, Fate::Kept)
                     },
                 )
                 .collect();
             tested += batch.cubes.len() as u64;
+            let rec = &mut by_depth[depth.min(EXTENT_TRACE_DEPTHS - 1)];
+            rec.half = half;
+            rec.tested += batch.cubes.len() as u64;
+            if coupled_on {
+                rec.coupled_depth += batch.cubes.len() as u64;
+            }
             let mut kept: Vec<KeptCube> = Vec::with_capacity(results.len());
-            for (k, w) in results {
+            for (k, w, fate) in results {
+                match fate {
+                    Fate::Zeroth => rec.pruned_zeroth += 1,
+                    Fate::Coupled => rec.pruned_coupled += 1,
+                    Fate::Tighten => rec.pruned_tighten += 1,
+                    Fate::Kept => {}
+                }
                 kept.extend(k);
                 if let Some(w) = w {
                     ach.offer(w);
@@ -300,14 +354,23 @@ impl StagedSearch<'_> {
                 tolerated(ach.translation, TRANSLATION_ABS_TOL),
             );
             let mut split: Vec<V3> = vec![];
+            let rec = &mut by_depth[depth.min(EXTENT_TRACE_DEPTHS - 1)];
             for (c, b, _) in &kept {
                 let tb = translation_bound(b.translation);
-                if (capped.0 || b.rotation <= tol_r) && (capped.1 || tb <= tol_t) {
+                let (r_ok, t_ok) = (capped.0 || b.rotation <= tol_r, capped.1 || tb <= tol_t);
+                if r_ok && t_ok {
+                    rec.retired += 1;
                     retired = retired.max(Extents {
                         rotation: b.rotation,
                         translation: tb,
                     });
                 } else {
+                    rec.split += 1;
+                    match (r_ok, t_ok) {
+                        (false, true) => rec.split_rotation += 1,
+                        (true, false) => rec.split_translation += 1,
+                        _ => rec.split_both += 1,
+                    }
                     split.push(*c);
                     if inherited.len() <= depth {
                         inherited.resize(depth + 1, None);
@@ -353,6 +416,7 @@ impl StagedSearch<'_> {
             complete: complete && (live.is_empty() || (capped.0 && capped.1)),
             cubes_tested: tested,
             seconds: t0.elapsed().as_secs_f64(),
+            by_depth,
         }
     }
 

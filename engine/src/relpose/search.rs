@@ -94,7 +94,8 @@ pub struct SearchOptions {
     pub probe_curvature_zero: bool,
     /// Not a probe (every choice is sound): how the coupled test bounds V2's curvature term (docs/method.md §3.4,
     /// "The polarised curvature"): λ_m|g|L_m alone (`Off`), or its min with the polarisation bound at β = 1
-    /// (`Plain`) or at the best β > 0 (`Scaled`).
+    /// (`Plain`) or at the best β > 0 (`Scaled`, the default: measured in paired builds on the 113 real pairs and
+    /// the hard families, docs/benchmarks.md, "The polarised curvature in paired builds").
     pub curvature_polarisation: Polarisation,
     /// After the search, bound the region's extents to within the tolerance of poses achieved in it (the extent
     /// stage, docs/method.md §8.6, `relpose::extent_stage`): 10 % or 0.25° (rotation) / 1° (baseline direction).
@@ -156,7 +157,7 @@ impl Default for SearchOptions {
             probe_kappa_sin_theta: false,
             probe_eta_zero: false,
             probe_curvature_zero: false,
-            curvature_polarisation: Polarisation::Off,
+            curvature_polarisation: Polarisation::Scaled,
             bound_extents: false,
             rotation_extent_cap: 30f64.to_radians(),
             translation_extent_cap: 90f64.to_radians(),
