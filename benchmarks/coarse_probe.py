@@ -21,6 +21,8 @@ WITHOUT PROOF, to see which one binds:
 * ``(n) scaled``: the polarisation of (βs·ℓ)(s·b)/β with the best β > 0, min over β of ‖βℓ − b‖₁²/(4β)
   (``curvature_polarisation: "scaled"``; SOUND), and at the engine's depths ``(o) n, dflt`` and up to 0.06
   ``(p) n to π/64``.
+* ``(q) off, dflt``: the engine's depths with V2's curvature term λ_m|g|L_m alone (``curvature_polarisation: "off"``;
+  SOUND): the engine's default before the scaled polarisation became it (``default`` below is now ``(o)``).
 
 The searches with an unsound probe on ((a), (b), (d) and their combinations) are NOT certificates (they may prune
 cubes holding a reaching rotation); only their work is compared. Variants (a)–(j) run the coupled test on every cube
@@ -75,6 +77,7 @@ VARIANTS = {
     "(n) scaled": {**BASE, "curvature_polarisation": "scaled"},
     "(o) n, dflt": {"curvature_polarisation": "scaled"},
     "(p) n to π/64": {"coupled_max_half": 0.06, "curvature_polarisation": "scaled"},
+    "(q) off, dflt": {"curvature_polarisation": "off"},
 }
 
 

@@ -9,7 +9,12 @@ both), once plain and once with ``bound_extents=True``; the wall times and their
 pairs whose extent stage ran, how many ended within the tolerance (``complete``), how many reached a cap, and the
 median proven / achieved extents.
 
-Usage:  python benchmarks/extent_stage.py [--project DIR ...] [--time-limit 60] [--json FILE]
+With ``--dump DIR`` nothing is certified: every pair (≥ 15 used correspondences) of the projects is written to
+``DIR/<project>-<pair id>.txt`` as the input of the engine's per-depth trace of the stage
+(``cargo run --release --example extent_trace -- FILE``, engine/examples/extent_trace.rs): the pair's focal length,
+the RANSAC start rotation ``certify`` uses (or ``none``), then the unit rays, one correspondence a line.
+
+Usage:  python benchmarks/extent_stage.py [--project DIR ...] [--time-limit 60] [--json FILE] [--dump DIR]
 """
 
 from __future__ import annotations
@@ -52,6 +57,29 @@ def run(db: str, extents: bool, time_limit: float) -> dict:
     }
 
 
+def dump(projects: list[Path], out: Path) -> None:
+    """Each pair's focal length, RANSAC start and rays, as engine/examples/extent_trace.rs reads them."""
+    from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
+    from certinit.relative_pose import ransac_relative_pose
+    from certinit.runner.pair import CertifySettings, pair_focal_px
+
+    settings = CertifySettings()
+    out.mkdir(parents=True, exist_ok=True)
+    for proj in projects:
+        p = read_project(str(proj / "database.db"))
+        cache = BearingCache(p)
+        for pid in sorted(p.geometries):
+            pc = pair_correspondences(p, pid, cache)
+            if pc.error is not None or pc.num_used < 15:
+                continue
+            f = pair_focal_px(p, pc.image_id1, pc.image_id2)
+            init = ransac_relative_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, f))
+            start = "none" if init is None else " ".join(f"{x:.17g}" for x in init.rotation.matrix().ravel())
+            lines = [f"{f:.17g}", start] + [" ".join(f"{x:.17g}" for x in (*a, *b))
+                                            for a, b in zip(pc.rays1, pc.rays2)]
+            (out / f"{proj.name}-{pid}.txt").write_text("\n".join(lines) + "\n")
+
+
 def median(xs) -> float:
     xs = [x for x in xs if x is not None and math.isfinite(x)]
     return statistics.median(xs) if xs else math.nan
@@ -62,6 +90,7 @@ def main() -> None:
     ap.add_argument("--project", action="append", default=[], help="project folder (with database.db)")
     ap.add_argument("--time-limit", type=float, default=60.0)
     ap.add_argument("--json", help="write the results as JSON")
+    ap.add_argument("--dump", help="write each pair's input of engine/examples/extent_trace.rs here, certify nothing")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="certinit-extents-"))
     projects = [Path(p) for p in args.project]
@@ -70,6 +99,10 @@ def main() -> None:
             with tarfile.open(SHARED / "data" / archive) as tf:
                 tf.extractall(tmp / "src", filter="data")
         projects = sorted(p.parent for p in (tmp / "src").glob("*/database.db"))
+    if args.dump:
+        dump(projects, Path(args.dump))
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
     out = {}
     print(f"{'project':22} {'pairs':>5} {'plain s':>8} {'extents s':>9} {'ratio':>6} {'staged':>6} {'complete':>8} "
           f"{'capped':>6}  median rotation proven/achieved, baseline proven/achieved (deg, complete pairs)")
