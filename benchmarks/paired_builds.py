@@ -24,8 +24,14 @@ Switches: `--base-ablation` / `--new-ablation` take a JSON object of `_ablation`
 certify_relative_pose, e.g. '{"curvature_polarisation": "plain"}') for that side's every certificate, so two settings
 of one build can be timed in turn as two builds are (then pass the same folder as --base and --new).
 
+With `--interleave` (one build: --new, default this repository) the two sides' switches take turns case by case in
+one process (base, new, base, new, ... `--rounds` times per case): two builds of the same code differ by up to 10 %
+on identical work (code layout, the machine's drift between processes), which this removes for a change of
+switches.
+
 Usage:  python benchmarks/paired_builds.py --base DIR [--new DIR] [--set real|hard|table] [--rounds 2] [--only FAMILY]
                                          [--json FILE] [--base-ablation JSON] [--new-ablation JSON]
+        python benchmarks/paired_builds.py --interleave [--new DIR] --base-ablation JSON [--new-ablation JSON] ...
 """
 
 from __future__ import annotations
@@ -57,43 +63,46 @@ def _real_cases(work: str):
                 yield f"{name}/{pid}", pc, pair_focal_px(p, pc.image_id1, pc.image_id2)
 
 
-def _worker(args) -> None:
-    """Certify every case of the set with the build on sys.path; one JSON line per case."""
+def _set_ablation(ablation: Optional[dict]) -> None:
+    """Every certificate from here on with these `_ablation` switches (None: none). certify_correspondences imports
+    certify_relative_pose from its module at each call, and the cases below look it up there too."""
     import functools
 
-    import certinit
-    import certinit.relative_pose
+    import certinit.relative_pose as rp
 
-    ablation = json.loads(args.ablation) if args.ablation else None
-    if ablation:
-        # certify_correspondences imports certify_relative_pose from the module at each call: patched there
-        patched = functools.partial(certinit.relative_pose.certify_relative_pose, _ablation=ablation)
-        certinit.relative_pose.certify_relative_pose = patched  # type: ignore[assignment]
-        certinit.certify_relative_pose = patched  # type: ignore[assignment]
+    original = getattr(rp, "_paired_original", rp.certify_relative_pose)
+    rp._paired_original = original  # type: ignore[attr-defined]
+    rp.certify_relative_pose = (functools.partial(original, _ablation=ablation)  # type: ignore[assignment]
+                                if ablation else original)
 
-    def record(case: str, cpu: float, c) -> str:
-        return json.dumps({"case": case, "cpu": cpu, "cubes": c.stats.cubes_tested, "status": c.status.name,
-                           "ub": c.upper_bound_rad, "lb": c.lower_bound_rad})
+
+def _cases(args):
+    """(case, run) for every case of the set; run() certifies it once and returns (CPU seconds, certificate)."""
+    import certinit.relative_pose as rp
 
     if args.set == "real":
         from certinit.runner.pair import CertifySettings, certify_correspondences
 
         settings = CertifySettings(time_limit_s=60.0)
         for key, pc, f in _real_cases(args.work):
-            t0 = time.process_time()
-            c = certify_correspondences(pc, settings, focal_px=f, threads=1)
-            print(record(key, time.process_time() - t0, c), flush=True)
+            def run(pc=pc, f=f):
+                t0 = time.process_time()
+                c = certify_correspondences(pc, settings, focal_px=f, threads=1)
+                return time.process_time() - t0, c
+            yield key, run
     elif args.set == "table":
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from relpose import problems
 
         for name, p in problems(quick=False):
-            best, c = float("inf"), None
-            for _ in range(3):
-                t0 = time.process_time()
-                c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=30.0, threads=1)
-                best = min(best, time.process_time() - t0)
-            print(record(f"table/{name}", best, c), flush=True)
+            def run(p=p):
+                best, c = float("inf"), None
+                for _ in range(3):
+                    t0 = time.process_time()
+                    c = rp.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=30.0, threads=1)
+                    best = min(best, time.process_time() - t0)
+                return best, c
+            yield f"table/{name}", run
     else:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from hard_geometry import F_PX, FAMILIES
@@ -105,13 +114,39 @@ def _worker(args) -> None:
             for n in (15, 50, 200):
                 for seed in (0, 1):
                     p = make_problem(kind, n, seed=seed, focal_px=F_PX, noise_px=0.5, **kw)
-                    t0 = time.process_time()
-                    c = certinit.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=10.0,
-                                                       region_factor=0.0, threads=1)
-                    print(record(f"{fam}/{n}/{seed}", time.process_time() - t0, c), flush=True)
+
+                    def run(p=p):
+                        t0 = time.process_time()
+                        c = rp.certify_relative_pose(p.rays1, p.rays2, gap_tol=0.01, time_limit_s=10.0,
+                                                     region_factor=0.0, threads=1)
+                        return time.process_time() - t0, c
+                    yield f"{fam}/{n}/{seed}", run
 
 
-def _run(build: str, args, work: str, ablation: Optional[str] = None) -> dict:
+def _worker(args) -> None:
+    """Certify every case of the set with the build on sys.path; one JSON line per case (with --interleave, per
+    case, round and side: the sides' switches take turns case by case)."""
+
+    def record(case: str, cpu: float, c, **extra) -> str:
+        return json.dumps({"case": case, "cpu": cpu, "cubes": c.stats.cubes_tested, "status": c.status.name,
+                           "ub": c.upper_bound_rad, "lb": c.lower_bound_rad, **extra})
+
+    if args.interleave:
+        sides = [json.loads(a) if a else None for a in json.loads(args.interleave)]
+        for key, run in _cases(args):
+            for k in range(args.rounds):
+                for side, ablation in zip(("base", "new"), sides):
+                    _set_ablation(ablation)
+                    cpu, c = run()
+                    print(record(key, cpu, c, side=side, round=k), flush=True)
+        return
+    _set_ablation(json.loads(args.ablation) if args.ablation else None)
+    for key, run in _cases(args):
+        cpu, c = run()
+        print(record(key, cpu, c), flush=True)
+
+
+def _run(build: str, args, work: str, ablation: Optional[str] = None, interleave: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     env["PYTHONPATH"] = os.pathsep.join([build] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
@@ -119,9 +154,14 @@ def _run(build: str, args, work: str, ablation: Optional[str] = None) -> dict:
         cmd += ["--only", args.only]
     if ablation:
         cmd += ["--ablation", ablation]
+    if interleave:
+        cmd += ["--interleave", "--rounds", str(args.rounds)]
     # Run outside the repository so that `build` (not the checkout) provides certinit.
     out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True).stdout
-    return {r["case"]: r for r in map(json.loads, out.splitlines())}
+    recs = list(map(json.loads, out.splitlines()))
+    if interleave:
+        return {(r["case"], r["side"], r["round"]): r for r in recs}
+    return {r["case"]: r for r in recs}
 
 
 def _apart(a: dict, b: dict) -> bool:
@@ -142,20 +182,30 @@ def main() -> None:
     ap.add_argument("--json", help="write every round's per-case records (cpu, cubes, status) to this file")
     ap.add_argument("--base-ablation", help="JSON object of _ablation switches for the base side")
     ap.add_argument("--new-ablation", help="JSON object of _ablation switches for the new side")
+    ap.add_argument("--interleave", action="store_true",
+                    help="one build (--new, default this repo), the two sides' --*-ablation switches taking turns "
+                         "case by case in one process")
     ap.add_argument("--ablation", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--work", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
+        if args.interleave:
+            args.interleave = args.ablation
         _worker(args)
         return
-    if not args.base:
+    if not args.base and not args.interleave:
         ap.error("--base is required")
     work = tempfile.mkdtemp(prefix="certinit-paired-")
     if args.set == "real":
         subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
     runs: dict = {"base": [], "new": []}
-    for k in range(args.rounds):
+    if args.interleave:
+        both = json.dumps([args.base_ablation, args.new_ablation])
+        out = _run(args.new, args, work, both, interleave=True)
+        runs = {side: [{c: r for (c, sd, rd), r in out.items() if sd == side and rd == k}
+                       for k in range(args.rounds)] for side in ("base", "new")}
+    for k in range(0 if args.interleave else args.rounds):
         for name in ("base", "new"):
             r = _run(getattr(args, name), args, work, getattr(args, f"{name}_ablation"))
             runs[name].append(r)
