@@ -25,7 +25,7 @@ certify_relative_pose, e.g. '{"curvature_polarisation": "plain"}') for that side
 of one build can be timed in turn as two builds are (then pass the same folder as --base and --new).
 
 With `--interleave` (one build: --new, default this repository) the two sides' switches take turns case by case in
-one process (base, new, base, new, ... `--rounds` times per case): two builds of the same code differ by up to 10 %
+one process (base, new, then new, base, ... `--rounds` times per case): two builds of the same code differ by up to 10 %
 on identical work (code layout, the machine's drift between processes), which this removes for a change of
 switches.
 
@@ -135,7 +135,9 @@ def _worker(args) -> None:
         sides = [json.loads(a) if a else None for a in json.loads(args.interleave)]
         for key, run in _cases(args):
             for k in range(args.rounds):
-                for side, ablation in zip(("base", "new"), sides):
+                # the order turns every round: the second run of a case finds warm caches
+                turns = list(zip(("base", "new"), sides))
+                for side, ablation in turns if k % 2 == 0 else turns[::-1]:
                     _set_ablation(ablation)
                     cpu, c = run()
                     print(record(key, cpu, c, side=side, round=k), flush=True)
