@@ -173,13 +173,28 @@ def test_consistency_level_decides_both_ways():
     assert ok.status.name in ("OPTIMAL", "AMBIGUOUS") and ok.upper_bound_rad <= math.atan2(20.0, FOCAL)
 
 
-def test_region_is_bounded_again_at_the_final_upper_bound():
-    """sample_data's pair 4294967300 (133 inliers): its consistency stage ends at a UB of 1.06 px, the gap stage then
-    finds 1.0206 px and moves the best pose. The region bounded at 1.5 × 1.06 px and rebased to the final pose by the
-    triangle inequality is 2.29° wide (not pinned down against 2°); bounded again around the final pose at
-    1.5 × the final UB it is pinned (docs/method.md §8.4). Checked against the independent dense search."""
+def _former_curvature_bound(monkeypatch) -> None:
+    """Every certificate of the test with the coupled test's former bound of its curvature term
+    (``curvature_polarisation: "off"``, sound): the scenarios below were found with it. With the default's scaled
+    polarisation (docs/method.md §3.4) sample_data's pair 4294967300 has its first region pinned already (1.72°), so
+    no second region stage runs."""
+    import functools
+
+    import certinit.relative_pose as rp
+
+    monkeypatch.setattr(rp, "certify_relative_pose",
+                        functools.partial(rp.certify_relative_pose, _ablation={"curvature_polarisation": "off"}))
+
+
+def test_region_is_bounded_again_at_the_final_upper_bound(monkeypatch):
+    """sample_data's pair 4294967300 (133 inliers), with the former curvature bound (`_former_curvature_bound`): its
+    consistency stage ends at a UB of 1.06 px, the gap stage then finds 1.0206 px and moves the best pose. The region
+    bounded at 1.5 × 1.06 px and rebased to the final pose by the triangle inequality is 2.29° wide (not pinned down
+    against 2°); bounded again around the final pose at 1.5 × the final UB it is pinned (docs/method.md §8.4).
+    Checked against the independent dense search."""
     import os
 
+    _former_curvature_bound(monkeypatch)
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
     from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
@@ -194,14 +209,16 @@ def test_region_is_bounded_again_at_the_final_upper_bound():
     assert _check_region(p, cert, 8, 0, min(2.0 * cert.rotation_extent_deg, 12.0)) > 0
 
 
-def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region():
-    """The same pair under a cube budget that the first search fits in (~11 750 cubes here) but the second region
-    stage does not (it needs ~2 200 more): the second stage stops at the limit, so the first search's bounds stand
+def test_a_cube_limit_inside_the_second_region_stage_keeps_the_first_region(monkeypatch):
+    """The same pair (with the same former curvature bound) under a cube budget that the first search fits in
+    (~11 750 cubes here) but the second region stage does not (it needs ~2 200 more): the second stage stops at the
+    limit, so the first search's bounds stand
     and its region, rebased to the final pose by the triangle inequality (level 1.5 × the UB of its time, 2.29°),
     is what the certificate reports — not pinned, checked against the independent dense search
     (docs/method.md §8.4: "at a limit, the first region is kept")."""
     import os
 
+    _former_curvature_bound(monkeypatch)
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
     from certinit.runner.pair import CertifySettings, certify_correspondences, pair_focal_px
 
