@@ -5,7 +5,7 @@
 //! the start rotation (row-major) or `none`, then one correspondence a line: rays1 (3 numbers), rays2 (3 numbers).
 //!
 //! Usage: cargo run --release --example extent_trace -- FILE [key=value ...]
-//! keys: curvature_polarisation=off|plain|scaled, coupled_max_half=F, coupled_level_scale=F, extent_time_limit_s=F,
+//! keys: curvature_polarisation=off|plain|scaled, coupled_max_half=F, extent_coupled_max_half=F, coupled_level_scale=F, extent_time_limit_s=F,
 //! time_limit_s=F, threads=N.
 
 use _core::geometry::normalize;
@@ -59,6 +59,7 @@ fn main() {
                 }
             }
             "coupled_max_half" => opts.coupled_max_half = val.parse().unwrap(),
+            "extent_coupled_max_half" => opts.extent_coupled_max_half = val.parse().unwrap(),
             "coupled_level_scale" => opts.coupled_level_scale = val.parse().unwrap(),
             "extent_time_limit_s" => opts.extent_time_limit_s = val.parse().unwrap(),
             "time_limit_s" => opts.time_limit_s = val.parse().unwrap(),

@@ -176,6 +176,7 @@ fn certify<'py>(
                 "coupled_level_scale" => opts.coupled_level_scale = v.extract()?,
                 "prefix_coupled_max_half" => opts.prefix_coupled_max_half = v.extract()?,
                 "prefix_coupled_n" => opts.prefix_coupled_n = v.extract()?,
+                "extent_coupled_max_half" => opts.extent_coupled_max_half = v.extract()?,
                 // UNSOUND diagnostic probes (relpose/coupled/probe.rs): the result is no certificate.
                 "probe_kappa_sin_theta" => opts.probe_kappa_sin_theta = v.extract()?,
                 "probe_eta_zero" => opts.probe_eta_zero = v.extract()?,

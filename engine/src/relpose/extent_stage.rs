@@ -289,6 +289,11 @@ impl StagedSearch<'_> {
             }
             let (depth, half) = (batch.depth, batch.half);
             self.begin_batch(level, depth, half);
+            // The coupled test at coarser depths than the search's: at L it prunes most of what the LP keeps there,
+            // and a kept cube costs far more here (efficiency only).
+            if !opts.paper && half <= opts.extent_coupled_max_half {
+                self.batch.coupled_half = self.batch.coupled_half.max(opts.extent_coupled_max_half);
+            }
             let this = &*self;
             // The targets before the batch (achieved distances only grow: a tighter bound asked for here is never
             // more than needed).

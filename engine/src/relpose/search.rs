@@ -106,6 +106,11 @@ pub struct SearchOptions {
     pub translation_extent_cap: f64,
     /// The extent stage's own wall-clock budget (seconds), within what is left of `time_limit_s`.
     pub extent_time_limit_s: f64,
+    /// In the extent stage, cubes the LP keeps get the coupled test up to at least this half-side (0 = the
+    /// search's limits). Efficiency only (the test is sound at any size): there a kept cube costs its translation
+    /// tightening and its probes, and at L = 1.5·UB the coupled test prunes most of the LP's kept cubes at π/64
+    /// and π/32 (docs/benchmarks.md, "The extent stage").
+    pub extent_coupled_max_half: f64,
 }
 
 impl SearchOptions {
@@ -162,6 +167,7 @@ impl Default for SearchOptions {
             rotation_extent_cap: 30f64.to_radians(),
             translation_extent_cap: 90f64.to_radians(),
             extent_time_limit_s: f64::INFINITY,
+            extent_coupled_max_half: EXTENT_COUPLED_MAX_HALF,
         }
     }
 }
@@ -183,6 +189,10 @@ const COUPLED_HALF_CAP: f64 = 0.035;
 /// the gap stage retests far cubes (relpose/depth_usage.rs).
 pub(crate) const LARGE_ERROR_LEVEL: f64 = 1e-2;
 const COUPLED_HALF_CAP_LARGE_LEVELS: f64 = 0.05;
+
+/// Default of `SearchOptions::extent_coupled_max_half`: down from the depth π/32 ≈ 0.098 (bundler_et's slowest pairs:
+/// 0.50× the stage's cubes, 0.84× CPU; 0.06: 0.72×, 0.91×; 0.25: 0.47×, 0.96×; docs/benchmarks.md, "The extent stage").
+const EXTENT_COUPLED_MAX_HALF: f64 = 0.12;
 
 /// Default of `SearchOptions::prefix_coupled_max_half`: off. At 0.06 (the depth π/64 ≈ 0.049, where the LP keeps ~11 %
 /// of a narrow-field pair's cubes) it prunes 54–66 % of the cubes the LP keeps there and cubes fall by 23 % on the

@@ -71,7 +71,7 @@ fn cube_containing_a_reaching_rotation_is_never_pruned() {
         let opt = fixed_rotation_optimum(&data, &r0, None, 1e-9, &order, &mut s).unwrap();
         let level = exact_cost(&data, &r0, opt.t);
         let r0vec = rotvec_from_rotation(&r0);
-        for &half in &[0.0, 1e-7, 1e-5, 1e-3, 3e-2] {
+        for &half in &[0.0, 1e-7, 1e-5, 1e-3, 3e-2, 0.12, 0.25] {
             for _ in 0..3 {
                 // R0 anywhere in the cube (including a corner).
                 let k = rng.gen_range(0..12);
