@@ -95,7 +95,8 @@ pub struct SearchOptions {
     pub probe_curvature_zero: bool,
     /// Not a probe (every choice is sound): how the coupled test bounds V2's curvature term (docs/method.md §3.4,
     /// "The polarised curvature"): λ_m|g|L_m alone (`Off`), or its min with the polarisation bound at β = 1
-    /// (`Plain`) or at the best β > 0 (`Scaled`).
+    /// (`Plain`) or at the best β > 0 (`Scaled`, the default: measured in paired builds on the 113 real pairs and
+    /// the hard families, docs/benchmarks.md, "The polarised curvature in paired builds").
     pub curvature_polarisation: Polarisation,
     /// After the search, bound the region's extents to within the tolerance of poses achieved in it (the extent
     /// stage, docs/method.md §8.6, `relpose::extent_stage`): 10 % or 0.25° (rotation) / 1° (baseline direction).
@@ -109,6 +110,11 @@ pub struct SearchOptions {
     /// The extent stage's cube budget, within what is left of `max_cubes`. Unlike the time budget it ends the stage
     /// at the same batch on every machine and thread count, so the extents it leaves are reproducible.
     pub extent_max_cubes: u64,
+    /// In the extent stage, cubes the LP keeps get the coupled test up to at least this half-side (0 = the
+    /// search's limits). Efficiency only (the test is sound at any size): there a kept cube costs its translation
+    /// tightening and its probes, and at L = 1.5·UB the coupled test prunes most of the LP's kept cubes at π/64
+    /// and π/32 (docs/benchmarks.md, "The extent stage").
+    pub extent_coupled_max_half: f64,
 }
 
 impl SearchOptions {
@@ -160,12 +166,13 @@ impl Default for SearchOptions {
             probe_kappa_sin_theta: false,
             probe_eta_zero: false,
             probe_curvature_zero: false,
-            curvature_polarisation: Polarisation::Off,
+            curvature_polarisation: Polarisation::Scaled,
             bound_extents: false,
             rotation_extent_cap: 30f64.to_radians(),
             translation_extent_cap: 90f64.to_radians(),
             extent_time_limit_s: f64::INFINITY,
             extent_max_cubes: u64::MAX,
+            extent_coupled_max_half: EXTENT_COUPLED_MAX_HALF,
         }
     }
 }
@@ -187,6 +194,10 @@ const COUPLED_HALF_CAP: f64 = 0.035;
 /// the gap stage retests far cubes (relpose/depth_usage.rs).
 pub(crate) const LARGE_ERROR_LEVEL: f64 = 1e-2;
 const COUPLED_HALF_CAP_LARGE_LEVELS: f64 = 0.05;
+
+/// Default of `SearchOptions::extent_coupled_max_half`: down from the depth π/32 ≈ 0.098 (bundler_et's slowest pairs:
+/// 0.50× the stage's cubes, 0.84× CPU; 0.06: 0.72×, 0.91×; 0.25: 0.47×, 0.96×; docs/benchmarks.md, "The extent stage").
+const EXTENT_COUPLED_MAX_HALF: f64 = 0.12;
 
 /// Default of `SearchOptions::prefix_coupled_max_half`: off. At 0.06 (the depth π/64 ≈ 0.049, where the LP keeps ~11 %
 /// of a narrow-field pair's cubes) it prunes 54–66 % of the cubes the LP keeps there and cubes fall by 23 % on the
