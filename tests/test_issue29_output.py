@@ -26,7 +26,7 @@ FOUNTAIN_PAIRS = {
     ("0004.jpg", "0009.jpg"): ("OPTIMAL", "colmap_outside_region"),    # COLMAP's row kept, not certified
     ("0000.jpg", "0009.jpg"): ("OPTIMAL", "colmap"),                   # COLMAP's row kept as certified
     ("0002.jpg", "0008.jpg"): ("AMBIGUOUS", None),
-    ("0001.jpg", "0008.jpg"): ("OPTIMAL", None),                       # not pinned: proven 2.06° > 2°, none found beyond
+    ("0001.jpg", "0008.jpg"): ("OPTIMAL", None),                       # not pinned: 2.06° proven, none found > 2°
     ("0002.jpg", "0010.jpg"): ("INCONSISTENT", None),
 }
 KERMIT_PAIRS = (("kermit000.jpg", "kermit001.jpg"), ("kermit004.jpg", "kermit005.jpg"))  # AMBIGUOUS, INCONSISTENT
