@@ -185,8 +185,8 @@ def test_no_candidate_within_the_thresholds_still_gets_the_tightest_certified_pa
 def test_colmap_fallback_only_when_no_candidate_has_a_bounded_region(tmp_path):
     """Stored certificates of certify's fast path (--decide-only) at thresholds no pair meets stop at the first
     witness: AMBIGUOUS, region not bounded. Read as they are (certify_missing=False) no candidate has a bounded
-    region, so reconstruct falls back to COLMAP's own initialisation and says why; allowed to certify, the chooser certifies
-    them again in memory (to the gap, with extents) and a certified pair is chosen after all."""
+    region, so reconstruct falls back to COLMAP's own initialisation and says why; allowed to certify, the chooser
+    certifies them again in memory (to the gap, with extents) and a certified pair is chosen after all."""
     db = _copy(tmp_path / "p")
     tight = CertifySettings(gap_tol=0.05, time_limit_s=20.0, max_rotation_extent_deg=0.01,
                             max_translation_extent_deg=0.05, stop_if_ambiguous=True, bound_extents=False)

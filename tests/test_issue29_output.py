@@ -26,7 +26,7 @@ FOUNTAIN_PAIRS = {
     ("0004.jpg", "0009.jpg"): ("OPTIMAL", "colmap_outside_region"),    # COLMAP's row kept, not certified
     ("0000.jpg", "0009.jpg"): ("OPTIMAL", "colmap"),                   # COLMAP's row kept as certified
     ("0002.jpg", "0008.jpg"): ("AMBIGUOUS", None),
-    ("0001.jpg", "0008.jpg"): ("OPTIMAL", None),                       # not pinned: 2.06° proven, none found > 2°
+    ("0001.jpg", "0008.jpg"): ("AMBIGUOUS", None),                     # its region reaches just past 2°
     ("0002.jpg", "0010.jpg"): ("INCONSISTENT", None),
 }
 KERMIT_PAIRS = (("kermit000.jpg", "kermit001.jpg"), ("kermit004.jpg", "kermit005.jpg"))  # AMBIGUOUS, INCONSISTENT
@@ -188,7 +188,7 @@ def test_report_json_and_csv_give_every_pairs_account(fountain, tmp_path):
     # distributions per status, none mixing them
     assert set(s["distributions"]) == {"OPTIMAL", "AMBIGUOUS", "INCONSISTENT"}
     assert "relative_gap" in s["distributions"]["AMBIGUOUS"]  # its gap closed, as the OPTIMAL pairs'
-    assert s["distributions"]["OPTIMAL"]["upper_bound_px"]["count"] == 4
+    assert s["distributions"]["OPTIMAL"]["upper_bound_px"]["count"] == 3
     c = tmp_path / "r.csv"
     assert cli("report", fountain, "--csv", c).returncode == 0
     rows = list(csv.DictReader(c.open()))
