@@ -262,11 +262,12 @@ def test_rotation_region_and_triangulation_angles_against_sampling_and_geometry(
 
 def test_no_passing_pair_falls_back_to_colmap_unless_strict(tmp_path, images):
     """A user never gets less than plain COLMAP: with thresholds no pair can meet (every pair AMBIGUOUS at 0.01°) and
-    the search stopped at the first witness (``stop_if_ambiguous``, certify's default), no candidate has a bounded
-    region: the certified chooser finds nothing, reconstruct says why and runs COLMAP's own initialisation."""
+    the search stopped at the first witness (``stop_if_ambiguous``, certify --decide-only, no extent stage), no
+    candidate has a bounded region: the certified chooser finds nothing, reconstruct says why and runs COLMAP's own
+    initialisation."""
     db, gt = synth_project(str(tmp_path / "p"), frames=5, points=120, noise_px=0.5, seed=6)
     tight = CertifySettings(gap_tol=0.1, time_limit_s=30.0, max_rotation_extent_deg=0.01,
-                            max_translation_extent_deg=0.05)
+                            max_translation_extent_deg=0.05, stop_if_ambiguous=True, bound_extents=False)
     res = reconstruct(db, images, tmp_path / "out", options=inc_options(), settings=tight,
                       choose_options=dict(candidates=4, max_rotation_extent_deg=0.01, max_translation_extent_deg=0.05))
     assert res.choice is None and res.fallback_reason and "no initial pair" in res.fallback_reason
