@@ -126,7 +126,7 @@ def main() -> None:
         projects.append((Path(d).name, dst))
 
     out = {"projects": [], "per_cube": []}
-    hdr = (f"{'project':<14}{'mode':<12}{'pairs':>6}{'OPT':>5}{'AMB':>5}{'INC':>5}{'lim':>5}{'skip':>5}"
+    hdr = (f"{'project':<22}{'mode':<12}{'pairs':>6}{'OPT':>5}{'AMB':>5}{'INC':>5}{'lim':>5}{'skip':>5}"
            f"{'write':>6}{'LB>0':>6}{'bnd':>5}{'cmpl':>5}{'certinit s':>11}{'COLMAP s':>10}{'ratio':>7}  slowest pair")
     print(hdr)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -140,7 +140,7 @@ def main() -> None:
             st = r["statuses"]
             limits = sum(v for k, v in st.items() if k in ("TIME_LIMIT", "CUBE_LIMIT", "RESOLUTION_LIMIT", "FAILED"))
             sl = r["slowest"] or {}
-            print(f"{name:<14}{mode:<12}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
+            print(f"{name:<22}{mode:<12}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
                   f"{st.get('INCONSISTENT', 0):>5}{limits:>5}{st.get('SKIPPED', 0):>5}{r['would_write']:>6}"
                   f"{r['lb_positive']:>6}{r['extents_bounded']:>5}{r['extents_complete']:>5}"
                   f"{r['wall_s']:>11.2f}{r['colmap_s']:>10.2f}{r['ratio']:>7.1f}  "
