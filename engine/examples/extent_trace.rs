@@ -6,7 +6,7 @@
 //!
 //! Usage: cargo run --release --example extent_trace -- FILE [key=value ...]
 //! keys: curvature_polarisation=off|plain|scaled, coupled_max_half=F, extent_coupled_max_half=F, coupled_level_scale=F, extent_time_limit_s=F,
-//! time_limit_s=F, threads=N.
+//! time_limit_s=F, extent_max_cubes=N, stop_if_ambiguous=true|false, threads=N.
 
 use _core::geometry::normalize;
 use _core::relpose::certify::certify;
@@ -41,9 +41,10 @@ fn main() {
         time_limit_s: 60.0,
         consistency_level: Some((4.0 / focal).atan()),
         region_factor: 1.5,
-        stop_if_ambiguous: true,
+        stop_if_ambiguous: false,
         bound_extents: true,
         extent_time_limit_s: 10.0,
+        extent_max_cubes: 50_000,
         ..SearchOptions::default()
     };
     let mut threads = 1;
@@ -63,6 +64,8 @@ fn main() {
             "coupled_level_scale" => opts.coupled_level_scale = val.parse().unwrap(),
             "extent_time_limit_s" => opts.extent_time_limit_s = val.parse().unwrap(),
             "time_limit_s" => opts.time_limit_s = val.parse().unwrap(),
+            "extent_max_cubes" => opts.extent_max_cubes = val.parse().unwrap(),
+            "stop_if_ambiguous" => opts.stop_if_ambiguous = val.parse().unwrap(),
             "threads" => threads = val.parse().unwrap(),
             _ => panic!("unknown key {k}"),
         }
@@ -72,10 +75,11 @@ fn main() {
     let res = pool.install(|| certify(&data, &init, &opts));
     let secs = t0.elapsed().as_secs_f64();
     println!(
-        "N {} status {:?} UB {:.4} px cubes {} total {:.2} s",
+        "N {} status {:?} UB {:.4} px LB {:.4} px cubes {} total {:.2} s",
         data.v.len(),
         res.summary.status,
         res.summary.upper * focal,
+        res.summary.lower * focal,
         res.summary.cubes_tested,
         secs
     );

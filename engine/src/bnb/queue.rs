@@ -1,14 +1,12 @@
 //! The cube bookkeeping shared by both searches (relative pose `relpose/`, camera pose `abspose/`, through the
 //! loop of `bnb::search`):
 //! angle-axis cubes over [−π, π]³ kept when they meet the π-ball, per-depth queues, breadth-first order with a
-//! deepest-first fallback above a live-cube budget, subdivision into 8, and the time-boxed bounding pass that
-//! gives live cubes an honest lower bound.
+//! deepest-first fallback above a live-cube budget, subdivision into 8 (the bounding pass that gives live cubes an honest lower
+//! bound is `bnb::bounding_pass`).
 
 use crate::bnb::PhaseStats;
 use crate::geometry::V3;
-use rayon::prelude::*;
 use std::f64::consts::PI;
-use std::time::Instant;
 
 /// Does the cube (centre c, half-side h) contain a point of the closed π-ball (a rotation vector)?
 pub fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
@@ -203,34 +201,4 @@ pub fn phase_mut(phases: &mut Vec<PhaseStats>, depth: usize, half0: f64) -> &mut
         });
     }
     &mut phases[depth]
-}
-
-/// Largest level L ≤ `hi` at which `prunes(centre, half, L)` holds for every cube (bisection over L; each step
-/// tests all cubes in parallel). Time-boxed to `budget_s`; past it a cube counts as not pruned, so the
-/// bisection stops at the last proven level. Returns that level (0 if none).
-pub fn bounding_pass(cubes: &[(V3, f64)], hi: f64, budget_s: f64, prunes: impl Fn(V3, f64, f64) -> bool + Sync) -> f64 {
-    let t0 = Instant::now();
-    let all_pruned = |level: f64| -> bool {
-        cubes
-            .par_iter()
-            .with_min_len(16)
-            .map(|&(c, h)| t0.elapsed().as_secs_f64() <= budget_s && prunes(c, h, level))
-            .all(|p| p)
-    };
-    let (mut lo, mut top) = (0.0, hi);
-    if all_pruned(top) {
-        return top;
-    }
-    for _ in 0..40 {
-        if t0.elapsed().as_secs_f64() > budget_s || top - lo <= 1e-3 * top {
-            break;
-        }
-        let mid = 0.5 * (lo + top);
-        if all_pruned(mid) {
-            lo = mid;
-        } else {
-            top = mid;
-        }
-    }
-    lo
 }

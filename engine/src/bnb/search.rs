@@ -9,8 +9,9 @@
 //! dropped at a level ≥ the smallest level used (the lower bound when nothing is left). An undecided or untested
 //! cube stays alive. The UB changes only between batches, so the result does not depend on the thread count.
 
+use crate::bnb::bounding_pass::bounding_pass;
 pub use crate::bnb::queue::CubeQueue;
-use crate::bnb::queue::{bounding_pass, phase_mut, Batch};
+use crate::bnb::queue::{phase_mut, Batch};
 use crate::bnb::{PhaseStats, Status};
 use crate::geometry::V3;
 use rayon::prelude::*;
@@ -323,6 +324,7 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
     }
 
     problem.before_finish(status, &mut queue);
+    let half0 = queue.half0;
     let (survivors, any_unresolved) = queue.into_survivors();
     let status = status.finish(any_unresolved);
     let ub = problem.upper();
@@ -339,7 +341,9 @@ pub fn search<P: CubeProblem>(problem: &mut P, s: &LoopSettings, start: Instant)
     if !survivors.is_empty() && status != Status::NumericalError {
         let shared: &P = problem;
         let budget = shared.bounding_budget(status);
-        lower = bounding_pass(&survivors, lower, budget, |c, h, level| shared.prunes(c, h, level));
+        lower = bounding_pass(&survivors, half0, lower, budget, |c, h, level| {
+            shared.prunes(c, h, level)
+        });
         lower_from_bounding_pass = true;
     }
     LoopOutcome {

@@ -7,7 +7,7 @@ use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::coupled::CoupledCounters;
 use crate::relpose::cube_test::{Data, Scratch, TestConfig};
-use crate::relpose::extent_stage::{ExtentOptions, ExtentResult};
+use crate::relpose::extent_stage::{ExtentOptions, ExtentResult, UNBOUNDED_BUDGET_FACTOR};
 use crate::relpose::fixed_rotation::exact_errors;
 use crate::relpose::initial::initial_estimate;
 use crate::relpose::region::{self, Extents, RegionSpec};
@@ -157,6 +157,10 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                     .max_cubes
                     .saturating_sub(out.cubes_tested)
                     .min(opts.extent_max_cubes),
+                max_cubes_unbounded: opts
+                    .max_cubes
+                    .saturating_sub(out.cubes_tested)
+                    .min(opts.extent_max_cubes.saturating_mul(UNBOUNDED_BUDGET_FACTOR)),
             };
             // The frontier's cubes hold every pose of cost ≤ its region's level, which is ≥ this level (the first
             // region's level is k × an earlier, larger UB; a second region's, k × the final UB).

@@ -36,6 +36,11 @@ const RAYS_PER_BATCH: usize = 16;
 const RAY_STEPS: usize = 10;
 /// Cubes tested per batch.
 const EXTENT_BATCH: usize = 4096;
+/// Past its cube budget the stage goes on to at most this many times the budget while an extent is not bounded
+/// (`ExtentOptions::max_cubes_unbounded`).
+pub const UNBOUNDED_BUDGET_FACTOR: u64 = 4;
+/// An extent proven below this (radians, 179°) is bounded; the tools print one at 179.99° or more as "not bounded".
+const BOUNDED_BELOW: f64 = 179.0 * PI / 180.0;
 
 /// Settings of the extent stage.
 #[derive(Clone, Copy, Debug)]
@@ -49,6 +54,8 @@ pub struct ExtentOptions {
     /// The stage's wall-clock budget (seconds) and cube budget.
     pub time_limit_s: f64,
     pub max_cubes: u64,
+    /// The cubes it may go on to past `max_cubes` while an extent that is not capped is not bounded yet (≥ max_cubes).
+    pub max_cubes_unbounded: u64,
 }
 
 /// Depths recorded in `ExtentResult::by_depth` (depth 0: half-side π/4; deeper cubes count at the last).
@@ -215,6 +222,36 @@ fn farthest_along_arc(
     (lo > 0.0).then(|| rescored(data, r, at(lo)))
 }
 
+/// How far the proven bounds reach: the retired cubes' bounds, and every cube of `live` (untested, or below the
+/// resolution limit) with its rotation geometry and the translation bound inherited from the
+/// cube it was split from (π for a start cube, which has none).
+fn live_bound(
+    live: &[(V3, f64)],
+    half0: f64,
+    retired: Extents,
+    inherited: &[Option<f64>],
+    start_depths: &[bool],
+    r_ref: &M3,
+) -> Extents {
+    if live.is_empty() {
+        return retired;
+    }
+    let translation = live
+        .iter()
+        .map(|&(_, h)| {
+            let d = depth_of(half0, h);
+            if d == 0 || start_depths.get(d).copied().unwrap_or(false) {
+                return PI;
+            }
+            inherited.get(d - 1).copied().flatten().unwrap_or(PI)
+        })
+        .fold(0.0, crate::bnb::nan_max);
+    retired.max(Extents {
+        rotation: region::rotation_extent(r_ref, live),
+        translation,
+    })
+}
+
 /// The depth of a cube of half-side `h` in a queue whose depth-0 half-side is `half0`.
 fn depth_of(half0: f64, h: f64) -> usize {
     (half0 / h).log2().round().max(0.0) as usize
@@ -282,7 +319,17 @@ impl StagedSearch<'_> {
                 queue.put_back(batch.depth, batch.cubes);
                 break;
             }
-            if t0.elapsed().as_secs_f64() >= eo.time_limit_s || tested >= eo.max_cubes {
+            // The cube budget refines bounds that are bounded: past it the stage goes on, up to
+            // `max_cubes_unbounded`, only while an extent that is not capped is not bounded yet (a coarse depth cut
+            // off midway leaves far cubes untested, and each counts to its far side).
+            let out_of_cubes = tested >= eo.max_cubes
+                && (tested >= eo.max_cubes_unbounded || {
+                    let mut live = queue.live_cubes();
+                    live.extend(batch.cubes.iter().map(|&c| (c, batch.half)));
+                    let p = live_bound(&live, queue.half0, retired, &inherited, &start_depths, &r_ref);
+                    (capped.0 || p.rotation < BOUNDED_BELOW) && (capped.1 || p.translation < BOUNDED_BELOW)
+                });
+            if t0.elapsed().as_secs_f64() >= eo.time_limit_s || out_of_cubes {
                 queue.put_back(batch.depth, batch.cubes);
                 complete = false;
                 break;
@@ -388,24 +435,7 @@ impl StagedSearch<'_> {
         // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and the
         // translation bound inherited from the cube it was split from.
         let live = queue.live_cubes();
-        let mut proven = retired;
-        if !live.is_empty() {
-            let half0 = queue.half0;
-            let translation = live
-                .iter()
-                .map(|&(_, h)| {
-                    let d = depth_of(half0, h);
-                    if d == 0 || start_depths.get(d).copied().unwrap_or(false) {
-                        return PI;
-                    }
-                    inherited.get(d - 1).copied().flatten().unwrap_or(PI)
-                })
-                .fold(0.0, crate::bnb::nan_max);
-            proven = proven.max(Extents {
-                rotation: region::rotation_extent(&r_ref, &live),
-                translation,
-            });
-        }
+        let proven = live_bound(&live, queue.half0, retired, &inherited, &start_depths, &r_ref);
         let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
         ExtentResult {
             proven: Extents {

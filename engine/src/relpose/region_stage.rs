@@ -153,9 +153,10 @@ impl StagedSearch<'_> {
         });
         self.region_ref = Some((best_r, best_t));
         restore_settled(queue, &mut self.settled);
-        if w.is_none() && !self.opts.stop_after_region {
-            // Every cube outside was pruned at a level ≥ this one (≥ k × any later UB): a second region stage at a
-            // lower level may start from here (also for a pinned region: moved to the final pose it may not be).
+        if !self.opts.stop_after_region {
+            // Every cube outside was pruned at a level ≥ this one (≥ k × any later UB), with a witness or without:
+            // the extent stage at this level, or a second region stage at a lower one, may start from here (also for
+            // a pinned region: moved to the final pose it may not be).
             self.region_frontier = Some(queue.live_cubes());
         }
         self.stage = Stage::Optimise;

@@ -80,8 +80,9 @@ pub(crate) struct StagedSearch<'a> {
     pub batch_depth: usize,
     /// UNSOUND diagnostic probes of the coupled test (`coupled::probe`; off unless a benchmark sets them).
     pub coupled_probe: CoupledProbe,
-    /// The live cubes (settled ones included) when the region was decided without a witness: what a second region
-    /// stage at a lower level starts from (`relpose::certify`).
+    /// The live cubes (settled ones included) when the region was decided, with a witness or without: every other
+    /// cube was pruned at a level ≥ the region's. What the extent stage at that level, and a second region stage at
+    /// a lower one, start from (`relpose::certify`).
     pub region_frontier: Option<Vec<(V3, f64)>>,
     /// The cubes this search starts from (None: the whole ball).
     pub start_cubes: Option<Vec<(V3, f64)>>,
