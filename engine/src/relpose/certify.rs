@@ -47,12 +47,18 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     let cfg_filter = TestConfig { lazy_rounds: 0, ..cfg };
     let configs = (cfg, cfg_fine, cfg_lazy, cfg_filter);
     let mut problem = staged(data, opts, start, configs, ordering, (st.r, st.t, st.cost), scratch);
+    // A pair that reaches its limit still gets its three numbers within it: the search proper stops at 90 % of the
+    // limit less the extent stage's share (at most 10 % of the limit), the bounding pass has the next 10 %, the extent
+    // stage the rest (the limit is the caller's wall-clock budget for the whole certificate).
+    let extent_reserve = if opts.bound_extents && !opts.paper {
+        opts.extent_time_limit_s.min(0.1 * opts.time_limit_s).max(0.0)
+    } else {
+        0.0
+    };
     let settings = LoopSettings {
         gap_rel: opts.gap_rel,
         gap_abs: opts.gap_abs,
-        // The search proper stops at 90 % of the time limit: the rest is the bounding pass's (the limit is the
-        // caller's wall-clock budget for the whole certificate).
-        time_limit_s: 0.9 * opts.time_limit_s,
+        time_limit_s: 0.9 * opts.time_limit_s - extent_reserve,
         max_cubes: opts.max_cubes,
         max_alive: opts.max_alive,
         batch_size: opts.batch_size,

@@ -115,6 +115,8 @@ enum Fate {
     Coupled,
     Tighten,
     Kept,
+    /// Not tested: the stage's clock ended during the batch (the cube stays live).
+    Untested,
 }
 
 /// A kept cube of the stage: its centre, its bounds, its coupled LP's point (a rotation vector) if any.
@@ -353,6 +355,12 @@ impl StagedSearch<'_> {
                 .map_init(
                     || this.scratch(),
                     |ws, &c| {
+                        // Past the clock the rest of the batch stays live, untested (a batch of large-N cubes takes
+                        // seconds; the cube budget ends the stage at a batch boundary on every machine, the clock
+                        // only on a slow one).
+                        if t0.elapsed().as_secs_f64() >= eo.time_limit_s {
+                            return (None, None, Fate::Untested);
+                        }
                         let (o, _, _, cand, bounds) = this.test_cube(c, half, level, &mut ws.s, &mut ws.cs);
                         if let Outcome::Pruned { by, .. } = o {
                             let fate = match by {
@@ -379,12 +387,21 @@ impl StagedSearch<'_> {
                     },
                 )
                 .collect();
-            tested += batch.cubes.len() as u64;
+            let untested: Vec<V3> = batch
+                .cubes
+                .iter()
+                .zip(&results)
+                .filter(|(_, r)| matches!(r.2, Fate::Untested))
+                .map(|(c, _)| *c)
+                .collect();
+            let n_tested = (batch.cubes.len() - untested.len()) as u64;
+            queue.put_back(depth, untested);
+            tested += n_tested;
             let rec = &mut by_depth[depth.min(EXTENT_TRACE_DEPTHS - 1)];
             rec.half = half;
-            rec.tested += batch.cubes.len() as u64;
+            rec.tested += n_tested;
             if coupled_on {
-                rec.coupled_depth += batch.cubes.len() as u64;
+                rec.coupled_depth += n_tested;
             }
             let mut kept: Vec<KeptCube> = Vec::with_capacity(results.len());
             for (k, w, fate) in results {
@@ -392,7 +409,7 @@ impl StagedSearch<'_> {
                     Fate::Zeroth => rec.pruned_zeroth += 1,
                     Fate::Coupled => rec.pruned_coupled += 1,
                     Fate::Tighten => rec.pruned_tighten += 1,
-                    Fate::Kept => {}
+                    Fate::Kept | Fate::Untested => {}
                 }
                 kept.extend(k);
                 if let Some(w) = w {
