@@ -14,7 +14,7 @@ use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;
 use crate::geometry::*;
 use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch};
-use crate::relpose::fixed_rotation::{exact_cost, fixed_rotation_optimum_active};
+use crate::relpose::fixed_rotation::{exact_cost, exact_cost_within, fixed_rotation_optimum_active};
 use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness};
 use crate::relpose::region_cubes::{translation_bound, violated_first};
 use crate::relpose::search::Stage;
@@ -215,7 +215,7 @@ fn farthest_along_arc(
     let (mut lo, mut hi) = (0.0, 1.0);
     for _ in 0..30 {
         let mid = 0.5 * (lo + hi);
-        if exact_cost(data, r, at(mid)) <= level {
+        if exact_cost_within(data, r, at(mid), level) {
             lo = mid;
         } else {
             hi = mid;

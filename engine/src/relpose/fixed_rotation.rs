@@ -22,6 +22,14 @@ pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
     max_error(&exact_errors(data, r, t))
 }
 
+/// Is the pose's exact cost ≤ `level`? The same errors as [`exact_cost`], one correspondence after the other, stopping
+/// at the first above the level (a NaN error counts as above, as in the maximum): for bisections on the region's
+/// edge, where half of the points scored fail on a few correspondences.
+pub fn exact_cost_within(data: &Data, r: &M3, t: V3, level: f64) -> bool {
+    let t = normalize(t);
+    (0..data.v.len()).all(|i| exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t) <= level)
+}
+
 pub const WITNESS_CFG: TestConfig = TestConfig {
     cuts: Cuts::Hull,
     lazy_rounds: 60,
