@@ -257,11 +257,13 @@ def test_a_witness_found_when_the_region_is_bounded_again_is_confirmed():
 
 
 @pytest.mark.parametrize("motion,n,seed,fov", [("sideways", 40, 7, 60.0), ("sideways", 20, 8, 20.0),
-                                               ("forward", 15, 9, 40.0)])
+                                               ("forward", 15, 9, 40.0), ("sideways", 12, 5, 25.0)])
 def test_extent_stage_holds_every_pose_a_dense_search_finds_and_meets_its_tolerance(motion, n, seed, fov):
     """The extent stage (docs/method.md §8.6): its proven extents hold every pose the dense search finds within L
     (narrow fields too, whose regions are long valleys), the achieved extents are below them, and where the stage
-    completed without a cap the proven ones are within 10 % (or 0.25° / 1°) of the achieved ones."""
+    completed without a cap the proven ones are within 10 % (or 0.25° / 1°) of the achieved ones. The last case is
+    AMBIGUOUS with its witness found early, so the stage starts from the region's frontier at the witness and its
+    extents are still not bounded at its cube budget: it goes on past the budget until they are."""
     p = perspective_pair(n, motion=motion, seed=seed, noise_px=0.5, focal_px=FOCAL, fov_deg=fov)
     cert = _certify(p, bound_extents=True)
     assert cert.status.name in ("OPTIMAL", "AMBIGUOUS")
