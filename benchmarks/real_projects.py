@@ -15,8 +15,9 @@ wall times is printed. Statuses are counted; a pair "at a limit" is one that end
 same size, both optimised to a 1 % gap with the region stage off, side by side.
 
 Per project and mode: the statuses, the consistent pairs (not INCONSISTENT, SKIPPED or FAILED) whose lower bound is
-> 0 (``LB>0``), whose region's extents are both bounded (``bnd``: not the 180° "not bounded") and whose extent stage
-ended within its tolerance or capped (``cmpl``).
+> 0 (``LB>0``), whose region's extents are both bounded (``bnd``: not the 180° "not bounded"), whose extents are each
+bounded or proven to reach past its cap (``b+c``: "≥ 30°" is a number too) and whose extent stage ended within its
+tolerance or capped (``cmpl``).
 
 Usage:  python benchmarks/real_projects.py [--project DIR ...] [--fountain] [--modes default,decide-only]
         [--time-limit 60] [--per-cube] [--json FILE]
@@ -67,6 +68,9 @@ def certify(db: str, args, mode: str = "default") -> dict:
             "lb_positive": sum(1 for r in consistent if (r.lower_bound_rad or 0.0) > 0.0),
             "extents_bounded": sum(1 for r in consistent if extent_bounded(r.rotation_extent_deg)
                                    and extent_bounded(r.translation_extent_deg)),
+            "extents_bounded_or_capped": sum(
+                1 for r in consistent if (extent_bounded(r.rotation_extent_deg) or r.rotation_extent_capped)
+                and (extent_bounded(r.translation_extent_deg) or r.translation_extent_capped)),
             "extents_complete": sum(1 for r in consistent if r.extents_complete),
             "pair_ids": [r.pair_id for r in res.results if r.status != "SKIPPED"],
             "slowest": None if slowest is None else {"pair": f"{slowest.name1} {slowest.name2}",
@@ -127,7 +131,8 @@ def main() -> None:
 
     out = {"projects": [], "per_cube": []}
     hdr = (f"{'project':<22}{'mode':<12}{'pairs':>6}{'OPT':>5}{'AMB':>5}{'INC':>5}{'lim':>5}{'skip':>5}"
-           f"{'write':>6}{'LB>0':>6}{'bnd':>5}{'cmpl':>5}{'certinit s':>11}{'COLMAP s':>10}{'ratio':>7}  slowest pair")
+           f"{'write':>6}{'LB>0':>6}{'bnd':>5}{'b+c':>5}{'cmpl':>5}{'certinit s':>11}{'COLMAP s':>10}{'ratio':>7}"
+           "  slowest pair")
     print(hdr)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     for name, db in projects:
@@ -142,7 +147,7 @@ def main() -> None:
             sl = r["slowest"] or {}
             print(f"{name:<22}{mode:<12}{r['pairs']:>6}{st.get('OPTIMAL', 0):>5}{st.get('AMBIGUOUS', 0):>5}"
                   f"{st.get('INCONSISTENT', 0):>5}{limits:>5}{st.get('SKIPPED', 0):>5}{r['would_write']:>6}"
-                  f"{r['lb_positive']:>6}{r['extents_bounded']:>5}{r['extents_complete']:>5}"
+                  f"{r['lb_positive']:>6}{r['extents_bounded']:>5}{r['extents_bounded_or_capped']:>5}{r['extents_complete']:>5}"
                   f"{r['wall_s']:>11.2f}{r['colmap_s']:>10.2f}{r['ratio']:>7.1f}  "
                   f"{sl.get('pair', '')} ({sl.get('status', '')}, {sl.get('inliers', 0)} inl., "
                   f"{sl.get('seconds', 0):.2f} s)",
