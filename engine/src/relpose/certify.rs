@@ -12,8 +12,20 @@ use crate::relpose::fixed_rotation::exact_errors;
 use crate::relpose::initial::initial_estimate;
 use crate::relpose::region::{self, Extents, RegionSpec};
 use crate::relpose::search::{test_config_for, Ordering, RegionResult, SearchOptions, SearchResult, LAZY_ROUNDS};
+use crate::relpose::settings::{above_max_error, RelativePoseSettings, SettingsError};
 use crate::relpose::staged::{add_at_depth, StagedSearch};
 use std::time::Instant;
+
+/// Certify the relative pose of `data` under `settings` (checked first), from the candidate rotations `initial`
+/// (camera-2 rotations of cam2_from_cam1; none: the search's own start): the entry point.
+pub fn certify_relative_pose(
+    data: &Data,
+    initial: &[M3],
+    settings: &RelativePoseSettings,
+) -> Result<SearchResult, SettingsError> {
+    settings.validate()?;
+    Ok(certify(data, initial, &settings.search_options()))
+}
 
 /// Run the whole certification: initial estimate, the staged branch-and-bound (`relpose::staged` on the shared
 /// loop `bnb::search`), final bounds.
@@ -143,7 +155,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         }
     }
     if let Some(reg) = region_result.as_mut() {
-        let consistent = opts.consistency_level.is_none_or(|tau| ub <= tau);
+        let consistent = !above_max_error(ub, opts.consistency_level);
         if opts.bound_extents && !opts.paper && consistent && out.status != crate::bnb::Status::NumericalError {
             let mut third = staged(data, opts, start, configs, ordering, (best_r, best_t, ub), scratch);
             let eo = ExtentOptions {

@@ -2,8 +2,9 @@
 //! camera 2, certified by a branch-and-bound over rotations whose per-cube test is an exact 2-variable LP for
 //! the epipole (docs/method.md §2–§8).
 //!
-//! - `search`: options, results, the constraint order; `certify`: the whole certification (initial estimate,
-//!   then the search).
+//! - `settings`: `RelativePoseSettings`, every setting of a certificate as the user sees it (defaults, checks);
+//!   `search`: the search's options, results, the constraint order; `certify`: the whole certification (initial
+//!   estimate, then the search), entered by `certify_relative_pose` with the settings.
 //! - `staged`: the staged search on the shared loop (consistency at τ → certified region at k·UB → the gap);
 //!   `staged_cube`: its per-cube tests.
 //! - `cube_test`: the zeroth-order cube test (the epipole LP over lens cuts) and the problem data `Data`.
@@ -28,5 +29,6 @@ pub mod region;
 pub mod region_cubes;
 pub mod region_stage;
 pub mod search;
+pub mod settings;
 pub mod staged;
 pub mod staged_cube;
