@@ -23,7 +23,7 @@ _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "InputError", "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult",
-    "CameraPoseResult", "certify",
+    "CameraPoseResult", "RelativePoseSettings", "certify",
     "exact_errors", "fixed_rotation_optimum", "lp2_feasible", "lens_cuts", "hull_contains", "rotation_radius",
     "cube_feasible", "certify_camera_pose", "camera_pose_errors", "camera_cube_test", "camera_fixed_rotation_optimum",
     "__engine_version__",
@@ -263,32 +263,130 @@ class CameraPoseResult(SearchResult):
     def socp_constraints(self) -> int:
         """Constraints the SOCP cube tests examined, summed (a cost counter)."""
 
+_Mode = Literal["default", "paper"]
+
+@final
+class RelativePoseSettings:
+    """Every setting of a relative-pose certificate (engine/src/relpose/settings.rs), frozen and checked:
+    ``RelativePoseSettings()`` holds the engine's defaults, ``RelativePoseSettings(**settings)`` those settings
+    instead (an :class:`InputError` names the first one out of its range, an unknown name or a wrong type).
+    Radians where a name ends in ``_rad``, degrees in ``_deg``, seconds in ``_s``."""
+
+    def __new__(
+        cls,
+        *,
+        gap_tol: float = ...,
+        gap_abs: float = ...,
+        time_limit_s: float = ...,
+        mode: _Mode = ...,
+        max_cubes: Optional[int] = ...,
+        max_alive_cubes: int = ...,
+        max_error_rad: Optional[float] = ...,
+        region_factor: float = ...,
+        max_rotation_extent_deg: float = ...,
+        max_translation_extent_deg: float = ...,
+        stop_if_ambiguous: bool = ...,
+        resolution_rad: Optional[float] = ...,
+        bound_extents: bool = ...,
+        rotation_extent_cap_deg: float = ...,
+        translation_extent_cap_deg: float = ...,
+        extent_time_limit_s: Optional[float] = ...,
+        extent_max_cubes: Optional[int] = ...,
+    ) -> RelativePoseSettings: ...
+    def replace(
+        self,
+        *,
+        gap_tol: float = ...,
+        gap_abs: float = ...,
+        time_limit_s: float = ...,
+        mode: _Mode = ...,
+        max_cubes: Optional[int] = ...,
+        max_alive_cubes: int = ...,
+        max_error_rad: Optional[float] = ...,
+        region_factor: float = ...,
+        max_rotation_extent_deg: float = ...,
+        max_translation_extent_deg: float = ...,
+        stop_if_ambiguous: bool = ...,
+        resolution_rad: Optional[float] = ...,
+        bound_extents: bool = ...,
+        rotation_extent_cap_deg: float = ...,
+        translation_extent_cap_deg: float = ...,
+        extent_time_limit_s: Optional[float] = ...,
+        extent_max_cubes: Optional[int] = ...,
+    ) -> RelativePoseSettings:
+        """A copy with the given settings changed; checked."""
+    def as_dict(self) -> dict[str, object]:
+        """Every setting by name, in the order of ``certinit.certify_relative_pose``'s keywords."""
+    def above_max_error(self, upper_bound_rad: float) -> bool:
+        """Is the upper bound (radians) above τ (``max_error_rad``)? False without τ, True for NaN: the one place
+        that decides it (the engine: no extent stage above τ; the runner: no geometry written)."""
+    @staticmethod
+    def names() -> list[str]:
+        """The names of the settings, in order."""
+    def __eq__(self, other: object) -> bool: ...
+    def __hash__(self) -> int: ...
+    @property
+    def gap_tol(self) -> float:
+        """Relative gap: the search stops when UB − LB ≤ max(gap_abs, gap_tol·UB)."""
+    @property
+    def gap_abs(self) -> float:
+        """Absolute gap, radians (1e-9; a COLMAP project's pairs use 1e-6, the runner's ``CertifySettings``)."""
+    @property
+    def time_limit_s(self) -> float:
+        """Wall-clock limit of the whole certificate, seconds."""
+    @property
+    def mode(self) -> _Mode:
+        """``"default"`` (certinit's bounds and order) or ``"paper"`` (Hartley & Kahl as published)."""
+    @property
+    def max_cubes(self) -> Optional[int]:
+        """Budget of cube tests (None: unlimited)."""
+    @property
+    def max_alive_cubes(self) -> int:
+        """Above this many live cubes the search goes deepest-first."""
+    @property
+    def max_error_rad(self) -> Optional[float]:
+        """τ, radians: decide first whether any pose fits within τ (INCONSISTENT when none does); None: no test."""
+    @property
+    def region_factor(self) -> float:
+        """k: the certified pose region at level L = k·UB (0: no region; else ≥ 1)."""
+    @property
+    def max_rotation_extent_deg(self) -> float:
+        """Region threshold in rotation, degrees: a pose of error ≤ L farther than this is a witness."""
+    @property
+    def max_translation_extent_deg(self) -> float:
+        """Region threshold in baseline direction, degrees."""
+    @property
+    def stop_if_ambiguous(self) -> bool:
+        """End with AMBIGUOUS at the first witness, the gap not closed."""
+    @property
+    def resolution_rad(self) -> Optional[float]:
+        """Smallest cube half-side, radians (None: 1e-11)."""
+    @property
+    def bound_extents(self) -> bool:
+        """The extent stage (docs/method.md §8.6)."""
+    @property
+    def rotation_extent_cap_deg(self) -> float:
+        """The extent stage's cap in rotation, degrees."""
+    @property
+    def translation_extent_cap_deg(self) -> float:
+        """The extent stage's cap in baseline direction, degrees."""
+    @property
+    def extent_time_limit_s(self) -> Optional[float]:
+        """The extent stage's time budget, seconds, within time_limit_s (None: the rest of it)."""
+    @property
+    def extent_max_cubes(self) -> Optional[int]:
+        """The extent stage's cube budget (None: unlimited)."""
+
 def certify(
     rays1: _F64,
     rays2: _F64,
     initial_rotations: _F64,
-    gap_rel: float,
-    gap_abs: float,
-    time_limit_s: float,
-    max_cubes: Optional[int],
-    max_alive: int,
-    paper: bool,
+    settings: RelativePoseSettings,
     threads: Optional[int] = None,
-    seed: int = ...,
     ablation: Optional[dict[str, object]] = None,
-    consistency_level: Optional[float] = None,
-    region_factor: float = 0.0,
-    max_rotation_extent: float = 0.0349,
-    max_translation_extent: float = 0.1745,
-    stop_if_ambiguous: bool = False,
-    min_half_side: float = 1e-11,
-    bound_extents: bool = False,
-    rotation_extent_cap: float = ...,
-    translation_extent_cap: float = ...,
-    extent_time_limit_s: Optional[float] = None,
-    extent_max_cubes: Optional[int] = None,
 ) -> RelativePoseResult:
-    """The relative-pose search. rays (N, 3) unit bearings; initial_rotations (K, 3, 3) candidate R."""
+    """The relative-pose certificate under ``settings``. rays (N, 3) unit bearings; initial_rotations (K, 3, 3)
+    candidate R; ``ablation``: the benchmark-only switches of the search's options, by name."""
 
 def certify_camera_pose(
     points3d: _F64,

@@ -18,7 +18,7 @@ import numpy as np
 import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError, engine_input
-from .inputs import check_rays, check_search_settings
+from .inputs import check_rays
 from .refined_pose import RefinedPose, refine_in_region
 
 logger = logging.getLogger("certinit")
@@ -88,6 +88,9 @@ class RelativePoseCertificate(CertifiedBounds):
     witness_cost_rad: float = math.nan
     consistency_level_rad: Optional[float] = None
     """τ (radians) the pair was tested against, or None."""
+    above_max_error: bool = False
+    """``upper_bound_rad`` is above τ (``consistency_level_rad``): decided by the engine's
+    ``RelativePoseSettings.above_max_error``, the one place that decides it (False without τ)."""
     gap_reached: bool = False
     """UB − LB met the gap tolerance: always for OPTIMAL; for AMBIGUOUS unless the search stopped at its witness
     (``stop_if_ambiguous``); never at a limit or for INCONSISTENT."""
@@ -122,10 +125,14 @@ class RelativePoseCertificate(CertifiedBounds):
                 f"{self.elapsed_s:.2f} s)")
 
 
-#: the extent stage's default cube budget per pair: up to ~7 s of one core (the stage's cubes cost 15–140 µs on the
-#: shared projects), within the 10 s time budget, so that on an idle machine the cubes, not the clock, end it: at
-#: the same point on every machine (docs/benchmarks.md, "The extent stage by default")
-EXTENT_MAX_CUBES = 50_000
+#: every setting of a relative-pose certificate at the engine's default (``certinit._core.RelativePoseSettings``,
+#: engine/src/relpose/settings.rs): the keywords of :func:`certify_relative_pose`, the runner's ``CertifySettings``
+#: and the CLI read their defaults from it, and the engine checks every value
+DEFAULTS = _core.RelativePoseSettings()
+
+#: the extent stage's default cube budget per pair (the engine's ``DEFAULT_EXTENT_MAX_CUBES``): up to ~7 s of one
+#: core, within the 10 s time budget, so that on an idle machine the cubes, not the clock, end it (docs/benchmarks.md)
+EXTENT_MAX_CUBES: int = DEFAULTS.extent_max_cubes or 0
 
 #: angular inlier threshold (radians) of the RANSAC start when the caller gives no initial pose
 RANSAC_START_MAX_ERROR_RAD = 1e-2
@@ -194,26 +201,26 @@ def certify_relative_pose(
     rays1: Any,
     rays2: Any,
     *,
-    gap_tol: float = 0.01,
-    gap_abs: float = 1e-9,
-    time_limit_s: float = 60.0,
+    gap_tol: float = DEFAULTS.gap_tol,
+    gap_abs: float = DEFAULTS.gap_abs,
+    time_limit_s: float = DEFAULTS.time_limit_s,
     threads: Optional[int] = None,
     initial_pose: Any = None,
-    mode: str = "default",
-    max_cubes: Optional[int] = None,
-    max_alive_cubes: int = 4_000_000,
+    mode: str = DEFAULTS.mode,
+    max_cubes: Optional[int] = DEFAULTS.max_cubes,
+    max_alive_cubes: int = DEFAULTS.max_alive_cubes,
     normalize: bool = True,
-    max_error_rad: Optional[float] = None,
-    region_factor: float = 1.5,
-    max_rotation_extent_deg: float = 2.0,
-    max_translation_extent_deg: float = 10.0,
-    stop_if_ambiguous: bool = False,
-    resolution_rad: Optional[float] = None,
-    bound_extents: bool = True,
-    rotation_extent_cap_deg: float = 30.0,
-    translation_extent_cap_deg: float = 90.0,
-    extent_time_limit_s: Optional[float] = 10.0,
-    extent_max_cubes: Optional[int] = EXTENT_MAX_CUBES,
+    max_error_rad: Optional[float] = DEFAULTS.max_error_rad,
+    region_factor: float = DEFAULTS.region_factor,
+    max_rotation_extent_deg: float = DEFAULTS.max_rotation_extent_deg,
+    max_translation_extent_deg: float = DEFAULTS.max_translation_extent_deg,
+    stop_if_ambiguous: bool = DEFAULTS.stop_if_ambiguous,
+    resolution_rad: Optional[float] = DEFAULTS.resolution_rad,
+    bound_extents: bool = DEFAULTS.bound_extents,
+    rotation_extent_cap_deg: float = DEFAULTS.rotation_extent_cap_deg,
+    translation_extent_cap_deg: float = DEFAULTS.translation_extent_cap_deg,
+    extent_time_limit_s: Optional[float] = DEFAULTS.extent_time_limit_s,
+    extent_max_cubes: Optional[int] = DEFAULTS.extent_max_cubes,
     refine: bool = True,
     refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
@@ -284,29 +291,53 @@ def certify_relative_pose(
     Returns:
         A :class:`RelativePoseCertificate`; the pose's angular errors are per correspondence in radians.
     """
+    settings = relative_pose_settings(
+        gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit_s, mode=mode, max_cubes=max_cubes,
+        max_alive_cubes=max_alive_cubes, max_error_rad=max_error_rad, region_factor=region_factor,
+        max_rotation_extent_deg=max_rotation_extent_deg, max_translation_extent_deg=max_translation_extent_deg,
+        stop_if_ambiguous=stop_if_ambiguous, resolution_rad=resolution_rad, bound_extents=bound_extents,
+        rotation_extent_cap_deg=rotation_extent_cap_deg, translation_extent_cap_deg=translation_extent_cap_deg,
+        extent_time_limit_s=extent_time_limit_s, extent_max_cubes=extent_max_cubes)
+    return certify_with_settings(rays1, rays2, settings, threads=threads, initial_pose=initial_pose,
+                                 normalize=normalize, refine=refine, refine_from=refine_from, _ablation=_ablation)
+
+
+#: the settings whose values :func:`relative_pose_settings` takes as integers (the others: floats, bools, the mode)
+_INTEGER_SETTINGS = ("max_cubes", "max_alive_cubes")
+_BOOL_SETTINGS = ("stop_if_ambiguous", "bound_extents")
+
+
+def relative_pose_settings(**settings: Any) -> _core.RelativePoseSettings:
+    """The engine's settings (:data:`DEFAULTS`) with ``settings`` (the keywords of :func:`certify_relative_pose`)
+    instead, checked by the engine; raises :class:`InputError` naming the first setting out of its range. Numbers
+    are taken as Python numbers first (``max_cubes``, ``max_alive_cubes`` by ``int``; ``extent_max_cubes`` must be
+    an integer), as the engine keeps them."""
+    given = {}
+    for name, value in settings.items():
+        if value is None or name in ("mode", "extent_max_cubes"):
+            given[name] = value
+        elif name in _INTEGER_SETTINGS:
+            given[name] = int(value)
+        elif name in _BOOL_SETTINGS:
+            given[name] = bool(value)
+        else:
+            given[name] = float(value)
+    with engine_input():
+        return _core.RelativePoseSettings(**given)
+
+
+def certify_with_settings(rays1: Any, rays2: Any, settings: _core.RelativePoseSettings, *,
+                          threads: Optional[int] = None, initial_pose: Any = None, normalize: bool = True,
+                          refine: bool = True, refine_from: Sequence[Any] = (),
+                          _ablation: Optional[dict] = None) -> RelativePoseCertificate:
+    """:func:`certify_relative_pose` with its settings as one object (``certinit._core.RelativePoseSettings``, e.g.
+    from :func:`relative_pose_settings`); the other arguments as there."""
     import pycolmap
 
-    if mode not in ("default", "paper"):
-        raise InputError(f"mode must be 'default' or 'paper', got {mode!r}")
-    check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
-    if resolution_rad is not None and not (math.isfinite(resolution_rad) and resolution_rad > 0):
-        raise InputError(f"resolution_rad must be a positive number of radians, got {resolution_rad!r}")
-    if max_error_rad is not None and not (math.isfinite(max_error_rad) and 0 < max_error_rad < math.pi / 2):
-        raise InputError(f"max_error_rad must be in (0, π/2) radians, got {max_error_rad!r}")
-    if not (math.isfinite(region_factor) and (region_factor == 0 or region_factor >= 1)):
-        raise InputError(f"region_factor must be 0 (off) or ≥ 1, got {region_factor!r}")
-    for name, v in (("max_rotation_extent_deg", max_rotation_extent_deg),
-                    ("max_translation_extent_deg", max_translation_extent_deg),
-                    ("rotation_extent_cap_deg", rotation_extent_cap_deg),
-                    ("translation_extent_cap_deg", translation_extent_cap_deg)):
-        if not (math.isfinite(v) and 0 < v <= 180):
-            raise InputError(f"{name} must be in (0, 180] degrees, got {v!r}")
+    if threads is not None and threads < 1:
+        raise InputError("threads must be ≥ 1 or None")
     r1 = check_rays("rays1", rays1, normalize)
     r2 = check_rays("rays2", rays2, normalize)
-    if extent_time_limit_s is not None and not (math.isfinite(extent_time_limit_s) and extent_time_limit_s >= 0):
-        raise InputError(f"extent_time_limit_s must be None or ≥ 0 seconds, got {extent_time_limit_s!r}")
-    if extent_max_cubes is not None and not (isinstance(extent_max_cubes, int) and extent_max_cubes >= 0):
-        raise InputError(f"extent_max_cubes must be None or an integer ≥ 0, got {extent_max_cubes!r}")
     if r1.shape[0] != r2.shape[0]:
         raise InputError(f"rays1 has {r1.shape[0]} rows but rays2 has {r2.shape[0]}")
     if r1.shape[0] < MIN_CORRESPONDENCES:
@@ -328,18 +359,7 @@ def certify_relative_pose(
         logger.warning("UNSOUND probes %s are on: the bounds and status of this search are not a certificate", probes)
     t0 = time.perf_counter()
     with engine_input():
-        out = _core.certify(
-            r1, r2, np.ascontiguousarray(init), float(gap_tol), float(gap_abs), float(time_limit_s),
-            None if max_cubes is None else int(max_cubes), int(max_alive_cubes), mode == "paper", threads,
-            ablation=_ablation, consistency_level=None if max_error_rad is None else float(max_error_rad),
-            region_factor=float(region_factor), max_rotation_extent=math.radians(max_rotation_extent_deg),
-            max_translation_extent=math.radians(max_translation_extent_deg), stop_if_ambiguous=bool(stop_if_ambiguous),
-            min_half_side=1e-11 if resolution_rad is None else float(resolution_rad),
-            bound_extents=bool(bound_extents), rotation_extent_cap=math.radians(rotation_extent_cap_deg),
-            translation_extent_cap=math.radians(translation_extent_cap_deg),
-            extent_time_limit_s=None if extent_time_limit_s is None else float(extent_time_limit_s),
-            extent_max_cubes=extent_max_cubes,
-        )
+        out = _core.certify(r1, r2, np.ascontiguousarray(init), settings, threads, _ablation)
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
     centre = np.asarray(out.c)
@@ -379,16 +399,9 @@ def certify_relative_pose(
         upper_bound_rad=float(out.upper), lower_bound_rad=float(out.lower),
         status=CertificateStatus(out.status), errors_rad=np.asarray(out.errors), stats=stats,
         survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
-        num_correspondences=int(r1.shape[0]), mode=mode,
-        settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "mode": mode,
-                  "max_cubes": max_cubes, "max_alive_cubes": max_alive_cubes, "max_error_rad": max_error_rad,
-                  "region_factor": region_factor, "max_rotation_extent_deg": max_rotation_extent_deg,
-                  "max_translation_extent_deg": max_translation_extent_deg, "stop_if_ambiguous": stop_if_ambiguous,
-                  "resolution_rad": resolution_rad, "bound_extents": bound_extents,
-                  "rotation_extent_cap_deg": rotation_extent_cap_deg,
-                  "translation_extent_cap_deg": translation_extent_cap_deg, "extent_time_limit_s": extent_time_limit_s,
-                  "extent_max_cubes": extent_max_cubes},
-        consistency_level_rad=max_error_rad, gap_reached=bool(out.gap_reached), **region_fields,
+        num_correspondences=int(r1.shape[0]), mode=settings.mode, settings=settings.as_dict(),
+        consistency_level_rad=settings.max_error_rad, above_max_error=settings.above_max_error(float(out.upper)),
+        gap_reached=bool(out.gap_reached), **region_fields,
     )
     if refine:
         cert = refine_certificate(cert, r1, r2, refine_from=refine_from)

@@ -22,6 +22,13 @@ import sys
 from typing import Optional, Tuple, Union
 
 import click
+from certinit.runner.pair import CertifySettings, SearchSettings
+
+#: the defaults of certify's options: the runner's settings, whose defaults are the engine's
+#: (``certinit._core.RelativePoseSettings``) but for the absolute gap and τ in pixels (certinit/runner/pair.py)
+CERTIFY_DEFAULTS = CertifySettings()
+#: the search settings certify and audit share (gap_tol, gap_abs, time_limit_s)
+SEARCH_DEFAULTS = SearchSettings()
 
 try:
     from .cluster_opts import EXIT_CLUSTER, EXIT_CLUSTER_LINE, dask_client, with_cluster_options
@@ -173,33 +180,39 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
 
 @main.command(epilog=exit_help(0, 1, 2, 3, 4, 5, 130))
 @click.argument("database", type=click.Path(dir_okay=True, path_type=str))
-@click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
+@click.option("--min-inliers", type=click.IntRange(0), default=CERTIFY_DEFAULTS.min_inliers, show_default=True,
               help="Only pairs with at least this many verified inlier matches (also the minimum after "
                    "dropping invalid points).")
 @click.option("--pairs", "pairs_file", type=click.Path(path_type=str),
               help="Pairs file, one 'name1 name2' per line (COLMAP/hloc format).")
 @click.option("--pair", "pair", type=(str, str), multiple=True, metavar="NAME1 NAME2",
               help="Certify this pair (image names or ids); repeatable.")
-@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
+@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=CERTIFY_DEFAULTS.gap_tol,
+              show_default=True,
               help=GAP_TOL_HELP)
 @click.option("--gap", "gap_alias", type=click.FloatRange(0, 1, min_open=True), default=None, hidden=True,
               help="Deprecated spelling of --gap-tol.")
-@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=1e-6, show_default=True,
+@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=CERTIFY_DEFAULTS.gap_abs, show_default=True,
               help=GAP_ABS_HELP)
-@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=CERTIFY_DEFAULTS.time_limit_s,
+              show_default=True,
               help="Per-pair time limit in seconds.")
-@click.option("--max-error-px", type=click.FloatRange(0, min_open=True), default=4.0, show_default=True,
+@click.option("--max-error-px", type=click.FloatRange(0, min_open=True), default=CERTIFY_DEFAULTS.max_error_px,
+              show_default=True,
               help="τ, the verification threshold (COLMAP's default 4 px): a pair whose inliers provably fit no "
                    "calibrated pose within τ is INCONSISTENT.")
-@click.option("--region-factor", type=click.FloatRange(1), default=1.5, show_default=True,
+@click.option("--region-factor", type=click.FloatRange(1), default=CERTIFY_DEFAULTS.region_factor, show_default=True,
               help="The certified pose region holds every pose of L-infinity error <= this factor times the "
                    "optimum.")
-@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=2.0,
+@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True),
+              default=CERTIFY_DEFAULTS.max_rotation_extent_deg,
               show_default=True, help="A pose of the region farther than this in rotation makes the pair AMBIGUOUS.")
-@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=10.0,
+@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True),
+              default=CERTIFY_DEFAULTS.max_translation_extent_deg,
               show_default=True,
               help="A pose of the region whose baseline direction is farther than this makes the pair AMBIGUOUS.")
-@click.option("--write", "write", type=click.Choice(["pinned", "all"]), default="pinned", show_default=True,
+@click.option("--write", "write", type=click.Choice(["pinned", "all"]), default=CERTIFY_DEFAULTS.write,
+              show_default=True,
               help="Geometries written back: 'pinned' = only OPTIMAL pairs with UB <= tau and a region inside both "
                    "thresholds (every other pair keeps its COLMAP row); 'all' = every engine result.")
 @click.option("--threads", type=click.IntRange(1), default=None,
@@ -213,15 +226,17 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes), so COLMAP's "
                    "mappers leave it out; 'certinit restore' puts it back. Off by default (docs/benchmarks.md: "
                    "whether leaving them out helps).")
-@click.option("--extents/--no-extents", default=True, show_default=True,
+@click.option("--extents/--no-extents", default=CERTIFY_DEFAULTS.bound_extents, show_default=True,
               help="Bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
                    "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. It "
                    "costs up to --extent-time-limit per pair (docs/benchmarks.md); --no-extents keeps the bounds "
                    "the search itself proved (an AMBIGUOUS region then stays not bounded).")
-@click.option("--extent-time-limit", type=click.FloatRange(min=0), default=10.0, show_default=True,
+@click.option("--extent-time-limit", type=click.FloatRange(min=0), default=CERTIFY_DEFAULTS.extent_time_limit_s,
+              show_default=True,
               help="The extent stage's budget per pair, seconds (within --time-limit); where it ends the stage, the "
                    "proven extents still hold, only looser (extents_complete 0).")
-@click.option("--extent-max-cubes", type=click.IntRange(min=0), default=50_000, show_default=True,
+@click.option("--extent-max-cubes", type=click.IntRange(min=0), default=CERTIFY_DEFAULTS.extent_max_cubes,
+              show_default=True,
               help="The extent stage's cube budget per pair. Unlike the time budget it ends the stage at the same "
                    "point on every machine, so the extents are reproducible; where it ends the stage, the proven "
                    "extents still hold, only looser (extents_complete 0).")
@@ -260,8 +275,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
         gap_tol = gap_alias
-    from certinit.runner.pair import (AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED,
-                                      CertifySettings)
+    from certinit.runner.pair import AMBIGUOUS, CERTIFIED, FAILED, GAP_NOT_REACHED, INCONSISTENT, SKIPPED
     from certinit.runner.project import certify_project
 
     settings = CertifySettings(gap_tol=gap_tol, gap_abs=gap_abs, time_limit_s=time_limit, min_inliers=min_inliers,
@@ -423,11 +437,13 @@ def restore_line(database: str, res) -> str:
               help="Initial pair: minimum median triangulation angle in degrees (default: COLMAP's 16).")
 @click.option("--min-inliers", type=click.IntRange(0), default=None,
               help="Initial pair: minimum inlier matches (default: COLMAP's 100).")
-@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=2.0,
+@click.option("--max-rotation-extent-deg", type=click.FloatRange(0, 180, min_open=True),
+              default=CERTIFY_DEFAULTS.max_rotation_extent_deg,
               show_default=True,
               help="Initial pair: candidates whose certified region lies within this rotation extent (and the baseline "
                    "one) rank first; if none does, the tightest candidate is used and the log says so.")
-@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True), default=10.0,
+@click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True),
+              default=CERTIFY_DEFAULTS.max_translation_extent_deg,
               show_default=True, help="Initial pair: the same threshold for the baseline direction.")
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
@@ -450,7 +466,6 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     import pycolmap
-    from certinit.runner.pair import CertifySettings
     from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
 
     if mapper == "incremental":
@@ -510,11 +525,11 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                    "(needs matplotlib).")
 @click.option("--plots-worst", type=click.IntRange(0), default=12, show_default=True,
               help="Per-item PNGs: this many items with the largest ratio (0 = summary only).")
-@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=60.0, show_default=True,
-              help="Per-item certification time limit in seconds.")
-@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=0.01, show_default=True,
-              help=GAP_TOL_HELP)
-@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=1e-6, show_default=True,
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=SEARCH_DEFAULTS.time_limit_s,
+              show_default=True, help="Per-item certification time limit in seconds.")
+@click.option("--gap-tol", type=click.FloatRange(0, 1, min_open=True), default=SEARCH_DEFAULTS.gap_tol,
+              show_default=True, help=GAP_TOL_HELP)
+@click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=SEARCH_DEFAULTS.gap_abs, show_default=True,
               help=GAP_ABS_HELP + " Errors below it count as optimal in the ratio.")
 @click.option("--region-tol", type=click.FloatRange(0), default=0.1, show_default=True,
               help="Pairs: the near-optimal rotation region is {R : best error with R <= UB * (1 + region_tol)}.")

@@ -21,12 +21,12 @@ FOCAL = 800.0
 
 def _relative(p, init=None, **kw):
     init = np.zeros((0, 3, 3)) if init is None else np.ascontiguousarray(init)
-    args = dict(region_factor=1.5, max_rotation_extent=math.radians(2.0), max_translation_extent=math.radians(10.0))
+    # the engine's settings without the extent stage, unless asked for
+    args = dict(bound_extents=False, extent_time_limit_s=None, extent_max_cubes=None)
     args.update(kw)
     # the rays as certify_relative_pose hands them to the engine
     r1, r2 = check_rays("rays1", p.rays1, True), check_rays("rays2", p.rays2, True)
-    return _core.certify(r1, r2, init, 0.01, 1e-9, 60.0, None, 4_000_000, False, 1,
-                         **args)
+    return _core.certify(r1, r2, init, _core.RelativePoseSettings(**args), 1)
 
 
 def _frozen(obj, name):

@@ -169,7 +169,7 @@ def _quat_wxyz(R: np.ndarray) -> List[float]:
     return [float(v) for v in quat_wxyz_from_matrix(R)]
 
 
-def _verdict(ex: PairExplanation, settings) -> str:
+def _verdict(ex: PairExplanation, settings, above_max_error: bool) -> str:
     """One paragraph: the status and why."""
     px = ex.px
     f = lambda a: "n/a" if px(a) is None else f"{px(a):.2f} px"  # noqa: E731
@@ -200,8 +200,7 @@ def _verdict(ex: PairExplanation, settings) -> str:
                   + (": pinned down." if ex.region_pinned else
                      f": not pinned down (thresholds {settings.max_rotation_extent_deg:g}° / "
                      f"{settings.max_translation_extent_deg:g}°)."))
-        if settings.max_error_px is not None and px(ex.upper_bound_rad) is not None \
-                and px(ex.upper_bound_rad) > settings.max_error_px:
+        if above_max_error:
             s += f" Its UB is above tau = {settings.max_error_px:g} px."
         return s
     return (f"the search stopped at a limit ({st}) before a decision; the bounds are valid: UB "
@@ -254,7 +253,7 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
                        untested=p.split_untested, volume_rad3=p.survived * (2.0 * p.half_side_rad) ** 3,
                        seconds=p.seconds) for p in cert.stats.phases]
     kp1, kp2 = project.keypoints[pc.image_id1], project.keypoints[pc.image_id2]
-    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal)
+    tau = cert.consistency_level_rad  # τ in radians, as the pair was certified at (CertifySettings.max_error_rad)
     ex = PairExplanation(
         database=os.fspath(database), pair_id=pc.pair_id, image_id1=pc.image_id1, image_id2=pc.image_id2,
         name1=pc.name1, name2=pc.name2, config=CONFIG_NAMES.get(colmap_config, str(colmap_config)),
@@ -279,7 +278,7 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         points1_px=kp1[pc.matches[:, 0].astype(np.int64)], points2_px=kp2[pc.matches[:, 1].astype(np.int64)],
         rotation=rotation, witness_rotation=pr.witness_rotation, witness_translation=pr.witness_translation,
         camera1=project.camera_of(pc.image_id1), camera2=project.camera_of(pc.image_id2))
-    ex.verdict = _verdict(ex, settings)
+    ex.verdict = _verdict(ex, settings, pr.above_max_error)
     if row is not None:
         keep = ("status", "reason", "upper_bound_rad", "lower_bound_rad", "upper_bound_px", "lower_bound_px",
                 "rotation_extent_deg", "translation_extent_deg", "geometry_written", "written_pose",

@@ -16,7 +16,8 @@ from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, PairCorrespondences
 from ..refined_pose import RefinedPose
-from ..relative_pose import EXTENT_MAX_CUBES
+from ..relative_pose import DEFAULTS as ENGINE_DEFAULTS
+from ..relative_pose import relative_pose_settings
 from ..written_pose import StoredPoseCheck, WriteChoice, check_stored
 from ..written_pose import choose as choose_written_pose
 
@@ -32,6 +33,14 @@ GROUPS = (CERTIFIED, AMBIGUOUS, INCONSISTENT, GAP_NOT_REACHED, FAILED, SKIPPED)
 WRITE_PINNED = "pinned"
 WRITE_ALL = "all"
 
+#: the absolute gap (radians) of a COLMAP project's pairs: ~float32 keypoint precision (~0.001 px at f = 1000), so
+#: the search does not chase 1 % of ~0. The engine's own default (``ENGINE_DEFAULTS.gap_abs``, 1e-9) is for
+#: bearings of any origin (``certinit.certify_relative_pose``); certify and audit keep this one, and it is in every
+#: stored settings key
+PROJECT_GAP_ABS_RAD = 1e-6
+#: τ of certify (pixels): COLMAP's own verification threshold (``max_error`` of its two-view geometry options)
+COLMAP_MAX_ERROR_PX = 4.0
+
 
 @dataclass(frozen=True)
 class SearchSettings:
@@ -40,9 +49,9 @@ class SearchSettings:
     ``min_inliers`` and ``tol_px`` are in both too, but each class declares them: they stand at different places
     in the two field orders, which ``as_dict`` and so the JSON outputs keep."""
 
-    gap_tol: float = 0.01  #: relative gap of the certificates
-    gap_abs: float = 1e-6  #: absolute gap (rad); ~float32 keypoint precision, avoids chasing 1% of ~0
-    time_limit_s: float = 60.0  #: per pair (audit: per item)
+    gap_tol: float = ENGINE_DEFAULTS.gap_tol  #: relative gap of the certificates
+    gap_abs: float = PROJECT_GAP_ABS_RAD  #: absolute gap (rad); ~float32 keypoint precision, avoids chasing 1% of ~0
+    time_limit_s: float = ENGINE_DEFAULTS.time_limit_s  #: per pair (audit: per item)
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
@@ -54,27 +63,56 @@ class SearchSettings:
 @dataclass(frozen=True)
 class CertifySettings(SearchSettings):
     """Everything that changes a pair's result.  Two runs with equal settings give
-    the same certificate, so a pair certified with equal settings is not redone."""
+    the same certificate, so a pair certified with equal settings is not redone.
 
-    mode: str = "default"
-    max_cubes: Optional[int] = None
+    The engine's settings of a pair (:meth:`relative_pose_settings`) are these at the pair's focal length; their
+    defaults are the engine's (``ENGINE_DEFAULTS``, ``certinit._core.RelativePoseSettings``) but for ``gap_abs``
+    (:data:`PROJECT_GAP_ABS_RAD`) and τ, which certify gives in pixels (``max_error_px``)."""
+
+    mode: str = ENGINE_DEFAULTS.mode
+    max_cubes: Optional[int] = ENGINE_DEFAULTS.max_cubes
     min_inliers: int = 15
     tol_px: float = 1e-2
     source: str = "inliers"
-    ransac_max_error_px: float = 4.0
-    max_error_px: Optional[float] = 4.0  # τ: the verification threshold (COLMAP's default), pixels; None: no test
-    region_factor: float = 1.5
-    max_rotation_extent_deg: float = 2.0
-    max_translation_extent_deg: float = 10.0
-    stop_if_ambiguous: bool = False  # True: stop at the first witness, LB not closed (certify --decide-only)
-    bound_extents: bool = True  # the extent stage (docs/method.md §8.6): proven and achieved extents of every region
-    extent_time_limit_s: float = 10.0  # its own budget per pair, seconds (within time_limit_s)
-    extent_max_cubes: int = EXTENT_MAX_CUBES  # its cube budget per pair: it binds first, the extents reproducible
+    ransac_max_error_px: float = COLMAP_MAX_ERROR_PX
+    max_error_px: Optional[float] = COLMAP_MAX_ERROR_PX  # τ, pixels; None: no test
+    region_factor: float = ENGINE_DEFAULTS.region_factor
+    max_rotation_extent_deg: float = ENGINE_DEFAULTS.max_rotation_extent_deg
+    max_translation_extent_deg: float = ENGINE_DEFAULTS.max_translation_extent_deg
+    stop_if_ambiguous: bool = ENGINE_DEFAULTS.stop_if_ambiguous  # True: certify --decide-only
+    bound_extents: bool = ENGINE_DEFAULTS.bound_extents  # the extent stage (docs/method.md §8.6)
+    extent_time_limit_s: Optional[float] = ENGINE_DEFAULTS.extent_time_limit_s  # its budget per pair, seconds
+    extent_max_cubes: Optional[int] = ENGINE_DEFAULTS.extent_max_cubes  # its cube budget per pair: binds first
     write: str = WRITE_PINNED
     refine: bool = True  # write the refined pose (certinit/refined_pose.py) instead of the L∞ one
     demote: Optional[str] = None
     """``"inconsistent"``: store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes;
     ``restore`` puts it back), so COLMAP's mappers leave the pair out. None (default): leave such rows alone."""
+
+    def max_error_rad(self, focal_px: float) -> Optional[float]:
+        """τ in radians at focal length ``focal_px`` (pixels): atan2(max_error_px, f), the one conversion; None
+        without τ."""
+        return None if self.max_error_px is None else math.atan2(self.max_error_px, focal_px)
+
+    def relative_pose_settings(self, focal_px: float) -> Any:
+        """The engine's settings (``certinit._core.RelativePoseSettings``, checked) of a pair at focal length
+        ``focal_px`` (pixels): τ converted here, the rest as they are. Raises :class:`~certinit.InputError`."""
+        return relative_pose_settings(
+            gap_tol=self.gap_tol, gap_abs=self.gap_abs, time_limit_s=self.time_limit_s, mode=self.mode,
+            max_cubes=self.max_cubes, max_error_rad=self.max_error_rad(focal_px), region_factor=self.region_factor,
+            max_rotation_extent_deg=self.max_rotation_extent_deg,
+            max_translation_extent_deg=self.max_translation_extent_deg, stop_if_ambiguous=self.stop_if_ambiguous,
+            bound_extents=self.bound_extents, extent_time_limit_s=self.extent_time_limit_s,
+            extent_max_cubes=self.extent_max_cubes)
+
+    def validate(self) -> None:
+        """Raise :class:`~certinit.InputError` for a setting the engine rejects (checked at a focal length of one
+        pixel, where τ in radians is largest)."""
+        from ..errors import InputError
+
+        if self.max_error_px is not None and not self.max_error_px > 0:
+            raise InputError(f"max_error_px must be positive pixels or None, got {self.max_error_px!r}")
+        self.relative_pose_settings(1.0)
 
     def key(self) -> str:
         d = self.as_dict()
@@ -123,6 +161,7 @@ class PairResult(BoundsInPixels):
     threads: Optional[int] = None
     matches: Optional[np.ndarray] = None  # used matches (stored order)
     max_error_px: Optional[float] = None
+    above_max_error: bool = False  # UB above τ: the engine settings' decision (RelativePoseSettings.above_max_error)
     region_level_rad: Optional[float] = None
     rotation_extent_deg: Optional[float] = None
     translation_extent_deg: Optional[float] = None
@@ -179,6 +218,7 @@ class PairResult(BoundsInPixels):
                 self.extents_complete = bool(cert.extents_complete)
         self.ambiguous = bool(cert.ambiguous)
         self.gap_reached = bool(cert.gap_reached)
+        self.above_max_error = bool(cert.above_max_error)
         if cert.witness is not None:
             self.witness_rotation = np.asarray(cert.witness.rotation.matrix(), float)
             self.witness_translation = np.asarray(cert.witness.translation, float)
@@ -226,9 +266,8 @@ class PairResult(BoundsInPixels):
                            f"at {fits}{_fmt_px(px(self.region_level_rad))} ({settings.region_factor:g}×UB)")
         if st is not CertificateStatus.OPTIMAL:
             return False, self.reason
-        ub_px = px(self.upper_bound_rad)  # set for every engine result (certify_pair always has a focal length)
-        if settings.max_error_px is not None and ub_px is not None and ub_px > settings.max_error_px:
-            return False, f"UB {_fmt_px(ub_px)} above τ = {settings.max_error_px:g} px"
+        if self.above_max_error:  # decided by the engine's settings, at the τ in radians the pair was certified at
+            return False, f"UB {_fmt_px(px(self.upper_bound_rad))} above τ = {settings.max_error_px:g} px"
         if not self.region_pinned:
             return False, (f"region not pinned down: rotation {_fmt_bound(self.rotation_extent_deg)}, baseline "
                            f"direction {_fmt_bound(self.translation_extent_deg)} (thresholds "
@@ -305,24 +344,16 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
     thresholds converted at the pair's focal length (pixels → radians). ``refine`` (default ``settings.refine``):
     also the refined pose, started from the row's stored one too (:func:`refine_pair`). Raises the API's input
     errors."""
-    from ..relative_pose import certify_relative_pose, ransac_relative_pose
+    from ..relative_pose import certify_with_settings, ransac_relative_pose
 
     import pycolmap
 
+    engine_settings = settings.relative_pose_settings(focal_px)
     init = ransac_relative_pose(pc.rays1, pc.rays2, math.atan2(settings.ransac_max_error_px, focal_px))
-    tau = None if settings.max_error_px is None else math.atan2(settings.max_error_px, focal_px)
     stored = [] if pc.stored_pose is None else [pycolmap.Rigid3d(pycolmap.Rotation3d(pc.stored_pose[0]),
                                                                  pc.stored_pose[1])]
-    return certify_relative_pose(
-        pc.rays1, pc.rays2, gap_tol=settings.gap_tol, gap_abs=settings.gap_abs,
-        time_limit_s=settings.time_limit_s, threads=threads, initial_pose=init, mode=settings.mode,
-        max_cubes=settings.max_cubes, max_error_rad=tau, region_factor=settings.region_factor,
-        max_rotation_extent_deg=settings.max_rotation_extent_deg,
-        max_translation_extent_deg=settings.max_translation_extent_deg, stop_if_ambiguous=settings.stop_if_ambiguous,
-        bound_extents=settings.bound_extents, extent_time_limit_s=settings.extent_time_limit_s,
-        extent_max_cubes=settings.extent_max_cubes,
-        refine=settings.refine if refine is None else refine,
-        refine_from=stored)
+    return certify_with_settings(pc.rays1, pc.rays2, engine_settings, threads=threads, initial_pose=init,
+                                 refine=settings.refine if refine is None else refine, refine_from=stored)
 
 
 def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:

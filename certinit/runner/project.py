@@ -150,6 +150,7 @@ def certify_project(database: str, *, settings: Optional[CertifySettings] = None
     are committed.
     """
     settings = settings or CertifySettings()
+    settings.validate()  # the engine's checks, once for the run (not once per pair)
     t_start = time.perf_counter()
     database = os.fspath(database)
     check_database(database, for_writing=not dry_run)

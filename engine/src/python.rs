@@ -3,12 +3,13 @@
 //! `results` (typed in certinit/_core.pyi); the building blocks return numpy arrays, tuples and scalars.
 
 mod results;
+mod settings;
 
 use crate::abspose::{self, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions};
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::UNLIMITED;
 use crate::geometry::*;
-use crate::relpose::certify::certify as run_certify;
+use crate::relpose::certify::{certify as run_certify, certify_relative_pose};
 use crate::relpose::coupled::Polarisation;
 use crate::relpose::cube_test::{test, Data, Outcome, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum};
@@ -29,6 +30,7 @@ pyo3::create_exception!(
 );
 
 use results::{camera_pose_result, relative_pose_result, CameraPoseResult, RelativePoseResult};
+use settings::{input_error, PyRelativePoseSettings};
 
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
     let v = a.as_array();
@@ -81,48 +83,21 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
         }
     }
 }
-/// Certify the relative pose; returns a `RelativePoseResult` (certinit/relative_pose.py is the typed wrapper).
+/// Certify the relative pose under `settings` (a checked `RelativePoseSettings`) from the candidate rotations
+/// `initial_rotations` (K, 3, 3); returns a `RelativePoseResult` (certinit/relative_pose.py is the typed wrapper).
+/// `ablation`: the benchmark-only switches of the search's options, by name.
 #[pyfunction]
-#[pyo3(signature = (rays1, rays2, initial_rotations, gap_rel, gap_abs, time_limit_s, max_cubes, max_alive, paper, threads=None, seed=0x5eed, ablation=None, consistency_level=None, region_factor=0.0, max_rotation_extent=0.0349, max_translation_extent=0.1745, stop_if_ambiguous=false, min_half_side=1e-11, bound_extents=false, rotation_extent_cap=std::f64::consts::FRAC_PI_6, translation_extent_cap=std::f64::consts::FRAC_PI_2, extent_time_limit_s=None, extent_max_cubes=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (rays1, rays2, initial_rotations, settings, threads=None, ablation=None))]
 fn certify<'py>(
     py: Python<'py>,
     rays1: PyReadonlyArray2<f64>,
     rays2: PyReadonlyArray2<f64>,
     initial_rotations: PyReadonlyArray3<f64>,
-    gap_rel: f64,
-    gap_abs: f64,
-    time_limit_s: f64,
-    max_cubes: Option<u64>,
-    max_alive: usize,
-    paper: bool,
+    settings: PyRef<'py, PyRelativePoseSettings>,
     threads: Option<usize>,
-    seed: u64,
     ablation: Option<Bound<'py, PyDict>>,
-    consistency_level: Option<f64>,
-    region_factor: f64,
-    max_rotation_extent: f64,
-    max_translation_extent: f64,
-    stop_if_ambiguous: bool,
-    min_half_side: f64,
-    bound_extents: bool,
-    rotation_extent_cap: f64,
-    translation_extent_cap: f64,
-    extent_time_limit_s: Option<f64>,
-    extent_max_cubes: Option<u64>,
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
-    if !(rotation_extent_cap > 0.0 && translation_extent_cap > 0.0 && extent_time_limit_s.is_none_or(|t| t >= 0.0)) {
-        return Err(InputError::new_err(
-            "rotation_extent_cap and translation_extent_cap must be positive numbers of radians, extent_time_limit_s \
-             None or ≥ 0 seconds",
-        ));
-    }
-    if !(min_half_side > 0.0 && min_half_side.is_finite()) {
-        return Err(InputError::new_err(
-            "min_half_side must be a positive number of radians",
-        ));
-    }
     let ir = initial_rotations.as_array();
     if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
         return Err(InputError::new_err("initial_rotations must have shape (K, 3, 3)"));
@@ -138,28 +113,25 @@ fn certify<'py>(
             m
         })
         .collect();
-    let mut opts = SearchOptions {
-        gap_rel,
-        gap_abs,
-        time_limit_s,
-        max_cubes: max_cubes.unwrap_or(UNLIMITED),
-        max_alive,
-        paper,
-        seed,
-        consistency_level,
-        region_factor,
-        max_rotation_extent,
-        max_translation_extent,
-        stop_if_ambiguous,
-        min_half_side,
-        bound_extents,
-        rotation_extent_cap,
-        translation_extent_cap,
-        extent_time_limit_s: extent_time_limit_s.unwrap_or(f64::INFINITY),
-        extent_max_cubes: extent_max_cubes.unwrap_or(UNLIMITED),
-        ..Default::default()
+    let settings = settings.inner.clone();
+    let res = match ablation {
+        None => py
+            .detach(|| with_threads(threads, || certify_relative_pose(&data, &init, &settings)))?
+            .map_err(input_error)?,
+        Some(ab) => {
+            settings.validate().map_err(input_error)?;
+            let mut opts = settings.search_options();
+            apply_ablation(&mut opts, &ab)?;
+            py.detach(|| with_threads(threads, || run_certify(&data, &init, &opts)))?
+        }
     };
-    if let Some(ab) = ablation {
+    relative_pose_result(py, &res)
+}
+
+/// The benchmark-only switches of the search's options (benchmarks/ablation.py), by name: every one sound but the
+/// `probe_*` ones (their results are no certificates).
+fn apply_ablation(opts: &mut SearchOptions, ab: &Bound<'_, PyDict>) -> PyResult<()> {
+    {
         for (k, v) in ab.iter() {
             let key: String = k.extract()?;
             match key.as_str() {
@@ -200,8 +172,7 @@ fn certify<'py>(
             }
         }
     }
-    let res = py.detach(|| with_threads(threads, || run_certify(&data, &init, &opts)))?;
-    relative_pose_result(py, &res)
+    Ok(())
 }
 
 fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) -> PyResult<(PoseData, V3, f64)> {
@@ -495,6 +466,7 @@ fn cube_feasible(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     results::register(m)?;
+    settings::register(m)?;
     m.add("InputError", m.py().get_type::<InputError>())?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
     m.add_function(wrap_pyfunction!(py_exact_errors, m)?)?;
