@@ -23,7 +23,7 @@ _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "InputError", "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult",
-    "CameraPoseResult", "RelativePoseSettings", "certify",
+    "CameraPoseResult", "RelativePoseSettings", "CameraPoseSettings", "certify",
     "exact_errors", "fixed_rotation_optimum", "lp2_feasible", "lens_cuts", "hull_contains", "rotation_radius",
     "cube_feasible", "certify_camera_pose", "camera_pose_errors", "camera_cube_test", "camera_fixed_rotation_optimum",
     "__engine_version__",
@@ -388,16 +388,62 @@ def certify(
     """The relative-pose certificate under ``settings``. rays (N, 3) unit bearings; initial_rotations (K, 3, 3)
     candidate R; ``ablation``: the benchmark-only switches of the search's options, by name."""
 
+_Bound = Literal["first", "zeroth"]
+
+@final
+class CameraPoseSettings:
+    """Every setting of a camera-pose certificate (engine/src/abspose/settings.rs), frozen and checked:
+    ``CameraPoseSettings()`` holds the engine's defaults; an :class:`InputError` names the first setting out of its
+    range, an unknown name or a wrong type."""
+
+    def __new__(
+        cls,
+        *,
+        gap_tol: float = ...,
+        gap_abs: float = ...,
+        time_limit_s: float = ...,
+        bound: _Bound = ...,
+        max_cubes: Optional[int] = ...,
+    ) -> CameraPoseSettings: ...
+    def replace(
+        self,
+        *,
+        gap_tol: float = ...,
+        gap_abs: float = ...,
+        time_limit_s: float = ...,
+        bound: _Bound = ...,
+        max_cubes: Optional[int] = ...,
+    ) -> CameraPoseSettings:
+        """A copy with the given settings changed; checked."""
+    def as_dict(self) -> dict[str, object]:
+        """Every setting by name, in the order of ``certinit.certify_camera_pose``'s keywords."""
+    @staticmethod
+    def names() -> list[str]:
+        """The names of the settings, in order."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
+    @property
+    def gap_tol(self) -> float:
+        """Relative gap: the search stops when UB − LB ≤ max(gap_abs, gap_tol·UB)."""
+    @property
+    def gap_abs(self) -> float:
+        """Absolute gap, radians."""
+    @property
+    def time_limit_s(self) -> float:
+        """Wall-clock limit of the search, seconds."""
+    @property
+    def bound(self) -> _Bound:
+        """The cube test's relaxation: ``"first"`` (first-order, default) or ``"zeroth"``."""
+    @property
+    def max_cubes(self) -> Optional[int]:
+        """Budget of cube tests (None: unlimited)."""
+
 def certify_camera_pose(
     points3d: _F64,
     rays: _F64,
     initial_rotations: _F64,
     initial_centres: _F64,
-    gap_rel: float,
-    gap_abs: float,
-    time_limit_s: float,
-    max_cubes: Optional[int],
-    bound: Literal["first", "zeroth"],
+    settings: CameraPoseSettings,
     threads: Optional[int] = None,
 ) -> CameraPoseResult:
     """The camera-pose search. points3d (N, 3) world points; rays (N, 3) bearings in the camera frame."""

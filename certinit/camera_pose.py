@@ -11,20 +11,23 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError, engine_input
-from .inputs import check_rays, check_search_settings
+from .inputs import check_rays
 
 logger = logging.getLogger("certinit")
 
 #: The camera pose has 6 degrees of freedom; 3 points leave it finitely ambiguous, 4 are the least we accept.
 MIN_OBSERVATIONS = 4
 BOUNDS = ("first", "zeroth")
+#: every setting of a camera-pose certificate at the engine's default (``certinit._core.CameraPoseSettings``,
+#: engine/src/abspose/settings.rs): :func:`certify_camera_pose`'s keywords read their defaults from it
+DEFAULTS = _core.CameraPoseSettings()
 
 
 @dataclass(frozen=True)
@@ -117,13 +120,13 @@ def certify_camera_pose(
     points3D: Any,
     rays: Any,
     *,
-    gap_tol: float = 0.01,
-    gap_abs: float = 1e-9,
-    time_limit_s: float = 60.0,
+    gap_tol: float = DEFAULTS.gap_tol,
+    gap_abs: float = DEFAULTS.gap_abs,
+    time_limit_s: float = DEFAULTS.time_limit_s,
     threads: Optional[int] = None,
     initial_pose: Any = None,
-    bound: str = "first",
-    max_cubes: Optional[int] = None,
+    bound: str = DEFAULTS.bound,
+    max_cubes: Optional[int] = DEFAULTS.max_cubes,
     normalize: bool = True,
 ) -> CameraPoseCertificate:
     """Globally optimal L∞ camera pose from 2D–3D observations, with a certified lower bound.
@@ -149,10 +152,13 @@ def certify_camera_pose(
     """
     import pycolmap
 
-    if bound not in BOUNDS:
-        raise InputError(f"bound must be 'first' or 'zeroth', got {bound!r}")
-    engine_bound: Literal["first", "zeroth"] = "zeroth" if bound == "zeroth" else "first"  # checked above
-    check_search_settings(gap_tol, gap_abs, time_limit_s, threads)
+    name: Any = bound  # any string: the engine checks the name
+    with engine_input():  # the engine's checks: the bound's name, the gaps, the time limit
+        settings = _core.CameraPoseSettings(
+            gap_tol=float(gap_tol), gap_abs=float(gap_abs), time_limit_s=float(time_limit_s), bound=name,
+            max_cubes=None if max_cubes is None else int(max_cubes))
+    if threads is not None and threads < 1:
+        raise InputError("threads must be ≥ 1 or None")
     x = _check_points(points3D)
     r = check_rays("rays", rays, normalize)
     if x.shape[0] != r.shape[0]:
@@ -175,10 +181,7 @@ def certify_camera_pose(
     init_c = np.ascontiguousarray(np.array([s[1] for s in starts]).reshape(-1, 3))
     t0 = time.perf_counter()
     with engine_input():
-        out = _core.certify_camera_pose(
-            x, r, init_r, init_c, float(gap_tol), float(gap_abs), float(time_limit_s),
-            None if max_cubes is None else int(max_cubes), engine_bound, threads,
-        )
+        out = _core.certify_camera_pose(x, r, init_r, init_c, settings, threads)
     elapsed = time.perf_counter() - t0
     rot = np.asarray(out.R)
     centre = np.asarray(out.C)
@@ -192,8 +195,7 @@ def certify_camera_pose(
         status=CertificateStatus(out.status), errors_rad=np.asarray(out.errors), stats=stats,
         survivor_centres=surv[:, :3].copy(), survivor_half_sides=surv[:, 3].copy(), elapsed_s=elapsed,
         num_correspondences=int(x.shape[0]), bound=bound, undecided_cubes=int(out.undecided),
-        settings={"gap_tol": gap_tol, "gap_abs": gap_abs, "time_limit_s": time_limit_s, "bound": bound,
-                  "max_cubes": max_cubes},
+        settings=settings.as_dict(),
     )
     logger.debug(
         "certified camera pose from %d observations: UB %.3e LB %.3e (%s) in %.3f s, %d cubes",

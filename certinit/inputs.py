@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -32,12 +32,3 @@ def check_rays(name: str, rays: Any, normalize: bool) -> np.ndarray:
         logger.debug("%s: normalising %d non-unit rays", name, int(off.sum()))
     return np.ascontiguousarray(arr / norms[:, None])
 
-
-def check_search_settings(gap_tol: float, gap_abs: float, time_limit_s: float, threads: Optional[int]) -> None:
-    """The search settings every certificate takes (gaps ≥ 0 and not both 0, positive time, threads ≥ 1)."""
-    if not (gap_tol >= 0 and gap_abs >= 0 and (gap_tol > 0 or gap_abs > 0)):
-        raise InputError("gap_tol and gap_abs must be ≥ 0 and not both 0")
-    if not time_limit_s > 0:
-        raise InputError("time_limit_s must be positive")
-    if threads is not None and threads < 1:
-        raise InputError("threads must be ≥ 1 or None")

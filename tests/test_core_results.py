@@ -91,8 +91,8 @@ def test_certificate_carries_the_engine_result():
 
 def test_camera_pose_result_is_typed_and_frozen():
     q = camera_pose_problem(30, seed=5)
-    out = _core.certify_camera_pose(q.points3D, q.rays, np.zeros((0, 3, 3)), np.zeros((0, 3)), 0.01, 1e-9, 60.0,
-                                    None, "first", 1)
+    out = _core.certify_camera_pose(q.points3D, q.rays, np.zeros((0, 3, 3)), np.zeros((0, 3)),
+                                    _core.CameraPoseSettings(), 1)
     assert type(out) is _core.CameraPoseResult and isinstance(out, _core.SearchResult)
     assert out.C.shape == (3,) and out.R.shape == (3, 3) and out.errors.shape == (30,)
     assert not hasattr(out, "one_d_solves") and not hasattr(out, "region")

@@ -109,3 +109,18 @@ def test_certify_project_checks_its_settings_before_any_pair(tmp_path):
 
     with pytest.raises(certinit.InputError, match="region_factor"):
         certify_project(str(tmp_path / "missing.db"), settings=CertifySettings(region_factor=0.5))
+
+
+def test_the_camera_pose_has_its_settings_object_too():
+    s = _core.CameraPoseSettings()
+    assert s.as_dict() == {"gap_tol": 0.01, "gap_abs": 1e-9, "time_limit_s": 60.0, "bound": "first", "max_cubes": None}
+    params = inspect.signature(certinit.certify_camera_pose).parameters
+    for name, value in s.as_dict().items():
+        assert params[name].default == value, name
+    for bad, name in ((dict(bound="second"), "bound must be"), (dict(gap_tol=0.0, gap_abs=0.0), "gap_tol"),
+                      (dict(time_limit_s=-1.0), "time_limit_s")):
+        with pytest.raises(_core.InputError, match=f"^{name}"):
+            _core.CameraPoseSettings(**bad)
+        with pytest.raises(certinit.InputError, match=f"^{name}"):
+            certinit.certify_camera_pose([[0, 0, 1.0]] * 4, [[0, 0, 1.0]] * 4, **bad)
+    assert s.replace(bound="zeroth").bound == "zeroth"

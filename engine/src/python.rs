@@ -5,9 +5,10 @@
 mod results;
 mod settings;
 
-use crate::abspose::{self, certify_pose, cube_test, normalise, BoundOrder, CubeOutcome, PoseData, PoseOptions};
+use crate::abspose::{
+    self, certify_camera_pose as certify_camera_pose_with, cube_test, normalise, BoundOrder, CubeOutcome, PoseData,
+};
 use crate::bnb::rotation_bound::CubeRotationBound;
-use crate::bnb::UNLIMITED;
 use crate::geometry::*;
 use crate::relpose::certify::{certify as run_certify, certify_relative_pose};
 use crate::relpose::coupled::Polarisation;
@@ -30,7 +31,7 @@ pyo3::create_exception!(
 );
 
 use results::{camera_pose_result, relative_pose_result, CameraPoseResult, RelativePoseResult};
-use settings::{input_error, PyRelativePoseSettings};
+use settings::{input_error, PyCameraPoseSettings, PyRelativePoseSettings};
 
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
     let v = a.as_array();
@@ -187,31 +188,21 @@ fn pose_data_of(points: &PyReadonlyArray2<f64>, rays: &PyReadonlyArray2<f64>) ->
 }
 
 fn bound_of(name: &str) -> PyResult<BoundOrder> {
-    match name {
-        "first" => Ok(BoundOrder::First),
-        "zeroth" => Ok(BoundOrder::Zeroth),
-        _ => Err(InputError::new_err(format!(
-            "bound must be 'first' or 'zeroth', got {name:?}"
-        ))),
-    }
+    BoundOrder::from_name(name).map_err(input_error)
 }
 
-/// Certify the camera pose (cam_from_world rotation R, centre C in world coordinates); returns a
-/// `CameraPoseResult` (certinit/camera_pose.py is the typed wrapper).
+/// Certify the camera pose (cam_from_world rotation R, centre C in world coordinates) under `settings` (a checked
+/// `CameraPoseSettings`) from the candidates (K, 3, 3) / (K, 3); returns a `CameraPoseResult` (certinit/camera_pose.py
+/// is the typed wrapper).
 #[pyfunction]
-#[pyo3(signature = (points3d, rays, initial_rotations, initial_centres, gap_rel, gap_abs, time_limit_s, max_cubes, bound, threads=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (points3d, rays, initial_rotations, initial_centres, settings, threads=None))]
 fn certify_camera_pose<'py>(
     py: Python<'py>,
     points3d: PyReadonlyArray2<f64>,
     rays: PyReadonlyArray2<f64>,
     initial_rotations: PyReadonlyArray3<f64>,
     initial_centres: PyReadonlyArray2<f64>,
-    gap_rel: f64,
-    gap_abs: f64,
-    time_limit_s: f64,
-    max_cubes: Option<u64>,
-    bound: &str,
+    settings: PyRef<'py, PyCameraPoseSettings>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, CameraPoseResult>> {
     let (data, m, s) = pose_data_of(&points3d, &rays)?;
@@ -233,15 +224,10 @@ fn certify_camera_pose<'py>(
             (r, scale(sub(ic[k], m), s))
         })
         .collect();
-    let opts = PoseOptions {
-        gap_rel,
-        gap_abs,
-        time_limit_s,
-        max_cubes: max_cubes.unwrap_or(UNLIMITED),
-        bound: bound_of(bound)?,
-        ..Default::default()
-    };
-    let res = py.detach(|| with_threads(threads, || certify_pose(&data, &init, &opts)))?;
+    let settings = settings.inner.clone();
+    let res = py
+        .detach(|| with_threads(threads, || certify_camera_pose_with(&data, &init, &settings)))?
+        .map_err(input_error)?;
     camera_pose_result(py, &res, add(scale(res.c, 1.0 / s), m))
 }
 

@@ -15,14 +15,15 @@
 //! Pruning needs a Farkas certificate that our own code verified; clarabel's status alone never prunes.
 //!
 //! - `data`: the problem data `PoseData`, its normalisation, the exact errors and cost of a pose (§9.1).
-//! - `options`: `PoseOptions`, `BoundOrder`, the first-order model's radius limit.
+//! - `settings`: `CameraPoseSettings`, every setting of a certificate as the user sees it (defaults, checks);
+//!   `options`: the search's `PoseOptions`, `BoundOrder`, the first-order model's radius limit.
 //! - `socp`: the angle-cone SOCP through clarabel and our own check of its infeasibility certificates (§9.3);
 //!   `lazy`: the same SOCP grown lazily, most violated constraints first.
 //! - `cube_test`: the relaxed test of one cube at one level (§9.2).
 //! - `fixed_rotation`: the best centre for one rotation (bisection on the level).
 //! - `refine`: the local L∞ refinement of a pose; `initial`: the direct linear estimate (a first guess).
-//! - `search`: the result `PoseResult`, the problem on the shared loop `bnb::search`, the entry point
-//!   `certify_pose`.
+//! - `search`: the result `PoseResult`, the problem on the shared loop `bnb::search`, the entry points
+//!   `certify_camera_pose` (the settings) and `certify_pose` (the search's options).
 //!
 //! Visibility: `pub` is what the Python binding uses (re-exported below); everything else is `pub(crate)`.
 
@@ -36,6 +37,7 @@ pub(crate) mod lazy;
 pub mod options;
 pub(crate) mod refine;
 pub mod search;
+pub mod settings;
 pub(crate) mod socp;
 
 #[cfg(test)]
@@ -45,4 +47,5 @@ pub use cube_test::{cube_test, CubeOutcome};
 pub use data::{exact_errors, normalise, PoseData};
 pub use fixed_rotation::fixed_rotation_optimum;
 pub use options::{BoundOrder, PoseOptions};
-pub use search::{certify_pose, PoseResult};
+pub use search::{certify_camera_pose, certify_pose, PoseResult};
+pub use settings::CameraPoseSettings;

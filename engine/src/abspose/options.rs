@@ -10,6 +10,27 @@ pub enum BoundOrder {
     First,
 }
 
+impl BoundOrder {
+    /// The name the Python API uses: `"first"` or `"zeroth"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BoundOrder::First => "first",
+            BoundOrder::Zeroth => "zeroth",
+        }
+    }
+
+    /// The relaxation of a name (`"first"`, `"zeroth"`).
+    pub fn from_name(name: &str) -> Result<BoundOrder, crate::bnb::SettingsError> {
+        match name {
+            "first" => Ok(BoundOrder::First),
+            "zeroth" => Ok(BoundOrder::Zeroth),
+            other => Err(crate::bnb::SettingsError(format!(
+                "bound must be 'first' or 'zeroth', got '{other}'"
+            ))),
+        }
+    }
+}
+
 /// Settings of [`certify_pose`](crate::abspose::search::certify_pose). Angles are radians; cubes live in
 /// angle-axis space (the rotation vector of the cam_from_world rotation R).
 #[derive(Clone, Debug)]

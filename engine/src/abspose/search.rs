@@ -8,6 +8,7 @@ use crate::abspose::fixed_rotation::fixed_rotation_optimum;
 use crate::abspose::initial::dlt;
 use crate::abspose::options::{BoundOrder, PoseOptions};
 use crate::abspose::refine::refine;
+use crate::abspose::settings::{CameraPoseSettings, SettingsError};
 use crate::bnb::search::{
     gap_level, search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict,
 };
@@ -36,6 +37,17 @@ fn hardest_first(errs: &[f64]) -> Vec<u32> {
     let mut o: Vec<u32> = (0..errs.len() as u32).collect();
     o.sort_by(|&a, &b| cmp_f64(errs[b as usize], errs[a as usize]));
     o
+}
+
+/// Certify the camera pose of `d` under `settings` (checked first) from the candidate poses `initial` (cam_from_world
+/// rotation, centre in `d`'s normalised world frame): the entry point.
+pub fn certify_camera_pose(
+    d: &PoseData,
+    initial: &[(M3, V3)],
+    settings: &CameraPoseSettings,
+) -> Result<PoseResult, SettingsError> {
+    settings.validate()?;
+    Ok(certify_pose(d, initial, &settings.pose_options()))
 }
 
 /// Certify the camera pose of already normalised data (`data::normalise`). `initial`: (R cam_from_world, C) guesses

@@ -5,9 +5,11 @@
 pub mod queue;
 pub mod rotation_bound;
 pub mod search;
+pub mod settings;
 pub mod status;
 pub mod summary;
 
+pub use settings::SettingsError;
 pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};
 pub use summary::SearchSummary;
 

@@ -8,9 +8,10 @@
 //! Angles: radians where a name ends in `_rad`, degrees where it ends in `_deg`; times in seconds. Pixels never
 //! reach the engine: the caller that knows the focal length converts τ (`max_error_rad`) once.
 
+use crate::bnb::settings::{check, check_gaps_and_time};
+pub use crate::bnb::SettingsError;
 use crate::bnb::UNLIMITED;
 use crate::relpose::search::SearchOptions;
-use std::fmt;
 
 /// The search's algorithm: certinit's bounds and order, or Hartley & Kahl's as published.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -42,18 +43,6 @@ impl Mode {
         }
     }
 }
-
-/// A setting out of its range: the message names it, its range and the value given (one line).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct SettingsError(pub String);
-
-impl fmt::Display for SettingsError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for SettingsError {}
 
 /// The smallest cube half-side (radians) the search splits to when `resolution_rad` is None.
 pub const DEFAULT_RESOLUTION_RAD: f64 = 1e-11;
@@ -135,22 +124,10 @@ impl Default for RelativePoseSettings {
     }
 }
 
-fn check(ok: bool, message: impl FnOnce() -> String) -> Result<(), SettingsError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(SettingsError(message()))
-    }
-}
-
 impl RelativePoseSettings {
     /// Every setting in its range, the first one that is not named in the error. NaN is out of every range.
     pub fn validate(&self) -> Result<(), SettingsError> {
-        check(
-            self.gap_tol >= 0.0 && self.gap_abs >= 0.0 && (self.gap_tol > 0.0 || self.gap_abs > 0.0),
-            || "gap_tol and gap_abs must be ≥ 0 and not both 0".into(),
-        )?;
-        check(self.time_limit_s > 0.0, || "time_limit_s must be positive".into())?;
+        check_gaps_and_time(self.gap_tol, self.gap_abs, self.time_limit_s)?;
         if let Some(r) = self.resolution_rad {
             check(r.is_finite() && r > 0.0, || {
                 format!("resolution_rad must be a positive number of radians, got {r:?}")
