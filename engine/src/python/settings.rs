@@ -73,7 +73,12 @@ macro_rules! settings_class {
                 match name {
                     $(stringify!($field) => {
                         s.$field = value.extract::<$ty>().map_err(|e| {
-                            InputError::new_err(format!("{name}: {e}"))
+                            // a name the engine rejected says so itself; a wrong type gets the setting's name
+                            if e.is_instance_of::<InputError>(value.py()) {
+                                e
+                            } else {
+                                InputError::new_err(format!("{name}: {e}"))
+                            }
                         })?;
                     })*
                     _ => return Err(InputError::new_err(format!("{} has no setting {name:?}", $py_name))),
