@@ -53,13 +53,13 @@ def main() -> None:
 
     ablation = json.loads(args.ablation)
     if ablation:
-        plain = relative_pose.certify_relative_pose
+        plain = relative_pose.certify_with_settings
 
         def with_ablation(*a, **k):
             return plain(*a, **k, _ablation=ablation)
 
-        # certify_correspondences imports it from the module at each call.
-        relative_pose.certify_relative_pose = with_ablation  # type: ignore[assignment]
+        # certify_correspondences certifies through it, looked up in its module at each call.
+        relative_pose.certify_with_settings = with_ablation  # type: ignore[assignment]
 
     wanted = set(args.status.split(","))
     project = read_project(database_path(args.project))

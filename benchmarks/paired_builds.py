@@ -64,15 +64,16 @@ def _real_cases(work: str):
 
 
 def _set_ablation(ablation: Optional[dict]) -> None:
-    """Every certificate from here on with these `_ablation` switches (None: none). certify_correspondences imports
-    certify_relative_pose from its module at each call, and the cases below look it up there too."""
+    """Every certificate from here on with these `_ablation` switches (None: none). certify_relative_pose and the
+    runner's certify_correspondences both certify through certify_with_settings, looked up in its module at each
+    call."""
     import functools
 
     import certinit.relative_pose as rp
 
-    original = getattr(rp, "_paired_original", rp.certify_relative_pose)
+    original = getattr(rp, "_paired_original", rp.certify_with_settings)
     rp._paired_original = original  # type: ignore[attr-defined]
-    rp.certify_relative_pose = (functools.partial(original, _ablation=ablation)  # type: ignore[assignment]
+    rp.certify_with_settings = (functools.partial(original, _ablation=ablation)  # type: ignore[assignment]
                                 if ablation else original)
 
 

@@ -184,8 +184,9 @@ def _former_curvature_bound(monkeypatch) -> None:
 
     import certinit.relative_pose as rp
 
-    monkeypatch.setattr(rp, "certify_relative_pose",
-                        functools.partial(rp.certify_relative_pose, _ablation={"curvature_polarisation": "off"}))
+    # certify_relative_pose and the runner's certify_correspondences both certify through certify_with_settings
+    monkeypatch.setattr(rp, "certify_with_settings",
+                        functools.partial(rp.certify_with_settings, _ablation={"curvature_polarisation": "off"}))
 
 
 def test_region_is_bounded_again_at_the_final_upper_bound(monkeypatch):

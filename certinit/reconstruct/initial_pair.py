@@ -24,6 +24,7 @@ from ..colmap.reader import (CERTIFIABLE_CONFIGS, BearingCache, PairCorresponden
                              pair_correspondences, pair_id_from_image_ids, read_project)
 from .pair_geometry import certificate_rotation_region, triangulation_angles
 from ..colmap.pairs import PairSpec, resolve_image
+from ..relative_pose import DEFAULTS as ENGINE_DEFAULTS
 from ..runner.pair import CertifySettings, certify_correspondences, pair_focal_px, refine_pair
 from ..rotations import matrix_from_quat_wxyz
 
@@ -337,7 +338,8 @@ def _no_pair_summary(cands: List[CandidatePair]) -> str:
 
 def choose_initial_pair(database_path: str, *, min_inliers: int = 100, min_tri_angle_deg: float = 16.0,
                         max_forward_motion: float = 0.95, max_upper_bound_px: float = 4.0,
-                        max_rotation_extent_deg: float = 2.0, max_translation_extent_deg: float = 10.0,
+                        max_rotation_extent_deg: float = ENGINE_DEFAULTS.max_rotation_extent_deg,
+                        max_translation_extent_deg: float = ENGINE_DEFAULTS.max_translation_extent_deg,
                         certify_missing: bool = True,
                         use_stored: bool = True, candidates: Optional[int] = 10,
                         pairs: Optional[Sequence[PairSpec]] = None,
