@@ -1,13 +1,19 @@
 //! Small fixed-size vector and rotation helpers. Plain `[f64; 3]` arrays keep the per-cube hot path free of
 //! allocation and of generic-matrix overhead; nalgebra is used only where a real decomposition (SVD) is needed.
 
+#![warn(missing_docs)]
+
+/// A 3-vector (a point, a direction, an angle-axis rotation vector).
 pub type V3 = [f64; 3];
+/// A 3×3 matrix, row-major (`m[row][col]`); a rotation acts as `mat_vec(m, x)`.
 pub type M3 = [[f64; 3]; 3];
 
+/// a · b
 #[inline(always)]
 pub fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
+/// a × b
 #[inline(always)]
 pub fn cross(a: V3, b: V3) -> V3 {
     [
@@ -16,26 +22,32 @@ pub fn cross(a: V3, b: V3) -> V3 {
         a[0] * b[1] - a[1] * b[0],
     ]
 }
+/// |a|, the Euclidean norm.
 #[inline(always)]
 pub fn norm(a: V3) -> f64 {
     dot(a, a).sqrt()
 }
+/// s a
 #[inline(always)]
 pub fn scale(a: V3, s: f64) -> V3 {
     [a[0] * s, a[1] * s, a[2] * s]
 }
+/// a + b
 #[inline(always)]
 pub fn add(a: V3, b: V3) -> V3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
+/// a − b
 #[inline(always)]
 pub fn sub(a: V3, b: V3) -> V3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
+/// s a + b
 #[inline(always)]
 pub fn axpy(s: f64, a: V3, b: V3) -> V3 {
     [s * a[0] + b[0], s * a[1] + b[1], s * a[2] + b[2]]
 }
+/// a / |a| (NaN for the zero vector).
 #[inline(always)]
 pub fn normalize(a: V3) -> V3 {
     let n = norm(a);
@@ -58,6 +70,7 @@ pub fn any_perpendicular(a: V3) -> V3 {
     normalize(cross(a, c))
 }
 
+/// m v
 #[inline(always)]
 pub fn mat_vec(m: &M3, v: V3) -> V3 {
     [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
@@ -71,6 +84,7 @@ pub fn mat_t_vec(m: &M3, v: V3) -> V3 {
         m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
     ]
 }
+/// a b
 pub fn mat_mul(a: &M3, b: &M3) -> M3 {
     let mut c = [[0.0; 3]; 3];
     for i in 0..3 {
@@ -80,6 +94,7 @@ pub fn mat_mul(a: &M3, b: &M3) -> M3 {
     }
     c
 }
+/// aᵀ
 pub fn transpose(a: &M3) -> M3 {
     [
         [a[0][0], a[1][0], a[2][0]],
@@ -87,9 +102,11 @@ pub fn transpose(a: &M3) -> M3 {
         [a[0][2], a[1][2], a[2][2]],
     ]
 }
+/// The identity matrix.
 pub fn identity() -> M3 {
     [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
 }
+/// [a]×, the cross-product matrix: skew(a) v = a × v.
 pub fn skew(a: V3) -> M3 {
     [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]]
 }

@@ -24,6 +24,7 @@ pub fn cube_meets_pi_ball(c: V3, half: f64) -> bool {
 /// Live cubes by depth. Cubes of depth d have half-side `half0 / 2^d`.
 pub struct CubeQueue {
     levels: Vec<Vec<V3>>,
+    /// Half-side of the depth-0 cubes, radians (π / divisions).
     pub half0: f64,
     alive: usize,
     unresolved: Vec<(V3, f64)>,
@@ -32,8 +33,11 @@ pub struct CubeQueue {
 
 /// One batch: cubes of one depth, tested at one level.
 pub struct Batch {
+    /// The cubes' depth (0: the initial grid).
     pub depth: usize,
+    /// Their half-side, radians (angle-axis).
     pub half: f64,
+    /// Their angle-axis centres.
     pub cubes: Vec<V3>,
 }
 
@@ -89,10 +93,12 @@ impl CubeQueue {
         }
     }
 
+    /// Half-side (radians) of the cubes of `depth`.
     pub fn half(&self, depth: usize) -> f64 {
         self.half0 / (1u64 << depth) as f64
     }
 
+    /// Live cubes, over all depths.
     pub fn alive(&self) -> usize {
         self.alive
     }

@@ -24,22 +24,27 @@ pub fn exp_second_derivative_bound(m: f64) -> f64 {
 /// Per-cube precomputation for the point-dependent bound.
 #[derive(Clone, Copy, Debug)]
 pub struct CubeRotationBound {
+    /// √3σ (radians): the paper's bound on the rotation angle between any rotation of the cube and its centre.
     pub sqrt3_sigma: f64,
     /// J_l(r̄)·δ_k/2 for the four vertex directions δ_k = σ(±1, ±1, 1) (the other four are their negatives).
     h: [V3; 4],
     remainder: f64,
+    /// Use the point-dependent bound (docs/method.md §3.2); false: √3σ for every point (the paper's).
     pub point_dependent: bool,
     /// sin/cos of √3σ, and sin(√3σ/2), for the trigonometry-free path.
     sc_sqrt3: (f64, f64),
     half_sin_sqrt3: f64,
     /// For the directional margin (docs/method.md §5.3): J_l(r̄), σ and the second-order remainder κ.
     pub jl: M3,
+    /// σ, the cube's half-side (radians).
     pub sigma: f64,
+    /// κ, the bound on the second-order remainder of the directional margin.
     pub kappa: f64,
     h2: [f64; 4],
 }
 
 impl CubeRotationBound {
+    /// The bound of the cube with angle-axis `centre` and `half_side` (radians).
     pub fn new(centre: V3, half_side: f64, point_dependent: bool) -> Self {
         let s3 = 3f64.sqrt() * half_side;
         let j = left_jacobian(centre);

@@ -19,17 +19,26 @@ use std::time::Instant;
 /// Which part of a cube test proved the prune (for the per-phase statistics).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PruneKind {
+    /// The paper's early-exit strip test.
     Strip,
+    /// The zeroth-order LP (lens cuts; for the camera pose: the SOCP's verified infeasibility certificate).
     Lp,
+    /// The LP with lazily added exact-hull cuts.
     Lazy,
+    /// The coupled first-order test (docs/method.md §3.4).
     Coupled,
 }
 
 /// What one cube test decided.
 #[derive(Clone, Debug)]
 pub enum Verdict<K> {
-    /// Proven: no rotation in the cube reaches the level. `killer`: the constraint whose cut closed it, if any.
-    Pruned { kind: PruneKind, killer: Option<u32> },
+    /// Proven: no rotation in the cube reaches the level.
+    Pruned {
+        /// Which part of the test proved it.
+        kind: PruneKind,
+        /// The constraint whose cut closed the cube, if any.
+        killer: Option<u32>,
+    },
     /// The relaxation is satisfiable; what the problem wants to know of a kept cube (e.g. an upper-bound
     /// candidate).
     Kept(K),
@@ -40,14 +49,18 @@ pub enum Verdict<K> {
 /// A cube test's verdict and its cost: `used` constraints examined, `work` the problem's own unit (1-D solves).
 #[derive(Clone, Debug)]
 pub struct Tested<K> {
+    /// What the test decided.
     pub verdict: Verdict<K>,
+    /// Constraints (correspondences) the test examined.
     pub used: usize,
+    /// The problem's own work units spent (relative pose: 1-D solves).
     pub work: u64,
 }
 
 /// What the loop does after a batch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Control {
+    /// Go on with the next batch.
     Continue,
     /// The problem replaced the queue and will search again from a level above the ones used so far (the smallest
     /// level used is forgotten: it no longer bounds what is pruned from now on).
@@ -59,11 +72,17 @@ pub enum Control {
 /// What a batch left for the problem: its depth and half-side, the level it was tested at, the kept cubes with
 /// their information, and the killers of the pruned ones.
 pub struct BatchReport<K> {
+    /// Depth of the batch's cubes.
     pub depth: usize,
+    /// Their half-side, radians.
     pub half: f64,
+    /// The level ε the batch was tested at, radians.
     pub eps: f64,
+    /// Kept cubes (angle-axis centre) with what their test reported.
     pub kept: Vec<(V3, K)>,
+    /// Cubes the test could not decide (kept).
     pub undecided: Vec<V3>,
+    /// The constraints that closed the pruned cubes, where known (for the constraint order).
     pub killers: Vec<u32>,
     /// Cubes tested in the batch (0 when it was split untested).
     pub tested: usize,
@@ -78,6 +97,7 @@ pub trait CubeProblem: Sync {
     /// What a kept cube reports (an upper-bound candidate, bounds on a region, ...).
     type Kept: Send + Clone;
 
+    /// A fresh working memory for one thread's cube tests.
     fn scratch(&self) -> Self::Scratch;
     /// The current upper bound (the exact cost of the best pose found), radians.
     fn upper(&self) -> f64;
@@ -122,16 +142,21 @@ pub trait CubeProblem: Sync {
 /// The loop's settings (units: radians, seconds).
 #[derive(Clone, Copy, Debug)]
 pub struct LoopSettings {
+    /// Relative gap: stop when UB − LB ≤ max(gap_abs, gap_rel·UB) (dimensionless).
     pub gap_rel: f64,
+    /// Absolute gap, radians.
     pub gap_abs: f64,
     /// Wall-clock limit of the loop, measured from the `start` given to [`search`].
     pub time_limit_s: f64,
+    /// Budget of cube tests (`UNLIMITED`: none).
     pub max_cubes: u64,
     /// Above this many live cubes the search goes deepest-first (bounded memory).
     pub max_alive: usize,
+    /// Cubes tested in parallel per batch (the upper bound changes only between batches).
     pub batch_size: usize,
     /// Smallest number of cubes per parallel task (scheduling only; results do not depend on it).
     pub min_len: usize,
+    /// Initial cubes per axis over [−π, π]³.
     pub initial_divisions: usize,
     /// Cubes whose children would be smaller are set aside, not split (status RESOLUTION_LIMIT).
     pub min_half_side: f64,
@@ -140,14 +165,19 @@ pub struct LoopSettings {
 /// How the loop ended. The pose is the problem's (its best at `upper`).
 #[derive(Clone, Debug)]
 pub struct LoopOutcome {
+    /// The status the loop ended with.
     pub status: Status,
     /// Certified lower bound, radians (≤ the problem's upper bound; 0 when nothing is proven).
     pub lower: f64,
+    /// The lower bound comes from the bounding pass over the live cubes (not from an empty queue).
     pub lower_from_bounding_pass: bool,
+    /// Counts per depth.
     pub phases: Vec<PhaseStats>,
     /// Cubes not excluded at the end: (angle-axis centre, half-side).
     pub survivors: Vec<(V3, f64)>,
+    /// Cube tests run.
     pub cubes_tested: u64,
+    /// Cube tests that could not decide (their cubes were kept).
     pub undecided: u64,
     /// Constraints examined by the cube tests, summed.
     pub constraints_examined: u64,

@@ -81,18 +81,27 @@ pub fn nan_max(a: f64, b: f64) -> f64 {
 /// Counts of one subdivision depth (a "phase" of the breadth-first search), shared by both searches.
 #[derive(Clone, Debug, Default)]
 pub struct PhaseStats {
+    /// Subdivision depth (0: the initial cubes).
     pub depth: u32,
+    /// Half-side of the depth's cubes, radians.
     pub half_side: f64,
+    /// Cubes tested at this depth.
     pub tested: u64,
+    /// Pruned by the paper's strip test.
     pub pruned_strip: u64,
+    /// Pruned by the zeroth-order LP (camera pose: a verified SOCP infeasibility certificate).
     pub pruned_lp: u64,
+    /// Pruned by the LP with lazy exact-hull cuts.
     pub pruned_lazy: u64,
     /// Pruned by the coupled first-order test after the LP kept them.
     pub pruned_coupled: u64,
+    /// Kept (split, or alive at the end), untested splits included.
     pub survived: u64,
     /// Correspondences examined, summed over pruned / surviving cubes (the per-cube cost driver).
     pub examined_pruned: u64,
+    /// The same over the kept cubes.
     pub examined_feasible: u64,
+    /// Wall time of the depth's batches, seconds.
     pub seconds: f64,
     /// Cubes kept and split without a test (`CubeProblem::split_untested`; not in `tested`).
     pub split_untested: u64,

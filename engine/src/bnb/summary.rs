@@ -13,19 +13,25 @@ pub struct SearchSummary {
     pub upper: f64,
     /// Certified: no pose has a cost below this, radians.
     pub lower: f64,
+    /// The final status.
     pub status: Status,
     /// Exact per-correspondence errors of the returned pose, radians.
     pub errors: Vec<f64>,
+    /// Counts per depth.
     pub phases: Vec<PhaseStats>,
     /// Live cubes at the end (angle-axis centre, half-side): the rotation region not yet excluded.
     pub survivors: Vec<(V3, f64)>,
     /// Cost of the initial estimate, radians, and the seconds it took.
     pub initial_upper: f64,
+    /// Seconds of the initial estimate.
     pub initial_seconds: f64,
     /// Seconds after the initial estimate.
     pub search_seconds: f64,
+    /// Cube tests run.
     pub cubes_tested: u64,
+    /// Times the search lowered the upper bound.
     pub upper_improvements: u32,
+    /// The lower bound comes from the bounding pass over the live cubes.
     pub lower_from_bounding_pass: bool,
 }
 

@@ -2,15 +2,21 @@
 //! multipliers from our own revised simplex on the dual, and the Farkas check with rounding allowances that alone
 //! decides infeasibility.
 
+#![warn(missing_docs)]
+
 /// One row c·z ≥ β of the coupled LP, z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵.
 #[derive(Clone, Copy, Debug)]
 pub struct Row {
+    /// Coefficients c.
     pub c: [f64; 5],
+    /// Right-hand side β.
     pub beta: f64,
 }
 
+/// What the box LP decided.
 #[derive(Debug, PartialEq, Eq)]
 pub enum LpAnswer {
+    /// Infeasible, proven by a Farkas certificate our own check accepted.
     VerifiedInfeasible,
     /// The dual simplex found multipliers, the certificate did not verify.
     Unverified,
@@ -399,7 +405,9 @@ pub struct WarmBasis {
 
 /// Result of [`dual_simplex`]: multipliers with a negative value (to be verified), or the LP's most feasible point.
 pub struct DualAnswer {
+    /// Multipliers of an infeasibility certificate (not yet verified), if found.
     pub lambdas: Option<Vec<f64>>,
+    /// Otherwise the LP's most feasible point, if any.
     pub point: Option<[f64; 5]>,
     /// The final basis, to warm-start a solve of a larger LP (None after a verified certificate).
     pub basis: Option<WarmBasis>,

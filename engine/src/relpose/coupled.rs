@@ -12,6 +12,8 @@
 //! (x, y, s) whose infeasibility — a Farkas certificate from our own dual simplex, checked here with rounding
 //! allowances — proves that no rotation of the cube reaches the level.
 
+#![warn(missing_docs)]
+
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::box_lp::{dual_simplex, dual_simplex_from, upper_bound_of, verify_box_lp, Row};
@@ -24,7 +26,9 @@ pub use probe::{CoupledProbe, Polarisation};
 /// Work and outcome counters of coupled tests (for the search statistics).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct CoupledCounters {
+    /// Coupled tests run.
     pub tests: u64,
+    /// Cubes they pruned.
     pub pruned: u64,
     /// The chart box could not be proven to hold the zeroth-order feasible set.
     pub box_unproven: u64,
@@ -39,11 +43,13 @@ pub struct CoupledCounters {
     /// Tests in which the box was shrunk by the LP's own bounds and the LP solved again, and those of them that
     /// then pruned (read by the search's per-depth switch).
     pub shrink_tests: u64,
+    /// Shrink tests that then pruned.
     pub shrink_pruned: u64,
     /// Correspondences whose coupled rows were tried (`fallbacks` of them fell back).
     pub correspondences: u64,
 }
 impl CoupledCounters {
+    /// Add `o`'s counts to these.
     pub fn add(&mut self, o: &CoupledCounters) {
         self.tests += o.tests;
         self.pruned += o.pruned;
@@ -586,11 +592,13 @@ pub struct CoupledScratch {
     rows: Vec<Row>,
     sources: Vec<RowSource>,
     lp: Lp2,
+    /// The counts of the tests run with this scratch.
     pub counters: CoupledCounters,
     /// UNSOUND diagnostic probes (`probe.rs`); off (the default) in every sound use.
     pub probe: CoupledProbe,
 }
 impl CoupledScratch {
+    /// Empty buffers, zero counters, no probe.
     pub fn new() -> Self {
         CoupledScratch {
             cuts: vec![],
@@ -845,7 +853,10 @@ pub enum CoupledOutcome {
     Pruned,
     /// Not proven. `s`: the scaled rotation offset (δ = σ·s) of the LP's most feasible point, when the LP was
     /// solved — a rotation worth scoring for the upper bound (it is only a candidate).
-    Kept { s: Option<V3> },
+    Kept {
+        /// δ/σ of the LP's most feasible point, when the LP was solved.
+        s: Option<V3>,
+    },
 }
 
 #[cfg(test)]

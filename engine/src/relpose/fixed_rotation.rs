@@ -1,6 +1,8 @@
 //! Fixed-rotation problems: exact errors of a pose, and the smallest level a rotation reaches
 //! (bisection on the exact-witness LP test).
 
+#![warn(missing_docs)]
+
 use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
 use crate::relpose::cube_test::{test, Cuts, Data, Outcome, Scratch, TestConfig};
@@ -22,6 +24,8 @@ pub fn exact_cost(data: &Data, r: &M3, t: V3) -> f64 {
     max_error(&exact_errors(data, r, t))
 }
 
+/// The cube-test configuration of the fixed-rotation optimum: exact-hull cuts with up to 60 lazy rounds, every
+/// correspondence, the best-separated pivot of 12.
 pub const WITNESS_CFG: TestConfig = TestConfig {
     cuts: Cuts::Hull,
     lazy_rounds: 60,
@@ -38,13 +42,16 @@ pub const WITNESS_CFG: TestConfig = TestConfig {
     resume: false,
 };
 
+/// The optimum over translations at one rotation: a bracket [lo, hi] and a witness epipole.
 #[derive(Clone, Copy, Debug)]
 pub struct FixedOptimum {
     /// Every level below `lo` was proven unreachable for this rotation (`lo_certified`), radians.
     pub lo: f64,
+    /// `lo` is proven (every level below it was shown unreachable).
     pub lo_certified: bool,
     /// A verified witness epipole reaches `hi` (its exact cost is ≤ hi up to the cap inflation).
     pub hi: f64,
+    /// The witness epipole (camera-2 centre direction, camera-1 frame) of cost ≤ `hi`.
     pub t: V3,
 }
 
@@ -72,6 +79,7 @@ pub const WITNESS_CFG_FAST: TestConfig = TestConfig {
     ..WITNESS_CFG
 };
 
+/// [`fixed_rotation_optimum`] with the cube-test configuration `cfg`.
 pub fn fixed_rotation_optimum_cfg(
     data: &Data,
     r: &M3,

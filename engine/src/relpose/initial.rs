@@ -1,6 +1,8 @@
 //! Initial upper bound: candidate rotations (8-point on bearings, caller's estimates, identity), each scored by
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
+#![warn(missing_docs)]
+
 use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
 use crate::relpose::cube_test::{Data, Scratch};
@@ -58,8 +60,11 @@ pub fn eight_point_rotations(data: &Data) -> Vec<M3> {
     out
 }
 
+/// The initial estimate: the best candidate pose and its cost (the first upper bound).
 pub struct Start {
+    /// Camera-2 rotation R (cam2_from_cam1).
     pub r: M3,
+    /// Camera-2 centre direction c (unit, camera-1 frame); the translation is −R c.
     pub t: V3,
     /// Exact L∞ cost of (r, t), radians.
     pub cost: f64,

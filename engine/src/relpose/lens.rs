@@ -8,30 +8,44 @@
 //! The two lens corners are the paper's bitangent planes; the two tips (the lens's ends on the great circle
 //! through v and w) are the cheirality cuts that remove the physically impossible parts of the paper's lune.
 
+#![warn(missing_docs)]
+
 use crate::geometry::*;
 use std::f64::consts::FRAC_PI_2;
 
 /// The lens of one correspondence at one level, in the frame e1 = v, e2 ⟂ v in the (v, w) plane, e3 = e1×e2.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Lens {
+    /// The camera-1 bearing v (unit).
     pub v: V3,
+    /// w = −u, the negated rotated camera-2 bearing (unit).
     pub w: V3,
+    /// e1 = v.
     pub e1: V3,
+    /// e2 ⟂ v in the (v, w) plane (unit).
     pub e2: V3,
+    /// e3 = e1 × e2.
     pub e3: V3,
     /// sin and cos of the cap radii a (around v) and b (around w).
     pub sin_a: f64,
+    /// cos a.
     pub cos_a: f64,
+    /// sin b.
     pub sin_b: f64,
+    /// cos b.
     pub cos_b: f64,
     /// cos γ and sin γ, γ = ∠(v, w).
     pub cos_g: f64,
+    /// sin γ.
     pub sin_g: f64,
     /// Tip normals (ends of the lens on the e1–e2 great circle); `hi_on_v`: the upper tip lies on v's dual
     /// circle (φ_hi = A) rather than on w's (φ_hi = γ + B); likewise `lo_on_v` for φ_lo = −A.
     pub tip_lo: V3,
+    /// The upper tip's normal.
     pub tip_hi: V3,
+    /// The upper tip lies on v's dual circle (else on w's).
     pub hi_on_v: bool,
+    /// The lower tip lies on v's dual circle (else on w's).
     pub lo_on_v: bool,
     /// The two boundary-circle intersections (bitangent planes), if the circles intersect.
     pub corners: Option<[V3; 2]>,
@@ -41,6 +55,7 @@ pub struct Lens {
 pub enum LensResult {
     /// The correspondence constrains nothing at this level (caps overlap, or a cap radius ≥ 90°).
     Free,
+    /// The constraint: t in the cone hull dual to this lens.
     Lens(Lens),
 }
 
@@ -169,10 +184,12 @@ impl Lens {
     pub fn big_a(&self) -> f64 {
         self.cos_a.atan2(self.sin_a)
     }
+    /// B = π/2 − b (radians).
     #[inline]
     pub fn big_b(&self) -> f64 {
         self.cos_b.atan2(self.sin_b)
     }
+    /// γ = ∠(v, w), radians.
     pub fn gamma(&self) -> f64 {
         self.sin_g.atan2(self.cos_g)
     }

@@ -7,11 +7,17 @@
 //! only when it is empty by more than `EMPTY_MARGIN` (relative); anything closer keeps the problem feasible
 //! (an undecided case never prunes).
 
+#![warn(missing_docs)]
+
+/// Relative margin by which a 1-D interval must be empty to be declared empty.
 pub const EMPTY_MARGIN: f64 = 1e-11;
 
+/// One half-plane a·p + b ≥ 0 of the epipole chart, |a| = 1.
 #[derive(Clone, Copy, Debug)]
 pub struct HalfPlane {
+    /// Unit normal a.
     pub a: [f64; 2],
+    /// Offset b.
     pub b: f64,
     /// Index of the correspondence that produced it (for statistics and constraint ordering).
     pub src: u32,
@@ -36,14 +42,17 @@ impl HalfPlane {
             src,
         }))
     }
+    /// a·p + b: ≥ 0 inside.
     #[inline(always)]
     pub fn eval(&self, p: [f64; 2]) -> f64 {
         self.a[0] * p[0] + self.a[1] * p[1] + self.b
     }
 }
 
+/// The outcome of adding one constraint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Step {
+    /// Still feasible (the kept point may have moved).
     Ok,
     /// Infeasible; carries the source of the constraint whose line had an empty interval.
     Infeasible(u32),
@@ -51,9 +60,12 @@ pub enum Step {
 
 /// Incremental LP state. The objective (minimise c·p) only steers which point is kept.
 pub struct Lp2 {
+    /// The constraints added so far.
     pub cons: Vec<HalfPlane>,
+    /// The current feasible point.
     pub p: [f64; 2],
     c: [f64; 2],
+    /// 1-D solves run (the work unit of the statistics).
     pub one_d_solves: u64,
 }
 
@@ -64,6 +76,7 @@ impl Default for Lp2 {
 }
 
 impl Lp2 {
+    /// An empty LP (no constraints, the point at the origin, objective (0, 1)).
     pub fn new() -> Self {
         Lp2 {
             cons: Vec::with_capacity(64),
@@ -72,6 +85,7 @@ impl Lp2 {
             one_d_solves: 0,
         }
     }
+    /// Start again from point `p` with objective c·p, dropping every constraint.
     pub fn reset(&mut self, p: [f64; 2], c: [f64; 2]) {
         self.cons.clear();
         self.p = p;
