@@ -22,6 +22,8 @@ import sys
 from typing import Optional, Tuple, Union
 
 import click
+from certinit.audit import AuditSettings
+from certinit.reconstruct import CHOOSER_SETTINGS
 from certinit.runner.pair import CertifySettings, SearchSettings
 
 #: the defaults of certify's options: the runner's settings, whose defaults are the engine's
@@ -29,6 +31,8 @@ from certinit.runner.pair import CertifySettings, SearchSettings
 CERTIFY_DEFAULTS = CertifySettings()
 #: the search settings certify and audit share (gap_tol, gap_abs, time_limit_s)
 SEARCH_DEFAULTS = SearchSettings()
+#: the defaults of audit's own options
+AUDIT_DEFAULTS = AuditSettings()
 
 try:
     from .cluster_opts import EXIT_CLUSTER, EXIT_CLUSTER_LINE, dask_client, with_cluster_options
@@ -445,7 +449,8 @@ def restore_line(database: str, res) -> str:
 @click.option("--max-translation-extent-deg", type=click.FloatRange(0, 180, min_open=True),
               default=CERTIFY_DEFAULTS.max_translation_extent_deg,
               show_default=True, help="Initial pair: the same threshold for the baseline direction.")
-@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=30.0, show_default=True,
+@click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=CHOOSER_SETTINGS.time_limit_s,
+              show_default=True,
               help="Per-pair certification time limit in seconds (on-demand certification).")
 @click.option("--single-model", is_flag=True, help="Stop after the first model (multiple_models = False).")
 @click.option("--drop", type=click.Choice(["inconsistent"]), default=None,
@@ -466,7 +471,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     import pycolmap
-    from certinit.reconstruct import CHOOSER_SETTINGS, reconstruct as do_reconstruct
+    from certinit.reconstruct import reconstruct as do_reconstruct
 
     if mapper == "incremental":
         # the chooser's: to the gap past a witness, with the extent stage (every candidate gets proven extents)
@@ -512,7 +517,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
                    "items 'NAME1 NAME2' (one pair) or 'NAME' (every pair with that image); names or ids.")
 @click.option("--images", "images_spec", default="all", show_default=True,
               help="Images to audit: 'all', 'none', a file (one name per line) or comma-separated names or ids.")
-@click.option("--min-inliers", type=click.IntRange(0), default=15, show_default=True,
+@click.option("--min-inliers", type=click.IntRange(0), default=AUDIT_DEFAULTS.min_inliers, show_default=True,
               help="Pairs: at least this many verified inlier matches in the database.")
 @click.option("--json", "json_out", type=click.Path(path_type=str, allow_dash=True),
               help="Write the summary (with every item) as JSON to FILE ('-' = stdout).")
@@ -531,7 +536,7 @@ def reconstruct(database: str, images: str, output: str, mapper: str, init: str,
               show_default=True, help=GAP_TOL_HELP)
 @click.option("--gap-abs", type=click.FloatRange(0, min_open=True), default=SEARCH_DEFAULTS.gap_abs, show_default=True,
               help=GAP_ABS_HELP + " Errors below it count as optimal in the ratio.")
-@click.option("--region-tol", type=click.FloatRange(0), default=0.1, show_default=True,
+@click.option("--region-tol", type=click.FloatRange(0), default=AUDIT_DEFAULTS.region_tol, show_default=True,
               help="Pairs: the near-optimal rotation region is {R : best error with R <= UB * (1 + region_tol)}.")
 @click.option("--workers", type=click.IntRange(1), default=2, show_default=True,
               help="Items audited at the same time (with a Dask scheduler: tasks in flight per worker thread).")
