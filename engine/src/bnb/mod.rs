@@ -2,13 +2,17 @@
 //! π-ball, split in eight), the rotation-distance bound of a cube, the time-boxed bounding pass that turns live
 //! cubes into a lower bound, and the status and statistics a search reports.
 
+#![warn(missing_docs)]
+
 pub mod bounding_pass;
 pub mod queue;
 pub mod rotation_bound;
 pub mod search;
+pub mod settings;
 pub mod status;
 pub mod summary;
 
+pub use settings::SettingsError;
 pub use status::{cmp_f64, max_error, nan_max, PhaseStats, Status};
 pub use summary::SearchSummary;
 
