@@ -9,6 +9,8 @@
 //! are then within the tolerance), when achieved poses reach both caps (the region is at least that large), or at
 //! its budget (the proven bounds then count every cube still live).
 
+#![warn(missing_docs)]
+
 use crate::bnb::queue::CubeQueue;
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;
@@ -51,8 +53,9 @@ pub struct ExtentOptions {
     pub rotation_cap: f64,
     /// The same for the baseline direction (radians).
     pub translation_cap: f64,
-    /// The stage's wall-clock budget (seconds) and cube budget.
+    /// The stage's wall-clock budget (seconds).
     pub time_limit_s: f64,
+    /// The stage's cube budget: cubes tested, after which it stops where both extents are bounded or capped.
     pub max_cubes: u64,
     /// The cubes it may go on to past `max_cubes` while an extent that is not capped is not bounded yet (≥ max_cubes).
     pub max_cubes_unbounded: u64,
@@ -66,20 +69,25 @@ pub const EXTENT_TRACE_DEPTHS: usize = 40;
 pub struct ExtentDepth {
     /// The depth's half-side (radians).
     pub half: f64,
+    /// Cubes tested at the depth.
     pub tested: u64,
     /// Tested cubes of a batch whose half-side was within the coupled test's limit: each the LP kept got it.
     pub coupled_depth: u64,
-    /// Pruned by the zeroth-order tests (strip, LP, lazy rounds, the violated-first retest of the search's test),
-    /// by the coupled test, by a violated-first retest of the translation tightening.
+    /// Pruned by the zeroth-order tests (strip, LP, lazy rounds, the violated-first retest of the search's test).
     pub pruned_zeroth: u64,
+    /// Pruned by the coupled test.
     pub pruned_coupled: u64,
+    /// Pruned by a violated-first retest of the translation tightening.
     pub pruned_tighten: u64,
-    /// Kept cubes retired (both bounds within the tolerance) or split.
+    /// Kept cubes retired (both bounds within the tolerance).
     pub retired: u64,
+    /// Kept cubes split (a bound past the tolerance).
     pub split: u64,
-    /// Of the split cubes, those whose rotation bound alone was past the tolerance, translation alone, both.
+    /// Of the split cubes, those whose rotation bound alone was past the tolerance.
     pub split_rotation: u64,
+    /// Of the split cubes, those whose translation bound alone was past the tolerance.
     pub split_translation: u64,
+    /// Of the split cubes, those whose two bounds were past the tolerance.
     pub split_both: u64,
 }
 
@@ -89,20 +97,25 @@ pub struct ExtentResult {
     /// Proven upper bounds (radians, ≤ π) on the rotation angle and the baseline-direction angle from the reference
     /// pose of any pose of error ≤ L.
     pub proven: Extents,
-    /// The largest rotation angle (radians) from the reference pose of a pose found with exact cost ≤ L, and that pose.
+    /// The largest rotation angle (radians) from the reference pose of a pose found with exact cost ≤ L.
     pub rotation_achieved: f64,
+    /// The pose that reaches `rotation_achieved` (its cost exactly recomputed).
     pub rotation_pose: Option<Witness>,
-    /// The largest baseline-direction angle (radians) of such a pose, and that pose.
+    /// The largest baseline-direction angle (radians) of such a pose.
     pub translation_achieved: f64,
+    /// The pose that reaches `translation_achieved`.
     pub translation_pose: Option<Witness>,
-    /// The achieved rotation (translation) reached its cap: the region is at least that large; its proven bound
-    /// was not refined further.
+    /// The achieved rotation reached its cap: the region is at least that large; its proven bound was not refined
+    /// further.
     pub rotation_capped: bool,
+    /// The same for the baseline direction.
     pub translation_capped: bool,
     /// Every cube pruned or retired, or both caps reached: each extent is within the tolerance or capped. False when
     /// the budget ended the stage first.
     pub complete: bool,
+    /// Cubes the stage tested.
     pub cubes_tested: u64,
+    /// The stage's wall-clock time, seconds.
     pub seconds: f64,
     /// Per depth: what the tested cubes became (diagnostics).
     pub by_depth: [ExtentDepth; EXTENT_TRACE_DEPTHS],

@@ -4,6 +4,8 @@
 //!
 //! Extents are upper bounds, never estimates: a cube that cannot be analysed counts as unbounded (π).
 
+#![warn(missing_docs)]
+
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{proven_box, proven_polygon, CoupledScratch, COUPLED_BOX_GROWTH, REGION_BOX_GROWTH};
@@ -29,6 +31,7 @@ pub struct RegionSpec {
 /// A pose of exact cost ≤ L far from the reference pose.
 #[derive(Clone, Copy, Debug)]
 pub struct Witness {
+    /// Its rotation, cam2_from_cam1.
     pub r: M3,
     /// Unit centre of camera 2 (camera-1 frame).
     pub t: V3,
@@ -110,13 +113,18 @@ pub fn cube_translation(
 /// relative to (r_ref, t_ref), and the box corner farthest from t_ref in translation (where a witness is likeliest).
 #[derive(Clone, Copy, Debug)]
 pub struct CubeBounds {
+    /// Bound on the rotation angle (radians) from r_ref of any rotation of the cube.
     pub rotation: f64,
     /// The cube's own rotation radius (its rotation-distance bound): how much of `rotation` is resolution.
     pub radius: f64,
+    /// Bound on the baseline-direction angle from t_ref of the cube's poses (or excluded, or unbounded).
     pub translation: CubeTranslation,
+    /// The point of the translation bound farthest from t_ref (unit, camera-1 frame), when it is bounded.
     pub far_corner: Option<V3>,
 }
 
+/// The bounds of a cube (centre `c`, half-side `half`, radians) the cube test just kept, its system in `s`, relative
+/// to the pose (r_ref, t_ref).
 pub fn kept_cube_bounds(c: V3, half: f64, s: &Scratch, cs: &mut CoupledScratch, r_ref: &M3, t_ref: V3) -> CubeBounds {
     let (translation, far_corner) = kept_cube_translation(s, normalize(t_ref), cs);
     let radius = CubeRotationBound::new(c, half, true).rotation_distance_bound();

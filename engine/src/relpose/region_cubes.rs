@@ -2,6 +2,8 @@
 //! region stage: cubes settled inside both thresholds, the translation bounds live cubes inherit from their
 //! parents, the extents over settled and live cubes; and the constraint order for cubes far from the best pose.
 
+#![warn(missing_docs)]
+
 use crate::bnb::queue::CubeQueue;
 use crate::geometry::*;
 use crate::relpose::cube_test::Data;
@@ -16,10 +18,15 @@ pub const REGION_MAX_LIVE: usize = 60_000;
 /// A survivor of the region stage whose bounds are within both thresholds (its translation bound relative to
 /// `t_ref`, the best centre of its time).
 pub struct Settled {
+    /// The cube's centre (a rotation vector, radians).
     pub centre: V3,
+    /// Its depth in the queue.
     pub depth: usize,
+    /// Its half-side (radians).
     pub half: f64,
+    /// Its translation bound (radians) relative to `t_ref`.
     pub translation: f64,
+    /// The best centre (unit, camera-1 frame) its bound was measured from.
     pub t_ref: V3,
 }
 
