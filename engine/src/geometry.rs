@@ -1,8 +1,6 @@
 //! Small fixed-size vector and rotation helpers. Plain `[f64; 3]` arrays keep the per-cube hot path free of
 //! allocation and of generic-matrix overhead; nalgebra is used only where a real decomposition (SVD) is needed.
 
-#![warn(missing_docs)]
-
 /// A 3-vector (a point, a direction, an angle-axis rotation vector).
 pub type V3 = [f64; 3];
 /// A 3×3 matrix, row-major (`m[row][col]`); a rotation acts as `mat_vec(m, x)`.

@@ -18,6 +18,7 @@
 // Comparisons are written `!(x < y)` on purpose: a NaN makes them true, so a NaN keeps a cube alive and never
 // prunes (docs/method.md: an undecided numerical case keeps the cube).
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+#![warn(missing_docs)]
 // The maths indexes several arrays by one index (bearings, cuts, rows of a 3×3): ranges read as the formulas do.
 #![allow(clippy::needless_range_loop)]
 // Hot-path values (charts, lenses) are built once per cube on the stack; boxing the large variant would allocate

@@ -27,8 +27,6 @@
 //!
 //! Visibility: `pub` is what the Python binding uses (re-exported below); everything else is `pub(crate)`.
 
-#![warn(missing_docs)]
-
 pub mod cube_test;
 pub mod data;
 pub mod fixed_rotation;

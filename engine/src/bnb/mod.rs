@@ -2,8 +2,6 @@
 //! π-ball, split in eight), the rotation-distance bound of a cube, the time-boxed bounding pass that turns live
 //! cubes into a lower bound, and the status and statistics a search reports.
 
-#![warn(missing_docs)]
-
 pub mod bounding_pass;
 pub mod queue;
 pub mod rotation_bound;

@@ -2,8 +2,6 @@
 //! multipliers from our own revised simplex on the dual, and the Farkas check with rounding allowances that alone
 //! decides infeasibility.
 
-#![warn(missing_docs)]
-
 /// One row c·z ≥ β of the coupled LP, z = (x', y', s1, s2, s3) ∈ [−1, 1]⁵.
 #[derive(Clone, Copy, Debug)]
 pub struct Row {

@@ -2,8 +2,6 @@
 //! search of `relpose::staged` on the shared loop `bnb::search`, then the final bounds and the region moved to the
 //! final pose.
 
-#![warn(missing_docs)]
-
 use crate::bnb::search::{search, LoopOutcome, LoopSettings};
 use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;

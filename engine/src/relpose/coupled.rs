@@ -12,8 +12,6 @@
 //! (x, y, s) whose infeasibility — a Farkas certificate from our own dual simplex, checked here with rounding
 //! allowances — proves that no rotation of the cube reaches the level.
 
-#![warn(missing_docs)]
-
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::box_lp::{dual_simplex, dual_simplex_from, upper_bound_of, verify_box_lp, Row};

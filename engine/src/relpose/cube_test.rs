@@ -14,6 +14,7 @@ pub fn inflate(eps: f64) -> f64 {
     eps + 1e-12 + 1e-9 * eps
 }
 
+/// Which linear cuts stand for a correspondence's hull in the LP.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Cuts {
     /// The paper's two bitangent planes per correspondence (the "lune"); the pivot keeps its tips so that
@@ -23,8 +24,10 @@ pub enum Cuts {
     Hull,
 }
 
+/// How one cube test runs (every choice is sound; they trade pruning power for time).
 #[derive(Clone, Copy, Debug)]
 pub struct TestConfig {
+    /// The cuts of each correspondence's hull.
     pub cuts: Cuts,
     /// Rounds of lazy exact cuts after the LP finds a point (0 = none).
     pub lazy_rounds: u32,
@@ -56,32 +59,45 @@ pub struct TestConfig {
     pub resume: bool,
 }
 
+/// Which part of the test proved a cube empty.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PrunedBy {
+    /// The paper's strip test (Y_low > Y_high).
     Strip,
+    /// The zeroth-order LP of the relaxed hulls.
     Lp,
+    /// A round of lazy exact-hull cuts after the LP.
     Lazy,
     /// The coupled first-order test (`coupled.rs`), after the LP found the cube feasible.
     Coupled,
 }
 
+/// What one cube test decided.
 #[derive(Clone, Copy, Debug)]
 pub enum Outcome {
+    /// Proven: no rotation of the cube reaches the level with any epipole.
     Pruned {
+        /// The part of the test that proved it.
         by: PrunedBy,
+        /// The correspondence whose cut closed the system.
         killer: u32,
     },
     /// Feasible; `t` is the LP's epipole (unit); `verified` when t is inside every exact relaxed hull.
     Feasible {
+        /// The LP's epipole (unit, camera-1 frame).
         t: V3,
+        /// t lies inside every exact relaxed hull.
         verified: bool,
     },
 }
 
 /// Scratch memory reused across tests on one worker thread.
 pub struct Scratch {
+    /// The 2-variable LP of the last test (its cuts stay for the coupled test and the region's bounds).
     pub lp: Lp2,
+    /// The lenses of the last test, for its lazy rounds.
     pub lenses: LensList,
+    /// 1-D solves of the exact lens computations, summed (the work unit of the statistics).
     pub one_d_solves: u64,
     /// Correspondences examined by the last test (its cost driver).
     pub examined: u64,
@@ -132,6 +148,7 @@ impl Scratch {
             && a.max_constraints <= cfg.max_constraints
             && (r.lenses || cfg.lazy_rounds == 0)
     }
+    /// Empty scratch memory.
     pub fn new() -> Self {
         Scratch {
             lp: Lp2::new(),
@@ -153,6 +170,7 @@ pub struct LensList {
     len: usize,
 }
 impl LensList {
+    /// Forget every lens (the slots stay allocated).
     pub fn clear(&mut self) {
         self.len = 0;
     }
@@ -163,13 +181,16 @@ impl LensList {
         }
         &mut self.slots[self.len]
     }
+    /// Keep what was written into `next_slot`.
     pub fn commit(&mut self) {
         self.len += 1;
     }
+    /// Keep the lens `l` of correspondence `i`.
     pub fn push(&mut self, i: u32, l: Lens) {
         *self.next_slot() = (i, l);
         self.commit();
     }
+    /// The kept lenses, with their correspondences.
     pub fn iter(&self) -> std::slice::Iter<'_, (u32, Lens)> {
         self.slots[..self.len].iter()
     }
@@ -177,21 +198,29 @@ impl LensList {
 
 /// Correspondences as unit bearings: v (camera 1) and vp (camera 2).
 pub struct Data {
+    /// Bearings in camera 1 (unit).
     pub v: Vec<V3>,
+    /// The matching bearings in camera 2 (unit).
     pub vp: Vec<V3>,
 }
 
+/// The chart's frame (camera-1 frame, orthonormal): the epipole t ∝ n0 + x·f1 + y·f2.
 #[derive(Clone, Copy)]
 pub struct Frame {
+    /// The chart's origin direction (unit).
     pub n0: V3,
+    /// The chart's first axis (unit, ⟂ n0).
     pub f1: V3,
+    /// The chart's second axis (unit, ⟂ n0 and f1).
     pub f2: V3,
 }
 impl Frame {
+    /// The cut {t : n·t ≥ 0} on the chart: a half-plane in (x, y), from correspondence `src`, or never satisfied.
     #[inline(always)]
     pub fn half_plane(&self, n: V3, src: u32) -> Result<Option<HalfPlane>, NeverSatisfied> {
         HalfPlane::new([dot(n, self.f1), dot(n, self.f2)], dot(n, self.n0), src)
     }
+    /// The unit epipole of chart point p.
     #[inline(always)]
     pub fn lift(&self, p: [f64; 2]) -> V3 {
         normalize(axpy(p[1], self.f2, axpy(p[0], self.f1, self.n0)))
@@ -210,12 +239,16 @@ const TIGHTEN_FACTOR: f64 = 1.02;
 /// Per-cube data of the directional margin in the camera-1 frame: m(n) = σ‖K(n × ū)‖₁ + κ with K = J_l(r̄)ᵀR̄
 /// (since R̄n × v' = R̄(n × ū)), and a Lipschitz constant L of m: |m(n1) − m(n2)| ≤ L·|n1 − n2|.
 pub struct Directional {
+    /// K = J_l(r̄)ᵀR̄.
     pub k: M3,
+    /// The cube's first-order rotation radius σ (radians).
     pub sigma: f64,
+    /// The cube's second-order remainder κ (radians).
     pub kappa: f64,
     lipschitz: f64,
 }
 impl Directional {
+    /// The margin's data for the cube of bound `bd` around the rotation `rbar`.
     pub fn new(bd: &CubeRotationBound, rbar: &M3) -> Self {
         let k = mat_mul(&transpose(&bd.jl), rbar);
         // ‖Kx‖₁ ≤ (max column sum of |K|)·‖x‖₁ ≤ (max column sum)·√3·|x|, and |(n1 − n2) × ū| ≤ |n1 − n2|.
@@ -309,15 +342,21 @@ fn relaxed_lens_into(
 /// The normalisation chart of one test (docs/method.md §4): t = n0 + x·f1 + y·f2, from the pivot's lens, with
 /// the pivot's four cuts and their polygon.
 pub struct Chart {
+    /// The chart's frame.
     pub frame: Frame,
+    /// The pivot's position in the constraint order.
     pub pivot_pos: usize,
+    /// The pivot correspondence.
     pub pivot_idx: u32,
+    /// The pivot's relaxed lens.
     pub pivot_lens: Lens,
+    /// The pivot's four cuts on the chart.
     pub pivot_hs: [HalfPlane; 4],
     poly_buf: [[f64; 2]; 8],
     n_poly: usize,
 }
 impl Chart {
+    /// The polygon of the pivot's four cuts (chart coordinates).
     pub fn polygon(&self) -> &[[f64; 2]] {
         &self.poly_buf[..self.n_poly]
     }
@@ -333,11 +372,13 @@ impl Chart {
     }
 }
 
+/// What choosing the pivot gave.
 pub enum ChartResult {
     /// Nothing constrains t at this level: every epipole works.
     Free,
     /// A degenerate pivot: the test cannot decide (the cube is kept).
     Undecided(V3),
+    /// The chart of the test.
     Chart(Chart),
 }
 

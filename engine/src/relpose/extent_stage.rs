@@ -9,8 +9,6 @@
 //! are then within the tolerance), when achieved poses reach both caps (the region is at least that large), or at
 //! its budget (the proven bounds then count every cube still live).
 
-#![warn(missing_docs)]
-
 use crate::bnb::queue::CubeQueue;
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;

@@ -1,8 +1,6 @@
 //! Fixed-rotation problems: exact errors of a pose, and the smallest level a rotation reaches
 //! (bisection on the exact-witness LP test).
 
-#![warn(missing_docs)]
-
 use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
 use crate::relpose::cube_test::{test, Cuts, Data, Outcome, Scratch, TestConfig};

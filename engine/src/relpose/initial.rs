@@ -1,8 +1,6 @@
 //! Initial upper bound: candidate rotations (8-point on bearings, caller's estimates, identity), each scored by
 //! its fixed-rotation optimum, then a local L∞ pattern search on the rotation.
 
-#![warn(missing_docs)]
-
 use crate::bnb::{cmp_f64, max_error, nan_max};
 use crate::geometry::*;
 use crate::relpose::cube_test::{Data, Scratch};

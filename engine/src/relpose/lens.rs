@@ -8,8 +8,6 @@
 //! The two lens corners are the paper's bitangent planes; the two tips (the lens's ends on the great circle
 //! through v and w) are the cheirality cuts that remove the physically impossible parts of the paper's lune.
 
-#![warn(missing_docs)]
-
 use crate::geometry::*;
 use std::f64::consts::FRAC_PI_2;
 

@@ -7,8 +7,6 @@
 //! only when it is empty by more than `EMPTY_MARGIN` (relative); anything closer keeps the problem feasible
 //! (an undecided case never prunes).
 
-#![warn(missing_docs)]
-
 /// Relative margin by which a 1-D interval must be empty to be declared empty.
 pub const EMPTY_MARGIN: f64 = 1e-11;
 

@@ -4,8 +4,6 @@
 //!
 //! Extents are upper bounds, never estimates: a cube that cannot be analysed counts as unbounded (π).
 
-#![warn(missing_docs)]
-
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{proven_box, proven_polygon, CoupledScratch, COUPLED_BOX_GROWTH, REGION_BOX_GROWTH};

@@ -2,8 +2,6 @@
 //! region stage: cubes settled inside both thresholds, the translation bounds live cubes inherit from their
 //! parents, the extents over settled and live cubes; and the constraint order for cubes far from the best pose.
 
-#![warn(missing_docs)]
-
 use crate::bnb::queue::CubeQueue;
 use crate::geometry::*;
 use crate::relpose::cube_test::Data;

@@ -19,16 +19,21 @@ use crate::relpose::region::{Extents, Witness};
 /// Rounds of lazy exact-hull cuts for the cubes the LP and the coupled test both keep.
 pub(crate) const LAZY_ROUNDS: u32 = 4;
 
+/// The engine's options of one relative-pose search, in radians and seconds (what `RelativePoseSettings`, the
+/// settings as the user sees them, turns into; the benchmarks' ablation switches are here too).
 #[derive(Clone, Debug)]
 pub struct SearchOptions {
     /// Stop when UB − LB ≤ max(gap_abs, gap_rel·UB) (radians / fraction).
     pub gap_rel: f64,
+    /// The absolute gap (radians).
     pub gap_abs: f64,
+    /// Wall-clock limit of the whole certificate (seconds).
     pub time_limit_s: f64,
     /// Budget of cube tests in the search proper.
     pub max_cubes: u64,
     /// Above this many live cubes the search goes deepest-first.
     pub max_alive: usize,
+    /// Cubes per batch (a batch is tested at one level; results do not depend on it).
     pub batch_size: usize,
     /// Paper's algorithm: √3σ bound, first correspondence as pivot, natural order, lune cuts, no lazy cuts.
     pub paper: bool,
@@ -40,7 +45,9 @@ pub struct SearchOptions {
     pub seed: u64,
     /// Ablation switches of default mode (each measured in benchmarks/ablation.py); ignored in paper mode.
     pub point_dependent: bool,
+    /// The directional rotation margin on the bitangent cuts (docs/method.md §5.3).
     pub directional: bool,
+    /// The paper's strip test as an early exit.
     pub strip_test: bool,
     /// Correspondences used per cube (a prefix of the error-sorted order).
     pub max_constraints: usize,
@@ -57,6 +64,7 @@ pub struct SearchOptions {
     pub coupled_early: usize,
     /// Levels (radians) from which the raised coupled limit √(c·level) is capped at 0.05, and its cap below.
     pub coupled_raise_min_level: f64,
+    /// The cap (radians) of the raised coupled limit at levels from `coupled_raise_min_level`.
     pub coupled_half_cap: f64,
     /// Cubes the LP keeps get the coupled first-order test (docs/method.md §3.4) when their half-side is at most
     /// `coupled_max_half` (0 = never).
@@ -67,6 +75,7 @@ pub struct SearchOptions {
     /// of the first `prefix_coupled_n` correspondences of the order alone (docs/method.md §3.4, "The prefix's
     /// coupled test above the coupled depths"; 0 = off, the default).
     pub prefix_coupled_max_half: f64,
+    /// The prefix's length for that test.
     pub prefix_coupled_n: usize,
     /// τ (radians): decide first whether any pose fits every correspondence within τ; a search that prunes
     /// every cube at level τ ends with `Status::Inconsistent` (LB ≥ τ). None: no such decision.
@@ -77,6 +86,7 @@ pub struct SearchOptions {
     /// Region thresholds (radians): a pose of cost ≤ L farther than these from the returned pose is a witness
     /// of ambiguity; a region within both is pinned down.
     pub max_rotation_extent: f64,
+    /// The baseline-direction threshold (radians).
     pub max_translation_extent: f64,
     /// End with `Status::Ambiguous` as soon as a witness is found, the gap not closed (else optimise to the gap
     /// and end AMBIGUOUS with the closed gap).
@@ -104,6 +114,7 @@ pub struct SearchOptions {
     /// The extent stage's caps (radians): once a pose this far from the returned one is achieved in rotation
     /// (baseline direction), that extent is reported as "at least the cap" and refined no further.
     pub rotation_extent_cap: f64,
+    /// The baseline direction's cap (radians).
     pub translation_extent_cap: f64,
     /// The extent stage's own wall-clock budget (seconds), within what is left of `time_limit_s`.
     pub extent_time_limit_s: f64,
@@ -229,22 +240,27 @@ pub struct RegionResult {
     /// L (radians): every pose of L∞ error ≤ L has a rotation within `extents.rotation` of the returned pose's
     /// and a centre direction within `extents.translation` of its.
     pub level: f64,
+    /// The proven extents (radians) around the returned pose.
     pub extents: Extents,
     /// Both extents within their thresholds (decided by the search, before any gap closing).
     pub pinned: bool,
+    /// A pose of cost ≤ `level` beyond a threshold (the pair is then AMBIGUOUS), its cost exactly recomputed.
     pub witness: Option<Witness>,
     /// The extent stage's result at `level` around the returned pose (`SearchOptions::bound_extents`), when it ran;
     /// `extents` is then the smaller of its proven bounds and the search's.
     pub extent: Option<ExtentResult>,
 }
 
+/// What a relative-pose certification returns.
 #[derive(Clone, Debug)]
 pub struct SearchResult {
-    /// Camera-2 rotation R (v' ∝ R(X − t)) and unit centre t of the best pose found.
+    /// Camera-2 rotation R (v' ∝ R(X − t)) of the best pose found.
     pub r: M3,
+    /// The unit centre t of camera 2 (camera-1 frame) of the best pose found.
     pub t: V3,
     /// Bounds (of the cost of (r, t)), status, errors and work: as for the camera pose.
     pub summary: SearchSummary,
+    /// 1-D solves of the exact lens computations, summed (the work unit).
     pub one_d_solves: u64,
     /// The coupled first-order test's work and its rare fallbacks, summed over the search.
     pub coupled: CoupledCounters,
@@ -257,6 +273,7 @@ pub struct SearchResult {
     pub gap_reached: bool,
 }
 
+/// The cube-test configuration of the default options (or of the paper's algorithm).
 pub fn test_config(paper: bool) -> TestConfig {
     test_config_for(&SearchOptions {
         paper,
@@ -264,6 +281,7 @@ pub fn test_config(paper: bool) -> TestConfig {
     })
 }
 
+/// The cube-test configuration the search runs with under `opts`.
 pub fn test_config_for(opts: &SearchOptions) -> TestConfig {
     if opts.paper {
         TestConfig {

@@ -8,8 +8,6 @@
 //! Angles: radians where a name ends in `_rad`, degrees where it ends in `_deg`; times in seconds. Pixels never
 //! reach the engine: the caller that knows the focal length converts τ (`max_error_rad`) once.
 
-#![warn(missing_docs)]
-
 use crate::bnb::settings::{check, check_gaps_and_time};
 pub use crate::bnb::SettingsError;
 use crate::bnb::UNLIMITED;
