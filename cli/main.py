@@ -243,7 +243,8 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               show_default=True,
               help="The extent stage's cube budget per pair. Unlike the time budget it ends the stage at the same "
                    "point on every machine, so the extents are reproducible; where it ends the stage, the proven "
-                   "extents still hold, only looser (extents_complete 0).")
+                   "extents still hold, only looser (extents_complete 0). While an extent is not bounded yet (and "
+                   "not past its cap) the stage goes on, up to 4 times the budget.")
 @click.option("--decide-only", is_flag=True,
               help="The fast path: stop a pair at its first witness of ambiguity (AMBIGUOUS, its lower bound not "
                    "closed, often 0) and skip the extent stage (implies --no-extents). A verdict, not a certificate.")
