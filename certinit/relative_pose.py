@@ -266,8 +266,9 @@ def certify_relative_pose(
             rest of it);
         extent_max_cubes: the extent stage's cube budget (None: unlimited, within ``max_cubes``). It ends the stage
             at the same point on every machine, so the extents are reproducible where the time budget does not end
-            it first; where it ends the stage, the proven extents still hold, only looser.
-            where it ends the stage, the proven extents still hold, only looser (``extents_complete`` False).
+            it first; where it ends the stage, the proven extents still hold, only looser (``extents_complete``
+            False). While an extent is not bounded yet (and not past its cap), the stage goes on, up to 4 times the
+            budget.
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
         refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
