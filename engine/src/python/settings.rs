@@ -12,37 +12,28 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use std::convert::Infallible;
 
-impl<'py> FromPyObject<'py> for Mode {
-    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
-        Mode::from_name(&ob.extract::<String>()?).map_err(input_error)
-    }
+/// A setting that is one of a few names (`from_name` / `name`) crosses to and from Python as its name.
+macro_rules! by_name {
+    ($($t:ty),*) => {$(
+        impl<'py> FromPyObject<'py> for $t {
+            fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+                <$t>::from_name(&ob.extract::<String>()?).map_err(input_error)
+            }
+        }
+
+        impl<'py> IntoPyObject<'py> for $t {
+            type Target = PyString;
+            type Output = Bound<'py, PyString>;
+            type Error = Infallible;
+
+            fn into_pyobject(self, py: Python<'py>) -> Result<Self::Output, Self::Error> {
+                Ok(PyString::new(py, self.name()))
+            }
+        }
+    )*};
 }
 
-impl<'py> IntoPyObject<'py> for Mode {
-    type Target = PyString;
-    type Output = Bound<'py, PyString>;
-    type Error = Infallible;
-
-    fn into_pyobject(self, py: Python<'py>) -> Result<Self::Output, Self::Error> {
-        Ok(PyString::new(py, self.name()))
-    }
-}
-
-impl<'py> FromPyObject<'py> for BoundOrder {
-    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
-        BoundOrder::from_name(&ob.extract::<String>()?).map_err(input_error)
-    }
-}
-
-impl<'py> IntoPyObject<'py> for BoundOrder {
-    type Target = PyString;
-    type Output = Bound<'py, PyString>;
-    type Error = Infallible;
-
-    fn into_pyobject(self, py: Python<'py>) -> Result<Self::Output, Self::Error> {
-        Ok(PyString::new(py, self.name()))
-    }
-}
+by_name!(Mode, BoundOrder);
 
 /// A setting out of its range, as the `InputError` Python catches.
 pub(crate) fn input_error(e: SettingsError) -> PyErr {
