@@ -11,7 +11,8 @@ pub struct Row {
     pub beta: f64,
 }
 
-/// What the box LP decided.
+/// What the box LP decided (the tests' reading of a solve; the coupled test calls the parts itself).
+#[cfg(test)]
 #[derive(Debug, PartialEq, Eq)]
 pub enum LpAnswer {
     /// Infeasible, proven by a Farkas certificate our own check accepted.
@@ -24,6 +25,7 @@ pub enum LpAnswer {
 
 /// Feasibility of {c_j·z ≥ β_j, z ∈ [−1, 1]⁵}: multipliers from [`dual_simplex`], infeasibility only when
 /// [`verify_box_lp`] accepts them.
+#[cfg(test)]
 pub fn solve_box_lp(rows: &[Row]) -> LpAnswer {
     match dual_simplex(rows).lambdas {
         Some(l) if verify_box_lp(rows, &l) => LpAnswer::VerifiedInfeasible,

@@ -14,21 +14,24 @@
 //! - `initial`: the first upper bound. `region`, `region_cubes`, `region_stage`: the certified pose region (§8): its
 //!   bounds and witnesses, its cube bookkeeping, its stage of the search; `extent_stage`: the region's extents
 //!   bounded to a tolerance of the poses achieved in it (§8.6).
+//!
+//! Visibility: the modules the binding and the examples use are `pub`; the search's own machinery (`staged`,
+//! `staged_cube`, `region_stage`, `region_cubes`, `initial`, `box_lp`, `depth_usage`) is `pub(crate)`.
 
-pub mod box_lp;
+pub(crate) mod box_lp;
 pub mod certify;
 pub mod coupled;
 pub mod cube_test;
-pub mod depth_usage;
+pub(crate) mod depth_usage;
 pub mod extent_stage;
 pub mod fixed_rotation;
-pub mod initial;
+pub(crate) mod initial;
 pub mod lens;
 pub mod lp2d;
 pub mod region;
-pub mod region_cubes;
-pub mod region_stage;
+pub(crate) mod region_cubes;
+pub(crate) mod region_stage;
 pub mod search;
 pub mod settings;
-pub mod staged;
-pub mod staged_cube;
+pub(crate) mod staged;
+pub(crate) mod staged_cube;
