@@ -321,3 +321,30 @@ def test_cube_feasible_never_prunes_a_reachable_cube(kind):
             # R at a cube corner
             centre = r + half * rng.choice([-1.0, 1.0], size=3)
             assert core.cube_feasible(centre, half, eps, p.rays1, p.rays2, False)
+
+
+# ------------------------------------------------------------------------------------------ LB at a limit
+@pytest.mark.parametrize("kind", ["sideways", "forward", "planar", "general", "pure_rotation"])
+def test_lower_bound_at_a_cube_limit_holds_against_an_independently_scored_pose(kind):
+    """A search stopped by its cube budget leaves many live cubes; the bounding pass (docs/method.md §5 item 4:
+    ancestors of the live cubes tested first, two covers) must still give a true lower bound. The optimum is at most
+    the closed-form conic-dual cost of the pose a complete search returns (scored here, not by the engine), so every
+    stopped search's LB must stay below that. On the kinds whose searches are still running at 20 000 cubes
+    (general, pure rotation) the pass must also prove something (LB > 0) for some of them."""
+    import certinit
+
+    proven = 0
+    for seed in (0, 1, 2):
+        p = _problem(kind, 30, seed=seed)
+        full = certinit.certify_relative_pose(p.rays1, p.rays2, threads=2, bound_extents=False, time_limit_s=60.0)
+        R = np.asarray(full.rotation)
+        c = O.pose_to_rc(R, np.asarray(full.translation))[1]
+        optimum_at_most = O.cost_dual(R, O.unit(c), p.rays1, p.rays2)
+        for budget in (3_000, 12_000, 20_000):
+            stopped = certinit.certify_relative_pose(p.rays1, p.rays2, threads=2, bound_extents=False,
+                                                     time_limit_s=60.0, max_cubes=budget)
+            assert stopped.lower_bound_rad <= optimum_at_most * (1 + 1e-9), (seed, budget)
+            if stopped.status.name == "CUBE_LIMIT" and stopped.lower_bound_rad > 0:
+                proven += 1
+    if kind in ("general", "pure_rotation"):
+        assert proven > 0
