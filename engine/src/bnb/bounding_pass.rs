@@ -84,21 +84,29 @@ fn ancestor_tree(cubes: &[(V3, f64)], half0: f64) -> Tree<'_> {
         children: Vec::with_capacity(cubes.len()),
         roots: vec![],
     };
+    // A cube off the lattice (not a queue's) has no ancestor here: it is a root of its own, tested as itself.
+    let mut orphans: Vec<u32> = vec![];
     for d in (1..=deepest).rev() {
         let parent_half = half0 / (1u64 << (d - 1)) as f64;
         let child_half = parent_half / 2.0;
-        let mut keyed: Vec<([i64; 3], u32)> = std::mem::take(&mut by_depth[d])
-            .into_iter()
-            .map(|id| {
-                let c = tree.cube(id).0;
-                ([0, 1, 2].map(|a| lattice_index(c[a], child_half).div_euclid(2)), id)
-            })
-            .collect();
+        let parent_centre = |key: [i64; 3]| key.map(|i| -PI + (2 * i + 1) as f64 * parent_half);
+        let mut keyed: Vec<([i64; 3], u32)> = vec![];
+        for id in std::mem::take(&mut by_depth[d]) {
+            let (c, h) = tree.cube(id);
+            let key = [0, 1, 2].map(|a| lattice_index(c[a], child_half).div_euclid(2));
+            let p = parent_centre(key);
+            let inside = (0..3).all(|a| (c[a] - p[a]).abs() + h <= parent_half * (1.0 + 1e-9));
+            if inside && (h - child_half).abs() <= 1e-9 * child_half {
+                keyed.push((key, id));
+            } else {
+                orphans.push(id);
+            }
+        }
         keyed.sort_unstable();
         for group in keyed.chunk_by(|a, b| a.0 == b.0) {
             let key = group[0].0;
             tree.ancestors.push(Ancestor {
-                centre: key.map(|i| -PI + (2 * i + 1) as f64 * parent_half),
+                centre: parent_centre(key),
                 half: parent_half,
                 first: tree.children.len(),
                 count: group.len(),
@@ -108,6 +116,7 @@ fn ancestor_tree(cubes: &[(V3, f64)], half0: f64) -> Tree<'_> {
         }
     }
     tree.roots = std::mem::take(&mut by_depth[0]);
+    tree.roots.extend(orphans);
     tree
 }
 
@@ -317,6 +326,30 @@ mod tests {
         }
         assert!(reached.iter().all(|&r| r == 1));
         assert!(tree.roots.iter().all(|&r| (tree.cube(r).1 - half0).abs() < 1e-12));
+    }
+
+    /// A cube off the queue's lattice is covered by its own test, never by an ancestor that does not contain it.
+    #[test]
+    fn a_cube_off_the_lattice_is_its_own_root() {
+        let mut seed = 5u64;
+        let (mut cubes, half0) = live_cubes(2, 1.0, &mut seed);
+        let (c, h) = cubes[0];
+        cubes.push(([c[0] + 0.3 * h, c[1], c[2]], h));
+        let odd = cubes.len() - 1;
+        let tree = ancestor_tree(&cubes, half0);
+        assert!(tree.roots.contains(&(odd as u32)));
+        assert!(tree.ancestors.iter().all(|a| {
+            let ch = &tree.children[a.first..a.first + a.count];
+            !ch.contains(&(odd as u32))
+        }));
+        // The cubes that meet the odd one are low; the pass still finds their level.
+        let prunes = |c: V3, h: f64, level: f64| {
+            let (co, ho) = cubes[odd];
+            let meets = (0..3).all(|a| (c[a] - co[a]).abs() < h + ho - 1e-12);
+            level < if meets { 0.01 } else { 1.0 }
+        };
+        let lb = bounding_pass(&cubes, half0, 2.0, 60.0, prunes);
+        assert!((0.01 * (1.0 - 2e-3)..=0.01).contains(&lb), "{lb}");
     }
 
     /// No time: nothing is proven for the cubes, so nothing is claimed.
