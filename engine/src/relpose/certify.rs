@@ -67,6 +67,12 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
     } else {
         0.0
     };
+    // No limit (∞) keeps none: ∞ − ∞ would be NaN.
+    let extent_reserve = if extent_reserve.is_finite() {
+        extent_reserve
+    } else {
+        0.0
+    };
     let settings = LoopSettings {
         gap_rel: opts.gap_rel,
         gap_abs: opts.gap_abs,
@@ -164,6 +170,7 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
         let consistent = !above_max_error(ub, opts.consistency_level);
         if opts.bound_extents && !opts.paper && consistent && out.status != crate::bnb::Status::NumericalError {
             let mut third = staged(data, opts, start, configs, ordering, (best_r, best_t, ub), scratch);
+            let cubes_left = opts.max_cubes.saturating_sub(out.cubes_tested);
             let eo = ExtentOptions {
                 level: reg.level,
                 rotation_cap: opts.rotation_extent_cap,
@@ -171,14 +178,8 @@ pub fn certify(data: &Data, initial: &[M3], opts: &SearchOptions) -> SearchResul
                 time_limit_s: (opts.time_limit_s - start.elapsed().as_secs_f64())
                     .min(opts.extent_time_limit_s)
                     .max(0.0),
-                max_cubes: opts
-                    .max_cubes
-                    .saturating_sub(out.cubes_tested)
-                    .min(opts.extent_max_cubes),
-                max_cubes_unbounded: opts
-                    .max_cubes
-                    .saturating_sub(out.cubes_tested)
-                    .min(opts.extent_max_cubes.saturating_mul(UNBOUNDED_BUDGET_FACTOR)),
+                max_cubes: cubes_left.min(opts.extent_max_cubes),
+                max_cubes_unbounded: cubes_left.min(opts.extent_max_cubes.saturating_mul(UNBOUNDED_BUDGET_FACTOR)),
             };
             // The frontier's cubes hold every pose of cost ≤ its region's level, which is ≥ this level (the first
             // region's level is k × an earlier, larger UB; a second region's, k × the final UB).

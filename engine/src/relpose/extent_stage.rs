@@ -236,8 +236,8 @@ fn farthest_along_arc(
 }
 
 /// How far the proven bounds reach: the retired cubes' bounds, and every cube of `live` (untested, or below the
-/// resolution limit) with its rotation geometry and the translation bound inherited from the
-/// cube it was split from (π for a start cube, which has none).
+/// resolution limit) with its rotation geometry and the translation bound inherited from the cube it was split from
+/// (π for a start cube, which has none).
 fn live_bound(
     live: &[(V3, f64)],
     half0: f64,
