@@ -254,6 +254,9 @@ def test_global_mapping_on_colmap_poses_is_not_called_certified(real, tmp_path):
     summary said "43 certified ... (certified init)")."""
     db = copy_db(real / "kermit" / "database.db", tmp_path / "database.db")
     (tmp_path / "images").mkdir()
+    # Certified first at the tests' extent budget (reconstruct certifies only the pairs without a certificate, at
+    # the default 50 000 cubes, which take a minute here); the statuses do not depend on it.
+    assert cli("certify", db, "--extent-max-cubes", "5000", "-q").returncode == 0
     r = cli("reconstruct", db, tmp_path / "images", tmp_path / "out", "--mapper", "global")
     assert r.returncode == 0, r.stderr
     assert "global mapping (COLMAP's own two-view geometries: certinit certified none of them)" in r.stdout

@@ -116,7 +116,10 @@ def test_refined_pose_is_more_accurate_than_the_linf_pose_and_not_worse_than_col
     rows = []
     for seed in range(40):
         p = perspective_pair(60, fov_deg=60, focal_px=800, noise_px=1.0, seed=seed)
-        c = certinit.certify_relative_pose(p.rays1, p.rays2, max_error_rad=4 / 800, time_limit_s=30)
+        # The extent stage at the tests' 5000 cubes: the refinement's subject is the pose, and its region
+        # constraint holds at any budget (the refined poses are the same as at the default 50 000 here).
+        c = certinit.certify_relative_pose(p.rays1, p.rays2, max_error_rad=4 / 800, time_limit_s=30,
+                                           extent_max_cubes=5000)
         assert c.refined is not None
         ro = pycolmap.RANSACOptions()
         ro.max_error = 4 / 800
@@ -163,6 +166,7 @@ def test_fountain_database_is_not_worse_after_certify(fountain, tmp_path):
     """On the shared fountain project (ground truth): over the pairs the write policy passed, the rows after
     certify are at most COLMAP's own median rotation and baseline-direction errors, and none is worse than the row
     it replaced by more than max(0.1°, 50 %)."""
+    from certinit.runner.pair import CertifySettings
     from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
@@ -172,7 +176,9 @@ def test_fountain_database_is_not_worse_after_certify(fountain, tmp_path):
         R, t = np.asarray(q["R_cam1_from_cam0"]), np.asarray(q["t_cam1_from_cam0"])
         G[(q["image0"], q["image1"])] = (R, t)
     before = _stored(db)
-    certify_project(str(db), workers=2, log_every_s=math.inf)
+    # The tests' extent budget (5000 cubes, colmap_helpers.FAST): the default's 50 000 take minutes here, and the
+    # subject is the written rows, which the policy decides from the region stage's pinned regions.
+    certify_project(str(db), settings=CertifySettings(extent_max_cubes=5000), workers=2, log_every_s=math.inf)
     after = _stored(db)
     errs = []
     for pid, c in _certs(db).items():
@@ -214,6 +220,7 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
     the refined pose written; one whose stored pose is already the refined pose keeps its row byte for byte,
     recorded as certified ("colmap")."""
     from certinit.colmap.reader import pair_id_from_image_ids
+    from certinit.runner.pair import CertifySettings
     from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)

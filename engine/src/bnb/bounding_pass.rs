@@ -14,6 +14,7 @@
 //! n + 10·log n tests at worst (plus the ancestors, a fraction of n), instead of the 10·n of bisecting one common
 //! level over every cube.
 
+use crate::bnb::queue::lattice_index;
 use crate::geometry::V3;
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -58,11 +59,6 @@ impl Tree<'_> {
             }
         }
     }
-}
-
-/// The lattice index of a cube centre along one axis at half-side h: centre = −π + (2i + 1)h.
-fn lattice_index(x: f64, half: f64) -> i64 {
-    (((x + PI) / half - 1.0) / 2.0).round() as i64
 }
 
 /// The ancestor tree of `cubes` (centre, half-side, each on the queue's lattice of depth-0 half-side `half0`), up to

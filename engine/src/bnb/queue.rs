@@ -39,6 +39,23 @@ pub struct Batch {
     pub cubes: Vec<V3>,
 }
 
+/// The lattice index of a cube centre along one axis at half-side h: centre = −π + (2i + 1)h (the queue's cubes).
+pub fn lattice_index(x: f64, half: f64) -> i64 {
+    (((x + PI) / half - 1.0) / 2.0).round() as i64
+}
+
+/// The key of the cube at half-side `2 · half` on the queue's lattice that holds the cube (`c`, `half`), when it
+/// lies inside it (None for a cube off the lattice).
+pub fn parent_key(c: V3, half: f64) -> Option<[i64; 3]> {
+    let parent_half = 2.0 * half;
+    let key = [0, 1, 2].map(|a| lattice_index(c[a], half).div_euclid(2));
+    let inside = (0..3).all(|a| {
+        let p = -PI + (2 * key[a] + 1) as f64 * parent_half;
+        (c[a] - p).abs() + half <= parent_half * (1.0 + 1e-9)
+    });
+    inside.then_some(key)
+}
+
 impl CubeQueue {
     /// `divisions`³ cubes over [−π, π]³, those meeting the π-ball. Cubes whose children would be smaller than
     /// `min_half_side` are set aside as unresolved instead of being split.
@@ -207,4 +224,39 @@ pub fn phase_mut(phases: &mut Vec<PhaseStats>, depth: usize, half0: f64) -> &mut
         });
     }
     &mut phases[depth]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every child the queue makes has its parent's lattice key, at every depth (the extent stage's live cubes find
+    /// the cube they were split from by it); a cube not inside one parent cell has none.
+    #[test]
+    fn children_find_their_parent_by_its_lattice_key() {
+        let mut q = CubeQueue::new(4, 1e-9);
+        let mut parents: Vec<V3> = q.levels[0].iter().copied().step_by(7).collect();
+        for depth in 0..6 {
+            let half = q.half(depth);
+            q.levels.truncate(depth + 1);
+            q.subdivide(depth, &parents);
+            let children = q.levels[depth + 1].clone();
+            assert!(!children.is_empty());
+            for c in &children {
+                let key = parent_key(*c, half / 2.0).expect("on the lattice");
+                let owner = parents
+                    .iter()
+                    .filter(|p| (0..3).all(|a| (c[a] - p[a]).abs() < half))
+                    .collect::<Vec<_>>();
+                assert_eq!(owner.len(), 1);
+                assert_eq!(key, owner[0].map(|x| lattice_index(x, half)));
+            }
+            parents = children.into_iter().step_by(5).collect();
+        }
+        // A cube across two parent cells (centre on a cell wall) has no parent; one inside a cell has that cell.
+        let h = q.half(3);
+        let on_lattice = -PI + 5.0 * h;
+        assert!(parent_key([-PI + 4.0 * h, on_lattice, on_lattice], h).is_none());
+        assert_eq!(parent_key([-PI + 2.5 * h, on_lattice, on_lattice], h), Some([0, 1, 1]));
+    }
 }

@@ -9,17 +9,19 @@
 //! are then within the tolerance), when achieved poses reach both caps (the region is at least that large), or at
 //! its budget (the proven bounds then count every cube still live).
 
-use crate::bnb::queue::CubeQueue;
+use crate::bnb::queue::{lattice_index, parent_key, CubeQueue};
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::bnb::search::CubeProblem;
 use crate::geometry::*;
 use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch};
-use crate::relpose::fixed_rotation::{exact_cost, exact_cost_within, fixed_rotation_optimum_active};
+use crate::relpose::fixed_rotation::{exact_cost, exact_cost_within, reaching_epipole};
 use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness};
 use crate::relpose::region_cubes::{translation_bound, violated_first};
 use crate::relpose::search::Stage;
 use crate::relpose::staged::{StagedSearch, WorkerScratch};
+use crate::relpose::staged_cube::retest_violated_first;
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::time::Instant;
 
@@ -77,6 +79,8 @@ pub struct ExtentDepth {
     pub pruned_coupled: u64,
     /// Pruned by a violated-first retest of the translation tightening.
     pub pruned_tighten: u64,
+    /// Pruned by the retest of a cube past the rotation tolerance, every correspondence checked.
+    pub pruned_retest: u64,
     /// Kept cubes retired (both bounds within the tolerance).
     pub retired: u64,
     /// Kept cubes split (a bound past the tolerance).
@@ -87,6 +91,10 @@ pub struct ExtentDepth {
     pub split_translation: u64,
     /// Of the split cubes, those whose two bounds were past the tolerance.
     pub split_both: u64,
+    /// Wall-clock seconds of the depth's batches (tests, tightening and probes).
+    pub seconds: f64,
+    /// Of those, the seconds spent probing for achieved poses.
+    pub probe_seconds: f64,
 }
 
 /// What the extent stage proved and achieved, around the reference pose (the certificate's final pose).
@@ -125,6 +133,8 @@ enum Fate {
     Zeroth,
     Coupled,
     Tighten,
+    /// Pruned by the retest with every correspondence checked (a cube past the rotation tolerance).
+    Retest,
     Kept,
     /// Not tested: the stage's clock ended during the batch (the cube stays live).
     Untested,
@@ -187,7 +197,8 @@ fn rescored(data: &crate::relpose::cube_test::Data, r: &M3, t: V3) -> Witness {
     }
 }
 
-/// The pose (r, its exact fixed-rotation optimum's centre) when its exactly recomputed cost is ≤ `level`.
+/// The pose (r, an epipole with which r reaches `level`) when its exactly recomputed cost is ≤ `level` (one LP test per
+/// active-set round: the stage asks this of hundreds of rotations a batch, and any epipole of the region will do).
 fn reaching_pose(
     data: &crate::relpose::cube_test::Data,
     r: &M3,
@@ -195,8 +206,8 @@ fn reaching_pose(
     order: &[u32],
     s: &mut Scratch,
 ) -> Option<Witness> {
-    let opt = fixed_rotation_optimum_active(data, r, Some(level * (1.0 + 1e-6)), 1e-6, order, s)?;
-    let w = rescored(data, r, opt.t);
+    let t = reaching_epipole(data, r, level, order, s)?;
+    let w = rescored(data, r, t);
     (w.cost <= level).then_some(w)
 }
 
@@ -235,14 +246,17 @@ fn farthest_along_arc(
     (lo > 0.0).then(|| rescored(data, r, at(lo)))
 }
 
+/// The translation bounds of the cubes split so far, by depth and lattice key: a live cube inherits its own parent's.
+type SplitBounds = HashMap<(usize, [i64; 3]), f64>;
+
 /// How far the proven bounds reach: the retired cubes' bounds, and every cube of `live` (untested, or below the
-/// resolution limit) with its rotation geometry and the translation bound inherited from the cube it was split from
-/// (π for a start cube, which has none).
+/// resolution limit) with its rotation geometry and the translation bound of the cube it was split from (`split`;
+/// else the largest of its depth's, `inherited`; π for a start cube, which has none).
 fn live_bound(
     live: &[(V3, f64)],
     half0: f64,
     retired: Extents,
-    inherited: &[Option<f64>],
+    (split, inherited): (&SplitBounds, &[Option<f64>]),
     start_depths: &[bool],
     r_ref: &M3,
 ) -> Extents {
@@ -251,9 +265,17 @@ fn live_bound(
     }
     let translation = live
         .iter()
-        .map(|&(_, h)| {
+        .map(|&(c, h)| {
             let d = depth_of(half0, h);
-            if d == 0 || start_depths.get(d).copied().unwrap_or(false) {
+            if d == 0 {
+                return PI;
+            }
+            // A cube inside a split cube's lattice cell is one of its children (the start cubes are disjoint, and
+            // a split cube is a start cube or lies in one).
+            if let Some(b) = parent_key(c, h).and_then(|k| split.get(&(d - 1, k))) {
+                return *b;
+            }
+            if start_depths.get(d).copied().unwrap_or(false) {
                 return PI;
             }
             inherited.get(d - 1).copied().flatten().unwrap_or(PI)
@@ -312,6 +334,7 @@ impl StagedSearch<'_> {
         // Per depth d: the largest translation bound of a cube split at d (π when one was unbounded); every live
         // cube at depth d + 1 lies in a cube split at d, so it inherits that bound (the start cubes: none, π).
         let mut inherited: Vec<Option<f64>> = vec![];
+        let mut split_bounds: SplitBounds = HashMap::new();
         // Depths that held start cubes: a live cube there may be one of them, with no bound to inherit.
         let start_depths: Vec<bool> = {
             let mut v = vec![];
@@ -339,7 +362,14 @@ impl StagedSearch<'_> {
                 && (tested >= eo.max_cubes_unbounded || {
                     let mut live = queue.live_cubes();
                     live.extend(batch.cubes.iter().map(|&c| (c, batch.half)));
-                    let p = live_bound(&live, queue.half0, retired, &inherited, &start_depths, &r_ref);
+                    let p = live_bound(
+                        &live,
+                        queue.half0,
+                        retired,
+                        (&split_bounds, &inherited),
+                        &start_depths,
+                        &r_ref,
+                    );
                     (capped.0 || p.rotation < BOUNDED_BELOW) && (capped.1 || p.translation < BOUNDED_BELOW)
                 });
             if t0.elapsed().as_secs_f64() >= eo.time_limit_s || out_of_cubes {
@@ -348,6 +378,7 @@ impl StagedSearch<'_> {
                 break;
             }
             let (depth, half) = (batch.depth, batch.half);
+            let batch_start = Instant::now();
             self.begin_batch(level, depth, half);
             // The coupled test at coarser depths than the search's: at L it prunes most of what the LP keeps there,
             // and a kept cube costs far more here (efficiency only).
@@ -359,6 +390,8 @@ impl StagedSearch<'_> {
             // more than needed).
             let tol_t_before = tolerated(ach.translation, TRANSLATION_ABS_TOL);
             let t_capped = ach.translation >= eo.translation_cap;
+            let tol_r_before = tolerated(ach.rotation, ROTATION_ABS_TOL);
+            let r_capped = ach.rotation >= eo.rotation_cap;
             let coupled_on = half <= self.batch.coupled_half;
             let results: Vec<(Option<KeptCube>, Option<Witness>, Fate)> = batch
                 .cubes
@@ -387,8 +420,26 @@ impl StagedSearch<'_> {
                             translation: CubeTranslation::Unbounded,
                             far_corner: None,
                         });
+                        // A cube past the rotation tolerance is split whatever its translation bound: pruning it
+                        // is what counts. The search's retest checks an even spread of 256 correspondences, which
+                        // at large N need not hold the ones that bound a far rotation (fountain pairs of N ≈ 2000:
+                        // cubes of centre cost 1.3 L kept down to half-sides of 3e-6); this one checks every one.
+                        let rotation_far = !r_capped && b.rotation > tol_r_before;
+                        if rotation_far && this.n > this.batch.retest_checked {
+                            if let Outcome::Feasible { t, .. } = o {
+                                let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
+                                let rbar = rotation_from_rotvec(c);
+                                let all = usize::MAX;
+                                let cfg = &this.cfg_lazy;
+                                if retest_violated_first(data, &rbar, &bound, level, t, &order, all, cfg, &mut ws.s)
+                                    .is_some()
+                                {
+                                    return (None, None, Fate::Retest);
+                                }
+                            }
+                        }
                         let mut found = None;
-                        if !t_capped && translation_bound(b.translation) > tol_t_before {
+                        if !t_capped && !rotation_far && translation_bound(b.translation) > tol_t_before {
                             match this.tighten_translation(c, half, level, t_ref, tol_t_before, &mut b, ws, &order) {
                                 Tightened::Pruned => return (None, None, Fate::Tighten),
                                 Tightened::Kept(w) => found = w,
@@ -420,6 +471,7 @@ impl StagedSearch<'_> {
                     Fate::Zeroth => rec.pruned_zeroth += 1,
                     Fate::Coupled => rec.pruned_coupled += 1,
                     Fate::Tighten => rec.pruned_tighten += 1,
+                    Fate::Retest => rec.pruned_retest += 1,
                     Fate::Kept | Fate::Untested => {}
                 }
                 kept.extend(k);
@@ -427,7 +479,9 @@ impl StagedSearch<'_> {
                     ach.offer(w);
                 }
             }
+            let probe_start = Instant::now();
             self.probe_achieved(&kept, &order, &mut ach, eo, capped);
+            by_depth[depth.min(EXTENT_TRACE_DEPTHS - 1)].probe_seconds += probe_start.elapsed().as_secs_f64();
             let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
             let (tol_r, tol_t) = (
                 tolerated(ach.rotation, ROTATION_ABS_TOL),
@@ -456,14 +510,23 @@ impl StagedSearch<'_> {
                         inherited.resize(depth + 1, None);
                     }
                     inherited[depth] = Some(inherited[depth].map_or(tb, |a: f64| a.max(tb)));
+                    split_bounds.insert((depth, c.map(|x| lattice_index(x, half))), tb);
                 }
             }
             queue.subdivide(depth, &split);
+            by_depth[depth.min(EXTENT_TRACE_DEPTHS - 1)].seconds += batch_start.elapsed().as_secs_f64();
         }
         // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and the
         // translation bound inherited from the cube it was split from.
         let live = queue.live_cubes();
-        let proven = live_bound(&live, queue.half0, retired, &inherited, &start_depths, &r_ref);
+        let proven = live_bound(
+            &live,
+            queue.half0,
+            retired,
+            (&split_bounds, &inherited),
+            &start_depths,
+            &r_ref,
+        );
         let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
         ExtentResult {
             proven: Extents {
@@ -559,7 +622,13 @@ impl StagedSearch<'_> {
             })
             .collect();
         excess.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let picks: Vec<usize> = excess.iter().take(PROBES_PER_BATCH).map(|&(_, k)| k).collect();
+        // A small batch gets fewer probes: at deep depths they took most of the stage's time, for achieved poses
+        // that the next batches find as well.
+        let (n_probes, n_rays) = (
+            PROBES_PER_BATCH.min(8.max(kept.len() / 4)),
+            RAYS_PER_BATCH.min(4.max(kept.len() / 16)),
+        );
+        let picks: Vec<usize> = excess.iter().take(n_probes).map(|&(_, k)| k).collect();
         let found: Vec<Vec<Witness>> = picks
             .par_iter()
             .map_init(Scratch::new, |s, &k| {
@@ -598,7 +667,7 @@ impl StagedSearch<'_> {
             .map(|(k, (_, b, _))| (b.rotation, k))
             .collect();
         far.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let rays: Vec<usize> = far.iter().take(RAYS_PER_BATCH).map(|&(_, k)| k).collect();
+        let rays: Vec<usize> = far.iter().take(n_rays).map(|&(_, k)| k).collect();
         let pushed: Vec<Option<Witness>> = rays
             .par_iter()
             .map_init(Scratch::new, |s, &k| {

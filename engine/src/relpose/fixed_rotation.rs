@@ -176,6 +176,50 @@ pub fn subset(data: &Data, idx: &[usize]) -> Data {
     }
 }
 
+/// An epipole with which rotation `r` reaches `level` (exact cost ≤ `level`, recomputed on every correspondence), if
+/// the LP test finds one at a level just below (1 − 1e-4): one feasibility test per round on an active set (every
+/// correspondence up to 96, else the first 64 of `hint`, then the ones its epipole violates) instead of the
+/// optimum's bisection (~20 tests a round). None proves nothing (the rotation may reach the level within 1e-4 of it,
+/// or need more rounds): for heuristics that look for poses of the region, never for bounds.
+pub fn reaching_epipole(data: &Data, r: &M3, level: f64, hint: &[u32], scratch: &mut Scratch) -> Option<V3> {
+    let n = data.v.len();
+    let target = level * (1.0 - 1e-4);
+    let mut in_set = vec![n <= 96; n];
+    let mut active: Vec<usize> = if n <= 96 { (0..n).collect() } else { vec![] };
+    for &i in hint.iter().take(if n <= 96 { 0 } else { 64 }) {
+        if !in_set[i as usize] {
+            in_set[i as usize] = true;
+            active.push(i as usize);
+        }
+    }
+    for _ in 0..12 {
+        let sub = subset(data, &active);
+        let order: Vec<u32> = (0..active.len() as u32).collect();
+        let Outcome::Feasible { t, .. } = test(&sub, r, None, target, &order, &WITNESS_CFG_FAST, scratch) else {
+            return None;
+        };
+        let t = normalize(t);
+        let errs: Vec<f64> = (0..n)
+            .map(|i| exact_error(data.v[i], mat_t_vec(r, data.vp[i]), t))
+            .collect();
+        // A NaN error counts as above the level, as in the maximum.
+        let mut viol: Vec<usize> = (0..n).filter(|&i| !(errs[i] <= level)).collect();
+        if viol.is_empty() {
+            return Some(t);
+        }
+        viol.retain(|&i| !in_set[i]);
+        if viol.is_empty() {
+            return None;
+        }
+        viol.sort_by(|&a, &b| cmp_f64(errs[b], errs[a]));
+        for &i in viol.iter().take(32) {
+            in_set[i] = true;
+            active.push(i);
+        }
+    }
+    None
+}
+
 /// The same problem as [`fixed_rotation_optimum`] solved on an active set: the L∞ optimum depends on few
 /// correspondences, so the bisection runs on the hardest ones (starting with the first 64 of `hint`) and the
 /// witness is checked with exact errors on all of them; violators join the set. `lo` stays a valid lower
