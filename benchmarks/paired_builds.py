@@ -6,8 +6,11 @@ folder holding a `certinit/` package with its `_core` (e.g. a `git worktree` of 
 `cargo build --release --features python` and its `lib_core.so` copied to `certinit/_core.abi3.so`).
 
 Sets:
-  real  every pair of the three shared real projects (../shared/data) with at least 15 correspondences, certified
-        with the CLI's settings (`certinit certify`: τ = 4 px, region, stop when ambiguous; 60 s);
+  real  every pair of the three shared real projects (../shared/data; with `--fountain` the ground-truth fountain
+        too) with at least 15 correspondences, certified with the CLI's settings (`certinit certify`: τ = 4 px, to
+        the gap, the extent stage with its 50 000 cubes; 60 s). `--extent-time-limit S` replaces the stage's 10 s
+        clock (a loaded machine meets the clock before the cube budget, and then the two builds' extents differ by
+        the load);
   hard  benchmarks/hard_geometry.py's families at N = 15, 50, 200, seeds 0 and 1, forced 1 % gap, region off, 10 s;
   table benchmarks/relpose.py's problems (its full table), default mode, 1 % gap, 30 s, each run three times (the
         smallest CPU kept: most take well under a second).
@@ -15,6 +18,9 @@ Sets:
 CPU is summed over the cases, each case's smallest of the rounds (a slow spell of the machine then spoils one case
 of a round, not the round's sum). The builds run in turn: running both at once, one core each, made two copies of
 one build differ by 12 % (the two cores are not alike).
+
+Extents: every real case records its proven and achieved extents and whether its extent stage completed; the
+summary counts the completed stages and gives the median proven / achieved extents of each build.
 
 Bounds: every case records its upper and lower bound; the summary counts the cases where the two builds' intervals
 [LB, UB] do not overlap (both are proven bounds of the same optimum, so they must; the real set's INCONSISTENT pairs
@@ -37,8 +43,11 @@ Usage:  python benchmarks/paired_builds.py --base DIR [--new DIR] [--set real|ha
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -54,7 +63,9 @@ def _real_cases(work: str):
     from certinit.colmap.reader import BearingCache, pair_correspondences, read_project
     from certinit.runner.pair import pair_focal_px
 
-    for name in ("kermit", "bundler_et", "sacre_coeur"):
+    names = [n for n in ("kermit", "bundler_et", "sacre_coeur", "strecha_fountain_p11")
+             if os.path.exists(os.path.join(work, n, "database.db"))]
+    for name in names:
         p = read_project(os.path.join(work, name, "database.db"))
         cache = BearingCache(p)
         for pid in sorted(p.geometries):
@@ -85,6 +96,8 @@ def _cases(args):
         from certinit.runner.pair import CertifySettings, certify_correspondences
 
         settings = CertifySettings(time_limit_s=60.0)
+        if args.extent_time_limit is not None:
+            settings = dataclasses.replace(settings, extent_time_limit_s=args.extent_time_limit)
         for key, pc, f in _real_cases(args.work):
             def run(pc=pc, f=f):
                 t0 = time.process_time()
@@ -124,13 +137,35 @@ def _cases(args):
                     yield f"{fam}/{n}/{seed}", run
 
 
+#: The certificate's extent fields a real case records (None where the stage did not run).
+EXTENT_KEYS = ("rotation_extent_deg", "rotation_extent_achieved_deg", "translation_extent_deg",
+               "translation_extent_achieved_deg", "extents_complete")
+
+
+def _finite(x):
+    """JSON-safe: NaN (no extent stage) as None."""
+    return None if isinstance(x, float) and math.isnan(x) else x
+
+
+def _extent_summary(recs: list) -> str:
+    """'complete/with a stage, median rotation proven/achieved, baseline proven/achieved' of one build's cases."""
+    staged = [r for r in recs if r.get("rotation_extent_achieved_deg") is not None]
+    if not staged:
+        return "-"
+    med = {k: statistics.median(r[k] for r in staged) for k in EXTENT_KEYS[:4]}
+    done = sum(bool(r["extents_complete"]) for r in staged)
+    return (f"{done}/{len(staged)} {med['rotation_extent_deg']:.2f}/{med['rotation_extent_achieved_deg']:.2f} "
+            f"{med['translation_extent_deg']:.2f}/{med['translation_extent_achieved_deg']:.2f}")
+
+
 def _worker(args) -> None:
     """Certify every case of the set with the build on sys.path; one JSON line per case (with --interleave, per
     case, round and side: the sides' switches take turns case by case)."""
 
     def record(case: str, cpu: float, c, **extra) -> str:
+        ext = {k: _finite(getattr(c, k, None)) for k in EXTENT_KEYS}
         return json.dumps({"case": case, "cpu": cpu, "cubes": c.stats.cubes_tested, "status": c.status.name,
-                           "ub": c.upper_bound_rad, "lb": c.lower_bound_rad, **extra})
+                           "ub": c.upper_bound_rad, "lb": c.lower_bound_rad, **ext, **extra})
 
     if args.interleave:
         sides = [json.loads(a) if a else None for a in json.loads(args.interleave)]
@@ -155,6 +190,8 @@ def _run(build: str, args, work: str, ablation: Optional[str] = None, interleave
     cmd = [sys.executable, __file__, "--worker", "--set", args.set, "--work", work]
     if args.only:
         cmd += ["--only", args.only]
+    if args.extent_time_limit is not None:
+        cmd += ["--extent-time-limit", str(args.extent_time_limit)]
     if ablation:
         cmd += ["--ablation", ablation]
     if interleave:
@@ -182,6 +219,9 @@ def main() -> None:
     ap.add_argument("--set", choices=("real", "hard", "table"), default="real")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", help="hard set: families whose name contains this")
+    ap.add_argument("--fountain", action="store_true", help="real set: the ground-truth fountain project too")
+    ap.add_argument("--extent-time-limit", type=float, default=None,
+                    help="real set: the extent stage's clock (s) instead of the default 10 s")
     ap.add_argument("--json", help="write every round's per-case records (cpu, cubes, status) to this file")
     ap.add_argument("--base-ablation", help="JSON object of _ablation switches for the base side")
     ap.add_argument("--new-ablation", help="JSON object of _ablation switches for the new side")
@@ -202,6 +242,8 @@ def main() -> None:
     work = tempfile.mkdtemp(prefix="certinit-paired-")
     if args.set == "real":
         subprocess.run(["tar", "xJf", str(SHARED / "data" / "real-projects.tar.xz"), "-C", work], check=True)
+        if args.fountain:
+            subprocess.run(["tar", "xJf", str(SHARED / "data" / "gt-projects.tar.xz"), "-C", work], check=True)
     runs: dict = {"base": [], "new": []}
     if args.interleave:
         both = json.dumps([args.base_ablation, args.new_ablation])
@@ -232,6 +274,12 @@ def main() -> None:
         changed += [f"{c}: bounds apart" for c in cs if _apart(runs["base"][0][c], runs["new"][0][c])]
         print(f"{g:<{w}}{len(cs):>6}{cubes[0]:>12}{cubes[1]:>12}{cubes[1] / max(cubes[0], 1):>7.3f}"
               f"{cpu[0]:>12.2f}{cpu[1]:>11.2f}{cpu[1] / max(cpu[0], 1e-9):>7.3f}  {'; '.join(changed) or '-'}")
+    if args.set == "real":
+        print(f"\n{'group':<{w}}  extent stages complete/run, median rotation proven/achieved, baseline "
+              "proven/achieved (deg), first round: base | new")
+        for g, cs in list(groups.items()) + [("all", cases)]:
+            print(f"{g:<{w}}  {_extent_summary([runs['base'][0][c] for c in cs])} | "
+                  f"{_extent_summary([runs['new'][0][c] for c in cs])}")
     print("\nCPU: per case the smallest of the rounds, summed (one thread); cubes from the first round.")
 
 

@@ -98,14 +98,13 @@ fn main() {
         ext.translation_achieved.to_degrees()
     );
     println!(
-        "{:>10} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}",
+        "{:>10} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}",
         "half",
         "tested",
         "coupled?",
         "pr.0th",
         "pr.coup",
         "pr.tight",
-        "pr.rtst",
         "retired",
         "split",
         "s.rot",
@@ -116,14 +115,13 @@ fn main() {
     );
     for d in ext.by_depth.iter().filter(|d| d.tested > 0) {
         println!(
-            "{:>10.3e} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7.3} {:>7.3}",
+            "{:>10.3e} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7.3} {:>7.3}",
             d.half,
             d.tested,
             d.coupled_depth,
             d.pruned_zeroth,
             d.pruned_coupled,
             d.pruned_tighten,
-            d.pruned_retest,
             d.retired,
             d.split,
             d.split_rotation,

@@ -19,7 +19,6 @@ use crate::relpose::region::{self, CubeBounds, CubeTranslation, Extents, Witness
 use crate::relpose::region_cubes::{translation_bound, violated_first};
 use crate::relpose::search::Stage;
 use crate::relpose::staged::{StagedSearch, WorkerScratch};
-use crate::relpose::staged_cube::retest_violated_first;
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::f64::consts::PI;
@@ -79,8 +78,6 @@ pub struct ExtentDepth {
     pub pruned_coupled: u64,
     /// Pruned by a violated-first retest of the translation tightening.
     pub pruned_tighten: u64,
-    /// Pruned by the retest of a cube past the rotation tolerance, every correspondence checked.
-    pub pruned_retest: u64,
     /// Kept cubes retired (both bounds within the tolerance).
     pub retired: u64,
     /// Kept cubes split (a bound past the tolerance).
@@ -133,8 +130,6 @@ enum Fate {
     Zeroth,
     Coupled,
     Tighten,
-    /// Pruned by the retest with every correspondence checked (a cube past the rotation tolerance).
-    Retest,
     Kept,
     /// Not tested: the stage's clock ended during the batch (the cube stays live).
     Untested,
@@ -420,24 +415,9 @@ impl StagedSearch<'_> {
                             translation: CubeTranslation::Unbounded,
                             far_corner: None,
                         });
-                        // A cube past the rotation tolerance is split whatever its translation bound: pruning it
-                        // is what counts. The search's retest checks an even spread of 256 correspondences, which
-                        // at large N need not hold the ones that bound a far rotation (fountain pairs of N ≈ 2000:
-                        // cubes of centre cost 1.3 L kept down to half-sides of 3e-6); this one checks every one.
+                        // A cube past the rotation tolerance is split whatever its translation bound: tightening
+                        // that would not retire it (its children inherit the bound it has).
                         let rotation_far = !r_capped && b.rotation > tol_r_before;
-                        if rotation_far && this.n > this.batch.retest_checked {
-                            if let Outcome::Feasible { t, .. } = o {
-                                let bound = CubeRotationBound::new(c, half, !opts.paper && opts.point_dependent);
-                                let rbar = rotation_from_rotvec(c);
-                                let all = usize::MAX;
-                                let cfg = &this.cfg_lazy;
-                                if retest_violated_first(data, &rbar, &bound, level, t, &order, all, cfg, &mut ws.s)
-                                    .is_some()
-                                {
-                                    return (None, None, Fate::Retest);
-                                }
-                            }
-                        }
                         let mut found = None;
                         if !t_capped && !rotation_far && translation_bound(b.translation) > tol_t_before {
                             match this.tighten_translation(c, half, level, t_ref, tol_t_before, &mut b, ws, &order) {
@@ -471,7 +451,6 @@ impl StagedSearch<'_> {
                     Fate::Zeroth => rec.pruned_zeroth += 1,
                     Fate::Coupled => rec.pruned_coupled += 1,
                     Fate::Tighten => rec.pruned_tighten += 1,
-                    Fate::Retest => rec.pruned_retest += 1,
                     Fate::Kept | Fate::Untested => {}
                 }
                 kept.extend(k);
@@ -578,7 +557,7 @@ impl StagedSearch<'_> {
                 break;
             }
             let Some(far) = b.far_corner else { break };
-            let Some(first) = violated_first(data, &rbar, far, level, order, usize::MAX) else {
+            let Some(first) = violated_first(data, &rbar, far, level, order) else {
                 let w = rescored(data, &rbar, far);
                 return Tightened::Kept((w.cost <= level).then_some(w));
             };

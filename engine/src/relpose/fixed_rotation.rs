@@ -311,4 +311,50 @@ mod tests {
         assert!(opt.hi <= achieved * (1.0 + 1e-9));
         assert!(exact_cost(&data, &r, opt.t) <= opt.hi * (1.0 + 1e-9));
     }
+
+    /// `reaching_epipole` on random scenes (few to many correspondences, the active set grown past 96): what it
+    /// returns has exact cost ≤ the level, never for a level below the rotation's optimum, and it finds an epipole
+    /// for nearly every level above it.
+    #[test]
+    fn reaching_epipole_returns_only_epipoles_within_the_level() {
+        use crate::relpose::cube_test::soundness::scene;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut asked, mut found) = (0, 0);
+        for trial in 0..24 {
+            let n = [20, 150, 400][trial % 3];
+            let (data, r0) = scene(&mut rng, n, [0.4, 1.0][trial % 2], 2e-3);
+            let order: Vec<u32> = (0..n as u32).collect();
+            let mut s = Scratch::new();
+            for _ in 0..4 {
+                let d = [
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                ];
+                let r = mat_mul(
+                    &rotation_from_rotvec(scale(normalize(d), rng.gen_range(0.0..0.02))),
+                    &r0,
+                );
+                let opt = fixed_rotation_optimum(&data, &r, None, 1e-9, &order, &mut s).unwrap();
+                for f in [0.99, 1.002, 1.05, 1.5] {
+                    let level = opt.lo * f;
+                    let got = reaching_epipole(&data, &r, level, &order, &mut s);
+                    if let Some(t) = got {
+                        assert!(
+                            exact_cost(&data, &r, t) <= level,
+                            "trial {trial}: an epipole above the level"
+                        );
+                    }
+                    if f < 1.0 {
+                        assert!(got.is_none(), "trial {trial}: an epipole below the proven optimum");
+                    } else {
+                        asked += 1;
+                        found += usize::from(got.is_some());
+                    }
+                }
+            }
+        }
+        assert!(found * 10 >= asked * 9, "found {found} of {asked}");
+    }
 }

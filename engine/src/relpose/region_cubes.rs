@@ -60,19 +60,16 @@ pub fn restore_settled(queue: &mut CubeQueue, settled: &mut Vec<Settled>) {
 }
 
 /// The constraint order with correspondences that epipole `t` violates at rotation `r` (exact error above
-/// `level`; at most 32, the worst first) in front; None when it violates none. Checked on every correspondence, or
-/// on an even spread of at most `max_checked` of them (it runs for every kept cube; a proof of inconsistency can
-/// hinge on a few correspondences, a region's edge rarely does).
-pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32], max_checked: usize) -> Option<Vec<u32>> {
+/// `level`; at most 32, the worst first) in front; None when it violates none. Every correspondence is checked (an
+/// even spread of 256 missed the ones that bound far rotations at large N, docs/method.md §7).
+pub fn violated_first(data: &Data, r: &M3, t: V3, level: f64, order: &[u32]) -> Option<Vec<u32>> {
     if !(level < std::f64::consts::FRAC_PI_2) {
         return None;
     }
     let t = normalize(t);
     let n = data.v.len();
-    let stride = n.div_ceil(max_checked.max(1)).max(1);
     let sc = level.sin_cos();
     let mut viol: Vec<(f64, u32)> = (0..n)
-        .step_by(stride)
         .filter_map(|i| {
             let u = mat_t_vec(r, data.vp[i]);
             if near_the_arc(data.v[i], scale(u, -1.0), t, sc) {

@@ -36,8 +36,6 @@ pub(crate) struct BatchCtx {
     /// Kept cubes are tested again with the correspondences their LP epipole violates first (docs/method.md §7,
     /// "Cubes far from the best pose"): the test uses a prefix of the order, and this is a larger system.
     pub(crate) retest: bool,
-    /// The retest checks at most this many correspondences (an even spread) for violations at the centre.
-    pub(crate) retest_checked: usize,
     /// Kept cubes above `coupled_half` and at most this half-side get the prefix's coupled test alone (0 = none).
     pub(crate) prefix_coupled_half: f64,
 }
@@ -355,9 +353,6 @@ impl CubeProblem for StagedSearch<'_> {
                 && (self.stage != Stage::Optimise
                     || (self.n <= RETEST_MAX_N && self.depth_usage.retest_pays(depth))
                     || (self.n > RETEST_MAX_N && eps >= LARGE_ERROR_LEVEL)),
-            // A proof of inconsistency, or a far cube of a set with outliers, can hinge on a few correspondences; a
-            // region's edge rarely does.
-            retest_checked: if self.stage == Stage::Region { 256 } else { usize::MAX },
             prefix_coupled_half: if !self.opts.paper && self.depth_usage.prefix_coupled_pays(depth) {
                 self.opts.prefix_coupled_max_half
             } else {

@@ -127,7 +127,6 @@ impl StagedSearch<'_> {
             shrink,
             in_region,
             retest,
-            retest_checked,
             prefix_coupled_half,
         } = self.batch;
         let (best_r, best_t) = (self.best_r, self.best_t);
@@ -230,21 +229,16 @@ impl StagedSearch<'_> {
                         // Fixed-level stages reach rotations far from the best pose, and outliers make the gap
                         // stage's cubes far from it too: the correspondences that matter there need not be in the
                         // constraint prefix (sorted at the best pose). Those the LP's epipole violates at the centre
-                        // go first in a second test.
+                        // go first in a second test. Every correspondence is checked for them: an even spread of 256
+                        // (the region stages' until 2026-12-25) missed the ones that bound far rotations at large N
+                        // (fountain pairs of N ≈ 2000: cubes of centre cost 1.3 L kept down to half-sides of 3e-6,
+                        // 225 000 cubes where every one checked needs 23 000, docs/benchmarks.md).
                         if retest {
                             if let Outcome::Feasible { t, .. } = lazy {
                                 usage.retest.record(1, 0);
-                                if let Some(killer) = retest_violated_first(
-                                    data,
-                                    &rbar,
-                                    &bound,
-                                    eps,
-                                    t,
-                                    order,
-                                    retest_checked,
-                                    &cfg_lazy,
-                                    s,
-                                ) {
+                                if let Some(killer) =
+                                    retest_violated_first(data, &rbar, &bound, eps, t, order, &cfg_lazy, s)
+                                {
                                     usage.retest.record(0, 1);
                                     return (
                                         Outcome::Pruned {
@@ -296,8 +290,8 @@ impl StagedSearch<'_> {
 }
 
 /// The violated-first retest of a kept cube (rotation `rbar`, its `bound`) at `eps`, from the epipole `t` of its last
-/// LP: the correspondences `t` violates at the centre rotation (every one checked, or an even spread of `checked`)
-/// go in front of the order and the cube is tested again. The test uses a subset of the correspondences, a
+/// LP: the correspondences `t` violates at the centre rotation (every one checked) go in front of the order and the
+/// cube is tested again. The test uses a subset of the correspondences, a
 /// relaxation (docs/method.md §4), so pruning is sound. The pruning correspondence when it prunes.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn retest_violated_first(
@@ -307,11 +301,10 @@ pub(crate) fn retest_violated_first(
     eps: f64,
     t: V3,
     order: &[u32],
-    checked: usize,
     cfg_lazy: &TestConfig,
     s: &mut Scratch,
 ) -> Option<u32> {
-    let first = violated_first(data, rbar, t, eps, order, checked)?;
+    let first = violated_first(data, rbar, t, eps, order)?;
     match test(data, rbar, Some(bound), eps, &first, cfg_lazy, s) {
         Outcome::Pruned { killer, .. } => Some(killer),
         Outcome::Feasible { .. } => None,
