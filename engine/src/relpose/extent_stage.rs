@@ -241,45 +241,77 @@ fn farthest_along_arc(
     (lo > 0.0).then(|| rescored(data, r, at(lo)))
 }
 
-/// The translation bounds of the cubes split so far, by depth and lattice key: a live cube inherits its own parent's.
-type SplitBounds = HashMap<(usize, [i64; 3]), f64>;
-
-/// How far the proven bounds reach: the retired cubes' bounds, and every cube of `live` (untested, or below the
-/// resolution limit) with its rotation geometry and the translation bound of the cube it was split from (`split`;
-/// else the largest of its depth's, `inherited`; π for a start cube, which has none).
-fn live_bound(
-    live: &[(V3, f64)],
+/// What a live cube inherits (docs/method.md §8.6, Lemma 11): the translation bound of the cube it was split from.
+struct Inheritance {
+    /// The queue's depth-0 half-side.
     half0: f64,
-    retired: Extents,
-    (split, inherited): (&SplitBounds, &[Option<f64>]),
-    start_depths: &[bool],
-    r_ref: &M3,
-) -> Extents {
-    if live.is_empty() {
-        return retired;
+    /// The bound of every cube split so far, by depth and lattice key.
+    split: HashMap<(usize, [i64; 3]), f64>,
+    /// Per depth d: the largest bound of a cube split at d (for a cube in no recorded cell).
+    largest: Vec<Option<f64>>,
+    /// Depths that held start cubes: a live cube there may be one of them, with no bound to inherit.
+    start_depths: Vec<bool>,
+}
+
+impl Inheritance {
+    fn new(queue: &CubeQueue) -> Self {
+        let mut start_depths = vec![];
+        for (_, h) in queue.live_cubes() {
+            let d = depth_of(queue.half0, h);
+            if start_depths.len() <= d {
+                start_depths.resize(d + 1, false);
+            }
+            start_depths[d] = true;
+        }
+        Inheritance {
+            half0: queue.half0,
+            split: HashMap::new(),
+            largest: vec![],
+            start_depths,
+        }
     }
-    let translation = live
-        .iter()
-        .map(|&(c, h)| {
-            let d = depth_of(half0, h);
-            if d == 0 {
-                return PI;
-            }
-            // A cube inside a split cube's lattice cell is one of its children (the start cubes are disjoint, and
-            // a split cube is a start cube or lies in one).
-            if let Some(b) = parent_key(c, h).and_then(|k| split.get(&(d - 1, k))) {
-                return *b;
-            }
-            if start_depths.get(d).copied().unwrap_or(false) {
-                return PI;
-            }
-            inherited.get(d - 1).copied().flatten().unwrap_or(PI)
+
+    /// Record that the cube `c` of `depth` (half-side `half`), with translation bound `tb`, was split.
+    fn record_split(&mut self, depth: usize, c: V3, half: f64, tb: f64) {
+        if self.largest.len() <= depth {
+            self.largest.resize(depth + 1, None);
+        }
+        self.largest[depth] = Some(self.largest[depth].map_or(tb, |a: f64| a.max(tb)));
+        self.split.insert((depth, c.map(|x| lattice_index(x, half))), tb);
+    }
+
+    /// The translation bound a live cube (`c`, half-side `h`) inherits: its parent's (a cube inside a split cube's
+    /// lattice cell is one of its children: the start cubes are disjoint, and a split cube is a start cube or lies
+    /// in one); else the largest of its parent depth; π for a cube that may be a start cube.
+    fn translation(&self, c: V3, h: f64) -> f64 {
+        let d = depth_of(self.half0, h);
+        if d == 0 {
+            return PI;
+        }
+        if let Some(b) = parent_key(c, h).and_then(|k| self.split.get(&(d - 1, k))) {
+            return *b;
+        }
+        if self.start_depths.get(d).copied().unwrap_or(false) {
+            return PI;
+        }
+        self.largest.get(d - 1).copied().flatten().unwrap_or(PI)
+    }
+
+    /// How far the proven bounds reach: the retired cubes' bounds, and every cube of `live` (untested, or below
+    /// the resolution limit) with its rotation geometry and its inherited translation bound.
+    fn proven(&self, live: &[(V3, f64)], retired: Extents, r_ref: &M3) -> Extents {
+        if live.is_empty() {
+            return retired;
+        }
+        let translation = live
+            .iter()
+            .map(|&(c, h)| self.translation(c, h))
+            .fold(0.0, crate::bnb::nan_max);
+        retired.max(Extents {
+            rotation: region::rotation_extent(r_ref, live),
+            translation,
         })
-        .fold(0.0, crate::bnb::nan_max);
-    retired.max(Extents {
-        rotation: region::rotation_extent(r_ref, live),
-        translation,
-    })
+    }
 }
 
 /// The depth of a cube of half-side `h` in a queue whose depth-0 half-side is `half0`.
@@ -326,22 +358,7 @@ impl StagedSearch<'_> {
         };
         let mut tested = 0u64;
         let mut complete = true;
-        // Per depth d: the largest translation bound of a cube split at d (π when one was unbounded); every live
-        // cube at depth d + 1 lies in a cube split at d, so it inherits that bound (the start cubes: none, π).
-        let mut inherited: Vec<Option<f64>> = vec![];
-        let mut split_bounds: SplitBounds = HashMap::new();
-        // Depths that held start cubes: a live cube there may be one of them, with no bound to inherit.
-        let start_depths: Vec<bool> = {
-            let mut v = vec![];
-            for (_, h) in queue.live_cubes() {
-                let d = depth_of(queue.half0, h);
-                if v.len() <= d {
-                    v.resize(d + 1, false);
-                }
-                v[d] = true;
-            }
-            v
-        };
+        let mut inheritance = Inheritance::new(&queue);
         let order = self.ordering.order.clone();
         let mut by_depth = [ExtentDepth::default(); EXTENT_TRACE_DEPTHS];
         while let Some(batch) = queue.next_batch(usize::MAX, EXTENT_BATCH) {
@@ -357,14 +374,7 @@ impl StagedSearch<'_> {
                 && (tested >= eo.max_cubes_unbounded || {
                     let mut live = queue.live_cubes();
                     live.extend(batch.cubes.iter().map(|&c| (c, batch.half)));
-                    let p = live_bound(
-                        &live,
-                        queue.half0,
-                        retired,
-                        (&split_bounds, &inherited),
-                        &start_depths,
-                        &r_ref,
-                    );
+                    let p = inheritance.proven(&live, retired, &r_ref);
                     (capped.0 || p.rotation < BOUNDED_BELOW) && (capped.1 || p.translation < BOUNDED_BELOW)
                 });
             if t0.elapsed().as_secs_f64() >= eo.time_limit_s || out_of_cubes {
@@ -415,12 +425,25 @@ impl StagedSearch<'_> {
                             translation: CubeTranslation::Unbounded,
                             far_corner: None,
                         });
-                        // A cube past the rotation tolerance is split whatever its translation bound: tightening
-                        // that would not retire it (its children inherit the bound it has).
+                        // A cube past the rotation tolerance is split whatever its translation bound, so its
+                        // tightening cannot retire it: only the polygon (no retests), for the bound its children
+                        // inherit should the budget end the stage before they are tested (sacre_coeur: skipping it
+                        // left incomplete stages' baseline bounds 1.3–2.6× looser).
                         let rotation_far = !r_capped && b.rotation > tol_r_before;
                         let mut found = None;
-                        if !t_capped && !rotation_far && translation_bound(b.translation) > tol_t_before {
-                            match this.tighten_translation(c, half, level, t_ref, tol_t_before, &mut b, ws, &order) {
+                        if !t_capped && translation_bound(b.translation) > tol_t_before {
+                            let rounds = if rotation_far { 0 } else { TIGHTEN_ROUNDS };
+                            match this.tighten_translation(
+                                c,
+                                half,
+                                level,
+                                t_ref,
+                                tol_t_before,
+                                rounds,
+                                &mut b,
+                                ws,
+                                &order,
+                            ) {
                                 Tightened::Pruned => return (None, None, Fate::Tighten),
                                 Tightened::Kept(w) => found = w,
                             }
@@ -485,11 +508,7 @@ impl StagedSearch<'_> {
                         _ => rec.split_both += 1,
                     }
                     split.push(*c);
-                    if inherited.len() <= depth {
-                        inherited.resize(depth + 1, None);
-                    }
-                    inherited[depth] = Some(inherited[depth].map_or(tb, |a: f64| a.max(tb)));
-                    split_bounds.insert((depth, c.map(|x| lattice_index(x, half))), tb);
+                    inheritance.record_split(depth, *c, half, tb);
                 }
             }
             queue.subdivide(depth, &split);
@@ -498,14 +517,7 @@ impl StagedSearch<'_> {
         // Every cube still live (untested, or below the resolution limit) counts with its rotation geometry and the
         // translation bound inherited from the cube it was split from.
         let live = queue.live_cubes();
-        let proven = live_bound(
-            &live,
-            queue.half0,
-            retired,
-            (&split_bounds, &inherited),
-            &start_depths,
-            &r_ref,
-        );
+        let proven = inheritance.proven(&live, retired, &r_ref);
         let capped = (ach.rotation >= eo.rotation_cap, ach.translation >= eo.translation_cap);
         ExtentResult {
             proven: Extents {
@@ -526,8 +538,9 @@ impl StagedSearch<'_> {
     }
 
     /// A kept cube's translation bound past the tolerance, tightened: from its system's proven polygon (the box's
-    /// corners reach far past a long, thin, tilted system), then, while still past it, from the cube test run again
-    /// with the correspondences that the polygon's farthest point violates at the centre rotation first (the test
+    /// corners reach far past a long, thin, tilted system), then (up to `rounds` times), while still past it, from
+    /// the cube test run again with the correspondences that the polygon's farthest point violates at the centre
+    /// rotation first (the test
     /// uses a prefix of the order, which need not hold the ones that bound the centre there; any subset's system
     /// is a relaxation, so each bound holds and the smallest is kept). That test may prune the cube. A farthest
     /// point that violates nothing is an achieved pose (its cost recomputed).
@@ -539,6 +552,7 @@ impl StagedSearch<'_> {
         level: f64,
         t_ref: V3,
         tol_t: f64,
+        rounds: usize,
         b: &mut CubeBounds,
         ws: &mut WorkerScratch,
         order: &[u32],
@@ -546,14 +560,14 @@ impl StagedSearch<'_> {
         let data = self.data;
         let rbar = rotation_from_rotvec(c);
         let bound = CubeRotationBound::new(c, half, !self.opts.paper && self.opts.point_dependent);
-        for round in 0..=TIGHTEN_ROUNDS {
+        for round in 0..=rounds {
             if let Some((a, far)) = region::kept_cube_translation_polygon(&ws.s, t_ref, &mut ws.cs) {
                 if a < translation_bound(b.translation) {
                     b.translation = CubeTranslation::Within(a);
                     b.far_corner = Some(far);
                 }
             }
-            if round == TIGHTEN_ROUNDS || translation_bound(b.translation) <= tol_t {
+            if round == rounds || translation_bound(b.translation) <= tol_t {
                 break;
             }
             let Some(far) = b.far_corner else { break };
