@@ -220,7 +220,6 @@ def test_a_far_off_stored_pose_is_replaced_and_a_stored_refined_pose_is_kept_byt
     the refined pose written; one whose stored pose is already the refined pose keeps its row byte for byte,
     recorded as certified ("colmap")."""
     from certinit.colmap.reader import pair_id_from_image_ids
-    from certinit.runner.pair import CertifySettings
     from certinit.runner.project import certify_project
     db = tmp_path / "database.db"
     shutil.copy(fountain / "database.db", db)
