@@ -318,7 +318,7 @@ fn relaxed_lens(data: &Data, rbar: &M3, bound: Option<&CubeRotationBound>, sca: 
 }
 
 /// `relaxed_lens` writing into `out`; false when the correspondence constrains nothing at this level.
-fn relaxed_lens_into(
+pub(crate) fn relaxed_lens_into(
     out: &mut Lens,
     data: &Data,
     rbar: &M3,
@@ -449,7 +449,7 @@ pub fn chart(
 /// The cut normals of one non-pivot correspondence (position k in the order): bitangent corners (tightened by
 /// the directional margin in the prefix), then the tips when `cfg.tips`; the lune's two planes in paper mode.
 #[inline]
-fn cut_normals(l: &Lens, k: usize, cfg: &TestConfig, directional: Option<&Directional>) -> [Option<V3>; 4] {
+pub(crate) fn cut_normals(l: &Lens, k: usize, cfg: &TestConfig, directional: Option<&Directional>) -> [Option<V3>; 4] {
     match cfg.cuts {
         Cuts::Hull => {
             let cs = l.cuts();

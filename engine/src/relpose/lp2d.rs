@@ -65,6 +65,10 @@ pub struct Lp2 {
     c: [f64; 2],
     /// 1-D solves run (the work unit of the statistics).
     pub one_d_solves: u64,
+    /// After `add` returned `Infeasible`: the sources of the (at most) two earlier constraints that, with the new
+    /// one, are already infeasible on their own (the ends of the empty 1-D interval; both the same constraint when
+    /// a parallel one closed it). docs/method.md §10: a 3-constraint certificate (Helly), for the outlier search.
+    pub witness: [u32; 2],
 }
 
 impl Default for Lp2 {
@@ -81,6 +85,7 @@ impl Lp2 {
             p: [0.0, 0.0],
             c: [0.0, 1.0],
             one_d_solves: 0,
+            witness: [u32::MAX; 2],
         }
     }
     /// Start again from point `p` with objective c·p, dropping every constraint.
@@ -114,8 +119,8 @@ impl Lp2 {
         let p0 = [-h.b * h.a[0], -h.b * h.a[1]];
         let d = [-h.a[1], h.a[0]];
         let p0n = p0[0].abs() + p0[1].abs();
-        let (mut lo, mut lo_err) = (f64::NEG_INFINITY, 0.0);
-        let (mut hi, mut hi_err) = (f64::INFINITY, 0.0);
+        let (mut lo, mut lo_err, mut lo_src) = (f64::NEG_INFINITY, 0.0, u32::MAX);
+        let (mut hi, mut hi_err, mut hi_src) = (f64::INFINITY, 0.0, u32::MAX);
         for g in &self.cons {
             let den = g.a[0] * d[0] + g.a[1] * d[1];
             // g relaxed by V, evaluated at the line's anchor; its rounding error is below U4·(|p0| + |b| + 1).
@@ -124,6 +129,7 @@ impl Lp2 {
             if den.abs() < 1e-14 {
                 // Parallel: either the whole line or none of it. Only a clear violation counts.
                 if num + num_err < -EMPTY_MARGIN * (1.0 + num.abs()) {
+                    self.witness = [g.src, g.src];
                     return Step::Infeasible(h.src);
                 }
                 continue;
@@ -134,16 +140,21 @@ impl Lp2 {
                 if s > lo {
                     lo = s;
                     lo_err = err;
+                    lo_src = g.src;
                 }
             } else if s < hi {
                 hi = s;
                 hi_err = err;
+                hi_src = g.src;
             }
         }
         if lo > hi {
             // Rounding in s = −num/den is relative to the magnitudes of the interval ends and of the line's anchor.
             let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + h.b.abs()) + lo_err + hi_err;
             if lo - hi > tol {
+                // Only the two constraints at the ends (and h) enter this decision: with p they satisfy the
+                // relaxation by V too, so Seidel's argument applies to {h, g_lo, g_hi} alone.
+                self.witness = [lo_src, hi_src];
                 return Step::Infeasible(h.src);
             }
             // Undecided by rounding: keep a point on the line between the two ends.

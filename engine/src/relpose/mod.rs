@@ -28,6 +28,7 @@ pub mod fixed_rotation;
 pub(crate) mod initial;
 pub mod lens;
 pub mod lp2d;
+pub mod outliers;
 pub mod region;
 pub(crate) mod region_cubes;
 pub(crate) mod region_stage;

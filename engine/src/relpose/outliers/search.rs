@@ -1,0 +1,397 @@
+//! The outlier search (docs/method.md §10.2) on the shared loop `bnb::search`: the cost of a pose is the number of
+//! correspondences whose exact error exceeds τ; the loop's "upper bound" is the best pose's count of outliers k̂ (a
+//! real pose, its errors recomputed exactly), its level k̂ − ½, and a cube is pruned at a level when the K-outlier
+//! test finds more disjoint infeasible sets than the level (then every pose of the cube has more outliers than the
+//! level, hence at least k̂: it cannot improve on the best pose). The loop's lower bound (smallest level used, or the
+//! bounding pass over the live cubes) is a level λ every pose exceeds: every pose has ≥ ⌊λ⌋ + 1 outliers (λ > 0).
+
+use crate::bnb::rotation_bound::CubeRotationBound;
+use crate::bnb::search::{search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict};
+use crate::bnb::{PhaseStats, Status};
+use crate::geometry::*;
+use crate::relpose::cube_test::{Data, Scratch};
+use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum, subset};
+use crate::relpose::initial::{eight_point_rotations, initial_estimate};
+use crate::relpose::outliers::k_test::{k_test, KOrder, KScratch};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The outlier search's options (radians, seconds).
+#[derive(Clone, Debug)]
+pub struct OutlierOptions {
+    /// τ (radians): a correspondence fits a pose when its exact error is ≤ τ.
+    pub tau: f64,
+    /// K: only poses violating at most K correspondences are of interest (None: any number); a search that proves
+    /// none exists ends INCONSISTENT.
+    pub max_outliers: Option<usize>,
+    /// Wall-clock limit of the search (seconds); the bounding pass has the last 10 %.
+    pub time_limit_s: f64,
+    /// Budget of cube tests.
+    pub max_cubes: u64,
+    /// Above this many live cubes the search goes deepest-first.
+    pub max_alive: usize,
+    /// Cubes per batch.
+    pub batch_size: usize,
+    /// Cubes whose children would be smaller are set aside (status RESOLUTION_LIMIT), radians.
+    pub min_half_side: f64,
+    /// Initial cubes per axis.
+    pub initial_divisions: usize,
+    /// Random 8-point samples scored for the start (deterministic).
+    pub ransac_samples: usize,
+    /// Kept cubes per batch whose centre rotation is scored as an upper-bound candidate.
+    pub candidates_per_batch: usize,
+}
+
+impl Default for OutlierOptions {
+    fn default() -> Self {
+        OutlierOptions {
+            tau: 5e-3,
+            max_outliers: None,
+            time_limit_s: 30.0,
+            max_cubes: crate::bnb::UNLIMITED,
+            max_alive: 4_000_000,
+            batch_size: 4096,
+            min_half_side: 1e-9,
+            initial_divisions: 4,
+            ransac_samples: 64,
+            candidates_per_batch: 16,
+        }
+    }
+}
+
+/// What the outlier search returns. Frames: camera 2 has rotation `r` (cam2_from_cam1) and centre `t` (unit,
+/// camera-1 frame); the translation of cam2_from_cam1 is −r·t.
+#[derive(Clone, Debug)]
+pub struct OutlierResult {
+    /// Camera-2 rotation of the pose that fits `kept`.
+    pub r: M3,
+    /// Its unit centre (camera-1 frame).
+    pub t: V3,
+    /// Exact errors (radians) of every correspondence at (r, t).
+    pub errors: Vec<f64>,
+    /// The correspondences with exact error ≤ τ at (r, t), ascending.
+    pub kept: Vec<usize>,
+    /// The others (error > τ or not a number), ascending.
+    pub removed: Vec<usize>,
+    /// Proven: no pose fits more than this many correspondences within τ (= kept.len() when the search is
+    /// complete).
+    pub max_count_bound: usize,
+    /// OPTIMAL (kept.len() = max_count_bound), INCONSISTENT (max_outliers given and no pose fits all but that many),
+    /// or the limit that ended the search (the bound still holds).
+    pub status: Status,
+    /// The bound comes from the bounding pass over live cubes (a search ended by a limit).
+    pub bound_from_bounding_pass: bool,
+    /// Cube tests of the search proper.
+    pub cubes_tested: u64,
+    /// Per-depth counts.
+    pub phases: Vec<PhaseStats>,
+    /// Count of the start (before the search), and seconds of the start and of the whole search.
+    pub initial_count: usize,
+    /// Seconds of the start.
+    pub initial_seconds: f64,
+    /// Seconds of the whole search (start included).
+    pub seconds: f64,
+    /// Live cubes at the end (angle-axis centre, half-side).
+    pub survivors: Vec<(V3, f64)>,
+}
+
+/// splitmix64: the deterministic sampler of the start (no dependency on a random crate).
+fn splitmix(s: &mut u64) -> u64 {
+    *s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *s;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A pose and its exact count at τ.
+#[derive(Clone, Debug)]
+struct Pose {
+    r: M3,
+    t: V3,
+    errors: Vec<f64>,
+    count: usize,
+}
+
+fn score(data: &Data, r: M3, t: V3, tau: f64) -> Pose {
+    let errors = exact_errors(data, &r, t);
+    let count = errors.iter().filter(|&&e| e <= tau).count();
+    Pose { r, t, errors, count }
+}
+
+/// A good pose of a fixed rotation: the greedy packing at τ (exact rotation) removes disjoint infeasible sets; the
+/// rest is feasible in the LP's relaxation, and its exact L∞ optimum at this rotation (`fixed_rotation_optimum`,
+/// a verified witness) fits it within about τ. Both that pose and the LP's own epipole are scored exactly on all
+/// correspondences; the better one is returned (heuristic: only the exact count matters).
+fn at_rotation(data: &Data, r: M3, tau: f64, order: &KOrder, s: &mut KScratch, scratch: &mut Scratch) -> Option<Pose> {
+    let n = data.v.len();
+    let record = s.record;
+    s.record = true;
+    let o = k_test(data, &r, None, tau, order, usize::MAX, s);
+    s.record = record;
+    let lp = o.t.map(|t| score(data, r, t, tau));
+    let mut out = vec![true; n];
+    for set in &s.sets {
+        for &i in set {
+            out[i as usize] = false;
+        }
+    }
+    let rest: Vec<usize> = (0..n).filter(|&i| out[i]).collect();
+    let exact = if rest.len() >= 2 {
+        let sub = subset(data, &rest);
+        let ord: Vec<u32> = (0..rest.len() as u32).collect();
+        fixed_rotation_optimum(&sub, &r, None, 1e-6, &ord, scratch).map(|f| score(data, r, f.t, tau))
+    } else {
+        None
+    };
+    match (lp, exact) {
+        (Some(a), Some(b)) => Some(if b.count > a.count { b } else { a }),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Local improvement: the L∞ optimum of the pose's inliers (the engine's initial estimate on that subset) fits
+/// them within their current cost ≤ τ, so it keeps every one of them and may fit more; repeated while it gains.
+fn polish(data: &Data, p: Pose, tau: f64, scratch: &mut Scratch) -> Pose {
+    let mut best = p;
+    for _ in 0..4 {
+        let idx: Vec<usize> = (0..data.v.len()).filter(|&i| best.errors[i] <= tau).collect();
+        if idx.len() < 5 || idx.len() == data.v.len() {
+            break;
+        }
+        let sub = subset(data, &idx);
+        let order: Vec<u32> = (0..idx.len() as u32).collect();
+        let st = initial_estimate(&sub, &[best.r], &order, None, scratch);
+        let q = score(data, st.r, st.t, tau);
+        if q.count > best.count {
+            best = q;
+        } else {
+            break;
+        }
+    }
+    best
+}
+
+/// The start: the caller's rotations, the 8-point rotations of all correspondences and of `samples` random
+/// 8-subsets, each scored at τ at its fixed rotation; the best one polished.
+fn start(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Pose {
+    let n = data.v.len();
+    let mut rots: Vec<M3> = initial.to_vec();
+    rots.extend(eight_point_rotations(data));
+    if n >= 8 {
+        let mut seed = 0x0u64 ^ (n as u64).wrapping_mul(0x51_7CC1_B727_220A);
+        for _ in 0..oo.ransac_samples {
+            let mut pick: Vec<usize> = vec![];
+            while pick.len() < 8 {
+                let i = (splitmix(&mut seed) % n as u64) as usize;
+                if !pick.contains(&i) {
+                    pick.push(i);
+                }
+            }
+            rots.extend(eight_point_rotations(&subset(data, &pick)));
+        }
+    }
+    rots.push(identity());
+    let flat = KOrder {
+        inliers: (0..n as u32).collect(),
+        outliers: vec![],
+        lead: 0,
+    };
+    let best = rots
+        .par_iter()
+        .map_init(
+            || (KScratch::new(n), Scratch::new()),
+            |(s, sc), &r| at_rotation(data, r, oo.tau, &flat, s, sc),
+        )
+        .flatten()
+        .max_by(|a, b| a.count.cmp(&b.count).then(b.errors.len().cmp(&a.errors.len())));
+    let best = best.unwrap_or_else(|| score(data, identity(), [0.0, 0.0, 1.0], oo.tau));
+    polish(data, best, oo.tau, &mut Scratch::new())
+}
+
+/// The search problem.
+struct OutlierSearch<'a> {
+    data: &'a Data,
+    oo: &'a OutlierOptions,
+    best: Pose,
+    order: KOrder,
+    start: Instant,
+}
+
+/// Leading likely inliers of each restart of the K-outlier test (efficiency only).
+const LEAD: usize = 16;
+
+impl OutlierSearch<'_> {
+    /// k̂: the best pose's outliers, capped at K + 1 when `max_outliers` = K (poses with more are not wanted).
+    fn outliers(&self) -> usize {
+        let k = self.data.v.len() - self.best.count;
+        match self.oo.max_outliers {
+            Some(cap) => k.min(cap + 1),
+            None => k,
+        }
+    }
+    fn test_cube(&self, c: V3, half: f64, level: f64, s: &mut KScratch) -> (bool, crate::relpose::outliers::k_test::KOutcome) {
+        // Pruned at level λ when more than λ disjoint sets are found: need = ⌊λ⌋ + 1.
+        let need = level.floor() as usize + 1;
+        let bound = CubeRotationBound::new(c, half, true);
+        let o = k_test(self.data, &rotation_from_rotvec(c), Some(&bound), self.oo.tau, &self.order, need, s);
+        (o.proven, o)
+    }
+}
+
+/// What a kept cube reports: the sets found (its count bound is N − found) and the LP epipole of the rest.
+type Kept = (usize, Option<V3>);
+
+impl CubeProblem for OutlierSearch<'_> {
+    type Scratch = KScratch;
+    type Kept = Kept;
+
+    fn scratch(&self) -> KScratch {
+        KScratch::new(self.data.v.len())
+    }
+    fn upper(&self) -> f64 {
+        self.outliers() as f64
+    }
+    fn level(&self) -> Option<f64> {
+        let k = self.outliers();
+        (k > 0).then(|| k as f64 - 0.5)
+    }
+    fn test(&self, c: V3, half: f64, eps: f64, s: &mut KScratch) -> Tested<Kept> {
+        let (pruned, o) = self.test_cube(c, half, eps, s);
+        let verdict = if pruned {
+            Verdict::Pruned {
+                kind: PruneKind::Lp,
+                killer: None,
+            }
+        } else if o.undecided {
+            Verdict::Undecided
+        } else {
+            Verdict::Kept((o.found, o.t))
+        };
+        Tested {
+            verdict,
+            used: self.data.v.len(),
+            work: 0,
+        }
+    }
+    fn after_batch(&mut self, report: BatchReport<Kept>, queue: &mut CubeQueue) -> Control {
+        // Upper-bound candidates: the centre rotations of the kept cubes with the fewest sets found (the most
+        // promising), each with its own LP epipole and with the greedy epipole of its exact rotation.
+        let mut kept: Vec<&(V3, Kept)> = report.kept.iter().collect();
+        kept.sort_by_key(|(_, (found, _))| *found);
+        kept.truncate(self.oo.candidates_per_batch);
+        let (data, tau, order) = (self.data, self.oo.tau, &self.order);
+        let n = data.v.len();
+        let cand = kept
+            .par_iter()
+            .map_init(
+                || (KScratch::new(n), Scratch::new()),
+                |(s, sc), (c, (_, t))| {
+                    let r = rotation_from_rotvec(*c);
+                    let a = t.map(|t| score(data, r, t, tau));
+                    let b = at_rotation(data, r, tau, order, s, sc);
+                    match (a, b) {
+                        (Some(a), Some(b)) => Some(if b.count > a.count { b } else { a }),
+                        (a, b) => a.or(b),
+                    }
+                },
+            )
+            .flatten()
+            .max_by_key(|p| p.count);
+        if let Some(p) = cand {
+            if p.count > self.best.count {
+                let p = polish(data, p, tau, &mut Scratch::new());
+                self.order = KOrder::from_errors(&p.errors, tau, LEAD);
+                self.best = p;
+            }
+        }
+        let mut split: Vec<V3> = report.kept.iter().map(|(c, _)| *c).collect();
+        split.extend(report.undecided.iter().copied());
+        queue.subdivide(report.depth, &split);
+        Control::Continue
+    }
+    fn bounding_budget(&self, _status: Status) -> f64 {
+        let left = self.oo.time_limit_s - self.start.elapsed().as_secs_f64();
+        left.max(0.05)
+    }
+    fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
+        let mut s = KScratch::new(self.data.v.len());
+        self.test_cube(c, half, level, &mut s).0
+    }
+}
+
+/// The largest number of correspondences some pose fits within τ (docs/method.md §10): the start, then the
+/// branch-and-bound; the result's pose is the best found, `max_count_bound` what is proven.
+pub fn maximise_inliers(data: &Data, initial: &[M3], oo: &OutlierOptions) -> OutlierResult {
+    let t0 = Instant::now();
+    let n = data.v.len();
+    let best = start(data, initial, oo);
+    let initial_count = best.count;
+    let initial_seconds = t0.elapsed().as_secs_f64();
+    let order = KOrder::from_errors(&best.errors, oo.tau, LEAD);
+    let mut problem = OutlierSearch {
+        data,
+        oo,
+        best,
+        order,
+        start: t0,
+    };
+    let settings = LoopSettings {
+        gap_rel: 0.0,
+        // Only a fallback of the loop when no batch ran: the level k̂ − ½ (`level`).
+        gap_abs: 0.5,
+        time_limit_s: 0.9 * oo.time_limit_s,
+        max_cubes: oo.max_cubes,
+        max_alive: oo.max_alive,
+        batch_size: oo.batch_size,
+        min_len: 8,
+        initial_divisions: oo.initial_divisions,
+        min_half_side: oo.min_half_side,
+    };
+    let out = search(&mut problem, &settings, t0);
+    let ub = problem.outliers();
+    let best = problem.best;
+    // The loop's lower bound λ is a level every pose exceeds (a level of a prune: cost > λ), or, clamped to the upper
+    // bound û (λ = û), "no pose has fewer than û outliers". So every pose has at least ⌊λ⌋ + 1 outliers for
+    // 0 < λ < û, at least û for λ ≥ û; λ = 0 proves nothing.
+    let lam = out.lower;
+    let min_outliers = if lam >= ub as f64 {
+        ub
+    } else if lam > 0.0 {
+        (lam.floor() as usize + 1).min(n)
+    } else {
+        0
+    };
+    let mut max_count_bound = n - min_outliers;
+    let over_cap = oo.max_outliers.is_some_and(|k| n - best.count > k);
+    let status = if max_count_bound < best.count {
+        // A real pose beats the proven bound: something in the proof is wrong; certify nothing.
+        max_count_bound = n;
+        Status::NumericalError
+    } else {
+        match out.status {
+            Status::Optimal if over_cap => Status::Inconsistent,
+            Status::Optimal if max_count_bound == best.count => Status::Optimal,
+            Status::Optimal => Status::NumericalError,
+            s => s,
+        }
+    };
+    let kept: Vec<usize> = (0..n).filter(|&i| best.errors[i] <= oo.tau).collect();
+    let removed: Vec<usize> = (0..n).filter(|&i| !(best.errors[i] <= oo.tau)).collect();
+    OutlierResult {
+        r: best.r,
+        t: best.t,
+        errors: best.errors,
+        kept,
+        removed,
+        max_count_bound,
+        status,
+        bound_from_bounding_pass: out.lower_from_bounding_pass,
+        cubes_tested: out.cubes_tested,
+        phases: out.phases,
+        initial_count,
+        initial_seconds,
+        seconds: t0.elapsed().as_secs_f64(),
+        survivors: out.survivors,
+    }
+}
