@@ -64,11 +64,19 @@ impl KOrder {
     /// The order for the exact errors `errors` (radians) of a pose at level `tau`: inliers ascending, outliers
     /// (error > τ, or NaN) descending.
     pub fn from_errors(errors: &[f64], tau: f64, lead: usize) -> Self {
-        let mut inliers: Vec<u32> = (0..errors.len() as u32).filter(|&i| errors[i as usize] <= tau).collect();
-        let mut outliers: Vec<u32> = (0..errors.len() as u32).filter(|&i| !(errors[i as usize] <= tau)).collect();
+        let mut inliers: Vec<u32> = (0..errors.len() as u32)
+            .filter(|&i| errors[i as usize] <= tau)
+            .collect();
+        let mut outliers: Vec<u32> = (0..errors.len() as u32)
+            .filter(|&i| !(errors[i as usize] <= tau))
+            .collect();
         inliers.sort_by(|&a, &b| crate::bnb::cmp_f64(errors[a as usize], errors[b as usize]));
         outliers.sort_by(|&a, &b| crate::bnb::cmp_f64(errors[b as usize], errors[a as usize]));
-        KOrder { inliers, outliers, lead }
+        KOrder {
+            inliers,
+            outliers,
+            lead,
+        }
     }
 }
 
@@ -90,7 +98,7 @@ pub struct KOutcome {
 
 /// LP restarts one K-outlier test may spend on branching (beyond the first packing): efficiency only, a test over
 /// budget keeps its cube.
-pub const BRANCH_BUDGET: usize = 192;
+pub const BRANCH_BUDGET: usize = 128;
 
 /// Per-thread working memory of the K-outlier test.
 pub struct KScratch {
@@ -137,6 +145,8 @@ struct Ctx<'a> {
     sca: (f64, f64),
     directional: Option<Directional>,
     order: &'a KOrder,
+    /// Sets proven infeasible for a cube that contains this one (its parent's): infeasible here too.
+    inherit: &'a [Vec<u32>],
 }
 
 /// The relaxed lens of correspondence `i` for the current cube, built once per cube.
@@ -159,8 +169,8 @@ fn strictly_inside(l: &Lens, n: V3) -> bool {
 
 /// What one LP over the active correspondences gave.
 enum SetResult {
-    /// An infeasible set (sorted correspondence indices, 1–4 of them).
-    Set(Vec<u32>),
+    /// An infeasible set (sorted correspondence indices, 1–4 of them) and the correspondence the LP failed on.
+    Set(Vec<u32>, u32),
     /// The active system is feasible: the LP's epipole.
     Feasible(V3),
     /// A degenerate chart: undecided.
@@ -212,8 +222,16 @@ fn find_set(s: &mut KScratch, cx: &Ctx<'_>) -> SetResult {
     };
     let n0 = pl.centre();
     let f1 = pl.e3;
-    let frame = Frame { n0, f1, f2: cross(n0, f1) };
-    let mut pivot_hs = [HalfPlane { a: [0.0, 0.0], b: 0.0, src: 0 }; 4];
+    let frame = Frame {
+        n0,
+        f1,
+        f2: cross(n0, f1),
+    };
+    let mut pivot_hs = [HalfPlane {
+        a: [0.0, 0.0],
+        b: 0.0,
+        src: 0,
+    }; 4];
     for (k, nrm) in pl.cuts().into_iter().enumerate() {
         match frame.half_plane(nrm, pivot_idx) {
             Ok(Some(h)) => pivot_hs[k] = h,
@@ -285,20 +303,133 @@ fn find_set(s: &mut KScratch, cx: &Ctx<'_>) -> SetResult {
     }
     q.sort_unstable();
     q.dedup();
-    SetResult::Set(q)
+    SetResult::Set(q, members[0])
+}
+
+/// Is the system of the correspondences `members` alone infeasible (all their cuts, the chart of the first that
+/// constrains t: a member, so the chart holds every epipole of their hulls)? Used to shrink a found set: a smaller
+/// set leaves more correspondences for the next ones. False when undecided.
+fn infeasible_alone(s: &mut KScratch, cx: &Ctx<'_>, members: &[u32]) -> bool {
+    let mut pivot = None;
+    for &i in members {
+        if let Some(l) = lens_of(s, cx, i) {
+            pivot = Some((i, *l));
+            break;
+        }
+    }
+    let Some((pivot_idx, pl)) = pivot else {
+        return false;
+    };
+    let n0 = pl.centre();
+    let f1 = pl.e3;
+    let frame = Frame {
+        n0,
+        f1,
+        f2: cross(n0, f1),
+    };
+    let mut pivot_hs = [HalfPlane {
+        a: [0.0, 0.0],
+        b: 0.0,
+        src: 0,
+    }; 4];
+    for (k, nrm) in pl.cuts().into_iter().enumerate() {
+        match frame.half_plane(nrm, pivot_idx) {
+            Ok(Some(h)) => pivot_hs[k] = h,
+            _ => return false,
+        }
+    }
+    let mut poly = [[0.0; 2]; 8];
+    let np = bounded_polygon_into(&pivot_hs, &mut poly);
+    if np == 0 {
+        return false;
+    }
+    let mut p0 = poly[0];
+    for q in &poly[..np] {
+        if q[1] < p0[1] {
+            p0 = *q;
+        }
+    }
+    s.lp.reset(p0, [0.0, 1.0]);
+    s.lp.cons.extend_from_slice(&pivot_hs);
+    for (k, &i) in members.iter().enumerate() {
+        if i == pivot_idx {
+            continue;
+        }
+        let Some(l) = lens_of(s, cx, i).copied() else {
+            continue;
+        };
+        for nrm in cut_normals(&l, k, &K_CFG, cx.directional.as_ref()).iter().flatten() {
+            match frame.half_plane(*nrm, i) {
+                Err(NeverSatisfied) => return true,
+                Ok(None) => {}
+                Ok(Some(h)) => {
+                    if let Step::Infeasible(_) = s.lp.add(h) {
+                        return true;
+                    }
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Shrink an infeasible set by deletion: a member whose removal leaves the rest infeasible on its own goes (the
+/// likely inliers first: the set's first member is the correspondence the LP failed on, a likely outlier).
+fn shrink(s: &mut KScratch, cx: &Ctx<'_>, q: Vec<u32>, keep_first: u32) -> Vec<u32> {
+    let mut q = q;
+    if q.len() <= 2 {
+        return q;
+    }
+    let mut k = 0;
+    while k < q.len() && q.len() > 2 {
+        if q[k] == keep_first {
+            k += 1;
+            continue;
+        }
+        let mut rest: Vec<u32> = q.clone();
+        rest.remove(k);
+        // The likely outlier first: it is the chart's pivot when it constrains t.
+        rest.sort_by_key(|&m| m != keep_first);
+        if infeasible_alone(s, cx, &rest) {
+            q.remove(k);
+        } else {
+            k += 1;
+        }
+    }
+    q.sort_unstable();
+    q
 }
 
 /// The greedy packing over the correspondences not dropped: sets are found and removed until `need` are found or the
 /// rest is feasible. Returns the count, the smallest set found, the rest's epipole when feasible, undecided.
+/// Sets of `cx.inherit` (proven for a cube holding this one) with no dropped member count first.
 fn packing(s: &mut KScratch, cx: &Ctx<'_>, need: usize, record: bool) -> (usize, Option<Vec<u32>>, Option<V3>, bool) {
     for i in 0..s.active.len() {
         s.active[i] = !s.dropped[i];
     }
     let mut found = 0;
     let mut smallest: Option<Vec<u32>> = None;
+    for q in cx.inherit {
+        if found >= need {
+            break;
+        }
+        if q.iter().all(|&m| s.active[m as usize]) {
+            for &m in q {
+                s.active[m as usize] = false;
+            }
+            found += 1;
+            if record {
+                s.sets.push(q.clone());
+            }
+            if smallest.as_ref().is_none_or(|b| q.len() < b.len()) {
+                smallest = Some(q.clone());
+            }
+        }
+    }
     while found < need {
         match find_set(s, cx) {
-            SetResult::Set(q) => {
+            SetResult::Set(q, last) => {
+                let q = shrink(s, cx, q, last);
                 for &m in &q {
                     s.active[m as usize] = false;
                 }
@@ -346,7 +477,10 @@ fn violates_at_least(s: &mut KScratch, cx: &Ctx<'_>, k: usize, budget: usize) ->
 
 /// The K-outlier test of the cube (centre rotation `rbar`, rows = R̄; `bound` its rotation radii, None for the
 /// fixed rotation R̄) at level `eps` (radians): `proven` when every pose of the cube violates at least `need`
-/// correspondences at `eps` (then it fits at most N − need); `found` the first packing's count.
+/// correspondences at `eps` (then it fits at most N − need); `found` the first packing's count. `inherit`: sets
+/// proven infeasible at `eps` for a cube containing this one (pairwise disjoint; a set infeasible for every pose
+/// of a cube is infeasible for every pose of a sub-cube), used before any new set is searched for.
+#[allow(clippy::too_many_arguments)]
 pub fn k_test(
     data: &Data,
     rbar: &M3,
@@ -354,6 +488,7 @@ pub fn k_test(
     eps: f64,
     order: &KOrder,
     need: usize,
+    inherit: &[Vec<u32>],
     s: &mut KScratch,
 ) -> KOutcome {
     let n = data.v.len();
@@ -364,7 +499,12 @@ pub fn k_test(
     let a = inflate(eps);
     if a >= std::f64::consts::FRAC_PI_2 {
         // No correspondence constrains anything at this level.
-        return KOutcome { found: 0, proven: need == 0, undecided: false, t: Some([0.0, 0.0, 1.0]) };
+        return KOutcome {
+            found: 0,
+            proven: need == 0,
+            undecided: false,
+            t: Some([0.0, 0.0, 1.0]),
+        };
     }
     let cx = Ctx {
         data,
@@ -373,15 +513,41 @@ pub fn k_test(
         sca: a.sin_cos(),
         directional: bound.map(|bd| Directional::new(bd, rbar)),
         order,
+        inherit,
     };
     let need = need.min(n + 1);
     let record = s.record;
+    if !inherit.is_empty() {
+        // The parent's sets first: cheap when they nearly suffice. They were chosen for the parent, so they can be
+        // worse than a fresh packing: when they fall short the test starts afresh (and branches from that).
+        let (found, _, t, _) = packing(s, &cx, need, record);
+        if found >= need {
+            return KOutcome {
+                found,
+                proven: true,
+                undecided: false,
+                t,
+            };
+        }
+        s.sets.clear();
+    }
+    let cx = Ctx { inherit: &[], ..cx };
     let (found, smallest, t, undecided) = packing(s, &cx, need, record);
     if found >= need {
-        return KOutcome { found, proven: true, undecided: false, t };
+        return KOutcome {
+            found,
+            proven: true,
+            undecided: false,
+            t,
+        };
     }
     if undecided || found == 0 || need > n {
-        return KOutcome { found, proven: false, undecided, t };
+        return KOutcome {
+            found,
+            proven: false,
+            undecided,
+            t,
+        };
     }
     // Branch on the smallest set: every pose violates one of its members.
     let q = smallest.expect("found > 0");
@@ -397,5 +563,10 @@ pub fn k_test(
             break;
         }
     }
-    KOutcome { found, proven, undecided: false, t }
+    KOutcome {
+        found,
+        proven,
+        undecided: false,
+        t,
+    }
 }

@@ -6,14 +6,18 @@
 //! bounding pass over the live cubes) is a level λ every pose exceeds: every pose has ≥ ⌊λ⌋ + 1 outliers (λ > 0).
 
 use crate::bnb::rotation_bound::CubeRotationBound;
-use crate::bnb::search::{search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict};
+use crate::bnb::search::{
+    search, BatchReport, Control, CubeProblem, CubeQueue, LoopSettings, PruneKind, Tested, Verdict,
+};
 use crate::bnb::{PhaseStats, Status};
 use crate::geometry::*;
 use crate::relpose::cube_test::{Data, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum, subset};
 use crate::relpose::initial::{eight_point_rotations, initial_estimate};
-use crate::relpose::outliers::k_test::{k_test, KOrder, KScratch};
+use crate::relpose::outliers::k_test::{k_test, KOrder, KOutcome, KScratch};
 use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The outlier search's options (radians, seconds).
@@ -127,7 +131,7 @@ fn at_rotation(data: &Data, r: M3, tau: f64, order: &KOrder, s: &mut KScratch, s
     let n = data.v.len();
     let record = s.record;
     s.record = true;
-    let o = k_test(data, &r, None, tau, order, usize::MAX, s);
+    let o = k_test(data, &r, None, tau, order, usize::MAX, &[], s);
     s.record = record;
     let lp = o.t.map(|t| score(data, r, t, tau));
     let mut out = vec![true; n];
@@ -179,7 +183,7 @@ fn start(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Pose {
     let mut rots: Vec<M3> = initial.to_vec();
     rots.extend(eight_point_rotations(data));
     if n >= 8 {
-        let mut seed = 0x0u64 ^ (n as u64).wrapping_mul(0x51_7CC1_B727_220A);
+        let mut seed = (n as u64).wrapping_mul(0x51_7CC1_B727_220A);
         for _ in 0..oo.ransac_samples {
             let mut pick: Vec<usize> = vec![];
             while pick.len() < 8 {
@@ -216,6 +220,19 @@ struct OutlierSearch<'a> {
     best: Pose,
     order: KOrder,
     start: Instant,
+    /// The sets proven for the kept cubes of each depth (key: the cube's lattice index), inherited by their
+    /// children (`k_test`'s `inherit`); depths no live cube can still inherit from are dropped.
+    proven_sets: Vec<HashMap<[i64; 3], Sets>>,
+    half0: f64,
+}
+
+/// Disjoint sets of correspondences proven infeasible for a cube (shared by its eight children).
+type Sets = Arc<Vec<Vec<u32>>>;
+
+/// The cube's index on the queue's lattice: a cube of half-side h has its centre at −π + (2i + 1)h on each axis.
+fn lattice_index(c: V3, half: f64) -> [i64; 3] {
+    let f = |x: f64| (((x + std::f64::consts::PI) / half - 1.0) / 2.0).round() as i64;
+    [f(c[0]), f(c[1]), f(c[2])]
 }
 
 /// Leading likely inliers of each restart of the K-outlier test (efficiency only).
@@ -230,31 +247,56 @@ impl OutlierSearch<'_> {
             None => k,
         }
     }
-    fn test_cube(&self, c: V3, half: f64, level: f64, s: &mut KScratch) -> (bool, crate::relpose::outliers::k_test::KOutcome) {
+    fn test_cube(&self, c: V3, half: f64, level: f64, s: &mut KScratch) -> (bool, KOutcome) {
         // Pruned at level λ when more than λ disjoint sets are found: need = ⌊λ⌋ + 1.
         let need = level.floor() as usize + 1;
         let bound = CubeRotationBound::new(c, half, true);
-        let o = k_test(self.data, &rotation_from_rotvec(c), Some(&bound), self.oo.tau, &self.order, need, s);
+        // The parent's sets, when it was kept: the parent is the cube of the lattice one depth up whose index is
+        // this one's halved (its children's indices are 2i and 2i + 1). A cube not found there (an ancestor tested by
+        // the bounding pass, a start cube) starts afresh.
+        let depth = (self.half0 / half).log2().round() as usize;
+        let inherited = if depth >= 1 && depth - 1 < self.proven_sets.len() {
+            let k = lattice_index(c, half);
+            self.proven_sets[depth - 1]
+                .get(&[k[0] >> 1, k[1] >> 1, k[2] >> 1])
+                .cloned()
+        } else {
+            None
+        };
+        let empty: Vec<Vec<u32>> = vec![];
+        let inherit: &[Vec<u32>] = inherited.as_deref().map_or(&empty[..], |v| &v[..]);
+        let o = k_test(
+            self.data,
+            &rotation_from_rotvec(c),
+            Some(&bound),
+            self.oo.tau,
+            &self.order,
+            need,
+            inherit,
+            s,
+        );
         (o.proven, o)
     }
 }
 
-/// What a kept cube reports: the sets found (its count bound is N − found) and the LP epipole of the rest.
-type Kept = (usize, Option<V3>);
+/// What a kept cube reports: the sets found (its count bound is N − found), the LP epipole of the rest, the sets.
+type Kept = (usize, Option<V3>, Sets);
 
 impl CubeProblem for OutlierSearch<'_> {
     type Scratch = KScratch;
     type Kept = Kept;
 
     fn scratch(&self) -> KScratch {
-        KScratch::new(self.data.v.len())
+        let mut s = KScratch::new(self.data.v.len());
+        s.record = true;
+        s
     }
     fn upper(&self) -> f64 {
         self.outliers() as f64
     }
     fn level(&self) -> Option<f64> {
         let k = self.outliers();
-        (k > 0).then(|| k as f64 - 0.5)
+        (k > 0).then_some(k as f64 - 0.5)
     }
     fn test(&self, c: V3, half: f64, eps: f64, s: &mut KScratch) -> Tested<Kept> {
         let (pruned, o) = self.test_cube(c, half, eps, s);
@@ -266,7 +308,7 @@ impl CubeProblem for OutlierSearch<'_> {
         } else if o.undecided {
             Verdict::Undecided
         } else {
-            Verdict::Kept((o.found, o.t))
+            Verdict::Kept((o.found, o.t, Arc::new(std::mem::take(&mut s.sets))))
         };
         Tested {
             verdict,
@@ -278,7 +320,7 @@ impl CubeProblem for OutlierSearch<'_> {
         // Upper-bound candidates: the centre rotations of the kept cubes with the fewest sets found (the most
         // promising), each with its own LP epipole and with the greedy epipole of its exact rotation.
         let mut kept: Vec<&(V3, Kept)> = report.kept.iter().collect();
-        kept.sort_by_key(|(_, (found, _))| *found);
+        kept.sort_by_key(|(_, (found, _, _))| *found);
         kept.truncate(self.oo.candidates_per_batch);
         let (data, tau, order) = (self.data, self.oo.tau, &self.order);
         let n = data.v.len();
@@ -286,7 +328,7 @@ impl CubeProblem for OutlierSearch<'_> {
             .par_iter()
             .map_init(
                 || (KScratch::new(n), Scratch::new()),
-                |(s, sc), (c, (_, t))| {
+                |(s, sc), (c, (_, t, _))| {
                     let r = rotation_from_rotvec(*c);
                     let a = t.map(|t| score(data, r, t, tau));
                     let b = at_rotation(data, r, tau, order, s, sc);
@@ -305,9 +347,23 @@ impl CubeProblem for OutlierSearch<'_> {
                 self.best = p;
             }
         }
+        while self.proven_sets.len() <= report.depth {
+            self.proven_sets.push(HashMap::new());
+        }
+        for (c, (_, _, sets)) in &report.kept {
+            if !sets.is_empty() {
+                self.proven_sets[report.depth].insert(lattice_index(*c, report.half), sets.clone());
+            }
+        }
         let mut split: Vec<V3> = report.kept.iter().map(|(c, _)| *c).collect();
         split.extend(report.undecided.iter().copied());
         queue.subdivide(report.depth, &split);
+        // Cubes of depth d inherit from depth d − 1: below the shallowest live depth's parents nothing is read again.
+        if let Some(d) = queue.shallowest() {
+            for m in self.proven_sets.iter_mut().take(d.saturating_sub(1)) {
+                m.clear();
+            }
+        }
         Control::Continue
     }
     fn bounding_budget(&self, _status: Status) -> f64 {
@@ -335,6 +391,8 @@ pub fn maximise_inliers(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Out
         best,
         order,
         start: t0,
+        proven_sets: vec![],
+        half0: std::f64::consts::PI / oo.initial_divisions.max(1) as f64,
     };
     let settings = LoopSettings {
         gap_rel: 0.0,

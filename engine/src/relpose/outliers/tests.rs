@@ -25,7 +25,11 @@ fn inject(data: &mut Data, k: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
         }
     }
     for &i in &idx {
-        let axis = normalize([rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]);
+        let axis = normalize([
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ]);
         let r = rotation_from_rotvec(scale(axis, rng.gen_range(0.05..0.3)));
         data.vp[i] = mat_vec(&r, data.vp[i]);
     }
@@ -50,7 +54,11 @@ fn every_set_is_violated_by_poses_of_the_cube() {
         let half = [0.0, 1e-4, 1e-3, 1e-2, 5e-2][case % 5];
         let rv0 = add(
             rotvec_from_rotation(&r_true),
-            [rng.gen_range(-0.01..0.01), rng.gen_range(-0.01..0.01), rng.gen_range(-0.01..0.01)],
+            [
+                rng.gen_range(-0.01..0.01),
+                rng.gen_range(-0.01..0.01),
+                rng.gen_range(-0.01..0.01),
+            ],
         );
         // The cube's centre: R0 anywhere in it, corners included.
         let off = |rng: &mut ChaCha8Rng| {
@@ -82,28 +90,61 @@ fn every_set_is_violated_by_poses_of_the_cube() {
             for k in (1..n).rev() {
                 all.swap(k, rng.gen_range(0..=k));
             }
-            order = KOrder { inliers: all, outliers: vec![], lead: 0 };
+            order = KOrder {
+                inliers: all,
+                outliers: vec![],
+                lead: 0,
+            };
         }
         let mut s = KScratch::new(n);
         s.record = true;
         let bound = (half > 0.0).then(|| CubeRotationBound::new(c, half, true));
         let rbar = if half > 0.0 { rotation_from_rotvec(c) } else { r0 };
-        let o = k_test(&data, &rbar, bound.as_ref(), level, &order, usize::MAX, &mut s);
-        assert!(n - o.found >= count, "case {case}: bound {} below the pose's count {count}", n - o.found);
+        let o = k_test(&data, &rbar, bound.as_ref(), level, &order, usize::MAX, &[], &mut s);
+        assert!(
+            n - o.found >= count,
+            "case {case}: bound {} below the pose's count {count}",
+            n - o.found
+        );
         // The branching too: a need above the pose's violations is never proven.
         let need = n - count + 1;
-        let ob = k_test(&data, &rbar, bound.as_ref(), level, &order, need, &mut KScratch::new(n));
-        assert!(!ob.proven, "case {case}: proved {need} violations, the pose has {}", n - count);
+        let ob = k_test(
+            &data,
+            &rbar,
+            bound.as_ref(),
+            level,
+            &order,
+            need,
+            &[],
+            &mut KScratch::new(n),
+        );
+        assert!(
+            !ob.proven,
+            "case {case}: proved {need} violations, the pose has {}",
+            n - count
+        );
         branch_checked += 1;
         if ob.found < need - 1 {
-            let ob2 = k_test(&data, &rbar, bound.as_ref(), level, &order, need - 1, &mut KScratch::new(n));
+            let ob2 = k_test(
+                &data,
+                &rbar,
+                bound.as_ref(),
+                level,
+                &order,
+                need - 1,
+                &[],
+                &mut KScratch::new(n),
+            );
             branched_proofs += (ob2.proven && ob2.found < need - 1) as usize;
         }
         assert_eq!(s.sets.len(), o.found);
         let mut seen = vec![false; n];
         for set in &s.sets {
             assert!(!set.is_empty() && set.len() <= 4, "case {case}: set {set:?}");
-            assert!(set.iter().any(|&i| !(errors[i as usize] <= level)), "case {case}: set {set:?} fits the pose");
+            assert!(
+                set.iter().any(|&i| !(errors[i as usize] <= level)),
+                "case {case}: set {set:?} fits the pose"
+            );
             for &i in set {
                 assert!(!seen[i as usize], "case {case}: sets not disjoint");
                 seen[i as usize] = true;
@@ -162,71 +203,4 @@ fn a_cap_below_the_outliers_ends_inconsistent() {
     let res = maximise_inliers(&data, &[], &oo);
     assert_eq!(res.status, Status::Inconsistent);
     assert!(res.max_count_bound < 28);
-}
-
-#[test]
-#[ignore]
-fn debug_case() {
-    let mut rng = ChaCha8Rng::seed_from_u64(31);
-    for case in 0..2 {
-        let fov = [0.7, 1.05, 1.6][case % 3];
-        let n = [20, 40, 60][case / 3];
-        let (mut data, _) = scene(&mut rng, n, fov, 2e-4);
-        let k = [0, n / 10, n / 5][case % 3];
-        let bad = inject(&mut data, k, &mut rng);
-        if case != 1 { continue; }
-        let oo = OutlierOptions { tau: 3e-3, time_limit_s: 5.0, ..Default::default() };
-        let res = maximise_inliers(&data, &[], &oo);
-        println!("bad {bad:?} status {:?} kept {} bound {} init {} cubes {} removed {:?}", res.status, res.kept.len(), res.max_count_bound, res.initial_count, res.cubes_tested, res.removed);
-        for p in &res.phases { println!("{} {:.2e} tested {} surv {}", p.depth, p.half_side, p.tested, p.survived); }
-    }
-}
-
-#[test]
-#[ignore]
-fn debug_survivors() {
-    let mut rng = ChaCha8Rng::seed_from_u64(31);
-    for case in 0..2 {
-        let fov = [0.7, 1.05, 1.6][case % 3];
-        let n = [20, 40, 60][case / 3];
-        let (mut data, _) = scene(&mut rng, n, fov, 2e-4);
-        let k = [0, n / 10, n / 5][case % 3];
-        let bad = inject(&mut data, k, &mut rng);
-        if case != 1 { continue; }
-        let oo = OutlierOptions { tau: 3e-3, time_limit_s: 2.0, ..Default::default() };
-        let res = maximise_inliers(&data, &[], &oo);
-        let order = KOrder::from_errors(&res.errors, oo.tau, 16);
-        let mut s = KScratch::new(n);
-        s.record = true;
-        let mut sc = Scratch::new();
-        let all: Vec<u32> = (0..n as u32).collect();
-        for (c, h) in res.survivors.iter().step_by(res.survivors.len() / 15 + 1) {
-            let r = rotation_from_rotvec(*c);
-            let bd = CubeRotationBound::new(*c, *h, true);
-            let oc = k_test(&data, &r, Some(&bd), oo.tau, &order, 99, &mut s);
-            let sets_c = s.sets.clone();
-            let of = k_test(&data, &r, None, oo.tau, &order, 99, &mut s);
-            let opt = fixed_rotation_optimum(&data, &r, None, 1e-6, &all, &mut sc).unwrap();
-            let e = exact_errors(&data, &r, opt.t);
-            let mut srt = e.clone(); srt.sort_by(|a,b| a.total_cmp(b));
-            let pc = k_test(&data, &r, Some(&bd), oo.tau, &order, 2, &mut KScratch::new(n)).proven;
-            let pf = k_test(&data, &r, None, oo.tau, &order, 2, &mut KScratch::new(n)).proven;
-            let mut s2 = KScratch::new(n);
-            let mut d2 = vec![];
-            for drop in [0usize, 3, 4, 14] {
-                let sub: Vec<usize> = (0..n).filter(|&i| i != drop).collect();
-                let dd = crate::relpose::fixed_rotation::subset(&data, &sub);
-                let ord = KOrder { inliers: (0..n as u32 - 1).collect(), outliers: vec![], lead: 0 };
-                d2.push(k_test(&dd, &r, None, oo.tau, &ord, 1, &mut s2).proven);
-            }
-            let sub: Vec<usize> = (0..n).filter(|&i| i != 14).collect();
-            let dd = crate::relpose::fixed_rotation::subset(&data, &sub);
-            let all2: Vec<u32> = (0..n as u32 - 1).collect();
-            let o19 = fixed_rotation_optimum(&dd, &r, None, 1e-9, &all2, &mut sc).unwrap();
-            println!("proven cube {pc} fixed {pf} drops {d2:?} opt19 lo {:.4e} hi {:.4e}", o19.lo, o19.hi);
-            let cnt = of.t.map(|t| exact_errors(&data, &r, t).iter().filter(|&&x| x <= oo.tau).count());
-            println!("h {h:.1e} dist {:.4} found cube {} {:?} fixed {} sets {:?} cnt {:?} errs {:.2e} {:.2e} {:.2e}", rotation_distance(&r, &res.r), oc.found, sets_c, of.found, s.sets, cnt, srt[17], srt[18], srt[19]);
-        }
-        println!("{bad:?}");
-    }
 }
