@@ -349,4 +349,66 @@ mod tests {
         }
         assert!(n_inf > 200);
     }
+
+    /// The certificate of an infeasible add: the new constraint and the two it names are infeasible on their own
+    /// (checked by vertex enumeration in the box |x|, |y| ≤ 1e6; with offsets ≤ 2, a triple feasible only beyond it
+    /// needs two lines within ~1e-6 rad of parallel, which random angles do not produce).
+    #[test]
+    fn witness_triple_is_infeasible_alone() {
+        let mut rng = ChaCha8Rng::seed_from_u64(30);
+        let mut checked = 0;
+        for _ in 0..5000 {
+            let m = rng.gen_range(3..14);
+            let hs: Vec<HalfPlane> = (0..m)
+                .map(|k| {
+                    let th: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                    HalfPlane {
+                        a: [th.cos(), th.sin()],
+                        b: rng.gen_range(-2.0..1.0),
+                        src: k,
+                    }
+                })
+                .collect();
+            // Start from a point of the first constraint (the LP's invariant: the start is feasible for what is in).
+            let mut lp = Lp2::new();
+            let h0 = hs[0];
+            lp.reset([-h0.b * h0.a[0], -h0.b * h0.a[1]], [0.3, 1.0]);
+            lp.cons.push(h0);
+            for h in &hs[1..] {
+                if let Step::Infeasible(src) = lp.add(*h) {
+                    let [g1, g2] = lp.witness;
+                    assert!(g1 < m && g2 < m);
+                    let triple = [hs[src as usize], hs[g1 as usize], hs[g2 as usize]];
+                    assert!(!brute_in(&triple, 1e6), "{triple:?}");
+                    checked += 1;
+                    break;
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked}");
+    }
+
+    /// Vertex enumeration of the constraints inside the box |x|, |y| ≤ r.
+    fn brute_in(hs: &[HalfPlane], r: f64) -> bool {
+        let mut all = hs.to_vec();
+        for a in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+            all.push(HalfPlane { a, b: r, src: 0 });
+        }
+        for i in 0..all.len() {
+            for j in i + 1..all.len() {
+                let (g, h) = (all[i], all[j]);
+                let det = g.a[0] * h.a[1] - g.a[1] * h.a[0];
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let x = (-g.b * h.a[1] + h.b * g.a[1]) / det;
+                let y = (-h.b * g.a[0] + g.b * h.a[0]) / det;
+                let tol = 1e-9 * (1.0 + x.abs() + y.abs());
+                if all.iter().all(|k| k.eval([x, y]) >= -tol) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
 }
