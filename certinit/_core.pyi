@@ -292,6 +292,7 @@ class RelativePoseSettings:
         translation_extent_cap_deg: float = ...,
         extent_time_limit_s: Optional[float] = ...,
         extent_max_cubes: Optional[int] = ...,
+        max_outliers: Optional[int] = ...,
     ) -> RelativePoseSettings: ...
     def replace(
         self,
@@ -313,6 +314,7 @@ class RelativePoseSettings:
         translation_extent_cap_deg: float = ...,
         extent_time_limit_s: Optional[float] = ...,
         extent_max_cubes: Optional[int] = ...,
+        max_outliers: Optional[int] = ...,
     ) -> RelativePoseSettings:
         """A copy with the given settings changed; checked."""
     def as_dict(self) -> dict[str, object]:
@@ -376,6 +378,10 @@ class RelativePoseSettings:
     @property
     def extent_max_cubes(self) -> Optional[int]:
         """The extent stage's cube budget (None: unlimited)."""
+    @property
+    def max_outliers(self) -> Optional[int]:
+        """K: first find the largest set of correspondences some pose fits within τ (``max_error_rad``, required)
+        among poses violating at most K (docs/method.md §10), then certify that set; None: no outlier search."""
 
 def certify(
     rays1: _F64,
@@ -387,6 +393,62 @@ def certify(
 ) -> RelativePoseResult:
     """The relative-pose certificate under ``settings``. rays (N, 3) unit bearings; initial_rotations (K, 3, 3)
     candidate R; ``ablation``: the benchmark-only switches of the search's options, by name."""
+
+@final
+class OutlierResult:
+    """What :func:`certify_outliers` returns (docs/method.md §10). Frames: ``R`` is the camera-2 rotation of
+    cam2_from_cam1 and ``c`` the unit centre of camera 2 in the camera-1 frame (translation −R·c)."""
+
+    @property
+    def R(self) -> _F64:
+        """(3, 3) rotation of the pose that fits the kept correspondences within τ."""
+    @property
+    def c(self) -> _F64:
+        """(3,) its unit centre (camera-1 frame)."""
+    @property
+    def errors(self) -> _F64:
+        """(N,) exact errors of every correspondence at that pose, radians."""
+    @property
+    def kept(self) -> npt.NDArray[np.uint64]:
+        """Indices (ascending) of the correspondences with exact error ≤ τ at the pose."""
+    @property
+    def removed(self) -> npt.NDArray[np.uint64]:
+        """Indices (ascending) of the others."""
+    @property
+    def max_count_bound(self) -> int:
+        """Proven: no pose fits more than this many correspondences within τ (= len(kept) when complete)."""
+    @property
+    def status(self) -> _EngineStatus:
+        """``"optimal"`` (the count is proven maximal), ``"inconsistent"`` (no pose fits all but max_outliers), or
+        the limit that ended the search (the bound holds)."""
+    @property
+    def bound_from_bounding_pass(self) -> bool:
+        """The bound comes from the bounding pass over live cubes (a search ended by a limit)."""
+    @property
+    def cubes_tested(self) -> int: ...
+    @property
+    def initial_count(self) -> int:
+        """Correspondences the start fitted within τ."""
+    @property
+    def initial_seconds(self) -> float:
+        """Seconds of the start."""
+    @property
+    def seconds(self) -> float:
+        """Seconds of the outlier search (start included, the kept set's certificate not)."""
+    @property
+    def kept_certificate(self) -> Optional[RelativePoseResult]:
+        """The normal certificate of the kept correspondences (in the order of ``kept``); None when fewer than 5."""
+
+def certify_outliers(
+    rays1: _F64,
+    rays2: _F64,
+    initial_rotations: _F64,
+    settings: RelativePoseSettings,
+    threads: Optional[int] = None,
+) -> OutlierResult:
+    """The largest set of correspondences some pose fits within τ (``settings.max_error_rad``, required), among
+    poses violating at most ``settings.max_outliers`` (None: any number), with its proven bound, then the normal
+    certificate of that set (each within ``settings.time_limit_s``)."""
 
 _Bound = Literal["first", "zeroth"]
 

@@ -19,6 +19,7 @@ import certinit._core as _core
 from .certificate import CertificateStatus, CertifiedBounds, SearchStats
 from .errors import InputError, TooFewCorrespondencesError, engine_input
 from .inputs import check_rays
+from .outlier_set import OutlierSet
 from .refined_pose import RefinedPose, refine_in_region
 
 logger = logging.getLogger("certinit")
@@ -100,6 +101,11 @@ class RelativePoseCertificate(CertifiedBounds):
     """The most accurate pose the certificate vouches for (:mod:`certinit.refined_pose`): a robust least-squares
     refinement on all correspondences, its exact L∞ error at most ``region_level_rad`` and so inside the certified
     region. None where there is no region (INCONSISTENT, region off) or ``refine=False``."""
+    outliers: Optional[OutlierSet] = None
+    """With ``max_outliers``: the certified largest consistent set (:class:`certinit.outlier_set.OutlierSet`). This
+    certificate's bounds, errors, region and refined pose are then about the kept correspondences only
+    (``outliers.kept``, in that order; ``num_correspondences`` is their count), unless fewer than 5 were kept (then
+    they are about all of them, as without ``max_outliers``)."""
 
     @property
     def refined_cam2_from_cam1(self) -> Any:
@@ -221,6 +227,7 @@ def certify_relative_pose(
     translation_extent_cap_deg: float = DEFAULTS.translation_extent_cap_deg,
     extent_time_limit_s: Optional[float] = DEFAULTS.extent_time_limit_s,
     extent_max_cubes: Optional[int] = DEFAULTS.extent_max_cubes,
+    max_outliers: Optional[int] = DEFAULTS.max_outliers,
     refine: bool = True,
     refine_from: Sequence[Any] = (),
     _ablation: Optional[dict] = None,
@@ -269,6 +276,12 @@ def certify_relative_pose(
             it first; where it ends the stage, the proven extents still hold, only looser (``extents_complete``
             False). While an extent is not bounded yet (and not past its cap), the stage goes on, up to 4 times the
             budget.
+        max_outliers: K (needs ``max_error_rad``): first find, certified, the largest set of correspondences some
+            pose fits within τ among poses that violate at most K of them (docs/method.md §10; ``outliers``: the kept
+            and removed indices, the pose that fits the kept ones, the proven bound "no pose fits more than
+            ``max_inliers_bound`` within τ", status INCONSISTENT when no pose fits all but K), then certify the kept
+            set as above (the returned bounds and region are the kept set's). Each of the two searches gets
+            ``time_limit_s``. None (default): no outlier search.
         refine: also compute ``refined`` (the robust least-squares pose inside the certified region,
             :mod:`certinit.refined_pose`) when there is a region.
         refine_from: more ``pycolmap.Rigid3d`` cam2_from_cam1 estimates to start that refinement from (e.g.
@@ -298,7 +311,7 @@ def certify_relative_pose(
         max_rotation_extent_deg=max_rotation_extent_deg, max_translation_extent_deg=max_translation_extent_deg,
         stop_if_ambiguous=stop_if_ambiguous, resolution_rad=resolution_rad, bound_extents=bound_extents,
         rotation_extent_cap_deg=rotation_extent_cap_deg, translation_extent_cap_deg=translation_extent_cap_deg,
-        extent_time_limit_s=extent_time_limit_s, extent_max_cubes=extent_max_cubes)
+        extent_time_limit_s=extent_time_limit_s, extent_max_cubes=extent_max_cubes, max_outliers=max_outliers)
     return certify_with_settings(rays1, rays2, settings, threads=threads, initial_pose=initial_pose,
                                  normalize=normalize, refine=refine, refine_from=refine_from, _ablation=_ablation)
 
@@ -315,7 +328,7 @@ def relative_pose_settings(**settings: Any) -> _core.RelativePoseSettings:
     an integer), as the engine keeps them."""
     given = {}
     for name, value in settings.items():
-        if value is None or name in ("mode", "extent_max_cubes"):
+        if value is None or name in ("mode", "extent_max_cubes", "max_outliers"):
             given[name] = value
         elif name in _INTEGER_SETTINGS:
             given[name] = int(value)
@@ -333,8 +346,6 @@ def certify_with_settings(rays1: Any, rays2: Any, settings: _core.RelativePoseSe
                           _ablation: Optional[dict] = None) -> RelativePoseCertificate:
     """:func:`certify_relative_pose` with its settings as one object (``certinit._core.RelativePoseSettings``, e.g.
     from :func:`relative_pose_settings`); the other arguments as there."""
-    import pycolmap
-
     if threads is not None and threads < 1:
         raise InputError("threads must be ≥ 1 or None")
     r1 = check_rays("rays1", rays1, normalize)
@@ -358,10 +369,43 @@ def certify_with_settings(rays1: Any, rays2: Any, settings: _core.RelativePoseSe
     probes = sorted(k for k, v in (_ablation or {}).items() if str(k).startswith("probe_") and v)
     if probes:
         logger.warning("UNSOUND probes %s are on: the bounds and status of this search are not a certificate", probes)
+    if settings.max_outliers is not None:
+        return _certify_with_outliers(r1, r2, init, settings, threads=threads, refine=refine,
+                                      refine_from=refine_from)
     t0 = time.perf_counter()
     with engine_input():
         out = _core.certify(r1, r2, np.ascontiguousarray(init), settings, threads, _ablation)
     elapsed = time.perf_counter() - t0
+    return _certificate(out, r1, r2, settings, elapsed, refine=refine, refine_from=refine_from)
+
+
+def _certify_with_outliers(r1: np.ndarray, r2: np.ndarray, init: np.ndarray, settings: _core.RelativePoseSettings, *,
+                           threads: Optional[int], refine: bool,
+                           refine_from: Sequence[Any]) -> RelativePoseCertificate:
+    """The outlier search, then the certificate of the kept set (the engine's ``certify_outliers``); fewer than 5
+    kept: the certificate of all correspondences, as without ``max_outliers``."""
+    t0 = time.perf_counter()
+    with engine_input():
+        out = _core.certify_outliers(r1, r2, np.ascontiguousarray(init), settings, threads)
+    elapsed = time.perf_counter() - t0
+    assert settings.max_error_rad is not None  # the engine's check: max_outliers needs τ
+    found = OutlierSet.from_engine(out, settings.max_error_rad, settings.max_outliers)
+    logger.debug("outlier search: %r", found)
+    if out.kept_certificate is None:
+        cert = certify_with_settings(r1, r2, settings.replace(max_outliers=None), threads=threads,
+                                     initial_pose=found.cam2_from_cam1, refine=refine, refine_from=refine_from)
+    else:
+        k = found.kept
+        cert = _certificate(out.kept_certificate, r1[k], r2[k], settings, elapsed - found.elapsed_s, refine=refine,
+                            refine_from=refine_from)
+    return dataclasses.replace(cert, outliers=found)
+
+
+def _certificate(out: _core.RelativePoseResult, r1: np.ndarray, r2: np.ndarray, settings: _core.RelativePoseSettings,
+                 elapsed: float, *, refine: bool, refine_from: Sequence[Any]) -> RelativePoseCertificate:
+    """The typed certificate of an engine result on the rays ``r1``, ``r2`` (refined when ``refine``)."""
+    import pycolmap
+
     rot = np.asarray(out.R)
     centre = np.asarray(out.c)
     translation = -rot @ centre

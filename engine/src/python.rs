@@ -30,7 +30,10 @@ pyo3::create_exception!(
     "Bad input to an engine entry point: an array's shape, a non-finite or out-of-range value, an unknown name."
 );
 
-use results::{camera_pose_result, relative_pose_result, CameraPoseResult, RelativePoseResult};
+use crate::relpose::outliers::certify_with_outliers;
+use results::{
+    camera_pose_result, outlier_result, relative_pose_result, CameraPoseResult, OutlierResult, RelativePoseResult,
+};
 use settings::{input_error, PyCameraPoseSettings, PyRelativePoseSettings};
 
 fn rows3(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<V3>> {
@@ -99,21 +102,7 @@ fn certify<'py>(
     ablation: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, RelativePoseResult>> {
     let data = data_of(&rays1, &rays2)?;
-    let ir = initial_rotations.as_array();
-    if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
-        return Err(InputError::new_err("initial_rotations must have shape (K, 3, 3)"));
-    }
-    let init: Vec<M3> = (0..ir.shape()[0])
-        .map(|k| {
-            let mut m = [[0.0; 3]; 3];
-            for i in 0..3 {
-                for j in 0..3 {
-                    m[i][j] = ir[[k, i, j]];
-                }
-            }
-            m
-        })
-        .collect();
+    let init = rotations_of(&initial_rotations)?;
     let settings = settings.inner.clone();
     let res = match ablation {
         None => py
@@ -127,6 +116,50 @@ fn certify<'py>(
         }
     };
     relative_pose_result(py, &res)
+}
+
+/// The largest set of correspondences some pose fits within τ (`settings.max_error_rad`, required), among poses
+/// violating at most `settings.max_outliers` (None: any number), certified (docs/method.md §10); then the normal
+/// certificate of that set under `settings` (each within `settings.time_limit_s`). Returns an `OutlierResult`.
+#[pyfunction]
+#[pyo3(signature = (rays1, rays2, initial_rotations, settings, threads=None))]
+fn certify_outliers<'py>(
+    py: Python<'py>,
+    rays1: PyReadonlyArray2<f64>,
+    rays2: PyReadonlyArray2<f64>,
+    initial_rotations: PyReadonlyArray3<f64>,
+    settings: PyRef<'py, PyRelativePoseSettings>,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, OutlierResult>> {
+    let data = data_of(&rays1, &rays2)?;
+    let init = rotations_of(&initial_rotations)?;
+    let settings = settings.inner.clone();
+    if settings.max_error_rad.is_none() {
+        return Err(InputError::new_err("certify_outliers needs max_error_rad (τ)"));
+    }
+    settings.validate().map_err(input_error)?;
+    let (oo, opts) = (settings.outlier_options(), settings.search_options());
+    let res = py.detach(|| with_threads(threads, || certify_with_outliers(&data, &init, &oo, &opts)))?;
+    outlier_result(py, &res)
+}
+
+/// The (K, 3, 3) candidate rotations of an entry point.
+fn rotations_of(initial_rotations: &PyReadonlyArray3<f64>) -> PyResult<Vec<M3>> {
+    let ir = initial_rotations.as_array();
+    if ir.ndim() != 3 || ir.shape()[1] != 3 || ir.shape()[2] != 3 {
+        return Err(InputError::new_err("initial_rotations must have shape (K, 3, 3)"));
+    }
+    Ok((0..ir.shape()[0])
+        .map(|k| {
+            let mut m = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] = ir[[k, i, j]];
+                }
+            }
+            m
+        })
+        .collect())
 }
 
 /// The benchmark-only switches of the search's options (benchmarks/ablation.py), by name: every one sound but the
@@ -455,6 +488,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     settings::register(m)?;
     m.add("InputError", m.py().get_type::<InputError>())?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(certify_outliers, m)?)?;
     m.add_function(wrap_pyfunction!(py_exact_errors, m)?)?;
     m.add_function(wrap_pyfunction!(py_fixed, m)?)?;
     m.add_function(wrap_pyfunction!(lp2_feasible, m)?)?;

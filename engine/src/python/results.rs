@@ -9,6 +9,7 @@ use crate::abspose::PoseResult;
 use crate::bnb::{PhaseStats, SearchSummary};
 use crate::geometry::*;
 use crate::relpose::coupled::CoupledCounters;
+use crate::relpose::outliers::OutlierCertificate;
 use crate::relpose::region::Witness as EngineWitness;
 use crate::relpose::search::{RegionResult, SearchResult as RelposeResult};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -235,6 +236,72 @@ impl CameraPoseResult {
     }
 }
 
+/// The outlier search's result (docs/method.md §10): the pose that fits the kept correspondences within τ
+/// (`R`: camera-2 rotation of cam2_from_cam1, `c`: unit centre of camera 2 in the camera-1 frame; the translation is
+/// −R·c), the exact errors (radians) of all correspondences at it, the kept and removed indices, the proven bound on
+/// any pose's count, and the normal certificate of the kept set (its correspondences in the order of `kept`).
+#[pyclass(frozen, get_all, module = "certinit._core")]
+pub struct OutlierResult {
+    #[pyo3(name = "R")]
+    r: Py<PyArray2<f64>>,
+    c: Py<PyArray1<f64>>,
+    errors: Py<PyArray1<f64>>,
+    kept: Py<PyArray1<u64>>,
+    removed: Py<PyArray1<u64>>,
+    /// Proven: no pose fits more than this many correspondences within τ.
+    max_count_bound: u64,
+    status: &'static str,
+    bound_from_bounding_pass: bool,
+    cubes_tested: u64,
+    initial_count: u64,
+    initial_seconds: f64,
+    seconds: f64,
+    kept_certificate: Option<Py<RelativePoseResult>>,
+}
+
+#[pymethods]
+impl OutlierResult {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!(
+            "OutlierResult(status='{}', kept={}, removed={}, max_count_bound={}, cubes_tested={}, seconds={:.3})",
+            self.status,
+            self.kept.bind(py).len(),
+            self.removed.bind(py).len(),
+            self.max_count_bound,
+            self.cubes_tested,
+            self.seconds
+        )
+    }
+}
+
+/// The outlier search's result object.
+pub(super) fn outlier_result<'py>(py: Python<'py>, res: &OutlierCertificate) -> PyResult<Bound<'py, OutlierResult>> {
+    let o = &res.outliers;
+    let idx = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&i| i as u64).collect()).unbind();
+    let kept_certificate = match &res.kept_certificate {
+        Some(c) => Some(relative_pose_result(py, c)?.unbind()),
+        None => None,
+    };
+    Bound::new(
+        py,
+        OutlierResult {
+            r: mat_to_py(py, &o.r).unbind(),
+            c: vec_to_py(py, &o.t),
+            errors: PyArray1::from_slice(py, &o.errors).unbind(),
+            kept: idx(&o.kept),
+            removed: idx(&o.removed),
+            max_count_bound: o.max_count_bound as u64,
+            status: o.status.name(),
+            bound_from_bounding_pass: o.bound_from_bounding_pass,
+            cubes_tested: o.cubes_tested,
+            initial_count: o.initial_count as u64,
+            initial_seconds: o.initial_seconds,
+            seconds: o.seconds,
+            kept_certificate,
+        },
+    )
+}
+
 /// `x` as Python's `f"{x:.4e}"` writes it (two-digit signed exponent).
 fn sci(x: f64) -> String {
     let s = format!("{x:.4e}");
@@ -422,5 +489,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SearchResult>()?;
     m.add_class::<RelativePoseResult>()?;
     m.add_class::<CameraPoseResult>()?;
+    m.add_class::<OutlierResult>()?;
     Ok(())
 }

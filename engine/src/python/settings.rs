@@ -179,6 +179,7 @@ settings_class!(
         translation_extent_cap_deg: f64,
         extent_time_limit_s: Option<f64>,
         extent_max_cubes: Option<u64>,
+        max_outliers: Option<u64>,
     }
     extra {
         /// Is an upper bound (radians) above τ (`max_error_rad`)? False without τ, True for NaN: the one

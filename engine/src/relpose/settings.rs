@@ -11,6 +11,7 @@
 use crate::bnb::settings::{check, check_gaps_and_time};
 pub use crate::bnb::SettingsError;
 use crate::bnb::UNLIMITED;
+use crate::relpose::outliers::OutlierOptions;
 use crate::relpose::search::SearchOptions;
 
 /// The search's algorithm: certinit's bounds and order, or Hartley & Kahl's as published.
@@ -98,6 +99,9 @@ pub struct RelativePoseSettings {
     /// The extent stage's cube budget, within `max_cubes` (None: unlimited). Unlike the time budget it ends the
     /// stage at the same batch on every machine, so the extents it leaves are reproducible.
     pub extent_max_cubes: Option<u64>,
+    /// K: first find the largest set of correspondences some pose fits within τ (`max_error_rad`, required), among
+    /// poses that violate at most K of them (docs/method.md §10), then certify that set; None: no outlier search.
+    pub max_outliers: Option<u64>,
 }
 
 impl Default for RelativePoseSettings {
@@ -120,9 +124,14 @@ impl Default for RelativePoseSettings {
             translation_extent_cap_deg: 90.0,
             extent_time_limit_s: Some(10.0),
             extent_max_cubes: Some(DEFAULT_EXTENT_MAX_CUBES),
+            max_outliers: None,
         }
     }
 }
+
+/// The smallest cube half-side (radians) of the outlier search when `resolution_rad` is None: a count needs no finer
+/// rotations than the errors' own precision.
+pub const OUTLIER_RESOLUTION_RAD: f64 = 1e-9;
 
 impl RelativePoseSettings {
     /// Every setting in its range, the first one that is not named in the error. NaN is out of every range.
@@ -158,7 +167,25 @@ impl RelativePoseSettings {
                 format!("extent_time_limit_s must be None or ≥ 0 seconds, got {t:?}")
             })?;
         }
+        check(self.max_outliers.is_none() || self.max_error_rad.is_some(), || {
+            "max_outliers needs max_error_rad (τ: what a correspondence must fit within)".into()
+        })?;
         Ok(())
+    }
+
+    /// The outlier search's options for these settings (docs/method.md §10): τ = `max_error_rad` (5e-3 rad when
+    /// None, for a caller that searches without the settings' decision), the cap `max_outliers`, the time limit and
+    /// cube budget of the search itself (the kept set's certificate gets its own), the resolution.
+    pub fn outlier_options(&self) -> OutlierOptions {
+        OutlierOptions {
+            tau: self.max_error_rad.unwrap_or(5e-3),
+            max_outliers: self.max_outliers.map(|k| k.min(usize::MAX as u64) as usize),
+            time_limit_s: self.time_limit_s,
+            max_cubes: self.max_cubes.unwrap_or(UNLIMITED),
+            max_alive: self.max_alive_cubes,
+            min_half_side: self.resolution_rad.unwrap_or(OUTLIER_RESOLUTION_RAD),
+            ..OutlierOptions::default()
+        }
     }
 
     /// The search's options for these settings: degrees to radians, None budgets to unlimited; every other option
@@ -294,6 +321,13 @@ mod tests {
                     ..Default::default()
                 },
                 "extent_time_limit_s",
+            ),
+            (
+                RelativePoseSettings {
+                    max_outliers: Some(3),
+                    ..Default::default()
+                },
+                "max_outliers",
             ),
         ];
         for (s, name) in bad {
