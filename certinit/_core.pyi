@@ -23,7 +23,7 @@ _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "InputError", "Phase", "CoupledStats", "Witness", "Region", "SearchResult", "RelativePoseResult",
-    "CameraPoseResult", "RelativePoseSettings", "CameraPoseSettings", "certify",
+    "CameraPoseResult", "OutlierResult", "RelativePoseSettings", "CameraPoseSettings", "certify", "certify_outliers",
     "exact_errors", "fixed_rotation_optimum", "lp2_feasible", "lens_cuts", "hull_contains", "rotation_radius",
     "cube_feasible", "certify_camera_pose", "camera_pose_errors", "camera_cube_test", "camera_fixed_rotation_optimum",
     "__engine_version__",

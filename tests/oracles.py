@@ -131,6 +131,15 @@ def _dist_half_strip_batch(v: np.ndarray, u: np.ndarray, C: np.ndarray) -> np.nd
     return best
 
 
+def errors_dual_batch(R: np.ndarray, C: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
+    """e_i(R, c) for each row c of C (K,3) and each correspondence i -> (K, N) (closed-form dual errors)."""
+    v = unit(np.atleast_2d(rays1))
+    u = unit(np.atleast_2d(rays2) @ np.asarray(R))
+    inf_val = 0.5 * angle(v, u)
+    fin = np.arcsin(np.minimum(1.0, _dist_half_strip_batch(v, u, np.atleast_2d(C))))
+    return np.minimum(inf_val[None, :], fin)
+
+
 def costs_dual_batch(R: np.ndarray, C: np.ndarray, rays1: np.ndarray, rays2: np.ndarray) -> np.ndarray:
     """max_i e_i(R, c) for each row c of C (K,3) -> (K,)."""
     v = unit(np.atleast_2d(rays1))
