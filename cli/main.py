@@ -230,6 +230,12 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="Store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes), so COLMAP's "
                    "mappers leave it out; 'certinit restore' puts it back. Off by default (docs/benchmarks.md: "
                    "whether leaving them out helps).")
+@click.option("--max-outliers", type=click.IntRange(min=0), default=None,
+              help="K: for every pair whose UB is above --max-error-px (INCONSISTENT, or a limit above tau), find the "
+                   "certified largest set of its matches that some pose fits within tau, among poses violating at "
+                   "most K (docs/method.md 10): the removed matches and their errors, the proven bound and the kept "
+                   "set's certificate go to the row's outlier_*/kept_* columns (report and explain name them). "
+                   "Nothing is written back for such a pair (--repair is not implemented yet).")
 @click.option("--extents/--no-extents", default=CERTIFY_DEFAULTS.bound_extents, show_default=True,
               help="Bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
                    "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. It "
@@ -264,9 +270,10 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             gap_tol: float, gap_alias: Optional[float], gap_abs: float, time_limit: float, max_error_px: float,
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
-            threads: Optional[int], workers: int, batch_size: int, demote: Optional[str], extents: bool,
-            extent_time_limit: float, extent_max_cubes: int, decide_only: bool, dry_run: bool, json_out: Optional[str],
-            csv_out: Optional[str], overwrite: bool, no_progress: bool, scheduler: Optional[str],
+            threads: Optional[int], workers: int, batch_size: int, demote: Optional[str],
+            max_outliers: Optional[int], extents: bool, extent_time_limit: float, extent_max_cubes: int,
+            decide_only: bool, dry_run: bool, json_out: Optional[str], csv_out: Optional[str], overwrite: bool,
+            no_progress: bool, scheduler: Optional[str],
             scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
             verbose: int) -> None:
     """Certify every verified pair of DATABASE and write the pinned-down geometries and every certificate back.
@@ -287,8 +294,9 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote,
-                               bound_extents=extents and not decide_only, extent_time_limit_s=extent_time_limit,
-                               extent_max_cubes=extent_max_cubes, stop_if_ambiguous=decide_only)
+                               max_outliers=max_outliers, bound_extents=extents and not decide_only,
+                               extent_time_limit_s=extent_time_limit, extent_max_cubes=extent_max_cubes,
+                               stop_if_ambiguous=decide_only)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
         f"opt {c[CERTIFIED]} amb {c[AMBIGUOUS]} inc {c[INCONSISTENT]} at a limit {c[GAP_NOT_REACHED]} "
         f"fail {c[FAILED]} skip {c[SKIPPED]}"), unit="pairs")

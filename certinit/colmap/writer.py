@@ -121,6 +121,17 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("extents_complete", "INTEGER"),
     # UB − LB met the gap tolerance (OPTIMAL always; AMBIGUOUS unless the search stopped at its witness).
     ("gap_reached", "INTEGER"),
+    # The outlier search (certify --max-outliers, docs/method.md §10): the largest set some pose fits within τ.
+    ("outlier_status", "TEXT"),
+    ("max_outliers", "INTEGER"),
+    ("outliers", "INTEGER"),
+    ("kept", "INTEGER"),
+    ("max_inliers_bound", "INTEGER"),
+    ("removed_json", "TEXT"),
+    ("outlier_seconds", "REAL"),
+    ("kept_status", "TEXT"),
+    ("kept_upper_bound_px", "REAL"),
+    ("kept_lower_bound_px", "REAL"),
 )
 CERT_COLUMN_NAMES = tuple(c for c, _ in CERT_COLUMNS)
 

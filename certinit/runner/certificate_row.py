@@ -61,6 +61,7 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         translation_extent_capped=None if r.extents_complete is None else int(r.translation_extent_capped),
         extents_complete=None if r.extents_complete is None else int(r.extents_complete),
         gap_reached=None if r.certificate_status is None else int(r.gap_reached))
+    cert.update(_outlier_columns(r))
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
     if r.certificate_status is not None and R is not None and t is not None:
@@ -98,6 +99,28 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         else:
             cert.update(geometry_certified=0)
     return dbw.PairWrite(cert=cert, geometry=geometry)
+
+
+def _outlier_columns(r: "PairResult") -> Dict[str, Any]:
+    """The outlier search's columns (docs/database.md): counts, the proven bound, and the removed matches
+    (keypoint indices in the stored order) with their errors at the kept set's pose, worst first."""
+    o = r.outliers
+    if o is None:
+        return {}
+    removed = r.removed_matches
+    rows = []
+    if removed is not None:
+        err = o.errors_rad[o.removed]
+        for k in sorted(range(len(err)), key=lambda j: -float(err[j]) if np.isfinite(err[j]) else -np.inf):
+            e = float(err[k])
+            # tan(e)·f is a distance on the image plane only below 90° (a match behind a camera has none)
+            px = r.px(e) if np.isfinite(e) and e < 0.5 * np.pi - 1e-9 else None
+            rows.append({"match": [int(removed[k][0]), int(removed[k][1])],
+                         "error_rad": e if np.isfinite(e) else None, "error_px": px})
+    return dict(outlier_status=o.status.name, max_outliers=o.max_outliers, outliers=o.outlier_count,
+                kept=o.kept_count, max_inliers_bound=o.max_inliers_bound, removed_json=json.dumps(rows),
+                outlier_seconds=o.elapsed_s, kept_status=r.kept_status,
+                kept_upper_bound_px=r.px(r.kept_upper_bound_rad), kept_lower_bound_px=r.px(r.kept_lower_bound_rad))
 
 
 def _cost_columns(prefix: str, cost: PoseCost) -> Dict[str, Any]:

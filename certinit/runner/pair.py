@@ -15,6 +15,7 @@ from ..certificate import FAILED_STATUS, SKIPPED_STATUS, CertificateStatus
 from ..bounds_view import BoundsInPixels, extent_bounded, fmt_extent
 from ..colmap import writer as dbw
 from ..colmap.reader import ColmapProject, PairCorrespondences
+from ..outlier_set import OutlierSet
 from ..refined_pose import RefinedPose
 from ..relative_pose import DEFAULTS as ENGINE_DEFAULTS
 from ..relative_pose import relative_pose_settings
@@ -88,6 +89,11 @@ class CertifySettings(SearchSettings):
     demote: Optional[str] = None
     """``"inconsistent"``: store every INCONSISTENT pair's row as COLMAP's DEGENERATE (only its config changes;
     ``restore`` puts it back), so COLMAP's mappers leave the pair out. None (default): leave such rows alone."""
+    max_outliers: Optional[int] = None
+    """K (``certify --max-outliers``): for every pair whose UB is above τ (INCONSISTENT, or a limit above τ), the
+    certified largest set of its matches that some pose fits within τ, among poses violating at most K
+    (docs/method.md §10): the removed matches, their errors and the kept set's certificate in the row's ``outlier_*``
+    / ``kept_*`` columns. None (default): no outlier search."""
 
     def max_error_rad(self, focal_px: float) -> Optional[float]:
         """τ in radians at focal length ``focal_px`` (pixels): atan2(max_error_px, f), the one conversion; None
@@ -118,6 +124,8 @@ class CertifySettings(SearchSettings):
         d = self.as_dict()
         if d.get("demote") is None:
             d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
+        if d.get("max_outliers") is None:
+            d.pop("max_outliers", None)  # likewise before --max-outliers
         if not d.get("bound_extents"):
             # likewise the key of every run before the extent stage (its budget matters only with it): a
             # --decide-only run counts those rows as done, since it computes what they hold
@@ -180,6 +188,26 @@ class PairResult(BoundsInPixels):
     stored_check: Optional[StoredPoseCheck] = None  # the row's stored pose measured the same way
     written_pose: Optional[str] = None  # set when the certificate row is made: what the row holds (written_pose.py)
     refine_seconds: float = 0.0  # of ``seconds``: the refinement's part
+    outliers: Optional[OutlierSet] = None  # the outlier search (``--max-outliers``; docs/method.md §10); None: not run
+    kept_status: Optional[str] = None  # the kept set's certificate: status, bounds (radians)
+    kept_upper_bound_rad: Optional[float] = None
+    kept_lower_bound_rad: Optional[float] = None
+
+    @property
+    def removed_matches(self) -> Optional[np.ndarray]:
+        """(K, 2) keypoint indices (stored order) of the matches the outlier search removed, or None."""
+        if self.outliers is None or self.matches is None:
+            return None
+        return np.asarray(self.matches)[self.outliers.removed]
+
+    def take_outliers(self, cert: Any) -> None:
+        """Keep the outlier search of ``cert`` (a certificate computed with ``max_outliers``) and its kept set's
+        certificate's status and bounds."""
+        self.outliers = cert.outliers
+        if cert.outliers is not None and cert.outliers.kept_count >= 5:
+            self.kept_status = cert.status.name
+            self.kept_upper_bound_rad = float(cert.upper_bound_rad)
+            self.kept_lower_bound_rad = float(cert.lower_bound_rad)
 
     @property
     def certificate_status(self) -> Optional[CertificateStatus]:
@@ -356,6 +384,17 @@ def certify_correspondences(pc: PairCorrespondences, settings: CertifySettings, 
                                  refine=settings.refine if refine is None else refine, refine_from=stored)
 
 
+def certify_with_settings_outliers(pc: PairCorrespondences, settings: CertifySettings, *, focal_px: float,
+                                   threads: Optional[int], start: Any) -> Any:
+    """The outlier search of one pair (``settings.max_outliers``, τ at the pair's focal length) from the pose
+    ``start`` (the pair's certificate's), then the kept set's certificate; no refinement."""
+    from ..relative_pose import certify_with_settings
+
+    engine_settings = settings.relative_pose_settings(focal_px).replace(max_outliers=int(settings.max_outliers))
+    return certify_with_settings(pc.rays1, pc.rays2, engine_settings, threads=threads, initial_pose=start,
+                                 refine=False)
+
+
 def refine_pair(cert: Any, pc: PairCorrespondences) -> Any:
     """``cert`` with its refined pose (:func:`certinit.relative_pose.refine_certificate`), started from the row's
     stored pose too."""
@@ -404,6 +443,15 @@ def certify_pair(pc: PairCorrespondences, settings: CertifySettings, *, focal_px
         res.seconds = time.perf_counter() - t0
         return res
     res.take_certificate(cert)
+    if settings.max_outliers is not None and res.above_max_error:
+        # the matches that break the pair: the largest set some pose fits within τ (docs/method.md §10)
+        try:
+            ocert = certify_with_settings_outliers(pc, settings, focal_px=focal_px, threads=threads,
+                                                   start=cert.cam2_from_cam1)
+            res.take_outliers(ocert)
+        except Exception as e:  # the pair's own certificate stands; the row says why the search is missing
+            why = f"outlier search failed: {type(e).__name__}: {e}".splitlines()[0]
+            res.reason = f"{res.reason}; {why}" if res.reason else why
     if settings.refine and res.geometry_decision(settings)[0]:
         cert = refine_pair(cert, pc)
         res.take_certificate(cert)

@@ -19,9 +19,22 @@
 
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
+use crate::relpose::coupled::{self, CoupledScratch, Polarisation};
 use crate::relpose::cube_test::{cut_normals, inflate, relaxed_lens_into, Cuts, Data, Directional, Frame, TestConfig};
 use crate::relpose::lens::Lens;
 use crate::relpose::lp2d::{bounded_polygon_into, HalfPlane, Lp2, NeverSatisfied, Step};
+
+/// The coupled test's configuration for the last set: the search's (docs/method.md §3.4; no tips, as the staged
+/// search's fine configuration; the first 64 correspondences of the rest, a subset of it, so still a set).
+const COUPLED_CFG: TestConfig = TestConfig {
+    tips: false,
+    max_constraints: 64,
+    directional: true,
+    directional_prefix: 8,
+    coupled_prefix: 8,
+    coupled_shrink: 2,
+    ..K_CFG
+};
 
 /// The cut configuration of the K-outlier test: certinit's hull cuts (corners and tips), the directional margin on
 /// the first `directional_prefix` correspondences of a restart's order. Only `cuts`, `tips` and
@@ -117,6 +130,11 @@ pub struct KScratch {
     pub record: bool,
     buf: Vec<u32>,
     restarts: usize,
+    /// The coupled test (docs/method.md §3.4) proves the last set on cubes of half-side up to this (0: never).
+    pub coupled_max_half: f64,
+    coupled: CoupledScratch,
+    /// Cubes whose last set the coupled test proved (statistics).
+    pub coupled_proofs: u64,
 }
 
 impl KScratch {
@@ -133,6 +151,13 @@ impl KScratch {
             record: false,
             buf: Vec::with_capacity(n),
             restarts: 0,
+            coupled_max_half: 0.0,
+            coupled: {
+                let mut c = CoupledScratch::new();
+                c.probe.curvature_polarised = Polarisation::Scaled;
+                c
+            },
+            coupled_proofs: 0,
         }
     }
 }
@@ -540,6 +565,25 @@ pub fn k_test(
             undecided: false,
             t,
         };
+    }
+    if let (Some(bd), true, true) = (bound, found + 1 == need, t.is_some()) {
+        // One set short and the rest LP-feasible: the rest (s.buf, in the last restart's order) is the last set
+        // when the coupled test proves it infeasible (Lemma 15 (a); the coupled test of §3.4 on those
+        // correspondences alone, a valid proof for any set of them).
+        if bd.sigma <= s.coupled_max_half && !s.buf.is_empty() {
+            let rest = std::mem::take(&mut s.buf);
+            let pruned = coupled::prunes(data, rbar, bd, eps, &rest, &COUPLED_CFG, &mut s.coupled);
+            s.buf = rest;
+            if pruned {
+                s.coupled_proofs += 1;
+                return KOutcome {
+                    found: need,
+                    proven: true,
+                    undecided: false,
+                    t: None,
+                };
+            }
+        }
     }
     if undecided || found == 0 || need > n {
         return KOutcome {

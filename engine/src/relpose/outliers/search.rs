@@ -15,6 +15,7 @@ use crate::relpose::cube_test::{Data, Scratch};
 use crate::relpose::fixed_rotation::{exact_errors, fixed_rotation_optimum, subset};
 use crate::relpose::initial::{eight_point_rotations, initial_estimate};
 use crate::relpose::outliers::k_test::{k_test, KOrder, KOutcome, KScratch};
+use crate::relpose::search::{coupled_half_limit, SearchOptions};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -154,22 +155,29 @@ fn at_rotation(data: &Data, r: M3, tau: f64, order: &KOrder, s: &mut KScratch, s
     }
 }
 
-/// Local improvement: the L∞ optimum of the pose's inliers (the engine's initial estimate on that subset) fits
-/// them within their current cost ≤ τ, so it keeps every one of them and may fit more; repeated while it gains.
+/// Local improvement: the L∞ optimum of the correspondences within f·τ of the pose (f = 2, 1.5, 1: a few just
+/// above τ may join, as in LO-RANSAC), scored on all; taken when it fits more; repeated while it gains. At f = 1 the
+/// optimum fits the pose's inliers within their current cost ≤ τ, so it keeps every one of them. Heuristic.
 fn polish(data: &Data, p: Pose, tau: f64, scratch: &mut Scratch) -> Pose {
     let mut best = p;
-    for _ in 0..4 {
-        let idx: Vec<usize> = (0..data.v.len()).filter(|&i| best.errors[i] <= tau).collect();
-        if idx.len() < 5 || idx.len() == data.v.len() {
-            break;
+    for _ in 0..6 {
+        let mut gained = false;
+        for f in [2.0, 1.5, 1.0] {
+            let idx: Vec<usize> = (0..data.v.len()).filter(|&i| best.errors[i] <= f * tau).collect();
+            if idx.len() < 5 || (f > 1.0 && idx.len() <= best.count) {
+                continue;
+            }
+            let sub = subset(data, &idx);
+            let order: Vec<u32> = (0..idx.len() as u32).collect();
+            let st = initial_estimate(&sub, &[best.r], &order, None, scratch);
+            let q = score(data, st.r, st.t, tau);
+            if q.count > best.count {
+                best = q;
+                gained = true;
+                break;
+            }
         }
-        let sub = subset(data, &idx);
-        let order: Vec<u32> = (0..idx.len() as u32).collect();
-        let st = initial_estimate(&sub, &[best.r], &order, None, scratch);
-        let q = score(data, st.r, st.t, tau);
-        if q.count > best.count {
-            best = q;
-        } else {
+        if !gained || best.count == data.v.len() {
             break;
         }
     }
@@ -201,16 +209,73 @@ fn start(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Pose {
         outliers: vec![],
         lead: 0,
     };
-    let best = rots
+    let mut scored: Vec<Pose> = rots
         .par_iter()
         .map_init(
             || (KScratch::new(n), Scratch::new()),
             |(s, sc), &r| at_rotation(data, r, oo.tau, &flat, s, sc),
         )
         .flatten()
-        .max_by(|a, b| a.count.cmp(&b.count).then(b.errors.len().cmp(&a.errors.len())));
-    let best = best.unwrap_or_else(|| score(data, identity(), [0.0, 0.0, 1.0], oo.tau));
+        .collect();
+    // The best few, polished (a minimal sample's rotation is rough: its count is often below its basin's).
+    scored.sort_by(|a, b| b.count.cmp(&a.count));
+    scored.truncate(START_POLISHED);
+    let mut best = scored
+        .into_par_iter()
+        .map_init(Scratch::new, |sc, p| polish(data, p, oo.tau, sc))
+        .max_by_key(|p| p.count)
+        .unwrap_or_else(|| score(data, identity(), [0.0, 0.0, 1.0], oo.tau));
+    let rounds = oo.max_outliers.unwrap_or(n).min(LINF_ROUNDS);
+    // From the best rotation so far too: the L∞ estimate of data with outliers has basins far from the inliers' pose.
+    let mut from = initial.to_vec();
+    from.push(best.r);
+    if let Some(p) = linf_removal(data, &from, oo.tau, rounds, n - best.count) {
+        if p.count > best.count {
+            best = p;
+        }
+    }
     polish(data, best, oo.tau, &mut Scratch::new())
+}
+
+/// Start candidates polished (the best counts).
+const START_POLISHED: usize = 4;
+
+/// Rounds of the L∞ removal start at most (each one L∞ estimate of a subset).
+const LINF_ROUNDS: usize = 12;
+
+/// The L∞ removal start (the classical heuristic: the largest error of the L∞ pose is an outlier's, or a point of
+/// its support): the L∞ estimate of the correspondences left, the one with the largest error removed, repeated until
+/// the estimate fits what is left within τ, for at most `rounds` rounds and never past `stop_after` removals (the
+/// count the other starts reached); `initial` (not empty) holds the start rotations, the last one kept in every
+/// round. Heuristic: the best count it met, exactly scored on all correspondences.
+fn linf_removal(data: &Data, initial: &[M3], tau: f64, rounds: usize, stop_after: usize) -> Option<Pose> {
+    let n = data.v.len();
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut scratch = Scratch::new();
+    let mut best: Option<Pose> = None;
+    let mut extra: Vec<M3> = initial.to_vec();
+    for _ in 0..rounds.min(stop_after) {
+        if idx.len() < 8 {
+            break;
+        }
+        let sub = subset(data, &idx);
+        let order: Vec<u32> = (0..idx.len() as u32).collect();
+        let st = initial_estimate(&sub, &extra, &order, None, &mut scratch);
+        let p = score(data, st.r, st.t, tau);
+        let fits = st.cost <= tau;
+
+        let e = exact_errors(&sub, &st.r, st.t);
+        if best.as_ref().is_none_or(|b| p.count > b.count) {
+            best = Some(p);
+        }
+        if fits {
+            break;
+        }
+        let worst = (0..e.len()).max_by(|&a, &b| crate::bnb::cmp_f64(e[a], e[b]))?;
+        idx.remove(worst);
+        extra = vec![st.r, initial[initial.len() - 1]];
+    }
+    best
 }
 
 /// The search problem.
@@ -224,6 +289,8 @@ struct OutlierSearch<'a> {
     /// children (`k_test`'s `inherit`); depths no live cube can still inherit from are dropped.
     proven_sets: Vec<HashMap<[i64; 3], Sets>>,
     half0: f64,
+    /// Half-sides up to which the coupled test may prove a cube's last set (the staged search's limit at τ).
+    coupled_max_half: f64,
 }
 
 /// Disjoint sets of correspondences proven infeasible for a cube (shared by its eight children).
@@ -289,6 +356,7 @@ impl CubeProblem for OutlierSearch<'_> {
     fn scratch(&self) -> KScratch {
         let mut s = KScratch::new(self.data.v.len());
         s.record = true;
+        s.coupled_max_half = self.coupled_max_half;
         s
     }
     fn upper(&self) -> f64 {
@@ -343,6 +411,7 @@ impl CubeProblem for OutlierSearch<'_> {
         if let Some(p) = cand {
             if p.count > self.best.count {
                 let p = polish(data, p, tau, &mut Scratch::new());
+
                 self.order = KOrder::from_errors(&p.errors, tau, LEAD);
                 self.best = p;
             }
@@ -371,7 +440,7 @@ impl CubeProblem for OutlierSearch<'_> {
         left.max(0.05)
     }
     fn prunes(&self, c: V3, half: f64, level: f64) -> bool {
-        let mut s = KScratch::new(self.data.v.len());
+        let mut s = self.scratch();
         self.test_cube(c, half, level, &mut s).0
     }
 }
@@ -393,6 +462,7 @@ pub fn maximise_inliers(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Out
         start: t0,
         proven_sets: vec![],
         half0: std::f64::consts::PI / oo.initial_divisions.max(1) as f64,
+        coupled_max_half: coupled_half_limit(&SearchOptions::default(), oo.tau),
     };
     let settings = LoopSettings {
         gap_rel: 0.0,

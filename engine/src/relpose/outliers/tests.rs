@@ -45,6 +45,7 @@ fn every_set_is_violated_by_poses_of_the_cube() {
     let mut rng = ChaCha8Rng::seed_from_u64(30);
     let mut sets_checked = 0usize;
     let (mut branch_checked, mut branched_proofs) = (0usize, 0usize);
+    let (mut coupled_tried, mut coupled_proofs) = (0usize, 0usize);
     let mut scratch = Scratch::new();
     for case in 0..400 {
         let fov = [0.7, 1.05, 2.0][case % 3];
@@ -106,18 +107,15 @@ fn every_set_is_violated_by_poses_of_the_cube() {
             "case {case}: bound {} below the pose's count {count}",
             n - o.found
         );
-        // The branching too: a need above the pose's violations is never proven.
+        // The branching and the coupled test of the last set too (half-sides up to 0.05: every cube here): a
+        // number of violations above the pose's own is never proven.
+        let coupled = || {
+            let mut sk = KScratch::new(n);
+            sk.coupled_max_half = 0.05;
+            sk
+        };
         let need = n - count + 1;
-        let ob = k_test(
-            &data,
-            &rbar,
-            bound.as_ref(),
-            level,
-            &order,
-            need,
-            &[],
-            &mut KScratch::new(n),
-        );
+        let ob = k_test(&data, &rbar, bound.as_ref(), level, &order, need, &[], &mut coupled());
         assert!(
             !ob.proven,
             "case {case}: proved {need} violations, the pose has {}",
@@ -133,9 +131,20 @@ fn every_set_is_violated_by_poses_of_the_cube() {
                 &order,
                 need - 1,
                 &[],
-                &mut KScratch::new(n),
+                &mut coupled(),
             );
             branched_proofs += (ob2.proven && ob2.found < need - 1) as usize;
+        }
+        // One set more than the packing found: the coupled test of the rest runs (cubes only).
+        if bound.is_some() {
+            let mut sk = coupled();
+            let oc = k_test(&data, &rbar, bound.as_ref(), level, &order, o.found + 1, &[], &mut sk);
+            assert!(
+                !oc.proven || o.found < n - count,
+                "case {case}: the rest proven infeasible, the pose fits it"
+            );
+            coupled_tried += 1;
+            coupled_proofs += sk.coupled_proofs as usize;
         }
         assert_eq!(s.sets.len(), o.found);
         let mut seen = vec![false; n];
@@ -154,7 +163,8 @@ fn every_set_is_violated_by_poses_of_the_cube() {
     }
     assert!(sets_checked > 300, "{sets_checked}");
     assert!(branch_checked > 300, "{branch_checked}");
-    println!("branched proofs {branched_proofs}");
+    println!("branched proofs {branched_proofs}, coupled last sets tried {coupled_tried}, proven {coupled_proofs}");
+    assert!(coupled_tried > 100, "{coupled_tried}");
 }
 
 /// Whole searches: scenes with 0–20 % injected outliers and noise well below τ/2. The search ends OPTIMAL, keeps every
