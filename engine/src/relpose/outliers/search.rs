@@ -218,7 +218,7 @@ fn start(data: &Data, initial: &[M3], oo: &OutlierOptions) -> Pose {
         .flatten()
         .collect();
     // The best few, polished (a minimal sample's rotation is rough: its count is often below its basin's).
-    scored.sort_by(|a, b| b.count.cmp(&a.count));
+    scored.sort_by_key(|p| std::cmp::Reverse(p.count));
     scored.truncate(START_POLISHED);
     let mut best = scored
         .into_par_iter()
