@@ -64,14 +64,18 @@ def _setup_logging(quiet: int, verbose: int) -> None:
 @click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=None,
               help="Seconds for the re-certification (default: the pair's stored setting, else 60).")
 @click.option("--threads", type=click.IntRange(1), default=None, help="Engine threads (default: all cores).")
+@click.option("--max-outliers", type=click.IntRange(min=0), default=None,
+              help="K: when the pair's UB is above tau, also find the certified largest set of its matches that some "
+                   "pose fits within tau (poses violating at most K; docs/method.md 10) and name the removed matches "
+                   "and their errors (default: the pair's stored setting, else none).")
 @click.option("--no-plots", is_flag=True, help="Write verdict.txt and explain.json only (no matplotlib).")
 @click.option("--no-region-sample", is_flag=True,
               help="Skip sampling the region's boundary (faster; the proven extents are still reported).")
 @click.option("-q", "--quiet", count=True, help="Less output (repeatable).")
 @click.option("-v", "--verbose", count=True, help="More output (repeatable).")
 def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Optional[str], worst: int,
-            time_limit: Optional[float], threads: Optional[int], no_plots: bool, no_region_sample: bool,
-            quiet: int, verbose: int) -> None:
+            time_limit: Optional[float], threads: Optional[int], max_outliers: Optional[int], no_plots: bool,
+            no_region_sample: bool, quiet: int, verbose: int) -> None:
     """Explain one pair's certificate: its verdict (OPTIMAL / AMBIGUOUS / INCONSISTENT and why), the search
     phases (cubes and volume), the certified region in two views, the error profile and, with --images, the worst
     correspondences with their epipolar curves. The pair is certified again in memory with its stored settings;
@@ -92,7 +96,7 @@ def explain(database: str, pair: Tuple[str, str], out_dir: str, images_dir: Opti
             if not os.path.isdir(images_dir):
                 raise CertinitError(f"{images_dir}: not a directory (--images)")
         ex = explain_pair(database, pair[0], pair[1], time_limit_s=time_limit, threads=threads,
-                          region_sample=not no_region_sample)
+                          region_sample=not no_region_sample, max_outliers=max_outliers)
         if images_dir is not None:
             from certinit.explain.plots import check_images
             check_images((ex.name1, ex.name2), images_dir)

@@ -130,6 +130,8 @@ class PairExplanation:
     witness_rotation: Optional[np.ndarray] = None
     witness_translation: Optional[np.ndarray] = None
     files: List[str] = field(default_factory=list)
+    outliers: Optional[Dict[str, Any]] = None
+    """The outlier search (``--max-outliers``, docs/method.md §10), plain JSON types, or None: not run."""
     camera1: Any = None
     """pycolmap.Camera of image_id1 (for drawing; not in the JSON)."""
     camera2: Any = None
@@ -191,6 +193,7 @@ class PairExplanation:
             "worst": self.worst(worst),
             "stored": self.stored, "agrees_with_stored": self.agrees_with_stored,
             "files": self.files,
+            "outliers": self.outliers,
         }
         if self.region is not None:
             r = self.region
@@ -264,6 +267,23 @@ class PairExplanation:
             lines.append(f"  #{w['index']:<5d} kp {w['keypoint1']:>6d} ({w['xy1_px'][0]:8.2f},{w['xy1_px'][1]:8.2f}) "
                          f"<-> kp {w['keypoint2']:>6d} ({w['xy2_px'][0]:8.2f},{w['xy2_px'][1]:8.2f})  "
                          f"{fpx(w['error_rad'])}")
+        if self.outliers is not None:
+            o = self.outliers
+            lines.append("")
+            proof = {"OPTIMAL": f"proven: no pose fits more than {o['max_inliers_bound']}",
+                     "INCONSISTENT": f"proven: no pose fits all but {o['max_outliers']} (at most "
+                                     f"{o['max_inliers_bound']})"}.get(
+                o["status"], f"{o['status']}: no pose fits more than {o['max_inliers_bound']}")
+            lines.append(f"outlier search (docs/method.md §10): {o['kept']} of {self.num_used} correspondences fit one "
+                         f"pose within tau ({proof}); removed {o['outliers']} (error under that pose):")
+            for w in o["removed"]:
+                x1, x2 = w["xy1_px"], w["xy2_px"]
+                lines.append(f"  #{w['index']:<5d} kp {w['keypoint1']:>6d} ({x1[0]:8.2f},{x1[1]:8.2f}) "
+                             f"<-> kp {w['keypoint2']:>6d} ({x2[0]:8.2f},{x2[1]:8.2f})  "
+                             + (f"{w['error_px']:.3f} px" if w['error_px'] is not None else "behind a camera"))
+            if o.get("kept_status"):
+                lines.append(f"  the kept set's certificate: {o['kept_status']}, "
+                             f"UB {_num(o['kept_upper_bound_px'], 'px')}, LB {_num(o['kept_lower_bound_px'], 'px')}")
         if self.stored is not None:
             lines.append("")
             s = self.stored

@@ -207,13 +207,38 @@ def _verdict(ex: PairExplanation, settings, above_max_error: bool) -> str:
             f"{f(ex.upper_bound_rad)}, LB {f(ex.lower_bound_rad)}. More --time-limit may decide it.")
 
 
+def _outlier_account(pc, settings, focal: float, threads: Optional[int], cert: Any, project) -> Dict[str, Any]:
+    """The outlier search of the pair (``settings.max_outliers``; docs/method.md §10) in plain JSON types: counts,
+    the proven bound, the kept set's certificate and every removed match (match index, keypoints, pixels, error at
+    the kept set's pose), worst first."""
+    from ..runner.pair import certify_with_settings_outliers
+
+    oc = certify_with_settings_outliers(pc, settings, focal_px=focal, threads=threads, start=cert.cam2_from_cam1)
+    o = oc.outliers
+    kp1, kp2 = project.keypoints[pc.image_id1], project.keypoints[pc.image_id2]
+    removed = []
+    for i in sorted(o.removed.tolist(), key=lambda j: -float(o.errors_rad[j])):
+        e = float(o.errors_rad[i])
+        k1, k2 = int(pc.matches[i, 0]), int(pc.matches[i, 1])
+        removed.append({"index": int(i), "keypoint1": k1, "keypoint2": k2,
+                        "xy1_px": [float(v) for v in kp1[k1]], "xy2_px": [float(v) for v in kp2[k2]],
+                        "error_rad": e, "error_px": math.tan(e) * focal if e < 0.5 * math.pi - 1e-9 else None})
+    kept = o.kept_count >= 5
+    return {"status": o.status.name, "max_outliers": o.max_outliers, "kept": o.kept_count,
+            "outliers": o.outlier_count, "max_inliers_bound": o.max_inliers_bound, "seconds": o.elapsed_s,
+            "cubes": o.cubes_tested, "kept_status": oc.status.name if kept else None,
+            "kept_upper_bound_px": math.tan(oc.upper_bound_rad) * focal if kept else None,
+            "kept_lower_bound_px": math.tan(oc.lower_bound_rad) * focal if kept else None, "removed": removed}
+
+
 def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], *,
                  time_limit_s: Optional[float] = None, threads: Optional[int] = None,
-                 region_sample: bool = True) -> PairExplanation:
+                 region_sample: bool = True, max_outliers: Optional[int] = None) -> PairExplanation:
     """Certify one pair again, in memory, and explain the result (see the module docstring).
 
     ``name1``/``name2``: image names or ids, either order. ``time_limit_s`` overrides the stored/default time
-    limit (seconds). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
+    limit (seconds); ``max_outliers`` the stored/default outlier cap (None: the stored setting, which is usually
+    none). Never writes to ``database``. Raises :class:`ExplainError` (and certinit's database errors)
     with one-line messages."""
     from ..runner.pair import PairResult, certify_correspondences, pair_focal_px
 
@@ -225,6 +250,8 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
     settings, source = _settings_from_row(row)
     if time_limit_s is not None:
         settings = dataclasses.replace(settings, time_limit_s=float(time_limit_s))
+    if max_outliers is not None:
+        settings = dataclasses.replace(settings, max_outliers=int(max_outliers))
     focal = pair_focal_px(project, pc.image_id1, pc.image_id2)
     t0 = time.perf_counter()
     try:
@@ -238,6 +265,9 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         status=cert.status.name, num_input=pc.num_input, num_used=pc.num_used, focal_px=focal)
     pr.take_certificate(cert)
     pr.measure_stored_pose(pc)
+    outliers = None
+    if settings.max_outliers is not None and pr.above_max_error:
+        outliers = _outlier_account(pc, settings, focal, threads, cert, project)
     # the pose as take_certificate stored it (rotation, unit translation), typed as set
     rotation = np.asarray(cert.rotation, float)
     t = np.asarray(cert.translation, float)
@@ -278,6 +308,7 @@ def explain_pair(database: str, name1: Union[str, int], name2: Union[str, int], 
         points1_px=kp1[pc.matches[:, 0].astype(np.int64)], points2_px=kp2[pc.matches[:, 1].astype(np.int64)],
         rotation=rotation, witness_rotation=pr.witness_rotation, witness_translation=pr.witness_translation,
         camera1=project.camera_of(pc.image_id1), camera2=project.camera_of(pc.image_id2))
+    ex.outliers = outliers
     ex.verdict = _verdict(ex, settings, pr.above_max_error)
     if row is not None:
         keep = ("status", "reason", "upper_bound_rad", "lower_bound_rad", "upper_bound_px", "lower_bound_px",

@@ -390,6 +390,8 @@ def certify_with_settings_outliers(pc: PairCorrespondences, settings: CertifySet
     ``start`` (the pair's certificate's), then the kept set's certificate; no refinement."""
     from ..relative_pose import certify_with_settings
 
+    if settings.max_outliers is None:
+        raise ValueError("certify_with_settings_outliers needs settings.max_outliers")
     engine_settings = settings.relative_pose_settings(focal_px).replace(max_outliers=int(settings.max_outliers))
     return certify_with_settings(pc.rays1, pc.rays2, engine_settings, threads=threads, initial_pose=start,
                                  refine=False)

@@ -234,7 +234,45 @@ def summarize(rows: List[Dict[str, Any]], *, worst: int = 10) -> Dict[str, Any]:
         "certinit_versions": sorted({str(r.get("certinit_version")) for r in rows}),
         "settings": sorted({r.get("settings") for r in rows}),
         "per_pair": [pair_record(r) for r in rows],
+        "outlier_sets": [outlier_record(r) for r in rows if r.get("outlier_status")],
     }
+
+
+def outlier_record(r: Dict[str, Any]) -> Dict[str, Any]:
+    """A row's outlier search (``certify --max-outliers``, docs/method.md §10): the kept count, the proven bound, the
+    removed matches (keypoint indices, stored order) with their errors at the kept set's pose (pixels and radians,
+    worst first), the kept set's certificate."""
+    try:
+        removed = json.loads(r.get("removed_json") or "[]")
+    except ValueError:
+        removed = []
+    return {k: r.get(k) for k in ("pair_id", "image_name1", "image_name2", "status", "num_used", "outlier_status",
+                                  "max_outliers", "outliers", "kept", "max_inliers_bound", "kept_status",
+                                  "kept_upper_bound_px", "kept_lower_bound_px", "outlier_seconds")} | {
+        "removed": removed}
+
+
+def outlier_line(o: Dict[str, Any], *, at_most: int = 8) -> str:
+    """One pair's outlier search in words: what was kept, what is proven, which matches were removed."""
+    bound = o.get("max_inliers_bound")
+    st = o.get("outlier_status")
+    if st == CertificateStatus.OPTIMAL.name:
+        proof = f"proven: no pose fits more than {bound}"
+    elif st == CertificateStatus.INCONSISTENT.name:
+        proof = f"proven: no pose fits all but {o.get('max_outliers')} (at most {bound})"
+    else:
+        proof = f"{st}: no pose fits more than {bound} (bound reached within the budget)"
+    rem = o.get("removed") or []
+    shown = ", ".join(f"{m['match'][0]}→{m['match'][1]} "
+                      + (f"{m['error_px']:.1f} px" if m.get("error_px") is not None else "behind a camera")
+                      for m in rem[:at_most])
+    more = f" and {len(rem) - at_most} more" if len(rem) > at_most else ""
+    kept = ""
+    if o.get("kept_status"):
+        kept = (f"; kept set {o['kept_status']} UB {_px(o.get('kept_upper_bound_px'))} "
+                f"LB {_px(o.get('kept_lower_bound_px'))}")
+    return (f"  {o['image_name1']} {o['image_name2']}: kept {o.get('kept')} of {o.get('num_used')} within τ ({proof}); "
+            f"removed {o.get('outliers')}: {shown or 'none'}{more}{kept}")
 
 
 def pairs_account(rows: List[Dict[str, Any]], *, dry_run: bool) -> Dict[str, Any]:
@@ -378,6 +416,14 @@ def format_text(s: Dict[str, Any]) -> str:
                          f"{u['p50']:.2f} px; every written pose is within its certified level L)")
         for r in wp["kept_not_certified"][:max(len(s.get("worst_upper_bound") or []), 1)]:
             lines.append(f"  kept: {r['image_name1']} {r['image_name2']}: {r['reason']}")
+    outs = s.get("outlier_sets") or []
+    if outs:
+        lines.append("")
+        lines.append(f"outlier sets (certify --max-outliers, docs/method.md §10): {len(outs)} pair(s); the largest "
+                     "set of matches some pose fits within τ, the removed matches (keypoint indices) with their "
+                     "errors at that pose:")
+        for o in outs:
+            lines.append(outlier_line(o))
     ww = s.get("worst_written_upper_bound") or []
     if ww:
         lines.append("")
