@@ -149,3 +149,52 @@ def test_a_cap_below_the_outliers_is_inconsistent_and_the_cap_needs_tau():
     _check_pose(o, p.rays1, p.rays2)
     with pytest.raises(certinit.InputError, match="max_outliers"):
         certinit.certify_relative_pose(p.rays1, p.rays2, max_outliers=2)
+
+
+def test_certify_max_outliers_names_the_matches_that_break_a_real_pair(tmp_path):
+    """kermit003/kermit010 (45 COLMAP inliers, INCONSISTENT at 4 px): `certify --max-outliers` stores the kept count,
+    the bound, the removed matches and the pose; the pose fits exactly `kept` of the pair's matches within τ and
+    misses the removed ones (oracle errors on the pair's own bearings); nothing is written back; report names them."""
+    import json
+    import math
+    import subprocess
+    from pathlib import Path
+
+    from colmap_helpers import cli, copy_db, file_bytes
+    from certinit.colmap.writer import read_certificates
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
+    if not shared.exists():
+        pytest.skip(f"{shared} not found (the shared data lives beside the repository)")
+    subprocess.run(["tar", "xJf", str(shared), "-C", str(tmp_path), "kermit/database.db"], check=True)
+    db = copy_db(tmp_path / "kermit" / "database.db", tmp_path / "database.db")
+    before = file_bytes(db)
+    pair = ("kermit003.jpg", "kermit010.jpg")
+    r = cli("certify", db, "-q", "--no-progress", "--pair", *pair, "--max-outliers", "5", "--no-extents")
+    assert r.returncode == 0, r.stderr
+    (row,) = read_certificates(str(db))
+    assert row["status"] == "INCONSISTENT" and row["geometry_written"] == 0
+    assert row["outlier_status"] == "OPTIMAL" and row["kept"] == row["max_inliers_bound"] < row["num_used"]
+    removed = json.loads(row["removed_json"])
+    assert len(removed) == row["outliers"] == row["num_used"] - row["kept"]
+    b = certinit.pair_bearings(str(db), *pair)
+    R = _rotation_from_wxyz([row["oqw"], row["oqx"], row["oqy"], row["oqz"]])
+    t = np.array([row["otx"], row["oty"], row["otz"]])
+    tau = math.atan2(4.0, row["focal_px"])
+    e = O.error_dual(*O.pose_to_rc(R, t), b.rays1, b.rays2)
+    assert int(np.sum(e <= tau * (1 + REL))) == row["kept"]
+    bad = {tuple(m["match"]) for m in removed}
+    for i, m in enumerate(b.matches):
+        assert (tuple(int(k) for k in m) in bad) == bool(e[i] > tau * (1 - REL))
+    assert row["kept_upper_bound_px"] <= 4.0 + 1e-9
+    rep = cli("report", db)
+    assert rep.returncode == 0 and "outlier sets" in rep.stdout
+    m0 = removed[0]["match"]
+    assert f"{m0[0]}→{m0[1]}" in rep.stdout
+    assert cli("restore", db).returncode == 0 and file_bytes(db) == before
+
+
+def _rotation_from_wxyz(q):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()

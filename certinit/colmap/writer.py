@@ -129,6 +129,8 @@ CERT_COLUMNS: Tuple[Tuple[str, str], ...] = (
     ("max_inliers_bound", "INTEGER"),
     ("removed_json", "TEXT"),
     ("outlier_seconds", "REAL"),
+    ("oqw", "REAL"), ("oqx", "REAL"), ("oqy", "REAL"), ("oqz", "REAL"),
+    ("otx", "REAL"), ("oty", "REAL"), ("otz", "REAL"),
     ("kept_status", "TEXT"),
     ("kept_upper_bound_px", "REAL"),
     ("kept_lower_bound_px", "REAL"),

@@ -117,7 +117,10 @@ def _outlier_columns(r: "PairResult") -> Dict[str, Any]:
             px = r.px(e) if np.isfinite(e) and e < 0.5 * np.pi - 1e-9 else None
             rows.append({"match": [int(removed[k][0]), int(removed[k][1])],
                          "error_rad": e if np.isfinite(e) else None, "error_px": px})
-    return dict(outlier_status=o.status.name, max_outliers=o.max_outliers, outliers=o.outlier_count,
+    q = quat_wxyz_from_matrix(o.rotation)
+    t = o.translation / max(float(np.linalg.norm(o.translation)), 1e-300)
+    return dict(oqw=q[0], oqx=q[1], oqy=q[2], oqz=q[3], otx=t[0], oty=t[1], otz=t[2],
+                outlier_status=o.status.name, max_outliers=o.max_outliers, outliers=o.outlier_count,
                 kept=o.kept_count, max_inliers_bound=o.max_inliers_bound, removed_json=json.dumps(rows),
                 outlier_seconds=o.elapsed_s, kept_status=r.kept_status,
                 kept_upper_bound_px=r.px(r.kept_upper_bound_rad), kept_lower_bound_px=r.px(r.kept_lower_bound_rad))
