@@ -135,6 +135,8 @@ pub struct KScratch {
     coupled: CoupledScratch,
     /// Cubes whose last set the coupled test proved (statistics).
     pub coupled_proofs: u64,
+    /// Branching (Lemma 15 (b)) runs on cubes of half-side up to this (fixed rotations always).
+    pub branch_max_half: f64,
 }
 
 impl KScratch {
@@ -158,6 +160,7 @@ impl KScratch {
                 c
             },
             coupled_proofs: 0,
+            branch_max_half: f64::INFINITY,
         }
     }
 }
@@ -593,7 +596,16 @@ pub fn k_test(
             t,
         };
     }
-    // Branch on the smallest set: every pose violates one of its members.
+    // Branch on the smallest set: every pose violates one of its members. Only on small cubes (efficiency: on a
+    // large one the relaxation, not the packing, is what keeps it, and the branches would spend their budget in vain).
+    if bound.is_some_and(|bd| bd.sigma > s.branch_max_half) {
+        return KOutcome {
+            found,
+            proven: false,
+            undecided: false,
+            t,
+        };
+    }
     let q = smallest.expect("found > 0");
     let budget = s.restarts + BRANCH_BUDGET;
     // A `true` below is a proof whatever the budget (over budget a branch answers false, never true).

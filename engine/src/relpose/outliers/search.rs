@@ -302,6 +302,9 @@ fn lattice_index(c: V3, half: f64) -> [i64; 3] {
     [f(c[0]), f(c[1]), f(c[2])]
 }
 
+/// Half-side (radians) up to which the K-outlier test branches (efficiency only; docs/method.md §10.1).
+const BRANCH_MAX_HALF: f64 = 1e-2;
+
 /// Leading likely inliers of each restart of the K-outlier test (efficiency only).
 const LEAD: usize = 16;
 
@@ -357,6 +360,7 @@ impl CubeProblem for OutlierSearch<'_> {
         let mut s = KScratch::new(self.data.v.len());
         s.record = true;
         s.coupled_max_half = self.coupled_max_half;
+        s.branch_max_half = BRANCH_MAX_HALF;
         s
     }
     fn upper(&self) -> f64 {
