@@ -302,6 +302,9 @@ fn lattice_index(c: V3, half: f64) -> [i64; 3] {
     [f(c[0]), f(c[1]), f(c[2])]
 }
 
+/// Kept cubes whose sets are kept for their children, at most (over all depths).
+const MAX_INHERITED: usize = 400_000;
+
 /// Half-side (radians) up to which the K-outlier test branches (efficiency only; docs/method.md §10.1).
 const BRANCH_MAX_HALF: f64 = 1e-2;
 
@@ -313,7 +316,7 @@ impl OutlierSearch<'_> {
     fn outliers(&self) -> usize {
         let k = self.data.v.len() - self.best.count;
         match self.oo.max_outliers {
-            Some(cap) => k.min(cap + 1),
+            Some(cap) => k.min(cap.saturating_add(1)),
             None => k,
         }
     }
@@ -423,7 +426,10 @@ impl CubeProblem for OutlierSearch<'_> {
         while self.proven_sets.len() <= report.depth {
             self.proven_sets.push(HashMap::new());
         }
-        for (c, (_, _, sets)) in &report.kept {
+        // Bounded memory: in the deepest-first mode the shallow depths are never left behind, so the maps are capped
+        // (inheritance is an efficiency device only: a cube without its parent's sets starts afresh).
+        let stored: usize = self.proven_sets.iter().map(HashMap::len).sum();
+        for (c, (_, _, sets)) in report.kept.iter().take(MAX_INHERITED.saturating_sub(stored)) {
             if !sets.is_empty() {
                 self.proven_sets[report.depth].insert(lattice_index(*c, report.half), sets.clone());
             }

@@ -213,4 +213,28 @@ fn a_cap_below_the_outliers_ends_inconsistent() {
     let res = maximise_inliers(&data, &[], &oo);
     assert_eq!(res.status, Status::Inconsistent);
     assert!(res.max_count_bound < 28);
+    // the largest cap is no cap (K + 1 saturates): the count is proven as without one
+    let free = maximise_inliers(
+        &data,
+        &[],
+        &OutlierOptions {
+            max_outliers: None,
+            ..oo.clone()
+        },
+    );
+    let huge = maximise_inliers(
+        &data,
+        &[],
+        &OutlierOptions {
+            max_outliers: Some(usize::MAX),
+            ..oo
+        },
+    );
+    assert_eq!((free.status, huge.status), (Status::Optimal, Status::Optimal));
+    assert_eq!(
+        (free.kept.len(), free.max_count_bound),
+        (huge.kept.len(), huge.max_count_bound)
+    );
+    // the capped search's bound holds for every pose, the uncapped one's too
+    assert!(res.kept.len() <= free.kept.len() && free.kept.len() <= res.max_count_bound);
 }
