@@ -234,8 +234,11 @@ GAP_TOL_HELP = "Relative gap tolerance: stop when UB - LB <= max(gap_abs, gap_to
               help="K: for every pair whose UB is above --max-error-px (INCONSISTENT, or a limit above tau), find the "
                    "certified largest set of its matches that some pose fits within tau, among poses violating at "
                    "most K (docs/method.md 10): the removed matches and their errors, the proven bound and the kept "
-                   "set's certificate go to the row's outlier_*/kept_* columns (report and explain name them). "
-                   "Nothing is written back for such a pair (--repair is not implemented yet).")
+                   "set's certificate go to the row's outlier_*/kept_* columns (report and explain name them).")
+@click.option("--repair", is_flag=True,
+              help="With --max-outliers: write such a pair back (reversibly: 'certinit restore') with its kept matches "
+                   "and the kept set's certified pose, when the kept set is proven maximal and its certificate is "
+                   "OPTIMAL, within tau and pinned down (written_pose 'repaired').")
 @click.option("--extents/--no-extents", default=CERTIFY_DEFAULTS.bound_extents, show_default=True,
               help="Bound every pair's certified region to within 10 % (or 0.25 deg / 1 deg) of poses found in it "
                    "(the extent stage, docs/method.md 8.6): proven and achieved extents, AMBIGUOUS pairs too. It "
@@ -271,7 +274,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
             region_factor: float,
             max_rotation_extent_deg: float, max_translation_extent_deg: float, write: str,
             threads: Optional[int], workers: int, batch_size: int, demote: Optional[str],
-            max_outliers: Optional[int], extents: bool, extent_time_limit: float, extent_max_cubes: int,
+            max_outliers: Optional[int], repair: bool, extents: bool, extent_time_limit: float, extent_max_cubes: int,
             decide_only: bool, dry_run: bool, json_out: Optional[str], csv_out: Optional[str], overwrite: bool,
             no_progress: bool, scheduler: Optional[str],
             scheduler_file: Optional[str], scheduler_timeout: float, task_seconds: float, quiet: int,
@@ -283,6 +286,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     pose fits within --max-error-px), or at a limit. Every status but INCONSISTENT carries a certified lower bound
     and, with the extent stage (default), the bounded extents of its region."""
     _check_outputs(json_out, csv_out)
+    if repair and max_outliers is None:
+        raise click.UsageError("--repair needs --max-outliers K (the outlier search whose kept matches it writes)")
     quiet, verbose = _levels(quiet, verbose)
     _setup_logging(quiet, verbose)
     if gap_alias is not None:
@@ -294,7 +299,7 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
                                max_error_px=max_error_px, region_factor=region_factor,
                                max_rotation_extent_deg=max_rotation_extent_deg,
                                max_translation_extent_deg=max_translation_extent_deg, write=write, demote=demote,
-                               max_outliers=max_outliers, bound_extents=extents and not decide_only,
+                               max_outliers=max_outliers, repair=repair, bound_extents=extents and not decide_only,
                                extent_time_limit_s=extent_time_limit, extent_max_cubes=extent_max_cubes,
                                stop_if_ambiguous=decide_only)
     progress = _progress(not no_progress and quiet == 0 and sys.stderr.isatty(), lambda c: (
@@ -316,7 +321,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
     c = res.counts()
     what = "would write" if dry_run else "wrote"
     wp = res.written_pose_counts()
-    geometries = wp["refined"] + wp["linf"] if dry_run else res.geometries_written - wp["demoted"]
+    geometries = (wp["refined"] + wp["linf"] + wp["repaired"] if dry_run
+                  else res.geometries_written - wp["demoted"])
     kept = []
     if wp["colmap"]:
         kept.append(f"{wp['colmap']} kept as stored (certified: COLMAP's pose is inside the region and fits as well)")
@@ -330,6 +336,8 @@ def certify(database: str, min_inliers: int, pairs_file: Optional[str], pair: Tu
         kept.append(f"extents of {plural(len(staged), 'pair')}: {done} within the tolerance or capped "
                     f"({capped} capped), {len(staged) - done} ended by a budget (their proven extents hold, "
                     "looser)")
+    if wp["repaired"]:
+        kept.append(f"{wp['repaired']} repaired (written with their kept matches, --repair)")
     if wp["demoted"]:
         kept.append(f"{wp['demoted']} INCONSISTENT {'row' if wp['demoted'] == 1 else 'rows'} "
                     f"{'would be ' if dry_run else ''}demoted to DEGENERATE (--demote inconsistent)")

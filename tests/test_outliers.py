@@ -198,3 +198,31 @@ def _rotation_from_wxyz(q):
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
+
+
+def test_repair_writes_the_kept_matches_and_restore_is_byte_identical(tmp_path):
+    """sacre_coeur 17295357/44120379 (136 inliers, INCONSISTENT at 4 px, one bad match): `certify --max-outliers
+    --repair` writes the pair with its 135 kept matches (the kept set proven maximal, its certificate OPTIMAL and pinned
+    down); `restore` gives the file back byte for byte; `--repair` alone is a usage error."""
+    import subprocess
+    from pathlib import Path
+
+    from colmap_helpers import cli, copy_db, file_bytes, table_rows
+    from certinit.colmap.writer import read_certificates
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-projects.tar.xz"
+    if not shared.exists():
+        pytest.skip(f"{shared} not found (the shared data lives beside the repository)")
+    subprocess.run(["tar", "xJf", str(shared), "-C", str(tmp_path), "sacre_coeur/database.db"], check=True)
+    db = copy_db(tmp_path / "sacre_coeur" / "database.db", tmp_path / "database.db")
+    before, rows_before = file_bytes(db), {r[1]: r for r in table_rows(db)}
+    assert cli("certify", db, "--repair", "--no-progress").returncode == 2
+    pair = ("17295357_9106075285.jpg", "44120379_8371960244.jpg")
+    r = cli("certify", db, "-q", "--no-progress", "--pair", *pair, "--max-outliers", "30", "--repair", "--no-extents")
+    assert r.returncode == 0, r.stderr
+    (row,) = read_certificates(str(db))
+    assert row["status"] == "INCONSISTENT" and row["outlier_status"] == "OPTIMAL" and row["kept_status"] == "OPTIMAL"
+    assert row["written_pose"] == "repaired" and row["geometry_written"] == 1 and row["geometry_certified"] == 1
+    written = {r[1]: r for r in table_rows(db)}[row["pair_id"]]
+    assert written != rows_before[row["pair_id"]]
+    assert cli("restore", db).returncode == 0 and file_bytes(db) == before

@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from .pair import CertifySettings, PairResult
 
 
+#: ``written_pose`` of a pair written back with its kept matches (``certify --repair``, docs/method.md §10)
+REPAIRED = "repaired"
 #: ``CertifySettings.demote``: INCONSISTENT pairs' rows stored as COLMAP's DEGENERATE (``certify --demote``)
 DEMOTE_INCONSISTENT = "inconsistent"
 #: ``written_pose`` of a demoted row: certinit changed its config to DEGENERATE, nothing else
@@ -72,6 +74,19 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         cert.update(_pose_columns(r))
+        repair, why = r.repair_decision(settings)
+        if repair and r.outliers is not None and r.matches is not None:
+            # The kept matches and the kept set's certified pose (certify --repair): a geometry like any written one
+            # (backed up first, undone by restore).
+            assert r.kept_rotation is not None and r.kept_translation is not None
+            r.written_pose = REPAIRED
+            cert.update(written_pose=REPAIRED, geometry_certified=1, reason=why)
+            geometry = dbw.encode_geometry(np.asarray(r.matches)[r.outliers.kept], r.kept_rotation,
+                                           r.kept_translation, project.camera_of(r.image_id1),
+                                           project.camera_of(r.image_id2))
+            return dbw.PairWrite(cert=cert, geometry=geometry)
+        if settings.repair and r.outliers is not None:
+            cert.update(reason=f"{cert['reason']}; {why}" if cert.get("reason") else why)
         if settings.demote == DEMOTE_INCONSISTENT and r.certificate_status is CertificateStatus.INCONSISTENT:
             # COLMAP's row as it is, its config DEGENERATE: COLMAP's mappers leave the pair out; restore undoes it
             r.written_pose = DEMOTED

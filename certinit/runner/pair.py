@@ -94,6 +94,11 @@ class CertifySettings(SearchSettings):
     certified largest set of its matches that some pose fits within τ, among poses violating at most K
     (docs/method.md §10): the removed matches, their errors and the kept set's certificate in the row's ``outlier_*``
     / ``kept_*`` columns. None (default): no outlier search."""
+    repair: bool = False
+    """With ``max_outliers`` (``certify --repair``): write such a pair back (reversibly, ``restore``) with its kept
+    matches and the kept set's certified pose when the kept set is proven maximal (outlier search OPTIMAL) and its
+    certificate is OPTIMAL, within τ and pinned down (the same policy as every written pair); ``written_pose``
+    ``repaired``."""
 
     def max_error_rad(self, focal_px: float) -> Optional[float]:
         """τ in radians at focal length ``focal_px`` (pixels): atan2(max_error_px, f), the one conversion; None
@@ -126,6 +131,8 @@ class CertifySettings(SearchSettings):
             d.pop("demote", None)  # the key of every run before --demote existed: their pairs stay done
         if d.get("max_outliers") is None:
             d.pop("max_outliers", None)  # likewise before --max-outliers
+        if not d.get("repair"):
+            d.pop("repair", None)
         if not d.get("bound_extents"):
             # likewise the key of every run before the extent stage (its budget matters only with it): a
             # --decide-only run counts those rows as done, since it computes what they hold
@@ -192,6 +199,10 @@ class PairResult(BoundsInPixels):
     kept_status: Optional[str] = None  # the kept set's certificate: status, bounds (radians)
     kept_upper_bound_rad: Optional[float] = None
     kept_lower_bound_rad: Optional[float] = None
+    kept_rotation: Optional[np.ndarray] = None  # the kept set's certified (L∞) pose, unit translation
+    kept_translation: Optional[np.ndarray] = None
+    kept_region_pinned: bool = False
+    kept_above_max_error: bool = True
 
     @property
     def removed_matches(self) -> Optional[np.ndarray]:
@@ -208,6 +219,27 @@ class PairResult(BoundsInPixels):
             self.kept_status = cert.status.name
             self.kept_upper_bound_rad = float(cert.upper_bound_rad)
             self.kept_lower_bound_rad = float(cert.lower_bound_rad)
+            self.kept_rotation = np.asarray(cert.rotation, float)
+            t = np.asarray(cert.translation, float)
+            self.kept_translation = t / max(float(np.linalg.norm(t)), 1e-300)
+            self.kept_region_pinned = bool(cert.region_pinned)
+            self.kept_above_max_error = bool(cert.above_max_error)
+
+    def repair_decision(self, settings: "CertifySettings") -> Tuple[bool, str]:
+        """(write this pair back with its kept matches (``certify --repair``)?, why (not)): only when the kept set
+        is proven maximal and its own certificate passes the write policy (OPTIMAL, UB within τ, pinned down)."""
+        o = self.outliers
+        if not settings.repair or o is None:
+            return False, "no repair"
+        if o.status is not CertificateStatus.OPTIMAL or not o.complete:
+            return False, f"not repaired: the kept set is not proven maximal ({o.status.name})"
+        if self.kept_status != CertificateStatus.OPTIMAL.name or self.matches is None or self.kept_rotation is None:
+            return False, f"not repaired: the kept set's certificate is {self.kept_status}"
+        if self.kept_above_max_error or not self.kept_region_pinned:
+            return False, "not repaired: the kept set's region is not pinned down within τ"
+        return True, (f"repaired: written with the {o.kept_count} kept matches of {self.num_used} and their certified "
+                      f"pose ({o.outlier_count} removed, proven: no pose fits more than {o.max_inliers_bound} within "
+                      f"{settings.max_error_px:g} px; certinit restore undoes it)")
 
     @property
     def certificate_status(self) -> Optional[CertificateStatus]:

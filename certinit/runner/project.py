@@ -95,7 +95,7 @@ class ProjectResult:
     def written_pose_counts(self) -> Dict[str, int]:
         """Pairs by what their row holds after this run (docs/database.md, "The written pose"): ``refined``,
         ``linf`` (rows written), ``colmap`` (kept, certified), ``colmap_outside_region`` (kept, not certified)."""
-        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region", "demoted")}
+        out = {k: 0 for k in ("refined", "linf", "colmap", "colmap_outside_region", "demoted", "repaired")}
         for r in self.results:
             if r.written_pose in out:
                 out[r.written_pose] += 1

@@ -65,6 +65,7 @@ ROW_WORDS = {
     "colmap": "COLMAP's row, kept as stored and certified",
     "colmap_outside_region": "COLMAP's row, kept as stored, not certified",
     "demoted": "COLMAP's row, stored as DEGENERATE (certify --demote inconsistent)",
+    "repaired": "written by certinit: the kept matches and their certified pose (certify --repair)",
     None: "COLMAP's row, not written",
 }
 
