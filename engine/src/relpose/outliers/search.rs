@@ -330,9 +330,17 @@ impl OutlierSearch<'_> {
         let depth = (self.half0 / half).log2().round() as usize;
         let inherited = if depth >= 1 && depth - 1 < self.proven_sets.len() {
             let k = lattice_index(c, half);
-            self.proven_sets[depth - 1]
-                .get(&[k[0] >> 1, k[1] >> 1, k[2] >> 1])
-                .cloned()
+            let parent = [k[0] >> 1, k[1] >> 1, k[2] >> 1];
+            // Soundness rests on the parent containing this cube: checked, not assumed (a cube off the lattice, were
+            // there one, starts afresh).
+            let ph = 2.0 * half;
+            let pc = parent.map(|i| -std::f64::consts::PI + (2 * i + 1) as f64 * ph);
+            let inside = (0..3).all(|a| (c[a] - pc[a]).abs() + half <= ph * (1.0 + 1e-12));
+            if inside {
+                self.proven_sets[depth - 1].get(&parent).cloned()
+            } else {
+                None
+            }
         } else {
             None
         };
