@@ -1,28 +1,21 @@
-//! The K-outlier cube test (docs/method.md §10.1): how many pairwise-disjoint sets of correspondences, each of which
-//! no pose of the cube fits within the level, can be found greedily. If d such sets exist, every pose of the cube
-//! violates at least one correspondence of each, so it fits at most N − d correspondences within the level.
+//! The K-outlier cube test (docs/method.md §10.1): is every pose of the cube proven to violate at least `need`
+//! correspondences at the level? Pairwise-disjoint infeasible sets (`sets`: one per LP, Lemma 14) are counted by a
+//! greedy packing, first from the sets proven for the parent cube, then afresh; one set short, the coupled test may
+//! prove the rest infeasible (the last set); still short, the test branches on the members of a found set (Lemma 15:
+//! "every pose violates ≥ k of A" follows from "every pose violates ≥ k − 1 of A \ {q}" for every member q), within a
+//! budget of LP restarts. Whatever is not proven keeps the cube.
 //!
-//! Each set comes from one infeasible 2-variable LP: the incremental LP (`lp2d`) names the two earlier cuts that,
-//! with the cut it failed on, are infeasible on their own (Helly's theorem in the plane, made constructive by
-//! Seidel's step); their correspondences, together with the chart's pivot when no other member's lens holds the
-//! chart's normal in its interior (the chart only represents epipoles with n0·t > 0), form the set. The set is
-//! removed and the LP is solved again on what is left, until `need` sets are found or the rest is feasible.
-//! When the greedy packing falls short, the test branches (docs/method.md §10.1, Lemma 15): every pose violates a
-//! member q of a found set, so "every pose violates ≥ k of A" follows from "every pose violates ≥ k − 1 of A \ {q}"
-//! for every member q; a budget of LP restarts bounds the work (over budget: not pruned, the cube is kept).
-//!
-//! Only relaxations that hold for every subset of the correspondences are used: each correspondence's own cuts
-//! (bitangent corners, tightened by the directional margin, and tips; Lemmas 2, 5 and §3.3 hold per
-//! correspondence). The coupled test, the strip test, the lazy rounds and prefixes of the order are not used here:
-//! the coupled test's box is proven from all the correspondences at once, so it is not valid once some are
-//! dropped.
+//! Only relaxations valid for every subset of the correspondences find the sets: each correspondence's own cuts
+//! (Lemmas 2, 5 and §3.3 hold per correspondence). The coupled test proves a set infeasible only as a whole (its box
+//! comes from all the correspondences it is given), so it serves only for the last set, the rest as a whole.
 
+use super::sets::{find_set, shrink, Ctx, SetResult, K_CFG};
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledScratch, Polarisation};
-use crate::relpose::cube_test::{cut_normals, inflate, relaxed_lens_into, Cuts, Data, Directional, Frame, TestConfig};
+use crate::relpose::cube_test::{inflate, Data, Directional, TestConfig};
 use crate::relpose::lens::Lens;
-use crate::relpose::lp2d::{bounded_polygon_into, HalfPlane, Lp2, NeverSatisfied, Step};
+use crate::relpose::lp2d::Lp2;
 
 /// The coupled test's configuration for the last set: the search's (docs/method.md §3.4; no tips, as the staged
 /// search's fine configuration; the first 64 correspondences of the rest, a subset of it, so still a set).
@@ -35,29 +28,6 @@ const COUPLED_CFG: TestConfig = TestConfig {
     coupled_shrink: 2,
     ..K_CFG
 };
-
-/// The cut configuration of the K-outlier test: certinit's hull cuts (corners and tips), the directional margin on
-/// the first `directional_prefix` correspondences of a restart's order. Only `cuts`, `tips` and
-/// `directional_prefix` are read (by `cube_test::cut_normals`).
-pub const K_CFG: TestConfig = TestConfig {
-    cuts: Cuts::Hull,
-    lazy_rounds: 0,
-    strip_test: false,
-    smart_pivot: false,
-    max_constraints: usize::MAX,
-    directional: true,
-    tips: true,
-    pivot_scan: 1,
-    directional_prefix: 8,
-    coupled_prefix: 0,
-    coupled_shrink: 0,
-    keep_lenses: false,
-    resume: false,
-};
-
-/// Margin (on cosines of angles, all of order 1) by which the chart normal must lie inside a lens for that
-/// correspondence to stand in for the pivot (rounding of two dot products is below 1e-15).
-const INTERIOR_MARGIN: f64 = 1e-12;
 
 /// The order in which a restart adds correspondences: the first `lead` active ones of `inliers` (likely inliers,
 /// smallest error at the best pose first: they pin the epipole down), then every active one of `outliers` (largest
@@ -115,21 +85,21 @@ pub const BRANCH_BUDGET: usize = 128;
 
 /// Per-thread working memory of the K-outlier test.
 pub struct KScratch {
-    lp: Lp2,
+    pub(super) lp: Lp2,
     /// Lens of each correspondence for the current cube (built on first use, `stamp`), None when free.
-    lenses: Vec<Option<Lens>>,
-    stamp: Vec<u64>,
+    pub(super) lenses: Vec<Option<Lens>>,
+    pub(super) stamp: Vec<u64>,
     /// Correspondences dropped by the branching above the current packing.
-    dropped: Vec<bool>,
+    pub(super) dropped: Vec<bool>,
     /// Correspondences still in the current packing's system (not dropped, not in a found set).
-    active: Vec<bool>,
-    cube: u64,
+    pub(super) active: Vec<bool>,
+    pub(super) cube: u64,
     /// The sets found by the last test's first packing (correspondence indices), when `record` is on.
     pub sets: Vec<Vec<u32>>,
     /// Record the sets (off in the search: they are not needed there).
     pub record: bool,
-    buf: Vec<u32>,
-    restarts: usize,
+    pub(super) buf: Vec<u32>,
+    pub(super) restarts: usize,
     /// The coupled test (docs/method.md §3.4) proves the last set on cubes of half-side up to this (0: never).
     pub coupled_max_half: f64,
     coupled: CoupledScratch,
@@ -163,269 +133,6 @@ impl KScratch {
             branch_max_half: f64::INFINITY,
         }
     }
-}
-
-/// One cube's fixed inputs.
-struct Ctx<'a> {
-    data: &'a Data,
-    rbar: &'a M3,
-    bound: Option<&'a CubeRotationBound>,
-    sca: (f64, f64),
-    directional: Option<Directional>,
-    order: &'a KOrder,
-    /// Sets proven infeasible for a cube that contains this one (its parent's): infeasible here too.
-    inherit: &'a [Vec<u32>],
-}
-
-/// The relaxed lens of correspondence `i` for the current cube, built once per cube.
-fn lens_of<'s>(s: &'s mut KScratch, cx: &Ctx<'_>, i: u32) -> Option<&'s Lens> {
-    let k = i as usize;
-    if s.stamp[k] != s.cube {
-        s.stamp[k] = s.cube;
-        let mut l = Lens::default();
-        s.lenses[k] = relaxed_lens_into(&mut l, cx.data, cx.rbar, cx.bound, cx.sca, i).then_some(l);
-    }
-    s.lenses[k].as_ref()
-}
-
-/// n lies in the interior of the lens (with a rounding margin): then n·t > 0 on the lens's whole relaxed hull
-/// but t = 0 (an interior dual vector is strictly positive on the cone).
-#[inline]
-fn strictly_inside(l: &Lens, n: V3) -> bool {
-    dot(n, l.v) > l.sin_a + INTERIOR_MARGIN && dot(n, l.w) > l.sin_b + INTERIOR_MARGIN
-}
-
-/// What one LP over the active correspondences gave.
-enum SetResult {
-    /// An infeasible set (sorted correspondence indices, 1–4 of them) and the correspondence the LP failed on.
-    Set(Vec<u32>, u32),
-    /// The active system is feasible: the LP's epipole.
-    Feasible(V3),
-    /// A degenerate chart: undecided.
-    Undecided,
-}
-
-/// One LP over the correspondences active in `s.active`, in the restart order of `KOrder` (the leading inliers,
-/// the outliers, the other inliers).
-fn find_set(s: &mut KScratch, cx: &Ctx<'_>) -> SetResult {
-    s.restarts += 1;
-    let order = cx.order;
-    s.buf.clear();
-    let mut lead = 0;
-    for &i in &order.inliers {
-        if lead >= order.lead {
-            break;
-        }
-        if s.active[i as usize] {
-            s.buf.push(i);
-            lead += 1;
-        }
-    }
-    for &i in &order.outliers {
-        if s.active[i as usize] {
-            s.buf.push(i);
-        }
-    }
-    let mut seen = 0;
-    for &i in &order.inliers {
-        if s.active[i as usize] {
-            seen += 1;
-            if seen > lead {
-                s.buf.push(i);
-            }
-        }
-    }
-    // Pivot: the first correspondence of the order that constrains t.
-    let mut pivot = None;
-    for k in 0..s.buf.len() {
-        let i = s.buf[k];
-        if let Some(l) = lens_of(s, cx, i) {
-            pivot = Some((k, i, *l));
-            break;
-        }
-    }
-    let Some((pivot_pos, pivot_idx, pl)) = pivot else {
-        // Nothing left constrains t: every epipole is feasible for the rest.
-        return SetResult::Feasible([0.0, 0.0, 1.0]);
-    };
-    let n0 = pl.centre();
-    let f1 = pl.e3;
-    let frame = Frame {
-        n0,
-        f1,
-        f2: cross(n0, f1),
-    };
-    let mut pivot_hs = [HalfPlane {
-        a: [0.0, 0.0],
-        b: 0.0,
-        src: 0,
-    }; 4];
-    for (k, nrm) in pl.cuts().into_iter().enumerate() {
-        match frame.half_plane(nrm, pivot_idx) {
-            Ok(Some(h)) => pivot_hs[k] = h,
-            _ => return SetResult::Undecided,
-        }
-    }
-    let mut poly = [[0.0; 2]; 8];
-    let np = bounded_polygon_into(&pivot_hs, &mut poly);
-    if np == 0 {
-        return SetResult::Undecided;
-    }
-    let mut p0 = poly[0];
-    for q in &poly[..np] {
-        if q[1] < p0[1] {
-            p0 = *q;
-        }
-    }
-    s.lp.reset(p0, [0.0, 1.0]);
-    s.lp.cons.extend_from_slice(&pivot_hs);
-    let mut members: Option<[u32; 3]> = None;
-    'add: for k in 0..s.buf.len() {
-        if k == pivot_pos {
-            continue;
-        }
-        let i = s.buf[k];
-        let Some(l) = lens_of(s, cx, i).copied() else {
-            continue;
-        };
-        for nrm in cut_normals(&l, k, &K_CFG, cx.directional.as_ref()).iter().flatten() {
-            match frame.half_plane(*nrm, i) {
-                // A cut n ≈ −n0: contradicts n0·t > 0 over the pivot's polygon (as in the cube test); the pivot
-                // always joins this set.
-                Err(NeverSatisfied) => {
-                    members = Some([i, pivot_idx, pivot_idx]);
-                    break 'add;
-                }
-                Ok(None) => {}
-                Ok(Some(h)) => {
-                    if let Step::Infeasible(_) = s.lp.add(h) {
-                        members = Some([i, s.lp.witness[0], s.lp.witness[1]]);
-                        break 'add;
-                    }
-                }
-            }
-        }
-    }
-    let Some(members) = members else {
-        return SetResult::Feasible(frame.lift(s.lp.p));
-    };
-    // The chart represents only epipoles with n0·t > 0: the pivot joins the set unless the set holds the pivot
-    // already or a member's lens holds n0 in its interior (then n0·t > 0 on that member's hull but 0).
-    let mut spared = members.contains(&pivot_idx);
-    if !spared {
-        for &m in &members {
-            if m == u32::MAX {
-                continue;
-            }
-            if let Some(l) = lens_of(s, cx, m) {
-                if strictly_inside(l, n0) {
-                    spared = true;
-                    break;
-                }
-            }
-        }
-    }
-    let mut q: Vec<u32> = members.iter().copied().filter(|&m| m != u32::MAX).collect();
-    if !spared {
-        q.push(pivot_idx);
-    }
-    q.sort_unstable();
-    q.dedup();
-    SetResult::Set(q, members[0])
-}
-
-/// Is the system of the correspondences `members` alone infeasible (all their cuts, the chart of the first that
-/// constrains t: a member, so the chart holds every epipole of their hulls)? Used to shrink a found set: a smaller
-/// set leaves more correspondences for the next ones. False when undecided.
-fn infeasible_alone(s: &mut KScratch, cx: &Ctx<'_>, members: &[u32]) -> bool {
-    let mut pivot = None;
-    for &i in members {
-        if let Some(l) = lens_of(s, cx, i) {
-            pivot = Some((i, *l));
-            break;
-        }
-    }
-    let Some((pivot_idx, pl)) = pivot else {
-        return false;
-    };
-    let n0 = pl.centre();
-    let f1 = pl.e3;
-    let frame = Frame {
-        n0,
-        f1,
-        f2: cross(n0, f1),
-    };
-    let mut pivot_hs = [HalfPlane {
-        a: [0.0, 0.0],
-        b: 0.0,
-        src: 0,
-    }; 4];
-    for (k, nrm) in pl.cuts().into_iter().enumerate() {
-        match frame.half_plane(nrm, pivot_idx) {
-            Ok(Some(h)) => pivot_hs[k] = h,
-            _ => return false,
-        }
-    }
-    let mut poly = [[0.0; 2]; 8];
-    let np = bounded_polygon_into(&pivot_hs, &mut poly);
-    if np == 0 {
-        return false;
-    }
-    let mut p0 = poly[0];
-    for q in &poly[..np] {
-        if q[1] < p0[1] {
-            p0 = *q;
-        }
-    }
-    s.lp.reset(p0, [0.0, 1.0]);
-    s.lp.cons.extend_from_slice(&pivot_hs);
-    for (k, &i) in members.iter().enumerate() {
-        if i == pivot_idx {
-            continue;
-        }
-        let Some(l) = lens_of(s, cx, i).copied() else {
-            continue;
-        };
-        for nrm in cut_normals(&l, k, &K_CFG, cx.directional.as_ref()).iter().flatten() {
-            match frame.half_plane(*nrm, i) {
-                Err(NeverSatisfied) => return true,
-                Ok(None) => {}
-                Ok(Some(h)) => {
-                    if let Step::Infeasible(_) = s.lp.add(h) {
-                        return true;
-                    }
-                }
-            }
-        }
-    }
-    false
-}
-
-/// Shrink an infeasible set by deletion: a member whose removal leaves the rest infeasible on its own goes (the
-/// likely inliers first: the set's first member is the correspondence the LP failed on, a likely outlier).
-fn shrink(s: &mut KScratch, cx: &Ctx<'_>, q: Vec<u32>, keep_first: u32) -> Vec<u32> {
-    let mut q = q;
-    if q.len() <= 2 {
-        return q;
-    }
-    let mut k = 0;
-    while k < q.len() && q.len() > 2 {
-        if q[k] == keep_first {
-            k += 1;
-            continue;
-        }
-        let mut rest: Vec<u32> = q.clone();
-        rest.remove(k);
-        // The likely outlier first: it is the chart's pivot when it constrains t.
-        rest.sort_by_key(|&m| m != keep_first);
-        if infeasible_alone(s, cx, &rest) {
-            q.remove(k);
-        } else {
-            k += 1;
-        }
-    }
-    q.sort_unstable();
-    q
 }
 
 /// The greedy packing over the correspondences not dropped: sets are found and removed until `need` are found or the

@@ -4,12 +4,15 @@
 //! is the number of correspondences violated at τ (outliers), an integer; a cube is pruned at level k − ½ when it
 //! holds ≥ k such sets, i.e. when no pose of it violates fewer than k.
 //!
-//! - `k_test`: the K-outlier cube test.
-//! - `search`: the search problem, its start (8-point samples scored at τ), its upper-bound candidates and the
-//!   result; `certify_with_outliers` (here) runs it and then certifies the kept set with the normal engine.
+//! - `k_test`: the K-outlier cube test (packing, the coupled last set, branching); `sets`: one infeasible set from one
+//!   LP and its shrinking.
+//! - `search`: the search problem on the shared loop and its result; `start`: its poses (the start, the candidates).
+//! - `certify_with_outliers` (here) runs the search and then certifies the kept set with the normal engine.
 
 pub mod k_test;
 pub mod search;
+mod sets;
+mod start;
 #[cfg(test)]
 mod tests;
 
