@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from .pair import CertifySettings, PairResult
 
 
+#: ``written_pose`` of a pair written back with its kept matches (``certify --repair``, docs/method.md §10)
+REPAIRED = "repaired"
 #: ``CertifySettings.demote``: INCONSISTENT pairs' rows stored as COLMAP's DEGENERATE (``certify --demote``)
 DEMOTE_INCONSISTENT = "inconsistent"
 #: ``written_pose`` of a demoted row: certinit changed its config to DEGENERATE, nothing else
@@ -61,6 +63,7 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         translation_extent_capped=None if r.extents_complete is None else int(r.translation_extent_capped),
         extents_complete=None if r.extents_complete is None else int(r.extents_complete),
         gap_reached=None if r.certificate_status is None else int(r.gap_reached))
+    cert.update(_outlier_columns(r))
     geometry = None
     R, t = r.rotation, r.translation  # certify_pair sets both or neither
     if r.certificate_status is not None and R is not None and t is not None:
@@ -71,6 +74,19 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
             wt = r.witness_translation / max(float(np.linalg.norm(r.witness_translation)), 1e-300)
             cert.update(wqw=wq[0], wqx=wq[1], wqy=wq[2], wqz=wq[3], wtx=wt[0], wty=wt[1], wtz=wt[2])
         cert.update(_pose_columns(r))
+        repair, why = r.repair_decision(settings)
+        if repair and r.outliers is not None and r.matches is not None:
+            # The kept matches and the kept set's certified pose (certify --repair): a geometry like any written one
+            # (backed up first, undone by restore).
+            assert r.kept_rotation is not None and r.kept_translation is not None
+            r.written_pose = REPAIRED
+            cert.update(written_pose=REPAIRED, geometry_certified=1, reason=why)
+            geometry = dbw.encode_geometry(np.asarray(r.matches)[r.outliers.kept], r.kept_rotation,
+                                           r.kept_translation, project.camera_of(r.image_id1),
+                                           project.camera_of(r.image_id2))
+            return dbw.PairWrite(cert=cert, geometry=geometry)
+        if settings.repair and r.outliers is not None:
+            cert.update(reason=f"{cert['reason']}; {why}" if cert.get("reason") else why)
         if settings.demote == DEMOTE_INCONSISTENT and r.certificate_status is CertificateStatus.INCONSISTENT:
             # COLMAP's row as it is, its config DEGENERATE: COLMAP's mappers leave the pair out; restore undoes it
             r.written_pose = DEMOTED
@@ -98,6 +114,31 @@ def to_write(project: "ColmapProject", r: "PairResult", settings: "CertifySettin
         else:
             cert.update(geometry_certified=0)
     return dbw.PairWrite(cert=cert, geometry=geometry)
+
+
+def _outlier_columns(r: "PairResult") -> Dict[str, Any]:
+    """The outlier search's columns (docs/database.md): counts, the proven bound, and the removed matches
+    (keypoint indices in the stored order) with their errors at the kept set's pose, worst first."""
+    o = r.outliers
+    if o is None:
+        return {}
+    removed = r.removed_matches
+    rows = []
+    if removed is not None:
+        err = o.errors_rad[o.removed]
+        for k in sorted(range(len(err)), key=lambda j: -float(err[j]) if np.isfinite(err[j]) else -np.inf):
+            e = float(err[k])
+            # tan(e)·f is a distance on the image plane only below 90° (a match behind a camera has none)
+            px = r.px(e) if np.isfinite(e) and e < 0.5 * np.pi - 1e-9 else None
+            rows.append({"match": [int(removed[k][0]), int(removed[k][1])],
+                         "error_rad": e if np.isfinite(e) else None, "error_px": px})
+    q = quat_wxyz_from_matrix(o.rotation)
+    t = o.translation / max(float(np.linalg.norm(o.translation)), 1e-300)
+    return dict(oqw=q[0], oqx=q[1], oqy=q[2], oqz=q[3], otx=t[0], oty=t[1], otz=t[2],
+                outlier_status=o.status.name, max_outliers=o.max_outliers, outliers=o.outlier_count,
+                kept=o.kept_count, max_inliers_bound=o.max_inliers_bound, removed_json=json.dumps(rows),
+                outlier_seconds=o.elapsed_s, kept_status=r.kept_status,
+                kept_upper_bound_px=r.px(r.kept_upper_bound_rad), kept_lower_bound_px=r.px(r.kept_lower_bound_rad))
 
 
 def _cost_columns(prefix: str, cost: PoseCost) -> Dict[str, Any]:

@@ -65,6 +65,10 @@ pub struct Lp2 {
     c: [f64; 2],
     /// 1-D solves run (the work unit of the statistics).
     pub one_d_solves: u64,
+    /// After `add` returned `Infeasible`: the sources of the (at most) two earlier constraints that, with the new
+    /// one, are already infeasible on their own (the ends of the empty 1-D interval; both the same constraint when
+    /// a parallel one closed it). docs/method.md §10: a 3-constraint certificate (Helly), for the outlier search.
+    pub witness: [u32; 2],
 }
 
 impl Default for Lp2 {
@@ -81,6 +85,7 @@ impl Lp2 {
             p: [0.0, 0.0],
             c: [0.0, 1.0],
             one_d_solves: 0,
+            witness: [u32::MAX; 2],
         }
     }
     /// Start again from point `p` with objective c·p, dropping every constraint.
@@ -114,8 +119,8 @@ impl Lp2 {
         let p0 = [-h.b * h.a[0], -h.b * h.a[1]];
         let d = [-h.a[1], h.a[0]];
         let p0n = p0[0].abs() + p0[1].abs();
-        let (mut lo, mut lo_err) = (f64::NEG_INFINITY, 0.0);
-        let (mut hi, mut hi_err) = (f64::INFINITY, 0.0);
+        let (mut lo, mut lo_err, mut lo_src) = (f64::NEG_INFINITY, 0.0, u32::MAX);
+        let (mut hi, mut hi_err, mut hi_src) = (f64::INFINITY, 0.0, u32::MAX);
         for g in &self.cons {
             let den = g.a[0] * d[0] + g.a[1] * d[1];
             // g relaxed by V, evaluated at the line's anchor; its rounding error is below U4·(|p0| + |b| + 1).
@@ -124,6 +129,7 @@ impl Lp2 {
             if den.abs() < 1e-14 {
                 // Parallel: either the whole line or none of it. Only a clear violation counts.
                 if num + num_err < -EMPTY_MARGIN * (1.0 + num.abs()) {
+                    self.witness = [g.src, g.src];
                     return Step::Infeasible(h.src);
                 }
                 continue;
@@ -134,16 +140,21 @@ impl Lp2 {
                 if s > lo {
                     lo = s;
                     lo_err = err;
+                    lo_src = g.src;
                 }
             } else if s < hi {
                 hi = s;
                 hi_err = err;
+                hi_src = g.src;
             }
         }
         if lo > hi {
             // Rounding in s = −num/den is relative to the magnitudes of the interval ends and of the line's anchor.
             let tol = EMPTY_MARGIN * (1.0 + lo.abs().max(hi.abs()) + h.b.abs()) + lo_err + hi_err;
             if lo - hi > tol {
+                // Only the two constraints at the ends (and h) enter this decision: with p they satisfy the
+                // relaxation by V too, so Seidel's argument applies to {h, g_lo, g_hi} alone.
+                self.witness = [lo_src, hi_src];
                 return Step::Infeasible(h.src);
             }
             // Undecided by rounding: keep a point on the line between the two ends.
@@ -337,5 +348,67 @@ mod tests {
             }
         }
         assert!(n_inf > 200);
+    }
+
+    /// The certificate of an infeasible add: the new constraint and the two it names are infeasible on their own
+    /// (checked by vertex enumeration in the box |x|, |y| ≤ 1e6; with offsets ≤ 2, a triple feasible only beyond it
+    /// needs two lines within ~1e-6 rad of parallel, which random angles do not produce).
+    #[test]
+    fn witness_triple_is_infeasible_alone() {
+        let mut rng = ChaCha8Rng::seed_from_u64(30);
+        let mut checked = 0;
+        for _ in 0..5000 {
+            let m = rng.gen_range(3..14);
+            let hs: Vec<HalfPlane> = (0..m)
+                .map(|k| {
+                    let th: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                    HalfPlane {
+                        a: [th.cos(), th.sin()],
+                        b: rng.gen_range(-2.0..1.0),
+                        src: k,
+                    }
+                })
+                .collect();
+            // Start from a point of the first constraint (the LP's invariant: the start is feasible for what is in).
+            let mut lp = Lp2::new();
+            let h0 = hs[0];
+            lp.reset([-h0.b * h0.a[0], -h0.b * h0.a[1]], [0.3, 1.0]);
+            lp.cons.push(h0);
+            for h in &hs[1..] {
+                if let Step::Infeasible(src) = lp.add(*h) {
+                    let [g1, g2] = lp.witness;
+                    assert!(g1 < m && g2 < m);
+                    let triple = [hs[src as usize], hs[g1 as usize], hs[g2 as usize]];
+                    assert!(!brute_in(&triple, 1e6), "{triple:?}");
+                    checked += 1;
+                    break;
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked}");
+    }
+
+    /// Vertex enumeration of the constraints inside the box |x|, |y| ≤ r.
+    fn brute_in(hs: &[HalfPlane], r: f64) -> bool {
+        let mut all = hs.to_vec();
+        for a in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+            all.push(HalfPlane { a, b: r, src: 0 });
+        }
+        for i in 0..all.len() {
+            for j in i + 1..all.len() {
+                let (g, h) = (all[i], all[j]);
+                let det = g.a[0] * h.a[1] - g.a[1] * h.a[0];
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let x = (-g.b * h.a[1] + h.b * g.a[1]) / det;
+                let y = (-h.b * g.a[0] + g.b * h.a[0]) / det;
+                let tol = 1e-9 * (1.0 + x.abs() + y.abs());
+                if all.iter().all(|k| k.eval([x, y]) >= -tol) {
+                    return true;
+                }
+            }
+        }
+        false
     }
 }
