@@ -13,7 +13,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "certinit"
 #: the rooms of certinit, from the bottom up: a subpackage, or the top-level modules of one role
 ROOMS = {
     "_core": ("_core",),  # the extension (certinit/_core.pyi)
-    "base": ("_version", "errors", "certificate", "rotations", "bounds_view", "inputs", "plotting"),
+    "base": ("_version", "errors", "certificate", "rotations", "bounds_view", "inputs", "plotting", "outlier_set"),
     "pose": ("relative_pose", "camera_pose", "refined_pose", "written_pose", "synthetic"),
     "colmap": ("colmap",),
     "runner": ("runner",),
