@@ -540,10 +540,9 @@ impl StagedSearch<'_> {
     /// A kept cube's translation bound past the tolerance, tightened: from its system's proven polygon (the box's
     /// corners reach far past a long, thin, tilted system), then (up to `rounds` times), while still past it, from
     /// the cube test run again with the correspondences that the polygon's farthest point violates at the centre
-    /// rotation first (the test
-    /// uses a prefix of the order, which need not hold the ones that bound the centre there; any subset's system
-    /// is a relaxation, so each bound holds and the smallest is kept). That test may prune the cube. A farthest
-    /// point that violates nothing is an achieved pose (its cost recomputed).
+    /// rotation first (the test uses a prefix of the order, which need not hold the ones that bound the centre
+    /// there; any subset's system is a relaxation, so each bound holds and the smallest is kept). That test may
+    /// prune the cube. A farthest point that violates nothing is an achieved pose (its cost recomputed).
     #[allow(clippy::too_many_arguments)]
     fn tighten_translation(
         &self,

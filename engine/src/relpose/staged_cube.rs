@@ -5,7 +5,7 @@
 use crate::bnb::rotation_bound::CubeRotationBound;
 use crate::geometry::*;
 use crate::relpose::coupled::{self, CoupledOutcome, CoupledScratch};
-use crate::relpose::cube_test::{test, Data, Outcome, PrunedBy, Scratch, TestConfig};
+use crate::relpose::cube_test::{test, Outcome, PrunedBy, Scratch, TestConfig};
 use crate::relpose::region;
 use crate::relpose::region_cubes::violated_first;
 use crate::relpose::staged::{BatchCtx, CubeResult, StagedSearch};
@@ -236,20 +236,22 @@ impl StagedSearch<'_> {
                         if retest {
                             if let Outcome::Feasible { t, .. } = lazy {
                                 usage.retest.record(1, 0);
-                                if let Some(killer) =
-                                    retest_violated_first(data, &rbar, &bound, eps, t, order, &cfg_lazy, s)
-                                {
-                                    usage.retest.record(0, 1);
-                                    return (
-                                        Outcome::Pruned {
-                                            by: PrunedBy::Lazy,
-                                            killer,
-                                        },
-                                        od,
-                                        ex,
-                                        None,
-                                        None,
-                                    );
+                                if let Some(first) = violated_first(data, &rbar, t, eps, order) {
+                                    if let Outcome::Pruned { killer, .. } =
+                                        test(data, &rbar, Some(&bound), eps, &first, &cfg_lazy, s)
+                                    {
+                                        usage.retest.record(0, 1);
+                                        return (
+                                            Outcome::Pruned {
+                                                by: PrunedBy::Lazy,
+                                                killer,
+                                            },
+                                            od,
+                                            ex,
+                                            None,
+                                            None,
+                                        );
+                                    }
                                 }
                             }
                         }
@@ -286,27 +288,5 @@ impl StagedSearch<'_> {
         };
         s.one_d_solves = 0;
         (o, od, ex, cand, bounds)
-    }
-}
-
-/// The violated-first retest of a kept cube (rotation `rbar`, its `bound`) at `eps`, from the epipole `t` of its last
-/// LP: the correspondences `t` violates at the centre rotation (every one checked) go in front of the order and the
-/// cube is tested again. The test uses a subset of the correspondences, a
-/// relaxation (docs/method.md §4), so pruning is sound. The pruning correspondence when it prunes.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn retest_violated_first(
-    data: &Data,
-    rbar: &M3,
-    bound: &CubeRotationBound,
-    eps: f64,
-    t: V3,
-    order: &[u32],
-    cfg_lazy: &TestConfig,
-    s: &mut Scratch,
-) -> Option<u32> {
-    let first = violated_first(data, rbar, t, eps, order)?;
-    match test(data, rbar, Some(bound), eps, &first, cfg_lazy, s) {
-        Outcome::Pruned { killer, .. } => Some(killer),
-        Outcome::Feasible { .. } => None,
     }
 }

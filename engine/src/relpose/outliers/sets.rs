@@ -117,37 +117,9 @@ pub(super) fn find_set(s: &mut KScratch, cx: &Ctx<'_>) -> SetResult {
         // Nothing left constrains t: every epipole is feasible for the rest.
         return SetResult::Feasible([0.0, 0.0, 1.0]);
     };
-    let n0 = pl.centre();
-    let f1 = pl.e3;
-    let frame = Frame {
-        n0,
-        f1,
-        f2: cross(n0, f1),
-    };
-    let mut pivot_hs = [HalfPlane {
-        a: [0.0, 0.0],
-        b: 0.0,
-        src: 0,
-    }; 4];
-    for (k, nrm) in pl.cuts().into_iter().enumerate() {
-        match frame.half_plane(nrm, pivot_idx) {
-            Ok(Some(h)) => pivot_hs[k] = h,
-            _ => return SetResult::Undecided,
-        }
-    }
-    let mut poly = [[0.0; 2]; 8];
-    let np = bounded_polygon_into(&pivot_hs, &mut poly);
-    if np == 0 {
+    let Some(frame) = start_on_pivot(s, &pl, pivot_idx) else {
         return SetResult::Undecided;
-    }
-    let mut p0 = poly[0];
-    for q in &poly[..np] {
-        if q[1] < p0[1] {
-            p0 = *q;
-        }
-    }
-    s.lp.reset(p0, [0.0, 1.0]);
-    s.lp.cons.extend_from_slice(&pivot_hs);
+    };
     let mut members: Option<[u32; 3]> = None;
     'add: for k in 0..s.buf.len() {
         if k == pivot_pos {
@@ -187,7 +159,7 @@ pub(super) fn find_set(s: &mut KScratch, cx: &Ctx<'_>) -> SetResult {
                 continue;
             }
             if let Some(l) = lens_of(s, cx, m) {
-                if strictly_inside(l, n0) {
+                if strictly_inside(l, frame.n0) {
                     spared = true;
                     break;
                 }
@@ -217,37 +189,9 @@ pub(super) fn infeasible_alone(s: &mut KScratch, cx: &Ctx<'_>, members: &[u32]) 
     let Some((pivot_idx, pl)) = pivot else {
         return false;
     };
-    let n0 = pl.centre();
-    let f1 = pl.e3;
-    let frame = Frame {
-        n0,
-        f1,
-        f2: cross(n0, f1),
-    };
-    let mut pivot_hs = [HalfPlane {
-        a: [0.0, 0.0],
-        b: 0.0,
-        src: 0,
-    }; 4];
-    for (k, nrm) in pl.cuts().into_iter().enumerate() {
-        match frame.half_plane(nrm, pivot_idx) {
-            Ok(Some(h)) => pivot_hs[k] = h,
-            _ => return false,
-        }
-    }
-    let mut poly = [[0.0; 2]; 8];
-    let np = bounded_polygon_into(&pivot_hs, &mut poly);
-    if np == 0 {
+    let Some(frame) = start_on_pivot(s, &pl, pivot_idx) else {
         return false;
-    }
-    let mut p0 = poly[0];
-    for q in &poly[..np] {
-        if q[1] < p0[1] {
-            p0 = *q;
-        }
-    }
-    s.lp.reset(p0, [0.0, 1.0]);
-    s.lp.cons.extend_from_slice(&pivot_hs);
+    };
     for (k, &i) in members.iter().enumerate() {
         if i == pivot_idx {
             continue;
@@ -295,4 +239,41 @@ pub(super) fn shrink(s: &mut KScratch, cx: &Ctx<'_>, q: Vec<u32>, keep_first: u3
     }
     q.sort_unstable();
     q
+}
+
+/// The chart of the pivot's lens (centred on it) and the LP started on the pivot's own cuts, at the lowest vertex of
+/// their polygon; None when a cut or the polygon is undecided.
+fn start_on_pivot(s: &mut KScratch, pl: &Lens, pivot_idx: u32) -> Option<Frame> {
+    let n0 = pl.centre();
+    let f1 = pl.e3;
+    let frame = Frame {
+        n0,
+        f1,
+        f2: cross(n0, f1),
+    };
+    let mut pivot_hs = [HalfPlane {
+        a: [0.0, 0.0],
+        b: 0.0,
+        src: 0,
+    }; 4];
+    for (k, nrm) in pl.cuts().into_iter().enumerate() {
+        match frame.half_plane(nrm, pivot_idx) {
+            Ok(Some(h)) => pivot_hs[k] = h,
+            _ => return None,
+        }
+    }
+    let mut poly = [[0.0; 2]; 8];
+    let np = bounded_polygon_into(&pivot_hs, &mut poly);
+    if np == 0 {
+        return None;
+    }
+    let mut p0 = poly[0];
+    for q in &poly[..np] {
+        if q[1] < p0[1] {
+            p0 = *q;
+        }
+    }
+    s.lp.reset(p0, [0.0, 1.0]);
+    s.lp.cons.extend_from_slice(&pivot_hs);
+    Some(frame)
 }
